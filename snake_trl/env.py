@@ -1,0 +1,241 @@
+"""`SnakeEnv`: the paper's PyBullet snake as a native TorchRL environment."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from snake_trl.core import SnakeConfig, SnakeCore
+from snake_trl.presets import load_preset
+
+REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
+
+
+class SnakeEnv(EnvBase):
+    r"""A chain of spheres on revolute z-axis joints that crawls 10 m to a target.
+
+    ## Description
+    The robot of Liu & Barati Farimani, "An Energy-Saving Snake Locomotion Gait Policy Obtained
+    Using Deep Reinforcement Learning", built in code like PyBullet's own ``snake.py`` example:
+    ``num_joints + 1`` spheres (radius 0.25 m, 1 kg, 0.01 m apart) lie along +y with the head
+    (red) at the origin. Every sphere has anisotropic friction ``[1, 0.01, 0.01]`` scaling a
+    lateral friction of 2.0, so it slides freely along the body and grips across it, and lateral
+    undulation pushes the body forward (-y). Each joint is a position-controlled motor with a
+    10 N force. Physics runs at 240 Hz and the agent acts every 1/30 s (8 substeps). Each env
+    owns its own PyBullet DIRECT client, so envs in one process or in ``ParallelEnv`` workers
+    share no state.
+
+    ## Joints
+    | Index | Joint                          | Range (rad)                 |
+    |-------|--------------------------------|-----------------------------|
+    | 0     | head sphere to sphere 1        | [-joint_limit, joint_limit] |
+    | i     | sphere i to sphere i + 1       | [-joint_limit, joint_limit] |
+    | N - 1 | sphere N - 1 to the tail       | [-joint_limit, joint_limit] |
+
+    ## Action space, by ``action_mode``
+    The serpenoid gait is ``theta_i = A sin(psi - i phi)`` for joint ``i = 0..N-1`` (the paper's
+    ``(i - 1) phi`` with 1-based ``i``), where the wave phase is integrated,
+    ``psi <- psi + omega dt``, so changing omega never makes the joints jump.
+
+    | Mode          | Shape | Meaning                         | Range (defaults)                |
+    |---------------|-------|---------------------------------|---------------------------------|
+    | ``omega``     | (1,)  | omega (rad/s); A, phi fixed     | ``omega_range`` [0, 2]          |
+    | ``serpenoid`` | (3,)  | A (rad), omega (rad/s), phi     | ``amplitude_range`` [0, 1],     |
+    |               |       | (rad)                           | ``omega_range`` [0, 2],         |
+    |               |       |                                 | ``phase_offset_range`` [0, 1.5] |
+    | ``joints``    | (N,)  | target angle per joint (rad)    | ``joint_limit`` [-1, 1]         |
+
+    An out-of-range action is clipped to the spec before it is used, as Gymnasium's MuJoCo envs
+    leave to the simulator; a non-finite action raises ``ValueError`` and a non-float one
+    ``TypeError``.
+
+    ## Observation space (key ``observation``, Table I of the paper)
+    | Index | Observation                                       | Unit |
+    |-------|---------------------------------------------------|------|
+    | 0     | head x                                            | m    |
+    | 1     | head y                                            | m    |
+    | 2     | sin of the head yaw                               |      |
+    | 3     | cos of the head yaw                               |      |
+    | 4     | centroid x                                        | m    |
+    | 5     | centroid y                                        | m    |
+    | 6     | sin of the centroid yaw (circular mean of links)  |      |
+    | 7     | cos of the centroid yaw                           |      |
+    | 8     | centroid velocity toward the target               | m/s  |
+    | 9..   | joint angles, then joint velocities, if ``include_joint_state`` | rad, rad/s |
+
+    Yaw 0 is the starting pose, body axis along -y. The centroid velocity is the mean over the
+    control step, ``(c_t - c_{t-1}) / dt``.
+
+    Other keys each step: ``head_position``, ``centroid_position``, ``centroid_velocity``
+    (x, y), ``distance_to_target_m``, ``progress_m`` (the head's progress toward the target this
+    step), ``sim_time_s`` (time at the end of the step), ``joint_power`` and ``joint_abs_power``
+    (W, one per joint: the mean of ``tau * phidot`` and of ``|tau * phidot|`` over the 8
+    physics substeps, read from PyBullet's applied motor torque), and ``reward_terms``.
+
+    ## Rewards
+    ``reward = progress + velocity + time + goal + energy``, the terms under ``reward_terms``:
+
+    - ``progress = max(dx, 0)``: dx is the head's progress toward the target this step (m);
+    - ``velocity = v``: the centroid velocity toward the target (m/s);
+    - ``time = -1``;
+    - ``goal = goal_reward`` (100) on the step that reaches the goal; on that step progress,
+      velocity and time are 0, so the reward is 100 as in the paper;
+    - ``energy = -energy_weight * sum_k |tau_k phidot_k| dt``; ``energy_weight`` defaults to 0,
+      the paper's reward.
+
+    ## Starting state
+    Straight along +y, at rest. With ``reset_noise > 0`` each joint starts at an angle drawn
+    uniformly in ``[-reset_noise, reset_noise]`` from the env's private generator. The default
+    is 0: the paper resets to a fixed pose.
+
+    ## Episode end
+    - ``terminated`` when the goal is reached. By default the goal is the line through the
+      target square to the starting body axis: the head must advance ``target_distance`` (10 m).
+      The omega-mode gait cannot steer, and a serpenoid drifts sideways by tens of cm over 10 m,
+      so asking it to hit a point would score steering it does not have. Pass ``goal_radius`` to
+      require the head within that radius of the point ``(0, -target_distance)`` instead.
+    - ``truncated`` after ``max_episode_steps`` control steps (1800, 60 s).
+
+    ## Arguments
+    See `snake_trl.core.SnakeConfig`: every field is a keyword argument here, checked on
+    construction (``ValueError`` naming the value and the accepted range). ``num_joints`` is
+    accepted from 2 to 64.
+
+    ## Version history
+    - v0 (``snake_trl/Snake-v0``): first release.
+    """
+
+    batch_locked = True
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        num_joints: int = 17,
+        action_mode: str = "omega",
+        seed: int | None = None,
+        device=None,
+        **kwargs,
+    ):
+        self.config = SnakeConfig(num_joints=num_joints, action_mode=action_mode, **kwargs)
+        super().__init__(device=device, batch_size=torch.Size([]))
+        self.core = SnakeCore(self.config)
+        self.preset = None
+        self._make_spec()
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    @classmethod
+    def from_preset(cls, name: str, **overrides) -> SnakeEnv:
+        """Build the env of preset `name` (a file in ``envs/`` or a path), with `overrides`."""
+        env = cls(**{**load_preset(name), **overrides})
+        env.preset = name
+        return env
+
+    num_joints = property(lambda self: self.config.num_joints)
+    action_mode = property(lambda self: self.config.action_mode)
+    control_dt = property(lambda self: self.config.control_dt, doc="Control step in s.")
+    max_episode_steps = property(lambda self: self.config.max_episode_steps)
+    total_mass = property(lambda self: self.config.total_mass, doc="Body mass in kg.")
+
+    def _make_spec(self):
+        cfg = self.config
+        n = cfg.num_joints
+        vec = {"dtype": torch.float32}
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(cfg.observation_size,), **vec),
+            head_position=Unbounded(shape=(2,), **vec),
+            centroid_position=Unbounded(shape=(2,), **vec),
+            centroid_velocity=Unbounded(shape=(2,), **vec),
+            distance_to_target_m=Unbounded(shape=(1,), **vec),
+            progress_m=Unbounded(shape=(1,), **vec),
+            sim_time_s=Unbounded(shape=(1,), **vec),
+            joint_power=Unbounded(shape=(n,), **vec),
+            joint_abs_power=Unbounded(shape=(n,), **vec),
+            reward_terms=Composite({k: Unbounded(shape=(1,), **vec) for k in REWARD_TERMS}),
+        )
+        self.action_spec = Bounded(
+            low=torch.as_tensor(cfg.action_low, dtype=torch.float32),
+            high=torch.as_tensor(cfg.action_high, dtype=torch.float32),
+            shape=(len(cfg.action_low),),
+            dtype=torch.float32,
+        )
+        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=(1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=(1,), dtype=torch.bool),
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        rng = torch.Generator()
+        rng.manual_seed(int(seed) if seed is not None else torch.seed())
+        self.rng = rng
+
+    def _initial_joint_angles(self) -> np.ndarray | None:
+        noise = self.config.reset_noise
+        if noise == 0:
+            return None
+        u = torch.rand(self.config.num_joints, generator=self.rng, dtype=torch.float64)
+        return ((2 * u - 1) * noise).numpy()
+
+    def _to_tensordict(self, out: dict) -> TensorDict:
+        f32 = torch.float32
+        td = {
+            key: torch.as_tensor(np.atleast_1d(out[key]), dtype=f32)
+            for key in (
+                "observation",
+                "head_position",
+                "centroid_position",
+                "centroid_velocity",
+                "distance_to_target_m",
+                "sim_time_s",
+            )
+        }
+        n = self.config.num_joints
+        td["progress_m"] = torch.tensor([out.get("progress_m", 0.0)], dtype=f32)
+        td["joint_power"] = torch.as_tensor(out.get("joint_power", np.zeros(n)), dtype=f32)
+        td["joint_abs_power"] = torch.as_tensor(out.get("joint_abs_power", np.zeros(n)), dtype=f32)
+        terms = out.get("reward_terms", dict.fromkeys(REWARD_TERMS, 0.0))
+        td["reward_terms"] = {k: torch.tensor([terms[k]], dtype=f32) for k in REWARD_TERMS}
+        terminated = bool(out.get("terminated", False))
+        truncated = bool(out.get("truncated", False))
+        td["terminated"] = torch.tensor([terminated])
+        td["truncated"] = torch.tensor([truncated])
+        td["done"] = torch.tensor([terminated or truncated])
+        return TensorDict(td, batch_size=self.batch_size, device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        return self._to_tensordict(self.core.reset(self._initial_joint_angles()))
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if not action.dtype.is_floating_point:
+            raise TypeError(f"action dtype {action.dtype} is not accepted; accepted: a float dtype")
+        if action.shape != self.action_spec.shape:
+            raise ValueError(
+                f"action shape {tuple(action.shape)} is not accepted; accepted: "
+                f"{tuple(self.action_spec.shape)} in {self.action_mode!r} mode"
+            )
+        if not torch.isfinite(action).all():
+            raise ValueError(
+                f"action {action.tolist()} is not finite; accepted: finite values "
+                "(out-of-range values are clipped to the action spec)"
+            )
+        out = self.core.step(action.detach().cpu().double().numpy())
+        td = self._to_tensordict(out)
+        td["reward"] = torch.tensor([out["reward"]], dtype=torch.float32)
+        return td
+
+    def render(self) -> np.ndarray:
+        """An RGB frame (H, W, 3) of the current state; the camera follows the centroid."""
+        return self.core.render()
+
+    def close(self, *, raise_if_closed: bool = True):
+        core = self.__dict__.get("core")
+        if core is not None:
+            core.close()
+        super().close(raise_if_closed=raise_if_closed)

@@ -1,0 +1,106 @@
+"""Episode metrics and `evaluate`.
+
+Signed and absolute power differ because a motor that brakes a swinging link does negative work:
+the paper's ``q_k = 1/T \\int tau_k phidot_k dt`` lets that braking cancel driving work, as if
+every motor regenerated energy perfectly. ``mean_abs_power_w`` integrates ``|tau_k phidot_k|``,
+the work an actuator without regeneration must supply, and is the honest basis for efficiency;
+``cost_of_transport`` divides that energy by weight times distance, so gaits of different
+speeds and bodies of different sizes compare on one dimensionless scale.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from snake_trl.core import GRAVITY
+
+
+def episode_metrics(
+    *,
+    reached: bool,
+    steps: int,
+    dt: float,
+    progress_m: float,
+    joint_energy_j,
+    abs_energy_j: float,
+    total_mass_kg: float,
+    episode_return: float,
+) -> dict:
+    """Per-episode metrics from episode totals (see the module docstring for the definitions).
+
+    `joint_energy_j` is the signed work of each joint, ``\\int tau_k phidot_k dt``;
+    `abs_energy_j` is ``sum_k \\int |tau_k phidot_k| dt``.
+    """
+    duration = steps * dt
+    joint_mean_power = np.asarray(joint_energy_j, dtype=np.float64) / duration
+    distance = float(progress_m)
+    return {
+        "reached": bool(reached),
+        "episode_return": float(episode_return),
+        "episode_steps": int(steps),
+        "time_to_target_s": duration if reached else math.nan,
+        "speed_mps": distance / duration,
+        "mean_power_w": float(joint_mean_power.sum()),
+        "joint_mean_power_w": joint_mean_power.tolist(),
+        "mean_abs_power_w": abs_energy_j / duration,
+        "energy_j": float(abs_energy_j),
+        "cost_of_transport": (
+            abs_energy_j / (total_mass_kg * GRAVITY * distance) if distance > 0 else math.inf
+        ),
+    }
+
+
+def _base_env(env):
+    base = getattr(env, "base_env", env)
+    if not hasattr(base, "config") or env.batch_size != torch.Size([]):
+        raise ValueError(
+            f"evaluate needs an unbatched SnakeEnv (or a TransformedEnv of one), "
+            f"got {type(env).__name__} with batch_size {tuple(env.batch_size)}"
+        )
+    return base
+
+
+def evaluate(env, policy, episodes: int = 1) -> list[dict]:
+    """Run `policy` deterministically for `episodes` episodes of `env`; one metrics dict each.
+
+    `env` is a `SnakeEnv` or a `TransformedEnv` over one; `policy` is any TensorDict policy.
+    Keys: ``reached``, ``time_to_target_s`` (NaN when not reached), ``speed_mps`` (net progress
+    toward the target / time), ``mean_power_w`` (the paper's signed ``q = sum_k q_k``),
+    ``joint_mean_power_w`` (the ``q_k``), ``mean_abs_power_w``, ``energy_j`` (absolute),
+    ``cost_of_transport`` (absolute energy / (m g d)), plus ``episode_return`` and
+    ``episode_steps``.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r} is out of range; accepted: an integer >= 1")
+    base = _base_env(env)
+    dt = base.control_dt
+    results = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(episodes):
+            td = env.rollout(base.max_episode_steps, policy, break_when_any_done=True)
+            nxt = td["next"]
+            results.append(
+                episode_metrics(
+                    reached=bool(nxt["terminated"][-1].item()),
+                    steps=td.shape[0],
+                    dt=dt,
+                    progress_m=nxt["progress_m"].double().sum().item(),
+                    joint_energy_j=(nxt["joint_power"].double().sum(0) * dt).numpy(),
+                    abs_energy_j=nxt["joint_abs_power"].double().sum().item() * dt,
+                    total_mass_kg=base.total_mass,
+                    episode_return=nxt["reward"].double().sum().item(),
+                )
+            )
+    return results
+
+
+def summarize(results: list[dict]) -> dict:
+    """Mean of each scalar metric over episodes, plus the reach rate."""
+    keys = [k for k, v in results[0].items() if not isinstance(v, list)]
+    out = {k: float(np.mean([r[k] for r in results])) for k in keys}
+    out["reach_rate"] = out.pop("reached")
+    return out

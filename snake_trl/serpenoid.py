@@ -1,0 +1,72 @@
+"""The serpenoid equation controller, ``theta_i(t) = A sin(omega t - (i - 1) phi)``."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+
+def serpenoid_angles(
+    time_s: torch.Tensor, num_joints: int, amplitude: float, omega: float, phase_offset: float
+) -> torch.Tensor:
+    """Joint angles (..., num_joints) at times `time_s` (..., 1); joint 0 is next to the head."""
+    joint = torch.arange(num_joints, dtype=time_s.dtype, device=time_s.device)
+    return amplitude * torch.sin(omega * time_s - phase_offset * joint)
+
+
+class SerpenoidGait(nn.Module):
+    """Maps the env's ``sim_time_s`` to the action that plays a fixed serpenoid in `action_mode`.
+
+    In "omega" mode the action is the constant omega (the env holds A and phi); in "serpenoid"
+    mode it is the constant (A, omega, phi); in "joints" mode it is the joint angles themselves,
+    computed from the time at the start of the step. All three give the same joint targets.
+    """
+
+    def __init__(
+        self, action_mode: str, num_joints: int, amplitude: float, omega: float, phase_offset: float
+    ):
+        super().__init__()
+        self.action_mode, self.num_joints = action_mode, num_joints
+        self.amplitude, self.omega, self.phase_offset = amplitude, omega, phase_offset
+        params = {"omega": [omega], "serpenoid": [amplitude, omega, phase_offset]}
+        self.register_buffer(
+            "constant", torch.tensor(params.get(action_mode, []), dtype=torch.float32)
+        )
+
+    def forward(self, sim_time_s: torch.Tensor) -> torch.Tensor:
+        if self.action_mode == "joints":
+            return serpenoid_angles(
+                sim_time_s, self.num_joints, self.amplitude, self.omega, self.phase_offset
+            )
+        return self.constant.expand(*sim_time_s.shape[:-1], len(self.constant))
+
+
+def serpenoid_policy(
+    env,
+    amplitude: float | None = None,
+    omega: float | None = None,
+    phase_offset: float | None = None,
+) -> TensorDictModule:
+    """The equation controller for `env`, as a TensorDictModule (``sim_time_s`` -> ``action``).
+
+    Parameters left as None come from the env's config, which a preset fills with the
+    hand-tuned values (`envs/paper.toml`).
+    """
+    cfg = env.config
+    fixed = {"amplitude": amplitude, "phase_offset": phase_offset}
+    if cfg.action_mode == "omega" and any(
+        v is not None and v != getattr(cfg, k) for k, v in fixed.items()
+    ):
+        raise ValueError(
+            f"in 'omega' mode A and phi are the env's ({cfg.amplitude}, "
+            f"{cfg.phase_offset}); got {fixed}: set them on the env instead"
+        )
+    gait = SerpenoidGait(
+        cfg.action_mode,
+        cfg.num_joints,
+        cfg.amplitude if amplitude is None else amplitude,
+        cfg.omega if omega is None else omega,
+        cfg.phase_offset if phase_offset is None else phase_offset,
+    )
+    return TensorDictModule(gait, in_keys=["sim_time_s"], out_keys=["action"])

@@ -1,0 +1,39 @@
+import pytest
+import torch
+
+from snake_trl import SnakeEnv
+
+
+@pytest.fixture
+def make_env():
+    """Build SnakeEnvs that are closed after the test."""
+    envs = []
+
+    def make(*args, **kwargs):
+        env = SnakeEnv(*args, **kwargs)
+        envs.append(env)
+        return env
+
+    yield make
+    for env in envs:
+        if not env.is_closed:
+            env.close()
+
+
+def random_actions(env, steps, seed=0):
+    """A fixed sequence of in-bounds actions, drawn from its own generator."""
+    gen = torch.Generator().manual_seed(seed)
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    return [low + (high - low) * torch.rand(low.shape, generator=gen) for _ in range(steps)]
+
+
+def play(env, actions):
+    """Reset and step `env` through `actions`; returns the stacked step outputs."""
+    td = env.reset()
+    out = []
+    for action in actions:
+        td["action"] = action
+        td = env.step(td)
+        out.append(td["next"].clone())
+        td = td["next"]
+    return torch.stack(out)

@@ -1,0 +1,270 @@
+import math
+from functools import partial
+
+import numpy as np
+import pytest
+import torch
+from conftest import play, random_actions
+from torchrl.envs import ParallelEnv
+from torchrl.envs.utils import check_env_specs
+
+from snake_trl import SnakeEnv, evaluate, load_preset, preset_names, serpenoid_policy
+from snake_trl.env import REWARD_TERMS
+
+
+@pytest.mark.parametrize("num_joints", [5, 10, 17])
+@pytest.mark.parametrize("action_mode", ["omega", "serpenoid", "joints"])
+def test_check_env_specs(make_env, action_mode, num_joints):
+    env = make_env(num_joints, action_mode, seed=0)
+    check_env_specs(env, seed=0)
+    rollout = env.rollout(5)
+    assert rollout.shape == (5,)
+    assert rollout["observation"].shape == (5, 9)
+    assert rollout["next", "joint_power"].shape == (5, num_joints)
+    expected_action = {"omega": 1, "serpenoid": 3, "joints": num_joints}[action_mode]
+    assert rollout["action"].shape == (5, expected_action)
+
+
+def test_joint_state_option_extends_observation(make_env):
+    env = make_env(5, include_joint_state=True, seed=0)
+    check_env_specs(env, seed=0)
+    td = env.rollout(3)
+    assert td["observation"].shape == (3, 9 + 2 * 5)
+    # The appended angles are the joints' real angles: they move once the motors act.
+    assert td["next", "observation"][-1, 9:14].abs().sum() > 0
+
+
+def test_reset_pose_and_target(make_env):
+    env = make_env(17, seed=0)
+    obs = env.reset()["observation"]
+    # head at the origin, yaw 0; 18 spheres 0.51 m apart put the centroid 17 * 0.51 / 2 behind
+    torch.testing.assert_close(obs[:4], torch.tensor([0.0, 0.0, 0.0, 1.0]))
+    assert obs[5].item() == pytest.approx(17 * 0.51 / 2, abs=1e-4)
+    assert env.reset()["distance_to_target_m"].item() == pytest.approx(10.0)
+
+
+def test_same_seed_same_rollout_and_different_seed_differs(make_env):
+    kwargs = {"num_joints": 10, "action_mode": "joints", "reset_noise": 0.2}
+    a, b, c = (make_env(**kwargs, seed=s) for s in (3, 3, 4))
+    actions = random_actions(a, 30)
+    ra, rb, rc = play(a, actions), play(b, actions), play(c, actions)
+    assert (ra == rb).all(), "same seed and actions must give a bit-identical rollout"
+    assert not torch.equal(ra["observation"], rc["observation"])
+    # a second episode of the same env replays the first exactly when the seed is reset
+    a.set_seed(3)
+    assert (play(a, actions) == ra).all()
+
+
+def test_parallel_env_matches_serial(make_env):
+    def make(seed):
+        return partial(SnakeEnv, 5, "joints", seed=seed, reset_noise=0.1)
+
+    penv = ParallelEnv(2, [make(0), make(1)])
+    try:
+        actions = random_actions(make_env(5, "joints"), 8)
+        td = penv.reset()
+        outs = []
+        for action in actions:
+            td["action"] = action.expand(2, -1)
+            td = penv.step(td)
+            outs.append(td["next"].clone())
+            td = td["next"]
+        parallel = torch.stack(outs, dim=1)
+    finally:
+        penv.close()
+    for worker, seed in enumerate((0, 1)):
+        serial = play(make_env(5, "joints", seed=seed, reset_noise=0.1), actions)
+        torch.testing.assert_close(
+            parallel[worker]["observation"], serial["observation"], rtol=0, atol=0
+        )
+    assert not torch.equal(parallel[0]["observation"], parallel[1]["observation"])
+
+
+def test_centroid_velocity_is_displacement_over_dt(make_env):
+    env = make_env(10, seed=0)
+    td = env.rollout(300, serpenoid_policy(env))
+    displacement = td["next", "centroid_position"] - td["centroid_position"]
+    torch.testing.assert_close(
+        td["next", "centroid_velocity"], displacement / env.control_dt, rtol=1e-4, atol=1e-4
+    )
+    forward = -td["next", "centroid_velocity"][:, 1]
+    torch.testing.assert_close(td["next", "observation"][:, 8], forward)
+    assert forward.mean() > 0.1, "the serpenoid must crawl forward (-y)"
+    # the centroid is the mean of the spheres: it lies behind the head
+    assert (td["next", "centroid_position"][:, 1] > td["next", "head_position"][:, 1]).all()
+
+
+def test_progress_is_change_in_distance(make_env):
+    env = make_env(10, seed=0)
+    td = env.rollout(30, serpenoid_policy(env))
+    change = td["distance_to_target_m"] - td["next", "distance_to_target_m"]
+    torch.testing.assert_close(td["next", "progress_m"], change, rtol=0, atol=1e-5)
+    head_y = td["next", "head_position"][:, 1]
+    torch.testing.assert_close(td["next", "distance_to_target_m"][:, 0], 10.0 + head_y)
+
+
+def test_reward_terms_sum_to_reward(make_env):
+    env = make_env(5, "joints", seed=0)
+    rollout = play(env, random_actions(env, 40))
+    terms = rollout["reward_terms"]
+    total = sum(terms[k] for k in REWARD_TERMS)
+    assert torch.equal(total, rollout["reward"])
+    torch.testing.assert_close(terms["progress"], rollout["progress_m"].clamp(min=0))
+    torch.testing.assert_close(terms["velocity"][:, 0], rollout["observation"][:, 8])
+    assert (terms["time"] == -1).all() and (terms["goal"] == 0).all()
+    assert (terms["energy"] == 0).all(), "energy_weight defaults to 0, the paper's reward"
+
+
+def test_energy_penalty_is_weighted_absolute_work(make_env):
+    env = make_env(5, "joints", seed=0, energy_weight=0.5)
+    rollout = play(env, random_actions(env, 20))
+    work = rollout["joint_abs_power"].sum(-1, keepdim=True) * env.control_dt
+    torch.testing.assert_close(rollout["reward_terms", "energy"], -0.5 * work)
+    assert (rollout["reward_terms", "energy"] < 0).any()
+
+
+def test_goal_step_rewards_100_and_terminates(make_env):
+    env = make_env(10, seed=0, target_distance=0.5)
+    td = env.rollout(600, serpenoid_policy(env), break_when_any_done=True)
+    last = td["next"][-1]
+    assert last["terminated"].item() and last["done"].item() and not last["truncated"].item()
+    assert last["reward"].item() == 100.0
+    assert last["distance_to_target_m"].item() <= 0.0
+    assert not td["next", "terminated"][:-1].any()
+
+
+def test_goal_radius_mode_needs_the_point(make_env):
+    env = make_env(10, seed=0, target_distance=2.0, goal_radius=1.5, max_episode_steps=600)
+    td = env.rollout(600, serpenoid_policy(env), break_when_any_done=True)
+    target = torch.tensor([0.0, -2.0])
+    distance = torch.linalg.norm(target - td["next", "head_position"], dim=-1, keepdim=True)
+    torch.testing.assert_close(td["next", "distance_to_target_m"], distance)
+    assert td["next", "terminated"][-1].item()
+    assert distance[-1].item() <= 1.5 and (distance[:-1] > 1.5).all()
+
+
+def test_truncated_at_time_limit(make_env):
+    env = make_env(5, seed=0, max_episode_steps=7)
+    td = env.rollout(20, break_when_any_done=True)
+    assert td.shape == (7,)
+    assert td["next", "truncated"][-1].item() and not td["next", "terminated"][-1].item()
+    assert td["next", "done"][-1].item() and not td["next", "done"][:-1].any()
+    assert td["next", "sim_time_s"][-1].item() == pytest.approx(7 / 30)
+
+
+def test_power_is_read_every_substep(make_env):
+    env = make_env(5, "joints", seed=0)
+    rollout = play(env, random_actions(env, 20))
+    power, abs_power = rollout["joint_power"], rollout["joint_abs_power"]
+    assert (abs_power >= power.abs() - 1e-6).all(), "|mean p| <= mean |p| over the substeps"
+    assert (abs_power > power.abs() + 1e-4).any(), "sign changes within a step must show"
+    assert abs_power.sum() > 0
+
+
+def test_out_of_range_action_is_clipped(make_env):
+    high, low = make_env(5, "serpenoid", seed=0), make_env(5, "serpenoid", seed=0)
+    bound = high.action_spec.space.high
+    clipped = play(high, [bound + 5.0] * 10)
+    exact = play(low, [bound.clone()] * 10)
+    assert (clipped == exact).all()
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_action_raises(make_env, bad):
+    env = make_env(5, seed=0)
+    td = env.reset()
+    td["action"] = torch.tensor([bad])
+    with pytest.raises(ValueError, match="not finite"):
+        env.step(td)
+
+
+def test_wrong_action_shape_and_dtype_raise(make_env):
+    env = make_env(5, "joints", seed=0)
+    td = env.reset()
+    td["action"] = torch.zeros(4)
+    with pytest.raises(ValueError, match=r"shape \(4,\).*\(5,\)"):
+        env.step(td)
+    td["action"] = torch.zeros(5, dtype=torch.int64)
+    with pytest.raises(TypeError, match="int64"):
+        env.step(td)
+
+
+@pytest.mark.parametrize("num_joints", [0, 1, -3, 10000, 2.5, "ten", None, True])
+def test_bad_num_joints(num_joints):
+    with pytest.raises(ValueError, match=r"num_joints=.*accepted: an integer in \[2, 64\]"):
+        SnakeEnv(num_joints)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"motor_force": 0.0}, r"motor_force=0.0 .*\(0.0, inf\]"),
+        ({"motor_force": -1}, r"motor_force=-1 "),
+        ({"action_mode": "torque"}, r"action_mode='torque' .*omega, serpenoid, joints"),
+        ({"reset_noise": -0.1}, r"reset_noise=-0.1 .*\[0.0, inf\]"),
+        ({"omega_range": (2.0, 1.0)}, r"omega_range=\(2.0, 1.0\).*low < high"),
+        ({"amplitude": 3.0}, r"amplitude=3.0 .*\[0.0, 1.0\]"),
+        ({"goal_radius": 0}, r"goal_radius=0 "),
+    ],
+)
+def test_bad_constructor_arguments(kwargs, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        SnakeEnv(5, **kwargs)
+
+
+def test_defaults_are_the_paper_preset(make_env):
+    assert make_env().config == SnakeEnv.from_preset("paper").config
+
+
+def test_presets():
+    assert {"paper", "paper_n05", "paper_n18", "paper_joints"} <= set(preset_names())
+    paper = load_preset("paper")
+    assert paper["num_joints"] == 17 and paper["action_mode"] == "omega"
+    assert load_preset("paper_n10") == {**paper, "num_joints": 10}
+    env = SnakeEnv.from_preset("paper_n10", seed=0, motor_force=5.0)
+    try:
+        assert (env.num_joints, env.config.motor_force, env.preset) == (10, 5.0, "paper_n10")
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match=r"preset 'nope' is not known; accepted: .*paper"):
+        SnakeEnv.from_preset("nope")
+
+
+def test_preset_file_with_unknown_key(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text('base = "paper"\nnum_joins = 4\n')
+    with pytest.raises(ValueError, match=r"unknown keys \['num_joins'\]"):
+        load_preset(str(path))
+    path.write_text('base = "paper"\nnum_joints = 6\n')
+    assert load_preset(str(path))["num_joints"] == 6
+
+
+def test_render_follows_the_body(make_env):
+    env = make_env(5, seed=0, render_size=(64, 48))
+    env.reset()
+    frame = env.render()
+    assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8
+    assert frame.std() > 5, "the frame shows a scene, not a blank"
+
+
+def test_envs_in_one_process_share_no_state(make_env):
+    a, b = make_env(5, seed=0), make_env(5, seed=0)
+    assert a.core.client._client != b.core.client._client
+    ra = a.rollout(10, serpenoid_policy(a))
+    b.rollout(3, serpenoid_policy(b, omega=2.0))  # b diverges first
+    rb = b.rollout(10, serpenoid_policy(b))
+    assert (ra["next", "observation"] == rb["next", "observation"]).all()
+
+
+def test_hand_tuned_serpenoid_reaches_target_within_time_limit():
+    env = SnakeEnv.from_preset("paper", seed=0)
+    try:
+        (metrics,) = evaluate(env, serpenoid_policy(env))
+    finally:
+        env.close()
+    assert metrics["reached"]
+    assert metrics["time_to_target_s"] < env.max_episode_steps * env.control_dt
+    # close to the paper's equation controller: 33 s, 0.30 m/s
+    assert abs(metrics["time_to_target_s"] - 33.0) < 2.0
+    assert metrics["speed_mps"] == pytest.approx(10.0 / metrics["time_to_target_s"], rel=0.01)
+    assert math.isfinite(metrics["cost_of_transport"]) and metrics["cost_of_transport"] > 0
