@@ -156,3 +156,18 @@ def test_serpenoid_policy_rejects_fixed_parameters_in_omega_mode(make_env):
     with pytest.raises(ValueError, match="omega' mode"):
         serpenoid_policy(env, amplitude=0.1)
     assert serpenoid_policy(env, omega=1.0)(env.reset())["action"].item() == 1.0
+
+
+def test_stable_baselines3_trains_on_the_gym_id():
+    sb3 = pytest.importorskip("stable_baselines3")
+    env = gym.make(snake_trl.GYM_ID, num_joints=5, max_episode_steps=64)
+    try:
+        model = sb3.PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0)
+        before = [p.detach().clone() for p in model.policy.parameters()]
+        model.learn(total_timesteps=128)
+        after = list(model.policy.parameters())
+        assert any(not torch.equal(b, a) for b, a in zip(before, after, strict=True))
+        action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+        assert env.action_space.contains(action.astype(np.float32))
+    finally:
+        env.close()
