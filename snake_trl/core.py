@@ -8,12 +8,35 @@ thin adapters over it, so both speak for the same physics.
 from __future__ import annotations
 
 import math
+import os
+import sys
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from numbers import Integral, Real
 
 import numpy as np
-import pybullet
-from pybullet_utils.bullet_client import BulletClient
+
+
+@contextmanager
+def _silenced(*fds: int):
+    """Point file descriptors at /dev/null: PyBullet's C code prints a banner on import and
+    "argv[0]=" on every connect, which no option turns off."""
+    saved = [os.dup(fd) for fd in fds]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        for fd in fds:
+            os.dup2(null, fd)
+        yield
+    finally:
+        for fd, copy in zip(fds, saved, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(null)
+
+
+with _silenced(1, 2):
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
 
 ACTION_MODES = ("omega", "serpenoid", "joints")
 MIN_JOINTS, MAX_JOINTS = 2, 64
@@ -186,7 +209,9 @@ class SnakeCore:
 
     def __init__(self, config: SnakeConfig):
         self.config = config
-        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        sys.stdout.flush()
+        with _silenced(1):
+            self.client = BulletClient(connection_mode=pybullet.DIRECT)
         self.joint_ids = list(range(config.num_joints))
         self.forces = [config.motor_force] * config.num_joints
         self.action_low, self.action_high = config.action_low, config.action_high
@@ -372,6 +397,7 @@ class SnakeCore:
             "centroid_velocity": np.asarray(velocity, dtype=np.float64),
             "distance_to_target_m": self.distance,
             "sim_time_s": self.steps * self.config.control_dt,
+            "joint_angle": self.joint_angle.copy(),
         }
 
     # -- rendering ------------------------------------------------------------------------------

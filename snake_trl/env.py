@@ -71,9 +71,10 @@ class SnakeEnv(EnvBase):
 
     Other keys each step: ``head_position``, ``centroid_position``, ``centroid_velocity``
     (x, y), ``distance_to_target_m``, ``progress_m`` (the head's progress toward the target this
-    step), ``sim_time_s`` (time at the end of the step), ``joint_power`` and ``joint_abs_power``
-    (W, one per joint: the mean of ``tau * phidot`` and of ``|tau * phidot|`` over the 8
-    physics substeps, read from PyBullet's applied motor torque), and ``reward_terms``.
+    step), ``sim_time_s`` (time at the end of the step), ``joint_angle`` (rad), ``joint_power``
+    and ``joint_abs_power`` (W, one per joint: the mean of ``tau * phidot`` and of
+    ``|tau * phidot|`` over the 8 physics substeps, read from PyBullet's applied motor torque),
+    and ``reward_terms``.
 
     ## Rewards
     ``reward = progress + velocity + time + goal + energy``, the terms under ``reward_terms``:
@@ -155,6 +156,7 @@ class SnakeEnv(EnvBase):
             sim_time_s=Unbounded(shape=(1,), **vec),
             joint_power=Unbounded(shape=(n,), **vec),
             joint_abs_power=Unbounded(shape=(n,), **vec),
+            joint_angle=Unbounded(shape=(n,), **vec),
             reward_terms=Composite({k: Unbounded(shape=(1,), **vec) for k in REWARD_TERMS}),
         )
         self.action_spec = Bounded(
@@ -193,6 +195,7 @@ class SnakeEnv(EnvBase):
                 "centroid_velocity",
                 "distance_to_target_m",
                 "sim_time_s",
+                "joint_angle",
             )
         }
         n = self.config.num_joints

@@ -15,6 +15,7 @@ INFO_KEYS = (
     "distance_to_target_m",
     "progress_m",
     "sim_time_s",
+    "joint_angle",
     "joint_power",
     "joint_abs_power",
 )

@@ -64,38 +64,44 @@ def _base_env(env):
     return base
 
 
-def evaluate(env, policy, episodes: int = 1) -> list[dict]:
+def rollout_metrics(env, td) -> dict:
+    """`episode_metrics` of one episode rolled out on `env` (a TensorDict of shape (T,))."""
+    base = _base_env(env)
+    dt, nxt = base.control_dt, td["next"]
+    return episode_metrics(
+        reached=bool(nxt["terminated"][-1].item()),
+        steps=td.shape[0],
+        dt=dt,
+        progress_m=nxt["progress_m"].double().sum().item(),
+        joint_energy_j=(nxt["joint_power"].double().sum(0) * dt).numpy(),
+        abs_energy_j=nxt["joint_abs_power"].double().sum().item() * dt,
+        total_mass_kg=base.total_mass,
+        episode_return=nxt["reward"].double().sum().item(),
+    )
+
+
+def evaluate(env, policy, episodes: int = 1, callback=None) -> list[dict]:
     """Run `policy` deterministically for `episodes` episodes of `env`; one metrics dict each.
 
-    `env` is a `SnakeEnv` or a `TransformedEnv` over one; `policy` is any TensorDict policy.
+    `env` is a `SnakeEnv` or a `TransformedEnv` over one; `policy` is any TensorDict policy;
+    `callback(env, td)` is passed to `env.rollout` (to render frames, say).
     Keys: ``reached``, ``time_to_target_s`` (NaN when not reached), ``speed_mps`` (net progress
     toward the target / time), ``mean_power_w`` (the paper's signed ``q = sum_k q_k``),
     ``joint_mean_power_w`` (the ``q_k``), ``mean_abs_power_w``, ``energy_j`` (absolute),
     ``cost_of_transport`` (absolute energy / (m g d)), plus ``episode_return`` and
     ``episode_steps``.
     """
+    return [rollout_metrics(env, td) for td in rollouts(env, policy, episodes, callback)]
+
+
+def rollouts(env, policy, episodes: int = 1, callback=None):
+    """Yield `episodes` deterministic episodes of `policy` on `env`, each a TensorDict."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} is out of range; accepted: an integer >= 1")
-    base = _base_env(env)
-    dt = base.control_dt
-    results = []
+    max_steps = _base_env(env).max_episode_steps
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):
-            td = env.rollout(base.max_episode_steps, policy, break_when_any_done=True)
-            nxt = td["next"]
-            results.append(
-                episode_metrics(
-                    reached=bool(nxt["terminated"][-1].item()),
-                    steps=td.shape[0],
-                    dt=dt,
-                    progress_m=nxt["progress_m"].double().sum().item(),
-                    joint_energy_j=(nxt["joint_power"].double().sum(0) * dt).numpy(),
-                    abs_energy_j=nxt["joint_abs_power"].double().sum().item() * dt,
-                    total_mass_kg=base.total_mass,
-                    episode_return=nxt["reward"].double().sum().item(),
-                )
-            )
-    return results
+            yield env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
 
 
 def summarize(results: list[dict]) -> dict:

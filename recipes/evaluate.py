@@ -1,0 +1,135 @@
+"""Evaluate a trained checkpoint against the hand-tuned serpenoid on the same env.
+
+    python recipes/evaluate.py artifacts/ppo_paper/best.pt --out artifacts/ppo_paper
+
+Writes to --out: ``comparison.json`` (per-episode metrics and summaries of both gaits, beside
+the paper's numbers), ``trajectories.png`` (joint angles over time, learned vs equation, as in
+the paper's Figs. 4-5, plus the action) and one GIF per gait.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import imageio.v2 as imageio
+import matplotlib
+import torch
+
+from snake_trl import evaluate, serpenoid_policy, summarize
+from snake_trl.config import ConfigError
+from snake_trl.metrics import rollout_metrics, rollouts
+from snake_trl.training import load_env, load_policy, write_json_atomic
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+PAPER = {
+    "ppo": {"time_to_target_s": 28.2, "speed_mps": 0.35, "mean_power_w": 0.152},
+    "trpo": {"time_to_target_s": 26.0, "mean_power_w": 0.201},
+    "serpenoid": {"time_to_target_s": 33.0, "speed_mps": 0.30, "mean_power_w": 0.247},
+}
+
+
+def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int):
+    """Deterministic episodes of `policy`: (per-episode metrics, the first episode's rollout).
+
+    The first episode is rendered to `gif_path`, one frame every `frame_every` steps.
+    """
+    frames = []
+
+    def grab(env_, _td):
+        if (env_.core.steps - 1) % frame_every == 0:
+            frames.append(env_.render())
+
+    (first,) = rollouts(env, policy, 1, callback=grab if gif_path else None)
+    results = [rollout_metrics(env, first)]
+    if episodes > 1:
+        results += evaluate(env, policy, episodes - 1)
+    if gif_path is not None:
+        tmp = gif_path.with_name(f".{gif_path.name}.tmp.gif")
+        imageio.mimsave(tmp, frames, duration=frame_every * env.control_dt * 1000, loop=0)
+        tmp.replace(gif_path)
+    return results, first
+
+
+def plot_trajectories(runs: dict, path: Path, label: str):
+    first = next(iter(runs.values()))
+    n = first["next", "joint_angle"].shape[-1]
+    joints = sorted({0, n // 2, n - 1})
+    fig, axes = plt.subplots(len(joints) + 1, 1, figsize=(8, 2.2 * (len(joints) + 1)), sharex=True)
+    for name, td in runs.items():
+        t = td["next", "sim_time_s"].squeeze(-1).numpy()
+        for ax, j in zip(axes, joints, strict=False):
+            ax.plot(t, td["next", "joint_angle"][:, j].numpy(), label=name, lw=1)
+            ax.set_ylabel(f"joint {j + 1} (rad)")
+        axes[-1].plot(t, td["action"][:, 0].numpy(), label=name, lw=1)
+    axes[-1].set_ylabel("action[0]")
+    axes[-1].set_xlabel("time (s)")
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(f"Joint angles: {label} vs the equation controller")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument(
+        "--episodes", type=int, default=1, help="episodes per gait (with reset noise, they differ)"
+    )
+    parser.add_argument(
+        "--reset-noise",
+        type=float,
+        default=0.0,
+        help="initial joint-angle noise in rad (0: the paper's fixed pose)",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--frame-every", type=int, default=6, help="steps between GIF frames")
+    parser.add_argument("--no-gif", action="store_true")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
+
+    policy = load_policy(args.checkpoint)
+    recipe = torch.load(args.checkpoint, weights_only=True)["recipe"]
+    label = recipe.split("_")[0]
+    gaits = {label: policy}
+    env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
+    gaits["serpenoid"] = serpenoid_policy(env)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}
+    for name, gait in gaits.items():
+        env.set_seed(args.seed)  # both gaits meet the same reset noise
+        gif = None if args.no_gif else args.out / f"{name}.gif"
+        episodes, runs[name] = run_gait(env, gait, args.episodes, gif, args.frame_every)
+        result[name] = {
+            "summary": summarize(episodes),
+            "episodes": episodes,
+            "paper": PAPER.get(name, {}),
+        }
+    env.close()
+
+    write_json_atomic(result, args.out / "comparison.json")
+    plot_trajectories(runs, args.out / "trajectories.png", label)
+    for name in gaits:
+        s = result[name]["summary"]
+        print(
+            f"{name:>10}: reach {s['reach_rate']:.2f}, {s['time_to_target_s']:.2f} s, "
+            f"{s['speed_mps']:.3f} m/s, signed {s['mean_power_w']:.2f} W, "
+            f"absolute {s['mean_abs_power_w']:.2f} W, CoT {s['cost_of_transport']:.3f}"
+        )
+
+
+if __name__ == "__main__":
+    try:
+        main(sys.argv[1:])
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None

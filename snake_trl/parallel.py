@@ -1,0 +1,34 @@
+"""A `ParallelEnv` that leaves the cores to its workers while it waits for them."""
+
+from __future__ import annotations
+
+import time
+
+from torchrl.envs import ParallelEnv
+
+
+class YieldingParallelEnv(ParallelEnv):
+    """`torchrl.envs.ParallelEnv` whose parent sleeps between polls of its workers.
+
+    TorchRL's parent process spin-polls shared-memory flags until every worker has stepped.
+    That is free when there is a spare core, but on a 2-core machine running 2 physics workers
+    the spin takes the core a worker needs, and 2 workers collect more slowly than 1. Here the
+    parent sleeps `poll_s` between polls (a 3-4 ms physics step loses at most that much), then
+    hands over to TorchRL's own wait, which clears the flags and reports a dead worker.
+    """
+
+    poll_s = 2e-4
+    _liveness_every = 1000
+
+    def _wait_for_workers(self, workers_range):
+        if self._use_buffers:
+            flags, index = self._shm_done_flags, self._worker_indices
+            polls = 0
+            while not all(flags[index[i]] for i in workers_range):
+                time.sleep(self.poll_s)
+                polls += 1
+                if polls % self._liveness_every == 0 and not all(
+                    self._workers[i].is_alive() for i in workers_range
+                ):
+                    break
+        super()._wait_for_workers(workers_range)

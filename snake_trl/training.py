@@ -1,0 +1,216 @@
+"""The pieces the training recipes share: env, models, episode logs, runs and checkpoints.
+
+The recipes in ``recipes/`` hold only their loops; everything here is reused by PPO and TRPO.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from functools import partial
+from pathlib import Path
+
+import torch
+from tensordict.nn import AddStateIndependentNormalScale, InteractionType, TensorDictModule
+from torch import nn
+from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.record.loggers import get_logger
+
+from snake_trl.config import ConfigError, to_dict
+from snake_trl.core import SnakeConfig
+from snake_trl.env import SnakeEnv
+from snake_trl.metrics import episode_metrics, evaluate, summarize
+from snake_trl.parallel import YieldingParallelEnv
+from snake_trl.presets import load_preset
+from snake_trl.transforms import EpisodeEnergy
+
+HIDDEN = (100, 50, 25)
+"""The paper's actor and critic: three tanh layers of 100, 50 and 25 units (Tables IV, V)."""
+
+EPISODE_KEYS = (
+    "episode_return",
+    "episode_steps",
+    "time_to_target_s",
+    "speed_mps",
+    "mean_power_w",
+    "mean_abs_power_w",
+    "cost_of_transport",
+    "reached",
+)
+
+
+# -- the env ----------------------------------------------------------------------------------
+def env_kwargs(env_cfg) -> dict:
+    """The `SnakeEnv` keyword arguments of an ``env`` config group: preset, then overrides."""
+    try:
+        kwargs = {**load_preset(env_cfg.preset), **dict(env_cfg.overrides)}
+        SnakeConfig(**kwargs)  # check every value now, with SnakeEnv's own messages
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"env: {err}") from None
+    return kwargs
+
+
+def make_env(kwargs: dict, seed: int, num_workers: int = 1) -> TransformedEnv:
+    """`SnakeEnv` (in `num_workers` `YieldingParallelEnv` workers if > 1) with episode meters.
+
+    Worker w is seeded ``seed + w`` by TorchRL's seed spreading; every step carries
+    ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals.
+    """
+    dt = SnakeConfig(**kwargs).control_dt
+    if num_workers > 1:
+        base = YieldingParallelEnv(num_workers, partial(SnakeEnv, **kwargs))
+    else:
+        base = SnakeEnv(**kwargs)
+    env = TransformedEnv(base, Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=dt)))
+    env.set_seed(seed)
+    return env
+
+
+def episode_records(data, kwargs: dict) -> list[dict]:
+    """The metrics of every episode that ended in a collector batch."""
+    cfg = SnakeConfig(**kwargs)
+    ended = data["next"][data["next", "done"].squeeze(-1)]
+    return [
+        episode_metrics(
+            reached=bool(ep["terminated"].item()),
+            steps=int(ep["step_count"].item()),
+            dt=cfg.control_dt,
+            progress_m=ep["episode_progress_m"].item(),
+            joint_energy_j=ep["episode_joint_energy_j"].double().numpy(),
+            abs_energy_j=ep["episode_abs_energy_j"].item(),
+            total_mass_kg=cfg.total_mass,
+            episode_return=ep["episode_reward"].item(),
+        )
+        for ep in ended.unbind(0)
+    ]
+
+
+# -- the models -------------------------------------------------------------------------------
+def make_models(
+    kwargs: dict, interaction: InteractionType = InteractionType.RANDOM
+) -> tuple[ProbabilisticActor, ValueOperator]:
+    """The paper's actor (a TanhNormal over the action bounds) and critic, for env `kwargs`.
+
+    `interaction` is the actor's behaviour outside any ``set_exploration_type`` context.
+    """
+    cfg = SnakeConfig(**kwargs)
+    n_obs, n_act = cfg.observation_size, len(cfg.action_low)
+    low = torch.as_tensor(cfg.action_low, dtype=torch.float32)
+    high = torch.as_tensor(cfg.action_high, dtype=torch.float32)
+    actor_net = nn.Sequential(
+        MLP(
+            in_features=n_obs, out_features=n_act, num_cells=list(HIDDEN), activation_class=nn.Tanh
+        ),
+        AddStateIndependentNormalScale(n_act, scale_lb=1e-4),
+    )
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, in_keys=["observation"], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low, "high": high, "tanh_loc": False},
+        return_log_prob=True,
+        default_interaction_type=interaction,
+    )
+    critic = ValueOperator(
+        MLP(in_features=n_obs, out_features=1, num_cells=list(HIDDEN), activation_class=nn.Tanh),
+        in_keys=["observation"],
+    )
+    return actor, critic
+
+
+# -- checkpoints ------------------------------------------------------------------------------
+def save_atomic(obj, path: Path):
+    """torch.save to a temporary file, then rename: a kill never leaves a half-written file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def write_json_atomic(obj, path: Path):
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, allow_nan=True) + "\n")
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path) -> dict:
+    """A recipe checkpoint, with a one-line error if it is missing or unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a corrupt file
+        raise ConfigError(f"checkpoint {str(path)!r} is not readable: {err}") from None
+    if not isinstance(ckpt, dict) or "actor" not in ckpt or "env_kwargs" not in ckpt:
+        raise ConfigError(f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint")
+    return ckpt
+
+
+def load_env(path, **overrides) -> SnakeEnv:
+    """Rebuild the `SnakeEnv` a checkpoint was trained on (`overrides` change its kwargs)."""
+    return SnakeEnv(**{**load_checkpoint(path)["env_kwargs"], **overrides})
+
+
+def load_policy(path) -> ProbabilisticActor:
+    """The deterministic policy of a checkpoint: ``observation`` -> the distribution's mode."""
+    ckpt = load_checkpoint(path)
+    actor, _ = make_models(ckpt["env_kwargs"], InteractionType.DETERMINISTIC)
+    actor.load_state_dict(ckpt["actor"])
+    return actor.eval()
+
+
+# -- runs -------------------------------------------------------------------------------------
+class Run:
+    """A run directory: resolved config, logger, checkpoints and the final evaluation.
+
+    ``{run_root}/{recipe}__{preset}__{seed}__{time}/`` holds ``config.json``, ``logs/`` (the
+    torchrl logger's files), ``last.pt``, ``best.pt`` and ``eval.json``. Resuming reuses the
+    directory of the checkpoint. SIGTERM is turned into KeyboardInterrupt, so a killed run
+    still writes ``last.pt``.
+    """
+
+    def __init__(self, recipe: str, cfg, directory: Path | None = None):
+        self.recipe, self.cfg = recipe, cfg
+        if directory is None:
+            if cfg.logger.run_dir:
+                directory = Path(cfg.logger.run_dir)
+            else:
+                preset = Path(cfg.env.preset).stem
+                stamp = time.strftime("%Y%m%d-%H%M%S")
+                directory = Path(cfg.logger.run_root) / f"{recipe}__{preset}__{cfg.seed}__{stamp}"
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(to_dict(cfg), self.dir / "config.json")
+        self.logger = get_logger(
+            cfg.logger.backend, logger_name=str(self.dir), experiment_name="logs"
+        )
+        signal.signal(signal.SIGTERM, _raise_interrupt)
+
+    def log(self, metrics: dict, step: int):
+        """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped."""
+        for name, value in metrics.items():
+            self.logger.log_scalar(name, float(value), step=step)
+
+    def save(self, name: str, state: dict):
+        save_atomic(
+            {"recipe": self.recipe, "config": to_dict(self.cfg), **state}, self.dir / f"{name}.pt"
+        )
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def evaluate_policy(actor, kwargs: dict, episodes: int, seed: int) -> tuple[dict, list[dict]]:
+    """Deterministic episodes of `actor` on a fresh env: (summary, per-episode metrics)."""
+    env = SnakeEnv(**{**kwargs, "seed": seed})
+    try:
+        results = evaluate(env, actor, episodes=episodes)
+    finally:
+        env.close()
+    return summarize(results), results

@@ -1,0 +1,263 @@
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ValueOperator
+from torchrl.objectives.value import GAE
+
+from snake_trl import evaluate
+from snake_trl.training import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = [
+    "env.preset=paper_n05",
+    "env.overrides.max_episode_steps=60",
+    "collector.frames_per_batch=128",
+    "loss.epochs=2",
+    "loss.mini_batch_size=64",
+    "eval.interval_frames=256",
+    "logger.progress_bar=false",
+]
+
+
+def run_recipe(*args, check=True):
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def read_scalar(run_dir: Path, name: str) -> list[tuple[int, float]]:
+    with (run_dir / "logs" / "scalars" / f"{name}.csv").open() as f:
+        return [(int(step), float(value)) for step, value in csv.reader(f)]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("ppo") / "run"
+    run_recipe(*TINY, "collector.total_frames=256", f"logger.run_dir={run_dir}")
+    return run_dir
+
+
+def test_recipe_writes_run_directory(tiny_run):
+    for name in ("config.json", "last.pt", "best.pt", "eval.json"):
+        assert (tiny_run / name).is_file(), name
+    config = json.loads((tiny_run / "config.json").read_text())
+    assert config["loss"]["gamma"] == 0.95 and config["env"]["preset"] == "paper_n05"
+    final = json.loads((tiny_run / "eval.json").read_text())
+    assert final["frames"] == 256 and "mean_abs_power_w" in final["summary"]
+
+
+def test_recipe_logs_every_metric(tiny_run):
+    for key in EPISODE_KEYS:
+        rows = read_scalar(tiny_run, f"train/{key}")
+        assert rows, key
+    lengths = [v for _, v in read_scalar(tiny_run, "train/episode_steps")]
+    assert all(v <= 60 for v in lengths), "episodes end at the time limit"
+    for key in (
+        "loss_objective",
+        "loss_critic",
+        "kl_approx",
+        "clip_fraction",
+        "explained_variance",
+    ):
+        assert read_scalar(tiny_run, f"losses/{key}"), key
+    assert read_scalar(tiny_run, "charts/frames_per_s")[0][1] > 0
+    assert read_scalar(tiny_run, "eval/mean_abs_power_w")
+
+
+def test_resume_continues_frames(tiny_run, tmp_path):
+    # resume a copy, so the module's run stays as it was
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for name in ("last.pt", "config.json"):
+        (copy / name).write_bytes((tiny_run / name).read_bytes())
+    run_recipe(f"resume={copy / 'last.pt'}", "collector.total_frames=512")
+    ckpt = load_checkpoint(copy / "last.pt")
+    assert ckpt["frames"] == 512
+    steps = [s for s, _ in read_scalar(copy, "losses/loss_critic")]
+    assert steps == [384, 512], "the frame count continues from the checkpoint's 256"
+    before = load_checkpoint(tiny_run / "last.pt")
+    assert not torch.equal(
+        ckpt["actor"]["module.0.module.0.0.weight"], before["actor"]["module.0.module.0.0.weight"]
+    )
+
+
+def test_load_policy_round_trip(tiny_run):
+    policy = load_policy(tiny_run / "last.pt")
+    env = load_env(tiny_run / "last.pt")
+    try:
+        assert env.num_joints == 5 and env.max_episode_steps == 60
+        actor, _ = make_models(load_checkpoint(tiny_run / "last.pt")["env_kwargs"])
+        actor.load_state_dict(load_checkpoint(tiny_run / "last.pt")["actor"])
+        td = env.reset()
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            expected = actor(td.clone())["action"]
+        got = policy(td.clone())["action"]  # deterministic outside any context
+        assert torch.equal(got, expected)
+        assert torch.equal(policy(td.clone())["action"], got)
+        (metrics,) = evaluate(env, policy)
+        assert metrics["episode_steps"] <= 60
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["loss.gama=0.9"], "gama"),
+        (["collector.total_frames=0"], "collector.total_frames=0 is out of range"),
+        (["collector.total_frames=-5"], "collector.total_frames=-5"),
+        (["resume=/nonexistent/last.pt"], "does not exist"),
+        (["--lr", "3"], "not accepted"),
+        (["env.preset=nope"], "preset 'nope' is not known"),
+    ],
+)
+def test_recipe_bad_config_is_one_line_error(args, message):
+    proc = run_recipe(*args, check=False)
+    assert proc.returncode == 2
+    assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_corrupt_checkpoint_is_one_line_error(tmp_path):
+    bad = tmp_path / "last.pt"
+    bad.write_bytes(b"not a checkpoint")
+    proc = run_recipe(f"resume={bad}", check=False)
+    assert proc.returncode == 2 and "not readable" in proc.stderr
+
+
+class ConstantRewardEnv(EnvBase):
+    """Reward 1 every step, never terminates, truncated every `horizon` steps."""
+
+    def __init__(self, horizon=20, truncation_is_termination=False):
+        super().__init__(batch_size=torch.Size([]))
+        self.horizon, self.as_termination = horizon, truncation_is_termination
+        self.observation_spec = Composite(observation=Unbounded(shape=(1,)))
+        self.action_spec = Unbounded(shape=(1,))
+        self.reward_spec = Unbounded(shape=(1,))
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=(1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=(1,), dtype=torch.bool),
+        )
+
+    def _reset(self, td=None, **kwargs):
+        self.t = 0
+        return TensorDict({"observation": torch.ones(1), **self._flags(False)}, [])
+
+    def _step(self, td):
+        self.t += 1
+        cut = self.t >= self.horizon
+        flags = self._flags(cut)
+        return TensorDict({"observation": torch.ones(1), "reward": torch.ones(1), **flags}, [])
+
+    def _flags(self, cut):
+        cut = torch.tensor([cut])
+        terminated = cut if self.as_termination else torch.zeros(1, dtype=torch.bool)
+        return {"done": cut, "terminated": terminated, "truncated": cut & ~terminated}
+
+    def _set_seed(self, seed):
+        pass
+
+
+def fitted_value(truncation_is_termination: bool, gamma=0.95) -> float:
+    torch.manual_seed(0)
+    env = ConstantRewardEnv(truncation_is_termination=truncation_is_termination)
+    data = env.rollout(200, break_when_any_done=False)
+    critic = ValueOperator(nn.Linear(1, 1), in_keys=["observation"])
+    advantage = GAE(gamma=gamma, lmbda=0.95, value_network=critic, average_gae=False)
+    optim = torch.optim.Adam(critic.parameters(), lr=0.5)
+    for _ in range(300):
+        with torch.no_grad():
+            advantage(data)
+        loss = (critic(data.clone())["state_value"] - data["value_target"]).pow(2).mean()
+        optim.zero_grad()
+        loss.backward()
+        optim.step()
+    return critic(env.reset())["state_value"].item()
+
+
+def test_gae_bootstraps_through_time_limits():
+    # SB3's test_gae: the env never terminates, so V = 1 / (1 - gamma) = 20 everywhere
+    assert fitted_value(truncation_is_termination=False) == pytest.approx(20.0, rel=0.05)
+    # had the time limit been treated as a failure, the value would fall well short
+    assert fitted_value(truncation_is_termination=True) < 17.0
+
+
+def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
+    script = ROOT / "recipes" / "evaluate.py"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(script),
+            str(tiny_run / "last.pt"),
+            "--out",
+            str(tmp_path),
+            "--episodes",
+            "2",
+            "--reset-noise",
+            "0.05",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads((tmp_path / "comparison.json").read_text())
+    for gait in ("ppo", "serpenoid"):
+        assert len(result[gait]["episodes"]) == 2
+        assert "mean_abs_power_w" in result[gait]["summary"]
+        assert (tmp_path / f"{gait}.gif").stat().st_size > 1000
+    noisy = [e["episode_return"] for e in result["serpenoid"]["episodes"]]
+    assert noisy[0] != noisy[1], "with reset noise the two episodes start differently"
+    assert (tmp_path / "trajectories.png").stat().st_size > 1000
+
+
+def test_plot_curves(tiny_run, tmp_path):
+    out = tmp_path / "reward.png"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "plot_curves.py"),
+            str(tiny_run),
+            str(tiny_run),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert out.stat().st_size > 1000
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "plot_curves.py"),
+            str(tmp_path),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "does not exist" in proc.stderr
