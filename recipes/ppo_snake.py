@@ -16,12 +16,9 @@ about 10 minutes. `collector.total_frames=150000` runs the Fig. 6 budget.
 from __future__ import annotations
 
 import sys
-import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import torch
-import tqdm
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
@@ -30,23 +27,18 @@ from torchrl.objectives.value import GAE
 
 from snake_trl.config import (
     CollectorConfig,
-    ConfigError,
     EnvConfig,
     EvalConfig,
     LoggerConfig,
     OptimConfig,
-    parse_config,
 )
 from snake_trl.training import (
-    EPISODE_KEYS,
-    Run,
+    Trainer,
     env_kwargs,
-    episode_records,
-    evaluate_policy,
-    load_checkpoint,
+    load_recipe_config,
     make_env,
     make_models,
-    write_json_atomic,
+    run_recipe,
 )
 
 RECIPE = "ppo_snake"
@@ -85,13 +77,7 @@ class Config:
 
 
 def main(argv: list[str]) -> None:
-    cfg = parse_config(Config, argv)
-    ckpt = None
-    if cfg.resume:
-        ckpt = load_checkpoint(cfg.resume)
-        if ckpt["recipe"] != RECIPE:
-            raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint")
-        cfg = parse_config(Config, argv, base=ckpt["config"])
+    cfg, checkpoint = load_recipe_config(Config, RECIPE, argv)
     kwargs = env_kwargs(cfg.env)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
@@ -118,26 +104,15 @@ def main(argv: list[str]) -> None:
     )
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
 
-    frames, best_score = 0, -float("inf")
-    run = Run(RECIPE, cfg, directory=None if ckpt is None else Path(cfg.resume).parent)
-    if ckpt is not None:
-        actor.load_state_dict(ckpt["actor"])
-        critic.load_state_dict(ckpt["critic"])
-        optim.load_state_dict(ckpt["optim"])
-        torch.set_rng_state(ckpt["rng"])
-        frames, best_score = ckpt["frames"], ckpt["best_score"]
-    if frames >= cfg.collector.total_frames:
-        raise ConfigError(
-            f"collector.total_frames={cfg.collector.total_frames} is not above "
-            f"the {frames} frames the checkpoint already has"
-        )
+    # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
+    trainer = Trainer(RECIPE, cfg, kwargs, actor, critic, {"adam": optim}, checkpoint)
 
     # Create the collector
     collector = Collector(
         train_env,
         actor,
         frames_per_batch=cfg.collector.frames_per_batch,
-        total_frames=cfg.collector.total_frames - frames,
+        total_frames=trainer.remaining_frames,
         auto_register_policy_transforms=False,
     )
 
@@ -148,105 +123,31 @@ def main(argv: list[str]) -> None:
         batch_size=cfg.loss.mini_batch_size,
     )
 
-    def checkpoint(name):
-        run.save(
-            name,
-            {
-                "frames": frames,
-                "best_score": best_score,
-                "env_kwargs": kwargs,
-                "actor": actor.state_dict(),
-                "critic": critic.state_dict(),
-                "optim": optim.state_dict(),
-                "rng": torch.get_rng_state(),
-            },
-        )
-
-    def evaluation(episodes):
-        nonlocal best_score
-        summary, results = evaluate_policy(actor, kwargs, episodes, cfg.seed)
-        run.log({f"eval/{k}": v for k, v in summary.items()}, frames)
-        if summary["episode_return"] > best_score:
-            best_score = summary["episode_return"]
-            checkpoint("best")
-        return summary, results
-
-    # The training loop
+    # The PPO update: epochs of clipped-surrogate minibatch steps, advantages recomputed
     epochs, max_grad_norm = cfg.loss.epochs, cfg.optim.max_grad_norm
-    total_frames = cfg.collector.total_frames
-    next_eval = (frames // cfg.eval.interval_frames + 1) * cfg.eval.interval_frames
-    pbar = tqdm.tqdm(
-        total=total_frames, initial=frames, disable=not cfg.logger.progress_bar, file=sys.stdout
-    )
-    start = time.perf_counter()
-    try:
-        for data in collector:
-            collected = time.perf_counter()
-            frames += data.numel()
-            for episode in episode_records(data, kwargs):
-                run.log({f"train/{k}": episode[k] for k in EPISODE_KEYS}, frames)
-                pbar.set_postfix(
-                    reward=f"{episode['episode_return']:.1f}",
-                    power=f"{episode['mean_abs_power_w']:.1f}W",
-                )
 
-            losses = []
-            for _ in range(epochs):
-                with torch.no_grad():
-                    advantage(data)
-                buffer.extend(data.reshape(-1))
-                for batch in buffer:
-                    loss = loss_module(batch)
-                    total = loss["loss_objective"] + loss["loss_critic"]
-                    if "loss_entropy" in loss:
-                        total = total + loss["loss_entropy"]
-                    optim.zero_grad()
-                    total.backward()
-                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
-                    optim.step()
-                    losses.append(loss.detach())
-            collector.update_policy_weights_()
-            stats = torch.stack(losses).apply(lambda x: x.float().mean(), batch_size=[])
-            run.log({f"losses/{k}": v.item() for k, v in stats.items()}, frames)
-            now = time.perf_counter()
-            run.log(
-                {
-                    "charts/frames_per_s": data.numel() / (now - start),
-                    "charts/collect_s": collected - start,
-                    "charts/update_s": now - collected,
-                },
-                frames,
-            )
-            start = now
-            pbar.update(frames - pbar.n)
+    def update(data):
+        losses = []
+        for _ in range(epochs):
+            with torch.no_grad():
+                advantage(data)
+            buffer.extend(data.reshape(-1))
+            for batch in buffer:
+                loss = loss_module(batch)
+                total = loss["loss_objective"] + loss["loss_critic"]
+                if "loss_entropy" in loss:
+                    total = total + loss["loss_entropy"]
+                optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
+                optim.step()
+                losses.append(loss.detach())
+        stats = torch.stack(losses).apply(lambda x: x.float().mean(), batch_size=[])
+        return {k: v.item() for k, v in stats.items()}
 
-            if next_eval <= frames < total_frames:  # the final evaluation covers the last
-                next_eval += cfg.eval.interval_frames
-                evaluation(cfg.eval.episodes)
-            checkpoint("last")
-    except KeyboardInterrupt:
-        checkpoint("last")
-        print(f"interrupted at {frames} frames; resume with resume={run.dir / 'last.pt'}")
-        raise SystemExit(130) from None
-    finally:
-        pbar.close()
-        collector.shutdown()
-
-    # The final deterministic evaluation
-    summary, episodes = evaluation(cfg.eval.final_episodes)
-    write_json_atomic(
-        {"frames": frames, "summary": summary, "episodes": episodes}, run.dir / "eval.json"
-    )
-    shown = ("reach_rate", "time_to_target_s", "speed_mps", "mean_abs_power_w")
-    print(
-        f"{frames} frames; final evaluation: " + ", ".join(f"{k}={summary[k]:.3f}" for k in shown)
-    )
-    print(f"run directory: {run.dir}")
+    # Train, evaluating as we go
+    trainer.train(collector, update)
 
 
 if __name__ == "__main__":
-    try:
-        main(sys.argv[1:])
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+    run_recipe(main, sys.argv[1:])

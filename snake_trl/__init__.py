@@ -7,6 +7,7 @@ from snake_trl.env import SnakeEnv
 from snake_trl.metrics import episode_metrics, evaluate, summarize
 from snake_trl.presets import load_preset, preset_names
 from snake_trl.serpenoid import SerpenoidGait, serpenoid_angles, serpenoid_policy
+from snake_trl.training import load_env, load_policy
 from snake_trl.transforms import EpisodeEnergy
 
 __version__ = "0.1.0"
@@ -24,6 +25,8 @@ __all__ = [
     "SnakeEnv",
     "episode_metrics",
     "evaluate",
+    "load_env",
+    "load_policy",
     "load_preset",
     "preset_names",
     "serpenoid_angles",

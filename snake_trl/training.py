@@ -8,18 +8,20 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import time
 from functools import partial
 from pathlib import Path
 
 import torch
+import tqdm
 from tensordict.nn import AddStateIndependentNormalScale, InteractionType, TensorDictModule
 from torch import nn
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.record.loggers import get_logger
 
-from snake_trl.config import ConfigError, to_dict
+from snake_trl.config import ConfigError, parse_config, to_dict
 from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
 from snake_trl.metrics import episode_metrics, evaluate, summarize
@@ -204,6 +206,148 @@ class Run:
 
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+def load_recipe_config(schema: type, recipe: str, argv: list[str]):
+    """A recipe's config from ``key=value`` args; with ``resume=path``, the checkpoint's config
+    under the new args. Returns (config, checkpoint or None)."""
+    cfg = parse_config(schema, argv)
+    if not cfg.resume:
+        return cfg, None
+    ckpt = load_checkpoint(cfg.resume)
+    if ckpt["recipe"] != recipe:
+        raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
+    return parse_config(schema, argv, base=ckpt["config"]), ckpt
+
+
+class Trainer:
+    """The loop every recipe shares; the recipe passes its own ``update(data) -> metrics``.
+
+    Each collector batch: log every episode that ended in it (``train/*``), call `update`, log
+    its metrics (``losses/*``) and the timing (``charts/*``), evaluate deterministically every
+    ``eval.interval_frames`` (``eval/*``, keeping ``best.pt``), and write ``last.pt``. At the
+    end, a final evaluation goes to ``eval.json``. On KeyboardInterrupt or SIGTERM it writes
+    ``last.pt`` and exits with 130. Resuming restores the frame count, the weights, every
+    optimizer and the torch RNG.
+    """
+
+    def __init__(
+        self,
+        recipe: str,
+        cfg,
+        kwargs: dict,
+        actor,
+        critic,
+        optimizers: dict,
+        checkpoint: dict | None = None,
+    ):
+        self.recipe, self.cfg, self.kwargs = recipe, cfg, kwargs
+        self.actor, self.critic, self.optimizers = actor, critic, optimizers
+        self.frames, self.best_score = 0, -float("inf")
+        resume_dir = None if checkpoint is None else Path(cfg.resume).parent
+        self.run = Run(recipe, cfg, directory=resume_dir)
+        if checkpoint is not None:
+            actor.load_state_dict(checkpoint["actor"])
+            critic.load_state_dict(checkpoint["critic"])
+            for name, optim in optimizers.items():
+                optim.load_state_dict(checkpoint["optimizers"][name])
+            torch.set_rng_state(checkpoint["rng"])
+            self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
+        if self.frames >= cfg.collector.total_frames:
+            raise ConfigError(
+                f"collector.total_frames={cfg.collector.total_frames} is not "
+                f"above the {self.frames} frames the checkpoint already has"
+            )
+
+    @property
+    def remaining_frames(self) -> int:
+        return self.cfg.collector.total_frames - self.frames
+
+    def checkpoint(self, name: str):
+        self.run.save(
+            name,
+            {
+                "frames": self.frames,
+                "best_score": self.best_score,
+                "env_kwargs": self.kwargs,
+                "actor": self.actor.state_dict(),
+                "critic": self.critic.state_dict(),
+                "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+                "rng": torch.get_rng_state(),
+            },
+        )
+
+    def evaluation(self, episodes: int) -> tuple[dict, list[dict]]:
+        summary, results = evaluate_policy(self.actor, self.kwargs, episodes, self.cfg.seed)
+        self.run.log({f"eval/{k}": v for k, v in summary.items()}, self.frames)
+        if summary["episode_return"] > self.best_score:
+            self.best_score = summary["episode_return"]
+            self.checkpoint("best")
+        return summary, results
+
+    def train(self, collector, update) -> dict:
+        cfg, run = self.cfg, self.run
+        total, interval = cfg.collector.total_frames, cfg.eval.interval_frames
+        next_eval = (self.frames // interval + 1) * interval
+        pbar = tqdm.tqdm(
+            total=total, initial=self.frames, file=sys.stdout, disable=not cfg.logger.progress_bar
+        )
+        start = time.perf_counter()
+        try:
+            for data in collector:
+                collected = time.perf_counter()
+                self.frames += data.numel()
+                for episode in episode_records(data, self.kwargs):
+                    run.log({f"train/{k}": episode[k] for k in EPISODE_KEYS}, self.frames)
+                    pbar.set_postfix(
+                        reward=f"{episode['episode_return']:.1f}",
+                        power=f"{episode['mean_abs_power_w']:.1f}W",
+                    )
+                run.log({f"losses/{k}": v for k, v in update(data).items()}, self.frames)
+                collector.update_policy_weights_()
+                now = time.perf_counter()
+                run.log(
+                    {
+                        "charts/frames_per_s": data.numel() / (now - start),
+                        "charts/collect_s": collected - start,
+                        "charts/update_s": now - collected,
+                    },
+                    self.frames,
+                )
+                start = now
+                pbar.update(self.frames - pbar.n)
+                if next_eval <= self.frames < total:  # the final evaluation covers the last
+                    next_eval += interval
+                    self.evaluation(cfg.eval.episodes)
+                self.checkpoint("last")
+        except KeyboardInterrupt:
+            self.checkpoint("last")
+            print(f"interrupted at {self.frames} frames; resume with resume={run.dir / 'last.pt'}")
+            raise SystemExit(130) from None
+        finally:
+            pbar.close()
+            collector.shutdown()
+
+        summary, episodes = self.evaluation(cfg.eval.final_episodes)
+        write_json_atomic(
+            {"frames": self.frames, "summary": summary, "episodes": episodes}, run.dir / "eval.json"
+        )
+        shown = ("reach_rate", "time_to_target_s", "speed_mps", "mean_abs_power_w")
+        print(
+            f"{self.frames} frames; final evaluation: "
+            + ", ".join(f"{k}={summary[k]:.3f}" for k in shown)
+        )
+        print(f"run directory: {run.dir}")
+        return summary
+
+
+def run_recipe(main, argv: list[str]):
+    """Run a recipe's ``main(argv)``; a `ConfigError` exits with 2 and a one-line message."""
+    try:
+        main(argv)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def evaluate_policy(actor, kwargs: dict, episodes: int, seed: int) -> tuple[dict, list[dict]]:

@@ -98,6 +98,16 @@ def test_resume_continues_frames(tiny_run, tmp_path):
     )
 
 
+def test_same_seed_same_training_curve(tiny_run, tmp_path):
+    run_recipe(*TINY, "collector.total_frames=256", f"logger.run_dir={tmp_path / 'again'}")
+    run_recipe(*TINY, "collector.total_frames=256", "seed=1", f"logger.run_dir={tmp_path / 'b'}")
+    for name in ("losses/loss_critic", "train/episode_return", "eval/episode_return"):
+        assert read_scalar(tmp_path / "again", name) == read_scalar(tiny_run, name), name
+    assert read_scalar(tmp_path / "b", "losses/loss_critic") != read_scalar(
+        tiny_run, "losses/loss_critic"
+    )
+
+
 def test_load_policy_round_trip(tiny_run):
     policy = load_policy(tiny_run / "last.pt")
     env = load_env(tiny_run / "last.pt")
