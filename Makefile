@@ -11,7 +11,7 @@ $(BIN)/.installed: pyproject.toml constraints.txt
 	touch $@
 
 run: $(BIN)/.installed  ## the main job
-	$(BIN)/python recipes/serpenoid.py
+	$(BIN)/python recipes/ppo_snake.py
 
 test: $(BIN)/.installed  ## the test suite, slow tests included
 	$(BIN)/python -m pytest -q

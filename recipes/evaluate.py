@@ -54,7 +54,7 @@ def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int
     return results, first
 
 
-def plot_trajectories(runs: dict, path: Path, label: str):
+def plot_trajectories(runs: dict, path: Path, label: str, action_label: str):
     first = next(iter(runs.values()))
     n = first["next", "joint_angle"].shape[-1]
     joints = sorted({0, n // 2, n - 1})
@@ -65,7 +65,7 @@ def plot_trajectories(runs: dict, path: Path, label: str):
             ax.plot(t, td["next", "joint_angle"][:, j].numpy(), label=name, lw=1)
             ax.set_ylabel(f"joint {j + 1} (rad)")
         axes[-1].plot(t, td["action"][:, 0].numpy(), label=name, lw=1)
-    axes[-1].set_ylabel("action[0]")
+    axes[-1].set_ylabel(action_label)
     axes[-1].set_xlabel("time (s)")
     axes[0].legend(loc="upper right")
     axes[0].set_title(f"Joint angles: {label} vs the equation controller")
@@ -117,7 +117,10 @@ def main(argv):
     env.close()
 
     write_json_atomic(result, args.out / "comparison.json")
-    plot_trajectories(runs, args.out / "trajectories.png", label)
+    action_label = {"omega": "omega (rad/s)", "serpenoid": "A (rad)"}.get(
+        env.action_mode, "joint 1 target (rad)"
+    )
+    plot_trajectories(runs, args.out / "trajectories.png", label, action_label)
     for name in gaits:
         s = result[name]["summary"]
         print(

@@ -25,13 +25,7 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from snake_trl.config import (
-    CollectorConfig,
-    EnvConfig,
-    EvalConfig,
-    LoggerConfig,
-    OptimConfig,
-)
+from snake_trl.config import RecipeConfig
 from snake_trl.training import (
     Trainer,
     env_kwargs,
@@ -63,17 +57,8 @@ class LossConfig:
 
 
 @dataclass
-class Config:
-    seed: int = 0
-    """Seeds torch, the env workers (seed + w) and the evaluation env."""
-    resume: str | None = None
-    """A last.pt or best.pt to continue from: frames, weights, optimizer and RNG."""
-    env: EnvConfig = field(default_factory=EnvConfig)
-    collector: CollectorConfig = field(default_factory=CollectorConfig)
+class Config(RecipeConfig):
     loss: LossConfig = field(default_factory=LossConfig)
-    optim: OptimConfig = field(default_factory=OptimConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
 
 
 def main(argv: list[str]) -> None:

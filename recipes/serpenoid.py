@@ -3,9 +3,11 @@
     python recipes/serpenoid.py                          # the paper's 17-joint setting
     python recipes/serpenoid.py --preset paper_n10       # any envs/ preset
     python recipes/serpenoid.py --table 5 10 17          # the README's baseline table
+    python recipes/serpenoid.py --omega-sweep 0.3 2.0 0.1  # constant omega on the paper body
 
 With ``--table`` it runs the ``paper_nXX`` presets and writes
-``artifacts/serpenoid/baseline.json`` and ``baseline.md``.
+``artifacts/serpenoid/baseline.json`` and ``baseline.md``. With ``--omega-sweep LOW HIGH STEP``
+it plays the preset's A and phi at each constant omega and writes ``omega_sweep.csv``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+import numpy as np
 
 from snake_trl import SnakeEnv, evaluate, preset_names, serpenoid_policy
 
@@ -27,14 +32,15 @@ COLUMNS = {
 }
 
 
-def run(preset: str, seed: int) -> dict:
+def run(preset: str, seed: int, omega: float | None = None) -> dict:
     env = SnakeEnv.from_preset(preset, seed=seed)
     try:
-        (metrics,) = evaluate(env, serpenoid_policy(env))
+        (metrics,) = evaluate(env, serpenoid_policy(env, omega=omega))
     finally:
         env.close()
     cfg = env.config
-    gait = {"amplitude": cfg.amplitude, "omega": cfg.omega, "phase_offset": cfg.phase_offset}
+    omega = cfg.omega if omega is None else omega
+    gait = {"amplitude": cfg.amplitude, "omega": omega, "phase_offset": cfg.phase_offset}
     return {"preset": preset, "num_joints": cfg.num_joints, **gait, **metrics}
 
 
@@ -65,8 +71,28 @@ def main():
     parser.add_argument("--preset", default="paper", choices=preset_names())
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--table", type=int, nargs="+", metavar="JOINTS")
+    parser.add_argument("--omega-sweep", type=float, nargs=3, metavar=("LOW", "HIGH", "STEP"))
     parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid"))
     args = parser.parse_args()
+    if args.omega_sweep:
+        low, high, step = args.omega_sweep
+        if not step > 0 and low <= high:
+            parser.error(f"--omega-sweep {args.omega_sweep}: accepted LOW <= HIGH, STEP > 0")
+        omegas = np.round(np.arange(low, high + step / 2, step), 6)
+        with ProcessPoolExecutor(os.cpu_count()) as pool:
+            rows = list(
+                pool.map(
+                    run,
+                    [args.preset] * len(omegas),
+                    [args.seed] * len(omegas),
+                    [float(w) for w in omegas],
+                )
+            )
+        keys = ["omega", "reached", *list(COLUMNS)[1:]]
+        lines = [",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]
+        write_atomic(args.out / "omega_sweep.csv", "\n".join(lines) + "\n")
+        print("\n".join(lines))
+        return
     if not args.table:
         metrics = run(args.preset, args.seed)
         for key, label in COLUMNS.items():

@@ -100,6 +100,21 @@ class EvalConfig:
         )
 
 
+@dataclass
+class RecipeConfig:
+    """The groups every training recipe shares; a recipe subclasses it and adds ``loss``."""
+
+    seed: int = 0
+    """Seeds torch, the env workers (seed + w) and the evaluation env."""
+    resume: str | None = None
+    """A last.pt or best.pt to continue from: frames, weights, optimizers and RNG."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+
 def parse_config(schema: type, argv: list[str] | None = None, base: dict | None = None):
     """Build `schema` from its defaults, then `base` (a saved config), then ``key=value`` args.
 

@@ -1,3 +1,8 @@
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -37,3 +42,26 @@ def play(env, actions):
         out.append(td["next"].clone())
         td = td["next"]
     return torch.stack(out)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(script, *args, check=True):
+    """Run ``recipes/<script>`` in a subprocess from the repository root."""
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / script), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{script} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def read_scalar(run_dir, name):
+    """(step, value) rows the torchrl CSV logger wrote for `name` in a run directory."""
+    with (Path(run_dir) / "logs" / "scalars" / f"{name}.csv").open() as f:
+        return [(int(step), float(value)) for step, value in csv.reader(f)]

@@ -1,11 +1,10 @@
-import csv
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
+from conftest import ROOT, read_scalar, run_script
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
@@ -17,7 +16,6 @@ from torchrl.objectives.value import GAE
 from snake_trl import evaluate
 from snake_trl.training import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "env.preset=paper_n05",
     "env.overrides.max_episode_steps=60",
@@ -30,21 +28,7 @@ TINY = [
 
 
 def run_recipe(*args, check=True):
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=600,
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
-    return proc
-
-
-def read_scalar(run_dir: Path, name: str) -> list[tuple[int, float]]:
-    with (run_dir / "logs" / "scalars" / f"{name}.csv").open() as f:
-        return [(int(step), float(value)) for step, value in csv.reader(f)]
+    return run_script("ppo_snake.py", *args, check=check)
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,9 @@
+import json
 import math
 
 import pytest
 import torch
+from conftest import read_scalar, run_script
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -10,8 +12,8 @@ from torch.nn.utils import parameters_to_vector
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.value import GAE
 
-from snake_trl import SnakeEnv
-from snake_trl.training import make_models
+from snake_trl import SnakeEnv, evaluate, load_env, load_policy
+from snake_trl.training import EPISODE_KEYS, make_models
 from snake_trl.trpo import (
     TRPOStep,
     conjugate_gradient,
@@ -140,3 +142,42 @@ def test_trpo_step_with_no_signal_fails_and_changes_nothing():
     assert info["line_search_success"] == 0.0
     assert torch.equal(parameters_to_vector(actor.parameters()), before)
     assert math.isfinite(info["kl"])
+
+
+TINY = [
+    "env.preset=paper_n05",
+    "env.overrides.max_episode_steps=60",
+    "collector.frames_per_batch=128",
+    "collector.total_frames=256",
+    "loss.value_epochs=2",
+    "loss.mini_batch_size=64",
+    "eval.interval_frames=128",
+    "logger.progress_bar=false",
+]
+
+
+def test_trpo_recipe_smoke(tmp_path):
+    run_dir = tmp_path / "run"
+    run_script("trpo_snake.py", *TINY, f"logger.run_dir={run_dir}")
+    for name in (
+        "kl",
+        "line_search_success",
+        "step_fraction",
+        "surrogate_improvement",
+        "loss_critic",
+    ):
+        assert len(read_scalar(run_dir, f"losses/{name}")) == 2, name
+    assert all(kl <= 0.01 * (1 + 1e-6) for _, kl in read_scalar(run_dir, "losses/kl"))
+    for key in EPISODE_KEYS:
+        assert read_scalar(run_dir, f"train/{key}"), key
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["loss"]["gamma"] == 0.99 and config["optim"]["lr"] == 1e-3
+    policy = load_policy(run_dir / "last.pt")
+    env = load_env(run_dir / "last.pt")
+    try:
+        (metrics,) = evaluate(env, policy)
+        assert metrics["episode_steps"] <= 60
+    finally:
+        env.close()
+    proc = run_script("ppo_snake.py", f"resume={run_dir / 'last.pt'}", check=False)
+    assert proc.returncode == 2 and "trpo_snake checkpoint" in proc.stderr

@@ -1,0 +1,138 @@
+"""TRPO learns the paper's snake gait, with the trust-region step of `snake_trl.trpo`.
+
+    python recipes/trpo_snake.py                                 # the paper's setting
+    python recipes/trpo_snake.py loss.max_kl=0.02 seed=3
+
+It shares the env, the models, the run directory, the logging, the checkpoints and the
+evaluation with `recipes/ppo_snake.py` (all in `snake_trl.training`); what differs is the
+``loss`` group and the update below: one natural-gradient policy step per batch inside a KL
+trust region, then the critic fitted by Adam on the same batch.
+
+Budget. Table III gives 2,000 steps per batch and Fig. 7 trains for 100k steps: 50 batches.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+
+import torch
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.objectives.value import GAE
+
+from snake_trl.config import OptimConfig, RecipeConfig
+from snake_trl.training import (
+    Trainer,
+    env_kwargs,
+    load_recipe_config,
+    make_env,
+    make_models,
+    run_recipe,
+)
+from snake_trl.trpo import TRPOStep
+
+RECIPE = "trpo_snake"
+
+
+@dataclass
+class LossConfig:
+    gamma: float = 0.99
+    """Discount factor (Table III)."""
+    gae_lambda: float = 0.98
+    """GAE lambda (Table III)."""
+    max_kl: float = 0.01
+    """The trust region: mean KL(old || new) after a step (Table III's KL threshold)."""
+    damping: float = 0.1
+    """Added to the Fisher matrix's diagonal in the conjugate-gradient solve."""
+    cg_iters: int = 10
+    """Conjugate-gradient iterations."""
+    backtrack: float = 0.5
+    """Line-search step shrink factor."""
+    max_backtracks: int = 10
+    """Line-search tries before the step is abandoned and the parameters restored."""
+    value_epochs: int = 20
+    """Passes of Adam over each batch to fit the critic (Table III's 20 epochs)."""
+    mini_batch_size: int = 250
+    """Frames per critic gradient step."""
+
+
+@dataclass
+class Config(RecipeConfig):
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=1e-3))
+    """The critic's Adam (the policy moves by the trust-region step, not by lr)."""
+
+
+def main(argv: list[str]) -> None:
+    cfg, checkpoint = load_recipe_config(Config, RECIPE, argv)
+    kwargs = env_kwargs(cfg.env)
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+
+    # Create the env and its transforms
+    train_env = make_env(kwargs, cfg.seed, cfg.env.num_workers)
+
+    # Create the models
+    actor, critic = make_models(kwargs)
+
+    # Create the advantage module, the trust-region step and the critic's optimizer
+    advantage = GAE(
+        gamma=cfg.loss.gamma, lmbda=cfg.loss.gae_lambda, value_network=critic, average_gae=False
+    )
+    trpo = TRPOStep(
+        actor,
+        max_kl=cfg.loss.max_kl,
+        damping=cfg.loss.damping,
+        cg_iters=cfg.loss.cg_iters,
+        backtrack=cfg.loss.backtrack,
+        max_backtracks=cfg.loss.max_backtracks,
+    )
+    critic_optim = torch.optim.Adam(critic.parameters(), lr=cfg.optim.lr)
+
+    # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
+    trainer = Trainer(RECIPE, cfg, kwargs, actor, critic, {"critic_adam": critic_optim}, checkpoint)
+
+    # Create the collector
+    collector = Collector(
+        train_env,
+        actor,
+        frames_per_batch=cfg.collector.frames_per_batch,
+        total_frames=trainer.remaining_frames,
+        auto_register_policy_transforms=False,
+    )
+
+    # Create the replay buffer for the critic's epochs
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(cfg.collector.frames_per_batch),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=cfg.loss.mini_batch_size,
+    )
+
+    # The TRPO update: one trust-region policy step, then the critic fitted on the batch
+    value_epochs, max_grad_norm = cfg.loss.value_epochs, cfg.optim.max_grad_norm
+
+    def update(data):
+        with torch.no_grad():
+            advantage(data)
+        flat = data.reshape(-1)
+        info = trpo.step(flat)
+        buffer.extend(flat)
+        critic_losses = []
+        for _ in range(value_epochs):
+            for batch in buffer:
+                loss = (critic(batch)["state_value"] - batch["value_target"]).pow(2).mean()
+                critic_optim.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(critic.parameters(), max_grad_norm)
+                critic_optim.step()
+                critic_losses.append(loss.item())
+        return {**info, "loss_critic": sum(critic_losses) / len(critic_losses)}
+
+    # Train, evaluating as we go
+    trainer.train(collector, update)
+
+
+if __name__ == "__main__":
+    run_recipe(main, sys.argv[1:])
