@@ -105,7 +105,7 @@ class RecipeConfig:
     """The groups every training recipe shares; a recipe subclasses it and adds ``loss``."""
 
     seed: int = 0
-    """Seeds torch, the env workers (seed + w) and the evaluation env."""
+    """Seeds torch, the env workers (TorchRL spreads it over them) and the evaluation env."""
     resume: str | None = None
     """A last.pt or best.pt to continue from: frames, weights, optimizers and RNG."""
     env: EnvConfig = field(default_factory=EnvConfig)

@@ -1,6 +1,5 @@
-"""The pieces the training recipes share: env, models, episode logs, runs and checkpoints.
-
-The recipes in ``recipes/`` hold only their loops; everything here is reused by PPO and TRPO.
+"""The pieces the training recipes share: env, models, episode logs, runs, checkpoints and
+the training loop (`Trainer`). A recipe in ``recipes/`` composes them and adds its update.
 """
 
 from __future__ import annotations
@@ -58,7 +57,7 @@ def env_kwargs(env_cfg) -> dict:
 def make_env(kwargs: dict, seed: int, num_workers: int = 1) -> TransformedEnv:
     """`SnakeEnv` (in `num_workers` `YieldingParallelEnv` workers if > 1) with episode meters.
 
-    Worker w is seeded ``seed + w`` by TorchRL's seed spreading; every step carries
+    Each worker gets its own seed, spread from `seed` by TorchRL's ``set_seed``; every step carries
     ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals.
     """
     dt = SnakeConfig(**kwargs).control_dt
