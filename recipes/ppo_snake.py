@@ -19,9 +19,6 @@ import sys
 from dataclasses import dataclass, field
 
 import torch
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
@@ -30,7 +27,9 @@ from snake_trl.training import (
     Trainer,
     env_kwargs,
     load_recipe_config,
+    make_collector,
     make_env,
+    make_minibatch_buffer,
     make_models,
     run_recipe,
 )
@@ -89,23 +88,17 @@ def main(argv: list[str]) -> None:
     )
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
 
-    # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
-    trainer = Trainer(RECIPE, cfg, kwargs, actor, critic, {"adam": optim}, checkpoint)
+    # Create the replay buffer for the minibatch epochs
+    buffer = make_minibatch_buffer(cfg.collector.frames_per_batch, cfg.loss.mini_batch_size)
 
-    # Create the collector
-    collector = Collector(
-        train_env,
-        actor,
-        frames_per_batch=cfg.collector.frames_per_batch,
-        total_frames=trainer.remaining_frames,
-        auto_register_policy_transforms=False,
+    # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
+    trainer = Trainer(
+        RECIPE, cfg, kwargs, actor, critic, {"adam": optim, "sampler": buffer.sampler}, checkpoint
     )
 
-    # Create the replay buffer for the minibatch epochs
-    buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(cfg.collector.frames_per_batch),
-        sampler=SamplerWithoutReplacement(),
-        batch_size=cfg.loss.mini_batch_size,
+    # Create the collector
+    collector = make_collector(
+        train_env, actor, cfg.collector.frames_per_batch, trainer.remaining_frames
     )
 
     # The PPO update: epochs of clipped-surrogate minibatch steps, advantages recomputed

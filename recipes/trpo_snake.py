@@ -17,9 +17,6 @@ import sys
 from dataclasses import dataclass, field
 
 import torch
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.objectives.value import GAE
 
 from snake_trl.config import OptimConfig, RecipeConfig
@@ -27,7 +24,9 @@ from snake_trl.training import (
     Trainer,
     env_kwargs,
     load_recipe_config,
+    make_collector,
     make_env,
+    make_minibatch_buffer,
     make_models,
     run_recipe,
 )
@@ -91,23 +90,23 @@ def main(argv: list[str]) -> None:
     )
     critic_optim = torch.optim.Adam(critic.parameters(), lr=cfg.optim.lr)
 
-    # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
-    trainer = Trainer(RECIPE, cfg, kwargs, actor, critic, {"critic_adam": critic_optim}, checkpoint)
+    # Create the replay buffer for the critic's epochs
+    buffer = make_minibatch_buffer(cfg.collector.frames_per_batch, cfg.loss.mini_batch_size)
 
-    # Create the collector
-    collector = Collector(
-        train_env,
+    # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
+    trainer = Trainer(
+        RECIPE,
+        cfg,
+        kwargs,
         actor,
-        frames_per_batch=cfg.collector.frames_per_batch,
-        total_frames=trainer.remaining_frames,
-        auto_register_policy_transforms=False,
+        critic,
+        {"critic_adam": critic_optim, "sampler": buffer.sampler},
+        checkpoint,
     )
 
-    # Create the replay buffer for the critic's epochs
-    buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(cfg.collector.frames_per_batch),
-        sampler=SamplerWithoutReplacement(),
-        batch_size=cfg.loss.mini_batch_size,
+    # Create the collector
+    collector = make_collector(
+        train_env, actor, cfg.collector.frames_per_batch, trainer.remaining_frames
     )
 
     # The TRPO update: one trust-region policy step, then the critic fitted on the batch

@@ -16,6 +16,9 @@ import torch
 import tqdm
 from tensordict.nn import AddStateIndependentNormalScale, InteractionType, TensorDictModule
 from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.record.loggers import get_logger
@@ -122,6 +125,27 @@ def make_models(
     return actor, critic
 
 
+# -- collection -------------------------------------------------------------------------------
+def make_collector(env, actor, frames_per_batch: int, total_frames: int) -> Collector:
+    """A TorchRL `Collector` that runs `actor` on `env` for `total_frames` frames."""
+    return Collector(
+        env,
+        actor,
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        auto_register_policy_transforms=False,
+    )
+
+
+def make_minibatch_buffer(frames_per_batch: int, mini_batch_size: int) -> TensorDictReplayBuffer:
+    """A replay buffer holding one batch; iterating it yields one epoch of shuffled minibatches."""
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(frames_per_batch),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=mini_batch_size,
+    )
+
+
 # -- checkpoints ------------------------------------------------------------------------------
 def save_atomic(obj, path: Path):
     """torch.save to a temporary file, then rename: a kill never leaves a half-written file."""
@@ -147,7 +171,7 @@ def load_checkpoint(path) -> dict:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a corrupt file
         raise ConfigError(f"checkpoint {str(path)!r} is not readable: {err}") from None
-    if not isinstance(ckpt, dict) or "actor" not in ckpt or "env_kwargs" not in ckpt:
+    if not isinstance(ckpt, dict) or not {"actor", "env_kwargs", "state"} <= set(ckpt):
         raise ConfigError(f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint")
     return ckpt
 
@@ -226,8 +250,10 @@ class Trainer:
     its metrics (``losses/*``) and the timing (``charts/*``), evaluate deterministically every
     ``eval.interval_frames`` (``eval/*``, keeping ``best.pt``), and write ``last.pt``. At the
     end, a final evaluation goes to ``eval.json``. On KeyboardInterrupt or SIGTERM it writes
-    ``last.pt`` and exits with 130. Resuming restores the frame count, the weights, every
-    optimizer and the torch RNG.
+    ``last.pt`` and exits with 130. Resuming restores the frame count, the weights, the torch
+    RNG and everything in `state` (the optimizers, and the minibatch sampler, which carries a
+    pre-drawn permutation from one batch to the next), so a run resumed where its episodes
+    end is bit-identical to one that was never stopped.
     """
 
     def __init__(
@@ -237,26 +263,28 @@ class Trainer:
         kwargs: dict,
         actor,
         critic,
-        optimizers: dict,
+        state: dict,
         checkpoint: dict | None = None,
     ):
         self.recipe, self.cfg, self.kwargs = recipe, cfg, kwargs
-        self.actor, self.critic, self.optimizers = actor, critic, optimizers
-        self.frames, self.best_score = 0, -float("inf")
-        resume_dir = None if checkpoint is None else Path(cfg.resume).parent
-        self.run = Run(recipe, cfg, directory=resume_dir)
+        self.actor, self.critic, self.state = actor, critic, state
+        self.frames, self.best_score, self._rng_state = 0, -float("inf"), None
         if checkpoint is not None:
+            _check_same_shapes(checkpoint["env_kwargs"], kwargs, cfg.resume)
             actor.load_state_dict(checkpoint["actor"])
             critic.load_state_dict(checkpoint["critic"])
-            for name, optim in optimizers.items():
-                optim.load_state_dict(checkpoint["optimizers"][name])
-            torch.set_rng_state(checkpoint["rng"])
+            for name, obj in state.items():
+                obj.load_state_dict(checkpoint["state"][name])
+            self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
             self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
         if self.frames >= cfg.collector.total_frames:
             raise ConfigError(
                 f"collector.total_frames={cfg.collector.total_frames} is not "
                 f"above the {self.frames} frames the checkpoint already has"
             )
+        # only a run that will go ahead touches its directory
+        resume_dir = None if checkpoint is None else Path(cfg.resume).parent
+        self.run = Run(recipe, cfg, directory=resume_dir)
 
     @property
     def remaining_frames(self) -> int:
@@ -271,7 +299,7 @@ class Trainer:
                 "env_kwargs": self.kwargs,
                 "actor": self.actor.state_dict(),
                 "critic": self.critic.state_dict(),
-                "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+                "state": {k: obj.state_dict() for k, obj in self.state.items()},
                 "rng": torch.get_rng_state(),
             },
         )
@@ -291,6 +319,10 @@ class Trainer:
         pbar = tqdm.tqdm(
             total=total, initial=self.frames, file=sys.stdout, disable=not cfg.logger.progress_bar
         )
+        if self._rng_state is not None:
+            # Building the collector and its workers draws from the RNG; a resumed run restores
+            # the state here, where the uninterrupted run would draw its next batch.
+            torch.set_rng_state(self._rng_state)
         start = time.perf_counter()
         try:
             for data in collector:
@@ -338,6 +370,17 @@ class Trainer:
         )
         print(f"run directory: {run.dir}")
         return summary
+
+
+def _check_same_shapes(saved: dict, now: dict, path: str):
+    """The networks of a checkpoint fit only an env with the same observation and action."""
+    a, b = SnakeConfig(**saved), SnakeConfig(**now)
+    for name in ("num_joints", "action_mode", "include_joint_state"):
+        if getattr(a, name) != getattr(b, name):
+            raise ConfigError(
+                f"resume={path!r} was trained with {name}={getattr(a, name)!r}; "
+                f"the env now has {name}={getattr(b, name)!r}"
+            )
 
 
 def run_recipe(main, argv: list[str]):

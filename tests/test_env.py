@@ -256,6 +256,7 @@ def test_envs_in_one_process_share_no_state(make_env):
     assert (ra["next", "observation"] == rb["next", "observation"]).all()
 
 
+@pytest.mark.slow
 def test_hand_tuned_serpenoid_reaches_target_within_time_limit():
     env = SnakeEnv.from_preset("paper", seed=0)
     try:

@@ -1,10 +1,8 @@
 import json
-import subprocess
-import sys
 
 import pytest
 import torch
-from conftest import ROOT, read_scalar, run_script
+from conftest import read_scalar, run_script
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
@@ -38,6 +36,7 @@ def tiny_run(tmp_path_factory):
     return run_dir
 
 
+@pytest.mark.slow
 def test_recipe_writes_run_directory(tiny_run):
     for name in ("config.json", "last.pt", "best.pt", "eval.json"):
         assert (tiny_run / name).is_file(), name
@@ -47,6 +46,7 @@ def test_recipe_writes_run_directory(tiny_run):
     assert final["frames"] == 256 and "mean_abs_power_w" in final["summary"]
 
 
+@pytest.mark.slow
 def test_recipe_logs_every_metric(tiny_run):
     for key in EPISODE_KEYS:
         rows = read_scalar(tiny_run, f"train/{key}")
@@ -65,6 +65,7 @@ def test_recipe_logs_every_metric(tiny_run):
     assert read_scalar(tiny_run, "eval/mean_abs_power_w")
 
 
+@pytest.mark.slow
 def test_resume_continues_frames(tiny_run, tmp_path):
     # resume a copy, so the module's run stays as it was
     copy = tmp_path / "run"
@@ -82,6 +83,7 @@ def test_resume_continues_frames(tiny_run, tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_same_seed_same_training_curve(tiny_run, tmp_path):
     run_recipe(*TINY, "collector.total_frames=256", f"logger.run_dir={tmp_path / 'again'}")
     run_recipe(*TINY, "collector.total_frames=256", "seed=1", f"logger.run_dir={tmp_path / 'b'}")
@@ -92,6 +94,7 @@ def test_same_seed_same_training_curve(tiny_run, tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_load_policy_round_trip(tiny_run):
     policy = load_policy(tiny_run / "last.pt")
     env = load_env(tiny_run / "last.pt")
@@ -126,6 +129,18 @@ def test_recipe_bad_config_is_one_line_error(args, message):
     proc = run_recipe(*args, check=False)
     assert proc.returncode == 2
     assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_resume_with_another_joint_count_is_one_line_error(tiny_run):
+    proc = run_recipe(
+        f"resume={tiny_run / 'last.pt'}",
+        "env.preset=paper_n06",
+        "collector.total_frames=512",
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "trained with num_joints=5; the env now has num_joints=6" in proc.stderr
 
 
 def test_corrupt_checkpoint_is_one_line_error(tmp_path):
@@ -193,26 +208,18 @@ def test_gae_bootstraps_through_time_limits():
     assert fitted_value(truncation_is_termination=True) < 17.0
 
 
+@pytest.mark.slow
 def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
-    script = ROOT / "recipes" / "evaluate.py"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(script),
-            str(tiny_run / "last.pt"),
-            "--out",
-            str(tmp_path),
-            "--episodes",
-            "2",
-            "--reset-noise",
-            "0.05",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=600,
+    run_script(
+        "evaluate.py",
+        str(tiny_run / "last.pt"),
+        "--out",
+        str(tmp_path),
+        "--episodes",
+        "2",
+        "--reset-noise",
+        "0.05",
     )
-    assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads((tmp_path / "comparison.json").read_text())
     for gait in ("ppo", "serpenoid"):
         assert len(result[gait]["episodes"]) == 2
@@ -223,35 +230,10 @@ def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_plot_curves(tiny_run, tmp_path):
     out = tmp_path / "reward.png"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "recipes" / "plot_curves.py"),
-            str(tiny_run),
-            str(tiny_run),
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    run_script("plot_curves.py", str(tiny_run), str(tiny_run), "--out", str(out))
     assert out.stat().st_size > 1000
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "recipes" / "plot_curves.py"),
-            str(tmp_path),
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
+    proc = run_script("plot_curves.py", str(tmp_path), "--out", str(out), check=False)
     assert proc.returncode == 2 and "does not exist" in proc.stderr

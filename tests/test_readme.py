@@ -1,9 +1,12 @@
 import re
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
+@pytest.mark.slow
 def test_readme_python_snippet_runs():
     (block,) = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     namespace = {}

@@ -156,6 +156,7 @@ TINY = [
 ]
 
 
+@pytest.mark.slow
 def test_trpo_recipe_smoke(tmp_path):
     run_dir = tmp_path / "run"
     run_script("trpo_snake.py", *TINY, f"logger.run_dir={run_dir}")

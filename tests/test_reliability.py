@@ -1,0 +1,107 @@
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from functools import partial
+
+import pytest
+import torch
+from conftest import ROOT, read_scalar, run_script
+
+from snake_trl import SnakeEnv
+from snake_trl.parallel import YieldingParallelEnv
+from snake_trl.training import load_checkpoint, save_atomic
+
+# Episodes of 64 steps and batches of 128 frames over 2 workers end every batch on an episode
+# boundary, which is what makes a resumed run bit-identical (see test_resume_is_bit_identical).
+ALIGNED = [
+    "env.preset=paper_n05",
+    "env.overrides.max_episode_steps=64",
+    "collector.frames_per_batch=128",
+    "loss.epochs=2",
+    "loss.mini_batch_size=64",
+    "eval.interval_frames=100000",
+    "logger.progress_bar=false",
+]
+
+
+def test_save_atomic_survives_a_kill_mid_write(tmp_path, monkeypatch):
+    path = tmp_path / "last.pt"
+    save_atomic({"frames": 1}, path)
+
+    def dying_save(obj, f):
+        with open(f, "wb") as handle:
+            handle.write(b"half a checkpo")
+        raise KeyboardInterrupt("killed mid-write")
+
+    monkeypatch.setattr(torch, "save", dying_save)
+    with pytest.raises(KeyboardInterrupt):
+        save_atomic({"frames": 2}, path)
+    monkeypatch.undo()
+    assert torch.load(path, weights_only=True) == {"frames": 1}
+
+
+@pytest.mark.slow
+def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=512", f"logger.run_dir={straight}")
+    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=256", f"logger.run_dir={split}")
+    run_script("ppo_snake.py", f"resume={split / 'last.pt'}", "collector.total_frames=512")
+    a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
+    assert a["frames"] == b["frames"] == 512
+    for key, value in a["actor"].items():
+        assert torch.equal(value, b["actor"][key]), key
+    assert read_scalar(straight, "losses/loss_critic") == read_scalar(split, "losses/loss_critic")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "ppo_snake.py"),
+            *ALIGNED,
+            "collector.total_frames=1000000",
+            f"logger.run_dir={run_dir}",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "last.pt").exists():
+            assert proc.poll() is None, proc.stderr.read()[-2000:]
+            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            time.sleep(0.2)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert "resume with resume=" in out
+    ckpt = load_checkpoint(run_dir / "last.pt")
+    assert 0 < ckpt["frames"] < 1_000_000
+    assert not list(run_dir.glob(".*.tmp")), "no half-written file is left behind"
+
+
+def test_dead_parallel_worker_is_an_error_not_a_hang():
+    env = YieldingParallelEnv(2, partial(SnakeEnv, 5, seed=0))
+    try:
+        td = env.reset()
+        os.kill(env._workers[0].pid, signal.SIGKILL)
+        env._workers[0].join(10)
+        td["action"] = torch.full((2, 1), 0.5)
+        start = time.monotonic()
+        with pytest.raises(RuntimeError, match=r"worker 0 .*(dead|exit code -9)"):
+            env.step(td)
+        assert time.monotonic() - start < 30
+    finally:
+        with contextlib.suppress(RuntimeError):  # closing reports the dead worker again
+            env.close(raise_if_closed=False)
