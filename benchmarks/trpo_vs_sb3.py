@@ -99,6 +99,8 @@ def run_sb3(frames: int, seed: int) -> dict:
     from snake_trl import GYM_ID
 
     def make():
+        import snake_trl  # noqa: F401  (registers the gym id in the worker process)
+
         return Monitor(gym.make(GYM_ID, preset="paper"))
 
     start = time.perf_counter()

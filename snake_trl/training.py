@@ -171,7 +171,7 @@ def load_checkpoint(path) -> dict:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a corrupt file
         raise ConfigError(f"checkpoint {str(path)!r} is not readable: {err}") from None
-    if not isinstance(ckpt, dict) or not {"actor", "env_kwargs", "state"} <= set(ckpt):
+    if not isinstance(ckpt, dict) or not {"actor", "env_kwargs"} <= set(ckpt):
         raise ConfigError(f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint")
     return ckpt
 
@@ -195,8 +195,7 @@ class Run:
 
     ``{run_root}/{recipe}__{preset}__{seed}__{time}/`` holds ``config.json``, ``logs/`` (the
     torchrl logger's files), ``last.pt``, ``best.pt`` and ``eval.json``. Resuming reuses the
-    directory of the checkpoint. SIGTERM is turned into KeyboardInterrupt, so a killed run
-    still writes ``last.pt``.
+    directory of the checkpoint.
     """
 
     def __init__(self, recipe: str, cfg, directory: Path | None = None):
@@ -214,7 +213,6 @@ class Run:
         self.logger = get_logger(
             cfg.logger.backend, logger_name=str(self.dir), experiment_name="logs"
         )
-        signal.signal(signal.SIGTERM, _raise_interrupt)
 
     def log(self, metrics: dict, step: int):
         """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped."""
@@ -227,8 +225,22 @@ class Run:
         )
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
+class _StopRequest:
+    """SIGINT and SIGTERM ask the loop to stop at the end of the current batch, so the
+    checkpoint it writes never holds a half-applied update."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.requested = None
+        self._previous = {sig: signal.signal(sig, self._request) for sig in self.SIGNALS}
+
+    def _request(self, signum, frame):
+        self.requested = signal.Signals(signum).name
+
+    def restore(self):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def load_recipe_config(schema: type, recipe: str, argv: list[str]):
@@ -249,11 +261,11 @@ class Trainer:
     Each collector batch: log every episode that ended in it (``train/*``), call `update`, log
     its metrics (``losses/*``) and the timing (``charts/*``), evaluate deterministically every
     ``eval.interval_frames`` (``eval/*``, keeping ``best.pt``), and write ``last.pt``. At the
-    end, a final evaluation goes to ``eval.json``. On KeyboardInterrupt or SIGTERM it writes
-    ``last.pt`` and exits with 130. Resuming restores the frame count, the weights, the torch
-    RNG and everything in `state` (the optimizers, and the minibatch sampler, which carries a
-    pre-drawn permutation from one batch to the next), so a run resumed where its episodes
-    end is bit-identical to one that was never stopped.
+    end, a final evaluation goes to ``eval.json``. SIGINT or SIGTERM stops it at the end of the
+    current batch, after ``last.pt``, with exit code 130. Resuming restores the frame count, the
+    weights, the torch RNG and everything in `state` (the optimizers, and the minibatch sampler,
+    which carries a pre-drawn permutation from one batch to the next), so a run resumed where its
+    episodes end is bit-identical to one that was never stopped.
     """
 
     def __init__(
@@ -270,6 +282,11 @@ class Trainer:
         self.actor, self.critic, self.state = actor, critic, state
         self.frames, self.best_score, self._rng_state = 0, -float("inf"), None
         if checkpoint is not None:
+            if "state" not in checkpoint:
+                raise ConfigError(
+                    f"resume={cfg.resume!r} holds no training state to resume "
+                    "(an older checkpoint); load_policy still reads it"
+                )
             _check_same_shapes(checkpoint["env_kwargs"], kwargs, cfg.resume)
             actor.load_state_dict(checkpoint["actor"])
             critic.load_state_dict(checkpoint["critic"])
@@ -323,6 +340,7 @@ class Trainer:
             # Building the collector and its workers draws from the RNG; a resumed run restores
             # the state here, where the uninterrupted run would draw its next batch.
             torch.set_rng_state(self._rng_state)
+        stop = _StopRequest()
         start = time.perf_counter()
         try:
             for data in collector:
@@ -351,11 +369,14 @@ class Trainer:
                     next_eval += interval
                     self.evaluation(cfg.eval.episodes)
                 self.checkpoint("last")
-        except KeyboardInterrupt:
-            self.checkpoint("last")
-            print(f"interrupted at {self.frames} frames; resume with resume={run.dir / 'last.pt'}")
-            raise SystemExit(130) from None
+                if stop.requested:
+                    print(
+                        f"stopped by signal {stop.requested} at {self.frames} frames; "
+                        f"resume with resume={run.dir / 'last.pt'}"
+                    )
+                    raise SystemExit(130)
         finally:
+            stop.restore()
             pbar.close()
             collector.shutdown()
 
