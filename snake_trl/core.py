@@ -375,7 +375,7 @@ class SnakeCore:
         return out
 
     def _observe(self, positions, yaws, velocity, forward_velocity=0.0) -> dict[str, np.ndarray]:
-        head, centroid = positions[0, :2], positions[:, :2].mean(axis=0)
+        head, centroid = positions[0, :2], self.centroid
         centroid_yaw = math.atan2(np.sin(yaws).mean(), np.cos(yaws).mean())
         obs = [
             head[0],
