@@ -39,6 +39,7 @@ with _silenced(1, 2):
     from pybullet_utils.bullet_client import BulletClient
 
 ACTION_MODES = ("omega", "serpenoid", "joints")
+REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
 MIN_JOINTS, MAX_JOINTS = 2, 64
 GRAVITY = 9.81
 
@@ -301,7 +302,9 @@ class SnakeCore:
             joint_angles if joint_angles is not None else np.zeros(n), dtype=np.float64
         )
         self.joint_velocity = np.zeros(n)
-        return self._observe(positions, yaws, np.zeros(2))
+        out = self._observe(positions, yaws, np.zeros(2))
+        self._last = {**out, "reward_terms": dict.fromkeys(REWARD_TERMS, 0.0)}
+        return out
 
     def joint_targets(self, action: np.ndarray) -> np.ndarray:
         """Clip `action` to its bounds and turn it into joint targets; advances the wave phase."""
@@ -340,6 +343,8 @@ class SnakeCore:
         self.steps += 1
 
         positions, yaws = self._link_states()
+        if self._faulty(positions, yaws):
+            return self._fault()
         centroid = positions[:, :2].mean(axis=0)
         velocity = (centroid - self.centroid) / cfg.control_dt
         distance = self._distance(positions[0, :2])
@@ -371,7 +376,33 @@ class SnakeCore:
             joint_abs_power=joint_abs_power,
             terminated=bool(reached),
             truncated=bool(not reached and self.steps >= cfg.max_episode_steps),
+            physics_fault=False,
         )
+        self._last = out
+        return out
+
+    def _faulty(self, positions: np.ndarray, yaws: np.ndarray) -> bool:
+        """A non-finite state, or a sphere that left the ground plane (the body blew up)."""
+        r = self.config.sphere_radius
+        finite = np.isfinite(positions).all() and np.isfinite(yaws).all()
+        finite = finite and np.isfinite(self.joint_velocity).all()
+        return not (finite and (np.abs(positions[:, 2] - r) < 2 * r).all())
+
+    def _fault(self) -> dict:
+        """End the episode, flagged: the last good observation, no reward, no power."""
+        n = self.config.num_joints
+        out = {
+            **self._last,
+            "reward": 0.0,
+            "reward_terms": dict.fromkeys(self._last["reward_terms"], 0.0),
+            "progress_m": 0.0,
+            "joint_power": np.zeros(n),
+            "joint_abs_power": np.zeros(n),
+            "sim_time_s": self.steps * self.config.control_dt,
+            "terminated": True,
+            "truncated": False,
+            "physics_fault": True,
+        }
         return out
 
     def _observe(self, positions, yaws, velocity, forward_velocity=0.0) -> dict[str, np.ndarray]:

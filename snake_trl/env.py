@@ -8,10 +8,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from snake_trl.core import SnakeConfig, SnakeCore
+from snake_trl.core import REWARD_TERMS, SnakeConfig, SnakeCore
 from snake_trl.presets import load_preset
-
-REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
 
 
 class SnakeEnv(EnvBase):
@@ -99,6 +97,9 @@ class SnakeEnv(EnvBase):
       so asking it to hit a point would score steering it does not have. Pass ``goal_radius`` to
       require the head within that radius of the point ``(0, -target_distance)`` instead.
     - ``truncated`` after ``max_episode_steps`` control steps (1800, 60 s).
+    - ``terminated`` with ``physics_fault`` set if the simulation goes non-finite or a sphere
+      leaves the ground plane (more than a diameter from resting height): the step returns the
+      last good observation with zero reward and power, so training and evaluation go on.
 
     ## Arguments
     See `snake_trl.core.SnakeConfig`: every field is a keyword argument here, checked on
@@ -158,6 +159,7 @@ class SnakeEnv(EnvBase):
             joint_abs_power=Unbounded(shape=(n,), **vec),
             joint_angle=Unbounded(shape=(n,), **vec),
             reward_terms=Composite({k: Unbounded(shape=(1,), **vec) for k in REWARD_TERMS}),
+            physics_fault=Categorical(2, shape=(1,), dtype=torch.bool),
         )
         self.action_spec = Bounded(
             low=torch.as_tensor(cfg.action_low, dtype=torch.float32),
@@ -206,6 +208,7 @@ class SnakeEnv(EnvBase):
         td["reward_terms"] = {k: torch.tensor([terms[k]], dtype=f32) for k in REWARD_TERMS}
         terminated = bool(out.get("terminated", False))
         truncated = bool(out.get("truncated", False))
+        td["physics_fault"] = torch.tensor([bool(out.get("physics_fault", False))])
         td["terminated"] = torch.tensor([terminated])
         td["truncated"] = torch.tensor([truncated])
         td["done"] = torch.tensor([terminated or truncated])

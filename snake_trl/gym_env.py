@@ -65,6 +65,7 @@ class SnakeGymEnv(gym.Env):
         out = self.core.step(action)
         info = self._info(out)
         info["reward_terms"] = out["reward_terms"]
+        info["physics_fault"] = out["physics_fault"]
         return (
             out["observation"].astype(np.float32),
             out["reward"],

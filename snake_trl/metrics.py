@@ -69,7 +69,7 @@ def rollout_metrics(env, td) -> dict:
     base = _base_env(env)
     dt, nxt = base.control_dt, td["next"]
     return episode_metrics(
-        reached=bool(nxt["terminated"][-1].item()),
+        reached=bool(nxt["terminated"][-1].item() and not nxt["physics_fault"][-1].item()),
         steps=td.shape[0],
         dt=dt,
         progress_m=nxt["progress_m"].double().sum().item(),

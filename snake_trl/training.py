@@ -79,7 +79,7 @@ def episode_records(data, kwargs: dict) -> list[dict]:
     ended = data["next"][data["next", "done"].squeeze(-1)]
     return [
         episode_metrics(
-            reached=bool(ep["terminated"].item()),
+            reached=bool(ep["terminated"].item() and not ep["physics_fault"].item()),
             steps=int(ep["step_count"].item()),
             dt=cfg.control_dt,
             progress_m=ep["episode_progress_m"].item(),

@@ -105,3 +105,46 @@ def test_dead_parallel_worker_is_an_error_not_a_hang():
     finally:
         with contextlib.suppress(RuntimeError):  # closing reports the dead worker again
             env.close(raise_if_closed=False)
+
+
+FAULTS = {
+    "non-finite": lambda positions: positions * float("nan"),
+    "left the plane": lambda positions: positions + [0.0, 0.0, 3.0],
+}
+
+
+def _inject_fault_at(env, step, fault="non-finite"):
+    """Make the simulation report a broken state after its `step`-th step."""
+    real, calls = env.core._link_states, {"n": 0}
+
+    def link_states():
+        positions, yaws = real()
+        calls["n"] += 1
+        if calls["n"] == step + 1:  # reset reads the links once before the first step
+            positions = FAULTS[fault](positions)
+        return positions, yaws
+
+    env.core._link_states = link_states
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_physics_fault_ends_the_episode_flagged_and_the_rollout_goes_on(make_env, fault):
+    env = make_env(5, seed=0, max_episode_steps=20)
+    _inject_fault_at(env, 4, fault)
+    td = env.rollout(30, break_when_any_done=False)
+    fault = td["next", "physics_fault"].squeeze(-1)
+    assert fault.nonzero().flatten().tolist() == [3]
+    assert td["next", "terminated"][3].item() and td["next", "reward"][3].item() == 0.0
+    assert torch.equal(td["next", "observation"][3], td["next", "observation"][2])
+    assert torch.isfinite(td["next", "observation"]).all(), "no NaN reaches the policy"
+    # the env reset after the fault and ran a whole new episode to its time limit
+    assert td["next", "truncated"][23].item() and td["next", "sim_time_s"][23].item() > 0.6
+
+
+def test_physics_fault_is_not_a_reached_target(make_env):
+    from snake_trl import evaluate, serpenoid_policy
+
+    env = make_env(5, seed=0)
+    _inject_fault_at(env, 10)
+    (metrics,) = evaluate(env, serpenoid_policy(env))
+    assert metrics["episode_steps"] == 10 and not metrics["reached"]
