@@ -15,12 +15,16 @@ from pathlib import Path
 
 import imageio.v2 as imageio
 import matplotlib
-import torch
 
 from snake_trl import evaluate, serpenoid_policy, summarize
-from snake_trl.config import ConfigError
 from snake_trl.metrics import rollout_metrics, rollouts
-from snake_trl.training import load_env, load_policy, write_json_atomic
+from snake_trl.training import (
+    load_checkpoint,
+    load_env,
+    load_policy,
+    run_recipe,
+    write_json_atomic,
+)
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -97,8 +101,7 @@ def main(argv):
         parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
 
     policy = load_policy(args.checkpoint)
-    recipe = torch.load(args.checkpoint, weights_only=True)["recipe"]
-    label = recipe.split("_")[0]
+    label = load_checkpoint(args.checkpoint)["recipe"].split("_")[0]
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
     gaits["serpenoid"] = serpenoid_policy(env)
@@ -131,8 +134,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    try:
-        main(sys.argv[1:])
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+    run_recipe(main, sys.argv[1:])

@@ -22,7 +22,7 @@ import torch
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from snake_trl.config import RecipeConfig
+from snake_trl.config import RecipeConfig, positive
 from snake_trl.training import (
     Trainer,
     env_kwargs,
@@ -53,6 +53,16 @@ class LossConfig:
     """Passes over each batch (Table II)."""
     mini_batch_size: int = 250
     """Frames per gradient step."""
+
+    def __post_init__(self):
+        positive(
+            "loss",
+            gamma=self.gamma,
+            gae_lambda=self.gae_lambda,
+            clip_epsilon=self.clip_epsilon,
+            epochs=self.epochs,
+            mini_batch_size=self.mini_batch_size,
+        )
 
 
 @dataclass

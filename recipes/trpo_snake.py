@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import torch
 from torchrl.objectives.value import GAE
 
-from snake_trl.config import OptimConfig, RecipeConfig
+from snake_trl.config import OptimConfig, RecipeConfig, positive
 from snake_trl.training import (
     Trainer,
     env_kwargs,
@@ -55,6 +55,19 @@ class LossConfig:
     """Passes of Adam over each batch to fit the critic (Table III's 20 epochs)."""
     mini_batch_size: int = 250
     """Frames per critic gradient step."""
+
+    def __post_init__(self):
+        positive(
+            "loss",
+            gamma=self.gamma,
+            gae_lambda=self.gae_lambda,
+            max_kl=self.max_kl,
+            cg_iters=self.cg_iters,
+            backtrack=self.backtrack,
+            max_backtracks=self.max_backtracks,
+            value_epochs=self.value_epochs,
+            mini_batch_size=self.mini_batch_size,
+        )
 
 
 @dataclass

@@ -20,7 +20,8 @@ class ConfigError(ValueError):
     """A bad config value; the message names the key, the value and what is accepted."""
 
 
-def _positive(group: str, **values):
+def positive(group: str, **values):
+    """Raise `ConfigError` for any of `values` that is not > 0."""
     for name, value in values.items():
         if value <= 0:
             raise ConfigError(f"{group}.{name}={value} is out of range; accepted: > 0")
@@ -36,7 +37,7 @@ class EnvConfig:
     """`ParallelEnv` workers for collection (1 runs the env in the main process)."""
 
     def __post_init__(self):
-        _positive("env", num_workers=self.num_workers)
+        positive("env", num_workers=self.num_workers)
 
 
 @dataclass
@@ -47,7 +48,7 @@ class CollectorConfig:
     """Steps per collector batch (split evenly across workers)."""
 
     def __post_init__(self):
-        _positive(
+        positive(
             "collector", total_frames=self.total_frames, frames_per_batch=self.frames_per_batch
         )
 
@@ -60,7 +61,7 @@ class OptimConfig:
     """Gradient norm clip."""
 
     def __post_init__(self):
-        _positive("optim", lr=self.lr, max_grad_norm=self.max_grad_norm)
+        positive("optim", lr=self.lr, max_grad_norm=self.max_grad_norm)
 
 
 @dataclass
@@ -92,7 +93,7 @@ class EvalConfig:
     """Episodes of the final evaluation written to eval.json."""
 
     def __post_init__(self):
-        _positive(
+        positive(
             "eval",
             interval_frames=self.interval_frames,
             episodes=self.episodes,
@@ -113,6 +114,14 @@ class RecipeConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def __post_init__(self):
+        batch, workers = self.collector.frames_per_batch, self.env.num_workers
+        if batch % workers:
+            raise ConfigError(
+                f"collector.frames_per_batch={batch} does not split evenly over "
+                f"env.num_workers={workers}; accepted: a multiple of {workers}"
+            )
 
 
 def parse_config(schema: type, argv: list[str] | None = None, base: dict | None = None):

@@ -292,15 +292,14 @@ class SnakeCore:
     # -- the episode ----------------------------------------------------------------------------
     def reset(self, joint_angles: np.ndarray | None = None) -> dict[str, np.ndarray]:
         n = self.config.num_joints
-        self._build(np.zeros(n) if joint_angles is None else joint_angles)
+        joint_angles = np.zeros(n) if joint_angles is None else np.asarray(joint_angles, float)
+        self._build(joint_angles)
         self.wave_phase = 0.0
         self.steps = 0
         positions, yaws = self._link_states()
         self.centroid = positions[:, :2].mean(axis=0)
         self.distance = self._distance(positions[0, :2])
-        self.joint_angle = np.asarray(
-            joint_angles if joint_angles is not None else np.zeros(n), dtype=np.float64
-        )
+        self.joint_angle = joint_angles
         self.joint_velocity = np.zeros(n)
         out = self._observe(positions, yaws, np.zeros(2))
         self._last = {**out, "reward_terms": dict.fromkeys(REWARD_TERMS, 0.0)}

@@ -176,7 +176,10 @@ class SnakeEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         rng = torch.Generator()
-        rng.manual_seed(int(seed) if seed is not None else torch.seed())
+        if seed is None:
+            rng.seed()  # a fresh seed for this generator only; the global RNG is left alone
+        else:
+            rng.manual_seed(int(seed))
         self.rng = rng
 
     def _initial_joint_angles(self) -> np.ndarray | None:

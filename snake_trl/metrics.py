@@ -54,6 +54,12 @@ def episode_metrics(
     }
 
 
+def reached_target(step) -> bool:
+    """Whether a step (a TensorDict of one env step's outputs) ended at the goal: terminated,
+    and not by a physics fault."""
+    return bool(step["terminated"].item() and not step["physics_fault"].item())
+
+
 def _base_env(env):
     base = getattr(env, "base_env", env)
     if not hasattr(base, "config") or env.batch_size != torch.Size([]):
@@ -69,7 +75,7 @@ def rollout_metrics(env, td) -> dict:
     base = _base_env(env)
     dt, nxt = base.control_dt, td["next"]
     return episode_metrics(
-        reached=bool(nxt["terminated"][-1].item() and not nxt["physics_fault"][-1].item()),
+        reached=reached_target(nxt[-1]),
         steps=td.shape[0],
         dt=dt,
         progress_m=nxt["progress_m"].double().sum().item(),

@@ -14,7 +14,8 @@ class YieldingParallelEnv(ParallelEnv):
     That is free when there is a spare core, but on a 2-core machine running 2 physics workers
     the spin takes the core a worker needs, and 2 workers collect more slowly than 1. Here the
     parent sleeps `poll_s` between polls (a 3-4 ms physics step loses at most that much), then
-    hands over to TorchRL's own wait, which clears the flags and reports a dead worker.
+    hands over to TorchRL's own wait, which clears the flags and reports a dead worker or a
+    timeout (``BATCHED_PIPE_TIMEOUT``).
     """
 
     poll_s = 2e-4
@@ -23,12 +24,14 @@ class YieldingParallelEnv(ParallelEnv):
     def _wait_for_workers(self, workers_range):
         if self._use_buffers:
             flags, index = self._shm_done_flags, self._worker_indices
+            deadline = time.monotonic() + self.BATCHED_PIPE_TIMEOUT
             polls = 0
             while not all(flags[index[i]] for i in workers_range):
                 time.sleep(self.poll_s)
                 polls += 1
-                if polls % self._liveness_every == 0 and not all(
-                    self._workers[i].is_alive() for i in workers_range
+                if polls % self._liveness_every == 0 and (
+                    not all(self._workers[i].is_alive() for i in workers_range)
+                    or time.monotonic() > deadline
                 ):
-                    break
+                    break  # TorchRL's own wait reports the dead worker or the timeout
         super()._wait_for_workers(workers_range)

@@ -26,7 +26,7 @@ from torchrl.record.loggers import get_logger
 from snake_trl.config import ConfigError, parse_config, to_dict
 from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
-from snake_trl.metrics import episode_metrics, evaluate, summarize
+from snake_trl.metrics import episode_metrics, evaluate, reached_target, summarize
 from snake_trl.parallel import YieldingParallelEnv
 from snake_trl.presets import load_preset
 from snake_trl.transforms import EpisodeEnergy
@@ -65,12 +65,19 @@ def make_env(kwargs: dict, seed: int, num_workers: int = 1) -> TransformedEnv:
     """
     dt = SnakeConfig(**kwargs).control_dt
     if num_workers > 1:
-        base = YieldingParallelEnv(num_workers, partial(SnakeEnv, **kwargs))
+        base = YieldingParallelEnv(num_workers, partial(_worker_env, kwargs))
     else:
         base = SnakeEnv(**kwargs)
     env = TransformedEnv(base, Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=dt)))
     env.set_seed(seed)
     return env
+
+
+def _worker_env(kwargs: dict) -> SnakeEnv:
+    """A worker's env. A terminal's Ctrl-C reaches every process of the group; the workers
+    ignore it so that the parent can finish its batch, checkpoint and shut them down."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return SnakeEnv(**kwargs)
 
 
 def episode_records(data, kwargs: dict) -> list[dict]:
@@ -79,7 +86,7 @@ def episode_records(data, kwargs: dict) -> list[dict]:
     ended = data["next"][data["next", "done"].squeeze(-1)]
     return [
         episode_metrics(
-            reached=bool(ep["terminated"].item() and not ep["physics_fault"].item()),
+            reached=reached_target(ep),
             steps=int(ep["step_count"].item()),
             dt=cfg.control_dt,
             progress_m=ep["episode_progress_m"].item(),
@@ -265,7 +272,8 @@ class Trainer:
     current batch, after ``last.pt``, with exit code 130. Resuming restores the frame count, the
     weights, the torch RNG and everything in `state` (the optimizers, and the minibatch sampler,
     which carries a pre-drawn permutation from one batch to the next), so a run resumed where its
-    episodes end is bit-identical to one that was never stopped.
+    episodes end is bit-identical to one that was never stopped (without reset noise: the
+    envs' own generators are seeded afresh).
     """
 
     def __init__(
@@ -375,15 +383,21 @@ class Trainer:
                         f"resume with resume={run.dir / 'last.pt'}"
                     )
                     raise SystemExit(130)
-        finally:
+        except BaseException:
             stop.restore()
+            raise
+        finally:
             pbar.close()
             collector.shutdown()
 
-        summary, episodes = self.evaluation(cfg.eval.final_episodes)
-        write_json_atomic(
-            {"frames": self.frames, "summary": summary, "episodes": episodes}, run.dir / "eval.json"
-        )
+        try:  # a signal now waits for eval.json
+            summary, episodes = self.evaluation(cfg.eval.final_episodes)
+            write_json_atomic(
+                {"frames": self.frames, "summary": summary, "episodes": episodes},
+                run.dir / "eval.json",
+            )
+        finally:
+            stop.restore()
         shown = ("reach_rate", "time_to_target_s", "speed_mps", "mean_abs_power_w")
         print(
             f"{self.frames} frames; final evaluation: "

@@ -20,7 +20,8 @@ class EpisodeEnergy(Transform):
 
     With `StepCounter` and `RewardSum` beside it, a collector's ``done`` steps carry every total
     that `snake_trl.metrics.episode_metrics` needs, even when an episode spans several batches.
-    `dt` defaults to the parent env's ``control_dt``.
+    `dt` (the control step in s) defaults to the parent `SnakeEnv`'s ``control_dt``; over a
+    batched env (``ParallelEnv``), pass it.
     """
 
     OUT_KEYS = ("episode_joint_energy_j", "episode_abs_energy_j", "episode_progress_m")
@@ -36,7 +37,13 @@ class EpisodeEnergy(Transform):
         if self._dt is None:
             if self.parent is None:
                 raise RuntimeError("EpisodeEnergy needs dt= or a parent SnakeEnv")
-            self._dt = float(self.parent.base_env.control_dt)
+            dt = getattr(self.parent.base_env, "control_dt", None)
+            if not isinstance(dt, float):
+                raise RuntimeError(
+                    "EpisodeEnergy cannot read control_dt from "
+                    f"{type(self.parent.base_env).__name__}; pass dt="
+                )
+            self._dt = dt
         return self._dt
 
     def _increments(self, next_tensordict: TensorDictBase) -> list[torch.Tensor]:

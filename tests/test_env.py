@@ -269,3 +269,12 @@ def test_hand_tuned_serpenoid_reaches_target_within_time_limit():
     assert abs(metrics["time_to_target_s"] - 33.0) < 2.0
     assert metrics["speed_mps"] == pytest.approx(10.0 / metrics["time_to_target_s"], rel=0.01)
     assert math.isfinite(metrics["cost_of_transport"]) and metrics["cost_of_transport"] > 0
+
+
+def test_unseeded_env_leaves_the_global_rng_alone(make_env):
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    env = make_env(5, seed=0)
+    env.set_seed(None)
+    assert torch.equal(torch.rand(3), expected)

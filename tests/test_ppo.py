@@ -123,6 +123,8 @@ def test_load_policy_round_trip(tiny_run):
         (["resume=/nonexistent/last.pt"], "does not exist"),
         (["--lr", "3"], "not accepted"),
         (["env.preset=nope"], "preset 'nope' is not known"),
+        (["loss.epochs=0"], "loss.epochs=0 is out of range"),
+        (["collector.frames_per_batch=2001"], "does not split evenly over env.num_workers=2"),
     ],
 )
 def test_recipe_bad_config_is_one_line_error(args, message):

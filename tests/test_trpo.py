@@ -182,3 +182,5 @@ def test_trpo_recipe_smoke(tmp_path):
         env.close()
     proc = run_script("ppo_snake.py", f"resume={run_dir / 'last.pt'}", check=False)
     assert proc.returncode == 2 and "trpo_snake checkpoint" in proc.stderr
+    proc = run_script("trpo_snake.py", "loss.value_epochs=0", check=False)
+    assert proc.returncode == 2 and "loss.value_epochs=0 is out of range" in proc.stderr
