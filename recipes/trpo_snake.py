@@ -25,7 +25,6 @@ from snake_trl.training import (
     env_kwargs,
     load_recipe_config,
     make_collector,
-    make_env,
     make_minibatch_buffer,
     make_models,
     run_recipe,
@@ -83,9 +82,6 @@ def main(argv: list[str]) -> None:
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
-    # Create the env and its transforms
-    train_env = make_env(kwargs, cfg.seed, cfg.env.num_workers)
-
     # Create the models
     actor, critic = make_models(kwargs)
 
@@ -117,9 +113,15 @@ def main(argv: list[str]) -> None:
         checkpoint,
     )
 
-    # Create the collector
+    # Create the collector: the env and its transforms, in env.num_workers processes
     collector = make_collector(
-        train_env, actor, cfg.collector.frames_per_batch, trainer.remaining_frames
+        kwargs,
+        cfg.seed,
+        actor,
+        cfg.collector.frames_per_batch,
+        trainer.remaining_frames,
+        cfg.env.num_workers,
+        start_frames=trainer.frames,
     )
 
     # The TRPO update: one trust-region policy step, then the critic fitted on the batch

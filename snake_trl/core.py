@@ -213,6 +213,7 @@ class SnakeCore:
         sys.stdout.flush()
         with _silenced(1):
             self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        self._cid = self.client._client
         self.joint_ids = list(range(config.num_joints))
         self.forces = [config.motor_force] * config.num_joints
         self.action_low, self.action_high = config.action_low, config.action_high
@@ -270,9 +271,9 @@ class SnakeCore:
 
     def _link_states(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (N+1, 3) and yaws (N+1,) of every sphere, head first."""
-        c = self.client
-        pos, orn = c.getBasePositionAndOrientation(self.body)
-        links = c.getLinkStates(self.body, self.joint_ids)
+        cid = self._cid
+        pos, orn = pybullet.getBasePositionAndOrientation(self.body, physicsClientId=cid)
+        links = pybullet.getLinkStates(self.body, self.joint_ids, physicsClientId=cid)
         positions = np.array([pos, *(s[0] for s in links)])
         yaws = _yaw(np.array([orn, *(s[1] for s in links)]))
         return positions, yaws
@@ -320,25 +321,28 @@ class SnakeCore:
         return np.clip(targets, -cfg.joint_limit, cfg.joint_limit)
 
     def step(self, action: np.ndarray) -> dict[str, np.ndarray]:
-        cfg, c, body, ids = self.config, self.client, self.body, self.joint_ids
+        cfg, cid, body, ids = self.config, self._cid, self.body, self.joint_ids
         targets = self.joint_targets(np.asarray(action, dtype=np.float64))
-        c.setJointMotorControlArray(
+        pybullet.setJointMotorControlArray(
             body,
             ids,
             pybullet.POSITION_CONTROL,
             targetPositions=targets.tolist(),
             forces=self.forces,
+            physicsClientId=cid,
         )
-        power_sum = np.zeros(cfg.num_joints)
-        abs_power_sum = np.zeros(cfg.num_joints)
+        # PyBullet calls straight to the client (no BulletClient indirection); the joint
+        # states of every substep go into one array, converted once
+        step, joint_states = pybullet.stepSimulation, pybullet.getJointStates
+        substeps = []
         for _ in range(cfg.substeps):
-            c.stepSimulation()
-            states = c.getJointStates(body, ids)
-            power = np.fromiter((s[1] * s[3] for s in states), np.float64, cfg.num_joints)
-            power_sum += power
-            abs_power_sum += np.abs(power)
-        self.joint_angle = np.fromiter((s[0] for s in states), np.float64, cfg.num_joints)
-        self.joint_velocity = np.fromiter((s[1] for s in states), np.float64, cfg.num_joints)
+            step(physicsClientId=cid)
+            substeps.append(joint_states(body, ids, physicsClientId=cid))
+        # (substeps, joints, [angle, velocity, reaction forces, applied torque])
+        states = np.array([[(s[0], s[1], s[3]) for s in sub] for sub in substeps])
+        power = states[:, :, 1] * states[:, :, 2]  # tau * phidot at every substep
+        self.joint_angle = states[-1, :, 0]
+        self.joint_velocity = states[-1, :, 1]
         self.steps += 1
 
         positions, yaws = self._link_states()
@@ -351,8 +355,8 @@ class SnakeCore:
         forward_velocity = float(velocity @ self._toward_target(self.centroid))
         self.centroid, self.distance = centroid, distance
 
-        joint_power = power_sum / cfg.substeps
-        joint_abs_power = abs_power_sum / cfg.substeps
+        joint_power = power.sum(axis=0) / cfg.substeps
+        joint_abs_power = np.abs(power).sum(axis=0) / cfg.substeps
         reached = distance <= (0.0 if cfg.goal_radius is None else cfg.goal_radius)
         terms = {
             "progress": 0.0 if reached else max(progress, 0.0),

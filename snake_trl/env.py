@@ -189,32 +189,40 @@ class SnakeEnv(EnvBase):
         u = torch.rand(self.config.num_joints, generator=self.rng, dtype=torch.float64)
         return ((2 * u - 1) * noise).numpy()
 
+    _FLOAT_KEYS = (
+        "observation",
+        "head_position",
+        "centroid_position",
+        "centroid_velocity",
+        "distance_to_target_m",
+        "sim_time_s",
+        "joint_angle",
+        "progress_m",
+        "joint_power",
+        "joint_abs_power",
+    )
+
     def _to_tensordict(self, out: dict) -> TensorDict:
-        f32 = torch.float32
-        td = {
-            key: torch.as_tensor(np.atleast_1d(out[key]), dtype=f32)
-            for key in (
-                "observation",
-                "head_position",
-                "centroid_position",
-                "centroid_velocity",
-                "distance_to_target_m",
-                "sim_time_s",
-                "joint_angle",
-            )
-        }
+        """One float32 tensor for every float value of the step, split into views: one
+        conversion instead of one per key."""
         n = self.config.num_joints
-        td["progress_m"] = torch.tensor([out.get("progress_m", 0.0)], dtype=f32)
-        td["joint_power"] = torch.as_tensor(out.get("joint_power", np.zeros(n)), dtype=f32)
-        td["joint_abs_power"] = torch.as_tensor(out.get("joint_abs_power", np.zeros(n)), dtype=f32)
+        zeros = np.zeros(n)
+        parts = [
+            np.atleast_1d(out.get(k, 0.0 if k == "progress_m" else zeros)) for k in self._FLOAT_KEYS
+        ]
         terms = out.get("reward_terms", dict.fromkeys(REWARD_TERMS, 0.0))
-        td["reward_terms"] = {k: torch.tensor([terms[k]], dtype=f32) for k in REWARD_TERMS}
-        terminated = bool(out.get("terminated", False))
-        truncated = bool(out.get("truncated", False))
-        td["physics_fault"] = torch.tensor([bool(out.get("physics_fault", False))])
-        td["terminated"] = torch.tensor([terminated])
-        td["truncated"] = torch.tensor([truncated])
-        td["done"] = torch.tensor([terminated or truncated])
+        parts += [[terms[k] for k in REWARD_TERMS], [out.get("reward", 0.0)]]
+        flat = torch.from_numpy(np.concatenate(parts).astype(np.float32))
+        *values, reward_terms, reward = flat.split([len(p) for p in parts])
+        td = dict(zip(self._FLOAT_KEYS, values, strict=True))
+        td["reward_terms"] = dict(zip(REWARD_TERMS, reward_terms.split(1), strict=True))
+        terminated, truncated = bool(out.get("terminated")), bool(out.get("truncated"))
+        flags = torch.tensor(
+            [terminated, truncated, terminated or truncated, bool(out.get("physics_fault"))]
+        )
+        td["terminated"], td["truncated"], td["done"], td["physics_fault"] = flags.split(1)
+        if "reward" in out:
+            td["reward"] = reward
         return TensorDict(td, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -234,10 +242,7 @@ class SnakeEnv(EnvBase):
                 f"action {action.tolist()} is not finite; accepted: finite values "
                 "(out-of-range values are clipped to the action spec)"
             )
-        out = self.core.step(action.detach().cpu().double().numpy())
-        td = self._to_tensordict(out)
-        td["reward"] = torch.tensor([out["reward"]], dtype=torch.float32)
-        return td
+        return self._to_tensordict(self.core.step(action.detach().cpu().double().numpy()))
 
     def render(self) -> np.ndarray:
         """An RGB frame (H, W, 3) of the current state; the camera follows the centroid."""

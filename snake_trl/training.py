@@ -12,6 +12,7 @@ import time
 from functools import partial
 from pathlib import Path
 
+import numpy as np
 import torch
 import tqdm
 from tensordict.nn import AddStateIndependentNormalScale, InteractionType, TensorDictModule
@@ -27,7 +28,6 @@ from snake_trl.config import ConfigError, parse_config, to_dict
 from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
 from snake_trl.metrics import episode_metrics, evaluate, reached_target, summarize
-from snake_trl.parallel import YieldingParallelEnv
 from snake_trl.presets import load_preset
 from snake_trl.transforms import EpisodeEnergy
 
@@ -57,27 +57,22 @@ def env_kwargs(env_cfg) -> dict:
     return kwargs
 
 
-def make_env(kwargs: dict, seed: int, num_workers: int = 1) -> TransformedEnv:
-    """`SnakeEnv` (in `num_workers` `YieldingParallelEnv` workers if > 1) with episode meters.
-
-    Each worker gets its own seed, spread from `seed` by TorchRL's ``set_seed``; every step carries
-    ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals.
-    """
+def make_env(kwargs: dict, seed: int) -> TransformedEnv:
+    """`SnakeEnv` with episode meters: every step carries ``step_count``, ``episode_reward`` and
+    the `EpisodeEnergy` totals."""
     dt = SnakeConfig(**kwargs).control_dt
-    if num_workers > 1:
-        base = YieldingParallelEnv(num_workers, partial(_worker_env, kwargs))
-    else:
-        base = SnakeEnv(**kwargs)
-    env = TransformedEnv(base, Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=dt)))
-    env.set_seed(seed)
-    return env
+    return TransformedEnv(
+        SnakeEnv(**{**kwargs, "seed": seed}),
+        Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=dt)),
+    )
 
 
-def _worker_env(kwargs: dict) -> SnakeEnv:
-    """A worker's env. A terminal's Ctrl-C reaches every process of the group; the workers
-    ignore it so that the parent can finish its batch, checkpoint and shut them down."""
+def _worker_env(kwargs: dict) -> TransformedEnv:
+    """A collector worker's env; `Collector.set_seed` seeds it. A terminal's Ctrl-C reaches
+    every process of the group; the workers ignore it so that the parent can finish its batch,
+    checkpoint and shut them down."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return SnakeEnv(**kwargs)
+    return make_env(kwargs, seed=0)
 
 
 def episode_records(data, kwargs: dict) -> list[dict]:
@@ -133,15 +128,61 @@ def make_models(
 
 
 # -- collection -------------------------------------------------------------------------------
-def make_collector(env, actor, frames_per_batch: int, total_frames: int) -> Collector:
-    """A TorchRL `Collector` that runs `actor` on `env` for `total_frames` frames."""
-    return Collector(
-        env,
+def make_collector(
+    kwargs: dict,
+    seed: int,
+    actor,
+    frames_per_batch: int,
+    total_frames: int,
+    num_workers: int = 1,
+    start_frames: int = 0,
+) -> Collector:
+    """A TorchRL `Collector` that runs `actor` on `make_env(kwargs)` for `total_frames` frames.
+
+    With ``num_workers > 1`` it is TorchRL's synchronous multi-process collector: each worker
+    process runs its own env and a copy of the actor and returns ``frames_per_batch /
+    num_workers`` frames, stacked into a ``(num_workers, T)`` batch, so no env step waits on a
+    message between processes. TorchRL seeds each worker's env and torch RNG from `seed`; on top
+    of that `_BatchSeed` reseeds every worker's RNG before each batch, so a run resumed at
+    `start_frames` samples the same exploration noise as one that never stopped.
+    """
+    if num_workers == 1:
+        return Collector(
+            make_env(kwargs, seed),
+            actor,
+            frames_per_batch=frames_per_batch,
+            total_frames=total_frames,
+            auto_register_policy_transforms=False,
+        )
+    collector = Collector(
+        [partial(_worker_env, kwargs)] * num_workers,
         actor,
+        num_collectors=num_workers,
+        sync=True,
         frames_per_batch=frames_per_batch,
         total_frames=total_frames,
+        cat_results="stack",
+        pre_collect_hook=_BatchSeed(seed, start_frames // frames_per_batch),
         auto_register_policy_transforms=False,
     )
+    collector.set_seed(seed)
+    return collector
+
+
+class _BatchSeed:
+    """Called in each collector worker before each batch: seeds torch from (the run's seed, the
+    worker's own seed, the batch index). The workers' RNG states are not in a checkpoint; this
+    makes them a function of where the run is."""
+
+    def __init__(self, seed: int, batch: int):
+        self.seed, self.batch, self.worker_seed = seed, batch, None
+
+    def __call__(self):
+        if self.worker_seed is None:
+            self.worker_seed = torch.initial_seed()  # what Collector.set_seed gave this worker
+        entropy = [self.seed, self.worker_seed, self.batch]
+        torch.manual_seed(int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0]))
+        self.batch += 1
 
 
 def make_minibatch_buffer(frames_per_batch: int, mini_batch_size: int) -> TensorDictReplayBuffer:

@@ -1,3 +1,4 @@
+import json
 import math
 from functools import partial
 
@@ -7,6 +8,7 @@ import torch
 from conftest import play, random_actions
 from torchrl.envs import ParallelEnv
 from torchrl.envs.utils import check_env_specs
+from trajectory_pin import CASES, PIN, rollout_digest
 
 from snake_trl import SnakeEnv, evaluate, load_preset, preset_names, serpenoid_policy
 from snake_trl.env import REWARD_TERMS
@@ -278,3 +280,13 @@ def test_unseeded_env_leaves_the_global_rng_alone(make_env):
     env = make_env(5, seed=0)
     env.set_seed(None)
     assert torch.equal(torch.rand(3), expected)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_trajectory_pin(case):
+    """The hot path reproduces the pinned rollouts bit for bit (see tests/trajectory_pin.py)."""
+    pinned = json.loads(PIN.read_text())[case]
+    now = rollout_digest(CASES[case])
+    assert now["final_observation"] == pinned["final_observation"]
+    assert now["return"] == pinned["return"] and now["abs_energy_j"] == pinned["abs_energy_j"]
+    assert now["sha256"] == pinned["sha256"]

@@ -1,0 +1,83 @@
+"""Run a grid of training runs: recipe x preset x joint count x seed.
+
+    python recipes/sweep.py --out artifacts/sweeps/paper_seeds \\
+        --recipes ppo_snake trpo_snake --seeds 0-9
+    python recipes/sweep.py --out artifacts/sweeps/joints --joints 5-18 --seeds 0-2 \\
+        collector.total_frames=50000
+    python recipes/sweep.py ... --ray-address auto      # or RAY_ADDRESS=...: Ray tasks
+
+Each run is ``recipes/{recipe}.py`` in its own process, writing to ``{out}/{run name}/``; the
+trailing ``group.field=value`` arguments go to every run. Runs use one env worker each
+(``env.num_workers=1``) unless the arguments say otherwise, and the local pool runs as many at
+once as there are cores for them. A re-run skips the runs whose ``status.json`` says ok, resumes
+the ones killed part-way from ``last.pt``, and retries the failed ones. On Ray, every node must
+see the same checkout and ``--out`` (a shared filesystem). The exit code is 1 if any run failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from snake_trl.sweep import expand_grid, parse_ints, run_sweep, summarize_sweep
+
+RECIPES = Path(__file__).resolve().parent
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, type=Path, help="the sweep's directory")
+    parser.add_argument("--recipes", nargs="+", default=["ppo_snake"], help="recipes/ scripts")
+    parser.add_argument("--presets", nargs="+", default=["paper"], help="envs/ presets")
+    parser.add_argument("--joints", type=parse_ints, default=[], help="e.g. 5-18 (default: preset)")
+    parser.add_argument("--seeds", type=parse_ints, default=[0], help="e.g. 0-9")
+    parser.add_argument("--jobs", type=int, default=None, help="local runs at once (every core)")
+    parser.add_argument("--ray-address", default=os.environ.get("RAY_ADDRESS"), help="run on Ray")
+    parser.add_argument("--dry-run", action="store_true", help="list the runs and stop")
+    parser.add_argument("overrides", nargs="*", help="group.field=value for every run")
+    args = parser.parse_args(argv)
+
+    overrides = list(args.overrides)
+    workers = [a.split("=", 1)[1] for a in overrides if a.startswith("env.num_workers=")]
+    if not workers:
+        overrides.append("env.num_workers=1")
+    cpus_per_run = int(workers[-1]) if workers else 1
+    missing = [r for r in args.recipes if not (RECIPES / f"{r}.py").is_file()]
+    if missing:
+        parser.error(f"--recipes {missing} not found in {RECIPES}")
+    if args.jobs is not None and args.jobs < 1:
+        parser.error(f"--jobs={args.jobs} is out of range; accepted: >= 1")
+    try:
+        specs = expand_grid(args.recipes, args.presets, args.seeds, args.joints, overrides)
+    except ValueError as err:
+        parser.error(str(err))
+    if args.dry_run:
+        print("\n".join(s.name for s in specs))
+        return 0
+
+    def command(spec, run_dir):
+        return [sys.executable, str(RECIPES / f"{spec.recipe}.py"), *spec.recipe_args(run_dir)]
+
+    backend = "local"
+    if args.ray_address:
+        import ray
+
+        ray.init(address=args.ray_address)
+        backend = "ray"
+    results = run_sweep(
+        specs,
+        args.out.resolve(),
+        command,
+        jobs=args.jobs,
+        backend=backend,
+        cpus_per_run=cpus_per_run,
+        cwd=RECIPES.parent,
+    )
+    print(summarize_sweep(results))
+    return 0 if all(r["status"] == "ok" for r in results.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

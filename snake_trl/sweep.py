@@ -1,0 +1,219 @@
+"""Sweeps: a grid of recipe x preset x joint count x seed, each run its own process.
+
+`expand_grid` turns the axes into `RunSpec` s; `run_sweep` runs the ones not yet finished, on a
+local pool (one thread per slot, each waiting on its run's subprocess) or as Ray tasks, and
+records how each run ended in its directory's ``status.json``:
+
+- ``{"status": "ok", ...}``: the recipe exited 0 and wrote ``eval.json``; a re-run skips it.
+- ``{"status": "failed", "error": ...}``: the exit code and the last lines of its stderr. A
+  re-run tries it again. A run that was killed part-way leaves ``last.pt`` and no status: the
+  re-run resumes it from that checkpoint.
+
+Every run's stdout and stderr go to ``log.txt`` in its directory.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import subprocess
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import tqdm
+
+from snake_trl.training import write_json_atomic
+
+STATUS = "status.json"
+ERROR_LINES = 20
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: ``recipes/{recipe}.py`` on `preset`, optionally with `num_joints`."""
+
+    recipe: str
+    preset: str
+    seed: int
+    num_joints: int | None = None
+    args: tuple[str, ...] = ()
+    """Extra ``group.field=value`` arguments, the same for every run of the sweep."""
+
+    @property
+    def name(self) -> str:
+        joints = "" if self.num_joints is None else f"__n{self.num_joints:02d}"
+        return f"{self.recipe}__{Path(self.preset).stem}{joints}__s{self.seed}"
+
+    def recipe_args(self, run_dir: Path) -> list[str]:
+        args = [f"seed={self.seed}", f"env.preset={self.preset}"]
+        if self.num_joints is not None:
+            args.append(f"env.overrides.num_joints={self.num_joints}")
+        return [*args, *self.args, f"logger.run_dir={run_dir}", "logger.progress_bar=false"]
+
+
+def expand_grid(
+    recipes: Sequence[str],
+    presets: Sequence[str],
+    seeds: Sequence[int],
+    joints: Sequence[int] = (),
+    args: Sequence[str] = (),
+) -> list[RunSpec]:
+    """Every combination, recipe slowest and seed fastest; empty `joints` keeps each preset's."""
+    for name, axis in (("recipes", recipes), ("presets", presets), ("seeds", seeds)):
+        if not axis:
+            raise ValueError(f"{name}=[] is empty; accepted: at least one value")
+    bad = [n for n in joints if isinstance(n, bool) or not isinstance(n, int) or n < 2]
+    if bad:
+        raise ValueError(f"joints={bad} are out of range; accepted: integers >= 2")
+    specs = [
+        RunSpec(recipe, preset, int(seed), n, tuple(args))
+        for recipe, preset, n, seed in itertools.product(recipes, presets, joints or [None], seeds)
+    ]
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError("the grid repeats a run (a recipe, preset, joint count or seed twice)")
+    return specs
+
+
+def parse_ints(text: str) -> list[int]:
+    """``"0-9"``, ``"5,10,17"`` or ``"5-8,12"`` -> a list of ints."""
+    out = []
+    try:
+        for part in text.split(","):
+            low, _, high = part.partition("-")
+            out.extend(range(int(low), int(high or low) + 1))
+    except ValueError:
+        raise ValueError(f"{text!r} is not accepted; accepted: e.g. 0-9 or 5,10,17") from None
+    return out
+
+
+def read_status(run_dir: Path) -> dict | None:
+    try:
+        return json.loads((Path(run_dir) / STATUS).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def is_done(run_dir: Path) -> bool:
+    status = read_status(run_dir)
+    return bool(status) and status.get("status") == "ok"
+
+
+def run_one(spec: dict, command: list[str], run_dir: str, cwd: str) -> dict:
+    """Run one recipe process to its end and record how it ended; never raises.
+
+    `spec` is a `RunSpec` as a dict (it travels to Ray workers as plain data). A run killed
+    part-way left ``last.pt`` and is resumed from it.
+    """
+    run_dir = Path(run_dir)
+    start = time.time()
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        args = list(command)
+        if (run_dir / "last.pt").is_file() and not (run_dir / "eval.json").is_file():
+            args.append(f"resume={run_dir / 'last.pt'}")
+        with (run_dir / "log.txt").open("a") as log:
+            log.write(f"$ {' '.join(args)}\n")
+            log.flush()
+            proc = subprocess.run(
+                args, cwd=cwd, stdout=log, stderr=subprocess.PIPE, text=True, check=False
+            )
+            log.write(proc.stderr)
+        if proc.returncode == 0 and (run_dir / "eval.json").is_file():
+            status = {"status": "ok"}
+        else:
+            tail = proc.stderr.strip().splitlines()[-ERROR_LINES:]
+            status = {
+                "status": "failed",
+                "error": f"exit code {proc.returncode}: " + "\n".join(tail),
+            }
+        status["returncode"] = proc.returncode
+    except Exception:  # the run could not even start: record that, like any failure
+        status = {"status": "failed", "error": traceback.format_exc(limit=3), "returncode": None}
+    status.update(spec=spec, seconds=round(time.time() - start, 1), host=os.uname().nodename)
+    write_json_atomic(status, run_dir / STATUS)
+    return status
+
+
+def run_sweep(
+    specs: Iterable[RunSpec],
+    root: Path,
+    command: Callable[[RunSpec, Path], list[str]],
+    *,
+    jobs: int | None = None,
+    backend: str = "local",
+    cpus_per_run: int = 1,
+    cwd: Path | None = None,
+    progress: bool = True,
+) -> dict[str, dict]:
+    """Run every spec not yet done under ``root/{spec.name}``; returns {name: status}.
+
+    `command(spec, run_dir)` is the argv of one run. ``backend="local"`` runs `jobs` at a time
+    (default: every core, ``os.cpu_count() // cpus_per_run``); ``backend="ray"`` submits each run
+    as a Ray task asking for `cpus_per_run` CPUs, on the Ray instance already initialised or the
+    one ``ray.init()`` finds (``RAY_ADDRESS``). A failed run is recorded and the others go on.
+    """
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend={backend!r} is not known; accepted: local, ray")
+    root, cwd = Path(root), Path(cwd or os.getcwd())
+    specs = list(specs)
+    results = {s.name: read_status(root / s.name) for s in specs if is_done(root / s.name)}
+    todo = [s for s in specs if s.name not in results]
+    calls = [(asdict(s), command(s, root / s.name), str(root / s.name), str(cwd)) for s in todo]
+    bar = tqdm.tqdm(
+        total=len(specs), initial=len(results), unit="run", disable=not progress, file=sys.stdout
+    )
+    bar.set_description(f"sweep ({len(results)} already done)")
+    try:
+        runner = _run_ray if backend == "ray" else _run_local
+        for name, status in runner(calls, jobs, cpus_per_run):
+            results[name] = status
+            bar.update(1)
+            if status["status"] != "ok":
+                bar.write(f"failed: {name}: {status['error'].splitlines()[-1]}")
+    finally:
+        bar.close()
+    return results
+
+
+def _name(call) -> str:
+    return Path(call[2]).name
+
+
+def _run_local(calls, jobs, cpus_per_run):
+    jobs = jobs or max(1, (os.cpu_count() or 1) // cpus_per_run)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(run_one, *call): _name(call) for call in calls}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+
+def _run_ray(calls, jobs, cpus_per_run):
+    import ray
+
+    if not ray.is_initialized():
+        ray.init()  # RAY_ADDRESS, or the --ray-address the caller exported, or a local instance
+    task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(run_one)
+    pending = {task.remote(*call): call for call in calls}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        call = pending.pop(ready[0])
+        try:
+            status = ray.get(ready[0])
+        except Exception as err:  # the task itself died (a lost node, a killed worker)
+            status = {"status": "failed", "error": f"ray task failed: {err!r}", "spec": call[0]}
+            write_json_atomic(status, Path(call[2]) / STATUS)
+        yield _name(call), status
+
+
+def summarize_sweep(results: dict[str, dict]) -> str:
+    failed = {k: v for k, v in results.items() if v["status"] != "ok"}
+    lines = [f"{len(results) - len(failed)}/{len(results)} runs ok"]
+    lines += [f"  failed {k}: {v['error'].splitlines()[-1]}" for k, v in sorted(failed.items())]
+    return "\n".join(lines)

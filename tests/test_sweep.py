@@ -1,0 +1,152 @@
+import json
+import re
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from snake_trl.sweep import RunSpec, expand_grid, parse_ints, read_status, run_sweep
+
+# A stand-in recipe: seed 1 crashes, seed 2 dies part-way once (leaving last.pt), the rest
+# finish; every call is appended to calls.txt next to the run directories.
+FAKE_RECIPE = textwrap.dedent(
+    """
+    import json, sys
+    from pathlib import Path
+    args = dict(a.split("=", 1) for a in sys.argv[1:])
+    run = Path(args["logger.run_dir"])
+    with (run.parent / "calls.txt").open("a") as f:
+        f.write(run.name + (" resume" if "resume" in args else "") + "\\n")
+    if args["seed"] == "1":
+        sys.exit("error: injected failure")
+    if args["seed"] == "2" and "resume" not in args:
+        (run / "last.pt").write_text("checkpoint")
+        sys.exit(-9)
+    (run / "eval.json").write_text(json.dumps({"summary": {"reach_rate": 1.0}}))
+    """
+)
+
+
+@pytest.fixture
+def fake_command(tmp_path):
+    script = tmp_path / "fake_recipe.py"
+    script.write_text(FAKE_RECIPE)
+
+    def command(spec: RunSpec, run_dir: Path) -> list[str]:
+        return [sys.executable, str(script), *spec.recipe_args(run_dir)]
+
+    return command
+
+
+def calls(root: Path) -> list[str]:
+    return (root / "calls.txt").read_text().splitlines()
+
+
+def test_grid_expands_every_combination_in_order():
+    specs = expand_grid(
+        ["ppo_snake", "trpo_snake"], ["paper"], [0, 1], joints=[5, 10], args=["a=1"]
+    )
+    assert [s.name for s in specs] == [
+        "ppo_snake__paper__n05__s0",
+        "ppo_snake__paper__n05__s1",
+        "ppo_snake__paper__n10__s0",
+        "ppo_snake__paper__n10__s1",
+        "trpo_snake__paper__n05__s0",
+        "trpo_snake__paper__n05__s1",
+        "trpo_snake__paper__n10__s0",
+        "trpo_snake__paper__n10__s1",
+    ]
+    args = specs[2].recipe_args(Path("out/run"))
+    assert args[:3] == ["seed=0", "env.preset=paper", "env.overrides.num_joints=10"]
+    assert "a=1" in args and "logger.run_dir=out/run" in args
+    # without a joints axis the preset's own count stands
+    (only,) = expand_grid(["ppo_snake"], ["paper_n05"], [3])
+    assert only.name == "ppo_snake__paper_n05__s3"
+    assert not any("num_joints" in a for a in only.recipe_args(Path("r")))
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"recipes": []}, "recipes=[] is empty"),
+        ({"seeds": []}, "seeds=[] is empty"),
+        ({"joints": [1, 5]}, "joints=[1] are out of range"),
+        ({"seeds": [0, 0]}, "repeats a run"),
+    ],
+)
+def test_bad_grids_are_refused(kwargs, message):
+    axes = {"recipes": ["ppo_snake"], "presets": ["paper"], "seeds": [0], **kwargs}
+    with pytest.raises(ValueError, match=re.escape(message)):
+        expand_grid(**axes)
+
+
+def test_parse_ints():
+    assert parse_ints("0-3") == [0, 1, 2, 3]
+    assert parse_ints("5,10,17") == [5, 10, 17]
+    assert parse_ints("5-7,12") == [5, 6, 7, 12]
+    with pytest.raises(ValueError, match="'ten' is not accepted"):
+        parse_ints("ten")
+
+
+def test_a_crash_is_recorded_and_the_rest_finish_then_a_rerun_does_only_what_is_missing(
+    tmp_path, fake_command
+):
+    root = tmp_path / "sweep"
+    specs = expand_grid(["fake"], ["paper"], [0, 1, 2, 3])
+    results = run_sweep(specs, root, fake_command, jobs=2, progress=False)
+
+    assert {k: v["status"] for k, v in results.items()} == {
+        "fake__paper__s0": "ok",
+        "fake__paper__s1": "failed",
+        "fake__paper__s2": "failed",
+        "fake__paper__s3": "ok",
+    }
+    crashed = read_status(root / "fake__paper__s1")
+    assert "injected failure" in crashed["error"] and crashed["returncode"] == 1
+    assert crashed["spec"]["seed"] == 1
+    assert (root / "fake__paper__s2" / "last.pt").is_file()
+    assert sorted(calls(root)) == [f"fake__paper__s{i}" for i in range(4)]
+
+    # the re-run skips the two finished runs, resumes the killed one, retries the crashed one
+    (root / "calls.txt").unlink()
+    results = run_sweep(specs, root, fake_command, jobs=2, progress=False)
+    assert sorted(calls(root)) == ["fake__paper__s1", "fake__paper__s2 resume"]
+    assert results["fake__paper__s2"]["status"] == "ok"
+    assert results["fake__paper__s1"]["status"] == "failed"
+    log = (root / "fake__paper__s2" / "log.txt").read_text()
+    assert log.count("$ ") == 2 and "resume=" in log.splitlines()[-1]
+
+
+def test_a_run_that_cannot_start_is_recorded(tmp_path):
+    specs = expand_grid(["fake"], ["paper"], [0, 1])
+
+    def command(spec, run_dir):
+        return ["/nonexistent/python"] if spec.seed == 0 else [sys.executable, "-c", "pass"]
+
+    results = run_sweep(specs, tmp_path, command, jobs=1, progress=False)
+    assert results["fake__paper__s0"]["status"] == "failed"
+    assert "nonexistent" in results["fake__paper__s0"]["error"]
+    # exit 0 without an eval.json is not a finished run
+    assert results["fake__paper__s1"]["status"] == "failed"
+    assert "exit code 0" in results["fake__paper__s1"]["error"]
+
+
+def test_unknown_backend_is_refused(tmp_path, fake_command):
+    with pytest.raises(ValueError, match="backend='slurm' is not known; accepted: local, ray"):
+        run_sweep([], tmp_path, fake_command, backend="slurm")
+
+
+@pytest.mark.slow
+def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        specs = expand_grid(["fake"], ["paper"], [0, 1])
+        results = run_sweep(specs, tmp_path, fake_command, backend="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert results["fake__paper__s0"]["status"] == "ok"
+    assert results["fake__paper__s1"]["status"] == "failed"
+    assert json.loads((tmp_path / "fake__paper__s0" / "eval.json").read_text())
+    assert sorted(calls(tmp_path)) == ["fake__paper__s0", "fake__paper__s1"]
