@@ -6,7 +6,12 @@ from snake_trl.core import SnakeConfig, SnakeCore
 from snake_trl.env import SnakeEnv
 from snake_trl.metrics import episode_metrics, evaluate, summarize
 from snake_trl.presets import load_preset, preset_names
-from snake_trl.serpenoid import SerpenoidGait, serpenoid_angles, serpenoid_policy
+from snake_trl.serpenoid import (
+    SerpenoidGait,
+    optimized_gait,
+    serpenoid_angles,
+    serpenoid_policy,
+)
 from snake_trl.training import load_env, load_policy
 from snake_trl.transforms import EpisodeEnergy
 
@@ -28,6 +33,7 @@ __all__ = [
     "load_env",
     "load_policy",
     "load_preset",
+    "optimized_gait",
     "preset_names",
     "serpenoid_angles",
     "serpenoid_policy",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -70,3 +72,28 @@ def serpenoid_policy(
         cfg.phase_offset if phase_offset is None else phase_offset,
     )
     return TensorDictModule(gait, in_keys=["sim_time_s"], out_keys=["action"])
+
+
+GAIT_KINDS = ("efficient", "fastest")
+
+
+def optimized_gait(num_joints: int, kind: str = "efficient") -> dict:
+    """The optimized serpenoid for `num_joints`, from ``envs/optimized_serpenoid.json``.
+
+    ``kind="efficient"``: the least absolute energy per metre among gaits that reach the
+    target in time; ``"fastest"``: the shortest time to target. Returns the gait's
+    ``amplitude``, ``omega`` and ``phase_offset`` (keyword arguments for `SnakeEnv`) and the
+    metrics measured for it. ``recipes/optimize_serpenoid.py`` writes the file.
+    """
+    from snake_trl.presets import _preset_folder
+
+    if kind not in GAIT_KINDS:
+        raise ValueError(f"kind={kind!r} is not known; accepted: {', '.join(GAIT_KINDS)}")
+    data = json.loads(_preset_folder().joinpath("optimized_serpenoid.json").read_text())
+    counts = sorted(int(k) for k in data if k.isdigit() and data[k])
+    if num_joints not in counts:
+        raise ValueError(
+            f"num_joints={num_joints!r} has no optimized gait; accepted: {counts} "
+            "(python recipes/optimize_serpenoid.py --joints N adds one)"
+        )
+    return dict(data[str(num_joints)][kind])

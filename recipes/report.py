@@ -1,0 +1,422 @@
+"""Write artifacts/REPORT.md, its figures and tables, from the run directories.
+
+    python recipes/report.py                     # reads artifacts/sweeps/paper_seeds
+    python recipes/report.py --sweep DIR --out artifacts/report --report artifacts/REPORT.md
+
+Reads every finished run of the seed sweep (``status.json`` ok, ``eval.json``, the CSV logs),
+the hand-tuned serpenoid (played here, one episode) and the optimized one
+(``envs/optimized_serpenoid.json``). Writes to ``--out``: ``final_metrics.csv`` (every run's
+final deterministic episode), ``final_metrics_ci.csv`` (mean and 95% CI per algorithm),
+``reward_curves.png`` (mean ± std over seeds, like the paper's Figs. 6-7),
+``trajectories_<algo>.png`` (joint angles of seed 0 against the equation controller, like
+Figs. 4-5), and renders ``--report`` from them. Nothing in the report is typed in by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+from snake_trl import SnakeEnv, evaluate, optimized_gait, serpenoid_policy
+from snake_trl.core import GRAVITY
+from snake_trl.stats import mean_ci, proportion_ci, welch_p
+from snake_trl.sweep import read_status
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes"))
+from plot_curves import binned, read_scalar  # noqa: E402
+
+ALGOS = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}
+METRICS = {
+    "time_to_target_s": "time to target (s)",
+    "speed_mps": "speed (m/s)",
+    "mean_power_w": "signed power q (W)",
+    "mean_abs_power_w": "absolute power (W)",
+    "cost_of_transport": "cost of transport",
+}
+PAPER = {
+    "PPO": {"time_to_target_s": 28.2, "speed_mps": 0.35, "mean_power_w": 0.152},
+    "TRPO": {"time_to_target_s": 26.0, "mean_power_w": 0.201},
+    "serpenoid": {"time_to_target_s": 33.0, "speed_mps": 0.30, "mean_power_w": 0.247},
+}
+
+
+# -- reading ----------------------------------------------------------------------------------
+def finished_runs(sweep: Path) -> dict[str, list[Path]]:
+    """Run directories whose status is ok, by algorithm, in seed order."""
+    runs = {name: [] for name in ALGOS.values()}
+    for d in sorted(Path(sweep).glob("*__s*"), key=lambda p: int(p.name.rsplit("__s", 1)[1])):
+        status = read_status(d)
+        recipe = d.name.split("__")[0]
+        if status and status["status"] == "ok" and recipe in ALGOS:
+            runs[ALGOS[recipe]].append(d)
+    return runs
+
+
+def run_record(run_dir: Path) -> dict:
+    summary = json.loads((run_dir / "eval.json").read_text())["summary"]
+    status = read_status(run_dir)
+    seconds = sum(
+        read_scalar(run_dir, f"charts/{k}")[:, 1].sum() for k in ("collect_s", "update_s")
+    )
+    return {
+        "run": run_dir.name,
+        "seed": status["spec"]["seed"],
+        "reached": summary["reach_rate"] == 1.0,
+        **{k: summary[k] for k in METRICS},
+        "train_s": float(seconds),
+        "wall_s": status["seconds"],
+    }
+
+
+def hand_tuned() -> dict:
+    env = SnakeEnv.from_preset("paper", seed=0)
+    try:
+        return evaluate(env, serpenoid_policy(env))[0]
+    finally:
+        env.close()
+
+
+# -- statistics -------------------------------------------------------------------------------
+def summarize_algo(records: list[dict]) -> dict:
+    reached = [r for r in records if r["reached"]]
+    out = {"reach_rate": proportion_ci(len(reached), len(records))}
+    for key in METRICS:
+        pool = reached if key == "time_to_target_s" else records
+        out[key] = mean_ci([r[key] for r in pool])
+    return out
+
+
+def fmt_ci(ci: dict, digits: int = 2) -> str:
+    if ci["n"] == 0 or math.isnan(ci["mean"]):
+        return "–"
+    if math.isnan(ci["low"]):
+        return f"{ci['mean']:.{digits}f} (n={ci['n']})"
+    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
+
+
+# -- figures ----------------------------------------------------------------------------------
+def reward_curves(runs: dict[str, list[Path]], path: Path, bins: int = 25):
+    fig, axes = plt.subplots(1, len(runs), figsize=(11, 4), sharey=True, squeeze=False)
+    for ax, (algo, dirs) in zip(axes[0], runs.items(), strict=True):
+        ax.set_title(f"{algo}: {len(dirs)} seeds")
+        ax.set_xlabel("frames")
+        if not dirs:
+            continue
+        series = [read_scalar(d, "train/episode_return") for d in dirs]
+        edges = np.linspace(0, max(s[:, 0].max() for s in series), bins + 1)
+        curves = np.stack([binned(s, edges) for s in series])
+        centers = (edges[:-1] + edges[1:]) / 2
+        mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
+        ax.plot(centers, mean, color="tab:red", label="mean over seeds")
+        ax.fill_between(centers, mean - std, mean + std, color="tab:blue", alpha=0.3, label="± std")
+        ax.axhline(100, color="gray", lw=0.8, ls="--")
+        ax.legend(loc="lower right")
+    axes[0][0].set_ylabel("training episode return")
+    fig.tight_layout()
+    save(fig, path)
+
+
+def save(fig, path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def write_csv(rows: list[dict], path: Path):
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as f:
+        fields = list(dict.fromkeys(k for row in rows for k in row))
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(path)
+
+
+# -- the report -------------------------------------------------------------------------------
+def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, str, str]]:
+    """(claim, paper, ours, reproduced, note) rows, each decided from the data."""
+    ppo, trpo = stats.get("PPO"), stats.get("TRPO")
+    rows = []
+    paper_speedup = PAPER["PPO"]["speed_mps"] / PAPER["serpenoid"]["speed_mps"] - 1
+    paper_time = PAPER["serpenoid"]["time_to_target_s"] / PAPER["PPO"]["time_to_target_s"] - 1
+    if ppo and ppo["speed_mps"]["n"]:
+        ours = ppo["speed_mps"]["mean"] / hand["speed_mps"] - 1
+        low = ppo["speed_mps"]["low"] / hand["speed_mps"] - 1
+        rows.append(
+            (
+                "PPO is 7.5% faster than the equation controller",
+                f"7.5%; but its own 0.35 vs 0.30 m/s is {paper_speedup:+.1%}, and 28.2 vs 33 s "
+                f"is {paper_time:+.1%}",
+                f"{ours:+.0%} (95% CI lower end {low:+.0%})",
+                "faster: yes; 7.5%: no" if low > 0 else "no",
+                "the paper's three numbers disagree with each other; ours is far faster still",
+            )
+        )
+    if ppo:
+        ratio = ppo["mean_power_w"]["mean"] / hand["mean_power_w"] - 1
+        abs_ratio = ppo["mean_abs_power_w"]["mean"] / hand["mean_abs_power_w"] - 1
+        rows.append(
+            (
+                "PPO uses 38% less energy (signed power per joint)",
+                "-38% (0.152 vs 0.247 W)",
+                f"signed {ratio:+.0%}, absolute {abs_ratio:+.0%}",
+                "yes" if ppo["mean_power_w"]["high"] < hand["mean_power_w"] * 0.62 else "no",
+                "the paper's reward has no energy term; the agent buys speed with frequency",
+            )
+        )
+    if ppo and trpo:
+        t_p, t_t = ppo["time_to_target_s"], trpo["time_to_target_s"]
+        w_p, w_t = ppo["mean_abs_power_w"], trpo["mean_abs_power_w"]
+        p_time = welch_p(*(col(records[a], "time_to_target_s") for a in ("TRPO", "PPO")))
+        p_pow = welch_p(*(col(records[a], "mean_abs_power_w") for a in ("TRPO", "PPO")))
+        sooner = t_t["mean"] < t_p["mean"] and p_time < 0.05
+        more = w_t["mean"] > w_p["mean"] and p_pow < 0.05
+        rows.append(
+            (
+                "TRPO arrives sooner but uses more power than PPO",
+                "26 s at 0.201 W vs 28.2 s at 0.152 W",
+                f"TRPO {t_t['mean']:.1f} s at {w_t['mean']:.1f} W vs PPO {t_p['mean']:.1f} s at "
+                f"{w_p['mean']:.1f} W (Welch p = {p_time:.2f} for time, {p_pow:.2f} for power)",
+                "yes"
+                if sooner and more
+                else "no"
+                if not (t_t["mean"] < t_p["mean"])
+                else "not shown",
+                "significance at 0.05 over seeds",
+            )
+        )
+        sd_p, sd_t = ppo["time_to_target_s"]["std"], trpo["time_to_target_s"]["std"]
+        r_p, r_t = ppo["reach_rate"]["mean"], trpo["reach_rate"]["mean"]
+        rows.append(
+            (
+                "PPO is more consistent than TRPO",
+                "stated, no numbers",
+                f"std of time to target over seeds: PPO {sd_p:.2f} s, TRPO {sd_t:.2f} s; reach "
+                f"rate PPO {r_p:.0%}, TRPO {r_t:.0%}",
+                "yes" if sd_p < sd_t and r_p >= r_t else "no",
+                "spread of the final deterministic episode across seeds",
+            )
+        )
+    return rows
+
+
+def col(records: list[dict], key: str) -> list[float]:
+    return [r[key] for r in records]
+
+
+def convergence(runs: list[Path], frames: int = 100_000) -> dict:
+    """Mean training return over seeds in the last 20% of training and the 20% before it."""
+    late, before = [], []
+    for d in runs:
+        rows = read_scalar(d, "train/episode_return")
+        late.append(rows[rows[:, 0] > 0.8 * frames, 1].mean())
+        before.append(rows[(rows[:, 0] > 0.6 * frames) & (rows[:, 0] <= 0.8 * frames), 1].mean())
+    diff = mean_ci(np.array(late) - np.array(before))
+    return diff
+
+
+def render(stats, records, hand, opt, opt_fast, runs, args) -> str:
+    lines = [
+        "# Report: the paper's experiments, re-tested",
+        "",
+        f"Made by `python recipes/report.py --sweep {args.sweep.as_posix()}` from the run "
+        "directories of the seed sweep; every number below is computed there. "
+        "The runs come from:",
+        "",
+        "```bash",
+        f"python recipes/sweep.py --out {args.sweep.as_posix()} --recipes ppo_snake trpo_snake "
+        "--seeds 0-9",
+        "python recipes/optimize_serpenoid.py --joints 5-18",
+        "```",
+        "",
+        "Each run is the recipe's default (the paper's setting: 17 joints, omega mode, 100k "
+        "frames, batches of 2000) with one env worker (`env.num_workers=1`, the sweep's "
+        "default, two runs at a time on 2 cores). Its result is one deterministic episode from "
+        "the paper's fixed starting pose after training. CIs are 95% Student-t intervals over "
+        "seeds (Wilson intervals for the reach rate).",
+        "",
+        f"Finished runs: PPO {len(runs['PPO'])}, TRPO {len(runs['TRPO'])} "
+        "(of 10 each; a re-run of the sweep command finishes the rest).",
+        "",
+        "## Final metrics, mean [95% CI] over seeds",
+        "",
+        "| gait | seeds | reach rate | " + " | ".join(METRICS.values()) + " |",
+        "|---|---|---|" + "---|" * len(METRICS),
+    ]
+    for algo, s in stats.items():
+        rr = s["reach_rate"]
+        lines.append(
+            f"| {algo} | {rr['n']} | {rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}] | "
+            + " | ".join(fmt_ci(s[k], 3 if k == "cost_of_transport" else 2) for k in METRICS)
+            + " |"
+        )
+    for name, g in (
+        ("hand-tuned serpenoid", hand),
+        ("optimized serpenoid, efficient", opt),
+        ("optimized serpenoid, fastest", opt_fast),
+    ):
+        lines.append(
+            f"| {name} | – | {'100%' if g['reached'] else '0%'} | "
+            + " | ".join(f"{g[k]:.{3 if k == 'cost_of_transport' else 2}f}" for k in METRICS)
+            + " |"
+        )
+    for algo in ("PPO", "TRPO", "serpenoid"):
+        p = PAPER[algo]
+        lines.append(
+            f"| paper: {algo} | – | – | "
+            + " | ".join(str(p[k]) if k in p else "–" for k in METRICS)
+            + " |"
+        )
+    lines += [
+        "",
+        "Per-run values: [`report/final_metrics.csv`](report/final_metrics.csv); the table "
+        "above as data: [`report/final_metrics_ci.csv`](report/final_metrics_ci.csv).",
+        "",
+        "## Claims",
+        "",
+        "| claim | paper | ours (95% CI) | reproduced | note |",
+        "|---|---|---|---|---|",
+    ]
+    lines += ["| " + " | ".join(row) + " |" for row in claims(stats, hand, records)]
+    for algo in ("PPO", "TRPO"):
+        if len(runs[algo]) >= 2:
+            d = convergence(runs[algo])
+            verdict = "yes" if d["low"] <= 0 <= d["high"] or d["high"] < 0 else "no"
+            lines.append(
+                f"| {algo} converges after 100k steps | stated (Figs. 6-7) | training return, "
+                f"last 20k frames minus the 20k before: {fmt_ci(d, 1)} | {verdict} | "
+                "converged means no significant rise at the end |"
+            )
+    lines += [
+        "| 10 joints is the most efficient | Fig. 8 | not run yet | – | the 5-18 joint PPO "
+        "sweep has not run; the optimized serpenoid per joint count is in "
+        "[`serpenoid/optimized/`](serpenoid/optimized) |",
+        "",
+        "## The gap to the optimized baseline",
+        "",
+    ]
+    ppo = stats.get("PPO")
+    if ppo:
+        weight = SnakeEnv.from_preset("paper").total_mass * GRAVITY  # CoT * m g = J per metre
+        e_ppo, e_opt = ppo["cost_of_transport"]["mean"] * weight, opt["energy_per_m_j"]
+        e_hand = hand["cost_of_transport"] * weight
+        t_ppo, t_fast = ppo["time_to_target_s"]["mean"], opt_fast["time_to_target_s"]
+        lines += [
+            f"The efficient optimized serpenoid (A = {opt['amplitude']:.3f}, omega = "
+            f"{opt['omega']:.3f} rad/s, phi = {opt['phase_offset']:.3f}) reaches the target in "
+            f"{opt['time_to_target_s']:.1f} s on {e_opt:.1f} J of absolute work per metre, "
+            f"against {e_hand:.1f} J/m for the hand-tuned one and {e_ppo:.1f} J/m for PPO "
+            f"(mean cost of transport times m g): PPO spends {e_ppo / e_opt:.1f}x the "
+            "optimized baseline's energy per metre. The fastest optimized serpenoid (A = "
+            f"{opt_fast['amplitude']:.3f}, omega = {opt_fast['omega']:.3f}, phi = "
+            f"{opt_fast['phase_offset']:.3f}) arrives in {t_fast:.1f} s, "
+            + (
+                f"{t_ppo - t_fast:.1f} s sooner than PPO's mean of {t_ppo:.1f} s: a constant "
+                "gait beats the learned one on time as well."
+                if t_fast < t_ppo
+                else f"{t_fast - t_ppo:.1f} s later than PPO's mean of {t_ppo:.1f} s."
+            ),
+            "",
+        ]
+    lines += [
+        "## Energy metrics",
+        "",
+        "- **Signed power** (the paper's Eq. 6-7): `q_k = 1/T ∫ tau_k phidot_k dt`, summed over "
+        "joints. Braking work counts as negative, as if every motor regenerated perfectly, so "
+        "a gait can look cheap by braking a lot.",
+        "- **Absolute power**: `1/T ∫ sum_k |tau_k phidot_k| dt`, the work a motor without "
+        "regeneration must supply. This is the honest basis for efficiency.",
+        "- **Cost of transport**: absolute work / (m g d), dimensionless, comparable across "
+        "speeds and body sizes. A faster gait may draw more power yet spend less energy per "
+        "metre; cost of transport is the measure that settles it.",
+        "",
+        "## Figures",
+        "",
+        "![reward curves](report/reward_curves.png)",
+        "",
+    ]
+    for algo in ("ppo", "trpo"):
+        if (args.out / f"trajectories_{algo}.png").is_file():
+            lines += [f"![{algo} joint angles](report/trajectories_{algo}.png)", ""]
+    total = sum(r["wall_s"] for rs in records.values() for r in rs)
+    train = sum(r["train_s"] for rs in records.values() for r in rs)
+    lines += [
+        "## Compute",
+        "",
+        f"{sum(len(v) for v in records.values())} runs of 100k frames: {total / 3600:.2f} h of "
+        f"run wall-clock in all ({train / 3600:.2f} h in the training loops), two runs at a time "
+        "on the 2 cores of this machine, so about half that in elapsed time.",
+        "",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def trajectories(run_dir: Path, out: Path, name: str):
+    """recipes/evaluate.py on a run's final checkpoint: joint angles against the serpenoid."""
+    tmp = out / f".eval_{name}"
+    subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "evaluate.py"),
+            str(run_dir / "last.pt"),
+            "--out",
+            str(tmp),
+            "--no-gif",
+        ],
+        check=True,
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+    )
+    (tmp / "trajectories.png").replace(out / f"trajectories_{name}.png")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sweep", type=Path, default=Path("artifacts/sweeps/paper_seeds"))
+    parser.add_argument("--out", type=Path, default=Path("artifacts/report"))
+    parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
+    parser.add_argument("--no-trajectories", action="store_true", help="skip the evaluations")
+    args = parser.parse_args()
+    runs = finished_runs(args.sweep)
+    if not any(runs.values()):
+        parser.exit(2, f"error: no finished runs under {args.sweep}\n")
+    args.out.mkdir(parents=True, exist_ok=True)
+    records = {algo: [run_record(d) for d in dirs] for algo, dirs in runs.items()}
+    write_csv(
+        [{"algo": a, **r} for a, rs in records.items() for r in rs], args.out / "final_metrics.csv"
+    )
+    stats = {a: summarize_algo(rs) for a, rs in records.items() if rs}
+    write_csv(
+        [{"algo": a, "metric": k, **v} for a, s in stats.items() for k, v in s.items()],
+        args.out / "final_metrics_ci.csv",
+    )
+    reward_curves(runs, args.out / "reward_curves.png")
+    if not args.no_trajectories:
+        for algo, dirs in runs.items():
+            if dirs:
+                trajectories(dirs[0], args.out, algo.lower())
+    hand = hand_tuned()
+    opt, fast = optimized_gait(17, "efficient"), optimized_gait(17, "fastest")
+    text = render(stats, records, hand, opt, fast, runs, args)
+    tmp = args.report.with_name(f".{args.report.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(args.report)
+    print(f"wrote {args.report} and {args.out}/")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""Confidence intervals for results over seeds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+
+def mean_ci(values, confidence: float = 0.95) -> dict:
+    """Mean and Student-t confidence interval of the finite `values` (NaNs are dropped).
+
+    Returns ``mean``, ``std`` (sample, ddof=1), ``low``, ``high``, ``half_width`` and ``n``
+    (how many finite values there were). With fewer than 2 values the interval is NaN.
+    """
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence={confidence!r} is out of range; accepted: (0, 1)")
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    mean = float(x.mean()) if n else math.nan
+    if n < 2:
+        return {
+            "mean": mean,
+            "std": math.nan,
+            "low": math.nan,
+            "high": math.nan,
+            "half_width": math.nan,
+            "n": n,
+        }
+    std = float(x.std(ddof=1))
+    half = float(stats.t.ppf((1 + confidence) / 2, n - 1) * std / math.sqrt(n))
+    return {
+        "mean": mean,
+        "std": std,
+        "low": mean - half,
+        "high": mean + half,
+        "half_width": half,
+        "n": n,
+    }
+
+
+def proportion_ci(successes: int, trials: int, confidence: float = 0.95) -> dict:
+    """A success rate and its Wilson score interval (sound at 0/n and n/n, unlike mean_ci)."""
+    if trials < 1 or not 0 <= successes <= trials:
+        raise ValueError(
+            f"successes={successes!r}, trials={trials!r}; accepted: 0 <= successes <= trials, "
+            "trials >= 1"
+        )
+    ci = stats.binomtest(successes, trials).proportion_ci(confidence, method="wilson")
+    return {"mean": successes / trials, "low": float(ci.low), "high": float(ci.high), "n": trials}
+
+
+def welch_p(a, b) -> float:
+    """Two-sided Welch t-test p-value for a difference in means (finite values only)."""
+    a, b = (np.asarray(v, dtype=np.float64) for v in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if len(a) < 2 or len(b) < 2:
+        return math.nan
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)

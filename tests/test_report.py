@@ -1,0 +1,94 @@
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import run_script
+
+from snake_trl.stats import mean_ci, proportion_ci, welch_p
+
+
+def test_mean_ci_matches_a_hand_computed_example():
+    # 1..5: mean 3, s = sqrt(2.5) = 1.5811, se = s / sqrt(5) = 0.70711, t(0.975, 4) = 2.776445
+    ci = mean_ci([1, 2, 3, 4, 5])
+    assert ci["n"] == 5 and ci["mean"] == 3.0
+    assert ci["std"] == pytest.approx(1.5811388, rel=1e-7)
+    assert ci["half_width"] == pytest.approx(2.776445 * 0.7071068, rel=1e-6)
+    assert (ci["low"], ci["high"]) == pytest.approx((1.036757, 4.963243), rel=1e-6)
+
+
+def test_mean_ci_drops_nan_and_needs_two_values():
+    assert mean_ci([2.0, math.nan, 4.0])["n"] == 2
+    single = mean_ci([7.0, math.nan])
+    assert single["mean"] == 7.0 and math.isnan(single["low"])
+    with pytest.raises(ValueError, match=r"confidence=1.5 is out of range; accepted: \(0, 1\)"):
+        mean_ci([1, 2], confidence=1.5)
+
+
+def test_proportion_ci_is_wilson():
+    # Wilson 95% for 10/10: low = n / (n + z^2) = 10 / 13.8415 = 0.72247
+    ci = proportion_ci(10, 10)
+    assert ci["mean"] == 1.0 and ci["high"] == 1.0
+    assert ci["low"] == pytest.approx(10 / (10 + 1.959964**2), rel=1e-5)
+    with pytest.raises(ValueError, match="successes=3, trials=2"):
+        proportion_ci(3, 2)
+
+
+def test_welch_p():
+    assert welch_p([1, 2, 3], [1, 2, 3]) == pytest.approx(1.0)
+    assert welch_p([1, 2, 3], [11, 12, 13]) < 1e-3
+    assert math.isnan(welch_p([1], [2, 3]))
+
+
+def _fake_run(root, recipe, seed, time_s, power_w, reached=True):
+    run = root / f"{recipe}__paper__s{seed}"
+    scalars = run / "logs" / "scalars"
+    for sub in ("train", "charts"):
+        (scalars / sub).mkdir(parents=True)
+    frames = np.arange(2000, 100_001, 2000)
+    returns = 100 * (1 - np.exp(-frames / 20_000)) + seed
+    np.savetxt(scalars / "train/episode_return.csv", np.c_[frames, returns], delimiter=",")
+    np.savetxt(scalars / "charts/collect_s.csv", np.c_[frames, np.full(50, 10.0)], delimiter=",")
+    np.savetxt(scalars / "charts/update_s.csv", np.c_[frames, np.full(50, 1.0)], delimiter=",")
+    summary = {
+        "reach_rate": 1.0 if reached else 0.0,
+        "time_to_target_s": time_s if reached else math.nan,
+        "speed_mps": 10 / time_s,
+        "mean_power_w": power_w / 3,
+        "mean_abs_power_w": power_w,
+        "cost_of_transport": power_w * time_s / (18 * 9.81 * 10),
+    }
+    (run / "eval.json").write_text(json.dumps({"summary": summary}))
+    spec = {"recipe": recipe, "seed": seed}
+    (run / "status.json").write_text(json.dumps({"status": "ok", "spec": spec, "seconds": 600}))
+
+
+@pytest.mark.slow
+def test_report_is_rendered_from_run_directories(tmp_path):
+    sweep = tmp_path / "sweep"
+    for seed, (t, w) in enumerate([(13.0, 40.0), (14.0, 41.0), (15.0, 39.0)]):
+        _fake_run(sweep, "ppo_snake", seed, t, w)
+    for seed, (t, w) in enumerate([(11.0, 46.0), (12.0, 47.0), (20.0, 45.0)]):
+        _fake_run(sweep, "trpo_snake", seed, t, w, reached=seed != 2)
+    (sweep / "ppo_snake__paper__s9").mkdir()  # unfinished: no status, ignored
+    out, report = tmp_path / "report", tmp_path / "REPORT.md"
+    run_script(
+        "report.py",
+        "--sweep",
+        str(sweep),
+        "--out",
+        str(out),
+        "--report",
+        str(report),
+        "--no-trajectories",
+    )
+    text = report.read_text()
+    assert "Finished runs: PPO 3, TRPO 3" in text
+    # PPO time 13, 14, 15: mean 14, half width t(0.975, 2) * 1 / sqrt(3) = 2.484
+    assert "| PPO | 3 | 100% [44%, 100%] | 14.00 [11.52, 16.48] |" in text
+    # TRPO's unreached seed counts against its reach rate and not in its time
+    assert "| TRPO | 3 | 67% [21%, 94%] | 11.50 [5.15, 17.85] |" in text
+    assert "| TRPO arrives sooner but uses more power than PPO |" in text
+    rows = (out / "final_metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6
+    assert (out / "reward_curves.png").stat().st_size > 10_000
