@@ -2,11 +2,12 @@
 
     python benchmarks/parallel_scaling.py
 
-A TorchRL `Collector` drives the paper's env with a fixed random policy (the recipe's actor,
-untrained) over: one `SnakeEnv` in the main process, our `YieldingParallelEnv` with 1 and 2
-workers, and TorchRL's stock `ParallelEnv` with 2 workers. Rounds interleave the sides; the
-table gives medians, and the speed-ups are medians of per-round ratios against the
-single env in the main process.
+The recipe's actor (untrained, sampling) collects from the paper's env through: a TorchRL
+`Collector` over one `SnakeEnv` in the main process, over our `YieldingParallelEnv` with 1 and 2
+workers, and over TorchRL's stock `ParallelEnv` with 2 workers; and through the recipes' own
+collector, whose 2-worker form is TorchRL's multi-process synchronous collector (env and actor
+copy in each worker). Rounds interleave the sides; the table gives medians, and the speed-ups
+are medians of per-round ratios against the single env in the main process.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 from functools import partial
 
 import torch
+from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 
 from snake_trl.env import SnakeEnv
@@ -25,15 +27,14 @@ from snake_trl.presets import load_preset
 from snake_trl.training import make_collector, make_models
 
 
-def rate(make_env, frames: int) -> float:
+def rate(make_collector_for, frames: int) -> float:
+    """Frames/s of the second batch of `frames` (the first one starts the workers)."""
     kwargs = load_preset("paper")
     torch.manual_seed(0)
     actor, _ = make_models(kwargs)
-    env = make_env(kwargs)
-    env.set_seed(0)
-    collector = make_collector(env, actor, frames_per_batch=frames, total_frames=2 * frames)
+    collector = make_collector_for(kwargs, actor, frames)
     batches = iter(collector)
-    next(batches)  # warm-up: worker start-up and the first reset
+    next(batches)
     start = time.perf_counter()
     next(batches)
     seconds = time.perf_counter() - start
@@ -41,11 +42,35 @@ def rate(make_env, frames: int) -> float:
     return frames / seconds
 
 
+def on_env(make_env):
+    """A plain TorchRL `Collector` over the env `make_env(kwargs)` builds."""
+
+    def build(kwargs, actor, frames):
+        env = make_env(kwargs)
+        env.set_seed(0)
+        return Collector(env, actor, frames_per_batch=frames, total_frames=2 * frames)
+
+    return build
+
+
+def recipe(workers):
+    """The recipes' own collector (`snake_trl.training.make_collector`)."""
+    return lambda kwargs, actor, frames: make_collector(
+        kwargs, 0, actor, frames, 2 * frames, workers
+    )
+
+
 SIDES = {
-    "SnakeEnv, main process": lambda kw: SnakeEnv(**kw),
-    "YieldingParallelEnv, 1 worker": lambda kw: YieldingParallelEnv(1, partial(SnakeEnv, **kw)),
-    "YieldingParallelEnv, 2 workers": lambda kw: YieldingParallelEnv(2, partial(SnakeEnv, **kw)),
-    "torchrl ParallelEnv, 2 workers": lambda kw: ParallelEnv(2, partial(SnakeEnv, **kw)),
+    "SnakeEnv, main process": on_env(lambda kw: SnakeEnv(**kw)),
+    "YieldingParallelEnv, 1 worker": on_env(
+        lambda kw: YieldingParallelEnv(1, partial(SnakeEnv, **kw))
+    ),
+    "YieldingParallelEnv, 2 workers": on_env(
+        lambda kw: YieldingParallelEnv(2, partial(SnakeEnv, **kw))
+    ),
+    "torchrl ParallelEnv, 2 workers": on_env(lambda kw: ParallelEnv(2, partial(SnakeEnv, **kw))),
+    "recipe collector, 1 worker": recipe(1),
+    "recipe collector, 2 workers (multi-process)": recipe(2),
 }
 
 
@@ -70,9 +95,16 @@ def main():
     for name, values in runs.items():
         speedup = statistics.median(v / b for v, b in zip(values, base, strict=True))
         print(f"| {name} | {statistics.median(values):.0f} | {speedup:.2f} |")
-    two, one = runs["YieldingParallelEnv, 2 workers"], runs["YieldingParallelEnv, 1 worker"]
-    ratio = statistics.median(t / o for t, o in zip(two, one, strict=True))
-    print(f"2 workers / 1 worker (YieldingParallelEnv): {ratio:.2f}")
+    for kind, two, one in (
+        ("YieldingParallelEnv", "YieldingParallelEnv, 2 workers", "YieldingParallelEnv, 1 worker"),
+        (
+            "recipe collector",
+            "recipe collector, 2 workers (multi-process)",
+            "recipe collector, 1 worker",
+        ),
+    ):
+        ratio = statistics.median(t / o for t, o in zip(runs[two], runs[one], strict=True))
+        print(f"2 workers / 1 worker ({kind}): {ratio:.2f}")
 
 
 if __name__ == "__main__":

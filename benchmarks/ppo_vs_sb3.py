@@ -9,12 +9,14 @@ workers, SB3's ``SubprocVecEnv``), 1000 steps per env per batch, 20 epochs of mi
 gamma 0.95, GAE lambda 0.95, clip 0.2, Adam at 2e-4, 100-50-25 tanh actor and critic, one torch
 thread. Each side runs in its own process, one after the other; the rate counts the training
 loop only (collection plus updates, from the first batch to the last), not imports or start-up.
-Prints frames/s of each and the ratio, ours / SB3.
+Prints frames/s of each, the ratio ours / SB3, and each side's peak memory (the summed
+resident memory of its process tree, polled every 0.5 s).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import subprocess
 import sys
@@ -23,13 +25,29 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_ours(frames: int, workers: int, seed: int) -> float:
+def run_tree(args: list[str], **kwargs) -> tuple[str, float]:
+    """Run a command; returns its stdout and the peak summed RSS (MiB) of its process tree."""
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, cwd=ROOT, **kwargs)
+    root, peak = psutil.Process(proc.pid), 0
+    while proc.poll() is None:
+        with contextlib.suppress(psutil.Error):
+            tree = [root, *root.children(recursive=True)]
+            peak = max(peak, sum(p.memory_info().rss for p in tree))
+        time.sleep(0.5)
+    out = proc.stdout.read()
+    if proc.returncode:
+        raise SystemExit(f"{args[1]} failed with exit code {proc.returncode}")
+    return out, peak / 2**20
+
+
+def run_ours(frames: int, workers: int, seed: int) -> tuple[float, float]:
     run_dir = Path(tempfile.mkdtemp()) / "ppo"
-    subprocess.run(
+    _, peak = run_tree(
         [
             sys.executable,
             str(ROOT / "recipes" / "ppo_snake.py"),
@@ -40,17 +58,14 @@ def run_ours(frames: int, workers: int, seed: int) -> float:
             f"eval.interval_frames={frames + 1}",  # no evaluation inside the timed loop
             f"logger.run_dir={run_dir}",
             "logger.progress_bar=false",
-        ],
-        check=True,
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
+        ]
     )
     charts = run_dir / "logs/scalars/charts"
     seconds = sum(
         np.loadtxt(charts / f"{name}.csv", delimiter=",", ndmin=2)[:, 1].sum()
         for name in ("collect_s", "update_s")
     )
-    return frames / seconds
+    return frames / seconds, peak
 
 
 SB3_SIDE = """
@@ -91,19 +106,13 @@ if __name__ == "__main__":
 """
 
 
-def run_sb3(frames: int, workers: int, seed: int) -> float:
+def run_sb3(frames: int, workers: int, seed: int) -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "sb3_side.py"
         script.write_text(SB3_SIDE)
-        out = subprocess.run(
-            [sys.executable, str(script), str(frames), str(workers), str(seed)],
-            check=True,
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-        ).stdout
+        out, peak = run_tree([sys.executable, str(script), str(frames), str(workers), str(seed)])
     result = json.loads(out.strip().splitlines()[-1])
-    return result["frames"] / result["seconds"]
+    return result["frames"] / result["seconds"], peak
 
 
 def main():
@@ -119,11 +128,13 @@ def main():
             f"workers >= 1 and frames a positive multiple of 1000 * workers ({batch})"
         )
     start = time.perf_counter()
-    ours = run_ours(args.frames, args.workers, args.seed)
-    sb3 = run_sb3(args.frames, args.workers, args.seed)
+    (ours, ours_mib), (sb3, sb3_mib) = (
+        run(args.frames, args.workers, args.seed) for run in (run_ours, run_sb3)
+    )
     print(f"{args.frames} frames, {args.workers} env workers a side")
-    print("| side | frames/s |\n|---|---|")
-    print(f"| snake_trl PPO recipe | {ours:.1f} |\n| Stable-Baselines3 PPO | {sb3:.1f} |")
+    print("| side | frames/s | peak memory, all processes (MiB) |\n|---|---|---|")
+    print(f"| snake_trl PPO recipe | {ours:.1f} | {ours_mib:.0f} |")
+    print(f"| Stable-Baselines3 PPO | {sb3:.1f} | {sb3_mib:.0f} |")
     print(f"ratio, ours / SB3: {ours / sb3:.2f}  (took {time.perf_counter() - start:.0f} s)")
 
 

@@ -12,7 +12,8 @@ from conftest import ROOT, read_scalar, run_script
 
 from snake_trl import SnakeEnv
 from snake_trl.parallel import YieldingParallelEnv
-from snake_trl.training import load_checkpoint, save_atomic
+from snake_trl.presets import load_preset
+from snake_trl.training import load_checkpoint, make_collector, make_models, save_atomic
 
 # Episodes of 64 steps and batches of 128 frames over 2 workers end every batch on an episode
 # boundary, which is what makes a resumed run bit-identical (see test_resume_is_bit_identical).
@@ -105,6 +106,25 @@ def test_dead_parallel_worker_is_an_error_not_a_hang():
     finally:
         with contextlib.suppress(RuntimeError):  # closing reports the dead worker again
             env.close(raise_if_closed=False)
+
+
+def test_dead_collector_worker_is_an_error_not_a_hang():
+    """The recipes' multi-process collector reports a killed worker at the next batch."""
+    kwargs = {**load_preset("paper_n05"), "max_episode_steps": 50}
+    actor, _ = make_models(kwargs)
+    collector = make_collector(kwargs, 0, actor, 100, 100_000, num_workers=2)
+    try:
+        batches = iter(collector)
+        next(batches)
+        os.kill(collector.procs[0].pid, signal.SIGKILL)
+        collector.procs[0].join(10)
+        start = time.monotonic()
+        with pytest.raises(RuntimeError, match=r"worker 0 \(exit code -9\)"):
+            next(batches)
+        assert time.monotonic() - start < 30
+    finally:
+        with contextlib.suppress(RuntimeError):
+            collector.shutdown()
 
 
 FAULTS = {
