@@ -9,7 +9,9 @@ the hand-tuned serpenoid (played here, one episode) and the optimized one
 final deterministic episode), ``final_metrics_ci.csv`` (mean and 95% CI per algorithm),
 ``reward_curves.png`` (mean ± std over seeds, like the paper's Figs. 6-7),
 ``trajectories_<algo>.png`` (joint angles of seed 0 against the equation controller, like
-Figs. 4-5), and renders ``--report`` from them. Nothing in the report is typed in by hand.
+Figs. 4-5), and, when the joint-count sweep (``--joints-sweep``) has finished runs,
+``joints.png`` and its table (PPO's q_average, the paper's Eq. 7, against both baselines per
+joint count); then renders ``--report`` from them. Nothing in the report is typed in by hand.
 """
 
 from __future__ import annotations
@@ -146,6 +148,102 @@ def write_csv(rows: list[dict], path: Path):
     tmp.replace(path)
 
 
+# -- the joint-count sweep --------------------------------------------------------------------
+def joint_sweep(sweep: Path) -> dict[int, list[dict]]:
+    """Finished PPO runs of the joint-count sweep, by joint count, as final-episode records."""
+    by_count: dict[int, list[dict]] = {}
+    for d in sorted(Path(sweep).glob("ppo_snake__*__n*__s*")) if Path(sweep).is_dir() else []:
+        status = read_status(d)
+        if status and status["status"] == "ok":
+            n = status["spec"]["num_joints"]
+            rec = run_record(d)
+            rec["q_average_w"] = rec["mean_power_w"] / n  # the paper's Eq. 7
+            rec["abs_power_per_joint_w"] = rec["mean_abs_power_w"] / n
+            by_count.setdefault(n, []).append(rec)
+    return dict(sorted(by_count.items()))
+
+
+def hand_tuned_for(num_joints: int) -> dict:
+    env = SnakeEnv.from_preset("paper", num_joints=num_joints, seed=0)
+    try:
+        return evaluate(env, serpenoid_policy(env))[0]
+    finally:
+        env.close()
+
+
+def joint_rows(by_count: dict[int, list[dict]]) -> list[dict]:
+    """One row per joint count: PPO's q_average, absolute power per joint and cost of transport
+    with CIs, beside the hand-tuned and the optimized serpenoid on the same body."""
+    rows = []
+    for n, recs in by_count.items():
+        hand = hand_tuned_for(n)
+        try:
+            opt = optimized_gait(n)
+        except ValueError:
+            opt = None
+        row = {"num_joints": n, "seeds": len(recs)}
+        for key in ("q_average_w", "abs_power_per_joint_w", "cost_of_transport"):
+            row[key] = mean_ci([r[key] for r in recs])
+        row["hand_q_average_w"] = hand["mean_power_w"] / n
+        row["hand_cost_of_transport"] = hand["cost_of_transport"]
+        row["opt_q_average_w"] = opt["mean_power_w"] / n if opt else math.nan
+        row["opt_cost_of_transport"] = opt["cost_of_transport"] if opt else math.nan
+        rows.append(row)
+    return rows
+
+
+def joint_figure(rows: list[dict], path: Path):
+    n = [r["num_joints"] for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, key, label in (
+        (axes[0], "q_average_w", "signed power per joint, q_average (W)"),
+        (axes[1], "cost_of_transport", "cost of transport"),
+    ):
+        mean = [r[key]["mean"] for r in rows]
+        half = [r[key]["half_width"] for r in rows]
+        ax.errorbar(
+            n, mean, yerr=half, color="tab:red", marker="o", capsize=3, label="PPO (95% CI)"
+        )
+        ax.plot(n, [r[f"hand_{key}"] for r in rows], "s--", color="tab:blue", label="hand-tuned")
+        ax.plot(n, [r[f"opt_{key}"] for r in rows], "^:", color="tab:green", label="optimized")
+        ax.set_xlabel("joints")
+        ax.set_ylabel(label)
+        ax.legend()
+    fig.tight_layout()
+    save(fig, path)
+
+
+def joint_section(rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    best_q = min(rows, key=lambda r: r["q_average_w"]["mean"])
+    best_cot = min(rows, key=lambda r: r["cost_of_transport"]["mean"])
+    lines = [
+        "## Joint count, 5 to 18 (PPO against both baselines)",
+        "",
+        "| joints | PPO seeds | PPO q_average (W) | PPO abs. power per joint (W) | PPO cost of "
+        "transport | hand-tuned q_average | hand-tuned CoT | optimized q_average | "
+        "optimized CoT |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['num_joints']} | {r['seeds']} | {fmt_ci(r['q_average_w'], 3)} | "
+            f"{fmt_ci(r['abs_power_per_joint_w'], 3)} | {fmt_ci(r['cost_of_transport'], 3)} | "
+            f"{r['hand_q_average_w']:.3f} | {r['hand_cost_of_transport']:.3f} | "
+            f"{r['opt_q_average_w']:.3f} | {r['opt_cost_of_transport']:.3f} |"
+        )
+    lines += [
+        "",
+        f"PPO's lowest mean q_average is at {best_q['num_joints']} joints, its lowest cost of "
+        f"transport at {best_cot['num_joints']} joints.",
+        "",
+        "![power per joint against joint count](report/joints.png)",
+        "",
+    ]
+    return lines
+
+
 # -- the report -------------------------------------------------------------------------------
 def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, str, str]]:
     """(claim, paper, ours, reproduced, note) rows, each decided from the data."""
@@ -229,7 +327,7 @@ def convergence(runs: list[Path], frames: int = 100_000) -> dict:
     return diff
 
 
-def render(stats, records, hand, opt, opt_fast, runs, args) -> str:
+def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
     lines = [
         "# Report: the paper's experiments, re-tested",
         "",
@@ -241,6 +339,7 @@ def render(stats, records, hand, opt, opt_fast, runs, args) -> str:
         f"python recipes/sweep.py --out {args.sweep.as_posix()} --recipes ppo_snake trpo_snake "
         "--seeds 0-9",
         "python recipes/optimize_serpenoid.py --joints 5-18",
+        f"python recipes/sweep.py --out {args.joints_sweep.as_posix()} --joints 5-18 --seeds 0-2",
         "```",
         "",
         "Each run is the recipe's default (the paper's setting: 17 joints, omega mode, 100k "
@@ -301,14 +400,22 @@ def render(stats, records, hand, opt, opt_fast, runs, args) -> str:
                 f"last 20k frames minus the 20k before: {fmt_ci(d, 1)} | {verdict} | "
                 "converged means no significant rise at the end |"
             )
-    lines += [
-        "| 10 joints is the most efficient | Fig. 8 | not run yet | – | the 5-18 joint PPO "
-        "sweep has not run; the optimized serpenoid per joint count is in "
-        "[`serpenoid/optimized/`](serpenoid/optimized) |",
-        "",
-        "## The gap to the optimized baseline",
-        "",
-    ]
+    if joints:
+        best = min(joints, key=lambda r: r["q_average_w"]["mean"])
+        counts = f"{joints[0]['num_joints']}-{joints[-1]['num_joints']}"
+        lines.append(
+            f"| 10 joints is the most efficient | Fig. 8 | lowest PPO q_average at "
+            f"{best['num_joints']} joints ({fmt_ci(best['q_average_w'], 3)} W), over {counts} "
+            f"joints | {'yes' if best['num_joints'] == 10 else 'no'} | see the joint-count "
+            "section |"
+        )
+    else:
+        lines.append(
+            "| 10 joints is the most efficient | Fig. 8 | not run yet | – | the 5-18 joint PPO "
+            "sweep has no finished run yet; the optimized serpenoid per joint count is in "
+            "[`serpenoid/optimized/`](serpenoid/optimized) |"
+        )
+    lines += ["", *joint_section(joints), "## The gap to the optimized baseline", ""]
     ppo = stats.get("PPO")
     if ppo:
         weight = SnakeEnv.from_preset("paper").total_mass * GRAVITY  # CoT * m g = J per metre
@@ -387,6 +494,7 @@ def trajectories(run_dir: Path, out: Path, name: str):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", type=Path, default=Path("artifacts/sweeps/paper_seeds"))
+    parser.add_argument("--joints-sweep", type=Path, default=Path("artifacts/sweeps/joints"))
     parser.add_argument("--out", type=Path, default=Path("artifacts/report"))
     parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip the evaluations")
@@ -411,7 +519,10 @@ def main():
                 trajectories(dirs[0], args.out, algo.lower())
     hand = hand_tuned()
     opt, fast = optimized_gait(17, "efficient"), optimized_gait(17, "fastest")
-    text = render(stats, records, hand, opt, fast, runs, args)
+    joints = joint_rows(joint_sweep(args.joints_sweep))
+    if joints:
+        joint_figure(joints, args.out / "joints.png")
+    text = render(stats, records, hand, opt, fast, runs, joints, args)
     tmp = args.report.with_name(f".{args.report.name}.tmp")
     tmp.write_text(text)
     tmp.replace(args.report)

@@ -40,8 +40,9 @@ def test_welch_p():
     assert math.isnan(welch_p([1], [2, 3]))
 
 
-def _fake_run(root, recipe, seed, time_s, power_w, reached=True):
-    run = root / f"{recipe}__paper__s{seed}"
+def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None):
+    joints = "" if num_joints is None else f"__n{num_joints:02d}"
+    run = root / f"{recipe}__paper{joints}__s{seed}"
     scalars = run / "logs" / "scalars"
     for sub in ("train", "charts"):
         (scalars / sub).mkdir(parents=True)
@@ -59,7 +60,7 @@ def _fake_run(root, recipe, seed, time_s, power_w, reached=True):
         "cost_of_transport": power_w * time_s / (18 * 9.81 * 10),
     }
     (run / "eval.json").write_text(json.dumps({"summary": summary}))
-    spec = {"recipe": recipe, "seed": seed}
+    spec = {"recipe": recipe, "seed": seed, "num_joints": num_joints}
     (run / "status.json").write_text(json.dumps({"status": "ok", "spec": spec, "seconds": 600}))
 
 
@@ -71,9 +72,15 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     for seed, (t, w) in enumerate([(11.0, 46.0), (12.0, 47.0), (20.0, 45.0)]):
         _fake_run(sweep, "trpo_snake", seed, t, w, reached=seed != 2)
     (sweep / "ppo_snake__paper__s9").mkdir()  # unfinished: no status, ignored
+    joints = tmp_path / "joints"
+    for n, power in ((5, 10.0), (6, 6.0)):  # q_average = power / 3 / n: lowest at 6 joints
+        for seed in (0, 1):
+            _fake_run(joints, "ppo_snake", seed, 20.0, power + seed, num_joints=n)
     out, report = tmp_path / "report", tmp_path / "REPORT.md"
     run_script(
         "report.py",
+        "--joints-sweep",
+        str(joints),
         "--sweep",
         str(sweep),
         "--out",
@@ -89,6 +96,14 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # TRPO's unreached seed counts against its reach rate and not in its time
     assert "| TRPO | 3 | 67% [21%, 94%] | 11.50 [5.15, 17.85] |" in text
     assert "| TRPO arrives sooner but uses more power than PPO |" in text
+    # q_average = signed power / joints. 5 joints: 10/15, 11/15 -> mean 0.700, s = 0.04714,
+    # half width t(0.975, 1) * s / sqrt(2) = 12.706 * 0.03333 = 0.424; 6 joints: 6/18, 7/18
+    # -> mean 0.361, half width 12.706 * 0.02778 = 0.353
+    assert "| 5 | 2 | 0.700 [0.276, 1.124] |" in text
+    assert (
+        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), over 5-6 joints | no |" in text
+    )
+    assert (out / "joints.png").is_file()
     rows = (out / "final_metrics.csv").read_text().splitlines()
     assert len(rows) == 1 + 6
     assert (out / "reward_curves.png").stat().st_size > 10_000

@@ -5,6 +5,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from conftest import run_script
 
 from snake_trl.sweep import RunSpec, expand_grid, parse_ints, read_status, run_sweep
 
@@ -150,3 +151,31 @@ def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
     assert results["fake__paper__s1"]["status"] == "failed"
     assert json.loads((tmp_path / "fake__paper__s0" / "eval.json").read_text())
     assert sorted(calls(tmp_path)) == ["fake__paper__s0", "fake__paper__s1"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--recipes", "nope"], "--recipes ['nope'] not found"),
+        (["--seeds", "ten"], "argument --seeds: invalid"),
+        (["--jobs", "0"], "--jobs=0 is out of range; accepted: >= 1"),
+        (["--joints", "1-3"], "joints=[1] are out of range"),
+    ],
+)
+def test_sweep_cli_bad_input_is_a_one_line_error(tmp_path, args, message):
+    proc = run_script("sweep.py", "--out", str(tmp_path), *args, check=False)
+    assert proc.returncode == 2
+    assert message in proc.stderr.strip().splitlines()[-1]
+
+
+def test_sweep_cli_dry_run_lists_the_grid(tmp_path):
+    proc = run_script(
+        "sweep.py", "--out", str(tmp_path), "--joints", "5,10", "--seeds", "0-1", "--dry-run"
+    )
+    assert proc.stdout.split() == [
+        "ppo_snake__paper__n05__s0",
+        "ppo_snake__paper__n05__s1",
+        "ppo_snake__paper__n10__s0",
+        "ppo_snake__paper__n10__s1",
+    ]
+    assert not any(tmp_path.iterdir()), "a dry run writes nothing"
