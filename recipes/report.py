@@ -47,6 +47,7 @@ METRICS = {
     "mean_abs_power_w": "absolute power (W)",
     "cost_of_transport": "cost of transport",
 }
+FEW = "too few seeds yet"
 PAPER = {
     "PPO": {"time_to_target_s": 28.2, "speed_mps": 0.35, "mean_power_w": 0.152},
     "TRPO": {"time_to_target_s": 26.0, "mean_power_w": 0.201},
@@ -112,7 +113,7 @@ def fmt_ci(ci: dict, digits: int = 2) -> str:
 def reward_curves(runs: dict[str, list[Path]], path: Path, bins: int = 25):
     fig, axes = plt.subplots(1, len(runs), figsize=(11, 4), sharey=True, squeeze=False)
     for ax, (algo, dirs) in zip(axes[0], runs.items(), strict=True):
-        ax.set_title(f"{algo}: {len(dirs)} seeds")
+        ax.set_title(f"{algo}: {len(dirs)} seed{'' if len(dirs) == 1 else 's'}")
         ax.set_xlabel("frames")
         if not dirs:
             continue
@@ -146,6 +147,17 @@ def write_csv(rows: list[dict], path: Path):
         writer.writeheader()
         writer.writerows(rows)
     tmp.replace(path)
+
+
+def optimized_counts() -> list[int]:
+    counts = []
+    for n in range(2, 65):
+        try:
+            optimized_gait(n)
+        except ValueError:
+            continue
+        counts.append(n)
+    return counts
 
 
 # -- the joint-count sweep --------------------------------------------------------------------
@@ -260,7 +272,7 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
                 f"7.5%; but its own 0.35 vs 0.30 m/s is {paper_speedup:+.1%}, and 28.2 vs 33 s "
                 f"is {paper_time:+.1%}",
                 f"{ours:+.0%} (95% CI lower end {low:+.0%})",
-                "faster: yes; 7.5%: no" if low > 0 else "no",
+                FEW if math.isnan(low) else "faster: yes; 7.5%: no" if low > 0 else "no",
                 "the paper's three numbers disagree with each other; ours is far faster still",
             )
         )
@@ -272,7 +284,11 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
                 "PPO uses 38% less energy (signed power per joint)",
                 "-38% (0.152 vs 0.247 W)",
                 f"signed {ratio:+.0%}, absolute {abs_ratio:+.0%}",
-                "yes" if ppo["mean_power_w"]["high"] < hand["mean_power_w"] * 0.62 else "no",
+                FEW
+                if math.isnan(ppo["mean_power_w"]["high"])
+                else "yes"
+                if ppo["mean_power_w"]["high"] < hand["mean_power_w"] * 0.62
+                else "no",
                 "the paper's reward has no energy term; the agent buys speed with frequency",
             )
         )
@@ -289,7 +305,9 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
                 "26 s at 0.201 W vs 28.2 s at 0.152 W",
                 f"TRPO {t_t['mean']:.1f} s at {w_t['mean']:.1f} W vs PPO {t_p['mean']:.1f} s at "
                 f"{w_p['mean']:.1f} W (Welch p = {p_time:.2f} for time, {p_pow:.2f} for power)",
-                "yes"
+                FEW
+                if math.isnan(p_time) or math.isnan(p_pow)
+                else "yes"
                 if sooner and more
                 else "no"
                 if not (t_t["mean"] < t_p["mean"])
@@ -305,7 +323,11 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
                 "stated, no numbers",
                 f"std of time to target over seeds: PPO {sd_p:.2f} s, TRPO {sd_t:.2f} s; reach "
                 f"rate PPO {r_p:.0%}, TRPO {r_t:.0%}",
-                "yes" if sd_p < sd_t and r_p >= r_t else "no",
+                FEW
+                if math.isnan(sd_p) or math.isnan(sd_t)
+                else "yes"
+                if sd_p < sd_t and r_p >= r_t
+                else "no",
                 "spread of the final deterministic episode across seeds",
             )
         )
@@ -341,6 +363,10 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
         "python recipes/optimize_serpenoid.py --joints 5-18",
         f"python recipes/sweep.py --out {args.joints_sweep.as_posix()} --joints 5-18 --seeds 0-2",
         "```",
+        "",
+        f"Optimized serpenoid so far for {', '.join(map(str, optimized_counts()))} joints; "
+        f"joint-count sweep: {sum(r['seeds'] for r in joints)} finished runs over "
+        f"{len(joints)} joint counts.",
         "",
         "Each run is the recipe's default (the paper's setting: 17 joints, omega mode, 100k "
         "frames, batches of 2000) with one env worker (`env.num_workers=1`, the sweep's "
