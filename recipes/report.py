@@ -20,8 +20,10 @@ import argparse
 import csv
 import json
 import math
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -500,21 +502,21 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
 
 def trajectories(run_dir: Path, out: Path, name: str):
     """recipes/evaluate.py on a run's final checkpoint: joint angles against the serpenoid."""
-    tmp = out / f".eval_{name}"
-    subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "recipes" / "evaluate.py"),
-            str(run_dir / "last.pt"),
-            "--out",
-            str(tmp),
-            "--no-gif",
-        ],
-        check=True,
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-    )
-    (tmp / "trajectories.png").replace(out / f"trajectories_{name}.png")
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "recipes" / "evaluate.py"),
+                str(run_dir / "last.pt"),
+                "--out",
+                tmp,
+                "--no-gif",
+            ],
+            check=True,
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+        )
+        shutil.move(Path(tmp) / "trajectories.png", out / f"trajectories_{name}.png")
 
 
 def main():

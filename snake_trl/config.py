@@ -116,6 +116,8 @@ class RecipeConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self):
+        if self.seed < 0:
+            raise ConfigError(f"seed={self.seed} is out of range; accepted: an integer >= 0")
         batch, workers = self.collector.frames_per_batch, self.env.num_workers
         if batch % workers:
             raise ConfigError(
