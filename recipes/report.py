@@ -39,7 +39,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
+from optimize_serpenoid import GRID  # noqa: E402
 from plot_curves import binned, read_scalar  # noqa: E402
+
+GRID_POINTS = math.prod(len(v) for v in GRID.values())  # the trials before TPE
 
 ALGOS = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}
 METRICS = {
@@ -467,6 +470,14 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
             ),
             "",
         ]
+        if opt["trial"] < GRID_POINTS:
+            lines += [
+                f"The efficient gait is grid point {opt['trial']} of the search: none of the "
+                "TPE trials after the grid beat it, so a larger search "
+                "(`--trials`, wider bounds) may find a cheaper gait still; the gap above is a "
+                "lower bound on PPO's excess.",
+                "",
+            ]
     lines += [
         "## Energy metrics",
         "",
