@@ -31,6 +31,7 @@ import numpy as np
 
 from snake_trl import SnakeEnv, evaluate, optimized_gait, serpenoid_policy
 from snake_trl.core import GRAVITY
+from snake_trl.serpenoid import optimized_gait_counts
 from snake_trl.stats import mean_ci, proportion_ci, welch_p
 from snake_trl.sweep import read_status
 
@@ -86,14 +87,6 @@ def run_record(run_dir: Path) -> dict:
         "train_s": float(seconds),
         "wall_s": status["seconds"],
     }
-
-
-def hand_tuned() -> dict:
-    env = SnakeEnv.from_preset("paper", seed=0)
-    try:
-        return evaluate(env, serpenoid_policy(env))[0]
-    finally:
-        env.close()
 
 
 # -- statistics -------------------------------------------------------------------------------
@@ -154,17 +147,6 @@ def write_csv(rows: list[dict], path: Path):
     tmp.replace(path)
 
 
-def optimized_counts() -> list[int]:
-    counts = []
-    for n in range(2, 65):
-        try:
-            optimized_gait(n)
-        except ValueError:
-            continue
-        counts.append(n)
-    return counts
-
-
 # -- the joint-count sweep --------------------------------------------------------------------
 def joint_sweep(sweep: Path) -> dict[int, list[dict]]:
     """Finished PPO runs of the joint-count sweep, by joint count, as final-episode records."""
@@ -180,7 +162,8 @@ def joint_sweep(sweep: Path) -> dict[int, list[dict]]:
     return dict(sorted(by_count.items()))
 
 
-def hand_tuned_for(num_joints: int) -> dict:
+def hand_tuned(num_joints: int = 17) -> dict:
+    """One deterministic episode of the hand-tuned serpenoid on the paper's body."""
     env = SnakeEnv.from_preset("paper", num_joints=num_joints, seed=0)
     try:
         return evaluate(env, serpenoid_policy(env))[0]
@@ -193,7 +176,7 @@ def joint_rows(by_count: dict[int, list[dict]]) -> list[dict]:
     with CIs, beside the hand-tuned and the optimized serpenoid on the same body."""
     rows = []
     for n, recs in by_count.items():
-        hand = hand_tuned_for(n)
+        hand = hand_tuned(n)
         try:
             opt = optimized_gait(n)
         except ValueError:
@@ -369,7 +352,7 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
         f"python recipes/sweep.py --out {args.joints_sweep.as_posix()} --joints 5-18 --seeds 0-2",
         "```",
         "",
-        f"Optimized serpenoid so far for {', '.join(map(str, optimized_counts()))} joints; "
+        f"Optimized serpenoid so far for {', '.join(map(str, optimized_gait_counts()))} joints; "
         f"joint-count sweep: {sum(r['seeds'] for r in joints)} finished runs over "
         f"{len(joints)} joint counts.",
         "",

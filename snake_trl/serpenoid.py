@@ -85,15 +85,25 @@ def optimized_gait(num_joints: int, kind: str = "efficient") -> dict:
     ``amplitude``, ``omega`` and ``phase_offset`` (keyword arguments for `SnakeEnv`) and the
     metrics measured for it. ``recipes/optimize_serpenoid.py`` writes the file.
     """
-    from snake_trl.presets import _preset_folder
-
     if kind not in GAIT_KINDS:
         raise ValueError(f"kind={kind!r} is not known; accepted: {', '.join(GAIT_KINDS)}")
-    data = json.loads(_preset_folder().joinpath("optimized_serpenoid.json").read_text())
-    counts = sorted(int(k) for k in data if k.isdigit() and data[k])
+    data = _optimized_data()
+    counts = optimized_gait_counts(data)
     if num_joints not in counts:
         raise ValueError(
             f"num_joints={num_joints!r} has no optimized gait; accepted: {counts} "
             "(python recipes/optimize_serpenoid.py --joints N adds one)"
         )
     return dict(data[str(num_joints)][kind])
+
+
+def optimized_gait_counts(data: dict | None = None) -> list[int]:
+    """The joint counts ``envs/optimized_serpenoid.json`` holds a gait for."""
+    data = _optimized_data() if data is None else data
+    return sorted(int(k) for k in data if k.isdigit() and data[k])
+
+
+def _optimized_data() -> dict:
+    from snake_trl.presets import _preset_folder
+
+    return json.loads(_preset_folder().joinpath("optimized_serpenoid.json").read_text())

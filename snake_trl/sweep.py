@@ -100,11 +100,6 @@ def read_status(run_dir: Path) -> dict | None:
         return None
 
 
-def is_done(run_dir: Path) -> bool:
-    status = read_status(run_dir)
-    return bool(status) and status.get("status") == "ok"
-
-
 def run_one(spec: dict, command: list[str], run_dir: str, cwd: str) -> dict:
     """Run one recipe process to its end and record how it ended; never raises.
 
@@ -163,7 +158,8 @@ def run_sweep(
         raise ValueError(f"backend={backend!r} is not known; accepted: local, ray")
     root, cwd = Path(root), Path(cwd or os.getcwd())
     specs = list(specs)
-    results = {s.name: read_status(root / s.name) for s in specs if is_done(root / s.name)}
+    statuses = {s.name: read_status(root / s.name) for s in specs}
+    results = {k: v for k, v in statuses.items() if v and v.get("status") == "ok"}
     todo = [s for s in specs if s.name not in results]
     calls = [(asdict(s), command(s, root / s.name), str(root / s.name), str(cwd)) for s in todo]
     bar = tqdm.tqdm(
