@@ -54,6 +54,12 @@ METRICS = {
     "cost_of_transport": "cost of transport",
 }
 FEW = "too few seeds yet"
+PAPER_JOINTS = 17
+MODES = {  # preset -> the action mode PPO learns in
+    "paper": "omega",
+    "paper_serpenoid": "serpenoid",
+    "paper_joints": "joints",
+}
 PAPER = {
     "PPO": {"time_to_target_s": 28.2, "speed_mps": 0.35, "mean_power_w": 0.152},
     "TRPO": {"time_to_target_s": 26.0, "mean_power_w": 0.201},
@@ -65,12 +71,16 @@ PAPER = {
 def finished_runs(sweep: Path) -> dict[str, list[Path]]:
     """Run directories whose status is ok, by algorithm, in seed order."""
     runs = {name: [] for name in ALGOS.values()}
-    for d in sorted(Path(sweep).glob("*__s*"), key=lambda p: int(p.name.rsplit("__s", 1)[1])):
+    for d in by_seed(Path(sweep).glob("*__s*")):
         status = read_status(d)
         recipe = d.name.split("__")[0]
         if status and status["status"] == "ok" and recipe in ALGOS:
             runs[ALGOS[recipe]].append(d)
     return runs
+
+
+def by_seed(dirs) -> list[Path]:
+    return sorted(dirs, key=lambda p: int(p.name.rsplit("__s", 1)[1]))
 
 
 def run_record(run_dir: Path) -> dict:
@@ -148,18 +158,37 @@ def write_csv(rows: list[dict], path: Path):
 
 
 # -- the joint-count sweep --------------------------------------------------------------------
-def joint_sweep(sweep: Path) -> dict[int, list[dict]]:
-    """Finished PPO runs of the joint-count sweep, by joint count, as final-episode records."""
-    by_count: dict[int, list[dict]] = {}
+def joint_sweep(sweep: Path, paper_runs: list[Path]) -> dict[int, list[dict]]:
+    """Finished PPO runs of the joint-count sweep, by joint count, as final-episode records.
+    The seed study's PPO runs are the paper's 17-joint setting, so they are the sweep's point at
+    17 joints unless the sweep ran that count itself."""
+    dirs: dict[int, list[Path]] = {}
     for d in sorted(Path(sweep).glob("ppo_snake__*__n*__s*")) if Path(sweep).is_dir() else []:
         status = read_status(d)
         if status and status["status"] == "ok":
-            n = status["spec"]["num_joints"]
-            rec = run_record(d)
+            dirs.setdefault(status["spec"]["num_joints"], []).append(d)
+    if dirs and paper_runs:
+        dirs.setdefault(PAPER_JOINTS, paper_runs)
+    by_count = {}
+    for n, runs in sorted(dirs.items()):
+        by_count[n] = [run_record(d) for d in runs]
+        for rec in by_count[n]:
             rec["q_average_w"] = rec["mean_power_w"] / n  # the paper's Eq. 7
             rec["abs_power_per_joint_w"] = rec["mean_abs_power_w"] / n
-            by_count.setdefault(n, []).append(rec)
-    return dict(sorted(by_count.items()))
+    return by_count
+
+
+def mode_runs(sweep: Path, paper_runs: list[Path]) -> dict[str, list[Path]]:
+    """PPO's finished runs per action mode: the seed study's for omega, the sweep's for the
+    others, in seed order."""
+    runs = {mode: [] for mode in MODES.values()}
+    runs[MODES["paper"]] = list(paper_runs)
+    if Path(sweep).is_dir():
+        for d in by_seed(sweep.glob("ppo_snake__*__s*")):
+            status = read_status(d)
+            if status and status["status"] == "ok" and status["spec"]["preset"] in MODES:
+                runs[MODES[status["spec"]["preset"]]].append(d)
+    return runs
 
 
 def hand_tuned(num_joints: int = 17) -> dict:
@@ -239,6 +268,60 @@ def joint_section(rows: list[dict]) -> list[str]:
         f"transport at {best_cot['num_joints']} joints.",
         "",
         "![power per joint against joint count](report/joints.png)",
+        "",
+    ]
+    return lines
+
+
+def mode_figure(stats: dict, path: Path):
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    names = list(stats)
+    for ax, key in zip(axes, ("speed_mps", "cost_of_transport"), strict=True):
+        mean = [stats[m][key]["mean"] for m in names]
+        half = [np.nan_to_num(stats[m][key]["half_width"]) for m in names]
+        ax.bar(names, mean, yerr=half, capsize=4, color="tab:red", alpha=0.7)
+        ax.set_xlabel("action mode")
+        ax.set_ylabel(METRICS[key])
+    fig.suptitle("PPO per action mode, mean and 95% CI over seeds")
+    fig.tight_layout()
+    save(fig, path)
+
+
+def mode_section(stats: dict, records: dict) -> list[str]:
+    """PPO in each action mode on the paper's body: speed and cost of transport with CIs, and
+    Welch's p against omega, the paper's mode."""
+    if len(stats) < 2:
+        return []
+    omega = records[MODES["paper"]]
+    lines = [
+        "## Action modes (PPO on the paper's body)",
+        "",
+        "`omega` is the paper's mode (the agent picks the frequency; A and phi fixed), "
+        "`serpenoid` lets the agent pick (A, omega, phi) every step, `joints` every joint's "
+        "target angle. Same budget, network and hyperparameters for all three.",
+        "",
+        "| action mode | seeds | reach rate | time to target (s) | speed (m/s) | absolute "
+        "power (W) | cost of transport | CoT against omega, Welch p |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for mode, st in stats.items():
+        rr = st["reach_rate"]
+        p = welch_p(col(records[mode], "cost_of_transport"), col(omega, "cost_of_transport"))
+        lines.append(
+            f"| {mode} | {rr['n']} | {rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}] | "
+            f"{fmt_ci(st['time_to_target_s'])} | {fmt_ci(st['speed_mps'], 3)} | "
+            f"{fmt_ci(st['mean_abs_power_w'])} | {fmt_ci(st['cost_of_transport'], 3)} | "
+            + ("–" if mode == MODES["paper"] or math.isnan(p) else f"{p:.2g}")
+            + " |"
+        )
+    cheapest = min(stats, key=lambda m: stats[m]["cost_of_transport"]["mean"])
+    fastest = max(stats, key=lambda m: stats[m]["speed_mps"]["mean"])
+    lines += [
+        "",
+        f"Lowest mean cost of transport: `{cheapest}`; highest mean speed: `{fastest}`. "
+        "Reward curves per mode: [`report/action_mode_curves.png`](report/action_mode_curves.png).",
+        "",
+        "![speed and cost of transport per action mode](report/action_modes.png)",
         "",
     ]
     return lines
@@ -337,7 +420,7 @@ def convergence(runs: list[Path], frames: int = 100_000) -> dict:
     return diff
 
 
-def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
+def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, args) -> str:
     lines = [
         "# Report: the paper's experiments, re-tested",
         "",
@@ -349,12 +432,18 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
         f"python recipes/sweep.py --out {args.sweep.as_posix()} --recipes ppo_snake trpo_snake "
         "--seeds 0-9",
         "python recipes/optimize_serpenoid.py --joints 5-18",
-        f"python recipes/sweep.py --out {args.joints_sweep.as_posix()} --joints 5-18 --seeds 0-2",
+        f"python recipes/sweep.py --out {args.joints_sweep.as_posix()} --joints 5-16,18 "
+        "--seeds 0-2",
+        f"python recipes/sweep.py --out {args.modes_sweep.as_posix()} --presets paper_serpenoid "
+        "paper_joints --seeds 0-2",
         "```",
         "",
         f"Optimized serpenoid so far for {', '.join(map(str, optimized_gait_counts()))} joints; "
         f"joint-count sweep: {sum(r['seeds'] for r in joints)} finished runs over "
-        f"{len(joints)} joint counts.",
+        f"{len(joints)} joint counts (the 17-joint point is the seed study's PPO runs, the "
+        "same setting); action modes: "
+        + ", ".join(f"{m} {len(rs)}" for m, rs in modes[1].items())
+        + " finished runs.",
         "",
         "Each run is the recipe's default (the paper's setting: 17 joints, omega mode, 100k "
         "frames, batches of 2000) with one env worker (`env.num_workers=1`, the sweep's "
@@ -429,7 +518,8 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
             "sweep has no finished run yet; the optimized serpenoid per joint count is in "
             "[`serpenoid/optimized/`](serpenoid/optimized) |"
         )
-    lines += ["", *joint_section(joints), "## The gap to the optimized baseline", ""]
+    lines += ["", *joint_section(joints), *mode_section(*modes)]
+    lines += ["## The gap to the optimized baseline", ""]
     ppo = stats.get("PPO")
     if ppo:
         weight = SnakeEnv.from_preset("paper").total_mass * GRAVITY  # CoT * m g = J per metre
@@ -481,12 +571,12 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, args) -> str:
     for algo in ("ppo", "trpo"):
         if (args.out / f"trajectories_{algo}.png").is_file():
             lines += [f"![{algo} joint angles](report/trajectories_{algo}.png)", ""]
-    total = sum(r["wall_s"] for rs in records.values() for r in rs)
-    train = sum(r["train_s"] for rs in records.values() for r in rs)
+    total = sum(r["wall_s"] for r in compute)
+    train = sum(r["train_s"] for r in compute)
     lines += [
         "## Compute",
         "",
-        f"{sum(len(v) for v in records.values())} runs of 100k frames: {total / 3600:.2f} h of "
+        f"{len(compute)} runs of 100k frames: {total / 3600:.2f} h of "
         f"run wall-clock in all ({train / 3600:.2f} h in the training loops), two runs at a time "
         "on the 2 cores of this machine, so about half that in elapsed time.",
         "",
@@ -517,6 +607,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", type=Path, default=Path("artifacts/sweeps/paper_seeds"))
     parser.add_argument("--joints-sweep", type=Path, default=Path("artifacts/sweeps/joints"))
+    parser.add_argument("--modes-sweep", type=Path, default=Path("artifacts/sweeps/action_modes"))
     parser.add_argument("--out", type=Path, default=Path("artifacts/report"))
     parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip the evaluations")
@@ -541,10 +632,22 @@ def main():
                 trajectories(dirs[0], args.out, algo.lower())
     hand = hand_tuned()
     opt, fast = optimized_gait(17, "efficient"), optimized_gait(17, "fastest")
-    joints = joint_rows(joint_sweep(args.joints_sweep))
+    by_count = joint_sweep(args.joints_sweep, runs["PPO"])
+    joints = joint_rows(by_count)
     if joints:
         joint_figure(joints, args.out / "joints.png")
-    text = render(stats, records, hand, opt, fast, runs, joints, args)
+    by_mode = {m: dirs for m, dirs in mode_runs(args.modes_sweep, runs["PPO"]).items() if dirs}
+    mode_records = {m: [run_record(d) for d in dirs] for m, dirs in by_mode.items()}
+    mode_stats = {m: summarize_algo(rs) for m, rs in mode_records.items()}
+    if len(mode_stats) > 1:
+        mode_figure(mode_stats, args.out / "action_modes.png")
+        reward_curves(by_mode, args.out / "action_mode_curves.png")
+    every_run = [
+        r for rs in (*records.values(), *by_count.values(), *mode_records.values()) for r in rs
+    ]
+    compute = list({r["run"]: r for r in every_run}.values())
+    modes = (mode_stats, mode_records)
+    text = render(stats, records, hand, opt, fast, runs, joints, modes, compute, args)
     tmp = args.report.with_name(f".{args.report.name}.tmp")
     tmp.write_text(text)
     tmp.replace(args.report)

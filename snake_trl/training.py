@@ -314,7 +314,8 @@ class Trainer:
     weights, the torch RNG and everything in `state` (the optimizers, and the minibatch sampler,
     which carries a pre-drawn permutation from one batch to the next), so a run resumed where its
     episodes end is bit-identical to one that was never stopped (without reset noise: the
-    envs' own generators are seeded afresh).
+    envs' own generators are seeded afresh). A checkpoint that already has every frame (a run
+    stopped during its final evaluation) goes straight to the final evaluation.
     """
 
     def __init__(
@@ -343,10 +344,10 @@ class Trainer:
                 obj.load_state_dict(checkpoint["state"][name])
             self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
             self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
-        if self.frames >= cfg.collector.total_frames:
+        if self.frames > cfg.collector.total_frames:  # equal: stopped in its final evaluation
             raise ConfigError(
-                f"collector.total_frames={cfg.collector.total_frames} is not "
-                f"above the {self.frames} frames the checkpoint already has"
+                f"collector.total_frames={cfg.collector.total_frames} is below "
+                f"the {self.frames} frames the checkpoint already has"
             )
         # only a run that will go ahead touches its directory
         resume_dir = None if checkpoint is None else Path(cfg.resume).parent

@@ -55,6 +55,13 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     for key, value in a["actor"].items():
         assert torch.equal(value, b["actor"][key]), key
     assert read_scalar(straight, "losses/loss_critic") == read_scalar(split, "losses/loss_critic")
+    # a run stopped during its final evaluation has every frame and no eval.json: resuming it
+    # only evaluates, to the same result
+    finished = (straight / "eval.json").read_text()
+    (straight / "eval.json").unlink()
+    run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
+    assert (straight / "eval.json").read_text() == finished
+    assert load_checkpoint(straight / "last.pt")["frames"] == 512
 
 
 @pytest.mark.slow

@@ -40,9 +40,9 @@ def test_welch_p():
     assert math.isnan(welch_p([1], [2, 3]))
 
 
-def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None):
+def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None, preset="paper"):
     joints = "" if num_joints is None else f"__n{num_joints:02d}"
-    run = root / f"{recipe}__paper{joints}__s{seed}"
+    run = root / f"{recipe}__{preset}{joints}__s{seed}"
     scalars = run / "logs" / "scalars"
     for sub in ("train", "charts"):
         (scalars / sub).mkdir(parents=True)
@@ -60,7 +60,7 @@ def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None
         "cost_of_transport": power_w * time_s / (18 * 9.81 * 10),
     }
     (run / "eval.json").write_text(json.dumps({"summary": summary}))
-    spec = {"recipe": recipe, "seed": seed, "num_joints": num_joints}
+    spec = {"recipe": recipe, "preset": preset, "seed": seed, "num_joints": num_joints}
     (run / "status.json").write_text(json.dumps({"status": "ok", "spec": spec, "seconds": 600}))
 
 
@@ -76,11 +76,17 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     for n, power in ((5, 10.0), (6, 6.0)):  # q_average = power / 3 / n: lowest at 6 joints
         for seed in (0, 1):
             _fake_run(joints, "ppo_snake", seed, 20.0, power + seed, num_joints=n)
+    modes = tmp_path / "modes"
+    for seed, t in enumerate((10.0, 12.0)):
+        _fake_run(modes, "ppo_snake", seed, t, 30.0, preset="paper_serpenoid")
+    _fake_run(modes, "ppo_snake", 0, 30.0, 20.0, preset="paper_joints")
     out, report = tmp_path / "report", tmp_path / "REPORT.md"
     run_script(
         "report.py",
         "--joints-sweep",
         str(joints),
+        "--modes-sweep",
+        str(modes),
         "--sweep",
         str(sweep),
         "--out",
@@ -101,9 +107,18 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # -> mean 0.361, half width 12.706 * 0.02778 = 0.353
     assert "| 5 | 2 | 0.700 [0.276, 1.124] |" in text
     assert (
-        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), over 5-6 joints | no |" in text
+        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), over 5-17 joints | no |" in text
     )
+    # the seed study's three PPO runs are the 17-joint point: q_average = 40 / 3 / 17 = 0.784
+    assert "| 17 | 3 | 0.784 [" in text
     assert (out / "joints.png").is_file()
+    # action modes: omega is the seed study's PPO; serpenoid's times 10, 12 -> 11 +- 12.706 * 1
+    assert "| omega | 3 | 100% [44%, 100%] | 14.00 [11.52, 16.48] |" in text
+    assert "| serpenoid | 2 | 100% [34%, 100%] | 11.00 [-1.71, 23.71] |" in text
+    assert "| joints | 1 | 100% [21%, 100%] | 30.00 (n=1) |" in text
+    assert "highest mean speed: `serpenoid`" in text
+    assert (out / "action_modes.png").is_file() and (out / "action_mode_curves.png").is_file()
     rows = (out / "final_metrics.csv").read_text().splitlines()
-    assert len(rows) == 1 + 6
+    assert len(rows) == 1 + 6  # the seed study's runs only
+    assert "13 runs of 100k frames" in text  # each distinct run once: 6 + 4 + 3
     assert (out / "reward_curves.png").stat().st_size > 10_000
