@@ -8,7 +8,9 @@ process: the bare loop (the same motor commands and 8 substeps per control step,
 back), `SnakeCore.step` (the same, plus energy metering at every substep, observation and
 reward) and `SnakeEnv.step` (all that as TensorDicts, through TorchRL's `EnvBase.step`). They
 take turns one control step at a time, each timed on its own, so a slow spell of the machine
-hits all three alike.
+hits all three alike. A fourth side, the floor, is `SnakeEnv.step` on a step the core already
+computed: TorchRL's step machinery and our TensorDict output with no physics in between, so
+what the wrapper costs when the caches are not cooled by the physics.
 """
 
 from __future__ import annotations
@@ -25,6 +27,13 @@ from snake_trl.core import SnakeConfig, SnakeCore
 from snake_trl.sweep import parse_ints
 
 
+class _Floor(SnakeEnv):
+    """SnakeEnv's specs and output with no physics: each step returns one precomputed step."""
+
+    def _step(self, tensordict):
+        return self._to_tensordict(self._computed)
+
+
 def measure(num_joints: int, steps: int) -> dict:
     """Steps/s of the three sides, stepped in lock-step: one control step of each in turn."""
     bare = SnakeCore(SnakeConfig(num_joints=num_joints))
@@ -32,11 +41,14 @@ def measure(num_joints: int, steps: int) -> dict:
     env = SnakeEnv(num_joints, seed=0)
     bare.reset(), core.reset()
     td = env.reset()
+    floor = _Floor(num_joints, seed=0)
+    floor_td = floor.reset()
+    floor._computed = floor.core.step(np.array([floor.config.omega]))
     cfg, cid, body, ids = bare.config, bare.client._client, bare.body, bare.joint_ids
     forces = [cfg.motor_force] * num_joints
     action = np.array([cfg.omega])
     env_action = torch.tensor([cfg.omega])
-    seconds = {"bare": 0.0, "core": 0.0, "env": 0.0}
+    seconds = {"bare": 0.0, "core": 0.0, "env": 0.0, "floor": 0.0}
     clock = time.perf_counter
     for _ in range(steps):
         target = bare.joint_targets(action).tolist()  # the same commands core and env send
@@ -56,12 +68,23 @@ def measure(num_joints: int, steps: int) -> dict:
         end = clock()
         td["action"] = env_action
         td = env.step(td)["next"]
+        done = clock()
+        floor_td["action"] = env_action
+        floor_td = floor.step(floor_td)["next"]
         seconds["bare"] += middle - start
         seconds["core"] += end - middle
-        seconds["env"] += clock() - end
-    bare.close(), core.close(), env.close()
-    rates = {k: steps / v for k, v in seconds.items()}
-    return {"num_joints": num_joints, **rates, "env_ratio": rates["env"] / rates["bare"]}
+        seconds["env"] += done - end
+        seconds["floor"] += clock() - done
+    bare.close(), core.close(), env.close(), floor.close()
+    us = {k: 1e6 * v / steps for k, v in seconds.items()}  # microseconds per control step
+    return {
+        "num_joints": num_joints,
+        **{k: steps / v for k, v in seconds.items()},
+        "env_ratio": seconds["bare"] / seconds["env"],
+        "core_us": us["core"] - us["bare"],
+        "wrapper_us": us["env"] - us["core"],
+        "floor_us": us["floor"],
+    }
 
 
 def main():
@@ -72,12 +95,16 @@ def main():
     if args.steps < 1:
         parser.error(f"--steps {args.steps} is out of range; accepted: >= 1")
     torch.set_num_threads(1)
-    print("| joints | bare PyBullet (steps/s) | SnakeCore | SnakeEnv | SnakeEnv / bare |")
-    print("|---|---|---|---|---|")
+    print(
+        "| joints | bare PyBullet (steps/s) | SnakeCore | SnakeEnv | SnakeEnv / bare | "
+        "core over bare (us/step) | wrapper over core (us/step) | wrapper floor (us/step) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for n in args.joints:
         r = measure(n, args.steps)
         print(
-            f"| {n} | {r['bare']:.0f} | {r['core']:.0f} | {r['env']:.0f} | {r['env_ratio']:.3f} |"
+            f"| {n} | {r['bare']:.0f} | {r['core']:.0f} | {r['env']:.0f} | {r['env_ratio']:.3f} "
+            f"| {r['core_us']:.0f} | {r['wrapper_us']:.0f} | {r['floor_us']:.0f} |"
         )
 
 

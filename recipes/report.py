@@ -211,7 +211,7 @@ def joint_rows(by_count: dict[int, list[dict]]) -> list[dict]:
         except ValueError:
             opt = None
         row = {"num_joints": n, "seeds": len(recs)}
-        for key in ("q_average_w", "abs_power_per_joint_w", "cost_of_transport"):
+        for key in ("q_average_w", "mean_power_w", "abs_power_per_joint_w", "cost_of_transport"):
             row[key] = mean_ci([r[key] for r in recs])
         row["hand_q_average_w"] = hand["mean_power_w"] / n
         row["hand_cost_of_transport"] = hand["cost_of_transport"]
@@ -250,15 +250,16 @@ def joint_section(rows: list[dict]) -> list[str]:
     lines = [
         "## Joint count, 5 to 18 (PPO against both baselines)",
         "",
-        "| joints | PPO seeds | PPO q_average (W) | PPO abs. power per joint (W) | PPO cost of "
-        "transport | hand-tuned q_average | hand-tuned CoT | optimized q_average | "
-        "optimized CoT |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| joints | PPO seeds | PPO q_average (W) | PPO total q (W) | PPO abs. power per joint "
+        "(W) | PPO cost of transport | hand-tuned q_average | hand-tuned CoT | optimized "
+        "q_average | optimized CoT |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['num_joints']} | {r['seeds']} | {fmt_ci(r['q_average_w'], 3)} | "
-            f"{fmt_ci(r['abs_power_per_joint_w'], 3)} | {fmt_ci(r['cost_of_transport'], 3)} | "
+            f"{fmt_ci(r['mean_power_w'])} | {fmt_ci(r['abs_power_per_joint_w'], 3)} | "
+            f"{fmt_ci(r['cost_of_transport'], 3)} | "
             f"{r['hand_q_average_w']:.3f} | {r['hand_cost_of_transport']:.3f} | "
             f"{r['opt_q_average_w']:.3f} | {r['opt_cost_of_transport']:.3f} |"
         )
@@ -442,7 +443,7 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, ar
         f"joint-count sweep: {sum(r['seeds'] for r in joints)} finished runs over "
         f"{len(joints)} joint counts (the 17-joint point is the seed study's PPO runs, the "
         "same setting); action modes: "
-        + ", ".join(f"{m} {len(rs)}" for m, rs in modes[1].items())
+        + ", ".join(f"{m} {len(modes[1].get(m, []))}" for m in MODES.values())
         + " finished runs.",
         "",
         "Each run is the recipe's default (the paper's setting: 17 joints, omega mode, 100k "

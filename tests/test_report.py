@@ -105,7 +105,8 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # q_average = signed power / joints. 5 joints: 10/15, 11/15 -> mean 0.700, s = 0.04714,
     # half width t(0.975, 1) * s / sqrt(2) = 12.706 * 0.03333 = 0.424; 6 joints: 6/18, 7/18
     # -> mean 0.361, half width 12.706 * 0.02778 = 0.353
-    assert "| 5 | 2 | 0.700 [0.276, 1.124] |" in text
+    # and the total: 10/3, 11/3 -> 3.50, half width 12.706 * 0.16667 = 2.118
+    assert "| 5 | 2 | 0.700 [0.276, 1.124] | 3.50 [1.38, 5.62] |" in text
     assert (
         "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), over 5-17 joints | no |" in text
     )
