@@ -4,13 +4,13 @@
     python benchmarks/trpo_vs_sb3.py                      # the recipe's 100k frames
     python benchmarks/trpo_vs_sb3.py --frames 20000       # a quicker look
 
-Both sides: the paper preset (17 joints, omega mode), 2 env processes (the recipe's multi-
-process collector, SB3's SubprocVecEnv), 2000 frames per batch, gamma 0.99, GAE lambda 0.98, max
-KL 0.01, CG 10 iterations with damping 0.1, a 10-step line search shrinking by 0.5, 20 critic
-epochs with Adam at 1e-3, and 100-50-25 tanh networks. The policies differ in one documented
-way: ours is a TanhNormal over the action bounds, SB3's a Gaussian whose samples are clipped.
-Prints the final training return, the deterministic evaluation metrics and the wall-clock of
-each, side by side, and the wall-clock ratio.
+Both sides: the paper preset (17 joints, omega mode), 2 env processes (the recipe's
+multi-process collector, SB3's SubprocVecEnv), 2000 frames per batch, gamma 0.99, GAE lambda
+0.98, max KL 0.01, CG 10 iterations with damping 0.1, a 10-step line search shrinking by 0.5, 20
+critic epochs with Adam at 1e-3, and 100-50-25 tanh networks. The policies differ in one
+documented way: ours is a TanhNormal over the action bounds, SB3's a Gaussian whose samples are
+clipped. Prints the final training return, the deterministic evaluation metrics and the
+wall-clock of each, side by side, and the wall-clock ratio.
 """
 
 from __future__ import annotations
