@@ -210,7 +210,7 @@ def joint_rows(by_count: dict[int, list[dict]]) -> list[dict]:
             opt = optimized_gait(n)
         except ValueError:
             opt = None
-        row = {"num_joints": n, "seeds": len(recs)}
+        row = {"num_joints": n, "seeds": len(recs), "q_values": [r["q_average_w"] for r in recs]}
         for key in ("q_average_w", "mean_power_w", "abs_power_per_joint_w", "cost_of_transport"):
             row[key] = mean_ci([r[key] for r in recs])
         row["hand_q_average_w"] = hand["mean_power_w"] / n
@@ -266,7 +266,8 @@ def joint_section(rows: list[dict]) -> list[str]:
     lines += [
         "",
         f"PPO's lowest mean q_average is at {best_q['num_joints']} joints, its lowest cost of "
-        f"transport at {best_cot['num_joints']} joints.",
+        f"transport at {best_cot['num_joints']} joints. Per-run values: "
+        "[`report/joint_runs.csv`](report/joint_runs.csv).",
         "",
         "![power per joint against joint count](report/joints.png)",
         "",
@@ -320,7 +321,8 @@ def mode_section(stats: dict, records: dict) -> list[str]:
     lines += [
         "",
         f"Lowest mean cost of transport: `{cheapest}`; highest mean speed: `{fastest}`. "
-        "Reward curves per mode: [`report/action_mode_curves.png`](report/action_mode_curves.png).",
+        "Reward curves per mode: [`report/action_mode_curves.png`](report/action_mode_curves.png);"
+        " per-run values: [`report/action_mode_runs.csv`](report/action_mode_runs.csv).",
         "",
         "![speed and cost of transport per action mode](report/action_modes.png)",
         "",
@@ -507,11 +509,20 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, ar
     if joints:
         best = min(joints, key=lambda r: r["q_average_w"]["mean"])
         counts = f"{joints[0]['num_joints']}-{joints[-1]['num_joints']}"
+        ten = next((r for r in joints if r["num_joints"] == 10), None)
+        if min(r["seeds"] for r in joints) < 2:
+            verdict = FEW
+        else:
+            verdict = "yes" if best["num_joints"] == 10 else "no"
+        against = (
+            f"Welch p = {welch_p(best['q_values'], ten['q_values']):.2g} against 10 joints; "
+            if ten is not None and best is not ten
+            else ""
+        )
         lines.append(
             f"| 10 joints is the most efficient | Fig. 8 | lowest PPO q_average at "
             f"{best['num_joints']} joints ({fmt_ci(best['q_average_w'], 3)} W), over {counts} "
-            f"joints | {'yes' if best['num_joints'] == 10 else 'no'} | see the joint-count "
-            "section |"
+            f"joints | {verdict} | {against}see the joint-count section |"
         )
     else:
         lines.append(
@@ -637,11 +648,14 @@ def main():
     joints = joint_rows(by_count)
     if joints:
         joint_figure(joints, args.out / "joints.png")
+        write_csv([r for recs in by_count.values() for r in recs], args.out / "joint_runs.csv")
     by_mode = {m: dirs for m, dirs in mode_runs(args.modes_sweep, runs["PPO"]).items() if dirs}
     mode_records = {m: [run_record(d) for d in dirs] for m, dirs in by_mode.items()}
     mode_stats = {m: summarize_algo(rs) for m, rs in mode_records.items()}
     if len(mode_stats) > 1:
         mode_figure(mode_stats, args.out / "action_modes.png")
+        rows = [{"action_mode": m, **r} for m, rs in mode_records.items() for r in rs]
+        write_csv(rows, args.out / "action_mode_runs.csv")
         reward_curves(by_mode, args.out / "action_mode_curves.png")
     every_run = [
         r for rs in (*records.values(), *by_count.values(), *mode_records.values()) for r in rs

@@ -113,12 +113,14 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # the seed study's three PPO runs are the 17-joint point: q_average = 40 / 3 / 17 = 0.784
     assert "| 17 | 3 | 0.784 [" in text
     assert (out / "joints.png").is_file()
+    assert len((out / "joint_runs.csv").read_text().splitlines()) == 1 + 4 + 3
     # action modes: omega is the seed study's PPO; serpenoid's times 10, 12 -> 11 +- 12.706 * 1
     assert "| omega | 3 | 100% [44%, 100%] | 14.00 [11.52, 16.48] |" in text
     assert "| serpenoid | 2 | 100% [34%, 100%] | 11.00 [-1.71, 23.71] |" in text
     assert "| joints | 1 | 100% [21%, 100%] | 30.00 (n=1) |" in text
     assert "highest mean speed: `serpenoid`" in text
     assert (out / "action_modes.png").is_file() and (out / "action_mode_curves.png").is_file()
+    assert len((out / "action_mode_runs.csv").read_text().splitlines()) == 1 + 3 + 2 + 1
     rows = (out / "final_metrics.csv").read_text().splitlines()
     assert len(rows) == 1 + 6  # the seed study's runs only
     assert "13 runs of 100k frames" in text  # each distinct run once: 6 + 4 + 3
