@@ -163,7 +163,7 @@ def joint_sweep(sweep: Path, paper_runs: list[Path]) -> dict[int, list[dict]]:
     The seed study's PPO runs are the paper's 17-joint setting, so they are the sweep's point at
     17 joints unless the sweep ran that count itself."""
     dirs: dict[int, list[Path]] = {}
-    for d in sorted(Path(sweep).glob("ppo_snake__*__n*__s*")) if Path(sweep).is_dir() else []:
+    for d in by_seed(Path(sweep).glob("ppo_snake__*__n*__s*")):
         status = read_status(d)
         if status and status["status"] == "ok":
             dirs.setdefault(status["spec"]["num_joints"], []).append(d)
@@ -171,7 +171,7 @@ def joint_sweep(sweep: Path, paper_runs: list[Path]) -> dict[int, list[dict]]:
         dirs.setdefault(PAPER_JOINTS, paper_runs)
     by_count = {}
     for n, runs in sorted(dirs.items()):
-        by_count[n] = [run_record(d) for d in runs]
+        by_count[n] = [{"num_joints": n, **run_record(d)} for d in runs]
         for rec in by_count[n]:
             rec["q_average_w"] = rec["mean_power_w"] / n  # the paper's Eq. 7
             rec["abs_power_per_joint_w"] = rec["mean_abs_power_w"] / n
@@ -183,11 +183,11 @@ def mode_runs(sweep: Path, paper_runs: list[Path]) -> dict[str, list[Path]]:
     others, in seed order."""
     runs = {mode: [] for mode in MODES.values()}
     runs[MODES["paper"]] = list(paper_runs)
-    if Path(sweep).is_dir():
-        for d in by_seed(sweep.glob("ppo_snake__*__s*")):
-            status = read_status(d)
-            if status and status["status"] == "ok" and status["spec"]["preset"] in MODES:
-                runs[MODES[status["spec"]["preset"]]].append(d)
+    for d in by_seed(Path(sweep).glob("ppo_snake__*__s*")):
+        status = read_status(d)
+        preset = status["spec"]["preset"] if status else None
+        if status and status["status"] == "ok" and preset in MODES and preset != "paper":
+            runs[MODES[preset]].append(d)
     return runs
 
 
@@ -248,7 +248,8 @@ def joint_section(rows: list[dict]) -> list[str]:
     best_q = min(rows, key=lambda r: r["q_average_w"]["mean"])
     best_cot = min(rows, key=lambda r: r["cost_of_transport"]["mean"])
     lines = [
-        "## Joint count, 5 to 18 (PPO against both baselines)",
+        f"## Joint count, {rows[0]['num_joints']} to {rows[-1]['num_joints']} (PPO against both "
+        "baselines)",
         "",
         "| joints | PPO seeds | PPO q_average (W) | PPO total q (W) | PPO abs. power per joint "
         "(W) | PPO cost of transport | hand-tuned q_average | hand-tuned CoT | optimized "
@@ -292,7 +293,7 @@ def mode_figure(stats: dict, path: Path):
 def mode_section(stats: dict, records: dict) -> list[str]:
     """PPO in each action mode on the paper's body: speed and cost of transport with CIs, and
     Welch's p against omega, the paper's mode."""
-    if len(stats) < 2:
+    if len(stats) < 2 or MODES["paper"] not in records:
         return []
     omega = records[MODES["paper"]]
     lines = [
@@ -508,21 +509,21 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, ar
             )
     if joints:
         best = min(joints, key=lambda r: r["q_average_w"]["mean"])
-        counts = f"{joints[0]['num_joints']}-{joints[-1]['num_joints']}"
+        counts = ", ".join(str(r["num_joints"]) for r in joints)
         ten = next((r for r in joints if r["num_joints"] == 10), None)
-        if min(r["seeds"] for r in joints) < 2:
+        p = math.nan if ten is None else welch_p(best["q_values"], ten["q_values"])
+        if ten is None or min(r["seeds"] for r in joints) < 2:
             verdict = FEW
-        else:
-            verdict = "yes" if best["num_joints"] == 10 else "no"
-        against = (
-            f"Welch p = {welch_p(best['q_values'], ten['q_values']):.2g} against 10 joints; "
-            if ten is not None and best is not ten
-            else ""
-        )
+        elif best is ten:
+            verdict = "yes"
+        else:  # another count has the lowest mean: does it beat 10 significantly?
+            verdict = "no" if p < 0.05 else "not shown"
+        against = "" if math.isnan(p) else f"Welch p = {p:.2g} against 10 joints; "
         lines.append(
             f"| 10 joints is the most efficient | Fig. 8 | lowest PPO q_average at "
-            f"{best['num_joints']} joints ({fmt_ci(best['q_average_w'], 3)} W), over {counts} "
-            f"joints | {verdict} | {against}see the joint-count section |"
+            f"{best['num_joints']} joints ({fmt_ci(best['q_average_w'], 3)} W), of {counts} "
+            f"joints | {verdict} | {against}significance at 0.05 over seeds; see the "
+            "joint-count section |"
         )
     else:
         lines.append(

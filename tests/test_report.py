@@ -73,7 +73,8 @@ def test_report_is_rendered_from_run_directories(tmp_path):
         _fake_run(sweep, "trpo_snake", seed, t, w, reached=seed != 2)
     (sweep / "ppo_snake__paper__s9").mkdir()  # unfinished: no status, ignored
     joints = tmp_path / "joints"
-    for n, power in ((5, 10.0), (6, 6.0)):  # q_average = power / 3 / n: lowest at 6 joints
+    # q_average = power / 3 / n: lowest at 6 joints, and 10 joints clearly above it
+    for n, power in ((5, 10.0), (6, 6.0), (10, 20.0)):
         for seed in (0, 1):
             _fake_run(joints, "ppo_snake", seed, 20.0, power + seed, num_joints=n)
     modes = tmp_path / "modes"
@@ -108,12 +109,13 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # and the total: 10/3, 11/3 -> 3.50, half width 12.706 * 0.16667 = 2.118
     assert "| 5 | 2 | 0.700 [0.276, 1.124] | 3.50 [1.38, 5.62] |" in text
     assert (
-        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), over 5-17 joints | no |" in text
+        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), of 5, 6, 10, 17 joints | no "
+        "| Welch p = 0.019 against 10 joints;" in text
     )
     # the seed study's three PPO runs are the 17-joint point: q_average = 40 / 3 / 17 = 0.784
     assert "| 17 | 3 | 0.784 [" in text
     assert (out / "joints.png").is_file()
-    assert len((out / "joint_runs.csv").read_text().splitlines()) == 1 + 4 + 3
+    assert len((out / "joint_runs.csv").read_text().splitlines()) == 1 + 6 + 3
     # action modes: omega is the seed study's PPO; serpenoid's times 10, 12 -> 11 +- 12.706 * 1
     assert "| omega | 3 | 100% [44%, 100%] | 14.00 [11.52, 16.48] |" in text
     assert "| serpenoid | 2 | 100% [34%, 100%] | 11.00 [-1.71, 23.71] |" in text
@@ -123,5 +125,5 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     assert len((out / "action_mode_runs.csv").read_text().splitlines()) == 1 + 3 + 2 + 1
     rows = (out / "final_metrics.csv").read_text().splitlines()
     assert len(rows) == 1 + 6  # the seed study's runs only
-    assert "13 runs of 100k frames" in text  # each distinct run once: 6 + 4 + 3
+    assert "15 runs of 100k frames" in text  # each distinct run once: 6 + 6 + 3
     assert (out / "reward_curves.png").stat().st_size > 10_000
