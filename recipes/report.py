@@ -32,7 +32,7 @@ import numpy as np
 from snake_trl import SnakeEnv, evaluate, optimized_gait, serpenoid_policy
 from snake_trl.core import GRAVITY
 from snake_trl.serpenoid import optimized_gait_counts
-from snake_trl.stats import mean_ci, proportion_ci, welch_p
+from snake_trl.stats import mean_ci, proportion_ci, spread_p, welch_p
 from snake_trl.sweep import read_status
 
 matplotlib.use("Agg")
@@ -392,18 +392,22 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
         )
         sd_p, sd_t = ppo["time_to_target_s"]["std"], trpo["time_to_target_s"]["std"]
         r_p, r_t = ppo["reach_rate"]["mean"], trpo["reach_rate"]["mean"]
+        times = [col(records[a], "time_to_target_s") for a in ("PPO", "TRPO")]
+        p = spread_p(*times)
+        if math.isnan(p):
+            verdict = FEW
+        elif p < 0.05:
+            verdict = "yes" if sd_p < sd_t and r_p >= r_t else "no"
+        else:
+            verdict = "not shown"
         rows.append(
             (
                 "PPO is more consistent than TRPO",
                 "stated, no numbers",
-                f"std of time to target over seeds: PPO {sd_p:.2f} s, TRPO {sd_t:.2f} s; reach "
-                f"rate PPO {r_p:.0%}, TRPO {r_t:.0%}",
-                FEW
-                if math.isnan(sd_p) or math.isnan(sd_t)
-                else "yes"
-                if sd_p < sd_t and r_p >= r_t
-                else "no",
-                "spread of the final deterministic episode across seeds",
+                f"std of time to target over seeds: PPO {sd_p:.2f} s, TRPO {sd_t:.2f} s "
+                f"(Brown-Forsythe p = {p:.2g}); reach rate PPO {r_p:.0%}, TRPO {r_t:.0%}",
+                verdict,
+                "spread of the final deterministic episode across seeds; significance at 0.05",
             )
         )
     return rows

@@ -59,3 +59,13 @@ def welch_p(a, b) -> float:
     if len(a) < 2 or len(b) < 2:
         return math.nan
     return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def spread_p(a, b) -> float:
+    """Two-sided p-value for a difference in spread: the Brown-Forsythe test (Levene's test on
+    deviations from the median), robust to non-normal values (finite values only)."""
+    a, b = (np.asarray(v, dtype=np.float64) for v in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if len(a) < 2 or len(b) < 2:
+        return math.nan
+    return float(stats.levene(a, b, center="median").pvalue)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import run_script
 
-from snake_trl.stats import mean_ci, proportion_ci, welch_p
+from snake_trl.stats import mean_ci, proportion_ci, spread_p, welch_p
 
 
 def test_mean_ci_matches_a_hand_computed_example():
@@ -32,6 +32,14 @@ def test_proportion_ci_is_wilson():
     assert ci["low"] == pytest.approx(10 / (10 + 1.959964**2), rel=1e-5)
     with pytest.raises(ValueError, match="successes=3, trials=2"):
         proportion_ci(3, 2)
+
+
+def test_spread_p():
+    # deviations from the median are |x - 2| = 1, 0, 1 on both sides: no difference at all
+    assert spread_p([1, 2, 3], [11, 12, 13]) == pytest.approx(1.0)
+    tight, wide = [10.0, 10.1, 9.9, 10.05, 9.95], [10.0, 20.0, 0.0, 15.0, 5.0]
+    assert spread_p(tight, wide) < 0.05 < spread_p(tight, [10.0, 10.2, 9.8, 10.1, 9.9])
+    assert math.isnan(spread_p([1.0, math.nan], [2, 3]))
 
 
 def test_welch_p():
