@@ -54,6 +54,8 @@ METRICS = {
     "cost_of_transport": "cost of transport",
 }
 FEW = "too few seeds yet"
+# undefined or not comparable for a run that missed the target: averaged over those that reached
+REACHED_ONLY = ("time_to_target_s", "cost_of_transport")
 PAPER_JOINTS = 17
 MODES = {  # preset -> the action mode PPO learns in
     "paper": "omega",
@@ -104,7 +106,7 @@ def summarize_algo(records: list[dict]) -> dict:
     reached = [r for r in records if r["reached"]]
     out = {"reach_rate": proportion_ci(len(reached), len(records))}
     for key in METRICS:
-        pool = reached if key == "time_to_target_s" else records
+        pool = reached if key in REACHED_ONLY else records
         out[key] = mean_ci([r[key] for r in pool])
     return out
 
@@ -309,7 +311,12 @@ def mode_section(stats: dict, records: dict) -> list[str]:
     ]
     for mode, st in stats.items():
         rr = st["reach_rate"]
-        p = welch_p(col(records[mode], "cost_of_transport"), col(omega, "cost_of_transport"))
+        p = welch_p(
+            *(
+                col([r for r in rs if r["reached"]], "cost_of_transport")
+                for rs in (records[mode], omega)
+            )
+        )
         lines.append(
             f"| {mode} | {rr['n']} | {rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}] | "
             f"{fmt_ci(st['time_to_target_s'])} | {fmt_ci(st['speed_mps'], 3)} | "
@@ -432,8 +439,8 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, ar
     lines = [
         "# Report: the paper's experiments, re-tested",
         "",
-        f"Made by `python recipes/report.py --sweep {args.sweep.as_posix()}` from the run "
-        "directories of the seed sweep; every number below is computed there. "
+        "Made by `python recipes/report.py` from the run directories of the seed study, the "
+        "joint-count sweep and the action-mode sweep; every number below is computed there. "
         "The runs come from:",
         "",
         "```bash",
@@ -459,8 +466,14 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, ar
         "the paper's fixed starting pose after training. CIs are 95% Student-t intervals over "
         "seeds (Wilson intervals for the reach rate).",
         "",
-        f"Finished runs: PPO {len(runs['PPO'])}, TRPO {len(runs['TRPO'])} "
-        "(of 10 each; a re-run of the sweep command finishes the rest).",
+        f"Finished runs: PPO {len(runs['PPO'])}, TRPO {len(runs['TRPO'])} (of 10 each"
+        + (
+            ""
+            if min(map(len, runs.values())) >= 10
+            else "; a re-run of the sweep finishes the rest"
+        )
+        + "). Time to target and cost of transport are averaged over the runs that reached the "
+        "target; a run that missed it counts in the reach rate.",
         "",
         "## Final metrics, mean [95% CI] over seeds",
         "",
