@@ -324,8 +324,13 @@ def mode_section(stats: dict, records: dict) -> list[str]:
             + ("–" if mode == MODES["paper"] or math.isnan(p) else f"{p:.2g}")
             + " |"
         )
-    cheapest = min(stats, key=lambda m: stats[m]["cost_of_transport"]["mean"])
-    fastest = max(stats, key=lambda m: stats[m]["speed_mps"]["mean"])
+
+    def mean(mode: str, key: str, missing: float) -> float:  # a mode that never reached: NaN
+        value = stats[mode][key]["mean"]
+        return missing if math.isnan(value) else value
+
+    cheapest = min(stats, key=lambda m: mean(m, "cost_of_transport", math.inf))
+    fastest = max(stats, key=lambda m: mean(m, "speed_mps", -math.inf))
     lines += [
         "",
         f"Lowest mean cost of transport: `{cheapest}`; highest mean speed: `{fastest}`. "
