@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import math
 import shutil
@@ -85,6 +86,7 @@ def by_seed(dirs) -> list[Path]:
     return sorted(dirs, key=lambda p: int(p.name.rsplit("__s", 1)[1]))
 
 
+@functools.cache  # the seed study's PPO runs are read for three sections
 def run_record(run_dir: Path) -> dict:
     summary = json.loads((run_dir / "eval.json").read_text())["summary"]
     status = read_status(run_dir)
@@ -102,12 +104,16 @@ def run_record(run_dir: Path) -> dict:
 
 
 # -- statistics -------------------------------------------------------------------------------
+def pooled(records: list[dict], key: str) -> list[float]:
+    """`key` of every run, or of the runs that reached the target for a REACHED_ONLY key."""
+    return [r[key] for r in records if r["reached"] or key not in REACHED_ONLY]
+
+
 def summarize_algo(records: list[dict]) -> dict:
-    reached = [r for r in records if r["reached"]]
-    out = {"reach_rate": proportion_ci(len(reached), len(records))}
+    reached = sum(r["reached"] for r in records)
+    out = {"reach_rate": proportion_ci(reached, len(records))}
     for key in METRICS:
-        pool = reached if key in REACHED_ONLY else records
-        out[key] = mean_ci([r[key] for r in pool])
+        out[key] = mean_ci(pooled(records, key))
     return out
 
 
@@ -311,12 +317,7 @@ def mode_section(stats: dict, records: dict) -> list[str]:
     ]
     for mode, st in stats.items():
         rr = st["reach_rate"]
-        p = welch_p(
-            *(
-                col([r for r in rs if r["reached"]], "cost_of_transport")
-                for rs in (records[mode], omega)
-            )
-        )
+        p = welch_p(*(pooled(rs, "cost_of_transport") for rs in (records[mode], omega)))
         lines.append(
             f"| {mode} | {rr['n']} | {rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}] | "
             f"{fmt_ci(st['time_to_target_s'])} | {fmt_ci(st['speed_mps'], 3)} | "
