@@ -33,7 +33,7 @@ import numpy as np
 from snake_trl import SnakeEnv, evaluate, optimized_gait, serpenoid_policy
 from snake_trl.core import GRAVITY
 from snake_trl.serpenoid import optimized_gait_counts
-from snake_trl.stats import mean_ci, proportion_ci, spread_p, welch_p
+from snake_trl.stats import holm, linear_trend, mean_ci, proportion_ci, spread_p, welch_p
 from snake_trl.sweep import read_status
 
 matplotlib.use("Agg")
@@ -250,6 +250,63 @@ def joint_figure(rows: list[dict], path: Path):
     save(fig, path)
 
 
+def joint_claim(rows: list[dict]) -> str:
+    """The claims-table row for "10 joints is the most efficient" (lowest q_average).
+
+    Picking the lowest of 14 means and testing it alone against 10 would overstate the evidence,
+    so every other count is tested against 10 (Welch) with Holm's correction for that family, and
+    the linear trend of q_average in the joint count over every run is tested beside it.
+    """
+    claim = "| 10 joints is the most efficient | Fig. 8 |"
+    if not rows:
+        return (
+            f"{claim} not run yet | – | the 5-18 joint PPO sweep has no finished run yet; the "
+            "optimized serpenoid per joint count is in [`serpenoid/optimized/`]"
+            "(serpenoid/optimized) |"
+        )
+    best = min(rows, key=lambda r: r["q_average_w"]["mean"])
+    counts = ", ".join(str(r["num_joints"]) for r in rows)
+    ours = (
+        f"lowest PPO q_average at {best['num_joints']} joints "
+        f"({fmt_ci(best['q_average_w'], 3)} W), of {counts} joints"
+    )
+    ten = next((r for r in rows if r["num_joints"] == 10), None)
+    if ten is None or min(r["seeds"] for r in rows) < 2:
+        return f"{claim} {ours} | {FEW} | significance at 0.05 over seeds |"
+    others = [r for r in rows if r is not ten]
+    adjusted = holm([welch_p(r["q_values"], ten["q_values"]) for r in others])
+    lower = [
+        (p, r)
+        for p, r in zip(adjusted, others, strict=True)
+        if r["q_average_w"]["mean"] < ten["q_average_w"]["mean"]
+    ]
+    trend = linear_trend(
+        [r["num_joints"] for r in rows for _ in r["q_values"]],
+        [q for r in rows for q in r["q_values"]],
+    )
+    ours += (
+        f"; q_average changes by {trend['slope']:+.3f} [{trend['low']:+.3f}, "
+        f"{trend['high']:+.3f}] W per added joint (linear trend over {trend['n']} runs, "
+        f"p = {trend['p']:.1g})"
+    )
+    note = f"{len(lower)} of {len(others)} other counts have a lower mean than 10"
+    if lower:
+        p, r = min(lower, key=lambda pr: pr[0])
+        note += (
+            f"; the strongest, {r['num_joints']} joints, has Holm-adjusted Welch p = {p:.2f} "
+            f"against 10 ({len(others)} tests)"
+        )
+    if best is ten:
+        verdict = "yes"
+    else:  # another count is lower on average: more than noise, pairwise or as a trend?
+        verdict = "no" if min(p for p, _ in lower) < 0.05 or trend["p"] < 0.05 else "not shown"
+    note += (
+        "; the verdict is no if a count beats 10 after the correction or a significant linear "
+        "trend puts the lowest power at an end of the range; significance at 0.05 over seeds"
+    )
+    return f"{claim} {ours} | {verdict} | {note} |"
+
+
 def joint_section(rows: list[dict]) -> list[str]:
     if not rows:
         return []
@@ -459,7 +516,7 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, ar
         "paper_joints --seeds 0-2",
         "```",
         "",
-        f"Optimized serpenoid so far for {', '.join(map(str, optimized_gait_counts()))} joints; "
+        f"Optimized serpenoid for {', '.join(map(str, optimized_gait_counts()))} joints; "
         f"joint-count sweep: {sum(r['seeds'] for r in joints)} finished runs over "
         f"{len(joints)} joint counts (the 17-joint point is the seed study's PPO runs, the "
         "same setting); action modes: "
@@ -530,30 +587,7 @@ def render(stats, records, hand, opt, opt_fast, runs, joints, modes, compute, ar
                 f"last 20k frames minus the 20k before: {fmt_ci(d, 1)} | {verdict} | "
                 "converged means no significant rise at the end |"
             )
-    if joints:
-        best = min(joints, key=lambda r: r["q_average_w"]["mean"])
-        counts = ", ".join(str(r["num_joints"]) for r in joints)
-        ten = next((r for r in joints if r["num_joints"] == 10), None)
-        p = math.nan if ten is None else welch_p(best["q_values"], ten["q_values"])
-        if ten is None or min(r["seeds"] for r in joints) < 2:
-            verdict = FEW
-        elif best is ten:
-            verdict = "yes"
-        else:  # another count has the lowest mean: does it beat 10 significantly?
-            verdict = "no" if p < 0.05 else "not shown"
-        against = "" if math.isnan(p) else f"Welch p = {p:.2g} against 10 joints; "
-        lines.append(
-            f"| 10 joints is the most efficient | Fig. 8 | lowest PPO q_average at "
-            f"{best['num_joints']} joints ({fmt_ci(best['q_average_w'], 3)} W), of {counts} "
-            f"joints | {verdict} | {against}significance at 0.05 over seeds; see the "
-            "joint-count section |"
-        )
-    else:
-        lines.append(
-            "| 10 joints is the most efficient | Fig. 8 | not run yet | – | the 5-18 joint PPO "
-            "sweep has no finished run yet; the optimized serpenoid per joint count is in "
-            "[`serpenoid/optimized/`](serpenoid/optimized) |"
-        )
+    lines.append(joint_claim(joints))
     lines += ["", *joint_section(joints), *mode_section(*modes)]
     lines += ["## The gap to the optimized baseline", ""]
     ppo = stats.get("PPO")

@@ -69,3 +69,43 @@ def spread_p(a, b) -> float:
     if len(a) < 2 or len(b) < 2:
         return math.nan
     return float(stats.levene(a, b, center="median").pvalue)
+
+
+def holm(pvalues) -> list[float]:
+    """Holm-Bonferroni adjusted p-values for a family of tests, in the order given.
+
+    Adjusted p-values below a level keep the family-wise error rate at that level. NaNs stay NaN
+    and do not count towards the family's size.
+    """
+    p = np.asarray(pvalues, dtype=np.float64)
+    out = np.full(len(p), math.nan)
+    finite = np.flatnonzero(np.isfinite(p))
+    order = finite[np.argsort(p[finite], kind="stable")]
+    m, running = len(order), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out.tolist()
+
+
+def linear_trend(x, y, confidence: float = 0.95) -> dict:
+    """Least-squares slope of `y` on `x`: ``slope``, its Student-t interval ``low``/``high``,
+    the two-sided ``p`` of a zero slope and ``n`` (finite pairs); NaN with fewer than 3 pairs."""
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence={confidence!r} is out of range; accepted: (0, 1)")
+    x, y = (np.asarray(v, dtype=np.float64) for v in (x, y))
+    keep = np.isfinite(x) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    n = len(x)
+    if n < 3:
+        return {"slope": math.nan, "low": math.nan, "high": math.nan, "p": math.nan, "n": n}
+    fit = stats.linregress(x, y)
+    half = float(stats.t.ppf((1 + confidence) / 2, n - 2) * fit.stderr)
+    slope = float(fit.slope)
+    return {
+        "slope": slope,
+        "low": slope - half,
+        "high": slope + half,
+        "p": float(fit.pvalue),
+        "n": n,
+    }

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import run_script
 
-from snake_trl.stats import mean_ci, proportion_ci, spread_p, welch_p
+from snake_trl.stats import holm, linear_trend, mean_ci, proportion_ci, spread_p, welch_p
 
 
 def test_mean_ci_matches_a_hand_computed_example():
@@ -46,6 +46,27 @@ def test_welch_p():
     assert welch_p([1, 2, 3], [1, 2, 3]) == pytest.approx(1.0)
     assert welch_p([1, 2, 3], [11, 12, 13]) < 1e-3
     assert math.isnan(welch_p([1], [2, 3]))
+
+
+def test_holm():
+    # sorted 0.01, 0.03, 0.04 -> 3 * 0.01, 2 * 0.03, max(0.06, 1 * 0.04); NaN is not a test
+    adjusted = holm([0.01, 0.04, math.nan, 0.03])
+    assert adjusted[0] == pytest.approx(0.03) and math.isnan(adjusted[2])
+    assert adjusted[1] == pytest.approx(0.06) and adjusted[3] == pytest.approx(0.06)
+    assert holm([0.6, 0.9]) == [1.0, 1.0]
+
+
+def test_linear_trend():
+    # slope = Sxy / Sxx = 4 / 5; residuals -0.3, 0.9, -0.9, 0.3: se = sqrt(1.8 / 2 / 5);
+    # t = 0.8 / se = 1.886 on 2 df, whose two-sided p is 1 - t / sqrt(t^2 + 2) = 0.2
+    trend = linear_trend([0, 1, 2, 3], [0, 2, 1, 3])
+    half = 4.302653 * math.sqrt(0.18)
+    assert trend["slope"] == pytest.approx(0.8) and trend["n"] == 4
+    assert trend["high"] == pytest.approx(0.8 + half, rel=1e-5)
+    assert trend["p"] == pytest.approx(0.2)
+    assert math.isnan(linear_trend([0, 1, math.nan], [1, 2, 3])["slope"])
+    with pytest.raises(ValueError, match="confidence=1.5"):
+        linear_trend([0, 1, 2], [0, 1, 2], confidence=1.5)
 
 
 def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None, preset="paper"):
@@ -117,8 +138,13 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # and the total: 10/3, 11/3 -> 3.50, half width 12.706 * 0.16667 = 2.118
     assert "| 5 | 2 | 0.700 [0.276, 1.124] | 3.50 [1.38, 5.62] |" in text
     assert (
-        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), of 5, 6, 10, 17 joints | no "
-        "| Welch p = 0.019 against 10 joints;" in text
+        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), of 5, 6, 10, 17 joints;" in text
+    )
+    # 6 against 10 alone has Welch p = 0.019, but it is the smallest of 3 tests against 10
+    # (5: 0.71, 17: 0.040), so Holm makes it 3 * 0.019 = 0.056: not significant
+    assert (
+        "| not shown | 1 of 3 other counts have a lower mean than 10; the strongest, 6 joints, "
+        "has Holm-adjusted Welch p = 0.06 against 10 (3 tests);" in text
     )
     # the seed study's three PPO runs are the 17-joint point: q_average = 40 / 3 / 17 = 0.784
     assert "| 17 | 3 | 0.784 [" in text
