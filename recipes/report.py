@@ -440,8 +440,8 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
     if ppo and trpo:
         t_p, t_t = ppo["time_to_target_s"], trpo["time_to_target_s"]
         w_p, w_t = ppo["mean_abs_power_w"], trpo["mean_abs_power_w"]
-        p_time = welch_p(*(col(records[a], "time_to_target_s") for a in ("TRPO", "PPO")))
-        p_pow = welch_p(*(col(records[a], "mean_abs_power_w") for a in ("TRPO", "PPO")))
+        p_time = welch_p(*(pooled(records[a], "time_to_target_s") for a in ("TRPO", "PPO")))
+        p_pow = welch_p(*(pooled(records[a], "mean_abs_power_w") for a in ("TRPO", "PPO")))
         sooner = t_t["mean"] < t_p["mean"] and p_time < 0.05
         more = w_t["mean"] > w_p["mean"] and p_pow < 0.05
         rows.append(
@@ -462,7 +462,7 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
         )
         sd_p, sd_t = ppo["time_to_target_s"]["std"], trpo["time_to_target_s"]["std"]
         r_p, r_t = ppo["reach_rate"]["mean"], trpo["reach_rate"]["mean"]
-        times = [col(records[a], "time_to_target_s") for a in ("PPO", "TRPO")]
+        times = [pooled(records[a], "time_to_target_s") for a in ("PPO", "TRPO")]
         p = spread_p(*times)
         if math.isnan(p):
             verdict = FEW
@@ -481,10 +481,6 @@ def claims(stats: dict, hand: dict, records: dict) -> list[tuple[str, str, str, 
             )
         )
     return rows
-
-
-def col(records: list[dict], key: str) -> list[float]:
-    return [r[key] for r in records]
 
 
 def convergence(runs: list[Path], frames: int = 100_000) -> dict:

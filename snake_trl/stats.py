@@ -8,14 +8,18 @@ import numpy as np
 from scipy import stats
 
 
+def _check_confidence(confidence: float):
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence={confidence!r} is out of range; accepted: (0, 1)")
+
+
 def mean_ci(values, confidence: float = 0.95) -> dict:
     """Mean and Student-t confidence interval of the finite `values` (NaNs are dropped).
 
     Returns ``mean``, ``std`` (sample, ddof=1), ``low``, ``high``, ``half_width`` and ``n``
     (how many finite values there were). With fewer than 2 values the interval is NaN.
     """
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence={confidence!r} is out of range; accepted: (0, 1)")
+    _check_confidence(confidence)
     x = np.asarray(values, dtype=np.float64)
     x = x[np.isfinite(x)]
     n = len(x)
@@ -91,8 +95,7 @@ def holm(pvalues) -> list[float]:
 def linear_trend(x, y, confidence: float = 0.95) -> dict:
     """Least-squares slope of `y` on `x`: ``slope``, its Student-t interval ``low``/``high``,
     the two-sided ``p`` of a zero slope and ``n`` (finite pairs); NaN with fewer than 3 pairs."""
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence={confidence!r} is out of range; accepted: (0, 1)")
+    _check_confidence(confidence)
     x, y = (np.asarray(v, dtype=np.float64) for v in (x, y))
     keep = np.isfinite(x) & np.isfinite(y)
     x, y = x[keep], y[keep]
