@@ -23,7 +23,7 @@ import torch
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from snake_trl.config import RecipeConfig, positive
+from snake_trl.config import RecipeConfig, check, check_mini_batch, counts
 from snake_trl.training import (
     Trainer,
     env_kwargs,
@@ -55,19 +55,21 @@ class LossConfig:
     """Frames per gradient step."""
 
     def __post_init__(self):
-        positive(
-            "loss",
-            gamma=self.gamma,
-            gae_lambda=self.gae_lambda,
-            clip_epsilon=self.clip_epsilon,
-            epochs=self.epochs,
-            mini_batch_size=self.mini_batch_size,
-        )
+        check("loss.gamma", self.gamma, 0, 1, low_open=True)
+        check("loss.gae_lambda", self.gae_lambda, 0, 1)
+        check("loss.clip_epsilon", self.clip_epsilon, 0, 1, low_open=True, high_open=True)
+        check("loss.critic_coeff", self.critic_coeff, 0, low_open=True)
+        check("loss.entropy_coeff", self.entropy_coeff, 0)
+        counts("loss", epochs=self.epochs, mini_batch_size=self.mini_batch_size)
 
 
 @dataclass
 class Config(RecipeConfig):
     loss: LossConfig = field(default_factory=LossConfig)
+
+    def __post_init__(self):
+        check_mini_batch(self)
+        super().__post_init__()
 
 
 def main(argv: list[str]) -> None:

@@ -17,13 +17,58 @@ see the same checkout and ``--out`` (a shared filesystem). The exit code is 1 if
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib.util
+import io
 import os
 import sys
 from pathlib import Path
 
+from snake_trl.config import ConfigError, parse_config
+from snake_trl.core import MAX_JOINTS, MIN_JOINTS
 from snake_trl.sweep import expand_grid, parse_ints, run_sweep, summarize_sweep
 
 RECIPES = Path(__file__).resolve().parent
+
+
+def ints(low: int, high: int):
+    """An argparse type: `parse_ints` within [low, high], its own message on bad input."""
+
+    def parse(text: str) -> list[int]:
+        try:
+            return parse_ints(text, low, high)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+
+    return parse
+
+
+def recipe_config(recipe: str) -> type:
+    """The ``Config`` dataclass of ``recipes/{recipe}.py``."""
+    name = f"_sweep_{recipe}"
+    spec = importlib.util.spec_from_file_location(name, RECIPES / f"{recipe}.py")
+    module = sys.modules[name] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.Config
+
+
+def check_runs(specs, out: Path) -> dict[str, int]:
+    """Parse every run's config, env included, before any run starts: a typo or a bad value is
+    one error now, not a failure in every run. Returns each run's collector worker count."""
+    from snake_trl.training import env_kwargs  # imports torchrl: only the CLI needs it
+
+    schemas, workers, notes = {}, {}, io.StringIO()
+    for spec in specs:
+        schema = schemas.get(spec.recipe) or schemas.setdefault(
+            spec.recipe, recipe_config(spec.recipe)
+        )
+        with contextlib.redirect_stderr(notes):  # a rounding note, once per run: not repeated
+            cfg = parse_config(schema, spec.recipe_args(out / spec.name))
+        env_kwargs(cfg.env)
+        workers[spec.name] = cfg.env.num_workers
+    for line in dict.fromkeys(notes.getvalue().splitlines()):
+        print(line, file=sys.stderr)
+    return workers
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,8 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True, type=Path, help="the sweep's directory")
     parser.add_argument("--recipes", nargs="+", default=["ppo_snake"], help="recipes/ scripts")
     parser.add_argument("--presets", nargs="+", default=["paper"], help="envs/ presets")
-    parser.add_argument("--joints", type=parse_ints, default=[], help="e.g. 5-18 (default: preset)")
-    parser.add_argument("--seeds", type=parse_ints, default=[0], help="e.g. 0-9")
+    parser.add_argument(
+        "--joints",
+        type=ints(MIN_JOINTS, MAX_JOINTS),
+        default=[],
+        help=f"e.g. 5-18, within {MIN_JOINTS}-{MAX_JOINTS} (default: the preset's)",
+    )
+    parser.add_argument("--seeds", type=ints(0, 2**32 - 1), default=[0], help="e.g. 0-9")
     parser.add_argument("--jobs", type=int, default=None, help="local runs at once (every core)")
     parser.add_argument("--ray-address", default=os.environ.get("RAY_ADDRESS"), help="run on Ray")
     parser.add_argument("--dry-run", action="store_true", help="list the runs and stop")
@@ -40,10 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     overrides = list(args.overrides)
-    workers = [a.split("=", 1)[1] for a in overrides if a.startswith("env.num_workers=")]
-    if not workers:
+    if not any(a.startswith("env.num_workers=") for a in overrides):
         overrides.append("env.num_workers=1")
-    cpus_per_run = int(workers[-1]) if workers else 1
     missing = [r for r in args.recipes if not (RECIPES / f"{r}.py").is_file()]
     if missing:
         parser.error(f"--recipes {missing} not found in {RECIPES}")
@@ -51,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--jobs={args.jobs} is out of range; accepted: >= 1")
     try:
         specs = expand_grid(args.recipes, args.presets, args.seeds, args.joints, overrides)
-    except ValueError as err:
+        workers = check_runs(specs, args.out.resolve())
+    except (ConfigError, ValueError) as err:
         parser.error(str(err))
     if args.dry_run:
         print("\n".join(s.name for s in specs))
@@ -72,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         command,
         jobs=args.jobs,
         backend=backend,
-        cpus_per_run=cpus_per_run,
+        cpus_per_run=max(workers.values()),
         cwd=RECIPES.parent,
     )
     print(summarize_sweep(results))

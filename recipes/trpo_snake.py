@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import torch
 from torchrl.objectives.value import GAE
 
-from snake_trl.config import OptimConfig, RecipeConfig, positive
+from snake_trl.config import OptimConfig, RecipeConfig, check, check_mini_batch, counts
 from snake_trl.training import (
     Trainer,
     env_kwargs,
@@ -56,13 +56,14 @@ class LossConfig:
     """Frames per critic gradient step."""
 
     def __post_init__(self):
-        positive(
+        check("loss.gamma", self.gamma, 0, 1, low_open=True)
+        check("loss.gae_lambda", self.gae_lambda, 0, 1)
+        check("loss.max_kl", self.max_kl, 0, 1, low_open=True)
+        check("loss.damping", self.damping, 0)
+        check("loss.backtrack", self.backtrack, 0, 1, low_open=True, high_open=True)
+        counts(
             "loss",
-            gamma=self.gamma,
-            gae_lambda=self.gae_lambda,
-            max_kl=self.max_kl,
             cg_iters=self.cg_iters,
-            backtrack=self.backtrack,
             max_backtracks=self.max_backtracks,
             value_epochs=self.value_epochs,
             mini_batch_size=self.mini_batch_size,
@@ -74,6 +75,10 @@ class Config(RecipeConfig):
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=1e-3))
     """The critic's Adam (the policy moves by the trust-region step, not by lr)."""
+
+    def __post_init__(self):
+        check_mini_batch(self)
+        super().__post_init__()
 
 
 def main(argv: list[str]) -> None:

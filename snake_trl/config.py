@@ -3,28 +3,60 @@
 A recipe declares its config as a dataclass of groups (``env``, ``collector``, ``loss``,
 ``optim``, ``logger``, ``eval``); every field has a one-line docstring. `parse_config` merges
 ``group.field=value`` arguments onto it with OmegaConf, so an unknown key or a value of the wrong
-type is an error that names it.
+type is an error that names it, and each group's ``__post_init__`` checks its fields' ranges
+with `check`. ``--help`` prints every group with its fields, defaults and docstrings.
 """
 
 from __future__ import annotations
 
+import ast
+import dataclasses
+import importlib.util
+import inspect
+import math
 import sys
+import textwrap
 from dataclasses import dataclass, field
 from typing import Any
 
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+MAX_SEED = 2**32 - 1
+"""Seeds are 32-bit, like the seeds TorchRL's collectors derive for their workers."""
+
 
 class ConfigError(ValueError):
     """A bad config value; the message names the key, the value and what is accepted."""
 
 
+def check(key: str, value, low=None, high=None, *, low_open=False, high_open=False, integer=False):
+    """Raise `ConfigError` unless `value` is a finite number (an integer if `integer`) between
+    `low` and `high` (None: unbounded; the ends are closed unless `low_open` / `high_open`)."""
+    kinds = (int,) if integer else (int, float)
+    ok = isinstance(value, kinds) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value > low if low_open else value >= low
+    if ok and high is not None:
+        ok = value < high if high_open else value <= high
+    if not ok:
+        left = "(" if low_open or low is None else "["
+        right = ")" if high_open or high is None else "]"
+        lo, hi = "-inf" if low is None else low, "inf" if high is None else high
+        kind = "an integer" if integer else "a finite number"
+        raise ConfigError(f"{key}={value!r} is out of range; accepted: {kind} in {left}{lo}, {hi}{right}")
+
+
 def positive(group: str, **values):
-    """Raise `ConfigError` for any of `values` that is not > 0."""
+    """`check` each of `values` against (0, inf)."""
     for name, value in values.items():
-        if value <= 0:
-            raise ConfigError(f"{group}.{name}={value} is out of range; accepted: > 0")
+        check(f"{group}.{name}", value, 0, low_open=True)
+
+
+def counts(group: str, **values):
+    """`check` each of `values` is an integer >= 1."""
+    for name, value in values.items():
+        check(f"{group}.{name}", value, 1, integer=True)
 
 
 @dataclass
@@ -34,23 +66,34 @@ class EnvConfig:
     overrides: dict[str, Any] = field(default_factory=dict)
     """`SnakeEnv` keyword arguments on top of the preset, e.g. env.overrides.reset_noise=0.1."""
     num_workers: int = 2
-    """`ParallelEnv` workers for collection (1 runs the env in the main process)."""
+    """Collector worker processes, each stepping its own env (1: collect in the main process)."""
 
     def __post_init__(self):
-        positive("env", num_workers=self.num_workers)
+        check("env.num_workers", self.num_workers, 1, 64, integer=True)
 
 
 @dataclass
 class CollectorConfig:
     total_frames: int = 100_000
-    """Environment steps to train for, summed over workers."""
+    """Environment steps to train for, summed over workers; rounded up to whole batches."""
     frames_per_batch: int = 2000
     """Steps per collector batch (split evenly across workers)."""
 
     def __post_init__(self):
-        positive(
-            "collector", total_frames=self.total_frames, frames_per_batch=self.frames_per_batch
-        )
+        counts("collector", total_frames=self.total_frames, frames_per_batch=self.frames_per_batch)
+
+    def round_up(self):
+        """Round ``total_frames`` up to whole batches, as TorchRL's collector would, and say so:
+        the saved config then holds the frames the run really collects."""
+        batches = -(-self.total_frames // self.frames_per_batch)
+        if batches * self.frames_per_batch != self.total_frames:
+            rounded = batches * self.frames_per_batch
+            print(
+                f"note: collector.total_frames={self.total_frames} is rounded up to {rounded}, "
+                f"{batches} whole batches of {self.frames_per_batch}",
+                file=sys.stderr,
+            )
+            self.total_frames = rounded
 
 
 @dataclass
@@ -61,7 +104,11 @@ class OptimConfig:
     """Gradient norm clip."""
 
     def __post_init__(self):
-        positive("optim", lr=self.lr, max_grad_norm=self.max_grad_norm)
+        check("optim.lr", self.lr, 0, 1, low_open=True)
+        positive("optim", max_grad_norm=self.max_grad_norm)
+
+
+LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}
 
 
 @dataclass
@@ -71,15 +118,21 @@ class LoggerConfig:
     run_root: str = "artifacts/runs"
     """Runs go to {run_root}/{recipe}__{preset}__{seed}__{time}/."""
     run_dir: str | None = None
-    """Write to exactly this directory instead (tests use it)."""
+    """Write to exactly this directory instead; it must not hold another run."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
 
     def __post_init__(self):
-        accepted = ("csv", "tensorboard", "wandb")
-        if self.backend not in accepted:
+        if self.backend not in LOGGER_PACKAGES:
             raise ConfigError(
-                f"logger.backend={self.backend!r} is not known; accepted: {', '.join(accepted)}"
+                f"logger.backend={self.backend!r} is not known; "
+                f"accepted: {', '.join(LOGGER_PACKAGES)}"
+            )
+        package = LOGGER_PACKAGES[self.backend]
+        if package and importlib.util.find_spec(package) is None:
+            raise ConfigError(
+                f"logger.backend={self.backend!r} needs the {package} package, which is not "
+                f"installed; install it with: pip install {package}"
             )
 
 
@@ -93,7 +146,7 @@ class EvalConfig:
     """Episodes of the final evaluation written to eval.json."""
 
     def __post_init__(self):
-        positive(
+        counts(
             "eval",
             interval_frames=self.interval_frames,
             episodes=self.episodes,
@@ -108,7 +161,8 @@ class RecipeConfig:
     seed: int = 0
     """Seeds torch, the env workers (TorchRL spreads it over them) and the evaluation env."""
     resume: str | None = None
-    """A last.pt or best.pt to continue from: frames, weights, optimizers and RNG."""
+    """A checkpoint to continue from: its last.pt continues the run in place; best.pt, or
+    any checkpoint with another logger.run_dir, branches into a new run directory."""
     env: EnvConfig = field(default_factory=EnvConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
@@ -116,27 +170,44 @@ class RecipeConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self):
-        if self.seed < 0:
-            raise ConfigError(f"seed={self.seed} is out of range; accepted: an integer >= 0")
+        check("seed", self.seed, 0, MAX_SEED, integer=True)
         batch, workers = self.collector.frames_per_batch, self.env.num_workers
         if batch % workers:
             raise ConfigError(
                 f"collector.frames_per_batch={batch} does not split evenly over "
                 f"env.num_workers={workers}; accepted: a multiple of {workers}"
             )
+        self.collector.round_up()
+
+
+def check_mini_batch(cfg) -> None:
+    """A recipe's ``loss.mini_batch_size`` must fit in one collector batch."""
+    size, batch = cfg.loss.mini_batch_size, cfg.collector.frames_per_batch
+    if size > batch:
+        raise ConfigError(
+            f"loss.mini_batch_size={size} is out of range; accepted: an integer in "
+            f"[1, collector.frames_per_batch={batch}]"
+        )
+
+
+HELP_FLAGS = ("-h", "--help")
 
 
 def parse_config(schema: type, argv: list[str] | None = None, base: dict | None = None):
     """Build `schema` from its defaults, then `base` (a saved config), then ``key=value`` args.
 
     Raises `ConfigError` with a one-line message for unknown keys, wrong types or bad values.
+    ``-h`` or ``--help`` prints `config_help` and exits 0.
     """
     argv = sys.argv[1:] if argv is None else argv
+    if any(a in HELP_FLAGS for a in argv):
+        print(config_help(schema, sys.modules["__main__"].__doc__))
+        raise SystemExit(0)
     bad = [a for a in argv if "=" not in a or a.startswith("-")]
     if bad:
         raise ConfigError(
             f"arguments {bad} are not accepted; accepted: group.key=value, "
-            "e.g. collector.total_frames=20000"
+            "e.g. collector.total_frames=20000 (--help lists them)"
         )
     try:
         merged = OmegaConf.merge(
@@ -154,3 +225,50 @@ def _where(err) -> str:
 
 def to_dict(config) -> dict:
     return OmegaConf.to_container(OmegaConf.structured(config), resolve=True)
+
+
+# -- --help -----------------------------------------------------------------------------------
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings (the string literal under each field) of a dataclass and its
+    bases."""
+    docs = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body
+        for node, after in zip(body, body[1:], strict=False):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)
+            ):
+                docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+def config_help(schema: type, doc: str | None = None) -> str:
+    """Every field of a recipe config, by group, with its default and docstring."""
+    lines = [doc.strip(), ""] if doc else []
+    lines += ["Arguments: group.field=value (for example collector.total_frames=20000).", ""]
+    defaults = schema()
+    docs = field_docs(schema)
+    top, groups = [], []
+    for f in dataclasses.fields(schema):
+        value = getattr(defaults, f.name)
+        (groups if dataclasses.is_dataclass(value) else top).append((f.name, value))
+    for name, value in top:
+        lines.append(f"  {name}={value!r}\n      {docs.get(name, '')}")
+    for group, value in groups:
+        lines.append(f"\n{group}:")
+        group_docs = field_docs(type(value))
+        for f in dataclasses.fields(value):
+            lines.append(
+                f"  {group}.{f.name}={getattr(value, f.name)!r}\n      {group_docs.get(f.name, '')}"
+            )
+    return "\n".join(lines)

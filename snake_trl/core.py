@@ -41,7 +41,12 @@ with _silenced(1, 2):
 ACTION_MODES = ("omega", "serpenoid", "joints")
 REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
 MIN_JOINTS, MAX_JOINTS = 2, 64
+MAX_RENDER = 4096
 GRAVITY = 9.81
+PLAUSIBLE_ACCELERATION = 2.0
+"""Only friction pushes the body sideways, so its centroid cannot accelerate faster than
+``lateral_friction * max(anisotropic_friction) * g``; a step whose centroid does by more than this
+factor is a physics fault (the solver, not the ground, moved the body)."""
 
 
 @dataclass
@@ -133,8 +138,26 @@ class SnakeConfig:
         _check_real("amplitude", self.amplitude, 0.0, self.joint_limit)
         _check_real("omega", self.omega)
         _check_real("phase_offset", self.phase_offset)
-        self.anisotropic_friction = tuple(float(v) for v in self.anisotropic_friction)
-        self.render_size = tuple(int(v) for v in self.render_size)
+        _check_real("goal_reward", self.goal_reward)
+        if not isinstance(self.include_joint_state, bool):
+            raise ValueError(
+                f"include_joint_state={self.include_joint_state!r} is not accepted; "
+                "accepted: true or false"
+            )
+        friction = _check_numbers("anisotropic_friction", self.anisotropic_friction, 3)
+        if min(friction) < 0 or max(friction) <= 0:
+            raise ValueError(
+                f"anisotropic_friction={self.anisotropic_friction!r} is out of range; accepted: "
+                "3 finite numbers >= 0, not all 0"
+            )
+        self.anisotropic_friction = friction
+        size = _check_numbers("render_size", self.render_size, 2)
+        if not all(v == int(v) and 1 <= v <= MAX_RENDER for v in size):
+            raise ValueError(
+                f"render_size={self.render_size!r} is out of range; accepted: "
+                f"(width, height), integers in [1, {MAX_RENDER}]"
+            )
+        self.render_size = tuple(int(v) for v in size)
 
     @property
     def control_dt(self) -> float:
@@ -186,6 +209,18 @@ def _check_real(name, value, low=-math.inf, high=math.inf, low_open=False):
         raise ValueError(f"{name}={value!r} is out of range; accepted: {accepted}")
 
 
+def _check_numbers(name, value, length) -> tuple[float, ...]:
+    """`value` as a tuple of `length` finite floats, or a `ValueError` naming it."""
+    try:
+        numbers = tuple(float(v) for v in value if not isinstance(v, (bool, str)))
+        ok = len(numbers) == len(value) == length and all(map(math.isfinite, numbers))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name}={value!r} is not accepted; accepted: {length} finite numbers")
+    return numbers
+
+
 def _check_range(name, value):
     try:
         low, high = (float(v) for v in value)
@@ -220,6 +255,15 @@ class SnakeCore:
         self.body = None
         self.target_direction = np.array([0.0, -1.0])
         self.target = self.target_direction * config.target_distance
+        mu = config.lateral_friction * max(config.anisotropic_friction)
+        self.max_acceleration = PLAUSIBLE_ACCELERATION * mu * GRAVITY
+
+    def require(self, call: str):
+        """Raise `RuntimeError` naming `call` if the env is closed or has not been reset."""
+        if self.client is None:
+            raise RuntimeError(f"{call} on a closed env; build a new env to go on")
+        if self.body is None and call != "reset()":
+            raise RuntimeError(f"{call} before reset(); call reset() first")
 
     def close(self):
         if self.client is not None:
@@ -292,6 +336,7 @@ class SnakeCore:
 
     # -- the episode ----------------------------------------------------------------------------
     def reset(self, joint_angles: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        self.require("reset()")
         n = self.config.num_joints
         joint_angles = np.zeros(n) if joint_angles is None else np.asarray(joint_angles, float)
         self._build(joint_angles)
@@ -302,6 +347,7 @@ class SnakeCore:
         self.distance = self._distance(positions[0, :2])
         self.joint_angle = joint_angles
         self.joint_velocity = np.zeros(n)
+        self.velocity = np.zeros(2)
         out = self._observe(positions, yaws, np.zeros(2))
         self._last = {**out, "reward_terms": dict.fromkeys(REWARD_TERMS, 0.0)}
         return out
@@ -321,6 +367,7 @@ class SnakeCore:
         return np.clip(targets, -cfg.joint_limit, cfg.joint_limit)
 
     def step(self, action: np.ndarray) -> dict[str, np.ndarray]:
+        self.require("step()")
         cfg, cid, body, ids = self.config, self._cid, self.body, self.joint_ids
         targets = self.joint_targets(np.asarray(action, dtype=np.float64))
         pybullet.setJointMotorControlArray(
@@ -350,6 +397,9 @@ class SnakeCore:
             return self._fault()
         centroid = positions[:, :2].mean(axis=0)
         velocity = (centroid - self.centroid) / cfg.control_dt
+        if np.linalg.norm(velocity - self.velocity) > self.max_acceleration * cfg.control_dt:
+            return self._fault()
+        self.velocity = velocity
         distance = self._distance(positions[0, :2])
         progress = self.distance - distance
         forward_velocity = float(velocity @ self._toward_target(self.centroid))
@@ -437,6 +487,7 @@ class SnakeCore:
     # -- rendering ------------------------------------------------------------------------------
     def render(self) -> np.ndarray:
         """An RGB frame (H, W, 3) from TinyRenderer, with the camera following the centroid."""
+        self.require("render()")
         width, height = self.config.render_size
         cx, cy = self.centroid
         view = self.client.computeViewMatrixFromYawPitchRoll(

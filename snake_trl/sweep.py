@@ -4,12 +4,17 @@
 local pool (one thread per slot, each waiting on its run's subprocess) or as Ray tasks, and
 records how each run ended in its directory's ``status.json``:
 
-- ``{"status": "ok", ...}``: the recipe exited 0 and wrote ``eval.json``; a re-run skips it.
+- ``{"status": "ok", ...}``: the recipe exited 0, and its files show a finished run (a valid
+  ``eval.json`` beside ``last.pt``); a re-run skips it. A run whose files show it finished is
+  never retrained, even if its ``status.json`` is lost or corrupt (``recovered`` says so).
 - ``{"status": "failed", "error": ...}``: the exit code and the last lines of its stderr. A
   re-run tries it again. A run that was killed part-way leaves ``last.pt`` and no status: the
   re-run resumes it from that checkpoint.
+- ``busy`` (returned, never written): another process holds the run's `RunLock` (another sweep,
+  here or on another node of a Ray cluster sharing the filesystem); this sweep leaves it alone.
 
-Every run's stdout and stderr go to ``log.txt`` in its directory.
+Every run's stdout and stderr go to ``log.txt`` in its directory. This module imports neither
+torch nor torchrl.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from pathlib import Path
 
 import tqdm
 
-from snake_trl.training import write_json_atomic
+from snake_trl.rundir import LockHeld, RunLock, finished_run, run_files, write_json_atomic
 
 STATUS = "status.json"
 ERROR_LINES = 20
@@ -81,59 +86,109 @@ def expand_grid(
     return specs
 
 
-def parse_ints(text: str) -> list[int]:
-    """``"0-9"``, ``"5,10,17"`` or ``"5-8,12"`` -> a list of ints."""
+MAX_VALUES = 10_000
+"""`parse_ints` refuses lists longer than this: no sweep has that many runs on one axis."""
+
+
+def parse_ints(text: str, low: int = 0, high: int = 2**32 - 1) -> list[int]:
+    """``"0-9"``, ``"5,10,17"`` or ``"5-8,12"`` -> a list of ints, each in [low, high]."""
     out = []
     try:
         for part in text.split(","):
-            low, _, high = part.partition("-")
-            out.extend(range(int(low), int(high or low) + 1))
-    except ValueError:
+            first, _, last = part.partition("-")
+            first, last = int(first), int(last or first)
+            if not low <= first <= last <= high:
+                raise ValueError(
+                    f"{part!r} is out of range; accepted: integers in [{low}, {high}], "
+                    "a range written low-high"
+                )
+            if len(out) + last - first + 1 > MAX_VALUES:
+                raise ValueError(f"{text!r} has over {MAX_VALUES} values; accepted: fewer")
+            out.extend(range(first, last + 1))
+    except ValueError as err:
+        if "accepted" in str(err):
+            raise
         raise ValueError(f"{text!r} is not accepted; accepted: e.g. 0-9 or 5,10,17") from None
     return out
 
 
 def read_status(run_dir: Path) -> dict | None:
     try:
-        return json.loads((Path(run_dir) / STATUS).read_text())
+        status = json.loads((Path(run_dir) / STATUS).read_text())
     except (OSError, ValueError):
         return None
+    return status if isinstance(status, dict) and "status" in status else None
 
 
 def run_one(spec: dict, command: list[str], run_dir: str, cwd: str) -> dict:
     """Run one recipe process to its end and record how it ended; never raises.
 
-    `spec` is a `RunSpec` as a dict (it travels to Ray workers as plain data). A run killed
-    part-way left ``last.pt`` and is resumed from it.
+    `spec` is a `RunSpec` as a dict (it travels to Ray workers as plain data). The run
+    directory's `RunLock` is held throughout and handed down to the recipe: a run that another
+    process holds is left alone (status ``busy``, nothing written). Under the lock, a run whose
+    files say it finished (a valid ``eval.json`` beside ``last.pt``) is recorded ok and never
+    retrained, whatever its ``status.json`` says; a run killed part-way is resumed from its
+    ``last.pt``; the files of a run killed before its first checkpoint are moved to
+    ``abandoned/`` and the run starts again.
     """
     run_dir = Path(run_dir)
     start = time.time()
+    lock = RunLock(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
-        args = list(command)
-        if (run_dir / "last.pt").is_file() and not (run_dir / "eval.json").is_file():
-            args.append(f"resume={run_dir / 'last.pt'}")
+        lock.acquire()
+    except LockHeld as err:
+        return {"status": "busy", "error": f"skipped: {err}", "spec": spec}
+    except OSError as err:
+        return {"status": "failed", "error": f"cannot use {run_dir}: {err}", "spec": spec}
+    try:
+        status = _run_locked(lock, command, run_dir, cwd)
+        status.update(spec=spec, seconds=round(time.time() - start, 1), host=os.uname().nodename)
+        write_json_atomic(status, run_dir / STATUS)
+    except Exception:  # recording failed (a full disk, a vanished directory): say so
+        status = {"status": "failed", "error": traceback.format_exc(limit=3), "spec": spec}
+    finally:
+        lock.release()
+    return status
+
+
+def _run_locked(lock: RunLock, command: list[str], run_dir: Path, cwd: str) -> dict:
+    note = {}
+    if (run_dir / STATUS).exists() and read_status(run_dir) is None:
+        note["recovered"] = f"{STATUS} was unreadable; the run's own files decided"
+    if finished_run(run_dir):
+        return {"status": "ok", "returncode": None, **note}
+    args = list(command)
+    if (run_dir / "last.pt").is_file():
+        args.append(f"resume={run_dir / 'last.pt'}")
+    elif run_files(run_dir):
+        aside = run_dir / "abandoned" / time.strftime("%Y%m%d-%H%M%S")
+        aside.mkdir(parents=True)
+        for name in run_files(run_dir):
+            os.replace(run_dir / name, aside / name)
+        note["abandoned"] = f"the files of an attempt without a checkpoint moved to {aside}"
+    try:
         with (run_dir / "log.txt").open("a") as log:
             log.write(f"$ {' '.join(args)}\n")
             log.flush()
             proc = subprocess.run(
-                args, cwd=cwd, stdout=log, stderr=subprocess.PIPE, text=True, check=False
+                args,
+                cwd=cwd,
+                stdout=log,
+                stderr=subprocess.PIPE,
+                text=True,
+                check=False,
+                env=lock.child_env(),
             )
             log.write(proc.stderr)
-        if proc.returncode == 0 and (run_dir / "eval.json").is_file():
-            status = {"status": "ok"}
-        else:
-            tail = proc.stderr.strip().splitlines()[-ERROR_LINES:]
-            status = {
-                "status": "failed",
-                "error": f"exit code {proc.returncode}: " + "\n".join(tail),
-            }
-        status["returncode"] = proc.returncode
     except Exception:  # the run could not even start: record that, like any failure
-        status = {"status": "failed", "error": traceback.format_exc(limit=3), "returncode": None}
-    status.update(spec=spec, seconds=round(time.time() - start, 1), host=os.uname().nodename)
-    write_json_atomic(status, run_dir / STATUS)
-    return status
+        return {"status": "failed", "error": traceback.format_exc(limit=3), "returncode": None}
+    if proc.returncode == 0 and finished_run(run_dir):
+        status = {"status": "ok"}
+    else:
+        tail = proc.stderr.strip().splitlines()[-ERROR_LINES:]
+        status = {"status": "failed", "error": f"exit code {proc.returncode}: " + "\n".join(tail)}
+    return {**status, "returncode": proc.returncode, **note}
 
 
 def run_sweep(
@@ -172,7 +227,9 @@ def run_sweep(
             results[name] = status
             bar.update(1)
             if status["status"] != "ok":
-                bar.write(f"failed: {name}: {status['error'].splitlines()[-1]}")
+                bar.write(f"{status['status']}: {name}: {status['error'].splitlines()[-1]}")
+            elif status.get("recovered"):
+                bar.write(f"ok: {name}: {status['recovered']}")
     finally:
         bar.close()
     return results
@@ -209,7 +266,11 @@ def _run_ray(calls, jobs, cpus_per_run):
 
 
 def summarize_sweep(results: dict[str, dict]) -> str:
-    failed = {k: v for k, v in results.items() if v["status"] != "ok"}
-    lines = [f"{len(results) - len(failed)}/{len(results)} runs ok"]
-    lines += [f"  failed {k}: {v['error'].splitlines()[-1]}" for k, v in sorted(failed.items())]
+    """One line of counts, then a line for every run that is not ok (failed, or busy: held by
+    another process)."""
+    other = {k: v for k, v in results.items() if v["status"] != "ok"}
+    lines = [f"{len(results) - len(other)}/{len(results)} runs ok"]
+    lines += [
+        f"  {v['status']} {k}: {v['error'].splitlines()[-1]}" for k, v in sorted(other.items())
+    ]
     return "\n".join(lines)

@@ -4,7 +4,8 @@ the training loop (`Trainer`). A recipe in ``recipes/`` composes them and adds i
 
 from __future__ import annotations
 
-import json
+import atexit
+import math
 import os
 import signal
 import sys
@@ -29,6 +30,7 @@ from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
 from snake_trl.metrics import episode_metrics, evaluate, reached_target, summarize
 from snake_trl.presets import load_preset
+from snake_trl.rundir import LockHeld, RunLock, read_eval, run_files, write_atomic, write_json_atomic
 from snake_trl.transforms import EpisodeEnergy
 
 HIDDEN = (100, 50, 25)
@@ -43,6 +45,7 @@ EPISODE_KEYS = (
     "mean_abs_power_w",
     "cost_of_transport",
     "reached",
+    "physics_fault",
 )
 
 
@@ -80,7 +83,8 @@ def episode_records(data, kwargs: dict) -> list[dict]:
     cfg = SnakeConfig(**kwargs)
     ended = data["next"][data["next", "done"].squeeze(-1)]
     return [
-        episode_metrics(
+        {"physics_fault": bool(ep["physics_fault"].item())}
+        | episode_metrics(
             reached=reached_target(ep),
             steps=int(ep["step_count"].item()),
             dt=cfg.control_dt,
@@ -197,30 +201,33 @@ def make_minibatch_buffer(frames_per_batch: int, mini_batch_size: int) -> Tensor
 # -- checkpoints ------------------------------------------------------------------------------
 def save_atomic(obj, path: Path):
     """torch.save to a temporary file, then rename: a kill never leaves a half-written file."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: torch.save(obj, tmp))
 
 
-def write_json_atomic(obj, path: Path):
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, allow_nan=True) + "\n")
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path) -> dict:
-    """A recipe checkpoint, with a one-line error if it is missing or unreadable."""
+def load_checkpoint(path, *, for_resume: bool = False) -> dict:
+    """A recipe checkpoint, with a one-line error if it is missing, unreadable or not one of
+    ours; `for_resume` also asks for the training state a resume needs."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"checkpoint {str(path)!r} does not exist")
+        raise ConfigError(f"checkpoint {str(path)!r} does not exist or is not a file")
+    if path.stat().st_size == 0:
+        raise ConfigError(f"checkpoint {str(path)!r} is empty (0 bytes)")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a corrupt file
-        raise ConfigError(f"checkpoint {str(path)!r} is not readable: {err}") from None
-    if not isinstance(ckpt, dict) or not {"actor", "env_kwargs"} <= set(ckpt):
-        raise ConfigError(f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint")
+        reason = f"{type(err).__name__}: {err}".splitlines()[0]
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is not readable as a torch checkpoint ({reason})"
+        ) from None
+    needed = {"actor", "env_kwargs"}
+    if for_resume:
+        needed |= {"recipe", "config", "critic", "frames", "best_score", "rng"}
+    missing = sorted(needed - set(ckpt)) if isinstance(ckpt, dict) else sorted(needed)
+    if missing:
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
+            f"(missing: {', '.join(missing)})"
+        )
     return ckpt
 
 
@@ -241,26 +248,59 @@ def load_policy(path) -> ProbabilisticActor:
 class Run:
     """A run directory: resolved config, logger, checkpoints and the final evaluation.
 
-    ``{run_root}/{recipe}__{preset}__{seed}__{time}/`` holds ``config.json``, ``logs/`` (the
-    torchrl logger's files), ``last.pt``, ``best.pt`` and ``eval.json``. Resuming reuses the
-    directory of the checkpoint.
+    ``{run_root}/{recipe}__{preset}__{seed}__{time}/`` (or ``logger.run_dir``) holds
+    ``config.json``, ``logs/`` (the torchrl logger's files), ``last.pt``, ``best.pt`` and
+    ``eval.json``. The run holds the directory's `RunLock` while it lives. A new run refuses a
+    directory that already holds a run; ``resume=<dir>/last.pt`` continues that run in place,
+    and a resume from any other checkpoint (``best.pt``, or with another ``logger.run_dir``)
+    branches into a new directory, leaving the original run as it was.
     """
 
-    def __init__(self, recipe: str, cfg, directory: Path | None = None):
+    def __init__(self, recipe: str, cfg):
         self.recipe, self.cfg = recipe, cfg
-        if directory is None:
-            if cfg.logger.run_dir:
-                directory = Path(cfg.logger.run_dir)
-            else:
-                preset = Path(cfg.env.preset).stem
-                stamp = time.strftime("%Y%m%d-%H%M%S")
-                directory = Path(cfg.logger.run_root) / f"{recipe}__{preset}__{cfg.seed}__{stamp}"
-        self.dir = Path(directory)
-        self.dir.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(to_dict(cfg), self.dir / "config.json")
+        self.dir, self.in_place = self._directory(recipe, cfg)
+        self.lock = RunLock(self.dir)
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            self.lock.acquire()
+        except LockHeld as err:
+            raise ConfigError(f"logger.run_dir: {err}") from None
+        except OSError as err:
+            raise ConfigError(f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}") from None
+        atexit.register(self.lock.release)
+        held = run_files(self.dir)
+        if held and not self.in_place:
+            self.lock.release()
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} already holds a run ({', '.join(held)}); "
+                "choose a new directory, or continue that run with "
+                f"resume={self.dir / 'last.pt'}"
+            )
+        if cfg.resume and not self.in_place:
+            print(f"resume={cfg.resume} branches into a new run directory: {self.dir}")
+        try:
+            write_json_atomic(to_dict(cfg), self.dir / "config.json")
+        except OSError as err:
+            self.lock.release()
+            raise ConfigError(f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}") from None
         self.logger = get_logger(
             cfg.logger.backend, logger_name=str(self.dir), experiment_name="logs"
         )
+
+    @staticmethod
+    def _directory(recipe: str, cfg) -> tuple[Path, bool]:
+        """The run's directory, and whether the run continues the one already in it."""
+        resume = Path(cfg.resume).resolve() if cfg.resume else None
+        if cfg.logger.run_dir:
+            directory = Path(cfg.logger.run_dir)
+        elif resume is not None and resume.name == "last.pt":
+            directory = resume.parent
+        else:
+            preset = Path(cfg.env.preset).stem
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            directory = Path(cfg.logger.run_root) / f"{recipe}__{preset}__{cfg.seed}__{stamp}"
+        in_place = resume is not None and resume == (directory / "last.pt").resolve()
+        return directory, in_place
 
     def log(self, metrics: dict, step: int):
         """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped."""
@@ -271,6 +311,18 @@ class Run:
         save_atomic(
             {"recipe": self.recipe, "config": to_dict(self.cfg), **state}, self.dir / f"{name}.pt"
         )
+
+    def close(self):
+        self.lock.release()
+
+
+def _why(err: OSError) -> str:
+    return err.strerror or str(err) if not err.filename else f"{err.strerror}: {err.filename}"
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (a diverged update, an env that only faults); the message says
+    why, and the last good ``last.pt`` is kept."""
 
 
 class _StopRequest:
@@ -293,14 +345,16 @@ class _StopRequest:
 
 def load_recipe_config(schema: type, recipe: str, argv: list[str]):
     """A recipe's config from ``key=value`` args; with ``resume=path``, the checkpoint's config
-    under the new args. Returns (config, checkpoint or None)."""
+    under the new args (its ``logger.run_dir`` only if the args name it again). Returns
+    (config, checkpoint or None)."""
     cfg = parse_config(schema, argv)
     if not cfg.resume:
         return cfg, None
-    ckpt = load_checkpoint(cfg.resume)
+    ckpt = load_checkpoint(cfg.resume, for_resume=True)
     if ckpt["recipe"] != recipe:
         raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
-    return parse_config(schema, argv, base=ckpt["config"]), ckpt
+    base = {**ckpt["config"], "logger": {**ckpt["config"].get("logger", {}), "run_dir": None}}
+    return parse_config(schema, argv, base=base), ckpt
 
 
 class Trainer:
@@ -350,8 +404,11 @@ class Trainer:
                 f"the {self.frames} frames the checkpoint already has"
             )
         # only a run that will go ahead touches its directory
-        resume_dir = None if checkpoint is None else Path(cfg.resume).parent
-        self.run = Run(recipe, cfg, directory=resume_dir)
+        self.run = Run(recipe, cfg)
+        previous = read_eval(self.run.dir)
+        if self.run.in_place and previous and self.frames < cfg.collector.total_frames:
+            # training goes on past a finished evaluation: keep it, under its frame count
+            os.replace(self.run.dir / "eval.json", self.run.dir / f"eval_{previous['frames']}.json")
 
     @property
     def remaining_frames(self) -> int:
@@ -395,14 +452,18 @@ class Trainer:
         try:
             for data in collector:
                 collected = time.perf_counter()
-                self.frames += data.numel()
-                for episode in episode_records(data, self.kwargs):
+                before, self.frames = self.frames, self.frames + data.numel()
+                episodes = episode_records(data, self.kwargs)
+                for episode in episodes:
                     run.log({f"train/{k}": episode[k] for k in EPISODE_KEYS}, self.frames)
                     pbar.set_postfix(
                         reward=f"{episode['episode_return']:.1f}",
                         power=f"{episode['mean_abs_power_w']:.1f}W",
                     )
-                run.log({f"losses/{k}": v for k, v in update(data).items()}, self.frames)
+                _check_faults(episodes, before, self.frames, self.kwargs)
+                metrics = update(data)
+                _check_finite(metrics, {"actor": self.actor, "critic": self.critic}, before)
+                run.log({f"losses/{k}": v for k, v in metrics.items()}, self.frames)
                 collector.update_policy_weights_()
                 now = time.perf_counter()
                 run.log(
@@ -427,6 +488,7 @@ class Trainer:
                     raise SystemExit(130)
         except BaseException:
             stop.restore()
+            run.close()
             raise
         finally:
             pbar.close()
@@ -440,6 +502,7 @@ class Trainer:
             )
         finally:
             stop.restore()
+            run.close()
         shown = ("reach_rate", "time_to_target_s", "speed_mps", "mean_abs_power_w")
         print(
             f"{self.frames} frames; final evaluation: "
@@ -447,6 +510,38 @@ class Trainer:
         )
         print(f"run directory: {run.dir}")
         return summary
+
+
+FAULT_SHARE = 0.5
+"""A batch in which more than this share of the ended episodes were physics faults stops the run."""
+MIN_FAULT_EPISODES = 4
+
+
+def _check_faults(episodes: list[dict], before: int, after: int, kwargs: dict):
+    """Stop a run whose env mostly faults: it would learn from nothing but broken physics."""
+    faults = sum(e["physics_fault"] for e in episodes)
+    if len(episodes) >= MIN_FAULT_EPISODES and faults > FAULT_SHARE * len(episodes):
+        raise TrainingError(
+            f"{faults} of the {len(episodes)} episodes that ended in frames {before}-{after} "
+            "were physics faults (a non-finite state, a body off the plane or an acceleration "
+            "no friction can give); the env settings are not physical: check env.overrides "
+            f"and the preset ({', '.join(f'{k}={v}' for k, v in sorted(kwargs.items()))})"
+        )
+
+
+def _check_finite(metrics: dict, models: dict, before: int):
+    """Stop at the first update that left a loss or a weight non-finite, before it is saved."""
+    bad = [f"{k}={v}" for k, v in metrics.items() if k.startswith("loss") and not math.isfinite(v)]
+    for name, model in models.items():
+        tensors = list(model.state_dict().values())
+        broken = sum(not torch.isfinite(t).all() for t in tensors if t.is_floating_point())
+        if broken:
+            bad.append(f"{broken} of {len(tensors)} {name} tensors not finite")
+    if bad:
+        raise TrainingError(
+            f"the update after frame {before} diverged ({'; '.join(bad)}); "
+            "last.pt still holds the run before it: lower optim.lr or check the loss settings"
+        )
 
 
 def _check_same_shapes(saved: dict, now: dict, path: str):
@@ -461,12 +556,16 @@ def _check_same_shapes(saved: dict, now: dict, path: str):
 
 
 def run_recipe(main, argv: list[str]):
-    """Run a recipe's ``main(argv)``; a `ConfigError` exits with 2 and a one-line message."""
+    """Run a recipe's ``main(argv)``: a `ConfigError` exits with 2 and a `TrainingError` with 1,
+    each with a one-line message."""
     try:
         main(argv)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
+    except TrainingError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(1) from None
 
 
 def evaluate_policy(actor, kwargs: dict, episodes: int, seed: int) -> tuple[dict, list[dict]]:

@@ -125,7 +125,7 @@ def test_load_policy_round_trip(tiny_run):
         (["env.preset=nope"], "preset 'nope' is not known"),
         (["loss.epochs=0"], "loss.epochs=0 is out of range"),
         (["collector.frames_per_batch=2001"], "does not split evenly over env.num_workers=2"),
-        (["seed=-1"], "seed=-1 is out of range; accepted: an integer >= 0"),
+        (["seed=-1"], "seed=-1 is out of range; accepted: an integer in [0, 4294967295]"),
     ],
 )
 def test_recipe_bad_config_is_one_line_error(args, message):

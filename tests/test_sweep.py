@@ -24,7 +24,8 @@ FAKE_RECIPE = textwrap.dedent(
     if args["seed"] == "2" and "resume" not in args:
         (run / "last.pt").write_text("checkpoint")
         sys.exit(-9)
-    (run / "eval.json").write_text(json.dumps({"summary": {"reach_rate": 1.0}}))
+    (run / "last.pt").write_text("checkpoint")
+    (run / "eval.json").write_text(json.dumps({"frames": 1, "summary": {"reach_rate": 1.0}}))
     """
 )
 
@@ -157,9 +158,16 @@ def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
     "args, message",
     [
         (["--recipes", "nope"], "--recipes ['nope'] not found"),
-        (["--seeds", "ten"], "argument --seeds: invalid"),
+        (["--seeds", "ten"], "argument --seeds: 'ten' is not accepted"),
+        (["--seeds", "0-1000000000", "--dry-run"], "has over 10000 values"),
         (["--jobs", "0"], "--jobs=0 is out of range; accepted: >= 1"),
-        (["--joints", "1-3"], "joints=[1] are out of range"),
+        (["--joints", "1-3"], "'1-3' is out of range; accepted: integers in [2, 64]"),
+        (["--joints", "70"], "'70' is out of range"),
+        (["--presets", "nope"], "preset 'nope' is not known"),
+        (["loss.gama=0.9"], "gama"),
+        (["env.num_workers=0"], "env.num_workers=0 is out of range"),
+        (["env.num_workers=abc"], "env.num_workers"),
+        (["env.overrides.num_joints=70"], "num_joints=70 is out of range"),
     ],
 )
 def test_sweep_cli_bad_input_is_a_one_line_error(tmp_path, args, message):

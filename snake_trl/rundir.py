@@ -1,0 +1,202 @@
+"""Run directories without torch: atomic writes, the run lock, and what a directory holds.
+
+A run directory belongs to one process at a time. `RunLock` is a lock file created atomically
+(``O_CREAT | O_EXCL``) that names its owner (pid, host, a random token) and is refreshed by a
+heartbeat thread. It is stale when its owner is gone: on the same host, when the pid no longer
+exists; on another host (a Ray cluster sharing a filesystem), when the heartbeat is older than
+`RunLock.STALE_S`. A process started by the lock's owner (a sweep starting a recipe) inherits it
+through the ``SNAKE_TRL_RUN_LOCK`` environment variable, which holds the owner's token.
+
+`run_files` lists what a directory holds of a run; `finished_run` says, from those files alone,
+whether the run is done (a valid ``eval.json`` beside its ``last.pt``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import socket
+import threading
+import time
+from pathlib import Path
+
+LOCK = "run.lock"
+TOKEN_ENV = "SNAKE_TRL_RUN_LOCK"
+RUN_FILES = ("config.json", "last.pt", "best.pt", "eval.json", "logs")
+"""The files a training run writes; a directory holding any of them holds a run."""
+
+
+def write_atomic(path, write) -> None:
+    """Call ``write(tmp_path)``, then rename the temporary file onto `path`: a kill never leaves
+    a half-written file, and a failed write leaves the old one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def write_text_atomic(text: str, path) -> None:
+    write_atomic(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def write_json_atomic(obj, path) -> None:
+    write_text_atomic(json.dumps(obj, indent=2, allow_nan=True) + "\n", path)
+
+
+def run_files(directory) -> list[str]:
+    """The `RUN_FILES` that `directory` holds."""
+    directory = Path(directory)
+    return [name for name in RUN_FILES if (directory / name).exists()]
+
+
+def read_eval(directory) -> dict | None:
+    """A run's ``eval.json`` if it is a valid final evaluation, else None."""
+    try:
+        data = json.loads((Path(directory) / "eval.json").read_text())
+    except (OSError, ValueError):
+        return None
+    ok = isinstance(data, dict) and isinstance(data.get("summary"), dict) and "frames" in data
+    return data if ok else None
+
+
+def finished_run(directory) -> bool:
+    """Whether the files say the run is done: a valid ``eval.json`` and a non-empty
+    ``last.pt``."""
+    last = Path(directory) / "last.pt"
+    return read_eval(directory) is not None and last.is_file() and last.stat().st_size > 0
+
+
+class LockHeld(RuntimeError):
+    """The run directory is locked by a live owner; the message names it."""
+
+
+class RunLock:
+    """An exclusive lock on a run directory (see the module docstring).
+
+    ``with RunLock(dir):`` acquires it (raising `LockHeld` if a live owner holds it, taking over
+    a stale one) and releases it on exit. The owner's environment gets ``SNAKE_TRL_RUN_LOCK``
+    so that `child_env` hands the lock down to a subprocess.
+    """
+
+    HEARTBEAT_S = 20.0
+    STALE_S = 300.0
+
+    def __init__(self, directory):
+        self.path = Path(directory) / LOCK
+        self.token = None
+        self.inherited = False
+        self._stop = threading.Event()
+        self._thread = None
+
+    # -- reading ----------------------------------------------------------------------------
+    def holder(self) -> dict | None:
+        """The lock file's contents, {} if it is unreadable (being written), None if absent."""
+        try:
+            text = self.path.read_text()
+        except FileNotFoundError:
+            return None
+        except OSError:
+            return {}
+        try:
+            data = json.loads(text)
+        except ValueError:
+            return {}
+        return data if isinstance(data, dict) else {}
+
+    def is_stale(self, holder: dict) -> bool:
+        try:
+            age = time.time() - self.path.stat().st_mtime
+        except FileNotFoundError:
+            return True
+        if holder.get("host") == socket.gethostname() and isinstance(holder.get("pid"), int):
+            return not _pid_alive(holder["pid"])
+        return age > self.STALE_S  # another host (or a half-written file): only the heartbeat
+
+    @staticmethod
+    def describe(holder: dict) -> str:
+        since = holder.get("since")
+        when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(since)) if since else "?"
+        return f"pid {holder.get('pid', '?')} on host {holder.get('host', '?')} since {when}"
+
+    # -- acquiring --------------------------------------------------------------------------
+    def acquire(self) -> RunLock:
+        inherited = os.environ.get(TOKEN_ENV)
+        for _ in range(5):
+            holder = self.holder()
+            if holder is not None:
+                if inherited and holder.get("token") == inherited:
+                    self.token, self.inherited = inherited, True
+                    return self
+                if not self.is_stale(holder):
+                    raise LockHeld(f"{self.path.parent} is in use by {self.describe(holder)}")
+                self._break(holder)
+                continue
+            token = secrets.token_hex(8)
+            record = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                continue  # someone was quicker: look again
+            with os.fdopen(fd, "w") as f:
+                json.dump({**record, "token": token}, f)
+            self.token = token
+            self._thread = threading.Thread(target=self._beat, daemon=True)
+            self._thread.start()
+            return self
+        raise LockHeld(f"{self.path} keeps changing hands; try again")
+
+    def _break(self, stale: dict):
+        """Move a stale lock aside; put it back if it turns out to be a fresh one."""
+        aside = self.path.with_name(f".{LOCK}.stale.{secrets.token_hex(4)}")
+        try:
+            os.rename(self.path, aside)
+        except FileNotFoundError:
+            return
+        try:
+            moved = json.loads(aside.read_text())
+        except (OSError, ValueError):
+            moved = {}
+        if stale.get("token") and moved.get("token") != stale.get("token"):
+            with contextlib.suppress(FileExistsError):
+                os.link(aside, self.path)  # we took a lock someone had just made: restore it
+        aside.unlink()
+
+    def _beat(self):
+        while not self._stop.wait(self.HEARTBEAT_S):
+            with contextlib.suppress(OSError):
+                os.utime(self.path)
+
+    def release(self):
+        if self.token is None:
+            return
+        self._stop.set()
+        if not self.inherited and (self.holder() or {}).get("token") == self.token:
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()
+        self.token = None
+
+    def child_env(self) -> dict:
+        """The environment for a subprocess that works in this run directory as the owner."""
+        return {**os.environ, TOKEN_ENV: self.token}
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
