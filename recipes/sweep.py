@@ -17,9 +17,7 @@ see the same checkout and ``--out`` (a shared filesystem). The exit code is 1 if
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib.util
-import io
 import os
 import sys
 from pathlib import Path
@@ -57,17 +55,13 @@ def check_runs(specs, out: Path) -> dict[str, int]:
     one error now, not a failure in every run. Returns each run's collector worker count."""
     from snake_trl.training import env_kwargs  # imports torchrl: only the CLI needs it
 
-    schemas, workers, notes = {}, {}, io.StringIO()
+    schemas, workers = {}, {}
     for spec in specs:
-        schema = schemas.get(spec.recipe) or schemas.setdefault(
-            spec.recipe, recipe_config(spec.recipe)
-        )
-        with contextlib.redirect_stderr(notes):  # a rounding note, once per run: not repeated
-            cfg = parse_config(schema, spec.recipe_args(out / spec.name))
+        if spec.recipe not in schemas:
+            schemas[spec.recipe] = recipe_config(spec.recipe)
+        cfg = parse_config(schemas[spec.recipe], spec.recipe_args(out / spec.name))
         env_kwargs(cfg.env)
         workers[spec.name] = cfg.env.num_workers
-    for line in dict.fromkeys(notes.getvalue().splitlines()):
-        print(line, file=sys.stderr)
     return workers
 
 

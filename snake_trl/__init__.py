@@ -1,19 +1,16 @@
-"""snake_trl: the energy-saving snake gait paper as a native TorchRL pipeline on PyBullet."""
+"""snake_trl: the energy-saving snake gait paper as a native TorchRL pipeline on PyBullet.
+
+The torch-free parts (`SnakeConfig`, `SnakeCore`, the presets, `snake_trl.sweep`,
+`snake_trl.stats`, `snake_trl.rundir`) import without torch; the TorchRL parts below are
+imported on first use.
+"""
+
+import importlib
 
 import gymnasium
 
 from snake_trl.core import SnakeConfig, SnakeCore
-from snake_trl.env import SnakeEnv
-from snake_trl.metrics import episode_metrics, evaluate, summarize
 from snake_trl.presets import load_preset, preset_names
-from snake_trl.serpenoid import (
-    SerpenoidGait,
-    optimized_gait,
-    serpenoid_angles,
-    serpenoid_policy,
-)
-from snake_trl.training import load_env, load_policy
-from snake_trl.transforms import EpisodeEnergy
 
 __version__ = "0.1.0"
 GYM_ID = "snake_trl/Snake-v0"
@@ -21,21 +18,31 @@ GYM_ID = "snake_trl/Snake-v0"
 if GYM_ID not in gymnasium.registry:
     gymnasium.register(GYM_ID, entry_point="snake_trl.gym_env:SnakeGymEnv")
 
-__all__ = [
-    "GYM_ID",
-    "EpisodeEnergy",
-    "SerpenoidGait",
-    "SnakeConfig",
-    "SnakeCore",
-    "SnakeEnv",
-    "episode_metrics",
-    "evaluate",
-    "load_env",
-    "load_policy",
-    "load_preset",
-    "optimized_gait",
-    "preset_names",
-    "serpenoid_angles",
-    "serpenoid_policy",
-    "summarize",
-]
+_LAZY = {
+    "SnakeEnv": "snake_trl.env",
+    "EpisodeEnergy": "snake_trl.transforms",
+    "episode_metrics": "snake_trl.metrics",
+    "evaluate": "snake_trl.metrics",
+    "summarize": "snake_trl.metrics",
+    "SerpenoidGait": "snake_trl.serpenoid",
+    "optimized_gait": "snake_trl.serpenoid",
+    "serpenoid_angles": "snake_trl.serpenoid",
+    "serpenoid_policy": "snake_trl.serpenoid",
+    "load_env": "snake_trl.training",
+    "load_policy": "snake_trl.training",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'snake_trl' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY])
+
+
+__all__ = ["GYM_ID", "SnakeConfig", "SnakeCore", "load_preset", "preset_names", *_LAZY]

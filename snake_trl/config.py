@@ -44,7 +44,9 @@ def check(key: str, value, low=None, high=None, *, low_open=False, high_open=Fal
         right = ")" if high_open or high is None else "]"
         lo, hi = "-inf" if low is None else low, "inf" if high is None else high
         kind = "an integer" if integer else "a finite number"
-        raise ConfigError(f"{key}={value!r} is out of range; accepted: {kind} in {left}{lo}, {hi}{right}")
+        raise ConfigError(
+            f"{key}={value!r} is out of range; accepted: {kind} in {left}{lo}, {hi}{right}"
+        )
 
 
 def positive(group: str, **values):
@@ -83,15 +85,15 @@ class CollectorConfig:
         counts("collector", total_frames=self.total_frames, frames_per_batch=self.frames_per_batch)
 
     def round_up(self):
-        """Round ``total_frames`` up to whole batches, as TorchRL's collector would, and say so:
-        the saved config then holds the frames the run really collects."""
+        """Round ``total_frames`` up to whole batches, as TorchRL's collector would: the saved
+        config then holds the frames the run really collects. `note` says so, or is None."""
         batches = -(-self.total_frames // self.frames_per_batch)
-        if batches * self.frames_per_batch != self.total_frames:
-            rounded = batches * self.frames_per_batch
-            print(
+        rounded = batches * self.frames_per_batch
+        self.note = None
+        if rounded != self.total_frames:
+            self.note = (
                 f"note: collector.total_frames={self.total_frames} is rounded up to {rounded}, "
-                f"{batches} whole batches of {self.frames_per_batch}",
-                file=sys.stderr,
+                f"{batches} whole batches of {self.frames_per_batch}"
             )
             self.total_frames = rounded
 

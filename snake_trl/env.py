@@ -180,7 +180,9 @@ class SnakeEnv(EnvBase):
         if seed is not None and (
             isinstance(seed, bool) or not isinstance(seed, Integral) or not 0 <= seed < 2**64
         ):
-            raise ValueError(f"seed={seed!r} is out of range; accepted: None or an integer in [0, 2**64)")
+            raise ValueError(
+                f"seed={seed!r} is out of range; accepted: None or an integer in [0, 2**64)"
+            )
         rng = torch.Generator()
         if seed is None:
             rng.seed()  # a fresh seed for this generator only; the global RNG is left alone

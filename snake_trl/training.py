@@ -30,7 +30,14 @@ from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
 from snake_trl.metrics import episode_metrics, evaluate, reached_target, summarize
 from snake_trl.presets import load_preset
-from snake_trl.rundir import LockHeld, RunLock, read_eval, run_files, write_atomic, write_json_atomic
+from snake_trl.rundir import (
+    LockHeld,
+    RunLock,
+    read_eval,
+    run_files,
+    write_atomic,
+    write_json_atomic,
+)
 from snake_trl.transforms import EpisodeEnergy
 
 HIDDEN = (100, 50, 25)
@@ -266,7 +273,9 @@ class Run:
         except LockHeld as err:
             raise ConfigError(f"logger.run_dir: {err}") from None
         except OSError as err:
-            raise ConfigError(f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}") from None
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
+            ) from None
         atexit.register(self.lock.release)
         held = run_files(self.dir)
         if held and not self.in_place:
@@ -282,7 +291,9 @@ class Run:
             write_json_atomic(to_dict(cfg), self.dir / "config.json")
         except OSError as err:
             self.lock.release()
-            raise ConfigError(f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}") from None
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
+            ) from None
         self.logger = get_logger(
             cfg.logger.backend, logger_name=str(self.dir), experiment_name="logs"
         )
@@ -405,6 +416,8 @@ class Trainer:
             )
         # only a run that will go ahead touches its directory
         self.run = Run(recipe, cfg)
+        if getattr(cfg.collector, "note", None):
+            print(cfg.collector.note, file=sys.stderr)
         previous = read_eval(self.run.dir)
         if self.run.in_place and previous and self.frames < cfg.collector.total_frames:
             # training goes on past a finished evaluation: keep it, under its frame count

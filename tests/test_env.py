@@ -207,11 +207,59 @@ def test_bad_num_joints(num_joints):
         ({"omega_range": (2.0, 1.0)}, r"omega_range=\(2.0, 1.0\).*low < high"),
         ({"amplitude": 3.0}, r"amplitude=3.0 .*\[0.0, 1.0\]"),
         ({"goal_radius": 0}, r"goal_radius=0 "),
+        ({"anisotropic_friction": (float("nan"), 0.01, 0.01)}, r"anisotropic_friction=\(nan"),
+        ({"anisotropic_friction": (-1, -1, -1)}, r"\(-1, -1, -1\) is out of range"),
+        ({"anisotropic_friction": (0, 0, 0)}, r"3 finite numbers >= 0, not all 0"),
+        ({"anisotropic_friction": (1,)}, r"\(1,\) is not accepted; accepted: 3 finite"),
+        ({"include_joint_state": "no"}, r"include_joint_state='no' .*true or false"),
+        ({"include_joint_state": 1}, r"include_joint_state=1 "),
+        ({"render_size": (-5, 10)}, r"render_size=\(-5, 10\) .*\[1, 4096\]"),
+        ({"render_size": (0, 0)}, r"render_size=\(0, 0\) "),
+        ({"render_size": (320.5, 240)}, r"render_size=\(320.5, 240\) "),
+        ({"goal_reward": float("inf")}, r"goal_reward=inf "),
+        ({"seed": 2**70}, r"seed=1180591620717411303424 .*\[0, 2\*\*64\)"),
+        ({"seed": "abc"}, r"seed='abc' is out of range"),
+        ({"seed": -1}, r"seed=-1 "),
     ],
 )
 def test_bad_constructor_arguments(kwargs, pattern):
     with pytest.raises(ValueError, match=pattern):
         SnakeEnv(5, **kwargs)
+
+
+def test_a_call_before_reset_or_after_close_says_what_to_do(make_env):
+    env = make_env(5, seed=0)
+    with pytest.raises(RuntimeError, match=r"step\(\) before reset\(\); call reset\(\) first"):
+        env.rand_step()
+    with pytest.raises(RuntimeError, match=r"render\(\) before reset\(\)"):
+        env.render()
+    env.reset()
+    assert env.render().shape == (240, 320, 3)
+    env.close()
+    for call in (env.reset, env.rand_step, lambda: env.rollout(3), env.render):
+        with pytest.raises(RuntimeError, match=r"on a closed env; build a new env"):
+            call()
+
+
+def test_an_acceleration_no_friction_can_give_is_a_physics_fault(make_env):
+    """With a motor 1e5 times the paper's, the solver flings the body: flagged, not rewarded."""
+    env = make_env(17, action_mode="joints", motor_force=1e6, seed=0)
+    gen = torch.Generator().manual_seed(0)
+    td = env.reset()
+    for _ in range(300):
+        td["action"] = 2 * torch.rand(17, generator=gen) - 1
+        td = env.step(td)["next"]
+        if td["physics_fault"].item():
+            break
+    assert td["physics_fault"].item() and td["reward"].item() == 0.0
+    # the paper's motors, same actions: no fault, and the centroid stays far below mu g
+    env = make_env(17, action_mode="joints", seed=0)
+    gen = torch.Generator().manual_seed(0)
+    td = env.reset()
+    for _ in range(300):
+        td["action"] = 2 * torch.rand(17, generator=gen) - 1
+        td = env.step(td)["next"]
+        assert not td["physics_fault"].item()
 
 
 def test_defaults_are_the_paper_preset(make_env):

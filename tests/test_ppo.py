@@ -240,3 +240,53 @@ def test_plot_curves(tiny_run, tmp_path):
     assert out.stat().st_size > 1000
     proc = run_script("plot_curves.py", str(tmp_path), "--out", str(out), check=False)
     assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
+def snapshot(run_dir):
+    return {p.relative_to(run_dir): p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+
+
+@pytest.mark.slow
+def test_a_new_run_into_a_finished_runs_directory_is_refused(tiny_run):
+    before = snapshot(tiny_run)
+    proc = run_recipe(*TINY, "seed=1", f"logger.run_dir={tiny_run}", check=False)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "already holds a run" in proc.stderr
+    assert snapshot(tiny_run) == before, "not a byte of the finished run changed"
+
+
+@pytest.mark.slow
+def test_resuming_best_pt_branches_into_a_new_directory(tiny_run, tmp_path):
+    before = snapshot(tiny_run)
+    proc = run_recipe(
+        f"resume={tiny_run / 'best.pt'}",
+        f"logger.run_root={tmp_path}",
+        "collector.total_frames=384",
+    )
+    assert "branches into a new run directory" in proc.stdout
+    (branch,) = tmp_path.iterdir()
+    assert json.loads((branch / "eval.json").read_text())["frames"] == 384
+    assert snapshot(tiny_run) == before
+
+
+@pytest.mark.slow
+def test_a_budget_off_the_batch_resumes_after_its_last_batch(tmp_path):
+    run_dir = tmp_path / "run"
+    proc = run_recipe(*TINY, "collector.total_frames=200", f"logger.run_dir={run_dir}")
+    assert "total_frames=200 is rounded up to 256" in proc.stderr
+    assert json.loads((run_dir / "config.json").read_text())["collector"]["total_frames"] == 256
+    finished = json.loads((run_dir / "eval.json").read_text())
+    (run_dir / "eval.json").unlink()  # killed during the final evaluation
+    run_recipe(f"resume={run_dir / 'last.pt'}")
+    assert json.loads((run_dir / "eval.json").read_text()) == finished
+    # training on past a finished run keeps its evaluation under its frame count
+    run_recipe(f"resume={run_dir / 'last.pt'}", "collector.total_frames=384")
+    assert json.loads((run_dir / "eval_256.json").read_text()) == finished
+    assert json.loads((run_dir / "eval.json").read_text())["frames"] == 384
+
+
+@pytest.mark.slow
+def test_help_lists_the_config(tmp_path):
+    proc = run_recipe("--help")
+    assert proc.returncode == 0 and proc.stdout.startswith("PPO learns the paper's snake gait")
+    assert "loss.clip_epsilon=0.2\n      PPO clip range (Table II)." in proc.stdout

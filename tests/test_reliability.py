@@ -1,5 +1,6 @@
 import contextlib
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -175,3 +176,158 @@ def test_physics_fault_is_not_a_reached_target(make_env):
     _inject_fault_at(env, 10)
     (metrics,) = evaluate(env, serpenoid_policy(env))
     assert metrics["episode_steps"] == 10 and not metrics["reached"]
+
+
+# -- round two: runs are never overwritten, diverged models never saved ------------------------
+def ppo_config(*args):
+    from test_config import PPO
+
+    from snake_trl.config import parse_config
+
+    return parse_config(PPO, list(args))
+
+
+def tiny_trainer(tmp_path, **kwargs_overrides):
+    """A Trainer on a 5-joint env, and an in-process collector of 2 batches of 128 frames."""
+    from snake_trl.training import Trainer, env_kwargs
+
+    cfg = ppo_config(
+        *ALIGNED,
+        "collector.total_frames=256",
+        "env.num_workers=1",
+        f"logger.run_dir={tmp_path / 'run'}",
+    )
+    kwargs = {**env_kwargs(cfg.env), **kwargs_overrides}
+    actor, critic = make_models(kwargs)
+    trainer = Trainer("ppo_snake", cfg, kwargs, actor, critic, {}, None)
+    return trainer, make_collector(kwargs, 0, actor, 128, 256, num_workers=1)
+
+
+def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
+    from snake_trl.training import TrainingError
+
+    trainer, collector = tiny_trainer(tmp_path)
+    updates = []
+
+    def update(data):
+        updates.append(data.numel())
+        if len(updates) == 2:  # what optim.lr=inf did: every weight NaN
+            with torch.no_grad():
+                for p in trainer.actor.parameters():
+                    p.fill_(float("nan"))
+            return {"loss_objective": float("nan"), "kl_approx": 0.0}
+        return {"loss_objective": 0.1}
+
+    with pytest.raises(
+        TrainingError,
+        match=r"the update after frame 128 diverged \(loss_objective="
+        r"nan; \d+ of \d+ actor tensors not finite\); last.pt still holds",
+    ):
+        trainer.train(collector, update)
+    ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert ckpt["frames"] == 128
+    assert all(torch.isfinite(t).all() for t in ckpt["actor"].values())
+    assert not (tmp_path / "run" / "run.lock").exists(), "the run released its lock"
+
+
+def test_a_run_whose_episodes_mostly_fault_stops_with_a_clear_error(tmp_path, monkeypatch):
+    from snake_trl.core import SnakeCore
+    from snake_trl.training import TrainingError
+
+    monkeypatch.setattr(SnakeCore, "_faulty", lambda self, positions, yaws: True)
+    trainer, collector = tiny_trainer(tmp_path)
+    with pytest.raises(
+        TrainingError,
+        match=r"128 of the 128 episodes that ended in frames 0-128 "
+        "were physics faults",
+    ):
+        trainer.train(collector, lambda data: {"loss_objective": 0.0})
+    assert not (tmp_path / "run" / "last.pt").exists(), "nothing learned from faults is saved"
+
+
+def fake_finished_run(directory):
+    directory.mkdir(parents=True)
+    for name, text in [("config.json", "{}"), ("last.pt", "weights"), ("best.pt", "weights")]:
+        (directory / name).write_text(text)
+    (directory / "eval.json").write_text('{"frames": 256, "summary": {}}')
+    return {p.name: p.read_bytes() for p in directory.iterdir()}
+
+
+def test_a_new_run_refuses_a_directory_that_holds_a_run(tmp_path):
+    from snake_trl.config import ConfigError
+    from snake_trl.training import Run
+
+    before = fake_finished_run(tmp_path / "done")
+    cfg = ppo_config("seed=1", f"logger.run_dir={tmp_path / 'done'}")
+    with pytest.raises(
+        ConfigError,
+        match=r"already holds a run \(config.json, last.pt, best.pt, "
+        r"eval.json\); choose a new directory, or continue that run with resume=",
+    ):
+        Run("ppo_snake", cfg)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()} == before
+
+
+def test_a_resume_from_best_pt_branches_and_leaves_the_run_alone(tmp_path):
+    from snake_trl.training import Run
+
+    before = fake_finished_run(tmp_path / "done")
+    cfg = ppo_config(f"resume={tmp_path / 'done' / 'best.pt'}", f"logger.run_root={tmp_path}")
+    run = Run("ppo_snake", cfg)
+    run.close()
+    assert run.dir.parent == tmp_path and run.dir.name.startswith("ppo_snake__paper__0__")
+    assert not run.in_place
+    assert {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()} == before
+    # its last.pt continues the run in place; another run_dir branches into that directory
+    cfg = ppo_config(f"resume={tmp_path / 'done' / 'last.pt'}")
+    assert Run._directory("ppo_snake", cfg) == (tmp_path / "done", True)
+    cfg = ppo_config(f"resume={tmp_path / 'done' / 'last.pt'}", f"logger.run_dir={tmp_path / 'b'}")
+    assert Run._directory("ppo_snake", cfg) == (tmp_path / "b", False)
+
+
+def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
+    from snake_trl.config import ConfigError
+    from snake_trl.rundir import RunLock
+    from snake_trl.training import Run
+
+    (tmp_path / "run").mkdir()
+    held = RunLock(tmp_path / "run").acquire()  # another sweep or recipe holds it
+    with pytest.raises(ConfigError, match=rf"is in use by pid {os.getpid()} on host"):
+        Run("ppo_snake", ppo_config(f"logger.run_dir={tmp_path / 'run'}"))
+    held.release()
+
+
+@pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
+def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
+    from snake_trl.config import ConfigError
+    from snake_trl.training import Run
+
+    (tmp_path / "file").write_text("x")
+    run_dir = {
+        "a file": tmp_path / "file",
+        "under a file": tmp_path / "file" / "run",
+        "a long name": tmp_path / ("r" * 300),
+    }[where]
+    with pytest.raises(ConfigError, match=r"logger.run_dir=.* cannot be used: ") as err:
+        Run("ppo_snake", ppo_config(f"logger.run_dir={run_dir}"))
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"", "is empty (0 bytes)"),
+        (b"not a checkpoint", "is not readable as a torch checkpoint (UnpicklingError"),
+        (None, "is not a snake_trl recipe checkpoint (missing: best_score, config, critic"),
+    ],
+)
+def test_a_bad_checkpoint_says_what_is_wrong(tmp_path, content, message):
+    from snake_trl.config import ConfigError
+
+    path = tmp_path / "last.pt"
+    if content is None:
+        save_atomic({"actor": {}, "env_kwargs": {}}, path)  # no recipe, no training state
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_checkpoint(path, for_resume=True)

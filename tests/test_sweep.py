@@ -1,11 +1,12 @@
 import json
 import re
+import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
 import pytest
-from conftest import run_script
+from conftest import ROOT, run_script
 
 from snake_trl.sweep import RunSpec, expand_grid, parse_ints, read_status, run_sweep
 
@@ -187,3 +188,84 @@ def test_sweep_cli_dry_run_lists_the_grid(tmp_path):
         "ppo_snake__paper__n10__s1",
     ]
     assert not any(tmp_path.iterdir()), "a dry run writes nothing"
+
+
+def test_a_corrupt_status_on_a_finished_run_never_retrains_it(tmp_path, fake_command):
+    root = tmp_path / "sweep"
+    specs = expand_grid(["fake"], ["paper"], [0])
+    run_sweep(specs, root, fake_command, progress=False)
+    run = root / "fake__paper__s0"
+    finished = {p.name: p.read_bytes() for p in run.iterdir() if p.name != "status.json"}
+    (run / "status.json").write_text('{"status": "o')  # cut off mid-write by another tool
+    (root / "calls.txt").unlink()
+    results = run_sweep(specs, root, fake_command, progress=False)
+    assert not (root / "calls.txt").exists(), "the finished run was not started again"
+    assert results["fake__paper__s0"]["status"] == "ok"
+    assert "status.json was unreadable" in read_status(run)["recovered"]
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.name != "status.json"} == finished
+
+
+def test_a_run_killed_before_its_first_checkpoint_is_restarted_and_its_files_kept(
+    tmp_path, fake_command
+):
+    root = tmp_path / "sweep"
+    run = root / "fake__paper__s0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")  # started, then killed before last.pt
+    results = run_sweep(expand_grid(["fake"], ["paper"], [0]), root, fake_command, progress=False)
+    assert results["fake__paper__s0"]["status"] == "ok"
+    (kept,) = (run / "abandoned").iterdir()
+    assert (kept / "config.json").read_text() == "{}"
+
+
+SLOW_SWEEP = textwrap.dedent(
+    """
+    import sys
+    from pathlib import Path
+    from snake_trl.sweep import expand_grid, run_sweep
+    script = Path({root!r}) / "slow_recipe.py"
+    def command(spec, run_dir):
+        return [sys.executable, str(script), *spec.recipe_args(run_dir)]
+    specs = expand_grid(["fake"], ["paper"], [0, 3])
+    results = run_sweep(specs, Path({root!r}) / "sweep", command, jobs=2, progress=False)
+    print(sorted((k, v["status"]) for k, v in results.items()))
+    """
+)
+
+
+def test_two_sweeps_on_one_directory_train_each_run_once(tmp_path):
+    code = SLOW_SWEEP.format(root=str(tmp_path))
+    (tmp_path / "slow_recipe.py").write_text("import time; time.sleep(1.5)\n" + FAKE_RECIPE)
+    procs = [
+        subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=120)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    assert sorted(calls(tmp_path / "sweep")) == ["fake__paper__s0", "fake__paper__s3"]
+    for name in ("fake__paper__s0", "fake__paper__s3"):
+        assert read_status(tmp_path / "sweep" / name)["status"] == "ok"
+        assert (tmp_path / "sweep" / name / "log.txt").read_text().count("$ ") == 1
+    assert not list((tmp_path / "sweep").glob("*/run.lock")), "every lock was released"
+
+
+@pytest.mark.slow
+def test_a_real_recipe_runs_under_the_sweeps_lock(tmp_path):
+    """The sweep holds each run's lock and the recipe it starts inherits it."""
+    root = ROOT / "recipes"
+    tiny = [
+        "env.overrides.max_episode_steps=40",
+        "collector.frames_per_batch=64",
+        "collector.total_frames=64",
+        "loss.epochs=1",
+        "loss.mini_batch_size=64",
+        "env.num_workers=1",
+    ]
+    specs = expand_grid(["ppo_snake"], ["paper_n05"], [0], args=tiny)
+
+    def command(spec, run_dir):
+        return [sys.executable, str(root / "ppo_snake.py"), *spec.recipe_args(run_dir)]
+
+    results = run_sweep(specs, tmp_path, command, cwd=ROOT, progress=False)
+    assert results["ppo_snake__paper_n05__s0"]["status"] == "ok", results
+    assert not (tmp_path / "ppo_snake__paper_n05__s0" / "run.lock").exists()

@@ -1,0 +1,125 @@
+"""The recipes' config system, called in-process: every numeric field's range and finiteness,
+the budget rounding, and --help."""
+
+import importlib.util
+import re
+import sys
+
+import pytest
+from conftest import ROOT
+
+from snake_trl.config import ConfigError, config_help, parse_config
+from snake_trl.training import env_kwargs
+
+
+def recipe(name):
+    spec = importlib.util.spec_from_file_location(f"_test_{name}", ROOT / "recipes" / f"{name}.py")
+    module = sys.modules[spec.name] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.Config
+
+
+PPO, TRPO = recipe("ppo_snake"), recipe("trpo_snake")
+
+
+@pytest.mark.parametrize(
+    ("schema", "arg", "message"),
+    [
+        (
+            PPO,
+            "loss.gamma=1.5",
+            "loss.gamma=1.5 is out of range; accepted: a finite number in (0, 1]",
+        ),
+        (PPO, "loss.gamma=nan", "loss.gamma=nan is out of range"),
+        (PPO, "loss.gamma=0", "loss.gamma=0.0 is out of range"),
+        (PPO, "loss.gae_lambda=1.01", "loss.gae_lambda=1.01 is out of range"),
+        (
+            PPO,
+            "loss.clip_epsilon=50",
+            "loss.clip_epsilon=50.0 is out of range; accepted: a finite number in (0, 1)",
+        ),
+        (PPO, "loss.critic_coeff=inf", "loss.critic_coeff=inf"),
+        (PPO, "loss.entropy_coeff=-1", "loss.entropy_coeff=-1.0"),
+        (PPO, "loss.epochs=0", "loss.epochs=0 is out of range; accepted: an integer in [1, inf)"),
+        (PPO, "loss.mini_batch_size=4000", "loss.mini_batch_size=4000 is out of range"),
+        (PPO, "optim.lr=inf", "optim.lr=inf is out of range; accepted: a finite number in (0, 1]"),
+        (PPO, "optim.lr=-0.1", "optim.lr=-0.1"),
+        (PPO, "optim.max_grad_norm=nan", "optim.max_grad_norm=nan"),
+        (PPO, "seed=99999999999999999999", "seed=99999999999999999999 is out of range"),
+        (PPO, "seed=abc", "Value 'abc' of type 'str' could not be converted to Integer"),
+        (PPO, "env.num_workers=0", "env.num_workers=0 is out of range"),
+        (PPO, "env.num_workers=abc", "could not be converted to Integer"),
+        (PPO, "eval.episodes=0", "eval.episodes=0"),
+        (PPO, "collector.frames_per_batch=-1", "collector.frames_per_batch=-1"),
+        (PPO, "logger.backend=nope", "logger.backend='nope' is not known"),
+        (TRPO, "loss.gamma=1.5", "loss.gamma=1.5 is out of range"),
+        (
+            TRPO,
+            "loss.backtrack=2",
+            "loss.backtrack=2.0 is out of range; accepted: a finite number in (0, 1)",
+        ),
+        (TRPO, "loss.max_kl=inf", "loss.max_kl=inf"),
+        (TRPO, "loss.damping=nan", "loss.damping=nan"),
+        (TRPO, "loss.cg_iters=0", "loss.cg_iters=0"),
+        (TRPO, "optim.lr=nan", "optim.lr=nan"),
+    ],
+)
+def test_every_numeric_field_has_its_range(schema, arg, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        parse_config(schema, [arg])
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("anisotropic_friction=[nan,0.01,0.01]", "anisotropic_friction=['nan', 0.01, 0.01] is not"),
+        ("anisotropic_friction=[-1,-1,-1]", "anisotropic_friction=[-1, -1, -1] is out of range"),
+        ("anisotropic_friction=[1]", "accepted: 3 finite numbers"),
+        (
+            "include_joint_state=maybe",
+            "include_joint_state='maybe' is not accepted; accepted: true",
+        ),
+        ("render_size=[-5,10]", "render_size=[-5, 10] is out of range"),
+        ("render_size=[0,0]", "render_size=[0, 0] is out of range"),
+        ("motor_force=inf", "motor_force='inf' is out of range"),
+        ("motor_force=.inf", "motor_force=inf is out of range"),
+        ("goal_reward=.nan", "goal_reward=nan"),
+        ("num_joints=70", "num_joints=70 is out of range"),
+    ],
+)
+def test_env_overrides_are_checked_with_the_env_messages(override, message):
+    cfg = parse_config(PPO, [f"env.overrides.{override}"])
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        env_kwargs(cfg.env)
+
+
+def test_a_missing_logger_package_names_the_install(monkeypatch):
+    import importlib.util as util
+
+    real = util.find_spec
+    monkeypatch.setattr(
+        util, "find_spec", lambda name: None if name == "tensorboard" else real(name)
+    )
+    with pytest.raises(ConfigError, match="needs the tensorboard package.*pip install tensorboard"):
+        parse_config(PPO, ["logger.backend=tensorboard"])
+
+
+def test_a_budget_off_the_batch_is_rounded_up_and_said():
+    cfg = parse_config(PPO, ["collector.total_frames=3000"])
+    assert cfg.collector.total_frames == 4000
+    assert cfg.collector.note.endswith(
+        "total_frames=3000 is rounded up to 4000, 2 whole batches of 2000"
+    )
+    assert parse_config(PPO, ["collector.total_frames=4000"]).collector.total_frames == 4000
+
+
+def test_help_lists_every_group_with_defaults_and_docs():
+    text = config_help(PPO, "PPO learns the gait.")
+    assert text.startswith("PPO learns the gait.")
+    assert "loss.gamma=0.95\n      Discount factor (Table II)." in text
+    assert "collector.total_frames=100000" in text and "optim.lr=0.0002" in text
+    for group in ("env:", "collector:", "optim:", "logger:", "eval:", "loss:"):
+        assert f"\n{group}\n" in text, group
+    assert "seed=0\n      Seeds torch" in text
+    assert "The critic's Adam" not in text  # a group's own docstring is not a field's
+    assert "loss.max_kl=0.01\n      The trust region" in config_help(TRPO)

@@ -1,0 +1,102 @@
+"""The run lock and the run-directory files, without torch."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from snake_trl.rundir import (
+    LOCK,
+    TOKEN_ENV,
+    LockHeld,
+    RunLock,
+    finished_run,
+    read_eval,
+    run_files,
+    write_json_atomic,
+)
+
+
+def write_lock(directory, **holder):
+    record = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time(), **holder}
+    (directory / LOCK).write_text(json.dumps({"token": "t0", **record}))
+
+
+def test_a_held_lock_is_refused_with_its_owner(tmp_path):
+    with RunLock(tmp_path) as lock:
+        holder = json.loads((tmp_path / LOCK).read_text())
+        assert holder["pid"] == os.getpid() and holder["token"] == lock.token
+        with pytest.raises(LockHeld, match=rf"in use by pid {os.getpid()} on host "):
+            RunLock(tmp_path).acquire()
+    assert not (tmp_path / LOCK).exists(), "release removes the lock"
+    RunLock(tmp_path).acquire().release()
+
+
+def test_a_dead_owner_on_this_host_leaves_a_stale_lock_that_is_taken_over(tmp_path):
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    write_lock(tmp_path, pid=int(dead.stdout))
+    lock = RunLock(tmp_path).acquire()
+    assert json.loads((tmp_path / LOCK).read_text())["token"] == lock.token
+    lock.release()
+    assert not list(tmp_path.glob(f".{LOCK}.stale.*")), "the stale lock is removed"
+
+
+def test_another_hosts_lock_is_stale_only_when_its_heartbeat_stops(tmp_path):
+    write_lock(tmp_path, host="another-node", pid=1)
+    with pytest.raises(LockHeld, match="pid 1 on host another-node"):
+        RunLock(tmp_path).acquire()
+    old = time.time() - RunLock.STALE_S - 10
+    os.utime(tmp_path / LOCK, (old, old))
+    RunLock(tmp_path).acquire().release()
+
+
+def test_the_heartbeat_keeps_a_lock_fresh(tmp_path, monkeypatch):
+    monkeypatch.setattr(RunLock, "HEARTBEAT_S", 0.05)
+    with RunLock(tmp_path):
+        old = time.time() - 1000
+        os.utime(tmp_path / LOCK, (old, old))
+        time.sleep(0.3)
+        assert time.time() - (tmp_path / LOCK).stat().st_mtime < 5
+
+
+def test_a_child_inherits_the_lock_through_its_environment(tmp_path, monkeypatch):
+    owner = RunLock(tmp_path).acquire()
+    monkeypatch.setenv(TOKEN_ENV, owner.child_env()[TOKEN_ENV])
+    child = RunLock(tmp_path).acquire()
+    assert child.inherited
+    child.release()
+    assert (tmp_path / LOCK).exists(), "the child leaves the owner's lock in place"
+    monkeypatch.setenv(TOKEN_ENV, "someone-else")
+    with pytest.raises(LockHeld):
+        RunLock(tmp_path).acquire()
+    owner.release()
+
+
+def test_a_finished_run_is_told_by_its_files(tmp_path):
+    assert run_files(tmp_path) == [] and not finished_run(tmp_path)
+    (tmp_path / "last.pt").write_bytes(b"x")
+    assert run_files(tmp_path) == ["last.pt"] and not finished_run(tmp_path)
+    (tmp_path / "eval.json").write_text("{")
+    assert read_eval(tmp_path) is None and not finished_run(tmp_path), "corrupt eval.json"
+    write_json_atomic({"frames": 5, "summary": {}}, tmp_path / "eval.json")
+    assert finished_run(tmp_path)
+    (tmp_path / "last.pt").write_bytes(b"")
+    assert not finished_run(tmp_path), "an empty checkpoint is not a finished run"
+
+
+def test_the_sweep_and_the_stats_import_without_torchrl():
+    code = (
+        "import sys, snake_trl.sweep, snake_trl.rundir, snake_trl.stats; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchrl')))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]", proc.stdout[:300]
