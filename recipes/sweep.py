@@ -65,6 +65,24 @@ def check_runs(specs, out: Path) -> dict[str, int]:
     return workers
 
 
+def connect_ray(parser, address: str):
+    """Join the Ray cluster at `address`. A cluster started with token authentication (the
+    default of ``ray start`` since Ray 2.59) takes the token the way Ray documents: the
+    ``RAY_AUTH_TOKEN`` variable, a file named by ``RAY_AUTH_TOKEN_PATH``, or
+    ``~/.ray/auth_token``."""
+    import ray
+
+    try:
+        ray.init(address=address)
+    except ConnectionError as err:
+        parser.error(
+            f"cannot connect to the Ray cluster at {address} ({err}); if it uses token "
+            "authentication, give this machine the cluster's token: RAY_AUTH_TOKEN=<the output "
+            "of `ray get-auth-token` on the head node>, RAY_AUTH_TOKEN_PATH=<a file holding it> "
+            "or a copy at ~/.ray/auth_token"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, type=Path, help="the sweep's directory")
@@ -105,9 +123,7 @@ def main(argv: list[str] | None = None) -> int:
 
     backend = "local"
     if args.ray_address:
-        import ray
-
-        ray.init(address=args.ray_address)
+        connect_ray(parser, args.ray_address)
         backend = "ray"
     results = run_sweep(
         specs,

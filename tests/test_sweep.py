@@ -1,4 +1,5 @@
 import json
+import os
 import re
 import subprocess
 import sys
@@ -269,3 +270,73 @@ def test_a_real_recipe_runs_under_the_sweeps_lock(tmp_path):
     results = run_sweep(specs, tmp_path, command, cwd=ROOT, progress=False)
     assert results["ppo_snake__paper_n05__s0"]["status"] == "ok", results
     assert not (tmp_path / "ppo_snake__paper_n05__s0" / "run.lock").exists()
+
+
+@pytest.mark.slow
+def test_a_sweep_joins_a_token_authenticated_ray_cluster(tmp_path):
+    """`ray start` with token authentication; the sweep connects with RAY_AUTH_TOKEN, as Ray
+    documents, and without the token it is a one-line error that says how to give it."""
+    pytest.importorskip("ray")
+    import secrets
+    import shutil
+    import socket
+    import tempfile
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    token = secrets.token_hex(16)
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {**os.environ, "HOME": str(home), "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": token}
+    ray_bin = str(Path(sys.executable).with_name("ray"))
+    short = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # Ray's sockets need a short path
+    start = [
+        ray_bin,
+        "start",
+        "--head",
+        f"--port={port}",
+        "--node-ip-address=127.0.0.1",
+        "--num-cpus=1",
+        "--include-dashboard=false",
+        f"--temp-dir={short}",
+    ]
+    subprocess.run(start, env=env, check=True, capture_output=True, timeout=120)
+    try:
+        args = [
+            "--out",
+            str(tmp_path / "sweep"),
+            "--ray-address",
+            f"127.0.0.1:{port}",
+            "env.overrides.max_episode_steps=40",
+            "collector.frames_per_batch=64",
+            "collector.total_frames=64",
+            "loss.epochs=1",
+            "loss.mini_batch_size=64",
+            "--presets",
+            "paper_n05",
+        ]
+        proc = subprocess.run(
+            [sys.executable, str(ROOT / "recipes" / "sweep.py"), *args],
+            env=env,
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=300,
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert "1/1 runs ok" in proc.stdout
+        wrong = {**env, "RAY_AUTH_TOKEN": "not-the-token"}
+        proc = subprocess.run(
+            [sys.executable, str(ROOT / "recipes" / "sweep.py"), *args],
+            env=wrong,
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=300,
+        )
+        assert proc.returncode == 2
+        assert "RAY_AUTH_TOKEN=<the output of `ray get-auth-token`" in proc.stderr.splitlines()[-1]
+    finally:
+        subprocess.run([ray_bin, "stop", "--force"], env=env, capture_output=True, timeout=120)
+        shutil.rmtree(short, ignore_errors=True)
