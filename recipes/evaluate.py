@@ -101,7 +101,7 @@ def main(argv):
         parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
 
     policy = load_policy(args.checkpoint)
-    label = load_checkpoint(args.checkpoint)["recipe"].split("_")[0]
+    label = load_checkpoint(args.checkpoint).get("recipe", "policy").split("_")[0]
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
     gaits["serpenoid"] = serpenoid_policy(env)

@@ -104,6 +104,12 @@ def main(argv: list[str] | None = None) -> int:
     overrides = list(args.overrides)
     if not any(a.startswith("env.num_workers=") for a in overrides):
         overrides.append("env.num_workers=1")
+    swallowed = [a for a in [*args.recipes, *args.presets] if "=" in a]
+    if swallowed:
+        parser.error(
+            f"--recipes/--presets took {swallowed}; put group.field=value overrides before "
+            "the options, or end the list with --"
+        )
     missing = [r for r in args.recipes if not (RECIPES / f"{r}.py").is_file()]
     if missing:
         parser.error(f"--recipes {missing} not found in {RECIPES}")

@@ -37,6 +37,7 @@ from snake_trl.rundir import (
     run_files,
     write_atomic,
     write_json_atomic,
+    write_text_atomic,
 )
 from snake_trl.transforms import EpisodeEnergy
 
@@ -263,7 +264,7 @@ class Run:
     branches into a new directory, leaving the original run as it was.
     """
 
-    def __init__(self, recipe: str, cfg):
+    def __init__(self, recipe: str, cfg, frames: int = 0):
         self.recipe, self.cfg = recipe, cfg
         self.dir, self.in_place = self._directory(recipe, cfg)
         self.lock = RunLock(self.dir)
@@ -287,6 +288,8 @@ class Run:
             )
         if cfg.resume and not self.in_place:
             print(f"resume={cfg.resume} branches into a new run directory: {self.dir}")
+        if self.in_place:
+            self._drop_rows_after(frames)
         try:
             write_json_atomic(to_dict(cfg), self.dir / "config.json")
         except OSError as err:
@@ -313,6 +316,16 @@ class Run:
         in_place = resume is not None and resume == (directory / "last.pt").resolve()
         return directory, in_place
 
+    def _drop_rows_after(self, frames: int):
+        """A run killed after logging a batch but before its checkpoint would log that batch
+        twice on resume: drop the CSV rows past the checkpoint's frames (and a row cut off
+        mid-write). Other logger backends keep what they wrote."""
+        for path in sorted((self.dir / "logs").glob("**/*.csv")):
+            lines = path.read_text().splitlines()
+            kept = [line for line in lines if _step(line) is not None and _step(line) <= frames]
+            if kept != lines:
+                write_text_atomic("".join(f"{line}\n" for line in kept), path)
+
     def log(self, metrics: dict, step: int):
         """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped."""
         for name, value in metrics.items():
@@ -325,6 +338,15 @@ class Run:
 
     def close(self):
         self.lock.release()
+
+
+def _step(line: str) -> int | None:
+    step, sep, value = line.partition(",")
+    try:
+        float(value)
+        return int(step) if sep else None
+    except ValueError:
+        return None
 
 
 def _why(err: OSError) -> str:
@@ -415,7 +437,7 @@ class Trainer:
                 f"the {self.frames} frames the checkpoint already has"
             )
         # only a run that will go ahead touches its directory
-        self.run = Run(recipe, cfg)
+        self.run = Run(recipe, cfg, self.frames)
         if getattr(cfg.collector, "note", None):
             print(cfg.collector.note, file=sys.stderr)
         previous = read_eval(self.run.dir)

@@ -331,3 +331,20 @@ def test_a_bad_checkpoint_says_what_is_wrong(tmp_path, content, message):
         path.write_bytes(content)
     with pytest.raises(ConfigError, match=re.escape(message)):
         load_checkpoint(path, for_resume=True)
+
+
+def test_a_resume_in_place_drops_the_log_rows_past_its_checkpoint(tmp_path):
+    """Killed after logging a batch but before its last.pt: the resumed run logs it again."""
+    from snake_trl.training import Run
+
+    scalars = tmp_path / "run" / "logs" / "scalars"
+    scalars.mkdir(parents=True)
+    (scalars / "train" / "episode_return.csv").parent.mkdir()
+    (scalars / "train" / "episode_return.csv").write_text("128,1.0\n256,2.0\n384,3.0\n")
+    (scalars / "losses_loss.csv").write_text("128,0.5\n256,0.25\n38")  # cut off mid-write
+    (tmp_path / "run" / "last.pt").write_text("a checkpoint at 256 frames")
+    run = Run("ppo_snake", ppo_config(f"resume={tmp_path / 'run' / 'last.pt'}"), frames=256)
+    run.close()
+    assert run.in_place
+    assert (scalars / "train" / "episode_return.csv").read_text() == "128,1.0\n256,2.0\n"
+    assert (scalars / "losses_loss.csv").read_text() == "128,0.5\n256,0.25\n"

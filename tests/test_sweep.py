@@ -170,6 +170,7 @@ def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
         (["env.num_workers=0"], "env.num_workers=0 is out of range"),
         (["env.num_workers=abc"], "env.num_workers"),
         (["env.overrides.num_joints=70"], "num_joints=70 is out of range"),
+        (["--presets", "paper", "loss.epochs=2"], "--recipes/--presets took ['loss.epochs=2']"),
     ],
 )
 def test_sweep_cli_bad_input_is_a_one_line_error(tmp_path, args, message):
