@@ -231,6 +231,15 @@ def _check_range(name, value):
     return low, high
 
 
+def substep_power(torque: np.ndarray, start_velocity: np.ndarray, velocity: np.ndarray):
+    """Motor power (substeps, joints) in W: each substep's applied torque times the joint's mean
+    velocity over that substep, the midpoint of its start and end velocities. Over a step,
+    ``tau * (v0 + v1) / 2 * dt = I (v1^2 - v0^2) / 2``: the work equals the change of kinetic
+    energy, which the end-of-substep velocity alone overstates."""
+    start = np.concatenate([np.asarray(start_velocity)[None], velocity[:-1]])
+    return torque * 0.5 * (start + velocity)
+
+
 def _yaw(quaternions: np.ndarray) -> np.ndarray:
     x, y, z, w = quaternions.T
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -387,7 +396,7 @@ class SnakeCore:
             substeps.append(joint_states(body, ids, physicsClientId=cid))
         # (substeps, joints, [angle, velocity, reaction forces, applied torque])
         states = np.array([[(s[0], s[1], s[3]) for s in sub] for sub in substeps])
-        power = states[:, :, 1] * states[:, :, 2]  # tau * phidot at every substep
+        power = substep_power(states[:, :, 2], self.joint_velocity, states[:, :, 1])
         self.joint_angle = states[-1, :, 0]
         self.joint_velocity = states[-1, :, 1]
         self.steps += 1

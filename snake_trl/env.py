@@ -73,7 +73,8 @@ class SnakeEnv(EnvBase):
     (x, y), ``distance_to_target_m``, ``progress_m`` (the head's progress toward the target this
     step), ``sim_time_s`` (time at the end of the step), ``joint_angle`` (rad), ``joint_power``
     and ``joint_abs_power`` (W, one per joint: the mean of ``tau * phidot`` and of
-    ``|tau * phidot|`` over the 8 physics substeps, read from PyBullet's applied motor torque),
+    ``|tau * phidot|`` over the 8 physics substeps, with PyBullet's applied motor torque and the
+    joint's midpoint velocity over each substep, so the work balances the kinetic energy),
     and ``reward_terms``.
 
     ## Rewards

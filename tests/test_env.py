@@ -338,3 +338,82 @@ def test_trajectory_pin(case):
     assert now["final_observation"] == pinned["final_observation"]
     assert now["return"] == pinned["return"] and now["abs_energy_j"] == pinned["abs_energy_j"]
     assert now["sha256"] == pinned["sha256"]
+
+
+def kinetic_energy(client, body, links, mass, radius) -> float:
+    """Translational plus rotational kinetic energy of a multibody of equal solid spheres."""
+    inertia = 0.4 * mass * radius**2  # a solid sphere, as PyBullet computes it
+    velocities = [client.getBaseVelocity(body)] + [
+        (s[6], s[7]) for s in client.getLinkStates(body, links, computeLinkVelocity=1)
+    ]
+    return sum(0.5 * mass * np.dot(v, v) + 0.5 * inertia * np.dot(w, w) for v, w in velocities)
+
+
+def float_free(client, body, links):
+    """No gravity, no ground, no damping: nothing but the motors changes the energy."""
+    client.setGravity(0, 0, 0)
+    for link in [-1, *links]:
+        client.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0)
+
+
+def test_metered_work_equals_the_kinetic_energy_of_two_free_bodies():
+    """The known answer for the power metering (`substep_power`): two spheres on one motor,
+    contact-free. The midpoint velocity balances motor work and kinetic energy to 1e-6; the
+    end-of-substep velocity overstates the work by over 5%."""
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+
+    from snake_trl.core import substep_power
+
+    c = BulletClient(pybullet.DIRECT)
+    try:
+        c.setPhysicsEngineParameter(fixedTimeStep=1 / 240, numSubSteps=0)
+        shape = c.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.25)
+        body = c.createMultiBody(
+            1.0, shape, -1, [0, 0, 0.25], [0, 0, 0, 1], linkMasses=[1.0],
+            linkCollisionShapeIndices=[shape], linkVisualShapeIndices=[-1],
+            linkPositions=[[0, 0.51, 0]], linkOrientations=[[0, 0, 0, 1]],
+            linkInertialFramePositions=[[0, 0, 0]], linkInertialFrameOrientations=[[0, 0, 0, 1]],
+            linkParentIndices=[0], linkJointTypes=[pybullet.JOINT_REVOLUTE],
+            linkJointAxis=[[0, 0, 1]],
+        )  # fmt: skip
+        float_free(c, body, [0])
+        v0, midpoint, end = np.zeros(1), 0.0, 0.0
+        for k in range(240):
+            target = 0.8 * math.sin(2 * math.pi * k / 240)
+            c.setJointMotorControlArray(
+                body, [0], pybullet.POSITION_CONTROL, targetPositions=[target], forces=[10.0]
+            )
+            c.stepSimulation()
+            ((_, v, _, tau),) = c.getJointStates(body, [0])
+            midpoint += substep_power(np.array([[tau]]), v0, np.array([[v]])).sum() / 240
+            end += tau * v / 240
+            v0 = np.array([v])
+        energy = kinetic_energy(c, body, [0], 1.0, 0.25)
+    finally:
+        c.disconnect()
+    assert energy > 0.1
+    assert midpoint == pytest.approx(energy, rel=1e-5)
+    assert end > 1.05 * energy
+
+
+def test_a_floating_snakes_metered_work_is_its_kinetic_energy():
+    """The same balance through `SnakeCore.step`'s ``joint_power``, on the 17-joint body lifted
+    off the ground (a chain's explicit integration leaves a residual well under 1%)."""
+    from snake_trl.core import SnakeConfig, SnakeCore
+
+    core = SnakeCore(SnakeConfig(action_mode="serpenoid"))
+    try:
+        core.reset()
+        core.client.removeBody(0)  # the ground plane
+        float_free(core.client, core.body, core.joint_ids)
+        work = 0.0
+        for _ in range(30):
+            out = core.step(np.array([0.6, 2.0, 0.8]))
+            assert not out["physics_fault"]
+            work += out["joint_power"].sum() * core.config.control_dt
+        energy = kinetic_energy(core.client, core.body, core.joint_ids, 1.0, 0.25)
+    finally:
+        core.close()
+    assert energy > 1.0
+    assert work == pytest.approx(energy, rel=0.01)
