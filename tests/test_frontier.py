@@ -1,0 +1,51 @@
+"""Equation gaits over perturbed starts, and the frontier's interpolation."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from snake_trl import evaluate, serpenoid_policy
+from snake_trl.core import SnakeConfig
+from snake_trl.frontier import frontier_cot, pareto_front, perturbed_start, play_serpenoid
+
+
+def test_a_perturbed_start_is_the_first_reset_of_an_env_with_that_seed(make_env):
+    for seed in (0, 7):
+        env = make_env(5, seed=seed, reset_noise=0.05)
+        first = env.reset()["joint_angle"].double()
+        assert torch.allclose(first, torch.from_numpy(perturbed_start(5, 0.05, seed)), atol=1e-7)
+    assert perturbed_start(5, 0.0, 3) is None
+
+
+@pytest.mark.slow
+def test_playing_a_gait_open_loop_matches_the_env_and_its_policy(make_env):
+    """Parameters exact in float32 give the env's float32 action path the same episode."""
+    gait = {"amplitude": 0.25, "omega": 1.5, "phase_offset": 0.5}
+    start = perturbed_start(5, 0.05, 2)
+    direct = play_serpenoid(SnakeConfig(num_joints=5), **gait, start=start)
+    env = make_env(5, action_mode="serpenoid", reset_noise=0.05, seed=2)
+    (via_env,) = evaluate(env, serpenoid_policy(env, **gait))
+    for key in ("episode_steps", "reached", "speed_mps", "mean_abs_power_w", "cost_of_transport"):
+        assert direct[key] == pytest.approx(via_env[key], rel=1e-5), key
+
+
+def test_the_pareto_front_keeps_what_nothing_beats_on_both():
+    points = [
+        {"speed_mps": 0.3, "cost_of_transport": 0.10},
+        {"speed_mps": 0.3, "cost_of_transport": 0.20},  # as fast, dearer
+        {"speed_mps": 0.5, "cost_of_transport": 0.15},
+        {"speed_mps": 0.4, "cost_of_transport": 0.16},  # slower and dearer than 0.5
+        {"speed_mps": 0.2, "cost_of_transport": 0.05},
+    ]
+    front = pareto_front(points)
+    assert [(p["speed_mps"], p["cost_of_transport"]) for p in front] == [
+        (0.2, 0.05),
+        (0.3, 0.10),
+        (0.5, 0.15),
+    ]
+    assert frontier_cot(0.4, front) == pytest.approx(0.125)
+    assert frontier_cot(0.2, front) == 0.05
+    assert math.isnan(frontier_cot(0.6, front)) and math.isnan(frontier_cot(0.1, front))
+    assert np.isnan(frontier_cot(0.3, []))
