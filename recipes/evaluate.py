@@ -44,7 +44,7 @@ def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int
     frames = []
 
     def grab(env_, _td):
-        if (env_.core.steps - 1) % frame_every == 0:
+        if (int(env_.core.steps[0]) - 1) % frame_every == 0:
             frames.append(env_.render())
 
     (first,) = rollouts(env, policy, 1, callback=grab if gif_path else None)

@@ -232,55 +232,62 @@ def _check_range(name, value):
 
 
 def substep_power(torque: np.ndarray, start_velocity: np.ndarray, velocity: np.ndarray):
-    """Motor power (substeps, joints) in W: each substep's applied torque times the joint's mean
-    velocity over that substep, the midpoint of its start and end velocities. Over a step,
+    """Motor power (..., substeps, joints) in W: each substep's applied torque times the joint's
+    mean velocity over that substep, the midpoint of its start and end velocities. Over a step,
     ``tau * (v0 + v1) / 2 * dt = I (v1^2 - v0^2) / 2``: the work equals the change of kinetic
-    energy, which the end-of-substep velocity alone overstates."""
-    start = np.concatenate([np.asarray(start_velocity)[None], velocity[:-1]])
+    energy, which the end-of-substep velocity alone overstates. `start_velocity` (..., joints)
+    is the velocity before the first substep."""
+    start = np.concatenate([np.asarray(start_velocity)[..., None, :], velocity[..., :-1, :]], -2)
     return torque * 0.5 * (start + velocity)
 
 
 def _yaw(quaternions: np.ndarray) -> np.ndarray:
-    x, y, z, w = quaternions.T
+    x, y, z, w = (quaternions[..., i] for i in range(4))
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-class SnakeCore:
-    """The robot in its own PyBullet DIRECT client, and the task around it.
+OBSERVED = (
+    "observation",
+    "head_position",
+    "centroid_position",
+    "centroid_velocity",
+    "distance_to_target_m",
+    "sim_time_s",
+    "joint_angle",
+)
+"""What a step observes; a physics fault repeats the last good values of these."""
 
-    The body lies along +y with its head (the base link) at the origin, so "forward" is -y and
-    the target sits at (0, -target_distance), the paper's [0, -10].
-    """
+
+def _norms(vectors: np.ndarray) -> np.ndarray:
+    """Each row's Euclidean norm, rounded as `np.linalg.norm` rounds one vector."""
+    return np.array([np.linalg.norm(v) for v in vectors])
+
+
+def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-by-row dot products, rounded as ``@`` rounds two vectors."""
+    return np.array([float(x @ y) for x, y in zip(a, b, strict=True)])
+
+
+class _Body:
+    """One snake in its own PyBullet DIRECT client: building it, stepping its physics, reading
+    its links. Every snake has its own client, so no snake's rounding depends on another's."""
 
     def __init__(self, config: SnakeConfig):
         self.config = config
         sys.stdout.flush()
         with _silenced(1):
             self.client = BulletClient(connection_mode=pybullet.DIRECT)
-        self._cid = self.client._client
+        self.cid = self.client._client
         self.joint_ids = list(range(config.num_joints))
         self.forces = [config.motor_force] * config.num_joints
-        self.action_low, self.action_high = config.action_low, config.action_high
         self.body = None
-        self.target_direction = np.array([0.0, -1.0])
-        self.target = self.target_direction * config.target_distance
-        mu = config.lateral_friction * max(config.anisotropic_friction)
-        self.max_acceleration = PLAUSIBLE_ACCELERATION * mu * GRAVITY
-
-    def require(self, call: str):
-        """Raise `RuntimeError` naming `call` if the env is closed or has not been reset."""
-        if self.client is None:
-            raise RuntimeError(f"{call} on a closed env; build a new env to go on")
-        if self.body is None and call != "reset()":
-            raise RuntimeError(f"{call} before reset(); call reset() first")
 
     def close(self):
         if self.client is not None:
             self.client.disconnect()
             self.client = None
 
-    # -- the body -------------------------------------------------------------------------------
-    def _build(self, joint_angles: np.ndarray):
+    def build(self, joint_angles: np.ndarray, target: np.ndarray):
         cfg, c = self.config, self.client
         c.resetSimulation()
         c.setGravity(0, 0, -GRAVITY)
@@ -320,186 +327,262 @@ class SnakeCore:
         marker = c.createVisualShape(
             pybullet.GEOM_CYLINDER, radius=0.3, length=0.6, rgbaColor=[0.1, 0.8, 0.2, 1]
         )
-        c.createMultiBody(0, -1, marker, [*self.target, 0.3])
+        c.createMultiBody(0, -1, marker, [*target, 0.3])
 
-    def _link_states(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (N+1, 3) and yaws (N+1,) of every sphere, head first."""
-        cid = self._cid
-        pos, orn = pybullet.getBasePositionAndOrientation(self.body, physicsClientId=cid)
-        links = pybullet.getLinkStates(self.body, self.joint_ids, physicsClientId=cid)
-        positions = np.array([pos, *(s[0] for s in links)])
-        yaws = _yaw(np.array([orn, *(s[1] for s in links)]))
-        return positions, yaws
-
-    def _distance(self, head_xy: np.ndarray) -> float:
-        if self.config.goal_radius is None:
-            return float((self.target - head_xy) @ self.target_direction)
-        return float(np.linalg.norm(self.target - head_xy))
-
-    def _toward_target(self, centroid_xy: np.ndarray) -> np.ndarray:
-        if self.config.goal_radius is None:
-            return self.target_direction
-        offset = self.target - centroid_xy
-        norm = np.linalg.norm(offset)
-        return offset / norm if norm > 0 else self.target_direction
-
-    # -- the episode ----------------------------------------------------------------------------
-    def reset(self, joint_angles: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        self.require("reset()")
-        n = self.config.num_joints
-        joint_angles = np.zeros(n) if joint_angles is None else np.asarray(joint_angles, float)
-        self._build(joint_angles)
-        self.wave_phase = 0.0
-        self.steps = 0
-        positions, yaws = self._link_states()
-        self.centroid = positions[:, :2].mean(axis=0)
-        self.distance = self._distance(positions[0, :2])
-        self.joint_angle = joint_angles
-        self.joint_velocity = np.zeros(n)
-        self.velocity = np.zeros(2)
-        out = self._observe(positions, yaws, np.zeros(2))
-        self._last = {**out, "reward_terms": dict.fromkeys(REWARD_TERMS, 0.0)}
-        return out
-
-    def joint_targets(self, action: np.ndarray) -> np.ndarray:
-        """Clip `action` to its bounds and turn it into joint targets; advances the wave phase."""
-        cfg = self.config
-        action = np.clip(action, self.action_low, self.action_high)
-        if cfg.action_mode == "joints":
-            return action
-        if cfg.action_mode == "omega":
-            amplitude, omega, phi = cfg.amplitude, action[0], cfg.phase_offset
-        else:
-            amplitude, omega, phi = action
-        targets = amplitude * np.sin(self.wave_phase - phi * np.arange(cfg.num_joints))
-        self.wave_phase += omega * cfg.control_dt
-        return np.clip(targets, -cfg.joint_limit, cfg.joint_limit)
-
-    def step(self, action: np.ndarray) -> dict[str, np.ndarray]:
-        self.require("step()")
-        cfg, cid, body, ids = self.config, self._cid, self.body, self.joint_ids
-        targets = self.joint_targets(np.asarray(action, dtype=np.float64))
+    def physics(self, targets: list[float]) -> list[tuple]:
+        """Command the joint targets, run the substeps; each substep's (angle, velocity, applied
+        torque) per joint. PyBullet is called straight with the client id (no BulletClient
+        indirection)."""
+        cid, body, ids = self.cid, self.body, self.joint_ids
         pybullet.setJointMotorControlArray(
             body,
             ids,
             pybullet.POSITION_CONTROL,
-            targetPositions=targets.tolist(),
+            targetPositions=targets,
             forces=self.forces,
             physicsClientId=cid,
         )
-        # PyBullet calls straight to the client (no BulletClient indirection); the joint
-        # states of every substep go into one array, converted once
         step, joint_states = pybullet.stepSimulation, pybullet.getJointStates
-        substeps = []
-        for _ in range(cfg.substeps):
+        out = []
+        for _ in range(self.config.substeps):
             step(physicsClientId=cid)
-            substeps.append(joint_states(body, ids, physicsClientId=cid))
-        # (substeps, joints, [angle, velocity, reaction forces, applied torque])
-        states = np.array([[(s[0], s[1], s[3]) for s in sub] for sub in substeps])
-        power = substep_power(states[:, :, 2], self.joint_velocity, states[:, :, 1])
-        self.joint_angle = states[-1, :, 0]
-        self.joint_velocity = states[-1, :, 1]
+            out.append([(s[0], s[1], s[3]) for s in joint_states(body, ids, physicsClientId=cid)])
+        return out
+
+    def links(self) -> tuple[list, list]:
+        """Positions and orientations (quaternions) of every sphere, head first."""
+        cid = self.cid
+        pos, orn = pybullet.getBasePositionAndOrientation(self.body, physicsClientId=cid)
+        links = pybullet.getLinkStates(self.body, self.joint_ids, physicsClientId=cid)
+        return [pos, *(s[0] for s in links)], [orn, *(s[1] for s in links)]
+
+
+class SnakeBatch:
+    """N snakes, each in its own PyBullet DIRECT client, and the task around them, vectorized.
+
+    The physics runs snake by snake (one ``setJointMotorControlArray`` and ``substeps``
+    ``stepSimulation`` calls each per control step); the metering, the link states, the
+    observation, the reward and the episode end are NumPy over the batch, with every row
+    computed exactly as for a snake alone. Every output is an array with the snake as its
+    first axis. Each body lies along +y with its head (the base link) at the origin, so
+    "forward" is -y and the target sits at (0, -target_distance), the paper's [0, -10].
+    """
+
+    def __init__(self, config: SnakeConfig, num_snakes: int = 1):
+        _check_int("num_snakes", num_snakes, 1, 4096)
+        self.config, self.num_snakes = config, num_snakes
+        self.bodies = [_Body(config) for _ in range(num_snakes)]
+        self.action_low, self.action_high = config.action_low, config.action_high
+        self.target_direction = np.array([0.0, -1.0])
+        self.target = self.target_direction * config.target_distance
+        mu = config.lateral_friction * max(config.anisotropic_friction)
+        self.max_acceleration = PLAUSIBLE_ACCELERATION * mu * GRAVITY
+        n, j = num_snakes, config.num_joints
+        self.ready = np.zeros(n, dtype=bool)
+        self.wave_phase, self.steps = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.centroid, self.velocity, self.distance = (
+            np.zeros((n, 2)),
+            np.zeros((n, 2)),
+            np.zeros(n),
+        )
+        self.joint_angle, self.joint_velocity = np.zeros((n, j)), np.zeros((n, j))
+        self._last = {}
+
+    def require(self, call: str):
+        """Raise `RuntimeError` naming `call` if the env is closed or has not been reset."""
+        if self.bodies[0].client is None:
+            raise RuntimeError(f"{call} on a closed env; build a new env to go on")
+        if call != "reset()" and not self.ready.all():
+            raise RuntimeError(f"{call} before reset(); call reset() first")
+
+    def close(self):
+        for body in self.bodies:
+            body.close()
+
+    # -- the task, vectorized -----------------------------------------------------------------
+    def _link_states(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (k, N+1, 3) and yaws (k, N+1) of every sphere of the snakes `index`."""
+        read = [self.bodies[i].links() for i in index]
+        positions = np.array([p for p, _ in read])
+        return positions, _yaw(np.array([q for _, q in read]))
+
+    def _distance(self, head_xy: np.ndarray) -> np.ndarray:
+        if self.config.goal_radius is None:
+            return _dots(
+                self.target - head_xy, np.broadcast_to(self.target_direction, head_xy.shape)
+            )
+        return _norms(self.target - head_xy)
+
+    def _toward_target(self, centroid_xy: np.ndarray) -> np.ndarray:
+        if self.config.goal_radius is None:
+            return np.broadcast_to(self.target_direction, centroid_xy.shape)
+        offset = self.target - centroid_xy
+        norm = _norms(offset)[:, None]
+        return np.where(norm > 0, offset / np.where(norm > 0, norm, 1.0), self.target_direction)
+
+    def _observe(self, index, positions, yaws, velocity, forward_velocity) -> dict:
+        head, centroid = positions[:, 0, :2], self.centroid[index]
+        # math.atan2, as a snake alone computes it: NumPy's arctan2 rounds differently
+        mean_sin, mean_cos = np.sin(yaws).mean(axis=1), np.cos(yaws).mean(axis=1)
+        centroid_yaw = np.array([math.atan2(s, c) for s, c in zip(mean_sin, mean_cos, strict=True)])
+        columns = [
+            head[:, 0],
+            head[:, 1],
+            np.sin(yaws[:, 0]),
+            np.cos(yaws[:, 0]),
+            centroid[:, 0],
+            centroid[:, 1],
+            np.sin(centroid_yaw),
+            np.cos(centroid_yaw),
+            forward_velocity,
+        ]
+        obs = np.stack(columns, axis=1)
+        if self.config.include_joint_state:
+            obs = np.concatenate([obs, self.joint_angle[index], self.joint_velocity[index]], 1)
+        return {
+            "observation": obs,
+            "head_position": head.copy(),
+            "centroid_position": centroid,
+            "centroid_velocity": velocity,
+            "distance_to_target_m": self.distance[index],
+            "sim_time_s": self.steps[index] * self.config.control_dt,
+            "joint_angle": self.joint_angle[index].copy(),
+        }
+
+    def _faulty(self, positions, yaws, joint_velocity, acceleration) -> np.ndarray:
+        """Per snake: a non-finite state, a sphere that left the ground plane (the body blew
+        up), or an acceleration no friction can give."""
+        r = self.config.sphere_radius
+        finite = np.isfinite(positions).all((1, 2)) & np.isfinite(yaws).all(1)
+        finite &= np.isfinite(joint_velocity).all(1)
+        on_ground = (np.abs(positions[:, :, 2] - r) < 2 * r).all(1)
+        plausible = acceleration <= self.max_acceleration * self.config.control_dt
+        return ~(finite & on_ground & plausible)
+
+    # -- the episode --------------------------------------------------------------------------
+    def reset(self, index=None, joint_angles=None) -> dict:
+        """Reset the snakes `index` (all by default), each to its `joint_angles` (None:
+        straight); returns every snake's current observation, the reset ones' fresh."""
+        self.require("reset()")
+        n = self.config.num_joints
+        index = np.arange(self.num_snakes) if index is None else np.asarray(index, dtype=int)
+        joint_angles = [None] * len(index) if joint_angles is None else list(joint_angles)
+        for i, angles in zip(index, joint_angles, strict=True):
+            angles = np.zeros(n) if angles is None else np.asarray(angles, dtype=float)
+            self.bodies[i].build(angles, self.target)
+            self.joint_angle[i] = angles
+        self.wave_phase[index], self.steps[index] = 0.0, 0
+        self.joint_velocity[index], self.velocity[index] = 0.0, 0.0
+        positions, yaws = self._link_states(index)
+        self.centroid[index] = positions[:, :, :2].mean(axis=1)
+        self.distance[index] = self._distance(positions[:, 0, :2])
+        fresh = self._observe(
+            index, positions, yaws, np.zeros((len(index), 2)), np.zeros(len(index))
+        )
+        if not self._last:
+            self._last = {k: np.zeros((self.num_snakes, *v.shape[1:])) for k, v in fresh.items()}
+        for key, value in fresh.items():
+            self._last[key][index] = value
+        self.ready[index] = True
+        return {key: value.copy() for key, value in self._last.items()}
+
+    def joint_targets(self, actions: np.ndarray) -> np.ndarray:
+        """Clip `actions` (snakes, action) to their bounds and turn them into joint targets;
+        advances the wave phase."""
+        cfg = self.config
+        actions = np.clip(actions, self.action_low, self.action_high)
+        if cfg.action_mode == "joints":
+            return actions
+        if cfg.action_mode == "omega":
+            amplitude, omega, phi = cfg.amplitude, actions[:, 0], cfg.phase_offset
+            shift = phi * np.arange(cfg.num_joints)
+        else:
+            amplitude, omega, phi = actions[:, :1], actions[:, 1], actions[:, 2:]
+            shift = phi * np.arange(cfg.num_joints)
+        targets = amplitude * np.sin(self.wave_phase[:, None] - shift)
+        self.wave_phase = self.wave_phase + omega * cfg.control_dt
+        return np.clip(targets, -cfg.joint_limit, cfg.joint_limit)
+
+    def step(self, actions: np.ndarray) -> dict:
+        """One control step of every snake, `actions` (snakes, action) in float64."""
+        self.require("step()")
+        cfg, dt, index = self.config, self.config.control_dt, np.arange(self.num_snakes)
+        targets = self.joint_targets(np.asarray(actions, dtype=np.float64))
+        raw = [body.physics(t.tolist()) for body, t in zip(self.bodies, targets, strict=True)]
+        states = np.array(raw)  # (snakes, substeps, joints, [angle, velocity, applied torque])
+        power = substep_power(states[..., 2], self.joint_velocity, states[..., 1])
+        self.joint_angle, self.joint_velocity = states[:, -1, :, 0], states[:, -1, :, 1]
         self.steps += 1
 
-        positions, yaws = self._link_states()
-        if self._faulty(positions, yaws):
-            return self._fault()
-        centroid = positions[:, :2].mean(axis=0)
-        velocity = (centroid - self.centroid) / cfg.control_dt
-        if np.linalg.norm(velocity - self.velocity) > self.max_acceleration * cfg.control_dt:
-            return self._fault()
-        self.velocity = velocity
-        distance = self._distance(positions[0, :2])
+        positions, yaws = self._link_states(index)
+        centroid = positions[:, :, :2].mean(axis=1)
+        velocity = (centroid - self.centroid) / dt
+        acceleration = np.linalg.norm(velocity - self.velocity, axis=1)
+        fault = self._faulty(positions, yaws, self.joint_velocity, acceleration)
+        distance = self._distance(positions[:, 0, :2])
         progress = self.distance - distance
-        forward_velocity = float(velocity @ self._toward_target(self.centroid))
-        self.centroid, self.distance = centroid, distance
+        forward_velocity = _dots(velocity, self._toward_target(self.centroid))
+        ok = ~fault
+        self.centroid[ok], self.velocity[ok], self.distance[ok] = (
+            centroid[ok],
+            velocity[ok],
+            distance[ok],
+        )
 
-        joint_power = power.sum(axis=0) / cfg.substeps
-        joint_abs_power = np.abs(power).sum(axis=0) / cfg.substeps
+        joint_power = power.sum(axis=1) / cfg.substeps
+        joint_abs_power = np.abs(power).sum(axis=1) / cfg.substeps
         reached = distance <= (0.0 if cfg.goal_radius is None else cfg.goal_radius)
         terms = {
-            "progress": 0.0 if reached else max(progress, 0.0),
-            "velocity": 0.0 if reached else forward_velocity,
-            "time": 0.0 if reached else -1.0,
-            "goal": cfg.goal_reward if reached else 0.0,
-            "energy": -cfg.energy_weight * float(joint_abs_power.sum()) * cfg.control_dt,
+            "progress": np.where(reached, 0.0, np.maximum(progress, 0.0)),
+            "velocity": np.where(reached, 0.0, forward_velocity),
+            "time": np.where(reached, 0.0, -1.0),
+            "goal": np.where(reached, cfg.goal_reward, 0.0),
+            "energy": -cfg.energy_weight * joint_abs_power.sum(axis=1) * dt,
         }
         # Terms and reward are float32 sums in a fixed order, so they add up exactly.
-        terms = {k: np.float32(v) for k, v in terms.items()}
-        reward = np.float32(0.0)
+        terms = {k: v.astype(np.float32) for k, v in terms.items()}
+        reward = np.zeros(self.num_snakes, dtype=np.float32)
         for value in terms.values():
-            reward = np.float32(reward + value)
-        out = self._observe(positions, yaws, velocity, forward_velocity)
+            reward = reward + value
+        out = self._observe(index, positions, yaws, velocity, forward_velocity)
         out.update(
-            reward=float(reward),
-            reward_terms={k: float(v) for k, v in terms.items()},
+            reward=reward,
+            reward_terms=terms,
             progress_m=progress,
             joint_power=joint_power,
             joint_abs_power=joint_abs_power,
-            terminated=bool(reached),
-            truncated=bool(not reached and self.steps >= cfg.max_episode_steps),
-            physics_fault=False,
+            terminated=reached,
+            truncated=~reached & (self.steps >= cfg.max_episode_steps),
+            physics_fault=np.zeros(self.num_snakes, dtype=bool),
         )
-        self._last = out
+        if fault.any():
+            self._fault(out, fault)
+        for key in OBSERVED:
+            self._last[key][ok] = out[key][ok]
         return out
 
-    def _faulty(self, positions: np.ndarray, yaws: np.ndarray) -> bool:
-        """A non-finite state, or a sphere that left the ground plane (the body blew up)."""
-        r = self.config.sphere_radius
-        finite = np.isfinite(positions).all() and np.isfinite(yaws).all()
-        finite = finite and np.isfinite(self.joint_velocity).all()
-        return not (finite and (np.abs(positions[:, 2] - r) < 2 * r).all())
+    def _fault(self, out: dict, fault: np.ndarray):
+        """End the faulted snakes' episodes, flagged: the last good observation, no reward, no
+        power."""
+        for key in OBSERVED:
+            out[key][fault] = self._last[key][fault]
+        out["sim_time_s"][fault] = self.steps[fault] * self.config.control_dt
+        for key in ("reward", "progress_m", "joint_power", "joint_abs_power"):
+            out[key][fault] = 0.0
+        for value in out["reward_terms"].values():
+            value[fault] = 0.0
+        out["terminated"][fault], out["truncated"][fault] = True, False
+        out["physics_fault"][fault] = True
 
-    def _fault(self) -> dict:
-        """End the episode, flagged: the last good observation, no reward, no power."""
-        n = self.config.num_joints
-        out = {
-            **self._last,
-            "reward": 0.0,
-            "reward_terms": dict.fromkeys(self._last["reward_terms"], 0.0),
-            "progress_m": 0.0,
-            "joint_power": np.zeros(n),
-            "joint_abs_power": np.zeros(n),
-            "sim_time_s": self.steps * self.config.control_dt,
-            "terminated": True,
-            "truncated": False,
-            "physics_fault": True,
-        }
-        return out
-
-    def _observe(self, positions, yaws, velocity, forward_velocity=0.0) -> dict[str, np.ndarray]:
-        head, centroid = positions[0, :2], self.centroid
-        centroid_yaw = math.atan2(np.sin(yaws).mean(), np.cos(yaws).mean())
-        obs = [
-            head[0],
-            head[1],
-            math.sin(yaws[0]),
-            math.cos(yaws[0]),
-            centroid[0],
-            centroid[1],
-            math.sin(centroid_yaw),
-            math.cos(centroid_yaw),
-            forward_velocity,
-        ]
-        if self.config.include_joint_state:
-            obs = np.concatenate([obs, self.joint_angle, self.joint_velocity])
-        return {
-            "observation": np.asarray(obs, dtype=np.float64),
-            "head_position": head.copy(),
-            "centroid_position": centroid,
-            "centroid_velocity": np.asarray(velocity, dtype=np.float64),
-            "distance_to_target_m": self.distance,
-            "sim_time_s": self.steps * self.config.control_dt,
-            "joint_angle": self.joint_angle.copy(),
-        }
-
-    # -- rendering ------------------------------------------------------------------------------
-    def render(self) -> np.ndarray:
-        """An RGB frame (H, W, 3) from TinyRenderer, with the camera following the centroid."""
+    # -- rendering ----------------------------------------------------------------------------
+    def render(self, snake: int = 0) -> np.ndarray:
+        """An RGB frame (H, W, 3) of snake `snake` from TinyRenderer, the camera following its
+        centroid."""
         self.require("render()")
         width, height = self.config.render_size
-        cx, cy = self.centroid
-        view = self.client.computeViewMatrixFromYawPitchRoll(
+        cx, cy = self.centroid[snake]
+        client = self.bodies[snake].client
+        view = client.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=[cx, cy, 0.0],
             distance=7.0,
             yaw=60.0,
@@ -507,10 +590,51 @@ class SnakeCore:
             roll=0.0,
             upAxisIndex=2,
         )
-        proj = self.client.computeProjectionMatrixFOV(
+        proj = client.computeProjectionMatrixFOV(
             fov=60.0, aspect=width / height, nearVal=0.1, farVal=100.0
         )
-        _, _, rgba, _, _ = self.client.getCameraImage(
+        _, _, rgba, _, _ = client.getCameraImage(
             width, height, view, proj, renderer=pybullet.ER_TINY_RENDERER
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
+
+
+class SnakeCore:
+    """One snake and its task: `SnakeBatch` of one, with unbatched outputs (arrays lose the
+    snake axis, scalars are Python numbers). `snake_trl.gym_env` and the open-loop gait scoring
+    use it; `SnakeEnv` uses `SnakeBatch` itself."""
+
+    def __init__(self, config: SnakeConfig):
+        self.config = config
+        self.batch = SnakeBatch(config, 1)
+
+    client = property(lambda self: self.batch.bodies[0].client)
+    body = property(lambda self: self.batch.bodies[0].body)
+    joint_ids = property(lambda self: self.batch.bodies[0].joint_ids)
+    _cid = property(lambda self: self.batch.bodies[0].cid)
+    steps = property(lambda self: int(self.batch.steps[0]))
+    joint_velocity = property(lambda self: self.batch.joint_velocity[0])
+
+    def reset(self, joint_angles: np.ndarray | None = None) -> dict:
+        return _single(self.batch.reset(None, [joint_angles]))
+
+    def step(self, action: np.ndarray) -> dict:
+        return _single(self.batch.step(np.asarray(action, dtype=np.float64)[None]))
+
+    def render(self) -> np.ndarray:
+        return self.batch.render(0)
+
+    def close(self):
+        self.batch.close()
+
+
+def _single(out: dict) -> dict:
+    """Row 0 of a batch's outputs: arrays per snake become arrays, numbers become numbers."""
+    single = {}
+    for key, value in out.items():
+        if isinstance(value, dict):
+            single[key] = {k: v[0].item() for k, v in value.items()}
+        else:
+            row = value[0]
+            single[key] = row.item() if np.ndim(row) == 0 else row
+    return single

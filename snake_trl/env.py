@@ -10,7 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from snake_trl.core import REWARD_TERMS, SnakeConfig, SnakeCore
+from snake_trl.core import REWARD_TERMS, SnakeBatch, SnakeConfig
 from snake_trl.presets import load_preset
 
 
@@ -104,10 +104,20 @@ class SnakeEnv(EnvBase):
       leaves the ground plane (more than a diameter from resting height): the step returns the
       last good observation with zero reward and power, so training and evaluation go on.
 
+    ## Batched snakes
+    ``SnakeEnv(num_envs=N)`` is N snakes stepped by this one process, ``batch_size=[N]``, the
+    way TorchRL's ``GymEnv(num_envs=...)`` and VMAS are batched: every spec carries the leading
+    ``N``, an action is ``(N, *action)``, and a reset with TorchRL's ``"_reset"`` mask resets
+    only the snakes it marks. Each snake has its own PyBullet client (a snake's trajectory is
+    bit-identical to the same snake run alone) and its own reset-noise generator: snake ``k`` of
+    ``SnakeEnv(num_envs=N, seed=s)`` is, bit for bit, ``SnakeEnv(seed=SnakeEnv.snake_seed(s,
+    k))`` given the same actions, across its own resets. ``num_envs=None`` (the default) is one
+    snake with unbatched specs.
+
     ## Arguments
     See `snake_trl.core.SnakeConfig`: every field is a keyword argument here, checked on
     construction (``ValueError`` naming the value and the accepted range). ``num_joints`` is
-    accepted from 2 to 64.
+    accepted from 2 to 64; ``num_envs`` from 1 to 4096, or None.
 
     ## Version history
     - v0 (``snake_trl/Snake-v0``): first release.
@@ -122,11 +132,22 @@ class SnakeEnv(EnvBase):
         action_mode: str = "omega",
         seed: int | None = None,
         device=None,
+        num_envs: int | None = None,
         **kwargs,
     ):
         self.config = SnakeConfig(num_joints=num_joints, action_mode=action_mode, **kwargs)
-        super().__init__(device=device, batch_size=torch.Size([]))
-        self.core = SnakeCore(self.config)
+        if num_envs is not None and (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, Integral)
+            or not 1 <= num_envs <= 4096
+        ):
+            raise ValueError(
+                f"num_envs={num_envs!r} is out of range; accepted: None or an integer in [1, 4096]"
+            )
+        self.num_envs = num_envs
+        batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
+        super().__init__(device=device, batch_size=batch)
+        self.core = SnakeBatch(self.config, num_envs or 1)
         self.preset = None
         self._make_spec()
         if seed is None:
@@ -140,6 +161,12 @@ class SnakeEnv(EnvBase):
         env.preset = name
         return env
 
+    @staticmethod
+    def snake_seed(seed: int, index: int) -> int:
+        """The seed of snake `index` of a batched env seeded `seed`: a solo
+        ``SnakeEnv(seed=snake_seed(seed, index))`` meets the same starts."""
+        return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1, np.uint64)[0])
+
     num_joints = property(lambda self: self.config.num_joints)
     action_mode = property(lambda self: self.config.action_mode)
     control_dt = property(lambda self: self.config.control_dt, doc="Control step in s.")
@@ -147,34 +174,41 @@ class SnakeEnv(EnvBase):
     total_mass = property(lambda self: self.config.total_mass, doc="Body mass in kg.")
 
     def _make_spec(self):
-        cfg = self.config
+        cfg, batch = self.config, tuple(self.batch_size)
         n = cfg.num_joints
         vec = {"dtype": torch.float32}
+
+        def unbounded(size):
+            return Unbounded(shape=(*batch, size), **vec)
+
+        def flag():
+            return Categorical(2, shape=(*batch, 1), dtype=torch.bool)
+
         self.observation_spec = Composite(
-            observation=Unbounded(shape=(cfg.observation_size,), **vec),
-            head_position=Unbounded(shape=(2,), **vec),
-            centroid_position=Unbounded(shape=(2,), **vec),
-            centroid_velocity=Unbounded(shape=(2,), **vec),
-            distance_to_target_m=Unbounded(shape=(1,), **vec),
-            progress_m=Unbounded(shape=(1,), **vec),
-            sim_time_s=Unbounded(shape=(1,), **vec),
-            joint_power=Unbounded(shape=(n,), **vec),
-            joint_abs_power=Unbounded(shape=(n,), **vec),
-            joint_angle=Unbounded(shape=(n,), **vec),
-            reward_terms=Composite({k: Unbounded(shape=(1,), **vec) for k in REWARD_TERMS}),
-            physics_fault=Categorical(2, shape=(1,), dtype=torch.bool),
+            observation=unbounded(cfg.observation_size),
+            head_position=unbounded(2),
+            centroid_position=unbounded(2),
+            centroid_velocity=unbounded(2),
+            distance_to_target_m=unbounded(1),
+            progress_m=unbounded(1),
+            sim_time_s=unbounded(1),
+            joint_power=unbounded(n),
+            joint_abs_power=unbounded(n),
+            joint_angle=unbounded(n),
+            reward_terms=Composite(
+                {k: unbounded(1) for k in REWARD_TERMS}, shape=torch.Size(batch)
+            ),
+            physics_fault=flag(),
+            shape=torch.Size(batch),
         )
+        low = torch.as_tensor(cfg.action_low, dtype=torch.float32).expand(*batch, -1)
+        high = torch.as_tensor(cfg.action_high, dtype=torch.float32).expand(*batch, -1)
         self.action_spec = Bounded(
-            low=torch.as_tensor(cfg.action_low, dtype=torch.float32),
-            high=torch.as_tensor(cfg.action_high, dtype=torch.float32),
-            shape=(len(cfg.action_low),),
-            dtype=torch.float32,
+            low=low.clone(), high=high.clone(), shape=low.shape, dtype=torch.float32
         )
-        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+        self.reward_spec = unbounded(1)
         self.done_spec = Composite(
-            done=Categorical(2, shape=(1,), dtype=torch.bool),
-            terminated=Categorical(2, shape=(1,), dtype=torch.bool),
-            truncated=Categorical(2, shape=(1,), dtype=torch.bool),
+            done=flag(), terminated=flag(), truncated=flag(), shape=torch.Size(batch)
         )
 
     def _set_seed(self, seed: int | None) -> None:
@@ -184,19 +218,26 @@ class SnakeEnv(EnvBase):
             raise ValueError(
                 f"seed={seed!r} is out of range; accepted: None or an integer in [0, 2**64)"
             )
-        rng = torch.Generator()
-        if seed is None:
-            rng.seed()  # a fresh seed for this generator only; the global RNG is left alone
-        else:
-            rng.manual_seed(int(seed))
-        self.rng = rng
+        seeds = (
+            [seed]
+            if self.num_envs is None
+            else [None if seed is None else self.snake_seed(seed, k) for k in range(self.num_envs)]
+        )
+        self.rngs = []
+        for value in seeds:
+            rng = torch.Generator()
+            if value is None:
+                rng.seed()  # a fresh seed for this generator only; the global RNG is left alone
+            else:
+                rng.manual_seed(int(value))
+            self.rngs.append(rng)
 
-    def _initial_joint_angles(self) -> np.ndarray | None:
-        noise = self.config.reset_noise
+    def _initial_joint_angles(self, index) -> list[np.ndarray | None]:
+        noise, n = self.config.reset_noise, self.config.num_joints
         if noise == 0:
-            return None
-        u = torch.rand(self.config.num_joints, generator=self.rng, dtype=torch.float64)
-        return ((2 * u - 1) * noise).numpy()
+            return [None] * len(index)
+        draws = [torch.rand(n, generator=self.rngs[k], dtype=torch.float64) for k in index]
+        return [((2 * u - 1) * noise).numpy() for u in draws]
 
     _FLOAT_KEYS = (
         "observation",
@@ -212,30 +253,46 @@ class SnakeEnv(EnvBase):
     )
 
     def _to_tensordict(self, out: dict) -> TensorDict:
-        """One float32 tensor for every float value of the step, split into views: one
-        conversion instead of one per key."""
-        n = self.config.num_joints
-        zeros = np.zeros(n)
-        parts = [
-            np.atleast_1d(out.get(k, 0.0 if k == "progress_m" else zeros)) for k in self._FLOAT_KEYS
-        ]
-        terms = out.get("reward_terms", dict.fromkeys(REWARD_TERMS, 0.0))
-        parts += [[terms[k] for k in REWARD_TERMS], [out.get("reward", 0.0)]]
-        flat = torch.from_numpy(np.concatenate(parts).astype(np.float32))
-        *values, reward_terms, reward = flat.split([len(p) for p in parts])
-        td = dict(zip(self._FLOAT_KEYS, values, strict=True))
-        td["reward_terms"] = dict(zip(REWARD_TERMS, reward_terms.split(1), strict=True))
-        terminated, truncated = bool(out.get("terminated")), bool(out.get("truncated"))
-        flags = torch.tensor(
-            [terminated, truncated, terminated or truncated, bool(out.get("physics_fault"))]
+        """One float32 tensor (snakes, values) for every float value of the step, split into
+        views: one conversion instead of one per key."""
+        rows, n = self.core.num_snakes, self.config.num_joints
+        zeros = {"progress_m": np.zeros((rows, 1))}
+        for key in ("joint_power", "joint_abs_power"):
+            zeros[key] = np.zeros((rows, n))
+        parts = [np.reshape(out[k], (rows, -1)) if k in out else zeros[k] for k in self._FLOAT_KEYS]
+        terms = out.get("reward_terms")
+        parts.append(
+            np.zeros((rows, len(REWARD_TERMS)))
+            if terms is None
+            else np.stack([terms[k] for k in REWARD_TERMS], axis=1)
         )
-        td["terminated"], td["truncated"], td["done"], td["physics_fault"] = flags.split(1)
+        parts.append(
+            np.reshape(out["reward"], (rows, 1)) if "reward" in out else np.zeros((rows, 1))
+        )
+        flat = torch.from_numpy(np.concatenate(parts, axis=1).astype(np.float32))
+        *values, reward_terms, reward = flat.split([p.shape[1] for p in parts], dim=1)
+        td = dict(zip(self._FLOAT_KEYS, values, strict=True))
+        td["reward_terms"] = dict(zip(REWARD_TERMS, reward_terms.split(1, dim=1), strict=True))
+        false = np.zeros(rows, dtype=bool)
+        terminated, truncated = out.get("terminated", false), out.get("truncated", false)
+        flags = torch.from_numpy(
+            np.stack(
+                [terminated, truncated, terminated | truncated, out.get("physics_fault", false)], 1
+            )
+        )
+        td["terminated"], td["truncated"], td["done"], td["physics_fault"] = flags.split(1, dim=1)
         if "reward" in out:
             td["reward"] = reward
-        return TensorDict(td, batch_size=self.batch_size, device=self.device)
+        result = TensorDict(td, batch_size=[rows], device=self.device)
+        return result[0] if self.num_envs is None else result
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        return self._to_tensordict(self.core.reset(self._initial_joint_angles()))
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None or self.num_envs is None:
+            index = np.arange(self.core.num_snakes)
+        else:
+            index = mask.reshape(self.num_envs).nonzero().flatten().numpy()
+        return self._to_tensordict(self.core.reset(index, self._initial_joint_angles(index)))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
@@ -251,11 +308,17 @@ class SnakeEnv(EnvBase):
                 f"action {action.tolist()} is not finite; accepted: finite values "
                 "(out-of-range values are clipped to the action spec)"
             )
-        return self._to_tensordict(self.core.step(action.detach().cpu().double().numpy()))
+        actions = action.detach().cpu().double().numpy().reshape(self.core.num_snakes, -1)
+        return self._to_tensordict(self.core.step(actions))
 
-    def render(self) -> np.ndarray:
-        """An RGB frame (H, W, 3) of the current state; the camera follows the centroid."""
-        return self.core.render()
+    def render(self, snake: int = 0) -> np.ndarray:
+        """An RGB frame (H, W, 3) of the current state of snake `snake` (the only one, unless
+        batched); the camera follows its centroid."""
+        if not 0 <= snake < self.core.num_snakes:
+            raise ValueError(
+                f"snake={snake!r} is out of range; accepted: 0 to {self.core.num_snakes - 1}"
+            )
+        return self.core.render(snake)
 
     def close(self, *, raise_if_closed: bool = True):
         core = self.__dict__.get("core")

@@ -143,16 +143,17 @@ FAULTS = {
 
 def _inject_fault_at(env, step, fault="non-finite"):
     """Make the simulation report a broken state after its `step`-th step."""
-    real, calls = env.core._link_states, {"n": 0}
+    core = env.core
+    real, calls = core._link_states, {"n": 0}
 
-    def link_states():
-        positions, yaws = real()
+    def link_states(index):
+        positions, yaws = real(index)
         calls["n"] += 1
         if calls["n"] == step + 1:  # reset reads the links once before the first step
             positions = FAULTS[fault](positions)
         return positions, yaws
 
-    env.core._link_states = link_states
+    core._link_states = link_states
 
 
 @pytest.mark.parametrize("fault", list(FAULTS))
@@ -231,10 +232,10 @@ def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_
 
 
 def test_a_run_whose_episodes_mostly_fault_stops_with_a_clear_error(tmp_path, monkeypatch):
-    from snake_trl.core import SnakeCore
+    from snake_trl.core import SnakeBatch
     from snake_trl.training import TrainingError
 
-    monkeypatch.setattr(SnakeCore, "_faulty", lambda self, positions, yaws: True)
+    monkeypatch.setattr(SnakeBatch, "_faulty", lambda self, positions, *_: positions[:, 0, 0] < 1e9)
     trainer, collector = tiny_trainer(tmp_path)
     with pytest.raises(
         TrainingError,
