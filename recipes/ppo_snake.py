@@ -105,7 +105,7 @@ def main(argv: list[str]) -> None:
         RECIPE, cfg, kwargs, actor, critic, {"adam": optim, "sampler": buffer.sampler}, checkpoint
     )
 
-    # Create the collector: the env and its transforms, in env.num_workers processes
+    # Create the collector: env.num_workers processes, each stepping env.num_envs snakes
     collector = make_collector(
         kwargs,
         cfg.seed,
@@ -114,6 +114,7 @@ def main(argv: list[str]) -> None:
         trainer.remaining_frames,
         cfg.env.num_workers,
         start_frames=trainer.frames,
+        num_envs=cfg.env.num_envs,
     )
 
     # The PPO update: epochs of clipped-surrogate minibatch steps, advantages recomputed

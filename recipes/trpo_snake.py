@@ -118,7 +118,7 @@ def main(argv: list[str]) -> None:
         checkpoint,
     )
 
-    # Create the collector: the env and its transforms, in env.num_workers processes
+    # Create the collector: env.num_workers processes, each stepping env.num_envs snakes
     collector = make_collector(
         kwargs,
         cfg.seed,
@@ -127,6 +127,7 @@ def main(argv: list[str]) -> None:
         trainer.remaining_frames,
         cfg.env.num_workers,
         start_frames=trainer.frames,
+        num_envs=cfg.env.num_envs,
     )
 
     # The TRPO update: one trust-region policy step, then the critic fitted on the batch

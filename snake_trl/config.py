@@ -68,10 +68,13 @@ class EnvConfig:
     overrides: dict[str, Any] = field(default_factory=dict)
     """`SnakeEnv` keyword arguments on top of the preset, e.g. env.overrides.reset_noise=0.1."""
     num_workers: int = 2
-    """Collector worker processes, each stepping its own env (1: collect in the main process)."""
+    """Collector worker processes (1: collect in the main process)."""
+    num_envs: int = 4
+    """Snakes each worker steps as one batched SnakeEnv, with one policy call per step."""
 
     def __post_init__(self):
         check("env.num_workers", self.num_workers, 1, 64, integer=True)
+        check("env.num_envs", self.num_envs, 1, 4096, integer=True)
 
 
 @dataclass
@@ -173,11 +176,16 @@ class RecipeConfig:
 
     def __post_init__(self):
         check("seed", self.seed, 0, MAX_SEED, integer=True)
-        batch, workers = self.collector.frames_per_batch, self.env.num_workers
-        if batch % workers:
+        batch, workers, envs = (
+            self.collector.frames_per_batch,
+            self.env.num_workers,
+            self.env.num_envs,
+        )
+        if batch % (workers * envs):
             raise ConfigError(
                 f"collector.frames_per_batch={batch} does not split evenly over "
-                f"env.num_workers={workers}; accepted: a multiple of {workers}"
+                f"env.num_workers={workers} x env.num_envs={envs} snakes; accepted: a multiple "
+                f"of {workers * envs}"
             )
         self.collector.round_up()
 

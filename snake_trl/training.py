@@ -68,22 +68,22 @@ def env_kwargs(env_cfg) -> dict:
     return kwargs
 
 
-def make_env(kwargs: dict, seed: int) -> TransformedEnv:
-    """`SnakeEnv` with episode meters: every step carries ``step_count``, ``episode_reward`` and
-    the `EpisodeEnergy` totals."""
+def make_env(kwargs: dict, seed: int, num_envs: int | None = None) -> TransformedEnv:
+    """`SnakeEnv` (of `num_envs` snakes, if given) with episode meters: every step carries
+    ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals."""
     dt = SnakeConfig(**kwargs).control_dt
     return TransformedEnv(
-        SnakeEnv(**{**kwargs, "seed": seed}),
+        SnakeEnv(**{**kwargs, "seed": seed, "num_envs": num_envs}),
         Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=dt)),
     )
 
 
-def _worker_env(kwargs: dict) -> TransformedEnv:
+def _worker_env(kwargs: dict, num_envs: int | None = None) -> TransformedEnv:
     """A collector worker's env; `Collector.set_seed` seeds it. A terminal's Ctrl-C reaches
     every process of the group; the workers ignore it so that the parent can finish its batch,
     checkpoint and shut them down."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return make_env(kwargs, seed=0)
+    return make_env(kwargs, seed=0, num_envs=num_envs)
 
 
 def episode_records(data, kwargs: dict) -> list[dict]:
@@ -148,26 +148,29 @@ def make_collector(
     total_frames: int,
     num_workers: int = 1,
     start_frames: int = 0,
+    num_envs: int | None = None,
 ) -> Collector:
     """A TorchRL `Collector` that runs `actor` on `make_env(kwargs)` for `total_frames` frames.
 
-    With ``num_workers > 1`` it is TorchRL's synchronous multi-process collector: each worker
-    process runs its own env and a copy of the actor and returns ``frames_per_batch /
-    num_workers`` frames, stacked into a ``(num_workers, T)`` batch, so no env step waits on a
-    message between processes. TorchRL seeds each worker's env and torch RNG from `seed`; on top
-    of that `_BatchSeed` reseeds every worker's RNG before each batch, so a run resumed at
-    `start_frames` samples the same exploration noise as one that never stopped.
+    Each env is a batched `SnakeEnv` of `num_envs` snakes (None: one unbatched snake), stepped
+    with one policy call per step. With ``num_workers > 1`` it is TorchRL's synchronous
+    multi-process collector: each worker process runs its own env and a copy of the actor and
+    returns ``frames_per_batch / num_workers`` frames, stacked into a ``(num_workers,
+    num_envs, T)`` batch, so no env step waits on a message between processes. TorchRL seeds
+    each worker's env and torch RNG from `seed`; on top of that `_BatchSeed` reseeds every
+    worker's RNG before each batch, so a run resumed at `start_frames` samples the same
+    exploration noise as one that never stopped.
     """
     if num_workers == 1:
         return Collector(
-            make_env(kwargs, seed),
+            make_env(kwargs, seed, num_envs),
             actor,
             frames_per_batch=frames_per_batch,
             total_frames=total_frames,
             auto_register_policy_transforms=False,
         )
     collector = Collector(
-        [partial(_worker_env, kwargs)] * num_workers,
+        [partial(_worker_env, kwargs, num_envs)] * num_workers,
         actor,
         num_collectors=num_workers,
         sync=True,

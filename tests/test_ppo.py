@@ -16,7 +16,7 @@ from snake_trl.training import EPISODE_KEYS, load_checkpoint, load_env, load_pol
 
 TINY = [
     "env.preset=paper_n05",
-    "env.overrides.max_episode_steps=60",
+    "env.overrides.max_episode_steps=30",
     "collector.frames_per_batch=128",
     "loss.epochs=2",
     "loss.mini_batch_size=64",
@@ -52,7 +52,7 @@ def test_recipe_logs_every_metric(tiny_run):
         rows = read_scalar(tiny_run, f"train/{key}")
         assert rows, key
     lengths = [v for _, v in read_scalar(tiny_run, "train/episode_steps")]
-    assert all(v <= 60 for v in lengths), "episodes end at the time limit"
+    assert all(v <= 30 for v in lengths), "episodes end at the time limit"
     for key in (
         "loss_objective",
         "loss_critic",
@@ -99,7 +99,7 @@ def test_load_policy_round_trip(tiny_run):
     policy = load_policy(tiny_run / "last.pt")
     env = load_env(tiny_run / "last.pt")
     try:
-        assert env.num_joints == 5 and env.max_episode_steps == 60
+        assert env.num_joints == 5 and env.max_episode_steps == 30
         actor, _ = make_models(load_checkpoint(tiny_run / "last.pt")["env_kwargs"])
         actor.load_state_dict(load_checkpoint(tiny_run / "last.pt")["actor"])
         td = env.reset()
@@ -109,7 +109,7 @@ def test_load_policy_round_trip(tiny_run):
         assert torch.equal(got, expected)
         assert torch.equal(policy(td.clone())["action"], got)
         (metrics,) = evaluate(env, policy)
-        assert metrics["episode_steps"] <= 60
+        assert metrics["episode_steps"] <= 30
     finally:
         env.close()
 
@@ -124,7 +124,7 @@ def test_load_policy_round_trip(tiny_run):
         (["--lr", "3"], "not accepted"),
         (["env.preset=nope"], "preset 'nope' is not known"),
         (["loss.epochs=0"], "loss.epochs=0 is out of range"),
-        (["collector.frames_per_batch=2001"], "does not split evenly over env.num_workers=2"),
+        (["collector.frames_per_batch=2001"], "does not split evenly over env.num_workers=2 x"),
         (["seed=-1"], "seed=-1 is out of range; accepted: an integer in [0, 4294967295]"),
     ],
 )

@@ -16,11 +16,12 @@ from snake_trl.parallel import YieldingParallelEnv
 from snake_trl.presets import load_preset
 from snake_trl.training import load_checkpoint, make_collector, make_models, save_atomic
 
-# Episodes of 64 steps and batches of 128 frames over 2 workers end every batch on an episode
-# boundary, which is what makes a resumed run bit-identical (see test_resume_is_bit_identical).
+# Episodes of 16 steps and batches of 128 frames over 2 workers of 4 snakes each end every
+# batch on an episode boundary, which is what makes a resumed run bit-identical (see
+# test_resume_is_bit_identical).
 ALIGNED = [
     "env.preset=paper_n05",
-    "env.overrides.max_episode_steps=64",
+    "env.overrides.max_episode_steps=16",
     "collector.frames_per_batch=128",
     "loss.epochs=2",
     "loss.mini_batch_size=64",
@@ -201,7 +202,7 @@ def tiny_trainer(tmp_path, **kwargs_overrides):
     kwargs = {**env_kwargs(cfg.env), **kwargs_overrides}
     actor, critic = make_models(kwargs)
     trainer = Trainer("ppo_snake", cfg, kwargs, actor, critic, {}, None)
-    return trainer, make_collector(kwargs, 0, actor, 128, 256, num_workers=1)
+    return trainer, make_collector(kwargs, 0, actor, 128, 256, 1, num_envs=cfg.env.num_envs)
 
 
 def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):

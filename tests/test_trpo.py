@@ -146,7 +146,7 @@ def test_trpo_step_with_no_signal_fails_and_changes_nothing():
 
 TINY = [
     "env.preset=paper_n05",
-    "env.overrides.max_episode_steps=60",
+    "env.overrides.max_episode_steps=30",
     "collector.frames_per_batch=128",
     "collector.total_frames=256",
     "loss.value_epochs=2",
@@ -177,7 +177,7 @@ def test_trpo_recipe_smoke(tmp_path):
     env = load_env(run_dir / "last.pt")
     try:
         (metrics,) = evaluate(env, policy)
-        assert metrics["episode_steps"] <= 60
+        assert metrics["episode_steps"] <= 30
     finally:
         env.close()
     proc = run_script("ppo_snake.py", f"resume={run_dir / 'last.pt'}", check=False)
