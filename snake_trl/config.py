@@ -69,8 +69,9 @@ class EnvConfig:
     """`SnakeEnv` keyword arguments on top of the preset, e.g. env.overrides.reset_noise=0.1."""
     num_workers: int = 2
     """Collector worker processes (1: collect in the main process)."""
-    num_envs: int = 4
-    """Snakes each worker steps as one batched SnakeEnv, with one policy call per step."""
+    num_envs: int = 10
+    """Snakes each worker steps as one batched SnakeEnv, with one policy call per step (10 was
+    the fastest of 1, 4 and 10 on 2 cores: benchmarks/RESULTS.md)."""
 
     def __post_init__(self):
         check("env.num_workers", self.num_workers, 1, 64, integer=True)

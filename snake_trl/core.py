@@ -7,7 +7,9 @@ thin adapters over it, so both speak for the same physics.
 
 from __future__ import annotations
 
+import itertools
 import math
+import operator
 import os
 import sys
 from contextlib import contextmanager
@@ -88,6 +90,9 @@ class SnakeConfig:
     """PyBullet's fixed time step is 1/physics_hz s."""
     substeps: int = 8
     """Physics steps per control step: 8 at 240 Hz is the paper's 1/30 s control step."""
+    solver_iterations: int = 50
+    """PyBullet's constraint-solver iterations per physics step (``numSolverIterations``); 50 is
+    PyBullet's default and the paper's physics. Fewer run faster, on another trajectory."""
     target_distance: float = 10.0
     """The target lies this far in front of the head, along the body axis, in m."""
     goal_radius: float | None = None
@@ -124,6 +129,7 @@ class SnakeConfig:
             _check_real(name, getattr(self, name), low=0.0)
         _check_int("physics_hz", self.physics_hz, 1, 100_000)
         _check_int("substeps", self.substeps, 1, 10_000)
+        _check_int("solver_iterations", self.solver_iterations, 1, 1000)
         _check_int("max_episode_steps", self.max_episode_steps, 1, 10**9)
         if self.goal_radius is not None:
             _check_real("goal_radius", self.goal_radius, low=0.0, low_open=True)
@@ -268,6 +274,10 @@ def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([float(x @ y) for x, y in zip(a, b, strict=True)])
 
 
+_ANGLE_VELOCITY_TORQUE = operator.itemgetter(0, 1, 3)
+"""From a PyBullet joint state: position, velocity and applied motor torque (not the forces)."""
+
+
 class _Body:
     """One snake in its own PyBullet DIRECT client: building it, stepping its physics, reading
     its links. Every snake has its own client, so no snake's rounding depends on another's."""
@@ -291,7 +301,11 @@ class _Body:
         cfg, c = self.config, self.client
         c.resetSimulation()
         c.setGravity(0, 0, -GRAVITY)
-        c.setPhysicsEngineParameter(fixedTimeStep=1.0 / cfg.physics_hz, numSubSteps=0)
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / cfg.physics_hz,
+            numSubSteps=0,
+            numSolverIterations=cfg.solver_iterations,
+        )
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         c.createMultiBody(0, plane)
         r, n = cfg.sphere_radius, cfg.num_joints
@@ -346,7 +360,7 @@ class _Body:
         out = []
         for _ in range(self.config.substeps):
             step(physicsClientId=cid)
-            out.append([(s[0], s[1], s[3]) for s in joint_states(body, ids, physicsClientId=cid)])
+            out.extend(map(_ANGLE_VELOCITY_TORQUE, joint_states(body, ids, physicsClientId=cid)))
         return out
 
     def links(self) -> tuple[list, list]:
@@ -508,8 +522,13 @@ class SnakeBatch:
         self.require("step()")
         cfg, dt, index = self.config, self.config.control_dt, np.arange(self.num_snakes)
         targets = self.joint_targets(np.asarray(actions, dtype=np.float64))
-        raw = [body.physics(t.tolist()) for body, t in zip(self.bodies, targets, strict=True)]
-        states = np.array(raw)  # (snakes, substeps, joints, [angle, velocity, applied torque])
+        raw = itertools.chain.from_iterable(
+            itertools.chain.from_iterable(body.physics(t.tolist()))
+            for body, t in zip(self.bodies, targets, strict=True)
+        )
+        # (snakes, substeps, joints, [angle, velocity, applied torque]), converted at once
+        shape = (self.num_snakes, cfg.substeps, cfg.num_joints, 3)
+        states = np.fromiter(raw, dtype=np.float64, count=math.prod(shape)).reshape(shape)
         power = substep_power(states[..., 2], self.joint_velocity, states[..., 1])
         self.joint_angle, self.joint_velocity = states[:, -1, :, 0], states[:, -1, :, 1]
         self.steps += 1

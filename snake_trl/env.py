@@ -303,12 +303,12 @@ class SnakeEnv(EnvBase):
                 f"action shape {tuple(action.shape)} is not accepted; accepted: "
                 f"{tuple(self.action_spec.shape)} in {self.action_mode!r} mode"
             )
-        if not torch.isfinite(action).all():
+        actions = action.detach().cpu().double().numpy().reshape(self.core.num_snakes, -1)
+        if not np.isfinite(actions).all():
             raise ValueError(
                 f"action {action.tolist()} is not finite; accepted: finite values "
                 "(out-of-range values are clipped to the action spec)"
             )
-        actions = action.detach().cpu().double().numpy().reshape(self.core.num_snakes, -1)
         return self._to_tensordict(self.core.step(actions))
 
     def render(self, snake: int = 0) -> np.ndarray:

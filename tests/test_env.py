@@ -220,6 +220,7 @@ def test_bad_num_joints(num_joints):
         ({"seed": 2**70}, r"seed=1180591620717411303424 .*\[0, 2\*\*64\)"),
         ({"seed": "abc"}, r"seed='abc' is out of range"),
         ({"seed": -1}, r"seed=-1 "),
+        ({"solver_iterations": 0}, r"solver_iterations=0 .*\[1, 1000\]"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, pattern):
@@ -417,3 +418,15 @@ def test_a_floating_snakes_metered_work_is_its_kinetic_energy():
         core.close()
     assert energy > 1.0
     assert work == pytest.approx(energy, rel=0.01)
+
+
+def test_fewer_solver_iterations_are_another_trajectory(make_env):
+    """``solver_iterations`` reaches PyBullet: 50 (its default) is the pinned physics, 20 is not."""
+    from conftest import play, random_actions
+
+    paper, fast = make_env(5, seed=0), make_env(5, seed=0, solver_iterations=20)
+    actions = random_actions(paper, 30)
+    a, b = play(paper, actions), play(fast, actions)
+    assert not torch.equal(a["observation"], b["observation"])
+    explicit = make_env(5, seed=0, solver_iterations=50)
+    assert torch.equal(play(explicit, actions)["observation"], a["observation"])

@@ -23,6 +23,7 @@ ALIGNED = [
     "env.preset=paper_n05",
     "env.overrides.max_episode_steps=16",
     "collector.frames_per_batch=128",
+    "env.num_envs=4",
     "loss.epochs=2",
     "loss.mini_batch_size=64",
     "eval.interval_frames=100000",

@@ -258,6 +258,7 @@ def test_a_real_recipe_runs_under_the_sweeps_lock(tmp_path):
     tiny = [
         "env.overrides.max_episode_steps=40",
         "collector.frames_per_batch=64",
+        "env.num_envs=4",
         "collector.total_frames=64",
         "loss.epochs=1",
         "loss.mini_batch_size=64",
@@ -311,6 +312,7 @@ def test_a_sweep_joins_a_token_authenticated_ray_cluster(tmp_path):
             f"127.0.0.1:{port}",
             "env.overrides.max_episode_steps=40",
             "collector.frames_per_batch=64",
+            "env.num_envs=4",
             "collector.total_frames=64",
             "loss.epochs=1",
             "loss.mini_batch_size=64",

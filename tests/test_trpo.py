@@ -148,6 +148,7 @@ TINY = [
     "env.preset=paper_n05",
     "env.overrides.max_episode_steps=30",
     "collector.frames_per_batch=128",
+    "env.num_envs=4",
     "collector.total_frames=256",
     "loss.value_epochs=2",
     "loss.mini_batch_size=64",

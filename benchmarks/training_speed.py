@@ -1,0 +1,129 @@
+"""Training speed: the PPO recipe's frames/s against the 2-core physics limit, in one run.
+
+    python benchmarks/training_speed.py                       # the default config, 20k frames
+    python benchmarks/training_speed.py --layouts 2x1 2x4 2x10 --frames 20000
+
+The physics limit is two bare PyBullet loops of the paper's body run side by side in two
+processes (the same motor commands and 8 substeps per control step, nothing read back), summed:
+what 2 cores can step with no metering, no policy, no learning. It is measured before and after
+the recipe runs and averaged, so a slow spell of the machine lands on both sides. Each recipe
+run's rate is its frames over its logged collection plus update time (``charts/collect_s`` and
+``charts/update_s``), the first batch (worker start-up) left out. A layout ``WxN`` is
+``env.num_workers=W env.num_envs=N``; the rest is the recipe's default config, with
+``--frames`` frames and no evaluation inside the timed loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bare_loop(seconds: float, queue):
+    import pybullet
+
+    from snake_trl.core import SnakeBatch, SnakeConfig
+
+    bare = SnakeBatch(SnakeConfig(), 1)
+    bare.reset()
+    body = bare.bodies[0]
+    omega, steps = np.array([[bare.config.omega]]), 0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        target = bare.joint_targets(omega)[0].tolist()
+        pybullet.setJointMotorControlArray(
+            body.body,
+            body.joint_ids,
+            pybullet.POSITION_CONTROL,
+            targetPositions=target,
+            forces=body.forces,
+            physicsClientId=body.cid,
+        )
+        for _ in range(bare.config.substeps):
+            pybullet.stepSimulation(physicsClientId=body.cid)
+        steps += 1
+    queue.put(steps / (time.perf_counter() - start))
+
+
+def physics_limit(seconds: float = 15.0) -> float:
+    """Control steps/s of two bare loops side by side, summed."""
+    queue = mp.get_context("spawn").Queue()
+    procs = [mp.get_context("spawn").Process(target=bare_loop, args=(seconds, queue)) for _ in "ab"]
+    for p in procs:
+        p.start()
+    rates = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(rates)
+
+
+def recipe_rate(workers: int, envs: int, frames: int, extra: list[str]) -> float:
+    run_dir = Path(tempfile.mkdtemp()) / "ppo"
+    subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "ppo_snake.py"),
+            f"collector.total_frames={frames}",
+            f"env.num_workers={workers}",
+            f"env.num_envs={envs}",
+            f"eval.interval_frames={frames + 1}",  # no evaluation inside the timed loop
+            f"logger.run_dir={run_dir}",
+            "logger.progress_bar=false",
+            *extra,
+        ],
+        cwd=ROOT,
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    charts = run_dir / "logs" / "scalars" / "charts"
+    collect, update = (
+        np.loadtxt(charts / f"{name}.csv", delimiter=",", ndmin=2)
+        for name in ("collect_s", "update_s")
+    )
+    batch = collect[1, 0] - collect[0, 0]
+    seconds = collect[1:, 1].sum() + update[1:, 1].sum()
+    return batch * (len(collect) - 1) / seconds, update[1:, 1].mean(), collect[1:, 1].mean()
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--layouts", nargs="+", default=[None], help="WxN, e.g. 2x4 (default: the recipe's)"
+    )
+    parser.add_argument("--frames", type=int, default=20_000)
+    parser.add_argument("overrides", nargs="*", help="group.field=value for the recipe")
+    args = parser.parse_args()
+    before = physics_limit()
+    rows = []
+    for layout in args.layouts:
+        if layout is None:
+            sys.path.insert(0, str(ROOT / "recipes"))
+            from ppo_snake import Config
+
+            workers, envs = Config().env.num_workers, Config().env.num_envs
+        else:
+            workers, envs = (int(v) for v in layout.split("x"))
+        rows.append((workers, envs, *recipe_rate(workers, envs, args.frames, args.overrides)))
+    after = physics_limit()
+    limit = (before + after) / 2
+    print(f"physics limit (2 bare loops side by side): {before:.0f} before, {after:.0f} after")
+    print(
+        "| workers x snakes | frames/s | / physics limit | update (s/batch) | collect (s/batch) |"
+    )
+    print("|---|---|---|---|---|")
+    for workers, envs, rate, update, collect in rows:
+        cells = [f"{workers} x {envs}", f"{rate:.0f}", f"{rate / limit:.3f}"]
+        print("| " + " | ".join([*cells, f"{update:.2f}", f"{collect:.2f}"]) + " |")
+
+
+if __name__ == "__main__":
+    main()
