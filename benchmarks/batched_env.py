@@ -19,8 +19,8 @@ import argparse
 import time
 
 import numpy as np
-import pybullet
 import torch
+from bare import bare_control_step
 
 from snake_trl import SnakeEnv
 from snake_trl.core import SnakeBatch, SnakeConfig
@@ -33,7 +33,7 @@ def measure(num_joints: int, num_envs: int, steps: int) -> dict:
     td = env.reset()
     bare.reset()
     body = bare.bodies[0]
-    cfg, cid, ids, forces = bare.config, body.cid, body.joint_ids, body.forces
+    cfg = bare.config
     action = torch.full((num_envs, 1), cfg.omega)
     omega = np.array([[cfg.omega]])
     seconds, clock = {"env": 0.0, "bare": 0.0}, time.perf_counter
@@ -45,16 +45,7 @@ def measure(num_joints: int, num_envs: int, steps: int) -> dict:
         for _ in range(num_envs):
             target = bare.joint_targets(omega)[0].tolist()  # outside the timed bare loop below
             begin = clock()
-            pybullet.setJointMotorControlArray(
-                body.body,
-                ids,
-                pybullet.POSITION_CONTROL,
-                targetPositions=target,
-                forces=forces,
-                physicsClientId=cid,
-            )
-            for _ in range(cfg.substeps):
-                pybullet.stepSimulation(physicsClientId=cid)
+            bare_control_step(body, target)
             seconds["bare"] += clock() - begin
         seconds["env"] += middle - start
     env.close(), bare.close()

@@ -19,11 +19,11 @@ import argparse
 import time
 
 import numpy as np
-import pybullet
 import torch
+from bare import bare_control_step
 
 from snake_trl import SnakeEnv
-from snake_trl.core import SnakeConfig, SnakeCore
+from snake_trl.core import SnakeBatch, SnakeConfig, SnakeCore
 from snake_trl.sweep import parse_ints
 
 
@@ -36,33 +36,23 @@ class _Floor(SnakeEnv):
 
 def measure(num_joints: int, steps: int) -> dict:
     """Steps/s of the three sides, stepped in lock-step: one control step of each in turn."""
-    bare = SnakeCore(SnakeConfig(num_joints=num_joints))
+    bare = SnakeBatch(SnakeConfig(num_joints=num_joints), 1)
     core = SnakeCore(SnakeConfig(num_joints=num_joints))
     env = SnakeEnv(num_joints, seed=0)
     bare.reset(), core.reset()
     td = env.reset()
     floor = _Floor(num_joints, seed=0)
     floor_td = floor.reset()
-    floor._computed = floor.core.step(np.array([floor.config.omega]))
-    cfg, cid, body, ids = bare.config, bare.client._client, bare.body, bare.joint_ids
-    forces = [cfg.motor_force] * num_joints
+    floor._computed = floor.core.step(np.array([[floor.config.omega]]))
+    cfg, body = bare.config, bare.bodies[0]
     action = np.array([cfg.omega])
     env_action = torch.tensor([cfg.omega])
     seconds = {"bare": 0.0, "core": 0.0, "env": 0.0, "floor": 0.0}
     clock = time.perf_counter
     for _ in range(steps):
-        target = bare.joint_targets(action).tolist()  # the same commands core and env send
+        target = bare.joint_targets(action[None])[0].tolist()  # the commands core and env send
         start = clock()
-        pybullet.setJointMotorControlArray(
-            body,
-            ids,
-            pybullet.POSITION_CONTROL,
-            targetPositions=target,
-            forces=forces,
-            physicsClientId=cid,
-        )
-        for _ in range(cfg.substeps):
-            pybullet.stepSimulation(physicsClientId=cid)
+        bare_control_step(body, target)
         middle = clock()
         core.step(action)
         end = clock()

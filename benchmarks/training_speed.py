@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bare_loop(seconds: float, queue):
-    import pybullet
+    from bare import bare_control_step
 
     from snake_trl.core import SnakeBatch, SnakeConfig
 
@@ -39,17 +39,7 @@ def bare_loop(seconds: float, queue):
     omega, steps = np.array([[bare.config.omega]]), 0
     start = time.perf_counter()
     while time.perf_counter() - start < seconds:
-        target = bare.joint_targets(omega)[0].tolist()
-        pybullet.setJointMotorControlArray(
-            body.body,
-            body.joint_ids,
-            pybullet.POSITION_CONTROL,
-            targetPositions=target,
-            forces=body.forces,
-            physicsClientId=body.cid,
-        )
-        for _ in range(bare.config.substeps):
-            pybullet.stepSimulation(physicsClientId=body.cid)
+        bare_control_step(body, bare.joint_targets(omega)[0].tolist())
         steps += 1
     queue.put(steps / (time.perf_counter() - start))
 

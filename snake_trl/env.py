@@ -10,7 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from snake_trl.core import REWARD_TERMS, SnakeBatch, SnakeConfig
+from snake_trl.core import OBSERVED, REWARD_TERMS, SnakeBatch, SnakeConfig
 from snake_trl.presets import load_preset
 
 
@@ -239,18 +239,7 @@ class SnakeEnv(EnvBase):
         draws = [torch.rand(n, generator=self.rngs[k], dtype=torch.float64) for k in index]
         return [((2 * u - 1) * noise).numpy() for u in draws]
 
-    _FLOAT_KEYS = (
-        "observation",
-        "head_position",
-        "centroid_position",
-        "centroid_velocity",
-        "distance_to_target_m",
-        "sim_time_s",
-        "joint_angle",
-        "progress_m",
-        "joint_power",
-        "joint_abs_power",
-    )
+    _FLOAT_KEYS = (*OBSERVED, "progress_m", "joint_power", "joint_abs_power")
 
     def _to_tensordict(self, out: dict) -> TensorDict:
         """One float32 tensor (snakes, values) for every float value of the step, split into

@@ -319,25 +319,17 @@ def test_a_sweep_joins_a_token_authenticated_ray_cluster(tmp_path):
             "--presets",
             "paper_n05",
         ]
-        proc = subprocess.run(
-            [sys.executable, str(ROOT / "recipes" / "sweep.py"), *args],
-            env=env,
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            timeout=300,
-        )
+
+        def sweep(environ):
+            command = [sys.executable, str(ROOT / "recipes" / "sweep.py"), *args]
+            return subprocess.run(
+                command, env=environ, capture_output=True, text=True, cwd=ROOT, timeout=300
+            )
+
+        proc = sweep(env)
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert "1/1 runs ok" in proc.stdout
-        wrong = {**env, "RAY_AUTH_TOKEN": "not-the-token"}
-        proc = subprocess.run(
-            [sys.executable, str(ROOT / "recipes" / "sweep.py"), *args],
-            env=wrong,
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            timeout=300,
-        )
+        proc = sweep({**env, "RAY_AUTH_TOKEN": "not-the-token"})
         assert proc.returncode == 2
         assert "RAY_AUTH_TOKEN=<the output of `ray get-auth-token`" in proc.stderr.splitlines()[-1]
     finally:
