@@ -89,7 +89,8 @@ def score_serpenoid(
     reset_noise: float = RESET_NOISE,
 ) -> dict:
     """The gait over the perturbed starts `seeds`: the mean and standard deviation of each of
-    `SCORE_KEYS` (time to target over the starts that reached), and the reach rate."""
+    `SCORE_KEYS` (time to target over the starts that reached; a gait that went backwards from
+    any start has an infinite cost of transport), and the reach rate."""
     episodes = [
         play_serpenoid(
             config,
@@ -103,7 +104,7 @@ def score_serpenoid(
     out = {"starts": len(episodes), "reach_rate": float(np.mean([e["reached"] for e in episodes]))}
     for key in SCORE_KEYS:
         values = np.array([e[key] for e in episodes], dtype=float)
-        values = values[np.isfinite(values)]
+        values = values[~np.isnan(values)]  # a miss has no time; a retreat costs inf per metre
         out[key] = float(values.mean()) if len(values) else math.nan
         out[f"{key}_std"] = float(values.std(ddof=1)) if len(values) > 1 else math.nan
     return out
