@@ -76,7 +76,7 @@ def main():
     args = parser.parse_args()
     if args.omega_sweep:
         low, high, step = args.omega_sweep
-        if not step > 0 and low <= high:
+        if not (step > 0 and low <= high):
             parser.error(f"--omega-sweep {args.omega_sweep}: accepted LOW <= HIGH, STEP > 0")
         omegas = np.round(np.arange(low, high + step / 2, step), 6)
         with ProcessPoolExecutor(os.cpu_count()) as pool:

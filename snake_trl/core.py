@@ -74,7 +74,8 @@ class SnakeConfig:
     joint_limit: float = 1.0
     """Every joint target is clipped to [-joint_limit, joint_limit] rad."""
     motor_force: float = 10.0
-    """Maximum motor force of the position controllers (PyBullet's `force`), the paper's 10 N."""
+    """Torque limit of each joint's position controller in N·m (PyBullet's ``force``, which for a
+    revolute joint is a torque): the paper's "10 N" motors."""
     sphere_radius: float = 0.25
     """Radius of each sphere in m (PyBullet's snake example)."""
     link_mass: float = 1.0

@@ -24,9 +24,9 @@ class SnakeEnv(EnvBase):
     (red) at the origin. Every sphere has anisotropic friction ``[1, 0.01, 0.01]`` scaling a
     lateral friction of 2.0, so it slides freely along the body and grips across it, and lateral
     undulation pushes the body forward (-y). Each joint is a position-controlled motor with a
-    10 N force. Physics runs at 240 Hz and the agent acts every 1/30 s (8 substeps). Each env
-    owns its own PyBullet DIRECT client, so envs in one process or in ``ParallelEnv`` workers
-    share no state.
+    10 N·m torque limit. Physics runs at 240 Hz and the agent acts every 1/30 s (8 substeps).
+    Each snake owns its own PyBullet DIRECT client, so envs in one process, the snakes of a
+    batched env, and ``ParallelEnv`` workers share no state.
 
     ## Joints
     | Index | Joint                          | Range (rad)                 |

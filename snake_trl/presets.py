@@ -7,7 +7,10 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 
 from snake_trl.core import SnakeConfig
 

@@ -123,3 +123,11 @@ def test_help_lists_every_group_with_defaults_and_docs():
     assert "seed=0\n      Seeds torch" in text
     assert "The critic's Adam" not in text  # a group's own docstring is not a field's
     assert "loss.max_kl=0.01\n      The trust region" in config_help(TRPO)
+
+
+@pytest.mark.slow
+def test_the_omega_sweep_refuses_low_above_high():
+    from conftest import run_script
+
+    proc = run_script("serpenoid.py", "--omega-sweep", "2.0", "1.0", "0.1", check=False)
+    assert proc.returncode == 2 and "accepted LOW <= HIGH, STEP > 0" in proc.stderr
