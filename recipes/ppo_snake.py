@@ -25,6 +25,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from snake_trl.config import RecipeConfig, check, check_mini_batch, counts
+from snake_trl.objectives import ObjectiveConfig, make_objective
 from snake_trl.training import (
     Trainer,
     env_kwargs,
@@ -67,6 +68,7 @@ class LossConfig:
 @dataclass
 class Config(RecipeConfig):
     loss: LossConfig = field(default_factory=LossConfig)
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
 
     def __post_init__(self):
         check_mini_batch(self)
@@ -101,10 +103,14 @@ def main(argv: list[str]) -> None:
     # Create the replay buffer for the minibatch epochs
     buffer = make_minibatch_buffer(cfg.collector.frames_per_batch, cfg.loss.mini_batch_size)
 
+    # The objective: the env's (paper) reward, or one that prices energy (snake_trl.objectives)
+    objective = make_objective(cfg.objective, kwargs)
+
     # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
-    trainer = Trainer(
-        RECIPE, cfg, kwargs, actor, critic, {"adam": optim, "sampler": buffer.sampler}, checkpoint
-    )
+    state = {"adam": optim, "sampler": buffer.sampler}
+    if objective is not None:
+        state["objective"] = objective
+    trainer = Trainer(RECIPE, cfg, kwargs, actor, critic, state, checkpoint)
 
     # Create the collector: env.num_workers processes, each stepping env.num_envs snakes
     collector = make_collector(
@@ -122,6 +128,8 @@ def main(argv: list[str]) -> None:
     epochs, max_grad_norm = cfg.loss.epochs, cfg.optim.max_grad_norm
 
     def update(data):
+        if objective is not None:
+            objective.relabel(data)
         losses = []
         for _ in range(epochs):
             with torch.no_grad():
@@ -138,7 +146,10 @@ def main(argv: list[str]) -> None:
                 optim.step()
                 losses.append(loss.detach())
         stats = torch.stack(losses).apply(lambda x: x.float().mean(), batch_size=[])
-        return {k: v.item() for k, v in stats.items()}
+        metrics = {k: v.item() for k, v in stats.items()}
+        if objective is not None:
+            metrics.update(objective.ascend(data))
+        return metrics
 
     # Train, evaluating as we go
     trainer.train(collector, update)

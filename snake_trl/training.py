@@ -430,6 +430,12 @@ class Trainer:
             _check_same_shapes(checkpoint["env_kwargs"], kwargs, cfg.resume)
             actor.load_state_dict(checkpoint["actor"])
             critic.load_state_dict(checkpoint["critic"])
+            missing = sorted(set(state) - set(checkpoint["state"]))
+            if missing:
+                raise ConfigError(
+                    f"resume={cfg.resume!r} holds no {', '.join(missing)} state: it was trained "
+                    "with another setting (objective.name?); start a new run instead"
+                )
             for name, obj in state.items():
                 obj.load_state_dict(checkpoint["state"][name])
             self._rng_state = checkpoint["rng"]  # restored when training starts, see train()

@@ -291,3 +291,21 @@ def test_help_lists_the_config(tmp_path):
     proc = run_recipe("--help")
     assert proc.returncode == 0 and proc.stdout.startswith("PPO learns the paper's snake gait")
     assert "loss.clip_epsilon=0.2\n      PPO clip range (Table II)." in proc.stdout
+
+
+@pytest.mark.slow
+def test_the_speed_constrained_objective_trains_logs_and_resumes_its_multiplier(tiny_run, tmp_path):
+    run_dir = tmp_path / "run"
+    args = ["objective.name=speed_constrained", "objective.target_speed=0.3"]
+    run_recipe(*TINY, *args, "collector.total_frames=256", f"logger.run_dir={run_dir}")
+    multipliers = read_scalar(run_dir, "losses/multiplier")
+    assert [s for s, _ in multipliers] == [128, 256] and all(m >= 0 for _, m in multipliers)
+    speeds = read_scalar(run_dir, "losses/batch_speed_mps")
+    expected = max(0.0, multipliers[0][1] + 0.5 * (0.3 - speeds[1][1]) / 0.3)
+    ckpt = load_checkpoint(run_dir / "last.pt")
+    assert float(ckpt["state"]["objective"]["multiplier"]) == pytest.approx(expected, rel=1e-6)
+    run_recipe(f"resume={run_dir / 'last.pt'}", "collector.total_frames=384")
+    assert [s for s, _ in read_scalar(run_dir, "losses/multiplier")] == [128, 256, 384]
+    # a paper-reward checkpoint cannot silently start a multiplier from scratch
+    proc = run_recipe(f"resume={tiny_run / 'last.pt'}", *args, check=False)
+    assert proc.returncode == 2 and "holds no objective state" in proc.stderr
