@@ -281,6 +281,8 @@ class SnakeEnv(EnvBase):
             index = np.arange(self.core.num_snakes)
         else:
             index = mask.reshape(self.num_envs).nonzero().flatten().numpy()
+            if not len(index):  # an empty mask resets nothing, as in TorchRL
+                return self._to_tensordict({k: v.copy() for k, v in self.core._last.items()})
         return self._to_tensordict(self.core.reset(index, self._initial_joint_angles(index)))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -19,6 +19,7 @@ torch nor torchrl.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import os
@@ -261,7 +262,8 @@ def _run_ray(calls, jobs, cpus_per_run):
             status = ray.get(ready[0])
         except Exception as err:  # the task itself died (a lost node, a killed worker)
             status = {"status": "failed", "error": f"ray task failed: {err!r}", "spec": call[0]}
-            write_json_atomic(status, Path(call[2]) / STATUS)
+            with contextlib.suppress(OSError):  # the driver may not see the run's directory
+                write_json_atomic(status, Path(call[2]) / STATUS)
         yield _name(call), status
 
 

@@ -281,9 +281,15 @@ class Run:
                 f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
             ) from None
         atexit.register(self.lock.release)
+        try:
+            self._open(cfg, frames)
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _open(self, cfg, frames: int):
         held = run_files(self.dir)
         if held and not self.in_place:
-            self.lock.release()
             raise ConfigError(
                 f"logger.run_dir={str(self.dir)!r} already holds a run ({', '.join(held)}); "
                 "choose a new directory, or continue that run with "
@@ -296,7 +302,6 @@ class Run:
         try:
             write_json_atomic(to_dict(cfg), self.dir / "config.json")
         except OSError as err:
-            self.lock.release()
             raise ConfigError(
                 f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
             ) from None
@@ -315,7 +320,11 @@ class Run:
         else:
             preset = Path(cfg.env.preset).stem
             stamp = time.strftime("%Y%m%d-%H%M%S")
-            directory = Path(cfg.logger.run_root) / f"{recipe}__{preset}__{cfg.seed}__{stamp}"
+            base = Path(cfg.logger.run_root) / f"{recipe}__{preset}__{cfg.seed}__{stamp}"
+            directory, n = base, 1
+            while directory.exists():  # another run of the same name started this second
+                n += 1
+                directory = base.with_name(f"{base.name}-{n}")
         in_place = resume is not None and resume == (directory / "last.pt").resolve()
         return directory, in_place
 
@@ -561,10 +570,16 @@ FAULT_SHARE = 0.5
 MIN_FAULT_EPISODES = 4
 
 
+FAULT_FRAMES = 0.01
+"""... and at least this share of its frames ended an episode by a fault: a few faults in a
+batch where few episodes end (long healthy episodes) do not stop a run."""
+
+
 def _check_faults(episodes: list[dict], before: int, after: int, kwargs: dict):
     """Stop a run whose env mostly faults: it would learn from nothing but broken physics."""
     faults = sum(e["physics_fault"] for e in episodes)
-    if len(episodes) >= MIN_FAULT_EPISODES and faults > FAULT_SHARE * len(episodes):
+    many = faults >= FAULT_FRAMES * (after - before)
+    if len(episodes) >= MIN_FAULT_EPISODES and faults > FAULT_SHARE * len(episodes) and many:
         raise TrainingError(
             f"{faults} of the {len(episodes)} episodes that ended in frames {before}-{after} "
             "were physics faults (a non-finite state, a body off the plane or an acceleration "

@@ -102,3 +102,13 @@ def test_bad_batched_input(make_env):
     with pytest.raises(ValueError, match="snake=2 is out of range"):
         env.render(2)
     assert env.render(1).shape == (240, 320, 3)
+
+
+def test_an_empty_reset_mask_resets_nothing(make_env):
+    env = make_env(5, seed=0, num_envs=3)
+    td = env.reset()
+    td["action"] = torch.full((3, 1), 1.0)
+    td = env.step(td)["next"]
+    again = env.reset(td.clone().set("_reset", torch.zeros(3, 1, dtype=torch.bool)))
+    assert torch.equal(again["observation"], td["observation"])
+    assert (again["sim_time_s"] > 0).all(), "no snake went back to its start"

@@ -351,3 +351,12 @@ def test_a_resume_in_place_drops_the_log_rows_past_its_checkpoint(tmp_path):
     assert run.in_place
     assert (scalars / "train" / "episode_return.csv").read_text() == "128,1.0\n256,2.0\n"
     assert (scalars / "losses_loss.csv").read_text() == "128,0.5\n256,0.25\n"
+
+
+def test_a_few_faults_among_long_healthy_episodes_do_not_stop_a_run():
+    from snake_trl.training import TrainingError, _check_faults
+
+    few = [{"physics_fault": True}] * 3 + [{"physics_fault": False}]
+    _check_faults(few, 0, 2000, {})  # 3 faults in 2000 frames: rare, the run goes on
+    with pytest.raises(TrainingError, match="30 of the 31 episodes"):
+        _check_faults([{"physics_fault": True}] * 30 + [{"physics_fault": False}], 0, 2000, {})

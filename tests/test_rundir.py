@@ -36,6 +36,11 @@ def test_a_held_lock_is_refused_with_its_owner(tmp_path):
     RunLock(tmp_path).acquire().release()
 
 
+def age(directory, seconds):
+    old = time.time() - seconds
+    os.utime(directory / LOCK, (old, old))
+
+
 def test_a_dead_owner_on_this_host_leaves_a_stale_lock_that_is_taken_over(tmp_path):
     dead = subprocess.run(
         [sys.executable, "-c", "import os; print(os.getpid())"],
@@ -44,6 +49,10 @@ def test_a_dead_owner_on_this_host_leaves_a_stale_lock_that_is_taken_over(tmp_pa
         check=True,
     )
     write_lock(tmp_path, pid=int(dead.stdout))
+    # the owner is gone but the heartbeat is fresh: a child it started may still be working
+    with pytest.raises(LockHeld):
+        RunLock(tmp_path).acquire()
+    age(tmp_path, 3 * RunLock.HEARTBEAT_S + 5)
     lock = RunLock(tmp_path).acquire()
     assert json.loads((tmp_path / LOCK).read_text())["token"] == lock.token
     lock.release()
@@ -54,18 +63,38 @@ def test_another_hosts_lock_is_stale_only_when_its_heartbeat_stops(tmp_path):
     write_lock(tmp_path, host="another-node", pid=1)
     with pytest.raises(LockHeld, match="pid 1 on host another-node"):
         RunLock(tmp_path).acquire()
-    old = time.time() - RunLock.STALE_S - 10
-    os.utime(tmp_path / LOCK, (old, old))
+    age(tmp_path, RunLock.STALE_S + 10)
     RunLock(tmp_path).acquire().release()
+
+
+def test_a_reused_pid_does_not_hold_a_lock_whose_heartbeat_stopped(tmp_path):
+    write_lock(tmp_path, pid=1)  # alive, but not the owner any more
+    with pytest.raises(LockHeld):
+        RunLock(tmp_path).acquire()
+    age(tmp_path, RunLock.STALE_S + 10)
+    RunLock(tmp_path).acquire().release()
+
+
+def test_breaking_a_stale_lock_never_removes_a_fresh_one(tmp_path):
+    """Two processes judge one stale lock; the second must not break the first's new lock."""
+    (tmp_path / LOCK).write_text("")  # an old, unreadable lock
+    age(tmp_path, RunLock.STALE_S + 10)
+    judged = (tmp_path / LOCK).read_text()
+    first = RunLock(tmp_path).acquire()  # breaks it and takes the directory
+    RunLock(tmp_path)._break(judged)  # the slower one acts on what it judged
+    assert json.loads((tmp_path / LOCK).read_text())["token"] == first.token
+    assert not list(tmp_path.glob(f".{LOCK}.*")), "nothing is left aside"
+    first.release()
 
 
 def test_the_heartbeat_keeps_a_lock_fresh(tmp_path, monkeypatch):
     monkeypatch.setattr(RunLock, "HEARTBEAT_S", 0.05)
-    with RunLock(tmp_path):
-        old = time.time() - 1000
-        os.utime(tmp_path / LOCK, (old, old))
-        time.sleep(0.3)
-        assert time.time() - (tmp_path / LOCK).stat().st_mtime < 5
+    lock = RunLock(tmp_path)
+    for _ in range(2):  # a lock taken again beats again
+        with lock:
+            age(tmp_path, 1000)
+            time.sleep(0.3)
+            assert time.time() - (tmp_path / LOCK).stat().st_mtime < 5
 
 
 def test_a_child_inherits_the_lock_through_its_environment(tmp_path, monkeypatch):
