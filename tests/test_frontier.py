@@ -54,12 +54,12 @@ def test_the_pareto_front_keeps_what_nothing_beats_on_both():
 def test_the_committed_frontier_is_a_front():
     from snake_trl.frontier import load_frontier
 
-    front = load_frontier(10)
+    front = load_frontier(17)
     speeds = [p["speed_mps"] for p in front]
     costs = [p["cost_of_transport"] for p in front]
     assert len(front) >= 5 and speeds == sorted(speeds)
     assert all(a < b for a, b in zip(costs, costs[1:], strict=False)), "dearer as it gets faster"
     assert all(p["reach_rate"] == 1.0 and p["starts"] >= 5 for p in front)
     assert 0 < frontier_cot(0.5, front) < 1
-    with pytest.raises(ValueError, match=r"num_joints=3 has no frontier; accepted: \[10"):
+    with pytest.raises(ValueError, match=r"num_joints=3 has no frontier; accepted: \[10, 17\]"):
         load_frontier(3)
