@@ -245,10 +245,12 @@ class SnakeEnv(EnvBase):
         """One float32 tensor (snakes, values) for every float value of the step, split into
         views: one conversion instead of one per key."""
         rows, n = self.core.num_snakes, self.config.num_joints
-        zeros = {"progress_m": np.zeros((rows, 1))}
-        for key in ("joint_power", "joint_abs_power"):
-            zeros[key] = np.zeros((rows, n))
-        parts = [np.reshape(out[k], (rows, -1)) if k in out else zeros[k] for k in self._FLOAT_KEYS]
+        # a reset reports no progress or power: zeros of the width a step's values have
+        width = {"progress_m": 1, "joint_power": n, "joint_abs_power": n}
+        parts = [
+            np.reshape(out[k], (rows, -1)) if k in out else np.zeros((rows, width[k]))
+            for k in self._FLOAT_KEYS
+        ]
         terms = out.get("reward_terms")
         parts.append(
             np.zeros((rows, len(REWARD_TERMS)))

@@ -251,20 +251,21 @@ def test_two_sweeps_on_one_directory_train_each_run_once(tmp_path):
     assert not list((tmp_path / "sweep").glob("*/run.lock")), "every lock was released"
 
 
+TINY_PPO = [  # one 64-frame batch of the PPO recipe: 4 snakes x 16 steps
+    "env.overrides.max_episode_steps=40",
+    "collector.frames_per_batch=64",
+    "env.num_envs=4",
+    "collector.total_frames=64",
+    "loss.epochs=1",
+    "loss.mini_batch_size=64",
+]
+
+
 @pytest.mark.slow
 def test_a_real_recipe_runs_under_the_sweeps_lock(tmp_path):
     """The sweep holds each run's lock and the recipe it starts inherits it."""
     root = ROOT / "recipes"
-    tiny = [
-        "env.overrides.max_episode_steps=40",
-        "collector.frames_per_batch=64",
-        "env.num_envs=4",
-        "collector.total_frames=64",
-        "loss.epochs=1",
-        "loss.mini_batch_size=64",
-        "env.num_workers=1",
-    ]
-    specs = expand_grid(["ppo_snake"], ["paper_n05"], [0], args=tiny)
+    specs = expand_grid(["ppo_snake"], ["paper_n05"], [0], args=[*TINY_PPO, "env.num_workers=1"])
 
     def command(spec, run_dir):
         return [sys.executable, str(root / "ppo_snake.py"), *spec.recipe_args(run_dir)]
@@ -310,12 +311,7 @@ def test_a_sweep_joins_a_token_authenticated_ray_cluster(tmp_path):
             str(tmp_path / "sweep"),
             "--ray-address",
             f"127.0.0.1:{port}",
-            "env.overrides.max_episode_steps=40",
-            "collector.frames_per_batch=64",
-            "env.num_envs=4",
-            "collector.total_frames=64",
-            "loss.epochs=1",
-            "loss.mini_batch_size=64",
+            *TINY_PPO,
             "--presets",
             "paper_n05",
         ]
