@@ -82,7 +82,7 @@ def main(argv: list[str]) -> None:
     torch.set_num_threads(1)
 
     # Create the models
-    actor, critic = make_models(kwargs)
+    actor, critic = make_models(kwargs, init_scale=cfg.model.init_scale)
 
     # Create the advantage module, the loss and the optimizer
     advantage = GAE(

@@ -114,6 +114,16 @@ class OptimConfig:
         positive("optim", max_grad_norm=self.max_grad_norm)
 
 
+@dataclass
+class ModelConfig:
+    init_scale: float = 1.0
+    """The actor's initial standard deviation, before its tanh squashes it to the action bounds
+    (1.0 spans them): a residual mode explores near its equation gait with a small one."""
+
+    def __post_init__(self):
+        check("model.init_scale", self.init_scale, 0, 100, low_open=True)
+
+
 LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}
 
 
@@ -172,6 +182,7 @@ class RecipeConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
 

@@ -18,6 +18,8 @@ from numbers import Integral, Real
 
 import numpy as np
 
+from snake_trl.actions import ACTION_MODES
+
 
 @contextmanager
 def _silenced(*fds: int):
@@ -40,7 +42,6 @@ with _silenced(1, 2):
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
-ACTION_MODES = ("omega", "serpenoid", "joints")
 REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
 MIN_JOINTS, MAX_JOINTS = 2, 64
 MAX_RENDER = 4096
@@ -58,19 +59,27 @@ class SnakeConfig:
     num_joints: int = 17
     """Revolute z-axis joints; the body has `num_joints + 1` spheres. Accepted: 2 to 64."""
     action_mode: str = "omega"
-    """"omega" (the paper's), "serpenoid" (A, omega, phi) or "joints" (one angle per joint)."""
+    """"omega" (the paper's), "serpenoid" (A, omega, phi), "joints" (one angle per joint),
+    "smooth_serpenoid" (low-pass filtered A, omega, phi) or "residual" (the config's serpenoid
+    plus a correction per joint); `snake_trl.actions` defines them."""
     amplitude: float = 0.2
-    """Serpenoid amplitude A in rad; fixed in "omega" mode."""
+    """Serpenoid amplitude A in rad: fixed in "omega" mode, the base gait's in "residual" mode,
+    the start in "smooth_serpenoid" mode."""
     omega: float = 0.55
-    """Angular frequency in rad/s of the hand-tuned equation controller (`serpenoid_policy`)."""
+    """Angular frequency in rad/s of the hand-tuned equation controller (`serpenoid_policy`);
+    the base gait's in "residual" mode, the start in "smooth_serpenoid" mode."""
     phase_offset: float = 0.4
-    """Serpenoid phase offset phi between neighbouring joints in rad; fixed in "omega" mode."""
+    """Serpenoid phase offset phi between neighbouring joints in rad; used as `amplitude` is."""
     omega_range: tuple[float, float] = (0.0, 2.0)
     """Bounds of the omega action in rad/s ("omega" and "serpenoid" modes)."""
     amplitude_range: tuple[float, float] = (0.0, 1.0)
     """Bounds of the A action in rad ("serpenoid" mode)."""
     phase_offset_range: tuple[float, float] = (0.0, 1.5)
     """Bounds of the phi action in rad ("serpenoid" mode)."""
+    residual_limit: float = 0.1
+    """Bound in rad of each joint's correction in "residual" mode."""
+    parameter_smoothing_s: float = 1.0
+    """Time constant in s of the low-pass filter on the parameters in "smooth_serpenoid" mode."""
     joint_limit: float = 1.0
     """Every joint target is clipped to [-joint_limit, joint_limit] rad."""
     motor_force: float = 10.0
@@ -128,6 +137,8 @@ class SnakeConfig:
             _check_real(name, getattr(self, name), low=0.0, low_open=True)
         for name in ("link_gap", "energy_weight", "reset_noise"):
             _check_real(name, getattr(self, name), low=0.0)
+        _check_real("residual_limit", self.residual_limit, 0.0, self.joint_limit, low_open=True)
+        _check_real("parameter_smoothing_s", self.parameter_smoothing_s, 0.0, 1e4, low_open=True)
         _check_int("physics_hz", self.physics_hz, 1, 100_000)
         _check_int("substeps", self.substeps, 1, 10_000)
         _check_int("solver_iterations", self.solver_iterations, 1, 1000)
@@ -183,18 +194,14 @@ class SnakeConfig:
         return self._action_bounds()[1]
 
     def _action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.action_mode == "omega":
-            bounds = [self.omega_range]
-        elif self.action_mode == "serpenoid":
-            bounds = [self.amplitude_range, self.omega_range, self.phase_offset_range]
-        else:
-            bounds = [(-self.joint_limit, self.joint_limit)] * self.num_joints
+        bounds = ACTION_MODES[self.action_mode].bounds(self)
         low, high = np.array(bounds, dtype=np.float64).T
         return low, high
 
     @property
     def observation_size(self) -> int:
-        return 9 + (2 * self.num_joints if self.include_joint_state else 0)
+        joint_state = 2 * self.num_joints if self.include_joint_state else 0
+        return 9 + joint_state + len(ACTION_MODES[self.action_mode].observed)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -394,7 +401,8 @@ class SnakeBatch:
         self.max_acceleration = PLAUSIBLE_ACCELERATION * mu * GRAVITY
         n, j = num_snakes, config.num_joints
         self.ready = np.zeros(n, dtype=bool)
-        self.wave_phase, self.steps = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.mode = ACTION_MODES[config.action_mode](config, n)
+        self.steps = np.zeros(n, dtype=np.int64)
         self.centroid, self.velocity, self.distance = (
             np.zeros((n, 2)),
             np.zeros((n, 2)),
@@ -454,6 +462,8 @@ class SnakeBatch:
         obs = np.stack(columns, axis=1)
         if self.config.include_joint_state:
             obs = np.concatenate([obs, self.joint_angle[index], self.joint_velocity[index]], 1)
+        if self.mode.observed:
+            obs = np.concatenate([obs, self.mode.observe(index)], 1)
         return {
             "observation": obs,
             "head_position": head.copy(),
@@ -486,7 +496,8 @@ class SnakeBatch:
             angles = np.zeros(n) if angles is None else np.asarray(angles, dtype=float)
             self.bodies[i].build(angles, self.target)
             self.joint_angle[i] = angles
-        self.wave_phase[index], self.steps[index] = 0.0, 0
+        self.mode.reset(index)
+        self.steps[index] = 0
         self.joint_velocity[index], self.velocity[index] = 0.0, 0.0
         positions, yaws = self._link_states(index)
         self.centroid[index] = positions[:, :, :2].mean(axis=1)
@@ -502,21 +513,11 @@ class SnakeBatch:
         return {key: value.copy() for key, value in self._last.items()}
 
     def joint_targets(self, actions: np.ndarray) -> np.ndarray:
-        """Clip `actions` (snakes, action) to their bounds and turn them into joint targets;
-        advances the wave phase."""
-        cfg = self.config
-        actions = np.clip(actions, self.action_low, self.action_high)
-        if cfg.action_mode == "joints":
-            return actions
-        if cfg.action_mode == "omega":
-            amplitude, omega, phi = cfg.amplitude, actions[:, 0], cfg.phase_offset
-            shift = phi * np.arange(cfg.num_joints)
-        else:
-            amplitude, omega, phi = actions[:, :1], actions[:, 1], actions[:, 2:]
-            shift = phi * np.arange(cfg.num_joints)
-        targets = amplitude * np.sin(self.wave_phase[:, None] - shift)
-        self.wave_phase = self.wave_phase + omega * cfg.control_dt
-        return np.clip(targets, -cfg.joint_limit, cfg.joint_limit)
+        """Clip `actions` (snakes, action) to their bounds and turn them into joint targets
+        (the action mode's, clipped to the joint limit); advances the mode's state."""
+        limit = self.config.joint_limit
+        targets = self.mode.targets(np.clip(actions, self.action_low, self.action_high))
+        return np.clip(targets, -limit, limit)
 
     def step(self, actions: np.ndarray) -> dict:
         """One control step of every snake, `actions` (snakes, action) in float64."""

@@ -40,13 +40,25 @@ class SnakeEnv(EnvBase):
     ``(i - 1) phi`` with 1-based ``i``), where the wave phase is integrated,
     ``psi <- psi + omega dt``, so changing omega never makes the joints jump.
 
-    | Mode          | Shape | Meaning                         | Range (defaults)                |
-    |---------------|-------|---------------------------------|---------------------------------|
-    | ``omega``     | (1,)  | omega (rad/s); A, phi fixed     | ``omega_range`` [0, 2]          |
-    | ``serpenoid`` | (3,)  | A (rad), omega (rad/s), phi     | ``amplitude_range`` [0, 1],     |
-    |               |       | (rad)                           | ``omega_range`` [0, 2],         |
-    |               |       |                                 | ``phase_offset_range`` [0, 1.5] |
-    | ``joints``    | (N,)  | target angle per joint (rad)    | ``joint_limit`` [-1, 1]         |
+    | Mode                   | Shape | Meaning                          | Range (defaults)         |
+    |------------------------|-------|----------------------------------|--------------------------|
+    | ``omega``              | (1,)  | omega (rad/s); A, phi fixed      | ``omega_range`` [0, 2]   |
+    | ``serpenoid``          | (3,)  | A (rad), omega (rad/s), phi      | ``amplitude_range``      |
+    |                        |       | (rad)                            | [0, 1], ``omega_range``  |
+    |                        |       |                                  | [0, 2],                  |
+    |                        |       |                                  | ``phase_offset_range``   |
+    |                        |       |                                  | [0, 1.5]                 |
+    | ``smooth_serpenoid``   | (3,)  | the (A, omega, phi) the gait's   | as ``serpenoid``         |
+    |                        |       | parameters follow, low-pass      |                          |
+    |                        |       | filtered with time constant      |                          |
+    |                        |       | ``parameter_smoothing_s`` (1 s)  |                          |
+    | ``residual``           | (N,)  | a correction (rad) per joint,    | ``residual_limit``       |
+    |                        |       | added to the config's serpenoid  | [-0.1, 0.1]              |
+    | ``joints``             | (N,)  | target angle per joint (rad)     | ``joint_limit`` [-1, 1]  |
+
+    `snake_trl.actions` defines the modes, one class each; a new one is registered there.
+    ``smooth_serpenoid`` appends its current (A, omega, phi) to the observation, ``residual``
+    the sine and cosine of the wave phase psi.
 
     An out-of-range action is clipped to the spec before it is used, as Gymnasium's MuJoCo envs
     leave to the simulator; a non-finite action raises ``ValueError`` and a non-float one
@@ -65,6 +77,7 @@ class SnakeEnv(EnvBase):
     | 7     | cos of the centroid yaw                           |      |
     | 8     | centroid velocity toward the target               | m/s  |
     | 9..   | joint angles, then joint velocities, if ``include_joint_state`` | rad, rad/s |
+    | then  | what the action mode observes (see above)         |      |
 
     Yaw 0 is the starting pose, body axis along -y. The centroid velocity is the mean over the
     control step, ``(c_t - c_{t-1}) / dt``.

@@ -88,9 +88,7 @@ def score_serpenoid(
     seeds: Iterable[int] = range(5),
     reset_noise: float = RESET_NOISE,
 ) -> dict:
-    """The gait over the perturbed starts `seeds`: the mean and standard deviation of each of
-    `SCORE_KEYS` (time to target over the starts that reached; a gait that went backwards from
-    any start has an infinite cost of transport), and the reach rate."""
+    """The gait over the perturbed starts `seeds`: `summarize_starts` of its episodes."""
     episodes = [
         play_serpenoid(
             config,
@@ -101,6 +99,30 @@ def score_serpenoid(
         )
         for k in seeds
     ]
+    return summarize_starts(episodes)
+
+
+def score_policy(checkpoint, seeds: Iterable[int] = range(10), reset_noise: float = RESET_NOISE):
+    """A checkpoint's deterministic policy over the perturbed starts `seeds`, on the env it was
+    trained on (``snake_trl.load_env(checkpoint, reset_noise=..., seed=k)``, so start ``k`` is
+    the equation gaits' start ``k``): (`summarize_starts` of the episodes, the episodes)."""
+    from snake_trl.metrics import evaluate
+    from snake_trl.training import load_env, load_policy
+
+    policy, episodes = load_policy(checkpoint), []
+    for k in seeds:
+        env = load_env(checkpoint, reset_noise=reset_noise, seed=k)
+        try:
+            episodes += evaluate(env, policy, 1)
+        finally:
+            env.close()
+    return summarize_starts(episodes), episodes
+
+
+def summarize_starts(episodes: Sequence[dict]) -> dict:
+    """The mean and standard deviation over episodes of each of `SCORE_KEYS` (time to target
+    over the episodes that reached; one that went backwards has an infinite cost of transport),
+    and the reach rate."""
     out = {"starts": len(episodes), "reach_rate": float(np.mean([e["reached"] for e in episodes]))}
     for key in SCORE_KEYS:
         values = np.array([e[key] for e in episodes], dtype=float)

@@ -22,7 +22,9 @@ class SerpenoidGait(nn.Module):
 
     In "omega" mode the action is the constant omega (the env holds A and phi); in "serpenoid"
     mode it is the constant (A, omega, phi); in "joints" mode it is the joint angles themselves,
-    computed from the time at the start of the step. All three give the same joint targets.
+    computed from the time at the start of the step; in "residual" mode it is a zero
+    correction to the env's own gait. All four give the same joint targets. In
+    "smooth_serpenoid" mode the constant (A, omega, phi) is where the filtered parameters go.
     """
 
     def __init__(
@@ -31,7 +33,12 @@ class SerpenoidGait(nn.Module):
         super().__init__()
         self.action_mode, self.num_joints = action_mode, num_joints
         self.amplitude, self.omega, self.phase_offset = amplitude, omega, phase_offset
-        params = {"omega": [omega], "serpenoid": [amplitude, omega, phase_offset]}
+        params = {
+            "omega": [omega],
+            "serpenoid": [amplitude, omega, phase_offset],
+            "smooth_serpenoid": [amplitude, omega, phase_offset],
+            "residual": [0.0] * num_joints,
+        }
         self.register_buffer(
             "constant", torch.tensor(params.get(action_mode, []), dtype=torch.float32)
         )
@@ -57,12 +64,15 @@ def serpenoid_policy(
     """
     cfg = env.config
     fixed = {"amplitude": amplitude, "phase_offset": phase_offset}
-    if cfg.action_mode == "omega" and any(
+    if cfg.action_mode == "residual":
+        fixed["omega"] = omega
+    if cfg.action_mode in ("omega", "residual") and any(
         v is not None and v != getattr(cfg, k) for k, v in fixed.items()
     ):
         raise ValueError(
-            f"in 'omega' mode A and phi are the env's ({cfg.amplitude}, "
-            f"{cfg.phase_offset}); got {fixed}: set them on the env instead"
+            f"in {cfg.action_mode!r} mode the gait's {', '.join(fixed)} are the env's "
+            f"({', '.join(str(getattr(cfg, k)) for k in fixed)}); got {fixed}: set them on the "
+            "env instead"
         )
     gait = SerpenoidGait(
         cfg.action_mode,

@@ -108,11 +108,14 @@ def episode_records(data, kwargs: dict) -> list[dict]:
 
 # -- the models -------------------------------------------------------------------------------
 def make_models(
-    kwargs: dict, interaction: InteractionType = InteractionType.RANDOM
+    kwargs: dict,
+    interaction: InteractionType = InteractionType.RANDOM,
+    init_scale: float = 1.0,
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """The paper's actor (a TanhNormal over the action bounds) and critic, for env `kwargs`.
 
-    `interaction` is the actor's behaviour outside any ``set_exploration_type`` context.
+    `interaction` is the actor's behaviour outside any ``set_exploration_type`` context;
+    `init_scale` the actor's initial standard deviation before the tanh.
     """
     cfg = SnakeConfig(**kwargs)
     n_obs, n_act = cfg.observation_size, len(cfg.action_low)
@@ -122,7 +125,7 @@ def make_models(
         MLP(
             in_features=n_obs, out_features=n_act, num_cells=list(HIDDEN), activation_class=nn.Tanh
         ),
-        AddStateIndependentNormalScale(n_act, scale_lb=1e-4),
+        AddStateIndependentNormalScale(n_act, scale_lb=1e-4, init_value=math.log(init_scale)),
     )
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, in_keys=["observation"], out_keys=["loc", "scale"]),

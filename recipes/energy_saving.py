@@ -1,0 +1,252 @@
+"""Learned gaits against the equation-gait frontier, at matched speed, over perturbed starts.
+
+    python recipes/energy_saving.py artifacts/energy_saving/residual_v040 \\
+        artifacts/energy_saving/smooth_v040 artifacts/sweeps/paper_seeds \\
+        --out artifacts/energy_saving
+
+Every finished run (a valid ``eval.json`` and ``last.pt``) in the sweep directories given is a
+seed of its configuration (the run name without ``__s<seed>``). Its final deterministic policy
+is played from the perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad, start ``k`` being
+``SnakeEnv(seed=k)``'s first reset), the same starts the hand-tuned serpenoid (A 0.2, omega
+0.55, phi 0.4) is scored on. A seed's value is its mean over the starts; a configuration's is
+the mean over seeds with a 95% Student-t interval. Its cost of transport (CoT) is set against
+the 17-joint frontier of ``envs/serpenoid_frontier.json`` at the seed's own speed.
+
+Writes to --out: ``scores.csv`` (one row per run and start), ``summary.json`` (per seed and per
+configuration, the acceptance check of issue 16), ``table.md`` and ``frontier_comparison.png``.
+A run's scores are kept in ``scores/`` beside the checkpoint's SHA-256, and reused while that
+matches, so adding a sweep re-plays only its runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import sys
+from pathlib import Path
+
+import matplotlib
+
+from snake_trl.core import SnakeConfig
+from snake_trl.frontier import (
+    RESET_NOISE,
+    frontier_cot,
+    load_frontier,
+    score_policy,
+    score_serpenoid,
+    summarize_starts,
+)
+from snake_trl.rundir import finished_run, write_json_atomic, write_text_atomic
+from snake_trl.stats import mean_ci
+from snake_trl.training import run_recipe
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+HAND_TUNED = {"amplitude": 0.2, "omega": 0.55, "phase_offset": 0.4}
+TIME_BOUND, POWER_BOUND = 28.2 / 33.0, 0.152 / 0.247
+"""Issue 16's required bounds, the paper's headline: at most 0.855x the hand-tuned gait's time
+to target and 0.62x its absolute power, on the same starts."""
+TARGET_SPEEDS = (0.30, 0.35, 0.50)
+SPEED_MATCH = 0.05
+"""A configuration is at a target speed when its mean speed lies within 5% of it."""
+KEYS = ("time_to_target_s", "speed_mps", "mean_abs_power_w", "mean_power_w", "cost_of_transport")
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def run_scores(run: Path, cache: Path, starts: int) -> dict:
+    """The run's final policy over the starts: {"summary", "episodes"}, from the cache if its
+    checkpoint is unchanged."""
+    checkpoint = run / "last.pt"
+    digest = sha256(checkpoint)
+    cached = cache / f"{run.parent.name}__{run.name}.json"
+    if cached.is_file():
+        data = json.loads(cached.read_text())
+        if data["sha256"] == digest and data["starts"] == starts:
+            return data
+    summary, episodes = score_policy(checkpoint, range(starts), RESET_NOISE)
+    data = {"run": str(run), "sha256": digest, "starts": starts, "summary": summary}
+    data["episodes"] = [{k: e[k] for k in ("reached", *KEYS)} for e in episodes]
+    cache.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(data, cached)
+    return data
+
+
+def configurations(sweeps: list[Path]) -> dict[str, list[Path]]:
+    """Finished runs by configuration (``<sweep>/<run name without __s<seed>>``), seed order."""
+    out: dict[str, list[Path]] = {}
+    for sweep in sweeps:
+        runs = [d for d in sweep.glob("*__s*") if d.is_dir() and finished_run(d)]
+        for run in sorted(runs, key=lambda d: int(d.name.rsplit("__s", 1)[1])):
+            out.setdefault(f"{sweep.name}/{run.name.rsplit('__s', 1)[0]}", []).append(run)
+    return out
+
+
+def seed_row(config: str, run: Path, summary: dict, hand: dict, front: list) -> dict:
+    """One seed: its means over the starts, its frontier ratio and the acceptance check."""
+    row = {"configuration": config, "run": run.name, "reach_rate": summary["reach_rate"]}
+    row.update({k: summary[k] for k in KEYS})
+    row["frontier_cot"] = frontier_cot(summary["speed_mps"], front)
+    row["cot_ratio"] = summary["cost_of_transport"] / row["frontier_cot"]
+    row["time_ratio"] = summary["time_to_target_s"] / hand["time_to_target_s"]
+    row["power_ratio"] = summary["mean_abs_power_w"] / hand["mean_abs_power_w"]
+    row["meets_bounds"] = bool(
+        summary["reach_rate"] == 1.0
+        and row["time_ratio"] <= TIME_BOUND
+        and row["power_ratio"] <= POWER_BOUND
+    )
+    return row
+
+
+def config_summary(rows: list[dict]) -> dict:
+    out = {"seeds": len(rows), "seeds_meeting_bounds": sum(r["meets_bounds"] for r in rows)}
+    for key in (*KEYS, "reach_rate", "cot_ratio", "time_ratio", "power_ratio"):
+        out[key] = mean_ci([r[key] for r in rows])
+    return out
+
+
+def fmt(ci: dict, digits: int = 3) -> str:
+    if ci["n"] == 0 or math.isnan(ci["mean"]):
+        return "–"
+    if math.isnan(ci["low"]):
+        return f"{ci['mean']:.{digits}f}"
+    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
+
+
+def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
+    lines = [
+        f"Hand-tuned serpenoid (A 0.2, omega 0.55, phi 0.4) over the same {starts} starts: "
+        f"{hand['time_to_target_s']:.2f} s, {hand['speed_mps']:.3f} m/s, "
+        f"{hand['mean_abs_power_w']:.2f} W absolute, CoT {hand['cost_of_transport']:.3f}. "
+        f"Required per seed: reach every start, time <= {TIME_BOUND:.3f}x "
+        f"({TIME_BOUND * hand['time_to_target_s']:.2f} s), absolute power <= {POWER_BOUND:.3f}x "
+        f"({POWER_BOUND * hand['mean_abs_power_w']:.2f} W).",
+        "",
+        "| configuration | seeds | meet bounds | time (s) | speed (m/s) | abs power (W) "
+        "| CoT | CoT / frontier |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in summaries.items():
+        lines.append(
+            f"| {name} | {s['seeds']} | {s['seeds_meeting_bounds']} | "
+            f"{fmt(s['time_to_target_s'], 2)} | {fmt(s['speed_mps'])} | "
+            f"{fmt(s['mean_abs_power_w'], 2)} | {fmt(s['cost_of_transport'])} | "
+            f"{fmt(s['cot_ratio'])} |"
+        )
+    lines += [
+        "",
+        f"At the target speeds (a configuration counts within {SPEED_MATCH:.0%} of the speed):",
+        "",
+        "| target speed (m/s) | frontier CoT | best learned configuration | its CoT "
+        "| CoT / frontier | abs power (W) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in TARGET_SPEEDS:
+        near = {
+            k: s for k, s in summaries.items() if abs(s["speed_mps"]["mean"] - v) <= SPEED_MATCH * v
+        }
+        best = min(near, key=lambda k: near[k]["cost_of_transport"]["mean"], default=None)
+        cells = ["none within 5%", "–", "–", "–"]
+        if best is not None:
+            s = near[best]
+            cells = [
+                best,
+                fmt(s["cost_of_transport"]),
+                fmt(s["cot_ratio"]),
+                fmt(s["mean_abs_power_w"], 2),
+            ]
+        lines.append(f"| {v:.2f} | {frontier_cot(v, front):.3f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(hand: dict, summaries: dict, front: list, path: Path):
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    ax.plot(
+        [p["speed_mps"] for p in front],
+        [p["cost_of_transport"] for p in front],
+        "k.-",
+        lw=1,
+        label="serpenoid frontier (17 joints)",
+    )
+    ax.plot(hand["speed_mps"], hand["cost_of_transport"], "k*", ms=12, label="hand-tuned")
+    for name, s in summaries.items():
+        x, y = s["speed_mps"], s["cost_of_transport"]
+        xerr = None if math.isnan(x["low"]) else [[x["mean"] - x["low"]], [x["high"] - x["mean"]]]
+        yerr = None if math.isnan(y["low"]) else [[y["mean"] - y["low"]], [y["high"] - y["mean"]]]
+        ax.errorbar(x["mean"], y["mean"], xerr=xerr, yerr=yerr, fmt="o", capsize=3, label=name)
+    ax.set_xlabel("speed (m/s)")
+    ax.set_ylabel("cost of transport (absolute work / m g d)")
+    ax.set_title("Learned gaits vs the equation-gait frontier (mean, 95% CI over seeds)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--starts", type=int, default=10, help="perturbed starts per gait")
+    args = parser.parse_args(argv)
+    if not 1 <= args.starts <= 1000:
+        parser.error(f"--starts {args.starts} is out of range; accepted: 1 to 1000")
+    for sweep in args.sweeps:
+        if not sweep.is_dir():
+            parser.error(f"sweep {str(sweep)!r} is not a directory")
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    front = load_frontier(17)
+    hand = score_serpenoid(SnakeConfig(), **HAND_TUNED, seeds=range(args.starts))
+    rows, scores, summaries = [], [], {}
+    for name, runs in configurations(args.sweeps).items():
+        seeds = []
+        for run in runs:
+            data = run_scores(run, args.out / "scores", args.starts)
+            summary = summarize_starts(data["episodes"])
+            seeds.append(seed_row(name, run, summary, hand, front))
+            scores += [
+                {"configuration": name, "run": run.name, "start": k, **e}
+                for k, e in enumerate(data["episodes"])
+            ]
+            print(f"{name} {run.name}: {json.dumps({k: round(v, 3) for k, v in summary.items()})}")
+        rows += seeds
+        summaries[name] = config_summary(seeds)
+
+    write_json_atomic(
+        {
+            "command": "python recipes/energy_saving.py " + " ".join(argv),
+            "starts": args.starts,
+            "reset_noise": RESET_NOISE,
+            "hand_tuned": {**HAND_TUNED, **hand},
+            "bounds": {"time_ratio": TIME_BOUND, "power_ratio": POWER_BOUND},
+            "seeds": rows,
+            "configurations": summaries,
+        },
+        args.out / "summary.json",
+    )
+    write_text_atomic(_csv(scores), args.out / "scores.csv")
+    text = table(hand, summaries, front, args.starts)
+    write_text_atomic(text, args.out / "table.md")
+    figure(hand, summaries, front, args.out / "frontier_comparison.png")
+    print(text)
+
+
+def _csv(rows: list[dict]) -> str:
+    if not rows:
+        return ""
+    keys = list(rows[0])
+    return "\n".join([",".join(keys), *(",".join(str(r[k]) for k in keys) for r in rows)]) + "\n"
+
+
+if __name__ == "__main__":
+    run_recipe(main, sys.argv[1:])

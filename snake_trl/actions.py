@@ -1,0 +1,154 @@
+"""Action modes: how an action becomes a control step's joint targets.
+
+A mode is one class here, registered by its name; ``SnakeConfig.action_mode`` picks it. A mode
+declares its action bounds, what it appends to the observation, and keeps its own per-snake
+state (the serpenoid wave phase, filtered parameters). Adding a mode is one class plus a preset
+in ``envs/`` that selects it.
+
+The serpenoid wave is ``theta_i = A sin(psi - i phi)`` for joint ``i = 0..N-1``, its phase
+integrated, ``psi <- psi + omega dt``, so a change of omega never makes the joints jump.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+ACTION_MODES: dict[str, type[ActionMode]] = {}
+
+
+def register(cls: type[ActionMode]) -> type[ActionMode]:
+    """Class decorator: make `cls` selectable as ``action_mode=cls.name``."""
+    ACTION_MODES[cls.name] = cls
+    return cls
+
+
+class ActionMode:
+    """The mode of one batch of snakes. `targets` is called once per control step with the
+    clipped actions (snakes, action) and returns the joint targets (snakes, joints)."""
+
+    name = ""
+    observed: tuple[str, ...] = ()
+    """Names of the values the mode appends to the observation, in order."""
+
+    def __init__(self, config, num_snakes: int):
+        self.config = config
+        self.phase = np.zeros(num_snakes)
+
+    @staticmethod
+    def bounds(config) -> list[tuple[float, float]]:
+        """(low, high) of every action entry."""
+        raise NotImplementedError
+
+    def reset(self, index: np.ndarray) -> None:
+        self.phase[index] = 0.0
+
+    def observe(self, index: np.ndarray) -> np.ndarray:
+        """The values of `observed` for the snakes `index`, (len(index), len(observed))."""
+        return np.zeros((len(index), 0))
+
+    def targets(self, actions: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _wave(self, amplitude, omega, phase_offset) -> np.ndarray:
+        """The serpenoid targets at the current phase; then advance the phase by omega dt."""
+        cfg = self.config
+        targets = amplitude * np.sin(self.phase[:, None] - phase_offset * np.arange(cfg.num_joints))
+        self.phase = self.phase + omega * cfg.control_dt
+        return targets
+
+
+@register
+class Omega(ActionMode):
+    """The paper's: the action is omega (rad/s); A and phi are the config's."""
+
+    name = "omega"
+
+    @staticmethod
+    def bounds(config):
+        return [config.omega_range]
+
+    def targets(self, actions):
+        return self._wave(self.config.amplitude, actions[:, 0], self.config.phase_offset)
+
+
+@register
+class Serpenoid(ActionMode):
+    """The action is (A, omega, phi), used as given every step."""
+
+    name = "serpenoid"
+
+    @staticmethod
+    def bounds(config):
+        return [config.amplitude_range, config.omega_range, config.phase_offset_range]
+
+    def targets(self, actions):
+        return self._wave(actions[:, :1], actions[:, 1], actions[:, 2:])
+
+
+@register
+class Joints(ActionMode):
+    """The action is one target angle per joint (rad)."""
+
+    name = "joints"
+
+    @staticmethod
+    def bounds(config):
+        return [(-config.joint_limit, config.joint_limit)] * config.num_joints
+
+    def targets(self, actions):
+        return actions
+
+
+@register
+class SmoothSerpenoid(ActionMode):
+    """The action is the (A, omega, phi) the gait moves toward: the gait's parameters follow it
+    through a first-order low-pass filter of time constant ``parameter_smoothing_s``,
+    ``p <- p + (1 - exp(-dt / tau)) (a - p)``, starting each episode from the config's
+    (amplitude, omega, phase_offset). The current parameters are observed."""
+
+    name = "smooth_serpenoid"
+    observed = ("amplitude", "omega", "phase_offset")
+
+    def __init__(self, config, num_snakes):
+        super().__init__(config, num_snakes)
+        self.start = np.array([config.amplitude, config.omega, config.phase_offset])
+        self.params = np.tile(self.start, (num_snakes, 1))
+        self.gain = 1.0 - math.exp(-config.control_dt / config.parameter_smoothing_s)
+
+    bounds = staticmethod(Serpenoid.bounds)
+
+    def reset(self, index):
+        super().reset(index)
+        self.params[index] = self.start
+
+    def observe(self, index):
+        return self.params[index].copy()
+
+    def targets(self, actions):
+        self.params = self.params + self.gain * (actions - self.params)
+        p = self.params
+        return self._wave(p[:, :1], p[:, 1], p[:, 2:])
+
+
+@register
+class Residual(ActionMode):
+    """The config's serpenoid (amplitude, omega, phase_offset) plus the action, a bounded
+    correction per joint in [-residual_limit, residual_limit] rad: zero plays the equation gait,
+    and a policy can shape it along the body and over the cycle. The wave phase is observed as
+    (sin psi, cos psi)."""
+
+    name = "residual"
+    observed = ("sin_wave_phase", "cos_wave_phase")
+
+    @staticmethod
+    def bounds(config):
+        return [(-config.residual_limit, config.residual_limit)] * config.num_joints
+
+    def observe(self, index):
+        return np.stack([np.sin(self.phase[index]), np.cos(self.phase[index])], axis=1)
+
+    def targets(self, actions):
+        cfg = self.config
+        return self._wave(cfg.amplitude, cfg.omega, cfg.phase_offset) + actions
