@@ -13,7 +13,8 @@ the mean over seeds with a 95% Student-t interval. Its cost of transport (CoT) i
 the 17-joint frontier of ``envs/serpenoid_frontier.json`` at the seed's own speed.
 
 Writes to --out: ``scores.csv`` (one row per run and start), ``summary.json`` (per seed and per
-configuration, the acceptance check of issue 16), ``table.md`` and ``frontier_comparison.png``.
+configuration, the acceptance check of issue 16), ``table.md``, ``frontier_comparison.png``
+(speed against CoT) and ``learning_curves.png`` (the mean over seeds of each configuration).
 A run's scores are kept in ``scores/`` beside the checkpoint's SHA-256, and reused while that
 matches, so adding a sweep re-plays only its runs.
 """
@@ -28,6 +29,7 @@ import sys
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 from snake_trl.core import SnakeConfig
 from snake_trl.frontier import (
@@ -38,12 +40,13 @@ from snake_trl.frontier import (
     score_serpenoid,
     summarize_starts,
 )
-from snake_trl.rundir import finished_run, write_json_atomic, write_text_atomic
+from snake_trl.rundir import finished_run, read_scalar, write_json_atomic, write_text_atomic
 from snake_trl.stats import mean_ci
 from snake_trl.training import run_recipe
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from plot_curves import binned  # noqa: E402
 
 HAND_TUNED = {"amplitude": 0.2, "omega": 0.55, "phase_offset": 0.4}
 TIME_BOUND, POWER_BOUND = 28.2 / 33.0, 0.152 / 0.247
@@ -192,6 +195,39 @@ def figure(hand: dict, summaries: dict, front: list, path: Path):
     tmp.replace(path)
 
 
+CURVES = {
+    "train/mean_abs_power_w": "absolute power, training episodes (W)",
+    "eval/speed_mps": "speed, deterministic evaluation (m/s)",
+    "eval/cost_of_transport": "CoT, deterministic evaluation",
+    "losses/multiplier": "Lagrange multiplier",
+}
+
+
+def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
+    """Per configuration, the mean over seeds of each of `CURVES` against frames."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for name, runs in configs.items():
+        for ax, metric in zip(axes.flat, CURVES, strict=True):
+            logged = [run for run in runs if (run / "logs/scalars" / f"{metric}.csv").is_file()]
+            series = [read_scalar(run, metric) for run in logged]  # the paper's logs no multiplier
+            if not series:
+                continue
+            edges = np.linspace(0, max(r[:, 0].max() for r in series), bins + 1)
+            mean = np.nanmean(np.stack([binned(r, edges) for r in series]), axis=0)
+            ax.plot((edges[:-1] + edges[1:]) / 2, mean, label=f"{name} ({len(series)})")
+    for ax, title in zip(axes.flat, CURVES.values(), strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("frames")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
@@ -238,6 +274,7 @@ def main(argv):
     text = table(hand, summaries, front, args.starts)
     write_text_atomic(text, args.out / "table.md")
     figure(hand, summaries, front, args.out / "frontier_comparison.png")
+    learning_curves(configurations(args.sweeps), args.out / "learning_curves.png")
     print(text)
 
 

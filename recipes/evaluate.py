@@ -17,6 +17,7 @@ import imageio.v2 as imageio
 import matplotlib
 
 from snake_trl import evaluate, serpenoid_policy, summarize
+from snake_trl.actions import ACTION_MODES
 from snake_trl.metrics import rollout_metrics, rollouts
 from snake_trl.training import (
     load_checkpoint,
@@ -120,9 +121,7 @@ def main(argv):
     env.close()
 
     write_json_atomic(result, args.out / "comparison.json")
-    action_label = {"omega": "omega (rad/s)", "serpenoid": "A (rad)"}.get(
-        env.action_mode, "joint 1 target (rad)"
-    )
+    action_label = ACTION_MODES[env.action_mode].label
     plot_trajectories(runs, args.out / "trajectories.png", label, action_label)
     for name in gaits:
         s = result[name]["summary"]

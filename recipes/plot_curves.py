@@ -10,24 +10,15 @@ averaged in frame bins; with several runs the line is their mean and the band th
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import matplotlib
 import numpy as np
 
+from snake_trl.rundir import read_scalar
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-
-def read_scalar(run_dir: Path, metric: str) -> np.ndarray:
-    """(step, value) rows of `metric`, one per logged episode or iteration."""
-    path = Path(run_dir) / "logs" / "scalars" / f"{metric}.csv"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist; is {run_dir} a run directory?")
-    with path.open() as f:
-        rows = np.array([(float(s), float(v)) for s, v in csv.reader(f)])
-    return rows
 
 
 def binned(rows: np.ndarray, edges: np.ndarray) -> np.ndarray:

@@ -29,6 +29,8 @@ class ActionMode:
     clipped actions (snakes, action) and returns the joint targets (snakes, joints)."""
 
     name = ""
+    label = "action 0"
+    """What the action's first entry is, for plots."""
     observed: tuple[str, ...] = ()
     """Names of the values the mode appends to the observation, in order."""
 
@@ -64,6 +66,7 @@ class Omega(ActionMode):
     """The paper's: the action is omega (rad/s); A and phi are the config's."""
 
     name = "omega"
+    label = "omega (rad/s)"
 
     @staticmethod
     def bounds(config):
@@ -78,6 +81,7 @@ class Serpenoid(ActionMode):
     """The action is (A, omega, phi), used as given every step."""
 
     name = "serpenoid"
+    label = "A (rad)"
 
     @staticmethod
     def bounds(config):
@@ -92,6 +96,7 @@ class Joints(ActionMode):
     """The action is one target angle per joint (rad)."""
 
     name = "joints"
+    label = "joint 1 target (rad)"
 
     @staticmethod
     def bounds(config):
@@ -109,6 +114,7 @@ class SmoothSerpenoid(ActionMode):
     (amplitude, omega, phase_offset). The current parameters are observed."""
 
     name = "smooth_serpenoid"
+    label = "A target (rad)"
     observed = ("amplitude", "omega", "phase_offset")
 
     def __init__(self, config, num_snakes):
@@ -140,6 +146,7 @@ class Residual(ActionMode):
     (sin psi, cos psi)."""
 
     name = "residual"
+    label = "joint 1 correction (rad)"
     observed = ("sin_wave_phase", "cos_wave_phase")
 
     @staticmethod

@@ -10,12 +10,14 @@ process started by the lock's owner (a sweep starting a recipe) inherits it thro
 a recipe orphaned by a killed sweep keeps its run until it ends.
 
 `run_files` lists what a directory holds of a run; `finished_run` says, from those files alone,
-whether the run is done (a valid ``eval.json`` beside its ``last.pt``).
+whether the run is done (a valid ``eval.json`` beside its ``last.pt``); `read_scalar` reads what
+its logger wrote.
 """
 
 from __future__ import annotations
 
 import contextlib
+import csv
 import json
 import os
 import secrets
@@ -65,6 +67,18 @@ def read_eval(directory) -> dict | None:
         return None
     ok = isinstance(data, dict) and isinstance(data.get("summary"), dict) and "frames" in data
     return data if ok else None
+
+
+def read_scalar(directory, metric: str):
+    """(step, value) rows, a NumPy array (n, 2), that the torchrl CSV logger wrote for `metric`
+    (``train/speed_mps``, ``losses/multiplier``...) in a run directory."""
+    import numpy as np
+
+    path = Path(directory) / "logs" / "scalars" / f"{metric}.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist; is {directory} a run directory?")
+    with path.open() as f:
+        return np.array([(float(s), float(v)) for s, v in csv.reader(f)]).reshape(-1, 2)
 
 
 def finished_run(directory) -> bool:

@@ -241,11 +241,19 @@ def _name(call) -> str:
 
 
 def _run_local(calls, jobs, cpus_per_run):
+    """Run the calls `jobs` at a time. On Ctrl-C the runs in progress (which get the same
+    SIGINT) checkpoint and stop, and the queued ones never start."""
     jobs = jobs or max(1, (os.cpu_count() or 1) // cpus_per_run)
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
+    pool = ThreadPoolExecutor(max_workers=jobs)
+    try:
         futures = {pool.submit(run_one, *call): _name(call) for call in calls}
         for future in as_completed(futures):
             yield futures[future], future.result()
+    except KeyboardInterrupt:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=True)
 
 
 def _run_ray(calls, jobs, cpus_per_run):

@@ -1,9 +1,11 @@
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -249,6 +251,25 @@ def test_two_sweeps_on_one_directory_train_each_run_once(tmp_path):
         assert read_status(tmp_path / "sweep" / name)["status"] == "ok"
         assert (tmp_path / "sweep" / name / "log.txt").read_text().count("$ ") == 1
     assert not list((tmp_path / "sweep").glob("*/run.lock")), "every lock was released"
+
+
+def test_ctrl_c_stops_a_local_sweep_without_starting_the_queued_runs(tmp_path):
+    (tmp_path / "slow_recipe.py").write_text("import time; time.sleep(30)\n" + FAKE_RECIPE)
+    code = SLOW_SWEEP.format(root=str(tmp_path)).replace("jobs=2", "jobs=1")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    sweep = tmp_path / "sweep"
+    for _ in range(200):  # until the first run has started
+        if list(sweep.glob("*/log.txt")):
+            break
+        time.sleep(0.05)
+    time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole group
+    proc.communicate(timeout=30)
+    assert proc.returncode != 0
+    started = sorted(p.parent.name for p in sweep.glob("*/log.txt"))
+    assert started == ["fake__paper__s0"], "the queued run s3 never started"
 
 
 TINY_PPO = [  # one 64-frame batch of the PPO recipe: 4 snakes x 16 steps

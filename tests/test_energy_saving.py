@@ -1,0 +1,94 @@
+import json
+import math
+import sys
+
+import pytest
+from conftest import ROOT, run_script
+
+from snake_trl.frontier import frontier_cot, load_frontier
+
+sys.path.insert(0, str(ROOT / "recipes"))
+import energy_saving  # noqa: E402
+
+HAND = {"time_to_target_s": 32.0, "mean_abs_power_w": 10.0}
+FRONT = load_frontier(17)
+
+
+def summary(time, power, speed=0.4, cot=0.08, reach=1.0):
+    return {
+        "reach_rate": reach,
+        "time_to_target_s": time,
+        "speed_mps": speed,
+        "mean_abs_power_w": power,
+        "mean_power_w": power / 3,
+        "cost_of_transport": cot,
+    }
+
+
+@pytest.mark.parametrize(
+    "time, power, reach, meets",
+    [
+        (27.3, 6.1, 1.0, True),  # 0.853x and 0.61x
+        (27.5, 6.1, 1.0, False),  # 0.859x the time
+        (27.3, 6.2, 1.0, False),  # 0.62x the power is above 0.152 / 0.247
+        (27.3, 6.1, 0.9, False),  # one start missed
+    ],
+)
+def test_a_seed_meets_the_bounds_only_within_both_on_every_start(
+    time, power, reach, meets, tmp_path
+):
+    row = energy_saving.seed_row("c", tmp_path, summary(time, power, reach=reach), HAND, FRONT)
+    assert row["meets_bounds"] is meets
+    assert row["time_ratio"] == pytest.approx(time / 32.0)
+    assert row["cot_ratio"] == pytest.approx(0.08 / frontier_cot(0.4, FRONT))
+
+
+def test_the_table_puts_a_configuration_at_a_speed_only_within_5_percent(tmp_path):
+    rows = [
+        energy_saving.seed_row("c", tmp_path, summary(25, 6, speed=v, cot=0.07), HAND, FRONT)
+        for v in (0.36, 0.37)
+    ]
+    text = energy_saving.table(
+        {**HAND, "speed_mps": 0.3, "cost_of_transport": 0.19},
+        {"c": energy_saving.config_summary(rows)},
+        FRONT,
+        10,
+    )
+    at = {line.split("|")[1].strip(): line for line in text.splitlines() if line.startswith("| 0.")}
+    assert "| c |" in at["0.35"] and "none within 5%" in at["0.30"] and "none" in at["0.50"]
+
+
+@pytest.mark.slow
+def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
+    sweep = tmp_path / "sweep"
+    for seed in (0, 1):
+        run_script(
+            "ppo_snake.py",
+            "env.preset=energy_residual",
+            "env.overrides.num_joints=5",
+            "env.overrides.max_episode_steps=20",
+            "env.num_envs=4",
+            "collector.frames_per_batch=64",
+            "collector.total_frames=64",
+            "loss.epochs=1",
+            "loss.mini_batch_size=64",
+            "logger.progress_bar=false",
+            f"seed={seed}",
+            f"logger.run_dir={sweep / f'ppo_snake__energy_residual__s{seed}'}",
+        )
+    out = tmp_path / "out"
+    run_script("energy_saving.py", str(sweep), "--out", str(out), "--starts", "2")
+    data = json.loads((out / "summary.json").read_text())
+    assert [r["run"] for r in data["seeds"]] == [
+        f"ppo_snake__energy_residual__s{k}" for k in (0, 1)
+    ]
+    config = data["configurations"]["sweep/ppo_snake__energy_residual"]
+    assert config["seeds"] == 2 and config["seeds_meeting_bounds"] == 0  # 20 steps reach nothing
+    assert math.isnan(config["time_to_target_s"]["mean"])
+    assert len((out / "scores.csv").read_text().splitlines()) == 1 + 2 * 2
+    for name in ("table.md", "frontier_comparison.png", "learning_curves.png"):
+        assert (out / name).stat().st_size > 0, name
+    cached = sorted((out / "scores").iterdir())
+    stamps = [p.stat().st_mtime_ns for p in cached]
+    run_script("energy_saving.py", str(sweep), "--out", str(out), "--starts", "2")
+    assert [p.stat().st_mtime_ns for p in cached] == stamps, "unchanged runs are not re-played"
