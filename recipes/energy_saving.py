@@ -40,7 +40,13 @@ from snake_trl.frontier import (
     score_serpenoid,
     summarize_starts,
 )
-from snake_trl.rundir import finished_run, read_scalar, write_json_atomic, write_text_atomic
+from snake_trl.rundir import (
+    finished_run,
+    read_scalar,
+    write_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
 from snake_trl.stats import mean_ci
 from snake_trl.training import run_recipe
 
@@ -228,11 +234,47 @@ def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
     tmp.replace(path)
 
 
+BEST_FILES = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
+
+
+def pick_best(rows: list[dict], summaries: dict) -> dict | None:
+    """The seed to commit as the energy-saving gait: from the configuration with the most seeds
+    within the bounds (then the lowest mean CoT), its seed within the bounds of lowest CoT."""
+    ranked = sorted(
+        summaries,
+        key=lambda k: (
+            -summaries[k]["seeds_meeting_bounds"],
+            summaries[k]["cost_of_transport"]["mean"],
+        ),
+    )
+    for name in ranked:
+        seeds = [r for r in rows if r["configuration"] == name and r["meets_bounds"]]
+        if seeds:
+            return min(seeds, key=lambda r: r["cost_of_transport"])
+    return None
+
+
+def copy_best(best: dict, run: Path, data: dict, hand: dict, out: Path):
+    """The run's files, and its scores over the starts beside the hand-tuned gait's."""
+    out.mkdir(parents=True, exist_ok=True)
+    for name in BEST_FILES:
+        if (run / name).is_file():
+            payload = (run / name).read_bytes()
+            write_atomic(out / name, lambda tmp, payload=payload: Path(tmp).write_bytes(payload))
+    write_json_atomic(
+        {"run": str(run), **best, "episodes": data["episodes"], "hand_tuned": hand},
+        out / "scores.json",
+    )
+
+
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--starts", type=int, default=10, help="perturbed starts per gait")
+    parser.add_argument(
+        "--best-out", type=Path, help="copy the best seed within the bounds (and its scores) here"
+    )
     args = parser.parse_args(argv)
     if not 1 <= args.starts <= 1000:
         parser.error(f"--starts {args.starts} is out of range; accepted: 1 to 1000")
@@ -243,11 +285,12 @@ def main(argv):
     args.out.mkdir(parents=True, exist_ok=True)
     front = load_frontier(17)
     hand = score_serpenoid(SnakeConfig(), **HAND_TUNED, seeds=range(args.starts))
-    rows, scores, summaries = [], [], {}
+    rows, scores, summaries, played = [], [], {}, {}
     for name, runs in configurations(args.sweeps).items():
         seeds = []
         for run in runs:
             data = run_scores(run, args.out / "scores", args.starts)
+            played[name, run.name] = run, data
             summary = summarize_starts(data["episodes"])
             seeds.append(seed_row(name, run, summary, hand, front))
             scores += [
@@ -271,6 +314,11 @@ def main(argv):
         args.out / "summary.json",
     )
     write_text_atomic(_csv(scores), args.out / "scores.csv")
+    best = pick_best(rows, summaries)
+    if args.best_out is not None and best is not None:
+        run, data = played[best["configuration"], best["run"]]
+        copy_best(best, run, data, hand, args.best_out)
+        print(f"best: {best['configuration']} {best['run']} -> {args.best_out}")
     text = table(hand, summaries, front, args.starts)
     write_text_atomic(text, args.out / "table.md")
     figure(hand, summaries, front, args.out / "frontier_comparison.png")

@@ -92,3 +92,22 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
     stamps = [p.stat().st_mtime_ns for p in cached]
     run_script("energy_saving.py", str(sweep), "--out", str(out), "--starts", "2")
     assert [p.stat().st_mtime_ns for p in cached] == stamps, "unchanged runs are not re-played"
+
+
+def test_the_best_gait_comes_from_the_configuration_with_most_seeds_within_the_bounds(tmp_path):
+    def rows(config, cots, meets):
+        out = []
+        for k, (cot, ok) in enumerate(zip(cots, meets, strict=True)):
+            row = energy_saving.seed_row(
+                config, tmp_path / f"r__s{k}", summary(25, 6, cot=cot), HAND, FRONT
+            )
+            out.append({**row, "meets_bounds": ok})
+        return out
+
+    a = rows("a", [0.05, 0.06, 0.07], [True, False, False])  # cheapest, but 1 seed within
+    b = rows("b", [0.09, 0.08, 0.10], [True, True, False])
+    summaries = {"a": energy_saving.config_summary(a), "b": energy_saving.config_summary(b)}
+    best = energy_saving.pick_best(a + b, summaries)
+    assert (best["configuration"], best["run"]) == ("b", "r__s1")
+    none = [{**r, "meets_bounds": False} for r in a]
+    assert energy_saving.pick_best(none, {"a": energy_saving.config_summary(none)}) is None
