@@ -42,13 +42,15 @@ from snake_trl.frontier import (
 )
 from snake_trl.rundir import (
     finished_run,
+    read_eval,
     read_scalar,
     write_atomic,
     write_json_atomic,
     write_text_atomic,
 )
 from snake_trl.stats import mean_ci
-from snake_trl.training import run_recipe
+from snake_trl.sweep import read_status
+from snake_trl.training import load_checkpoint, run_recipe
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -119,6 +121,24 @@ def config_summary(rows: list[dict]) -> dict:
     return out
 
 
+def training_cost(runs: list[Path]) -> dict:
+    """Frames per run and wall-clock minutes per run (from the sweep's ``status.json``)."""
+    frames = [read_eval(run)["frames"] for run in runs]
+    minutes = [read_status(run)["seconds"] / 60 for run in runs if read_status(run)]
+    return {"frames_per_run": max(frames), "minutes_per_run": mean_ci(minutes)}
+
+
+def base_gait(run: Path, starts: int) -> dict | None:
+    """A residual run's equation gait alone (zero correction) over the same starts: where its
+    learning started."""
+    kwargs = load_checkpoint(run / "last.pt")["env_kwargs"]
+    config = SnakeConfig(**{**kwargs, "action_mode": "serpenoid"})
+    if kwargs.get("action_mode") != "residual":
+        return None
+    gait = {k: config.to_dict()[k] for k in HAND_TUNED}
+    return {**gait, **score_serpenoid(config, **gait, seeds=range(starts))}
+
+
 def fmt(ci: dict, digits: int = 3) -> str:
     if ci["n"] == 0 or math.isnan(ci["mean"]):
         return "–"
@@ -147,6 +167,21 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
             f"{fmt(s['mean_abs_power_w'], 2)} | {fmt(s['cost_of_transport'])} | "
             f"{fmt(s['cot_ratio'])} |"
         )
+        base = s.get("base_gait")
+        if base:
+            ratio = base["cost_of_transport"] / frontier_cot(base["speed_mps"], front)
+            lines.append(
+                f"| ↳ its equation gait, zero correction | – | – | "
+                f"{base['time_to_target_s']:.2f} | {base['speed_mps']:.3f} | "
+                f"{base['mean_abs_power_w']:.2f} | {base['cost_of_transport']:.3f} | "
+                f"{ratio:.3f} |"
+            )
+    lines += ["", "Training cost per run (wall-clock minutes on this machine, mean [95% CI]):", ""]
+    lines += [
+        f"- {name}: {s['frames_per_run']:,} frames, {fmt(s['minutes_per_run'], 1)} min"
+        for name, s in summaries.items()
+        if "frames_per_run" in s
+    ]
     lines += [
         "",
         f"At the target speeds (a configuration counts within {SPEED_MATCH:.0%} of the speed):",
@@ -187,7 +222,19 @@ def figure(hand: dict, summaries: dict, front: list, path: Path):
         x, y = s["speed_mps"], s["cost_of_transport"]
         xerr = None if math.isnan(x["low"]) else [[x["mean"] - x["low"]], [x["high"] - x["mean"]]]
         yerr = None if math.isnan(y["low"]) else [[y["mean"] - y["low"]], [y["high"] - y["mean"]]]
-        ax.errorbar(x["mean"], y["mean"], xerr=xerr, yerr=yerr, fmt="o", capsize=3, label=name)
+        line = ax.errorbar(
+            x["mean"], y["mean"], xerr=xerr, yerr=yerr, fmt="o", capsize=3, label=name
+        )
+        if s.get("base_gait"):
+            base = s["base_gait"]
+            ax.plot(
+                base["speed_mps"],
+                base["cost_of_transport"],
+                "x",
+                ms=9,
+                color=line[0].get_color(),
+                label=f"{name}: its equation gait alone",
+            )
     ax.set_xlabel("speed (m/s)")
     ax.set_ylabel("cost of transport (absolute work / m g d)")
     ax.set_title("Learned gaits vs the equation-gait frontier (mean, 95% CI over seeds)")
@@ -300,6 +347,11 @@ def main(argv):
             print(f"{name} {run.name}: {json.dumps({k: round(v, 3) for k, v in summary.items()})}")
         rows += seeds
         summaries[name] = config_summary(seeds)
+        if all(read_status(run) for run in runs):
+            summaries[name].update(training_cost(runs))
+        base = base_gait(runs[0], args.starts)
+        if base is not None:
+            summaries[name]["base_gait"] = base
 
     write_json_atomic(
         {
