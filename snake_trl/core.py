@@ -13,12 +13,13 @@ import operator
 import os
 import sys
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from numbers import Integral, Real
 
 import numpy as np
 
 from snake_trl.actions import ACTION_MODES
+from snake_trl.keys import OBSERVED
 
 
 @contextmanager
@@ -113,7 +114,11 @@ class SnakeConfig:
     goal_reward: float = 100.0
     """The reward on the step that reaches the goal."""
     energy_weight: float = 0.0
-    """Penalty per joule of absolute mechanical work; 0 is the paper's reward."""
+    """Penalty per joule of absolute mechanical work (the ``energy`` term's weight); 0 is the
+    paper's reward."""
+    reward_weights: dict[str, float] = field(default_factory=dict)
+    """Weight of each other reward term (progress, velocity, time, goal); a term left out
+    weighs 1, as in the paper's reward (``envs/paper.toml`` lists them)."""
     reset_noise: float = 0.0
     """Initial joint angles are drawn uniformly in [-reset_noise, reset_noise] rad."""
     include_joint_state: bool = False
@@ -157,6 +162,15 @@ class SnakeConfig:
         _check_real("omega", self.omega)
         _check_real("phase_offset", self.phase_offset)
         _check_real("goal_reward", self.goal_reward)
+        weighted = [t for t in REWARD_TERMS if t != "energy"]
+        if not isinstance(self.reward_weights, dict) or set(self.reward_weights) - set(weighted):
+            raise ValueError(
+                f"reward_weights={self.reward_weights!r} is not accepted; accepted: a table of "
+                f"weights for {', '.join(weighted)} (energy's is energy_weight)"
+            )
+        for term, weight in self.reward_weights.items():
+            _check_real(f"reward_weights.{term}", weight)
+        self.reward_weights = {t: float(w) for t, w in self.reward_weights.items()}
         if not isinstance(self.include_joint_state, bool):
             raise ValueError(
                 f"include_joint_state={self.include_joint_state!r} is not accepted; "
@@ -258,18 +272,6 @@ def substep_power(torque: np.ndarray, start_velocity: np.ndarray, velocity: np.n
 def _yaw(quaternions: np.ndarray) -> np.ndarray:
     x, y, z, w = (quaternions[..., i] for i in range(4))
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-OBSERVED = (
-    "observation",
-    "head_position",
-    "centroid_position",
-    "centroid_velocity",
-    "distance_to_target_m",
-    "sim_time_s",
-    "joint_angle",
-)
-"""What a step observes; a physics fault repeats the last good values of these."""
 
 
 def _norms(vectors: np.ndarray) -> np.ndarray:
@@ -558,8 +560,9 @@ class SnakeBatch:
             "velocity": np.where(reached, 0.0, forward_velocity),
             "time": np.where(reached, 0.0, -1.0),
             "goal": np.where(reached, cfg.goal_reward, 0.0),
-            "energy": -cfg.energy_weight * joint_abs_power.sum(axis=1) * dt,
         }
+        terms = {k: v * cfg.reward_weights.get(k, 1.0) for k, v in terms.items()}
+        terms["energy"] = -cfg.energy_weight * joint_abs_power.sum(axis=1) * dt
         # Terms and reward are float32 sums in a fixed order, so they add up exactly.
         terms = {k: v.astype(np.float32) for k, v in terms.items()}
         reward = np.zeros(self.num_snakes, dtype=np.float32)

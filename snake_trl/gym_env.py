@@ -6,19 +6,8 @@ import gymnasium as gym
 import numpy as np
 
 from snake_trl.core import SnakeConfig, SnakeCore
+from snake_trl.keys import INFO_KEYS
 from snake_trl.presets import load_preset
-
-INFO_KEYS = (
-    "head_position",
-    "centroid_position",
-    "centroid_velocity",
-    "distance_to_target_m",
-    "progress_m",
-    "sim_time_s",
-    "joint_angle",
-    "joint_power",
-    "joint_abs_power",
-)
 
 
 class SnakeGymEnv(gym.Env):

@@ -125,6 +125,24 @@ def test_energy_penalty_is_weighted_absolute_work(make_env):
     assert (rollout["reward_terms", "energy"] < 0).any()
 
 
+def test_reward_weights_from_a_preset_scale_their_terms_and_still_add_up(make_env):
+    from snake_trl import load_preset
+
+    assert load_preset("paper")["reward_weights"] == dict.fromkeys(REWARD_TERMS[:4], 1.0)
+    plain = play(make_env(5, "joints", seed=0), random_actions(make_env(5, "joints"), 20))
+    weights = {"progress": 2.0, "velocity": 0.0, "time": 0.5}
+    env = make_env(5, "joints", seed=0, reward_weights=weights)
+    rollout = play(env, random_actions(env, 20))
+    terms = rollout["reward_terms"]
+    assert torch.equal(sum(terms[k] for k in REWARD_TERMS), rollout["reward"])
+    torch.testing.assert_close(terms["progress"], 2 * plain["reward_terms", "progress"])
+    assert (terms["velocity"] == 0).all() and (terms["time"] == -0.5).all()
+    with pytest.raises(ValueError, match=r"reward_weights=\{'speed': 1\}.*progress, velocity"):
+        make_env(5, reward_weights={"speed": 1})
+    with pytest.raises(ValueError, match="reward_weights.time=nan"):
+        make_env(5, reward_weights={"time": float("nan")})
+
+
 def test_goal_step_rewards_100_and_terminates(make_env):
     env = make_env(10, seed=0, target_distance=0.5)
     td = env.rollout(600, serpenoid_policy(env), break_when_any_done=True)
@@ -430,3 +448,21 @@ def test_fewer_solver_iterations_are_another_trajectory(make_env):
     assert not torch.equal(a["observation"], b["observation"])
     explicit = make_env(5, seed=0, solver_iterations=50)
     assert torch.equal(play(explicit, actions)["observation"], a["observation"])
+
+
+def test_the_step_key_table_makes_the_specs_the_gym_info_and_the_docstring(make_env):
+    from snake_trl.gym_env import SnakeGymEnv
+    from snake_trl.keys import STEP_KEYS
+
+    env = make_env(num_joints=5, num_envs=2, seed=0, include_joint_state=True)
+    gym_env = SnakeGymEnv(num_joints=5, include_joint_state=True)
+    _, info = gym_env.reset(seed=0)
+    *_, info = gym_env.step(gym_env.action_space.sample())
+    gym_env.close()
+    td = env.rand_step(env.reset())["next"]
+    for key in STEP_KEYS:
+        size = {"joints": 5, "observation": 9 + 10}.get(key.width, key.width)
+        assert env.observation_spec[key.name].shape == (2, size), key.name
+        assert td[key.name].shape == (2, size), key.name
+        assert key.name == "observation" or np.shape(info[key.name]) in {(size,), ()}, key.name
+        assert f"``{key.name}``" in SnakeEnv.__doc__, key.name
