@@ -13,7 +13,7 @@ from snake_trl.core import SnakeConfig, SnakeCore
 from snake_trl.presets import load_preset, preset_names
 
 __version__ = "0.1.0"
-GYM_ID = "snake_trl/Snake-v0"
+GYM_ID = "snake_trl/Snake-v1"
 
 if GYM_ID not in gymnasium.registry:
     gymnasium.register(GYM_ID, entry_point="snake_trl.gym_env:SnakeGymEnv")
@@ -28,8 +28,8 @@ _LAZY = {
     "optimized_gait": "snake_trl.serpenoid",
     "serpenoid_angles": "snake_trl.serpenoid",
     "serpenoid_policy": "snake_trl.serpenoid",
-    "load_env": "snake_trl.training",
-    "load_policy": "snake_trl.training",
+    "load_env": "snake_trl.checkpoints",
+    "load_policy": "snake_trl.checkpoints",
 }
 
 

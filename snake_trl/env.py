@@ -19,125 +19,130 @@ from snake_trl.presets import load_preset
 class SnakeEnv(EnvBase):
     r"""A chain of spheres on revolute z-axis joints that crawls 10 m to a target.
 
-        ## Description
-        The robot of Liu & Barati Farimani, "An Energy-Saving Snake Locomotion Gait Policy Obtained
-        Using Deep Reinforcement Learning", built in code like PyBullet's own ``snake.py`` example:
-        ``num_joints + 1`` spheres (radius 0.25 m, 1 kg, 0.01 m apart) lie along +y with the head
-        (red) at the origin. Every sphere has anisotropic friction ``[1, 0.01, 0.01]`` scaling a
-        lateral friction of 2.0, so it slides freely along the body and grips across it, and lateral
-        undulation pushes the body forward (-y). Each joint is a position-controlled motor with a
-        10 N·m torque limit. Physics runs at 240 Hz and the agent acts every 1/30 s (8 substeps).
-        Each snake owns its own PyBullet DIRECT client, so envs in one process, the snakes of a
-        batched env, and ``ParallelEnv`` workers share no state.
+    ## Description
+    The robot of Liu & Barati Farimani, "An Energy-Saving Snake Locomotion Gait Policy Obtained
+    Using Deep Reinforcement Learning", built in code like PyBullet's own ``snake.py`` example:
+    ``num_joints + 1`` spheres (radius 0.25 m, 1 kg, 0.01 m apart) lie along +y with the head
+    (red) at the origin. Every sphere has anisotropic friction ``[1, 0.01, 0.01]`` scaling a
+    lateral friction of 2.0, so it slides freely along the body and grips across it, and lateral
+    undulation pushes the body forward (-y). Each joint is a position-controlled motor with a
+    10 N·m torque limit. Physics runs at 240 Hz and the agent acts every 1/30 s (8 substeps).
+    Each snake owns its own PyBullet DIRECT client, so envs in one process, the snakes of a
+    batched env, and ``ParallelEnv`` workers share no state.
 
-        ## Joints
-        | Index | Joint                          | Range (rad)                 |
-        |-------|--------------------------------|-----------------------------|
-        | 0     | head sphere to sphere 1        | [-joint_limit, joint_limit] |
-        | i     | sphere i to sphere i + 1       | [-joint_limit, joint_limit] |
-        | N - 1 | sphere N - 1 to the tail       | [-joint_limit, joint_limit] |
+    ## Joints
+    | Index | Joint                          | Range (rad)                 |
+    |-------|--------------------------------|-----------------------------|
+    | 0     | head sphere to sphere 1        | [-joint_limit, joint_limit] |
+    | i     | sphere i to sphere i + 1       | [-joint_limit, joint_limit] |
+    | N - 1 | sphere N - 1 to the tail       | [-joint_limit, joint_limit] |
 
-        ## Action space, by ``action_mode``
-        The serpenoid gait is ``theta_i = A sin(psi - i phi)`` for joint ``i = 0..N-1`` (the paper's
-        ``(i - 1) phi`` with 1-based ``i``), where the wave phase is integrated,
-        ``psi <- psi + omega dt``, so changing omega never makes the joints jump.
+    ## Action space, by ``action_mode``
+    The serpenoid gait is ``theta_i = A sin(psi - i phi)`` for joint ``i = 0..N-1`` (the paper's
+    ``(i - 1) phi`` with 1-based ``i``), where the wave phase is integrated,
+    ``psi <- psi + omega dt``, so changing omega never makes the joints jump.
 
-        | Mode                   | Shape | Meaning                          | Range (defaults)         |
-        |------------------------|-------|----------------------------------|--------------------------|
-        | ``omega``              | (1,)  | omega (rad/s); A, phi fixed      | ``omega_range`` [0, 2]   |
-        | ``serpenoid``          | (3,)  | A (rad), omega (rad/s), phi      | ``amplitude_range``      |
-        |                        |       | (rad)                            | [0, 1], ``omega_range``  |
-        |                        |       |                                  | [0, 2],                  |
-        |                        |       |                                  | ``phase_offset_range``   |
-        |                        |       |                                  | [0, 1.5]                 |
-        | ``smooth_serpenoid``   | (3,)  | the (A, omega, phi) the gait's   | as ``serpenoid``         |
-        |                        |       | parameters follow, low-pass      |                          |
-        |                        |       | filtered with time constant      |                          |
-        |                        |       | ``parameter_smoothing_s`` (1 s)  |                          |
-        | ``residual``           | (N,)  | a correction (rad) per joint,    | ``residual_limit``       |
-        |                        |       | added to the config's serpenoid  | [-0.1, 0.1]              |
-        | ``joints``             | (N,)  | target angle per joint (rad)     | ``joint_limit`` [-1, 1]  |
+    | Mode                   | Shape | Meaning                          | Range (defaults)         |
+    |------------------------|-------|----------------------------------|--------------------------|
+    | ``omega``              | (1,)  | omega (rad/s); A, phi fixed      | ``omega_range`` [0, 2]   |
+    | ``serpenoid``          | (3,)  | A (rad), omega (rad/s), phi      | ``amplitude_range``      |
+    |                        |       | (rad)                            | [0, 1], ``omega_range``  |
+    |                        |       |                                  | [0, 2],                  |
+    |                        |       |                                  | ``phase_offset_range``   |
+    |                        |       |                                  | [0, 1.5]                 |
+    | ``smooth_serpenoid``   | (3,)  | the (A, omega, phi) the gait's   | as ``serpenoid``         |
+    |                        |       | parameters follow, low-pass      |                          |
+    |                        |       | filtered with time constant      |                          |
+    |                        |       | ``parameter_smoothing_s`` (1 s)  |                          |
+    | ``residual``           | (N,)  | a correction (rad) per joint,    | ``residual_limit``       |
+    |                        |       | added to the config's serpenoid  | [-0.1, 0.1]              |
+    | ``joints``             | (N,)  | target angle per joint (rad)     | ``joint_limit`` [-1, 1]  |
 
-        `snake_trl.actions` defines the modes, one class each; a new one is registered there.
-        ``smooth_serpenoid`` appends its current (A, omega, phi) to the observation, ``residual``
-        the sine and cosine of the wave phase psi.
+    `snake_trl.actions` defines the modes, one class each; a new one is registered there.
+    ``smooth_serpenoid`` appends its current (A, omega, phi) to the observation, ``residual``
+    the sine and cosine of the wave phase psi.
 
-        An out-of-range action is clipped to the spec before it is used, as Gymnasium's MuJoCo envs
-        leave to the simulator; a non-finite action raises ``ValueError`` and a non-float one
-        ``TypeError``.
+    An out-of-range action is clipped to the spec before it is used, as Gymnasium's MuJoCo envs
+    leave to the simulator; a non-finite action raises ``ValueError`` and a non-float one
+    ``TypeError``.
 
-        ## Observation space (key ``observation``, Table I of the paper)
-        | Index | Observation                                       | Unit |
-        |-------|---------------------------------------------------|------|
-        | 0     | head x                                            | m    |
-        | 1     | head y                                            | m    |
-        | 2     | sin of the head yaw                               |      |
-        | 3     | cos of the head yaw                               |      |
-        | 4     | centroid x                                        | m    |
-        | 5     | centroid y                                        | m    |
-        | 6     | sin of the centroid yaw (circular mean of links)  |      |
-        | 7     | cos of the centroid yaw                           |      |
-        | 8     | centroid velocity toward the target               | m/s  |
-        | 9..   | joint angles, then joint velocities, if ``include_joint_state`` | rad, rad/s |
-        | then  | what the action mode observes (see above)         |      |
+    ## Observation space (key ``observation``, Table I of the paper)
+    | Index | Observation                                       | Unit |
+    |-------|---------------------------------------------------|------|
+    | 0     | head x                                            | m    |
+    | 1     | head y                                            | m    |
+    | 2     | sin of the head yaw                               |      |
+    | 3     | cos of the head yaw                               |      |
+    | 4     | centroid x                                        | m    |
+    | 5     | centroid y                                        | m    |
+    | 6     | sin of the centroid yaw (circular mean of links)  |      |
+    | 7     | cos of the centroid yaw                           |      |
+    | 8     | centroid velocity toward the target               | m/s  |
+    | 9..   | joint angles, then joint velocities, if ``include_joint_state`` | rad, rad/s |
+    | then  | what the action mode observes (see above)         |      |
 
-        Yaw 0 is the starting pose, body axis along -y. The centroid velocity is the mean over the
-        control step, ``(c_t - c_{t-1}) / dt``.
+    Yaw 0 is the starting pose, body axis along -y. The centroid velocity is the mean over the
+    control step, ``(c_t - c_{t-1}) / dt``.
 
-        ## Step keys
-        Besides ``reward``, ``done``, ``terminated``, ``truncated`` and ``physics_fault``, every
-        step (and, where it makes sense, every reset) carries, per snake (`snake_trl.keys`):
+    ## Step keys
+    Besides ``reward``, ``done``, ``terminated``, ``truncated`` and ``physics_fault``, every
+    step (and, where it makes sense, every reset) carries, per snake (`snake_trl.keys`):
 
     {step_keys}
 
-        and ``reward_terms``, the reward's terms (below).
+    and ``reward_terms``, the reward's terms (below).
 
-        ## Rewards
-        ``reward = progress + velocity + time + goal + energy``, the terms under ``reward_terms``,
+    ## Rewards
+    ``reward = progress + velocity + time + goal + energy``, the terms under ``reward_terms``,
     each scaled by its weight in ``reward_weights`` (1 when left out, as in the paper's reward;
     the ``energy`` term's weight is ``energy_weight``):
 
-        - ``progress = max(dx, 0)``: dx is the head's progress toward the target this step (m);
-        - ``velocity = v``: the centroid velocity toward the target (m/s);
-        - ``time = -1``;
-        - ``goal = goal_reward`` (100) on the step that reaches the goal; on that step progress,
-          velocity and time are 0, so the reward is 100 as in the paper;
-        - ``energy = -energy_weight * sum_k |tau_k phidot_k| dt``; ``energy_weight`` defaults to 0,
-          the paper's reward.
+    - ``progress = max(dx, 0)``: dx is the head's progress toward the target this step (m);
+    - ``velocity = v``: the centroid velocity toward the target (m/s);
+    - ``time = -1``;
+    - ``goal = goal_reward`` (100) on the step that reaches the goal; on that step progress,
+      velocity and time are 0, so the reward is 100 as in the paper;
+    - ``energy = -energy_weight * sum_k |tau_k phidot_k| dt``; ``energy_weight`` defaults to 0,
+      the paper's reward.
 
-        ## Starting state
-        Straight along +y, at rest. With ``reset_noise > 0`` each joint starts at an angle drawn
-        uniformly in ``[-reset_noise, reset_noise]`` from the env's private generator. The default
-        is 0: the paper resets to a fixed pose.
+    ## Starting state
+    Straight along +y, at rest. With ``reset_noise > 0`` each joint starts at an angle drawn
+    uniformly in ``[-reset_noise, reset_noise]`` from the env's private generator. The default
+    is 0: the paper resets to a fixed pose.
 
-        ## Episode end
-        - ``terminated`` when the goal is reached. By default the goal is the line through the
-          target square to the starting body axis: the head must advance ``target_distance`` (10 m).
-          The omega-mode gait cannot steer, and a serpenoid drifts sideways by tens of cm over 10 m,
-          so asking it to hit a point would score steering it does not have. Pass ``goal_radius`` to
-          require the head within that radius of the point ``(0, -target_distance)`` instead.
-        - ``truncated`` after ``max_episode_steps`` control steps (1800, 60 s).
-        - ``terminated`` with ``physics_fault`` set if the simulation goes non-finite or a sphere
-          leaves the ground plane (more than a diameter from resting height): the step returns the
-          last good observation with zero reward and power, so training and evaluation go on.
+    ## Episode end
+    - ``terminated`` when the goal is reached. By default the goal is the line through the
+      target square to the starting body axis: the head must advance ``target_distance`` (10 m).
+      The omega-mode gait cannot steer, and a serpenoid drifts sideways by tens of cm over 10 m,
+      so asking it to hit a point would score steering it does not have. Pass ``goal_radius`` to
+      require the head within that radius of the point ``(0, -target_distance)`` instead.
+    - ``truncated`` after ``max_episode_steps`` control steps (1800, 60 s).
+    - ``terminated`` with ``physics_fault`` set if the simulation goes non-finite or a sphere
+      leaves the ground plane (more than a diameter from resting height): the step returns the
+      last good observation with zero reward and power, so training and evaluation go on.
 
-        ## Batched snakes
-        ``SnakeEnv(num_envs=N)`` is N snakes stepped by this one process, ``batch_size=[N]``, the
-        way TorchRL's ``GymEnv(num_envs=...)`` and VMAS are batched: every spec carries the leading
-        ``N``, an action is ``(N, *action)``, and a reset with TorchRL's ``"_reset"`` mask resets
-        only the snakes it marks. Each snake has its own PyBullet client (a snake's trajectory is
-        bit-identical to the same snake run alone) and its own reset-noise generator: snake ``k`` of
-        ``SnakeEnv(num_envs=N, seed=s)`` is, bit for bit, ``SnakeEnv(seed=SnakeEnv.snake_seed(s,
-        k))`` given the same actions, across its own resets. ``num_envs=None`` (the default) is one
-        snake with unbatched specs.
+    ## Batched snakes
+    ``SnakeEnv(num_envs=N)`` is N snakes stepped by this one process, ``batch_size=[N]``, the
+    way TorchRL's ``GymEnv(num_envs=...)`` and VMAS are batched: every spec carries the leading
+    ``N``, an action is ``(N, *action)``, and a reset with TorchRL's ``"_reset"`` mask resets
+    only the snakes it marks. Each snake has its own PyBullet client (a snake's trajectory is
+    bit-identical to the same snake run alone) and its own reset-noise generator: snake ``k`` of
+    ``SnakeEnv(num_envs=N, seed=s)`` is, bit for bit, ``SnakeEnv(seed=SnakeEnv.snake_seed(s,
+    k))`` given the same actions, across its own resets. ``num_envs=None`` (the default) is one
+    snake with unbatched specs.
 
-        ## Arguments
-        See `snake_trl.core.SnakeConfig`: every field is a keyword argument here, checked on
-        construction (``ValueError`` naming the value and the accepted range). ``num_joints`` is
-        accepted from 2 to 64; ``num_envs`` from 1 to 4096, or None.
+    ## Arguments
+    See `snake_trl.core.SnakeConfig`: every field is a keyword argument here, checked on
+    construction (``ValueError`` naming the value and the accepted range). ``num_joints`` is
+    accepted from 2 to 64; ``num_envs`` from 1 to 4096, or None.
 
-        ## Version history
-        - v0 (``snake_trl/Snake-v0``): first release.
+    ## Version history
+    - v1 (``snake_trl/Snake-v1``): power is metered with each substep's midpoint velocity (it
+      used the end-of-substep velocity, 1-1.6% high in absolute power), a centroid accelerating
+      faster than friction allows is a physics fault, the "smooth_serpenoid" and "residual"
+      action modes and ``reward_weights`` are new, and ``num_envs`` batches snakes. The
+      omega, serpenoid and joints trajectories are bit-identical to v0's.
+    - v0 (``snake_trl/Snake-v0``): first release.
     """
 
     batch_locked = True
@@ -328,4 +333,4 @@ class SnakeEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
 
-SnakeEnv.__doc__ = SnakeEnv.__doc__.replace("{step_keys}", textwrap.indent(key_table(), "    "))
+SnakeEnv.__doc__ = SnakeEnv.__doc__.replace("    {step_keys}", textwrap.indent(key_table(), "    "))

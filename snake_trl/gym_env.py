@@ -1,4 +1,4 @@
-"""``snake_trl/Snake-v0``: the same `SnakeCore` physics behind Gymnasium's API, for SB3."""
+"""``snake_trl/Snake-v1``: the same `SnakeCore` physics behind Gymnasium's API, for SB3."""
 
 from __future__ import annotations
 

@@ -1,0 +1,74 @@
+"""Recipe checkpoints: saving them atomically, loading them with one-line errors, and the policy
+and env a checkpoint holds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict.nn import InteractionType
+from torchrl.modules import ProbabilisticActor
+
+from snake_trl.config import ConfigError
+from snake_trl.core import SnakeConfig
+from snake_trl.env import SnakeEnv
+from snake_trl.models import make_models
+from snake_trl.rundir import (
+    write_atomic,
+)
+
+
+def save_atomic(obj, path: Path):
+    """torch.save to a temporary file, then rename: a kill never leaves a half-written file."""
+    write_atomic(path, lambda tmp: torch.save(obj, tmp))
+
+
+def load_checkpoint(path, *, for_resume: bool = False) -> dict:
+    """A recipe checkpoint, with a one-line error if it is missing, unreadable or not one of
+    ours; `for_resume` also asks for the training state a resume needs."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"checkpoint {str(path)!r} does not exist or is not a file")
+    if path.stat().st_size == 0:
+        raise ConfigError(f"checkpoint {str(path)!r} is empty (0 bytes)")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a corrupt file
+        reason = f"{type(err).__name__}: {err}".splitlines()[0]
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is not readable as a torch checkpoint ({reason})"
+        ) from None
+    needed = {"actor", "env_kwargs"}
+    if for_resume:
+        needed |= {"recipe", "config", "critic", "frames", "best_score", "rng"}
+    missing = sorted(needed - set(ckpt)) if isinstance(ckpt, dict) else sorted(needed)
+    if missing:
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
+            f"(missing: {', '.join(missing)})"
+        )
+    return ckpt
+
+
+def load_env(path, **overrides) -> SnakeEnv:
+    """Rebuild the `SnakeEnv` a checkpoint was trained on (`overrides` change its kwargs)."""
+    return SnakeEnv(**{**load_checkpoint(path)["env_kwargs"], **overrides})
+
+
+def load_policy(path) -> ProbabilisticActor:
+    """The deterministic policy of a checkpoint: ``observation`` -> the distribution's mode."""
+    ckpt = load_checkpoint(path)
+    actor, _ = make_models(ckpt["env_kwargs"], InteractionType.DETERMINISTIC)
+    actor.load_state_dict(ckpt["actor"])
+    return actor.eval()
+
+
+def _check_same_shapes(saved: dict, now: dict, path: str):
+    """The networks of a checkpoint fit only an env with the same observation and action."""
+    a, b = SnakeConfig(**saved), SnakeConfig(**now)
+    for name in ("num_joints", "action_mode", "include_joint_state"):
+        if getattr(a, name) != getattr(b, name):
+            raise ConfigError(
+                f"resume={path!r} was trained with {name}={getattr(a, name)!r}; "
+                f"the env now has {name}={getattr(b, name)!r}"
+            )

@@ -1,0 +1,143 @@
+"""Run directories of the training recipes: the config, the logger, the checkpoints, the lock,
+and the config of a resumed run."""
+
+from __future__ import annotations
+
+import atexit
+import time
+from pathlib import Path
+
+from torchrl.record.loggers import get_logger
+
+from snake_trl.checkpoints import load_checkpoint, save_atomic
+from snake_trl.config import ConfigError, parse_config, to_dict
+from snake_trl.rundir import (
+    LockHeld,
+    RunLock,
+    run_files,
+    write_json_atomic,
+    write_text_atomic,
+)
+
+
+class Run:
+    """A run directory: resolved config, logger, checkpoints and the final evaluation.
+
+    ``{run_root}/{recipe}__{preset}__{seed}__{time}/`` (or ``logger.run_dir``) holds
+    ``config.json``, ``logs/`` (the torchrl logger's files), ``last.pt``, ``best.pt`` and
+    ``eval.json``. The run holds the directory's `RunLock` while it lives. A new run refuses a
+    directory that already holds a run; ``resume=<dir>/last.pt`` continues that run in place,
+    and a resume from any other checkpoint (``best.pt``, or with another ``logger.run_dir``)
+    branches into a new directory, leaving the original run as it was.
+    """
+
+    def __init__(self, recipe: str, cfg, frames: int = 0):
+        self.recipe, self.cfg = recipe, cfg
+        self.dir, self.in_place = self._directory(recipe, cfg)
+        self.lock = RunLock(self.dir)
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            self.lock.acquire()
+        except LockHeld as err:
+            raise ConfigError(f"logger.run_dir: {err}") from None
+        except OSError as err:
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
+            ) from None
+        atexit.register(self.lock.release)
+        try:
+            self._open(cfg, frames)
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _open(self, cfg, frames: int):
+        held = run_files(self.dir)
+        if held and not self.in_place:
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} already holds a run ({', '.join(held)}); "
+                "choose a new directory, or continue that run with "
+                f"resume={self.dir / 'last.pt'}"
+            )
+        if cfg.resume and not self.in_place:
+            print(f"resume={cfg.resume} branches into a new run directory: {self.dir}")
+        if self.in_place:
+            self._drop_rows_after(frames)
+        try:
+            write_json_atomic(to_dict(cfg), self.dir / "config.json")
+        except OSError as err:
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
+            ) from None
+        self.logger = get_logger(
+            cfg.logger.backend, logger_name=str(self.dir), experiment_name="logs"
+        )
+
+    @staticmethod
+    def _directory(recipe: str, cfg) -> tuple[Path, bool]:
+        """The run's directory, and whether the run continues the one already in it."""
+        resume = Path(cfg.resume).resolve() if cfg.resume else None
+        if cfg.logger.run_dir:
+            directory = Path(cfg.logger.run_dir)
+        elif resume is not None and resume.name == "last.pt":
+            directory = resume.parent
+        else:
+            preset = Path(cfg.env.preset).stem
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            base = Path(cfg.logger.run_root) / f"{recipe}__{preset}__{cfg.seed}__{stamp}"
+            directory, n = base, 1
+            while directory.exists():  # another run of the same name started this second
+                n += 1
+                directory = base.with_name(f"{base.name}-{n}")
+        in_place = resume is not None and resume == (directory / "last.pt").resolve()
+        return directory, in_place
+
+    def _drop_rows_after(self, frames: int):
+        """A run killed after logging a batch but before its checkpoint would log that batch
+        twice on resume: drop the CSV rows past the checkpoint's frames (and a row cut off
+        mid-write). Other logger backends keep what they wrote."""
+        for path in sorted((self.dir / "logs").glob("**/*.csv")):
+            lines = path.read_text().splitlines()
+            kept = [line for line in lines if _step(line) is not None and _step(line) <= frames]
+            if kept != lines:
+                write_text_atomic("".join(f"{line}\n" for line in kept), path)
+
+    def log(self, metrics: dict, step: int):
+        """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped."""
+        for name, value in metrics.items():
+            self.logger.log_scalar(name, float(value), step=step)
+
+    def save(self, name: str, state: dict):
+        save_atomic(
+            {"recipe": self.recipe, "config": to_dict(self.cfg), **state}, self.dir / f"{name}.pt"
+        )
+
+    def close(self):
+        self.lock.release()
+
+
+def _step(line: str) -> int | None:
+    step, sep, value = line.partition(",")
+    try:
+        float(value)
+        return int(step) if sep else None
+    except ValueError:
+        return None
+
+
+def _why(err: OSError) -> str:
+    return err.strerror or str(err) if not err.filename else f"{err.strerror}: {err.filename}"
+
+
+def load_recipe_config(schema: type, recipe: str, argv: list[str]):
+    """A recipe's config from ``key=value`` args; with ``resume=path``, the checkpoint's config
+    under the new args (its ``logger.run_dir`` only if the args name it again). Returns
+    (config, checkpoint or None)."""
+    cfg = parse_config(schema, argv)
+    if not cfg.resume:
+        return cfg, None
+    ckpt = load_checkpoint(cfg.resume, for_resume=True)
+    if ckpt["recipe"] != recipe:
+        raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
+    base = {**ckpt["config"], "logger": {**ckpt["config"].get("logger", {}), "run_dir": None}}
+    return parse_config(schema, argv, base=base), ckpt
