@@ -19,6 +19,7 @@ import matplotlib
 from snake_trl import evaluate, serpenoid_policy, summarize
 from snake_trl.actions import ACTION_MODES
 from snake_trl.metrics import rollout_metrics, rollouts
+from snake_trl.rundir import save_figure, write_atomic
 from snake_trl.training import (
     load_checkpoint,
     load_env,
@@ -53,9 +54,11 @@ def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int
     if episodes > 1:
         results += evaluate(env, policy, episodes - 1)
     if gif_path is not None:
-        tmp = gif_path.with_name(f".{gif_path.name}.tmp.gif")
-        imageio.mimsave(tmp, frames, duration=frame_every * env.control_dt * 1000, loop=0)
-        tmp.replace(gif_path)
+        duration = frame_every * env.control_dt * 1000
+        write_atomic(
+            gif_path,
+            lambda tmp: imageio.mimsave(tmp, frames, format="GIF", duration=duration, loop=0),
+        )
     return results, first
 
 
@@ -75,10 +78,7 @@ def plot_trajectories(runs: dict, path: Path, label: str, action_label: str):
     axes[0].legend(loc="upper right")
     axes[0].set_title(f"Joint angles: {label} vs the equation controller")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path, dpi=120)
 
 
 def main(argv):

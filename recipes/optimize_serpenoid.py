@@ -26,6 +26,8 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.rundir import write_csv_atomic, write_text_atomic
+
 ROOT = Path(__file__).resolve().parents[1]
 GRID = {
     "amplitude": [0.15, 0.3, 0.5, 0.75],
@@ -102,21 +104,10 @@ def choose(rows: list[dict]) -> dict:
     }
 
 
-def write_atomic(path: Path, text: str):
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def run_count(num_joints: int, trials: int, seed: int, out: Path) -> Path:
     rows = optimize(num_joints, trials, seed)
     path = out / f"trials_n{num_joints:02d}.csv"
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    write_csv_atomic(rows, path)
     return path
 
 
@@ -162,7 +153,7 @@ def main():
     for path in sorted(args.out.glob("trials_n*.csv")):
         rows = read_trials(path)
         data[str(rows[0]["num_joints"])] = choose(rows)
-    write_atomic(args.data, json.dumps(data, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(json.dumps(data, indent=2, sort_keys=True) + "\n", args.data)
     for n in args.joints:
         best = data.get(str(n), {}).get("efficient")
         if best:

@@ -15,7 +15,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from snake_trl.rundir import read_scalar
+from snake_trl.rundir import read_scalar, save_figure
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -51,11 +51,7 @@ def plot(run_dirs: list[Path], metric: str, out: Path, bins: int = 30, title: st
     ax.set_title(title or metric)
     ax.legend()
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(out)
+    save_figure(fig, out, dpi=120)
 
 
 def main():

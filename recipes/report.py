@@ -17,7 +17,6 @@ joint count); then renders ``--report`` from them. Nothing in the report is type
 from __future__ import annotations
 
 import argparse
-import csv
 import functools
 import json
 import math
@@ -32,6 +31,8 @@ import numpy as np
 
 from snake_trl import SnakeEnv, evaluate, optimized_gait, serpenoid_policy
 from snake_trl.core import GRAVITY
+from snake_trl.keys import GAIT_METRICS
+from snake_trl.rundir import save_figure, write_csv_atomic, write_text_atomic
 from snake_trl.serpenoid import optimized_gait_counts
 from snake_trl.stats import holm, linear_trend, mean_ci, proportion_ci, spread_p, welch_p
 from snake_trl.sweep import read_status
@@ -47,13 +48,7 @@ from plot_curves import binned, read_scalar  # noqa: E402
 GRID_POINTS = math.prod(len(v) for v in GRID.values())  # the trials before TPE
 
 ALGOS = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}
-METRICS = {
-    "time_to_target_s": "time to target (s)",
-    "speed_mps": "speed (m/s)",
-    "mean_power_w": "signed power q (W)",
-    "mean_abs_power_w": "absolute power (W)",
-    "cost_of_transport": "cost of transport",
-}
+METRICS = GAIT_METRICS
 FEW = "too few seeds yet"
 # undefined or not comparable for a run that missed the target: averaged over those that reached
 REACHED_ONLY = ("time_to_target_s", "cost_of_transport")
@@ -144,25 +139,7 @@ def reward_curves(runs: dict[str, list[Path]], path: Path, bins: int = 25):
         ax.legend(loc="lower right")
     axes[0][0].set_ylabel("training episode return")
     fig.tight_layout()
-    save(fig, path)
-
-
-def save(fig, path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
-
-
-def write_csv(rows: list[dict], path: Path):
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as f:
-        fields = list(dict.fromkeys(k for row in rows for k in row))
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(path)
+    save_figure(fig, path)
 
 
 # -- the joint-count sweep --------------------------------------------------------------------
@@ -247,7 +224,7 @@ def joint_figure(rows: list[dict], path: Path):
         ax.set_ylabel(label)
         ax.legend()
     fig.tight_layout()
-    save(fig, path)
+    save_figure(fig, path)
 
 
 def joint_claim(rows: list[dict]) -> str:
@@ -352,7 +329,7 @@ def mode_figure(stats: dict, path: Path):
         ax.set_ylabel(METRICS[key])
     fig.suptitle("PPO per action mode, mean and 95% CI over seeds")
     fig.tight_layout()
-    save(fig, path)
+    save_figure(fig, path)
 
 
 def mode_section(stats: dict, records: dict) -> list[str]:
@@ -683,11 +660,11 @@ def main():
         parser.exit(2, f"error: no finished runs under {args.sweep}\n")
     args.out.mkdir(parents=True, exist_ok=True)
     records = {algo: [run_record(d) for d in dirs] for algo, dirs in runs.items()}
-    write_csv(
+    write_csv_atomic(
         [{"algo": a, **r} for a, rs in records.items() for r in rs], args.out / "final_metrics.csv"
     )
     stats = {a: summarize_algo(rs) for a, rs in records.items() if rs}
-    write_csv(
+    write_csv_atomic(
         [{"algo": a, "metric": k, **v} for a, s in stats.items() for k, v in s.items()],
         args.out / "final_metrics_ci.csv",
     )
@@ -702,14 +679,16 @@ def main():
     joints = joint_rows(by_count)
     if joints:
         joint_figure(joints, args.out / "joints.png")
-        write_csv([r for recs in by_count.values() for r in recs], args.out / "joint_runs.csv")
+        write_csv_atomic(
+            [r for recs in by_count.values() for r in recs], args.out / "joint_runs.csv"
+        )
     by_mode = {m: dirs for m, dirs in mode_runs(args.modes_sweep, runs["PPO"]).items() if dirs}
     mode_records = {m: [run_record(d) for d in dirs] for m, dirs in by_mode.items()}
     mode_stats = {m: summarize_algo(rs) for m, rs in mode_records.items()}
     if len(mode_stats) > 1:
         mode_figure(mode_stats, args.out / "action_modes.png")
         rows = [{"action_mode": m, **r} for m, rs in mode_records.items() for r in rs]
-        write_csv(rows, args.out / "action_mode_runs.csv")
+        write_csv_atomic(rows, args.out / "action_mode_runs.csv")
         reward_curves(by_mode, args.out / "action_mode_curves.png")
     every_run = [
         r for rs in (*records.values(), *by_count.values(), *mode_records.values()) for r in rs
@@ -717,9 +696,7 @@ def main():
     compute = list({r["run"]: r for r in every_run}.values())
     modes = (mode_stats, mode_records)
     text = render(stats, records, hand, opt, fast, runs, joints, modes, compute, args)
-    tmp = args.report.with_name(f".{args.report.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(args.report)
+    write_text_atomic(text, args.report)
     print(f"wrote {args.report} and {args.out}/")
 
 

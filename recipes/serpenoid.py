@@ -1,11 +1,11 @@
 """Roll out the hand-tuned serpenoid equation controller and print its metrics.
 
     python recipes/serpenoid.py                          # the paper's 17-joint setting
-    python recipes/serpenoid.py --preset paper_n10       # any envs/ preset
+    python recipes/serpenoid.py --preset paper --joints 10  # any envs/ preset and body
     python recipes/serpenoid.py --table 5 10 17          # the README's baseline table
     python recipes/serpenoid.py --omega-sweep 0.3 2.0 0.1  # constant omega on the paper body
 
-With ``--table`` it runs the ``paper_nXX`` presets and writes
+With ``--table`` it runs the ``paper`` preset on each joint count and writes
 ``artifacts/serpenoid/baseline.json`` and ``baseline.md``. With ``--omega-sweep LOW HIGH STEP``
 it plays the preset's A and phi at each constant omega and writes ``omega_sweep.csv``.
 """
@@ -21,19 +21,16 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl import SnakeEnv, evaluate, preset_names, serpenoid_policy
+from snake_trl.core import MAX_JOINTS, MIN_JOINTS
+from snake_trl.keys import GAIT_METRICS
+from snake_trl.rundir import write_text_atomic
 
-COLUMNS = {
-    "reached": "reached",
-    "time_to_target_s": "time to target (s)",
-    "speed_mps": "speed (m/s)",
-    "mean_power_w": "signed power q (W)",
-    "mean_abs_power_w": "absolute power (W)",
-    "cost_of_transport": "cost of transport",
-}
+COLUMNS = {"reached": "reached", **GAIT_METRICS}
 
 
-def run(preset: str, seed: int, omega: float | None = None) -> dict:
-    env = SnakeEnv.from_preset(preset, seed=seed)
+def run(preset: str, seed: int, omega: float | None = None, joints: int | None = None) -> dict:
+    body = {} if joints is None else {"num_joints": joints}
+    env = SnakeEnv.from_preset(preset, seed=seed, **body)
     try:
         (metrics,) = evaluate(env, serpenoid_policy(env, omega=omega))
     finally:
@@ -42,13 +39,6 @@ def run(preset: str, seed: int, omega: float | None = None) -> dict:
     omega = cfg.omega if omega is None else omega
     gait = {"amplitude": cfg.amplitude, "omega": omega, "phase_offset": cfg.phase_offset}
     return {"preset": preset, "num_joints": cfg.num_joints, **gait, **metrics}
-
-
-def write_atomic(path: Path, text: str):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def markdown_table(rows: list[dict]) -> str:
@@ -70,10 +60,16 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="paper", choices=preset_names())
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--joints", type=int, help="joint count (default: the preset's)")
     parser.add_argument("--table", type=int, nargs="+", metavar="JOINTS")
     parser.add_argument("--omega-sweep", type=float, nargs=3, metavar=("LOW", "HIGH", "STEP"))
     parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid"))
     args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    bad = [n for n in [args.joints, *(args.table or [])] if n is not None]
+    bad = [n for n in bad if not MIN_JOINTS <= n <= MAX_JOINTS]
+    if bad:
+        parser.error(f"joint counts {bad} are out of range; accepted: {MIN_JOINTS}-{MAX_JOINTS}")
     if args.omega_sweep:
         low, high, step = args.omega_sweep
         if not (step > 0 and low <= high):
@@ -90,22 +86,18 @@ def main():
             )
         keys = ["omega", "reached", *list(COLUMNS)[1:]]
         lines = [",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]
-        write_atomic(args.out / "omega_sweep.csv", "\n".join(lines) + "\n")
+        write_text_atomic("\n".join(lines) + "\n", args.out / "omega_sweep.csv")
         print("\n".join(lines))
         return
     if not args.table:
-        metrics = run(args.preset, args.seed)
+        metrics = run(args.preset, args.seed, joints=args.joints)
         for key, label in COLUMNS.items():
             print(f"{label:>22}: {metrics[key]}")
         return
-    presets = [f"paper_n{n:02d}" for n in args.table]
-    unknown = sorted(set(presets) - set(preset_names()))
-    if unknown:
-        parser.error(f"--table {args.table}: no preset {unknown}; accepted joint counts: 5-18")
-    rows = [run(p, args.seed) for p in presets]
-    write_atomic(args.out / "baseline.json", json.dumps(rows, indent=2) + "\n")
+    rows = [run(args.preset, args.seed, joints=n) for n in args.table]
+    write_text_atomic(json.dumps(rows, indent=2) + "\n", args.out / "baseline.json")
     table = markdown_table(rows)
-    write_atomic(args.out / "baseline.md", table)
+    write_text_atomic(table, args.out / "baseline.md")
     print(table)
 
 

@@ -10,11 +10,12 @@ to target comes to 33 s; `envs/paper.toml` holds the chosen values.
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+from snake_trl.rundir import write_csv_atomic
 
 PAPER_TIME_S = 33.0
 
@@ -57,12 +58,7 @@ def main():
         key=lambda r: abs(r["time_to_target_s"] - PAPER_TIME_S) if r["reached"] else float("inf")
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(args.out)
+    write_csv_atomic(rows, args.out)
     for row in rows[:5]:
         print(row)
 

@@ -15,21 +15,12 @@ from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
+from snake_trl.keys import GAIT_METRICS
 from snake_trl.metrics import episode_metrics, reached_target
 from snake_trl.presets import load_preset
 from snake_trl.transforms import EpisodeEnergy
 
-EPISODE_KEYS = (
-    "episode_return",
-    "episode_steps",
-    "time_to_target_s",
-    "speed_mps",
-    "mean_power_w",
-    "mean_abs_power_w",
-    "cost_of_transport",
-    "reached",
-    "physics_fault",
-)
+EPISODE_KEYS = ("episode_return", "episode_steps", *GAIT_METRICS, "reached", "physics_fault")
 
 
 def env_kwargs(env_cfg) -> dict:

@@ -170,7 +170,7 @@ class SnakeConfig:
             )
         for term, weight in self.reward_weights.items():
             _check_real(f"reward_weights.{term}", weight)
-        self.reward_weights = {t: float(w) for t, w in self.reward_weights.items()}
+        self.reward_weights = {t: float(self.reward_weights.get(t, 1.0)) for t in weighted}
         if not isinstance(self.include_joint_state, bool):
             raise ValueError(
                 f"include_joint_state={self.include_joint_state!r} is not accepted; "

@@ -20,6 +20,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from snake_trl.core import SnakeConfig, SnakeCore
+from snake_trl.keys import GAIT_METRICS
 
 RESET_NOISE = 0.05
 """The perturbation of every scored start (rad), as the issues and the report use."""
@@ -71,13 +72,7 @@ def play_serpenoid(
     )
 
 
-SCORE_KEYS = (
-    "time_to_target_s",
-    "speed_mps",
-    "mean_power_w",
-    "mean_abs_power_w",
-    "cost_of_transport",
-)
+SCORE_KEYS = tuple(GAIT_METRICS)
 
 
 def score_serpenoid(

@@ -62,6 +62,17 @@ INFO_KEYS = tuple(k.name for k in STEP_KEYS if k.name != "observation")
 """What the Gymnasium env puts in ``info`` (with ``reward_terms`` and ``physics_fault``)."""
 
 
+GAIT_METRICS = {
+    "time_to_target_s": "time to target (s)",
+    "speed_mps": "speed (m/s)",
+    "mean_power_w": "signed power q (W)",
+    "mean_abs_power_w": "absolute power (W)",
+    "cost_of_transport": "cost of transport",
+}
+"""The metrics every gait is scored on (`snake_trl.metrics.episode_metrics` defines them), with
+their labels for tables."""
+
+
 def _shape(key: StepKey) -> str:
     return {"joints": "(N,)", "observation": "(see above)"}.get(key.width, f"({key.width},)")
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import json
 import os
 import secrets
@@ -51,6 +52,25 @@ def write_text_atomic(text: str, path) -> None:
 
 def write_json_atomic(obj, path) -> None:
     write_text_atomic(json.dumps(obj, indent=2, allow_nan=True) + "\n", path)
+
+
+def write_csv_atomic(rows: list[dict], path) -> None:
+    """`rows` as CSV with a header of every key, in first-seen order."""
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(text.getvalue(), path)
+
+
+def save_figure(fig, path, dpi: int = 110) -> None:
+    """Save a matplotlib figure atomically (format from the suffix) and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=path.suffix[1:]))
+    plt.close(fig)
 
 
 def run_files(directory) -> list[str]:

@@ -286,13 +286,13 @@ def test_defaults_are_the_paper_preset(make_env):
 
 
 def test_presets():
-    assert {"paper", "paper_n05", "paper_n18", "paper_joints"} <= set(preset_names())
+    assert {"paper", "paper_serpenoid", "paper_joints", "energy_residual"} <= set(preset_names())
     paper = load_preset("paper")
     assert paper["num_joints"] == 17 and paper["action_mode"] == "omega"
-    assert load_preset("paper_n10") == {**paper, "num_joints": 10}
-    env = SnakeEnv.from_preset("paper_n10", seed=0, motor_force=5.0)
+    assert load_preset("paper_joints") == {**paper, "action_mode": "joints"}
+    env = SnakeEnv.from_preset("paper", seed=0, num_joints=10, motor_force=5.0)
     try:
-        assert (env.num_joints, env.config.motor_force, env.preset) == (10, 5.0, "paper_n10")
+        assert (env.num_joints, env.config.motor_force, env.preset) == (10, 5.0, "paper")
     finally:
         env.close()
     with pytest.raises(ValueError, match=r"preset 'nope' is not known; accepted: .*paper"):

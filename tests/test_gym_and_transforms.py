@@ -38,7 +38,7 @@ def test_gym_env_is_the_same_physics(make_env):
 
 
 def test_gym_preset_and_bad_render_mode():
-    env = gym.make(snake_trl.GYM_ID, preset="paper_n05")
+    env = gym.make(snake_trl.GYM_ID, preset="paper", num_joints=5)
     try:
         assert env.observation_space.shape == (9,) and env.unwrapped.config.num_joints == 5
     finally:

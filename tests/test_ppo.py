@@ -15,7 +15,8 @@ from snake_trl import evaluate
 from snake_trl.training import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
 
 TINY = [
-    "env.preset=paper_n05",
+    "env.preset=paper",
+    "env.overrides.num_joints=5",
     "env.overrides.max_episode_steps=30",
     "collector.frames_per_batch=128",
     "env.num_envs=4",
@@ -42,7 +43,7 @@ def test_recipe_writes_run_directory(tiny_run):
     for name in ("config.json", "last.pt", "best.pt", "eval.json"):
         assert (tiny_run / name).is_file(), name
     config = json.loads((tiny_run / "config.json").read_text())
-    assert config["loss"]["gamma"] == 0.95 and config["env"]["preset"] == "paper_n05"
+    assert config["loss"]["gamma"] == 0.95 and config["env"]["preset"] == "paper"
     final = json.loads((tiny_run / "eval.json").read_text())
     assert final["frames"] == 256 and "mean_abs_power_w" in final["summary"]
 
@@ -139,7 +140,7 @@ def test_recipe_bad_config_is_one_line_error(args, message):
 def test_resume_with_another_joint_count_is_one_line_error(tiny_run):
     proc = run_recipe(
         f"resume={tiny_run / 'last.pt'}",
-        "env.preset=paper_n06",
+        "env.overrides.num_joints=6",
         "collector.total_frames=512",
         check=False,
     )

@@ -20,7 +20,8 @@ from snake_trl.training import load_checkpoint, make_collector, make_models, sav
 # batch on an episode boundary, which is what makes a resumed run bit-identical (see
 # test_resume_is_bit_identical).
 ALIGNED = [
-    "env.preset=paper_n05",
+    "env.preset=paper",
+    "env.overrides.num_joints=5",
     "env.overrides.max_episode_steps=16",
     "collector.frames_per_batch=128",
     "env.num_envs=4",
@@ -120,7 +121,7 @@ def test_dead_parallel_worker_is_an_error_not_a_hang():
 
 def test_dead_collector_worker_is_an_error_not_a_hang():
     """The recipes' multi-process collector reports a killed worker at the next batch."""
-    kwargs = {**load_preset("paper_n05"), "max_episode_steps": 50}
+    kwargs = {**load_preset("paper"), "num_joints": 5, "max_episode_steps": 50}
     actor, _ = make_models(kwargs)
     collector = make_collector(kwargs, 0, actor, 100, 100_000, num_workers=2)
     try:

@@ -67,8 +67,8 @@ def test_grid_expands_every_combination_in_order():
     assert args[:3] == ["seed=0", "env.preset=paper", "env.overrides.num_joints=10"]
     assert "a=1" in args and "logger.run_dir=out/run" in args
     # without a joints axis the preset's own count stands
-    (only,) = expand_grid(["ppo_snake"], ["paper_n05"], [3])
-    assert only.name == "ppo_snake__paper_n05__s3"
+    (only,) = expand_grid(["ppo_snake"], ["paper_joints"], [3])
+    assert only.name == "ppo_snake__paper_joints__s3"
     assert not any("num_joints" in a for a in only.recipe_args(Path("r")))
 
 
@@ -253,26 +253,37 @@ def test_two_sweeps_on_one_directory_train_each_run_once(tmp_path):
     assert not list((tmp_path / "sweep").glob("*/run.lock")), "every lock was released"
 
 
+SLEEPER = textwrap.dedent(
+    """
+    import sys, time
+    from pathlib import Path
+    args = dict(a.split("=", 1) for a in sys.argv[1:])
+    (Path(args["logger.run_dir"]) / "started").write_text("")
+    time.sleep(60)
+    """
+)
+
+
 def test_ctrl_c_stops_a_local_sweep_without_starting_the_queued_runs(tmp_path):
-    (tmp_path / "slow_recipe.py").write_text("import time; time.sleep(30)\n" + FAKE_RECIPE)
+    (tmp_path / "slow_recipe.py").write_text(SLEEPER)
     code = SLOW_SWEEP.format(root=str(tmp_path)).replace("jobs=2", "jobs=1")
     proc = subprocess.Popen(
         [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, start_new_session=True
     )
     sweep = tmp_path / "sweep"
-    for _ in range(200):  # until the first run has started
-        if list(sweep.glob("*/log.txt")):
+    for _ in range(600):  # until the first run's process is running
+        if list(sweep.glob("*/started")):
             break
         time.sleep(0.05)
-    time.sleep(0.5)
     os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole group
-    proc.communicate(timeout=30)
+    proc.communicate(timeout=50)
     assert proc.returncode != 0
-    started = sorted(p.parent.name for p in sweep.glob("*/log.txt"))
-    assert started == ["fake__paper__s0"], "the queued run s3 never started"
+    assert sorted(p.parent.name for p in sweep.glob("*/started")) == ["fake__paper__s0"]
+    assert not (sweep / "fake__paper__s3" / "log.txt").exists(), "the queued run never started"
 
 
-TINY_PPO = [  # one 64-frame batch of the PPO recipe: 4 snakes x 16 steps
+TINY_PPO = [  # one 64-frame batch of the PPO recipe: 4 snakes x 16 steps, 5 joints
+    "env.overrides.num_joints=5",
     "env.overrides.max_episode_steps=40",
     "collector.frames_per_batch=64",
     "env.num_envs=4",
@@ -286,14 +297,14 @@ TINY_PPO = [  # one 64-frame batch of the PPO recipe: 4 snakes x 16 steps
 def test_a_real_recipe_runs_under_the_sweeps_lock(tmp_path):
     """The sweep holds each run's lock and the recipe it starts inherits it."""
     root = ROOT / "recipes"
-    specs = expand_grid(["ppo_snake"], ["paper_n05"], [0], args=[*TINY_PPO, "env.num_workers=1"])
+    specs = expand_grid(["ppo_snake"], ["paper"], [0], args=[*TINY_PPO, "env.num_workers=1"])
 
     def command(spec, run_dir):
         return [sys.executable, str(root / "ppo_snake.py"), *spec.recipe_args(run_dir)]
 
     results = run_sweep(specs, tmp_path, command, cwd=ROOT, progress=False)
-    assert results["ppo_snake__paper_n05__s0"]["status"] == "ok", results
-    assert not (tmp_path / "ppo_snake__paper_n05__s0" / "run.lock").exists()
+    assert results["ppo_snake__paper__s0"]["status"] == "ok", results
+    assert not (tmp_path / "ppo_snake__paper__s0" / "run.lock").exists()
 
 
 @pytest.mark.slow
@@ -334,7 +345,7 @@ def test_a_sweep_joins_a_token_authenticated_ray_cluster(tmp_path):
             f"127.0.0.1:{port}",
             *TINY_PPO,
             "--presets",
-            "paper_n05",
+            "paper",
         ]
 
         def sweep(environ):

@@ -145,7 +145,8 @@ def test_trpo_step_with_no_signal_fails_and_changes_nothing():
 
 
 TINY = [
-    "env.preset=paper_n05",
+    "env.preset=paper",
+    "env.overrides.num_joints=5",
     "env.overrides.max_episode_steps=30",
     "collector.frames_per_batch=128",
     "env.num_envs=4",
