@@ -34,7 +34,15 @@ from snake_trl.core import GRAVITY
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.rundir import save_figure, write_csv_atomic, write_text_atomic
 from snake_trl.serpenoid import optimized_gait_counts
-from snake_trl.stats import holm, linear_trend, mean_ci, proportion_ci, spread_p, welch_p
+from snake_trl.stats import (
+    fmt_ci,
+    holm,
+    linear_trend,
+    mean_ci,
+    proportion_ci,
+    spread_p,
+    welch_p,
+)
 from snake_trl.sweep import read_status
 
 matplotlib.use("Agg")
@@ -110,14 +118,6 @@ def summarize_algo(records: list[dict]) -> dict:
     for key in METRICS:
         out[key] = mean_ci(pooled(records, key))
     return out
-
-
-def fmt_ci(ci: dict, digits: int = 2) -> str:
-    if ci["n"] == 0 or math.isnan(ci["mean"]):
-        return "–"
-    if math.isnan(ci["low"]):
-        return f"{ci['mean']:.{digits}f} (n={ci['n']})"
-    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
 
 
 # -- figures ----------------------------------------------------------------------------------

@@ -45,6 +45,15 @@ def mean_ci(values, confidence: float = 0.95) -> dict:
     }
 
 
+def fmt_ci(ci: dict, digits: int = 2) -> str:
+    """`mean_ci`'s result as "mean [low, high]", "mean (n=1)" or "–" with no values."""
+    if ci["n"] == 0 or math.isnan(ci["mean"]):
+        return "–"
+    if math.isnan(ci["low"]):
+        return f"{ci['mean']:.{digits}f} (n={ci['n']})"
+    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
+
+
 def proportion_ci(successes: int, trials: int, confidence: float = 0.95) -> dict:
     """A success rate and its Wilson score interval (sound at 0/n and n/n, unlike mean_ci)."""
     if trials < 1 or not 0 <= successes <= trials:

@@ -161,3 +161,11 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     assert len(rows) == 1 + 6  # the seed study's runs only
     assert "15 runs of 100k frames" in text  # each distinct run once: 6 + 6 + 3
     assert (out / "reward_curves.png").stat().st_size > 10_000
+
+
+def test_fmt_ci_says_when_there_is_no_interval():
+    from snake_trl.stats import fmt_ci
+
+    assert fmt_ci(mean_ci([1.0, 2.0, 3.0])) == "2.00 [-0.48, 4.48]"
+    assert fmt_ci(mean_ci([1.5])) == "1.50 (n=1)"
+    assert fmt_ci(mean_ci([math.nan])) == "–"
