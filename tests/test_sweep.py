@@ -268,7 +268,12 @@ def test_ctrl_c_stops_a_local_sweep_without_starting_the_queued_runs(tmp_path):
     (tmp_path / "slow_recipe.py").write_text(SLEEPER)
     code = SLOW_SWEEP.format(root=str(tmp_path)).replace("jobs=2", "jobs=1")
     proc = subprocess.Popen(
-        [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, start_new_session=True
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        # a shell's background job ignores SIGINT, and the ignoring is inherited: undo it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     sweep = tmp_path / "sweep"
     for _ in range(600):  # until the first run's process is running
