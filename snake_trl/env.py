@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from numbers import Integral
 
 import numpy as np
@@ -10,7 +11,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from snake_trl.core import OBSERVED, REWARD_TERMS, SnakeBatch, SnakeConfig
+from snake_trl.core import REWARD_TERMS, SnakeBatch, SnakeConfig
+from snake_trl.keys import STEP_KEYS, key_table
 from snake_trl.presets import load_preset
 
 
@@ -82,16 +84,18 @@ class SnakeEnv(EnvBase):
     Yaw 0 is the starting pose, body axis along -y. The centroid velocity is the mean over the
     control step, ``(c_t - c_{t-1}) / dt``.
 
-    Other keys each step: ``head_position``, ``centroid_position``, ``centroid_velocity``
-    (x, y), ``distance_to_target_m``, ``progress_m`` (the head's progress toward the target this
-    step), ``sim_time_s`` (time at the end of the step), ``joint_angle`` (rad), ``joint_power``
-    and ``joint_abs_power`` (W, one per joint: the mean of ``tau * phidot`` and of
-    ``|tau * phidot|`` over the 8 physics substeps, with PyBullet's applied motor torque and the
-    joint's midpoint velocity over each substep, so the work balances the kinetic energy),
-    and ``reward_terms``.
+    ## Step keys
+    Besides ``reward``, ``done``, ``terminated``, ``truncated`` and ``physics_fault``, every
+    step (and, where it makes sense, every reset) carries, per snake (`snake_trl.keys`):
+
+    {step_keys}
+
+    and ``reward_terms``, the reward's terms (below).
 
     ## Rewards
-    ``reward = progress + velocity + time + goal + energy``, the terms under ``reward_terms``:
+    ``reward = progress + velocity + time + goal + energy``, the terms under ``reward_terms``,
+    each scaled by its weight in ``reward_weights`` (1 when left out, as in the paper's reward;
+    the ``energy`` term's weight is ``energy_weight``):
 
     - ``progress = max(dx, 0)``: dx is the head's progress toward the target this step (m);
     - ``velocity = v``: the centroid velocity toward the target (m/s);
@@ -133,6 +137,11 @@ class SnakeEnv(EnvBase):
     accepted from 2 to 64; ``num_envs`` from 1 to 4096, or None.
 
     ## Version history
+    - v1 (``snake_trl/Snake-v1``): power is metered with each substep's midpoint velocity (it
+      used the end-of-substep velocity, 1-1.6% high in absolute power), a centroid accelerating
+      faster than friction allows is a physics fault, the "smooth_serpenoid" and "residual"
+      action modes and ``reward_weights`` are new, and ``num_envs`` batches snakes. The
+      omega, serpenoid and joints trajectories are bit-identical to v0's.
     - v0 (``snake_trl/Snake-v0``): first release.
     """
 
@@ -188,7 +197,6 @@ class SnakeEnv(EnvBase):
 
     def _make_spec(self):
         cfg, batch = self.config, tuple(self.batch_size)
-        n = cfg.num_joints
         vec = {"dtype": torch.float32}
 
         def unbounded(size):
@@ -198,16 +206,7 @@ class SnakeEnv(EnvBase):
             return Categorical(2, shape=(*batch, 1), dtype=torch.bool)
 
         self.observation_spec = Composite(
-            observation=unbounded(cfg.observation_size),
-            head_position=unbounded(2),
-            centroid_position=unbounded(2),
-            centroid_velocity=unbounded(2),
-            distance_to_target_m=unbounded(1),
-            progress_m=unbounded(1),
-            sim_time_s=unbounded(1),
-            joint_power=unbounded(n),
-            joint_abs_power=unbounded(n),
-            joint_angle=unbounded(n),
+            **{k.name: unbounded(k.size(cfg)) for k in STEP_KEYS},
             reward_terms=Composite(
                 {k: unbounded(1) for k in REWARD_TERMS}, shape=torch.Size(batch)
             ),
@@ -252,17 +251,18 @@ class SnakeEnv(EnvBase):
         draws = [torch.rand(n, generator=self.rngs[k], dtype=torch.float64) for k in index]
         return [((2 * u - 1) * noise).numpy() for u in draws]
 
-    _FLOAT_KEYS = (*OBSERVED, "progress_m", "joint_power", "joint_abs_power")
+    _FLOAT_KEYS = tuple(k.name for k in STEP_KEYS)
 
     def _to_tensordict(self, out: dict) -> TensorDict:
         """One float32 tensor (snakes, values) for every float value of the step, split into
         views: one conversion instead of one per key."""
-        rows, n = self.core.num_snakes, self.config.num_joints
+        rows = self.core.num_snakes
         # a reset reports no progress or power: zeros of the width a step's values have
-        width = {"progress_m": 1, "joint_power": n, "joint_abs_power": n}
         parts = [
-            np.reshape(out[k], (rows, -1)) if k in out else np.zeros((rows, width[k]))
-            for k in self._FLOAT_KEYS
+            np.reshape(out[k.name], (rows, -1))
+            if k.name in out
+            else np.zeros((rows, k.size(self.config)))
+            for k in STEP_KEYS
         ]
         terms = out.get("reward_terms")
         parts.append(
@@ -331,3 +331,6 @@ class SnakeEnv(EnvBase):
         if core is not None:
             core.close()
         super().close(raise_if_closed=raise_if_closed)
+
+
+SnakeEnv.__doc__ = SnakeEnv.__doc__.replace("    {step_keys}", textwrap.indent(key_table(), "    "))
