@@ -13,8 +13,6 @@ takes to move its parameters (63% of the way in one time constant).
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import sys
 from pathlib import Path
 
@@ -23,7 +21,7 @@ import numpy as np
 from snake_trl.core import SnakeBatch, SnakeConfig
 from snake_trl.frontier import RESET_NOISE, perturbed_start
 from snake_trl.presets import load_preset
-from snake_trl.rundir import write_text_atomic
+from snake_trl.rundir import write_csv_atomic
 from snake_trl.training import run_recipe
 
 
@@ -60,12 +58,8 @@ def main(argv):
         row = {"smoothing_s": tau, **random_parameters(config, args.snakes, args.steps)}
         rows.append(row)
         print(f"tau {tau:4.2f} s: {row['speed_mps']:.3f} m/s, {row['mean_abs_power_w']:.1f} W")
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=list(rows[0]))
-    writer.writeheader()
-    writer.writerows(rows)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(text.getvalue(), args.out)
+    write_csv_atomic(rows, args.out)
 
 
 if __name__ == "__main__":

@@ -40,15 +40,18 @@ from snake_trl.frontier import (
     score_serpenoid,
     summarize_starts,
 )
+from snake_trl.keys import GAIT_METRICS
 from snake_trl.rundir import (
     finished_run,
     read_eval,
     read_scalar,
+    save_figure,
     write_atomic,
+    write_csv_atomic,
     write_json_atomic,
     write_text_atomic,
 )
-from snake_trl.stats import mean_ci
+from snake_trl.stats import fmt_ci, mean_ci
 from snake_trl.sweep import read_status
 from snake_trl.training import load_checkpoint, run_recipe
 
@@ -63,7 +66,7 @@ to target and 0.62x its absolute power, on the same starts."""
 TARGET_SPEEDS = (0.30, 0.35, 0.50)
 SPEED_MATCH = 0.05
 """A configuration is at a target speed when its mean speed lies within 5% of it."""
-KEYS = ("time_to_target_s", "speed_mps", "mean_abs_power_w", "mean_power_w", "cost_of_transport")
+KEYS = tuple(GAIT_METRICS)
 
 
 def sha256(path: Path) -> str:
@@ -139,14 +142,6 @@ def base_gait(run: Path, starts: int) -> dict | None:
     return {**gait, **score_serpenoid(config, **gait, seeds=range(starts))}
 
 
-def fmt(ci: dict, digits: int = 3) -> str:
-    if ci["n"] == 0 or math.isnan(ci["mean"]):
-        return "–"
-    if math.isnan(ci["low"]):
-        return f"{ci['mean']:.{digits}f}"
-    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
-
-
 def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
     lines = [
         f"Hand-tuned serpenoid (A 0.2, omega 0.55, phi 0.4) over the same {starts} starts: "
@@ -163,9 +158,9 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
     for name, s in summaries.items():
         lines.append(
             f"| {name} | {s['seeds']} | {s['seeds_meeting_bounds']} | "
-            f"{fmt(s['time_to_target_s'], 2)} | {fmt(s['speed_mps'])} | "
-            f"{fmt(s['mean_abs_power_w'], 2)} | {fmt(s['cost_of_transport'])} | "
-            f"{fmt(s['cot_ratio'])} |"
+            f"{fmt_ci(s['time_to_target_s'], 2)} | {fmt_ci(s['speed_mps'], 3)} | "
+            f"{fmt_ci(s['mean_abs_power_w'], 2)} | {fmt_ci(s['cost_of_transport'], 3)} | "
+            f"{fmt_ci(s['cot_ratio'], 3)} |"
         )
         base = s.get("base_gait")
         if base:
@@ -178,7 +173,7 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
             )
     lines += ["", "Training cost per run (wall-clock minutes on this machine, mean [95% CI]):", ""]
     lines += [
-        f"- {name}: {s['frames_per_run']:,} frames, {fmt(s['minutes_per_run'], 1)} min"
+        f"- {name}: {s['frames_per_run']:,} frames, {fmt_ci(s['minutes_per_run'], 1)} min"
         for name, s in summaries.items()
         if "frames_per_run" in s
     ]
@@ -200,9 +195,9 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
             s = near[best]
             cells = [
                 best,
-                fmt(s["cost_of_transport"]),
-                fmt(s["cot_ratio"]),
-                fmt(s["mean_abs_power_w"], 2),
+                fmt_ci(s["cost_of_transport"], 3),
+                fmt_ci(s["cot_ratio"], 3),
+                fmt_ci(s["mean_abs_power_w"], 2),
             ]
         lines.append(f"| {v:.2f} | {frontier_cot(v, front):.3f} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -241,11 +236,7 @@ def figure(hand: dict, summaries: dict, front: list, path: Path):
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
 
 
 CURVES = {
@@ -275,10 +266,7 @@ def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
         ax.set_xlabel("frames")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
 
 
 BEST_FILES = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
@@ -365,7 +353,7 @@ def main(argv):
         },
         args.out / "summary.json",
     )
-    write_text_atomic(_csv(scores), args.out / "scores.csv")
+    write_csv_atomic(scores, args.out / "scores.csv")
     best = pick_best(rows, summaries)
     if args.best_out is not None and best is not None:
         run, data = played[best["configuration"], best["run"]]
@@ -376,13 +364,6 @@ def main(argv):
     figure(hand, summaries, front, args.out / "frontier_comparison.png")
     learning_curves(configurations(args.sweeps), args.out / "learning_curves.png")
     print(text)
-
-
-def _csv(rows: list[dict]) -> str:
-    if not rows:
-        return ""
-    keys = list(rows[0])
-    return "\n".join([",".join(keys), *(",".join(str(r[k]) for k in keys) for r in rows)]) + "\n"
 
 
 if __name__ == "__main__":
