@@ -27,3 +27,33 @@ def test_every_guarantee_names_tests_that_exist():
             module = path or module  # "::name" continues the last file named in the row
             source = (README.parent / module).read_text()
             assert re.search(rf"^def {re.escape(name)}\(", source, flags=re.M), ref
+
+
+def test_the_readme_quotes_the_committed_results():
+    """Every number of the README's results section is read from the artifacts here."""
+    import json
+
+    from snake_trl.frontier import frontier_cot, load_frontier
+    from snake_trl.stats import fmt_ci
+
+    text = README.read_text()
+    results = text[text.index("## Results") : text.index("## Use it")]
+    art = README.parent / "artifacts" / "energy_saving"
+    summary = json.loads((art / "summary.json").read_text())
+    hand = summary["hand_tuned"]
+    best = json.loads((art / "best" / "scores.json").read_text())
+    config = summary["configurations"][best["configuration"]]
+    front = load_frontier(17)
+    quoted = [
+        f"{hand['time_to_target_s']:.2f} s",
+        f"{hand['mean_abs_power_w']:.2f} W",
+        f"{config['seeds_meeting_bounds']} of {config['seeds']} seeds",
+        fmt_ci(config["time_to_target_s"], 2),
+        fmt_ci(config["mean_abs_power_w"], 2),
+        fmt_ci(config["cot_ratio"], 3),
+        f"{best['time_to_target_s']:.2f} s",
+        f"{best['mean_abs_power_w']:.2f} W",
+        *(f"{frontier_cot(v, front):.3f}" for v in (0.30, 0.35, 0.50)),
+    ]
+    for number in quoted:
+        assert number in results, number
