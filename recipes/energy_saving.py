@@ -26,11 +26,14 @@ import hashlib
 import json
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import matplotlib
 import numpy as np
 
+from snake_trl import GYM_ID
+from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
 from snake_trl.frontier import (
     RESET_NOISE,
@@ -75,16 +78,19 @@ def sha256(path: Path) -> str:
 
 def run_scores(run: Path, cache: Path, starts: int) -> dict:
     """The run's final policy over the starts: {"summary", "episodes"}, from the cache if its
-    checkpoint is unchanged."""
+    checkpoint (which holds its env's arguments), the env version and the starts are
+    unchanged."""
     checkpoint = run / "last.pt"
     digest = sha256(checkpoint)
     cached = cache / f"{run.parent.name}__{run.name}.json"
     if cached.is_file():
         data = json.loads(cached.read_text())
-        if data["sha256"] == digest and data["starts"] == starts:
+        same = (data["sha256"], data["starts"], data.get("env"), data.get("reset_noise"))
+        if same == (digest, starts, GYM_ID, RESET_NOISE):
             return data
     summary, episodes = score_policy(checkpoint, range(starts), RESET_NOISE)
     data = {"run": str(run), "sha256": digest, "starts": starts, "summary": summary}
+    data.update(env=GYM_ID, reset_noise=RESET_NOISE)
     data["episodes"] = [{k: e[k] for k in ("reached", *KEYS)} for e in episodes]
     cache.mkdir(parents=True, exist_ok=True)
     write_json_atomic(data, cached)
@@ -98,7 +104,20 @@ def configurations(sweeps: list[Path]) -> dict[str, list[Path]]:
         runs = [d for d in sweep.glob("*__s*") if d.is_dir() and finished_run(d)]
         for run in sorted(runs, key=lambda d: int(d.name.rsplit("__s", 1)[1])):
             out.setdefault(f"{sweep.name}/{run.name.rsplit('__s', 1)[0]}", []).append(run)
+    for name, runs in out.items():
+        settings = {json.dumps(_settings(run), sort_keys=True) for run in runs}
+        if len(settings) > 1:
+            raise ConfigError(
+                f"the seeds of {name} were trained with different settings; "
+                "accepted: one configuration per sweep directory and preset"
+            )
     return out
+
+
+def _settings(run: Path) -> dict:
+    """A run's config without what may differ between seeds of one configuration."""
+    config = json.loads((run / "config.json").read_text())
+    return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}
 
 
 def seed_row(config: str, run: Path, summary: dict, hand: dict, front: list) -> dict:
@@ -257,7 +276,9 @@ def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
             if not series:
                 continue
             edges = np.linspace(0, max(r[:, 0].max() for r in series), bins + 1)
-            mean = np.nanmean(np.stack([binned(r, edges) for r in series]), axis=0)
+            with warnings.catch_warnings():  # a bin no seed logged an episode in stays NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean = np.nanmean(np.stack([binned(r, edges) for r in series]), axis=0)
             ax.plot((edges[:-1] + edges[1:]) / 2, mean, label=f"{name} ({len(series)})")
     for ax, title in zip(axes.flat, CURVES.values(), strict=True):
         ax.set_title(title, fontsize=9)

@@ -249,7 +249,7 @@ def _run_local(calls, jobs, cpus_per_run):
         futures = {pool.submit(run_one, *call): _name(call) for call in calls}
         for future in as_completed(futures):
             yield futures[future], future.result()
-    except KeyboardInterrupt:
+    except BaseException:  # Ctrl-C, or the caller closing the generator on its own Ctrl-C
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     finally:
