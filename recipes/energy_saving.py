@@ -146,7 +146,7 @@ def config_summary(rows: list[dict]) -> dict:
 def training_cost(runs: list[Path]) -> dict:
     """Frames per run and wall-clock minutes per run (from the sweep's ``status.json``)."""
     frames = [read_eval(run)["frames"] for run in runs]
-    minutes = [read_status(run)["seconds"] / 60 for run in runs if read_status(run)]
+    minutes = [read_status(run)["seconds"] / 60 for run in runs]  # every run has one
     return {"frames_per_run": max(frames), "minutes_per_run": mean_ci(minutes)}
 
 
@@ -154,9 +154,9 @@ def base_gait(run: Path, starts: int) -> dict | None:
     """A residual run's equation gait alone (zero correction) over the same starts: where its
     learning started."""
     kwargs = load_checkpoint(run / "last.pt")["env_kwargs"]
-    config = SnakeConfig(**{**kwargs, "action_mode": "serpenoid"})
     if kwargs.get("action_mode") != "residual":
         return None
+    config = SnakeConfig(**{**kwargs, "action_mode": "serpenoid"})
     gait = {k: config.to_dict()[k] for k in HAND_TUNED}
     return {**gait, **score_serpenoid(config, **gait, seeds=range(starts))}
 

@@ -33,6 +33,9 @@ class ActionMode:
     """What the action's first entry is, for plots."""
     observed: tuple[str, ...] = ()
     """Names of the values the mode appends to the observation, in order."""
+    config_gait: tuple[str, ...] = ()
+    """The serpenoid parameters the mode takes from the config, not from the action: an
+    equation gait played in this mode must use the config's."""
 
     def __init__(self, config, num_snakes: int):
         self.config = config
@@ -53,6 +56,12 @@ class ActionMode:
     def targets(self, actions: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    @staticmethod
+    def gait_action(num_joints: int, amplitude, omega, phase_offset) -> list[float] | None:
+        """The constant action that plays the serpenoid (A, omega, phi) in this mode, or None
+        where that action changes with time."""
+        return None
+
     def _wave(self, amplitude, omega, phase_offset) -> np.ndarray:
         """The serpenoid targets at the current phase; then advance the phase by omega dt."""
         cfg = self.config
@@ -67,6 +76,11 @@ class Omega(ActionMode):
 
     name = "omega"
     label = "omega (rad/s)"
+    config_gait = ("amplitude", "phase_offset")
+
+    @staticmethod
+    def gait_action(num_joints, amplitude, omega, phase_offset):
+        return [omega]
 
     @staticmethod
     def bounds(config):
@@ -86,6 +100,10 @@ class Serpenoid(ActionMode):
     @staticmethod
     def bounds(config):
         return [config.amplitude_range, config.omega_range, config.phase_offset_range]
+
+    @staticmethod
+    def gait_action(num_joints, amplitude, omega, phase_offset):
+        return [amplitude, omega, phase_offset]
 
     def targets(self, actions):
         return self._wave(actions[:, :1], actions[:, 1], actions[:, 2:])
@@ -107,7 +125,7 @@ class Joints(ActionMode):
 
 
 @register
-class SmoothSerpenoid(ActionMode):
+class SmoothSerpenoid(Serpenoid):
     """The action is the (A, omega, phi) the gait moves toward: the gait's parameters follow it
     through a first-order low-pass filter of time constant ``parameter_smoothing_s``,
     ``p <- p + (1 - exp(-dt / tau)) (a - p)``, starting each episode from the config's
@@ -122,8 +140,6 @@ class SmoothSerpenoid(ActionMode):
         self.start = np.array([config.amplitude, config.omega, config.phase_offset])
         self.params = np.tile(self.start, (num_snakes, 1))
         self.gain = 1.0 - math.exp(-config.control_dt / config.parameter_smoothing_s)
-
-    bounds = staticmethod(Serpenoid.bounds)
 
     def reset(self, index):
         super().reset(index)
@@ -148,6 +164,11 @@ class Residual(ActionMode):
     name = "residual"
     label = "joint 1 correction (rad)"
     observed = ("sin_wave_phase", "cos_wave_phase")
+    config_gait = ("amplitude", "omega", "phase_offset")
+
+    @staticmethod
+    def gait_action(num_joints, amplitude, omega, phase_offset):
+        return [0.0] * num_joints
 
     @staticmethod
     def bounds(config):

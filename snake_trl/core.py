@@ -561,7 +561,7 @@ class SnakeBatch:
             "time": np.where(reached, 0.0, -1.0),
             "goal": np.where(reached, cfg.goal_reward, 0.0),
         }
-        terms = {k: v * cfg.reward_weights.get(k, 1.0) for k, v in terms.items()}
+        terms = {k: v * cfg.reward_weights[k] for k, v in terms.items()}
         terms["energy"] = -cfg.energy_weight * joint_abs_power.sum(axis=1) * dt
         # Terms and reward are float32 sums in a fixed order, so they add up exactly.
         terms = {k: v.astype(np.float32) for k, v in terms.items()}

@@ -101,8 +101,8 @@ def score_policy(checkpoint, seeds: Iterable[int] = range(10), reset_noise: floa
     """A checkpoint's deterministic policy over the perturbed starts `seeds`, on the env it was
     trained on (``snake_trl.load_env(checkpoint, reset_noise=..., seed=k)``, so start ``k`` is
     the equation gaits' start ``k``): (`summarize_starts` of the episodes, the episodes)."""
+    from snake_trl.checkpoints import load_env, load_policy
     from snake_trl.metrics import evaluate
-    from snake_trl.training import load_env, load_policy
 
     policy, episodes = load_policy(checkpoint), []
     for k in seeds:

@@ -8,6 +8,8 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from snake_trl.actions import ACTION_MODES
+
 
 def serpenoid_angles(
     time_s: torch.Tensor, num_joints: int, amplitude: float, omega: float, phase_offset: float
@@ -33,18 +35,12 @@ class SerpenoidGait(nn.Module):
         super().__init__()
         self.action_mode, self.num_joints = action_mode, num_joints
         self.amplitude, self.omega, self.phase_offset = amplitude, omega, phase_offset
-        params = {
-            "omega": [omega],
-            "serpenoid": [amplitude, omega, phase_offset],
-            "smooth_serpenoid": [amplitude, omega, phase_offset],
-            "residual": [0.0] * num_joints,
-        }
-        self.register_buffer(
-            "constant", torch.tensor(params.get(action_mode, []), dtype=torch.float32)
-        )
+        action = ACTION_MODES[action_mode].gait_action(num_joints, amplitude, omega, phase_offset)
+        self.varies = action is None
+        self.register_buffer("constant", torch.tensor(action or [], dtype=torch.float32))
 
     def forward(self, sim_time_s: torch.Tensor) -> torch.Tensor:
-        if self.action_mode == "joints":
+        if self.varies:  # "joints": the joint angles themselves
             return serpenoid_angles(
                 sim_time_s, self.num_joints, self.amplitude, self.omega, self.phase_offset
             )
@@ -63,12 +59,9 @@ def serpenoid_policy(
     hand-tuned values (`envs/paper.toml`).
     """
     cfg = env.config
-    fixed = {"amplitude": amplitude, "phase_offset": phase_offset}
-    if cfg.action_mode == "residual":
-        fixed["omega"] = omega
-    if cfg.action_mode in ("omega", "residual") and any(
-        v is not None and v != getattr(cfg, k) for k, v in fixed.items()
-    ):
+    given = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
+    fixed = {k: given[k] for k in ACTION_MODES[cfg.action_mode].config_gait}
+    if any(v is not None and v != getattr(cfg, k) for k, v in fixed.items()):
         raise ValueError(
             f"in {cfg.action_mode!r} mode the gait's {', '.join(fixed)} are the env's "
             f"({', '.join(str(getattr(cfg, k)) for k in fixed)}); got {fixed}: set them on the "
