@@ -342,7 +342,8 @@ def main(argv):
     front = load_frontier(17)
     hand = score_serpenoid(SnakeConfig(), **HAND_TUNED, seeds=range(args.starts))
     rows, scores, summaries, played = [], [], {}, {}
-    for name, runs in configurations(args.sweeps).items():
+    configs = configurations(args.sweeps)
+    for name, runs in configs.items():
         seeds = []
         for run in runs:
             data = run_scores(run, args.out / "scores", args.starts)
@@ -383,7 +384,7 @@ def main(argv):
     text = table(hand, summaries, front, args.starts)
     write_text_atomic(text, args.out / "table.md")
     figure(hand, summaries, front, args.out / "frontier_comparison.png")
-    learning_curves(configurations(args.sweeps), args.out / "learning_curves.png")
+    learning_curves(configs, args.out / "learning_curves.png")
     print(text)
 
 

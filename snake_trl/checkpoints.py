@@ -13,9 +13,7 @@ from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
 from snake_trl.models import make_models
-from snake_trl.rundir import (
-    write_atomic,
-)
+from snake_trl.rundir import write_atomic
 
 
 def save_atomic(obj, path: Path):
