@@ -279,7 +279,8 @@ def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
             with warnings.catch_warnings():  # a bin no seed logged an episode in stays NaN
                 warnings.simplefilter("ignore", RuntimeWarning)
                 mean = np.nanmean(np.stack([binned(r, edges) for r in series]), axis=0)
-            ax.plot((edges[:-1] + edges[1:]) / 2, mean, label=f"{name} ({len(series)})")
+            centre, seen = (edges[:-1] + edges[1:]) / 2, np.isfinite(mean)  # eval logs sparsely
+            ax.plot(centre[seen], mean[seen], label=f"{name} ({len(series)})")
     for ax, title in zip(axes.flat, CURVES.values(), strict=True):
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)

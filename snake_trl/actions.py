@@ -180,3 +180,32 @@ class Residual(ActionMode):
     def targets(self, actions):
         cfg = self.config
         return self._wave(cfg.amplitude, cfg.omega, cfg.phase_offset) + actions
+
+
+@register
+class SmoothResidual(Residual):
+    """The residual mode with its correction low-pass filtered like `SmoothSerpenoid`'s
+    parameters (time constant ``parameter_smoothing_s``, starting each episode at zero): the
+    action is the correction the joints move toward. A policy's exploration noise, new every
+    1/30 s, then reaches the joints as a slow wander, not a jerk (white noise of 0.03 rad costs
+    7.7x the gait's power unfiltered and 1.2x through a 0.5 s filter,
+    ``recipes/action_smoothing.py --mode residual``), while the gait's own period (about 10 s)
+    leaves the correction room to shape it. The correction is not observed: the observed joint
+    angles less the wave give it."""
+
+    name = "smooth_residual"
+    label = "joint 1 correction target (rad)"
+
+    def __init__(self, config, num_snakes):
+        super().__init__(config, num_snakes)
+        self.correction = np.zeros((num_snakes, config.num_joints))
+        self.gain = 1.0 - math.exp(-config.control_dt / config.parameter_smoothing_s)
+
+    def reset(self, index):
+        super().reset(index)
+        self.correction[index] = 0.0
+
+    def targets(self, actions):
+        self.correction = self.correction + self.gain * (actions - self.correction)
+        cfg = self.config
+        return self._wave(cfg.amplitude, cfg.omega, cfg.phase_offset) + self.correction

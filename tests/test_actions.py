@@ -1,3 +1,4 @@
+import csv
 import math
 
 import numpy as np
@@ -66,7 +67,25 @@ def test_smooth_serpenoid_filters_the_parameters_toward_the_action():
         np.testing.assert_allclose(obs[t, 0, 9:], expected, rtol=1e-12)
 
 
-@pytest.mark.parametrize("mode", ["residual", "smooth_serpenoid"])
+def test_smooth_residual_filters_the_correction_and_resets_it_per_snake():
+    cfg = SnakeConfig(num_joints=5, action_mode="smooth_residual", **GAIT)
+    smooth, plain = ACTION_MODES["smooth_residual"](cfg, 2), ACTION_MODES["residual"](cfg, 2)
+    target = np.full((2, 5), 0.08)
+    gain = 1 - math.exp(-cfg.control_dt / cfg.parameter_smoothing_s)
+    for t in range(30):  # c_t = target (1 - (1 - gain)^(t+1)) on top of the same wave
+        expected = plain.targets(np.zeros((2, 5))) + target * (1 - (1 - gain) ** (t + 1))
+        np.testing.assert_allclose(smooth.targets(target), expected, rtol=1e-12)
+    smooth.reset(np.array([0]))
+    plain.reset(np.array([0]))
+    after = smooth.targets(target) - plain.targets(np.zeros((2, 5)))
+    np.testing.assert_allclose(after[0], target[0] * gain, rtol=1e-12)
+    np.testing.assert_allclose(after[1], target[1] * (1 - (1 - gain) ** 31), rtol=1e-12)
+    zero = step_batch("smooth_residual", np.zeros((2, 5)))
+    residual = step_batch("residual", np.zeros((2, 5)))
+    np.testing.assert_array_equal(zero["observation"], residual["observation"])
+
+
+@pytest.mark.parametrize("mode", ["residual", "smooth_serpenoid", "smooth_residual"])
 def test_new_modes_pass_torchrl_spec_checks_batched_and_not(make_env, mode):
     for num_envs in (None, 3):
         env = make_env(num_joints=5, action_mode=mode, num_envs=num_envs, seed=0)
@@ -166,3 +185,20 @@ def test_a_residual_policy_replays_from_its_checkpoint(tmp_path):
     np.testing.assert_allclose(td[0]["joint_angle"].numpy(), perturbed_start(5, 0.05, 3), atol=1e-6)
     assert set(td["next"].keys()) >= {"joint_abs_power", "progress_m", "terminated"}
     assert env.action_mode == "residual" and td["action"].abs().max() <= 0.1
+
+
+def test_action_smoothing_measures_filtered_noise_below_the_jerky_one(tmp_path):
+    out = tmp_path / "smoothing.csv"
+    run_script(
+        "action_smoothing.py",
+        *("--mode", "residual", "--noise", "0.05", "--taus", "1.0"),
+        *("--snakes", "1", "--steps", "60", "--out", str(out)),
+    )
+    rows = list(csv.DictReader(out.open()))
+    assert [(r["smoothing_s"], r["noise_rad"]) for r in rows] == [
+        ("0.0", "0.0"),
+        ("0.0", "0.05"),
+        ("1.0", "0.05"),
+    ]
+    gait, jerky, smooth = (float(r["mean_abs_power_w"]) for r in rows)
+    assert jerky > smooth > gait
