@@ -21,6 +21,7 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 
+from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
 from snake_trl.parallel import YieldingParallelEnv
 from snake_trl.presets import load_preset
@@ -31,7 +32,7 @@ def rate(make_collector_for, frames: int) -> float:
     """Frames/s of the second batch of `frames` (the first one starts the workers)."""
     kwargs = load_preset("paper")
     torch.manual_seed(0)
-    actor, _ = make_models(kwargs)
+    actor, _ = make_models(SnakeConfig(**kwargs))
     collector = make_collector_for(kwargs, actor, frames)
     batches = iter(collector)
     next(batches)
@@ -56,7 +57,7 @@ def on_env(make_env):
 def recipe(workers):
     """The recipes' own collector (`snake_trl.training.make_collector`)."""
     return lambda kwargs, actor, frames: make_collector(
-        kwargs, 0, actor, frames, 2 * frames, workers
+        SnakeConfig(**kwargs), 0, actor, frames, 2 * frames, workers
     )
 
 

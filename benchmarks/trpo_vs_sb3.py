@@ -58,35 +58,23 @@ def run_ours(frames: int, seed: int) -> dict:
 
 
 def sb3_evaluate(model, seed: int) -> dict:
-    import gymnasium as gym
+    """SB3's deterministic policy on our own `SnakeEnv`, metered by the same
+    `snake_trl.evaluate` as our recipe's evaluation."""
+    import torch
+    from tensordict.nn import TensorDictModule
 
-    from snake_trl import GYM_ID, episode_metrics
+    from snake_trl import SnakeEnv, evaluate
 
-    env = gym.make(GYM_ID, preset="paper")
-    cfg = env.unwrapped.config
-    obs, _ = env.reset(seed=seed)
-    totals = {"progress": 0.0, "abs": 0.0, "joint": np.zeros(cfg.num_joints), "ret": 0.0}
-    terminated = truncated = False
-    steps = 0
-    while not (terminated or truncated):  # the env truncates at its time limit
-        steps += 1
-        action, _ = model.predict(obs, deterministic=True)
-        obs, reward, terminated, truncated, info = env.step(action)
-        totals["progress"] += info["progress_m"]
-        totals["abs"] += info["joint_abs_power"].sum() * cfg.control_dt
-        totals["joint"] += info["joint_power"] * cfg.control_dt
-        totals["ret"] += reward
-    env.close()
-    return episode_metrics(
-        reached=terminated,
-        steps=steps,
-        dt=cfg.control_dt,
-        progress_m=totals["progress"],
-        joint_energy_j=totals["joint"],
-        abs_energy_j=totals["abs"],
-        total_mass_kg=cfg.total_mass,
-        episode_return=totals["ret"],
-    )
+    def act(observation):
+        action, _ = model.predict(observation.numpy(), deterministic=True)
+        return torch.as_tensor(action, dtype=torch.float32)
+
+    env = SnakeEnv.from_preset("paper", seed=seed)
+    try:
+        (metrics,) = evaluate(env, TensorDictModule(act, ["observation"], ["action"]))
+    finally:
+        env.close()
+    return metrics
 
 
 def run_sb3(frames: int, seed: int) -> dict:

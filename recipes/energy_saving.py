@@ -44,6 +44,7 @@ from snake_trl.frontier import (
     summarize_starts,
 )
 from snake_trl.keys import GAIT_METRICS
+from snake_trl.paper import PAPER_RESULTS
 from snake_trl.rundir import (
     finished_run,
     read_eval,
@@ -63,7 +64,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 from plot_curves import binned  # noqa: E402
 
 HAND_TUNED = {"amplitude": 0.2, "omega": 0.55, "phase_offset": 0.4}
-TIME_BOUND, POWER_BOUND = 28.2 / 33.0, 0.152 / 0.247
+PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
+TIME_BOUND = PPO["time_to_target_s"] / SERPENOID["time_to_target_s"]  # 28.2 / 33 s
+POWER_BOUND = PPO["mean_power_w"] / SERPENOID["mean_power_w"]  # 0.152 / 0.247 W
 """Issue 16's required bounds, the paper's headline: at most 0.855x the hand-tuned gait's time
 to target and 0.62x its absolute power, on the same starts."""
 TARGET_SPEEDS = (0.30, 0.35, 0.50)

@@ -18,7 +18,9 @@ import matplotlib
 
 from snake_trl import evaluate, serpenoid_policy, summarize
 from snake_trl.actions import ACTION_MODES
+from snake_trl.checkpoints import run_label
 from snake_trl.metrics import rollout_metrics, rollouts
+from snake_trl.paper import PAPER_RESULTS
 from snake_trl.rundir import save_figure, write_atomic
 from snake_trl.training import (
     load_checkpoint,
@@ -30,12 +32,6 @@ from snake_trl.training import (
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-PAPER = {
-    "ppo": {"time_to_target_s": 28.2, "speed_mps": 0.35, "mean_power_w": 0.152},
-    "trpo": {"time_to_target_s": 26.0, "mean_power_w": 0.201},
-    "serpenoid": {"time_to_target_s": 33.0, "speed_mps": 0.30, "mean_power_w": 0.247},
-}
 
 
 def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int):
@@ -102,7 +98,7 @@ def main(argv):
         parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
 
     policy = load_policy(args.checkpoint)
-    label = load_checkpoint(args.checkpoint).get("recipe", "policy").split("_")[0]
+    label = run_label(load_checkpoint(args.checkpoint))
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
     gaits["serpenoid"] = serpenoid_policy(env)
@@ -111,12 +107,12 @@ def main(argv):
     result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}
     for name, gait in gaits.items():
         env.set_seed(args.seed)  # both gaits meet the same reset noise
-        gif = None if args.no_gif else args.out / f"{name}.gif"
+        gif = None if args.no_gif else args.out / f"{name.lower()}.gif"
         episodes, runs[name] = run_gait(env, gait, args.episodes, gif, args.frame_every)
         result[name] = {
             "summary": summarize(episodes),
             "episodes": episodes,
-            "paper": PAPER.get(name, {}),
+            "paper": PAPER_RESULTS.get(name, {}),
         }
     env.close()
 

@@ -40,21 +40,14 @@ KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_po
 
 def play(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
     """One deterministic episode of the serpenoid on the paper's body with `num_joints`."""
-    from snake_trl import SnakeEnv, evaluate, serpenoid_policy
+    from snake_trl import SnakeConfig
+    from snake_trl.presets import load_preset
+    from snake_trl.serpenoid import play_gait
 
-    env = SnakeEnv.from_preset(
-        "paper",
-        num_joints=num_joints,
-        seed=0,
-        amplitude=amplitude,
-        omega=omega,
-        phase_offset=phase_offset,
-    )
-    try:
-        m = evaluate(env, serpenoid_policy(env))[0]
-        distance = m["speed_mps"] * m["episode_steps"] * env.control_dt
-    finally:
-        env.close()
+    gait = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
+    config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints, **gait})
+    m = play_gait(config)
+    distance = m["speed_mps"] * m["episode_steps"] * config.control_dt
     return {
         **{k: m[k] for k in KEYS},
         "cost_of_transport": m["cost_of_transport"],

@@ -27,8 +27,9 @@ from torchrl.objectives.value import GAE
 from snake_trl.config import RecipeConfig, check, check_mini_batch, counts
 from snake_trl.objectives import ObjectiveConfig, make_objective
 from snake_trl.training import (
+    Recipe,
     Trainer,
-    env_kwargs,
+    env_config,
     load_recipe_config,
     make_collector,
     make_minibatch_buffer,
@@ -36,7 +37,7 @@ from snake_trl.training import (
     run_recipe,
 )
 
-RECIPE = "ppo_snake"
+RECIPE = Recipe(name="ppo_snake", label="PPO")
 
 
 @dataclass
@@ -76,13 +77,13 @@ class Config(RecipeConfig):
 
 
 def main(argv: list[str]) -> None:
-    cfg, checkpoint = load_recipe_config(Config, RECIPE, argv)
-    kwargs = env_kwargs(cfg.env)
+    cfg, checkpoint = load_recipe_config(Config, RECIPE.name, argv)
+    env = env_config(cfg.env)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
     # Create the models
-    actor, critic = make_models(kwargs, init_scale=cfg.model.init_scale)
+    actor, critic = make_models(env, init_scale=cfg.model.init_scale)
 
     # Create the advantage module, the loss and the optimizer
     advantage = GAE(
@@ -104,17 +105,17 @@ def main(argv: list[str]) -> None:
     buffer = make_minibatch_buffer(cfg.collector.frames_per_batch, cfg.loss.mini_batch_size)
 
     # The objective: the env's (paper) reward, or one that prices energy (snake_trl.objectives)
-    objective = make_objective(cfg.objective, kwargs)
+    objective = make_objective(cfg.objective, env)
 
     # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
     state = {"adam": optim, "sampler": buffer.sampler}
     if objective is not None:
         state["objective"] = objective
-    trainer = Trainer(RECIPE, cfg, kwargs, actor, critic, state, checkpoint)
+    trainer = Trainer(RECIPE, cfg, env, {"actor": actor, "critic": critic}, state, checkpoint)
 
     # Create the collector: env.num_workers processes, each stepping env.num_envs snakes
     collector = make_collector(
-        kwargs,
+        env,
         cfg.seed,
         actor,
         cfg.collector.frames_per_batch,

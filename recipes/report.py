@@ -29,11 +29,14 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from snake_trl import SnakeEnv, evaluate, optimized_gait, serpenoid_policy
+from snake_trl import SnakeConfig, SnakeEnv, optimized_gait
+from snake_trl.checkpoints import run_label
 from snake_trl.core import GRAVITY
 from snake_trl.keys import GAIT_METRICS
-from snake_trl.rundir import save_figure, write_csv_atomic, write_text_atomic
-from snake_trl.serpenoid import optimized_gait_counts
+from snake_trl.paper import PAPER_RESULTS
+from snake_trl.presets import load_preset
+from snake_trl.rundir import read_eval, save_figure, write_csv_atomic, write_text_atomic
+from snake_trl.serpenoid import optimized_gait_counts, play_gait
 from snake_trl.stats import (
     fmt_ci,
     holm,
@@ -55,7 +58,8 @@ from plot_curves import binned, read_scalar  # noqa: E402
 
 GRID_POINTS = math.prod(len(v) for v in GRID.values())  # the trials before TPE
 
-ALGOS = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}
+ALGOS = ("PPO", "TRPO")
+"""The labels of the algorithms the paper compares (their recipes declare them)."""
 METRICS = GAIT_METRICS
 FEW = "too few seeds yet"
 # undefined or not comparable for a run that missed the target: averaged over those that reached
@@ -66,22 +70,20 @@ MODES = {  # preset -> the action mode PPO learns in
     "paper_serpenoid": "serpenoid",
     "paper_joints": "joints",
 }
-PAPER = {
-    "PPO": {"time_to_target_s": 28.2, "speed_mps": 0.35, "mean_power_w": 0.152},
-    "TRPO": {"time_to_target_s": 26.0, "mean_power_w": 0.201},
-    "serpenoid": {"time_to_target_s": 33.0, "speed_mps": 0.30, "mean_power_w": 0.247},
-}
+PAPER = PAPER_RESULTS
 
 
 # -- reading ----------------------------------------------------------------------------------
 def finished_runs(sweep: Path) -> dict[str, list[Path]]:
-    """Run directories whose status is ok, by algorithm, in seed order."""
-    runs = {name: [] for name in ALGOS.values()}
+    """Run directories of the paper's algorithms (`ALGOS`, by the label their recipe gave
+    them) whose status is ok, in seed order."""
+    runs = {name: [] for name in ALGOS}
     for d in by_seed(Path(sweep).glob("*__s*")):
-        status = read_status(d)
-        recipe = d.name.split("__")[0]
-        if status and status["status"] == "ok" and recipe in ALGOS:
-            runs[ALGOS[recipe]].append(d)
+        status, record = read_status(d), read_eval(d)
+        if status and status["status"] == "ok" and record:
+            label = run_label({"recipe": status["spec"]["recipe"], **record})
+            if label in runs:
+                runs[label].append(d)
     return runs
 
 
@@ -178,11 +180,7 @@ def mode_runs(sweep: Path, paper_runs: list[Path]) -> dict[str, list[Path]]:
 
 def hand_tuned(num_joints: int = 17) -> dict:
     """One deterministic episode of the hand-tuned serpenoid on the paper's body."""
-    env = SnakeEnv.from_preset("paper", num_joints=num_joints, seed=0)
-    try:
-        return evaluate(env, serpenoid_policy(env))[0]
-    finally:
-        env.close()
+    return play_gait(SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints}))
 
 
 def joint_rows(by_count: dict[int, list[dict]]) -> list[dict]:

@@ -20,24 +20,23 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl import SnakeEnv, evaluate, preset_names, serpenoid_policy
+from snake_trl import SnakeConfig, preset_names
 from snake_trl.core import MAX_JOINTS, MIN_JOINTS
 from snake_trl.keys import GAIT_METRICS
+from snake_trl.presets import load_preset
 from snake_trl.rundir import write_text_atomic
+from snake_trl.serpenoid import play_gait
 
 COLUMNS = {"reached": "reached", **GAIT_METRICS}
 
 
 def run(preset: str, seed: int, omega: float | None = None, joints: int | None = None) -> dict:
     body = {} if joints is None else {"num_joints": joints}
-    env = SnakeEnv.from_preset(preset, seed=seed, **body)
-    try:
-        (metrics,) = evaluate(env, serpenoid_policy(env, omega=omega))
-    finally:
-        env.close()
-    cfg = env.config
-    omega = cfg.omega if omega is None else omega
-    gait = {"amplitude": cfg.amplitude, "omega": omega, "phase_offset": cfg.phase_offset}
+    cfg = SnakeConfig(
+        **{**load_preset(preset), **body, **({} if omega is None else {"omega": omega})}
+    )
+    metrics = play_gait(cfg, seed)
+    gait = {"amplitude": cfg.amplitude, "omega": cfg.omega, "phase_offset": cfg.phase_offset}
     return {"preset": preset, "num_joints": cfg.num_joints, **gait, **metrics}
 
 

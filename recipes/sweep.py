@@ -53,14 +53,14 @@ def recipe_config(recipe: str) -> type:
 def check_runs(specs, out: Path) -> dict[str, int]:
     """Parse every run's config, env included, before any run starts: a typo or a bad value is
     one error now, not a failure in every run. Returns each run's collector worker count."""
-    from snake_trl.training import env_kwargs  # imports torchrl: only the CLI needs it
+    from snake_trl.training import env_config  # imports torchrl: only the CLI needs it
 
     schemas, workers = {}, {}
     for spec in specs:
         if spec.recipe not in schemas:
             schemas[spec.recipe] = recipe_config(spec.recipe)
         cfg = parse_config(schemas[spec.recipe], spec.recipe_args(out / spec.name))
-        env_kwargs(cfg.env)
+        env_config(cfg.env)
         workers[spec.name] = cfg.env.num_workers
     return workers
 

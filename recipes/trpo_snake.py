@@ -21,8 +21,9 @@ from torchrl.objectives.value import GAE
 
 from snake_trl.config import OptimConfig, RecipeConfig, check, check_mini_batch, counts
 from snake_trl.training import (
+    Recipe,
     Trainer,
-    env_kwargs,
+    env_config,
     load_recipe_config,
     make_collector,
     make_minibatch_buffer,
@@ -31,7 +32,7 @@ from snake_trl.training import (
 )
 from snake_trl.trpo import TRPOStep
 
-RECIPE = "trpo_snake"
+RECIPE = Recipe(name="trpo_snake", label="TRPO")
 
 
 @dataclass
@@ -82,13 +83,13 @@ class Config(RecipeConfig):
 
 
 def main(argv: list[str]) -> None:
-    cfg, checkpoint = load_recipe_config(Config, RECIPE, argv)
-    kwargs = env_kwargs(cfg.env)
+    cfg, checkpoint = load_recipe_config(Config, RECIPE.name, argv)
+    env = env_config(cfg.env)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
     # Create the models
-    actor, critic = make_models(kwargs, init_scale=cfg.model.init_scale)
+    actor, critic = make_models(env, init_scale=cfg.model.init_scale)
 
     # Create the advantage module, the trust-region step and the critic's optimizer
     advantage = GAE(
@@ -111,16 +112,15 @@ def main(argv: list[str]) -> None:
     trainer = Trainer(
         RECIPE,
         cfg,
-        kwargs,
-        actor,
-        critic,
+        env,
+        {"actor": actor, "critic": critic},
         {"critic_adam": critic_optim, "sampler": buffer.sampler},
         checkpoint,
     )
 
     # Create the collector: env.num_workers processes, each stepping env.num_envs snakes
     collector = make_collector(
-        kwargs,
+        env,
         cfg.seed,
         actor,
         cfg.collector.frames_per_batch,

@@ -21,14 +21,14 @@ PAPER_TIME_S = 33.0
 
 
 def run(params):
-    from snake_trl import SnakeEnv, evaluate, serpenoid_policy
+    from snake_trl import SnakeConfig
+    from snake_trl.serpenoid import play_gait
 
     amplitude, omega, phase_offset = params
     # omega mode, exactly as the paper preset plays it: the contact dynamics amplify even a
     # float32 rounding of A or phi into a visible change in the time to target
-    env = SnakeEnv(17, "omega", seed=0, amplitude=amplitude, omega=omega, phase_offset=phase_offset)
-    metrics = evaluate(env, serpenoid_policy(env))[0]
-    env.close()
+    gait = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
+    metrics = play_gait(SnakeConfig(num_joints=17, action_mode="omega", **gait))
     return {
         "amplitude": amplitude,
         "omega": omega,

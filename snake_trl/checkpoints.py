@@ -48,6 +48,18 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     return ckpt
 
 
+LEGACY_LABELS = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}
+"""The labels of the recipes whose older checkpoints and ``eval.json`` files carry no label."""
+
+
+def run_label(record: dict) -> str:
+    """The label of the recipe a checkpoint or an ``eval.json`` record came from."""
+    if "label" in record:
+        return record["label"]
+    recipe = record.get("recipe", "policy")
+    return LEGACY_LABELS.get(recipe, recipe)
+
+
 def load_env(path, **overrides) -> SnakeEnv:
     """Rebuild the `SnakeEnv` a checkpoint was trained on (`overrides` change its kwargs)."""
     return SnakeEnv(**{**load_checkpoint(path)["env_kwargs"], **overrides})
@@ -56,7 +68,7 @@ def load_env(path, **overrides) -> SnakeEnv:
 def load_policy(path) -> ProbabilisticActor:
     """The deterministic policy of a checkpoint: ``observation`` -> the distribution's mode."""
     ckpt = load_checkpoint(path)
-    actor, _ = make_models(ckpt["env_kwargs"], InteractionType.DETERMINISTIC)
+    actor, _ = make_models(SnakeConfig(**ckpt["env_kwargs"]), InteractionType.DETERMINISTIC)
     actor.load_state_dict(ckpt["actor"])
     return actor.eval()
 

@@ -23,37 +23,34 @@ from snake_trl.transforms import EpisodeEnergy
 EPISODE_KEYS = ("episode_return", "episode_steps", *GAIT_METRICS, "reached", "physics_fault")
 
 
-def env_kwargs(env_cfg) -> dict:
-    """The `SnakeEnv` keyword arguments of an ``env`` config group: preset, then overrides."""
+def env_config(env_cfg) -> SnakeConfig:
+    """The `SnakeConfig` of an ``env`` config group: its preset, then its overrides, every
+    value checked now with `SnakeEnv`'s own messages."""
     try:
-        kwargs = {**load_preset(env_cfg.preset), **dict(env_cfg.overrides)}
-        SnakeConfig(**kwargs)  # check every value now, with SnakeEnv's own messages
+        return SnakeConfig(**{**load_preset(env_cfg.preset), **dict(env_cfg.overrides)})
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
-    return kwargs
 
 
-def make_env(kwargs: dict, seed: int, num_envs: int | None = None) -> TransformedEnv:
+def make_env(config: SnakeConfig, seed: int, num_envs: int | None = None) -> TransformedEnv:
     """`SnakeEnv` (of `num_envs` snakes, if given) with episode meters: every step carries
     ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals."""
-    dt = SnakeConfig(**kwargs).control_dt
     return TransformedEnv(
-        SnakeEnv(**{**kwargs, "seed": seed, "num_envs": num_envs}),
-        Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=dt)),
+        SnakeEnv(**config.to_dict(), seed=seed, num_envs=num_envs),
+        Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=config.control_dt)),
     )
 
 
-def _worker_env(kwargs: dict, num_envs: int | None = None) -> TransformedEnv:
+def _worker_env(config: SnakeConfig, num_envs: int | None = None) -> TransformedEnv:
     """A collector worker's env; `Collector.set_seed` seeds it. A terminal's Ctrl-C reaches
     every process of the group; the workers ignore it so that the parent can finish its batch,
     checkpoint and shut them down."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return make_env(kwargs, seed=0, num_envs=num_envs)
+    return make_env(config, seed=0, num_envs=num_envs)
 
 
-def episode_records(data, kwargs: dict) -> list[dict]:
+def episode_records(data, cfg: SnakeConfig) -> list[dict]:
     """The metrics of every episode that ended in a collector batch."""
-    cfg = SnakeConfig(**kwargs)
     ended = data["next"][data["next", "done"].squeeze(-1)]
     return [
         {"physics_fault": bool(ep["physics_fault"].item())}
@@ -72,7 +69,7 @@ def episode_records(data, kwargs: dict) -> list[dict]:
 
 
 def make_collector(
-    kwargs: dict,
+    config: SnakeConfig,
     seed: int,
     actor,
     frames_per_batch: int,
@@ -81,7 +78,7 @@ def make_collector(
     start_frames: int = 0,
     num_envs: int | None = None,
 ) -> Collector:
-    """A TorchRL `Collector` that runs `actor` on `make_env(kwargs)` for `total_frames` frames.
+    """A TorchRL `Collector` that runs `actor` on `make_env(config)` for `total_frames` frames.
 
     Each env is a batched `SnakeEnv` of `num_envs` snakes (None: one unbatched snake), stepped
     with one policy call per step. With ``num_workers > 1`` it is TorchRL's synchronous
@@ -94,14 +91,14 @@ def make_collector(
     """
     if num_workers == 1:
         return Collector(
-            make_env(kwargs, seed, num_envs),
+            make_env(config, seed, num_envs),
             actor,
             frames_per_batch=frames_per_batch,
             total_frames=total_frames,
             auto_register_policy_transforms=False,
         )
     collector = Collector(
-        [partial(_worker_env, kwargs, num_envs)] * num_workers,
+        [partial(_worker_env, config, num_envs)] * num_workers,
         actor,
         num_collectors=num_workers,
         sync=True,

@@ -16,16 +16,15 @@ HIDDEN = (100, 50, 25)
 
 
 def make_models(
-    kwargs: dict,
+    cfg: SnakeConfig,
     interaction: InteractionType = InteractionType.RANDOM,
     init_scale: float = 1.0,
 ) -> tuple[ProbabilisticActor, ValueOperator]:
-    """The paper's actor (a TanhNormal over the action bounds) and critic, for env `kwargs`.
+    """The paper's actor (a TanhNormal over the action bounds) and critic, for the env `cfg`.
 
     `interaction` is the actor's behaviour outside any ``set_exploration_type`` context;
     `init_scale` the actor's initial standard deviation before the tanh.
     """
-    cfg = SnakeConfig(**kwargs)
     n_obs, n_act = cfg.observation_size, len(cfg.action_low)
     low = torch.as_tensor(cfg.action_low, dtype=torch.float32)
     high = torch.as_tensor(cfg.action_high, dtype=torch.float32)

@@ -84,8 +84,8 @@ class SpeedConstrainedEnergy:
         self.multiplier = float(state["multiplier"])
 
 
-def make_objective(cfg: ObjectiveConfig, env_kwargs: dict) -> SpeedConstrainedEnergy | None:
+def make_objective(cfg: ObjectiveConfig, env: SnakeConfig) -> SpeedConstrainedEnergy | None:
     """The objective of `cfg`, or None for the env's own (paper) reward."""
     if cfg.name == "paper":
         return None
-    return SpeedConstrainedEnergy(cfg, SnakeConfig(**env_kwargs))
+    return SpeedConstrainedEnergy(cfg, env)

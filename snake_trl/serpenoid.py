@@ -77,6 +77,22 @@ def serpenoid_policy(
     return TensorDictModule(gait, in_keys=["sim_time_s"], out_keys=["action"])
 
 
+def play_gait(config, seed: int = 0, **gait) -> dict:
+    """One deterministic episode of the equation controller on the env of `config` (a
+    `SnakeConfig`), in its own action mode, from ``SnakeEnv(seed=seed)``'s first reset; `gait`
+    (amplitude, omega, phase_offset) replaces the config's. Returns the episode's metrics
+    (`snake_trl.metrics.evaluate`)."""
+    from snake_trl.env import SnakeEnv
+    from snake_trl.metrics import evaluate
+
+    env = SnakeEnv(**{**config.to_dict(), **gait}, seed=seed)
+    try:
+        (metrics,) = evaluate(env, serpenoid_policy(env))
+    finally:
+        env.close()
+    return metrics
+
+
 GAIT_KINDS = ("efficient", "fastest")
 
 

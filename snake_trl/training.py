@@ -11,6 +11,7 @@ import os
 import signal
 import sys
 import time
+from dataclasses import dataclass
 
 import torch
 import tqdm
@@ -24,13 +25,14 @@ from snake_trl.checkpoints import (
 )
 from snake_trl.collection import (
     EPISODE_KEYS,
-    env_kwargs,
+    env_config,
     episode_records,
     make_collector,
     make_env,
     make_minibatch_buffer,
 )
 from snake_trl.config import ConfigError
+from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
 from snake_trl.metrics import evaluate, summarize
 from snake_trl.models import HIDDEN, make_models
@@ -39,6 +41,16 @@ from snake_trl.rundir import (
     write_json_atomic,
 )
 from snake_trl.runs import Run, load_recipe_config
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """What a recipe declares once: its `name` (its script ``recipes/<name>.py``, its run
+    directories and sweeps) and the `label` its runs carry in checkpoints and ``eval.json``,
+    by which reports and plots name them."""
+
+    name: str
+    label: str
 
 
 class TrainingError(RuntimeError):
@@ -81,16 +93,20 @@ class Trainer:
 
     def __init__(
         self,
-        recipe: str,
+        recipe: Recipe,
         cfg,
-        kwargs: dict,
-        actor,
-        critic,
+        env: SnakeConfig,
+        models: dict[str, torch.nn.Module],
         state: dict,
         checkpoint: dict | None = None,
     ):
-        self.recipe, self.cfg, self.kwargs = recipe, cfg, kwargs
-        self.actor, self.critic, self.state = actor, critic, state
+        if "actor" not in models or RESERVED & set(models):
+            raise ValueError(
+                f"models={sorted(models)}: they must include the 'actor' (it is evaluated, and "
+                f"load_policy reads it) and none of {sorted(RESERVED)}"
+            )
+        self.recipe, self.cfg, self.env = recipe, cfg, env
+        self.models, self.actor, self.state = models, models["actor"], state
         self.frames, self.best_score, self._rng_state = 0, -float("inf"), None
         if checkpoint is not None:
             if "state" not in checkpoint:
@@ -98,9 +114,9 @@ class Trainer:
                     f"resume={cfg.resume!r} holds no training state to resume "
                     "(an older checkpoint); load_policy still reads it"
                 )
-            _check_same_shapes(checkpoint["env_kwargs"], kwargs, cfg.resume)
-            actor.load_state_dict(checkpoint["actor"])
-            critic.load_state_dict(checkpoint["critic"])
+            _check_same_shapes(checkpoint["env_kwargs"], env.to_dict(), cfg.resume)
+            for name, model in models.items():
+                model.load_state_dict(checkpoint[name])
             missing = sorted(set(state) - set(checkpoint["state"]))
             if missing:
                 raise ConfigError(
@@ -117,7 +133,7 @@ class Trainer:
                 f"the {self.frames} frames the checkpoint already has"
             )
         # only a run that will go ahead touches its directory
-        self.run = Run(recipe, cfg, self.frames)
+        self.run = Run(recipe.name, cfg, self.frames)
         if getattr(cfg.collector, "note", None):
             print(cfg.collector.note, file=sys.stderr)
         previous = read_eval(self.run.dir)
@@ -133,18 +149,18 @@ class Trainer:
         self.run.save(
             name,
             {
+                "label": self.recipe.label,
                 "frames": self.frames,
                 "best_score": self.best_score,
-                "env_kwargs": self.kwargs,
-                "actor": self.actor.state_dict(),
-                "critic": self.critic.state_dict(),
+                "env_kwargs": self.env.to_dict(),
+                **{name: model.state_dict() for name, model in self.models.items()},
                 "state": {k: obj.state_dict() for k, obj in self.state.items()},
                 "rng": torch.get_rng_state(),
             },
         )
 
     def evaluation(self, episodes: int) -> tuple[dict, list[dict]]:
-        summary, results = evaluate_policy(self.actor, self.kwargs, episodes, self.cfg.seed)
+        summary, results = evaluate_policy(self.actor, self.env, episodes, self.cfg.seed)
         self.run.log({f"eval/{k}": v for k, v in summary.items()}, self.frames)
         if summary["episode_return"] > self.best_score:
             self.best_score = summary["episode_return"]
@@ -168,16 +184,16 @@ class Trainer:
             for data in collector:
                 collected = time.perf_counter()
                 before, self.frames = self.frames, self.frames + data.numel()
-                episodes = episode_records(data, self.kwargs)
+                episodes = episode_records(data, self.env)
                 for episode in episodes:
                     run.log({f"train/{k}": episode[k] for k in EPISODE_KEYS}, self.frames)
                     pbar.set_postfix(
                         reward=f"{episode['episode_return']:.1f}",
                         power=f"{episode['mean_abs_power_w']:.1f}W",
                     )
-                _check_faults(episodes, before, self.frames, self.kwargs)
+                _check_faults(episodes, before, self.frames, self.env)
                 metrics = update(data)
-                _check_finite(metrics, {"actor": self.actor, "critic": self.critic}, before)
+                _check_finite(metrics, self.models, before)
                 run.log({f"losses/{k}": v for k, v in metrics.items()}, self.frames)
                 collector.update_policy_weights_()
                 now = time.perf_counter()
@@ -212,7 +228,13 @@ class Trainer:
         try:  # a signal now waits for eval.json
             summary, episodes = self.evaluation(cfg.eval.final_episodes)
             write_json_atomic(
-                {"frames": self.frames, "summary": summary, "episodes": episodes},
+                {
+                    "recipe": self.recipe.name,
+                    "label": self.recipe.label,
+                    "frames": self.frames,
+                    "summary": summary,
+                    "episodes": episodes,
+                },
                 run.dir / "eval.json",
             )
         finally:
@@ -227,6 +249,11 @@ class Trainer:
         return summary
 
 
+RESERVED = frozenset(
+    {"recipe", "label", "config", "frames", "best_score", "env_kwargs", "state", "rng"}
+)
+"""Checkpoint keys that are not models."""
+
 FAULT_SHARE = 0.5
 """A batch in which more than this share of the ended episodes were physics faults stops the run."""
 MIN_FAULT_EPISODES = 4
@@ -237,7 +264,7 @@ FAULT_FRAMES = 0.01
 batch where few episodes end (long healthy episodes) do not stop a run."""
 
 
-def _check_faults(episodes: list[dict], before: int, after: int, kwargs: dict):
+def _check_faults(episodes: list[dict], before: int, after: int, env: SnakeConfig):
     """Stop a run whose env mostly faults: it would learn from nothing but broken physics."""
     faults = sum(e["physics_fault"] for e in episodes)
     many = faults >= FAULT_FRAMES * (after - before)
@@ -246,8 +273,14 @@ def _check_faults(episodes: list[dict], before: int, after: int, kwargs: dict):
             f"{faults} of the {len(episodes)} episodes that ended in frames {before}-{after} "
             "were physics faults (a non-finite state, a body off the plane or an acceleration "
             "no friction can give); the env settings are not physical: check env.overrides "
-            f"and the preset ({', '.join(f'{k}={v}' for k, v in sorted(kwargs.items()))})"
+            f"and the preset ({_settings(env)})"
         )
+
+
+def _settings(env: SnakeConfig) -> str:
+    """The settings of `env` that differ from the defaults, as ``name=value`` pairs."""
+    default = SnakeConfig().to_dict()
+    return ", ".join(f"{k}={v}" for k, v in env.to_dict().items() if v != default[k])
 
 
 def _check_finite(metrics: dict, models: dict, before: int):
@@ -278,9 +311,11 @@ def run_recipe(main, argv: list[str]):
         raise SystemExit(1) from None
 
 
-def evaluate_policy(actor, kwargs: dict, episodes: int, seed: int) -> tuple[dict, list[dict]]:
+def evaluate_policy(
+    actor, config: SnakeConfig, episodes: int, seed: int
+) -> tuple[dict, list[dict]]:
     """Deterministic episodes of `actor` on a fresh env: (summary, per-episode metrics)."""
-    env = SnakeEnv(**{**kwargs, "seed": seed})
+    env = SnakeEnv(**config.to_dict(), seed=seed)
     try:
         results = evaluate(env, actor, episodes=episodes)
     finally:
@@ -291,10 +326,11 @@ def evaluate_policy(actor, kwargs: dict, episodes: int, seed: int) -> tuple[dict
 __all__ = [  # what the recipes import from here, wherever it lives
     "EPISODE_KEYS",
     "HIDDEN",
+    "Recipe",
     "Run",
     "Trainer",
     "TrainingError",
-    "env_kwargs",
+    "env_config",
     "episode_records",
     "evaluate_policy",
     "load_checkpoint",

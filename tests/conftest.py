@@ -1,4 +1,3 @@
-import csv
 import subprocess
 import sys
 from pathlib import Path
@@ -59,9 +58,3 @@ def run_script(script, *args, check=True):
     if check and proc.returncode != 0:
         raise AssertionError(f"{script} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     return proc
-
-
-def read_scalar(run_dir, name):
-    """(step, value) rows the torchrl CSV logger wrote for `name` in a run directory."""
-    with (Path(run_dir) / "logs" / "scalars" / f"{name}.csv").open() as f:
-        return [(int(step), float(value)) for step, value in csv.reader(f)]

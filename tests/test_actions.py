@@ -151,9 +151,7 @@ def test_bad_mode_settings_are_refused_by_name(kwargs, match):
 
 
 def test_the_actor_starts_at_the_configured_scale():
-    actor, _ = make_models(
-        SnakeConfig(num_joints=5, action_mode="residual").to_dict(), init_scale=0.1
-    )
+    actor, _ = make_models(SnakeConfig(num_joints=5, action_mode="residual"), init_scale=0.1)
     td = actor(SnakeEnv(num_joints=5, action_mode="residual", seed=0).reset())
     torch.testing.assert_close(td["scale"], torch.full((5,), 0.1))
 

@@ -9,7 +9,7 @@ import pytest
 from conftest import ROOT
 
 from snake_trl.config import ConfigError, config_help, parse_config
-from snake_trl.training import env_kwargs
+from snake_trl.training import env_config
 
 
 def recipe(name):
@@ -90,7 +90,7 @@ def test_every_numeric_field_has_its_range(schema, arg, message):
 def test_env_overrides_are_checked_with_the_env_messages(override, message):
     cfg = parse_config(PPO, [f"env.overrides.{override}"])
     with pytest.raises(ConfigError, match=re.escape(message)):
-        env_kwargs(cfg.env)
+        env_config(cfg.env)
 
 
 def test_a_missing_logger_package_names_the_install(monkeypatch):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from snake_trl import evaluate, serpenoid_policy
+from snake_trl import SnakeEnv, evaluate, serpenoid_policy
 from snake_trl.core import SnakeConfig
 from snake_trl.frontier import frontier_cot, pareto_front, perturbed_start, play_serpenoid
 
@@ -63,3 +63,16 @@ def test_the_committed_frontier_is_a_front():
     assert 0 < frontier_cot(0.5, front) < 1
     with pytest.raises(ValueError, match=r"num_joints=3 has no frontier; accepted: \[10, 17\]"):
         load_frontier(3)
+
+
+def test_play_gait_plays_the_config_s_gait_unless_told_otherwise():
+    from snake_trl.serpenoid import play_gait
+
+    config = SnakeConfig(num_joints=5, target_distance=0.5, max_episode_steps=600)
+    plain = play_gait(config)
+    assert plain == play_gait(config), "one deterministic episode"
+    env = SnakeEnv(**config.to_dict(), seed=0)
+    assert plain == evaluate(env, serpenoid_policy(env))[0]
+    faster = play_gait(config, omega=1.5)
+    assert faster == play_gait(SnakeConfig(**{**config.to_dict(), "omega": 1.5}))
+    assert plain["reached"] and faster["time_to_target_s"] < plain["time_to_target_s"]

@@ -7,10 +7,10 @@ import torch
 from tensordict import TensorDict
 
 from snake_trl.config import ConfigError
-from snake_trl.core import GRAVITY
+from snake_trl.core import GRAVITY, SnakeConfig
 from snake_trl.objectives import ObjectiveConfig, SpeedConstrainedEnergy, make_objective
 
-ENV = {"num_joints": 5, "action_mode": "omega"}  # 6 spheres of 1 kg, 1/30 s steps
+ENV = SnakeConfig(num_joints=5, action_mode="omega")  # 6 spheres of 1 kg, 1/30 s steps
 
 
 def batch(progress, abs_power):
@@ -42,7 +42,7 @@ def test_the_reward_is_the_lagrangian_of_speed_and_cost_of_transport():
 
 def test_the_multiplier_rises_while_too_slow_and_falls_when_fast_never_below_zero():
     objective = SpeedConstrainedEnergy(
-        ObjectiveConfig(name="speed_constrained", target_speed=0.3, multiplier=1.0), _config()
+        ObjectiveConfig(name="speed_constrained", target_speed=0.3, multiplier=1.0), ENV
     )
     slow = batch([0.15 / 30] * 4, [[1.0] * 5] * 4)  # 0.15 m/s, half the target
     logged = objective.ascend(slow)
@@ -52,16 +52,10 @@ def test_the_multiplier_rises_while_too_slow_and_falls_when_fast_never_below_zer
     for _ in range(3):
         objective.ascend(fast)
     assert objective.multiplier == 0.0
-    restored = SpeedConstrainedEnergy(ObjectiveConfig(name="speed_constrained"), _config())
+    restored = SpeedConstrainedEnergy(ObjectiveConfig(name="speed_constrained"), ENV)
     objective.multiplier = 1.7
     restored.load_state_dict(objective.state_dict())
     assert restored.multiplier == 1.7
-
-
-def _config():
-    from snake_trl.core import SnakeConfig
-
-    return SnakeConfig(**ENV)
 
 
 @pytest.mark.parametrize(

@@ -1,8 +1,9 @@
 import json
 
+import numpy as np
 import pytest
 import torch
-from conftest import read_scalar, run_script
+from conftest import run_script
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
@@ -11,7 +12,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ValueOperator
 from torchrl.objectives.value import GAE
 
-from snake_trl import evaluate
+from snake_trl import SnakeConfig, evaluate
+from snake_trl.rundir import read_scalar
 from snake_trl.training import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
 
 TINY = [
@@ -46,13 +48,16 @@ def test_recipe_writes_run_directory(tiny_run):
     assert config["loss"]["gamma"] == 0.95 and config["env"]["preset"] == "paper"
     final = json.loads((tiny_run / "eval.json").read_text())
     assert final["frames"] == 256 and "mean_abs_power_w" in final["summary"]
+    assert (final["recipe"], final["label"]) == ("ppo_snake", "PPO"), "as the recipe declares"
+    ckpt = load_checkpoint(tiny_run / "last.pt")
+    assert (ckpt["recipe"], ckpt["label"]) == ("ppo_snake", "PPO")
+    assert set(ckpt) >= {"actor", "critic"}, "every model the recipe gave the Trainer"
 
 
 @pytest.mark.slow
 def test_recipe_logs_every_metric(tiny_run):
     for key in EPISODE_KEYS:
-        rows = read_scalar(tiny_run, f"train/{key}")
-        assert rows, key
+        assert len(read_scalar(tiny_run, f"train/{key}")), key
     lengths = [v for _, v in read_scalar(tiny_run, "train/episode_steps")]
     assert all(v <= 30 for v in lengths), "episodes end at the time limit"
     for key in (
@@ -62,9 +67,9 @@ def test_recipe_logs_every_metric(tiny_run):
         "clip_fraction",
         "explained_variance",
     ):
-        assert read_scalar(tiny_run, f"losses/{key}"), key
+        assert len(read_scalar(tiny_run, f"losses/{key}")), key
     assert read_scalar(tiny_run, "charts/frames_per_s")[0][1] > 0
-    assert read_scalar(tiny_run, "eval/mean_abs_power_w")
+    assert len(read_scalar(tiny_run, "eval/mean_abs_power_w"))
 
 
 @pytest.mark.slow
@@ -90,10 +95,11 @@ def test_same_seed_same_training_curve(tiny_run, tmp_path):
     run_recipe(*TINY, "collector.total_frames=256", f"logger.run_dir={tmp_path / 'again'}")
     run_recipe(*TINY, "collector.total_frames=256", "seed=1", f"logger.run_dir={tmp_path / 'b'}")
     for name in ("losses/loss_critic", "train/episode_return", "eval/episode_return"):
-        assert read_scalar(tmp_path / "again", name) == read_scalar(tiny_run, name), name
-    assert read_scalar(tmp_path / "b", "losses/loss_critic") != read_scalar(
-        tiny_run, "losses/loss_critic"
-    )
+        np.testing.assert_array_equal(
+            read_scalar(tmp_path / "again", name), read_scalar(tiny_run, name)
+        )
+    b, a = (read_scalar(d, "losses/loss_critic") for d in (tmp_path / "b", tiny_run))
+    assert not np.array_equal(b, a), "another seed, another curve"
 
 
 @pytest.mark.slow
@@ -102,7 +108,7 @@ def test_load_policy_round_trip(tiny_run):
     env = load_env(tiny_run / "last.pt")
     try:
         assert env.num_joints == 5 and env.max_episode_steps == 30
-        actor, _ = make_models(load_checkpoint(tiny_run / "last.pt")["env_kwargs"])
+        actor, _ = make_models(SnakeConfig(**load_checkpoint(tiny_run / "last.pt")["env_kwargs"]))
         actor.load_state_dict(load_checkpoint(tiny_run / "last.pt")["actor"])
         td = env.reset()
         with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -226,10 +232,11 @@ def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
         "0.05",
     )
     result = json.loads((tmp_path / "comparison.json").read_text())
-    for gait in ("ppo", "serpenoid"):
+    for gait in ("PPO", "serpenoid"):
         assert len(result[gait]["episodes"]) == 2
         assert "mean_abs_power_w" in result[gait]["summary"]
-        assert (tmp_path / f"{gait}.gif").stat().st_size > 1000
+        assert (tmp_path / f"{gait.lower()}.gif").stat().st_size > 1000
+    assert result["PPO"]["paper"]["time_to_target_s"] == 28.2, "the label finds the paper's row"
     noisy = [e["episode_return"] for e in result["serpenoid"]["episodes"]]
     assert noisy[0] != noisy[1], "with reset noise the two episodes start differently"
     assert (tmp_path / "trajectories.png").stat().st_size > 1000

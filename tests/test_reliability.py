@@ -1,4 +1,5 @@
 import contextlib
+import dataclasses
 import os
 import re
 import signal
@@ -7,13 +8,15 @@ import sys
 import time
 from functools import partial
 
+import numpy as np
 import pytest
 import torch
-from conftest import ROOT, read_scalar, run_script
+from conftest import ROOT, run_script
 
-from snake_trl import SnakeEnv
+from snake_trl import SnakeConfig, SnakeEnv
 from snake_trl.parallel import YieldingParallelEnv
 from snake_trl.presets import load_preset
+from snake_trl.rundir import read_scalar
 from snake_trl.training import load_checkpoint, make_collector, make_models, save_atomic
 
 # Episodes of 16 steps and batches of 128 frames over 2 workers of 4 snakes each end every
@@ -58,7 +61,8 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     assert a["frames"] == b["frames"] == 512
     for key, value in a["actor"].items():
         assert torch.equal(value, b["actor"][key]), key
-    assert read_scalar(straight, "losses/loss_critic") == read_scalar(split, "losses/loss_critic")
+    loss = (read_scalar(d, "losses/loss_critic") for d in (straight, split))
+    np.testing.assert_array_equal(*loss)
     # a run stopped during its final evaluation has every frame and no eval.json: resuming it
     # only evaluates, to the same result
     finished = (straight / "eval.json").read_text()
@@ -121,9 +125,9 @@ def test_dead_parallel_worker_is_an_error_not_a_hang():
 
 def test_dead_collector_worker_is_an_error_not_a_hang():
     """The recipes' multi-process collector reports a killed worker at the next batch."""
-    kwargs = {**load_preset("paper"), "num_joints": 5, "max_episode_steps": 50}
-    actor, _ = make_models(kwargs)
-    collector = make_collector(kwargs, 0, actor, 100, 100_000, num_workers=2)
+    config = SnakeConfig(**{**load_preset("paper"), "num_joints": 5, "max_episode_steps": 50})
+    actor, _ = make_models(config)
+    collector = make_collector(config, 0, actor, 100, 100_000, num_workers=2)
     try:
         batches = iter(collector)
         next(batches)
@@ -193,7 +197,7 @@ def ppo_config(*args):
 
 def tiny_trainer(tmp_path, **kwargs_overrides):
     """A Trainer on a 5-joint env, and an in-process collector of 2 batches of 128 frames."""
-    from snake_trl.training import Trainer, env_kwargs
+    from snake_trl.training import Recipe, Trainer, env_config
 
     cfg = ppo_config(
         *ALIGNED,
@@ -201,10 +205,11 @@ def tiny_trainer(tmp_path, **kwargs_overrides):
         "env.num_workers=1",
         f"logger.run_dir={tmp_path / 'run'}",
     )
-    kwargs = {**env_kwargs(cfg.env), **kwargs_overrides}
-    actor, critic = make_models(kwargs)
-    trainer = Trainer("ppo_snake", cfg, kwargs, actor, critic, {}, None)
-    return trainer, make_collector(kwargs, 0, actor, 128, 256, 1, num_envs=cfg.env.num_envs)
+    config = dataclasses.replace(env_config(cfg.env), **kwargs_overrides)
+    actor, critic = make_models(config)
+    models = {"actor": actor, "critic": critic}
+    trainer = Trainer(Recipe("ppo_snake", "PPO"), cfg, config, models, {}, None)
+    return trainer, make_collector(config, 0, actor, 128, 256, 1, num_envs=cfg.env.num_envs)
 
 
 def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
@@ -358,6 +363,27 @@ def test_a_few_faults_among_long_healthy_episodes_do_not_stop_a_run():
     from snake_trl.training import TrainingError, _check_faults
 
     few = [{"physics_fault": True}] * 3 + [{"physics_fault": False}]
-    _check_faults(few, 0, 2000, {})  # 3 faults in 2000 frames: rare, the run goes on
+    _check_faults(few, 0, 2000, SnakeConfig())  # 3 faults in 2000 frames: rare, the run goes on
     with pytest.raises(TrainingError, match="30 of the 31 episodes"):
-        _check_faults([{"physics_fault": True}] * 30 + [{"physics_fault": False}], 0, 2000, {})
+        _check_faults(
+            [{"physics_fault": True}] * 30 + [{"physics_fault": False}], 0, 2000, SnakeConfig()
+        )
+
+
+def test_the_trainer_needs_an_actor_and_model_names_that_are_not_checkpoint_keys(tmp_path):
+    from snake_trl.training import Recipe, Trainer
+
+    cfg = ppo_config(*ALIGNED, f"logger.run_dir={tmp_path / 'run'}")
+    critic = torch.nn.Linear(1, 1)
+    for models in ({"critic": critic}, {"actor": critic, "frames": critic}):
+        with pytest.raises(ValueError, match=r"must include the 'actor'.*none of \['best_score'"):
+            Trainer(Recipe("ppo_snake", "PPO"), cfg, SnakeConfig(), models, {}, None)
+    assert not (tmp_path / "run").exists(), "a refused Trainer touches no directory"
+
+
+def test_records_without_a_label_take_their_recipe_s():
+    from snake_trl.checkpoints import run_label
+
+    assert run_label({"recipe": "trpo_snake", "label": "TRPO (ours)"}) == "TRPO (ours)"
+    assert run_label({"recipe": "trpo_snake"}) == "TRPO", "written before labels were kept"
+    assert run_label({"recipe": "my_recipe"}) == "my_recipe"

@@ -88,7 +88,7 @@ def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None
         "mean_abs_power_w": power_w,
         "cost_of_transport": power_w * time_s / (18 * 9.81 * 10),
     }
-    (run / "eval.json").write_text(json.dumps({"summary": summary}))
+    (run / "eval.json").write_text(json.dumps({"frames": 100_000, "summary": summary}))
     spec = {"recipe": recipe, "preset": preset, "seed": seed, "num_joints": num_joints}
     (run / "status.json").write_text(json.dumps({"status": "ok", "spec": spec, "seconds": 600}))
 

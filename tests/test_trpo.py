@@ -3,7 +3,7 @@ import math
 
 import pytest
 import torch
-from conftest import read_scalar, run_script
+from conftest import run_script
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -13,6 +13,7 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.value import GAE
 
 from snake_trl import SnakeEnv, evaluate, load_env, load_policy
+from snake_trl.rundir import read_scalar
 from snake_trl.training import EPISODE_KEYS, make_models
 from snake_trl.trpo import (
     TRPOStep,
@@ -90,7 +91,7 @@ def test_fisher_vector_product_equals_explicit_fisher():
 def snake_batch(steps=200):
     torch.manual_seed(0)
     env = SnakeEnv(5, "serpenoid", seed=0, max_episode_steps=100)
-    actor, critic = make_models(env.config.to_dict())
+    actor, critic = make_models(env.config)
     with torch.no_grad():
         data = env.rollout(steps, actor, break_when_any_done=False)
         GAE(gamma=0.99, lmbda=0.98, value_network=critic, average_gae=False)(data)
@@ -172,7 +173,7 @@ def test_trpo_recipe_smoke(tmp_path):
         assert len(read_scalar(run_dir, f"losses/{name}")) == 2, name
     assert all(kl <= 0.01 * (1 + 1e-6) for _, kl in read_scalar(run_dir, "losses/kl"))
     for key in EPISODE_KEYS:
-        assert read_scalar(run_dir, f"train/{key}"), key
+        assert len(read_scalar(run_dir, f"train/{key}")), key
     config = json.loads((run_dir / "config.json").read_text())
     assert config["loss"]["gamma"] == 0.99 and config["optim"]["lr"] == 1e-3
     policy = load_policy(run_dir / "last.pt")

@@ -1,0 +1,9 @@
+"""The paper's reported results, once, as data: by the label of the gait they describe."""
+
+PAPER_RESULTS = {
+    "PPO": {"time_to_target_s": 28.2, "speed_mps": 0.35, "mean_power_w": 0.152},
+    "TRPO": {"time_to_target_s": 26.0, "mean_power_w": 0.201},
+    "serpenoid": {"time_to_target_s": 33.0, "speed_mps": 0.30, "mean_power_w": 0.247},
+}
+"""Time to target (s), speed (m/s) and mean signed power (W) of the learned gaits and the
+equation controller on the paper's 17-joint snake (its Table VI and text)."""
