@@ -33,6 +33,7 @@ import matplotlib
 import numpy as np
 
 from snake_trl import GYM_ID
+from snake_trl.actions import ACTION_MODES
 from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
 from snake_trl.frontier import (
@@ -154,10 +155,10 @@ def training_cost(runs: list[Path]) -> dict:
 
 
 def base_gait(run: Path, starts: int) -> dict | None:
-    """A residual run's equation gait alone (zero correction) over the same starts: where its
-    learning started."""
+    """The equation gait alone (zero correction) of a run in a mode that plays its config's
+    whole gait (residual, smooth_residual), over the same starts: where its learning started."""
     kwargs = load_checkpoint(run / "last.pt")["env_kwargs"]
-    if kwargs.get("action_mode") != "residual":
+    if set(ACTION_MODES[kwargs.get("action_mode", "omega")].config_gait) != set(HAND_TUNED):
         return None
     config = SnakeConfig(**{**kwargs, "action_mode": "serpenoid"})
     gait = {k: config.to_dict()[k] for k in HAND_TUNED}

@@ -101,9 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("overrides", nargs="*", help="group.field=value for every run")
     args = parser.parse_args(argv)
 
-    overrides = list(args.overrides)
-    if not any(a.startswith("env.num_workers=") for a in overrides):
-        overrides.append("env.num_workers=1")
+    # a sweep's runs collect in their own process; an env.num_workers= override, later, wins
+    overrides = ["env.num_workers=1", *args.overrides]
     swallowed = [a for a in [*args.recipes, *args.presets] if "=" in a]
     if swallowed:
         parser.error(

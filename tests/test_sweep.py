@@ -368,3 +368,25 @@ def test_a_sweep_joins_a_token_authenticated_ray_cluster(tmp_path):
     finally:
         subprocess.run([ray_bin, "stop", "--force"], env=env, capture_output=True, timeout=120)
         shutil.rmtree(short, ignore_errors=True)
+
+
+@pytest.mark.parametrize(("given", "workers"), [([], 1), (["env.num_workers=2"], 2)])
+def test_a_sweep_s_runs_collect_in_their_own_process_unless_told_otherwise(
+    tmp_path, monkeypatch, given, workers
+):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sweep_cli", ROOT / "recipes" / "sweep.py")
+    cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cli)
+    seen = {}
+
+    def fake_run_sweep(specs, root, command, **kwargs):
+        seen["cpus"] = kwargs["cpus_per_run"]
+        seen["argv"] = command(list(specs)[0], root / "run")
+        return {}
+
+    monkeypatch.setattr(cli, "run_sweep", fake_run_sweep)
+    assert cli.main(["--out", str(tmp_path), *given]) == 0
+    assert seen["cpus"] == workers
+    assert f"env.num_workers={workers}" in seen["argv"]
