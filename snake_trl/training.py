@@ -79,6 +79,10 @@ class _StopRequest:
 class Trainer:
     """The loop every recipe shares; the recipe passes its own ``update(data) -> metrics``.
 
+    `models` are the recipe's networks by name: each is checkpointed and restored under its
+    name, every update is checked for non-finite weights in all of them, and ``"actor"`` is the
+    one evaluated (and the one `load_policy` reads back).
+
     Each collector batch: log every episode that ended in it (``train/*``), call `update`, log
     its metrics (``losses/*``) and the timing (``charts/*``), evaluate deterministically every
     ``eval.interval_frames`` (``eval/*``, keeping ``best.pt``), and write ``last.pt``. At the
