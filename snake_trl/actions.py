@@ -70,6 +70,12 @@ class ActionMode:
         return targets
 
 
+def _smoothing_gain(config) -> float:
+    """The per-step gain of a first-order low-pass filter of time constant
+    ``parameter_smoothing_s``: ``x <- x + gain (target - x)``."""
+    return 1.0 - math.exp(-config.control_dt / config.parameter_smoothing_s)
+
+
 @register
 class Omega(ActionMode):
     """The paper's: the action is omega (rad/s); A and phi are the config's."""
@@ -139,7 +145,7 @@ class SmoothSerpenoid(Serpenoid):
         super().__init__(config, num_snakes)
         self.start = np.array([config.amplitude, config.omega, config.phase_offset])
         self.params = np.tile(self.start, (num_snakes, 1))
-        self.gain = 1.0 - math.exp(-config.control_dt / config.parameter_smoothing_s)
+        self.gain = _smoothing_gain(config)
 
     def reset(self, index):
         super().reset(index)
@@ -188,7 +194,7 @@ class SmoothResidual(Residual):
     parameters (time constant ``parameter_smoothing_s``, starting each episode at zero): the
     action is the correction the joints move toward. A policy's exploration noise, new every
     1/30 s, then reaches the joints as a slow wander, not a jerk (white noise of 0.03 rad costs
-    7.7x the gait's power unfiltered and 1.2x through a 0.5 s filter,
+    7.8x the gait's power unfiltered and 1.2x through a 0.5 s filter,
     ``recipes/action_smoothing.py --mode residual``), while the gait's own period (about 10 s)
     leaves the correction room to shape it. The correction is not observed: the observed joint
     angles less the wave give it."""
@@ -199,7 +205,7 @@ class SmoothResidual(Residual):
     def __init__(self, config, num_snakes):
         super().__init__(config, num_snakes)
         self.correction = np.zeros((num_snakes, config.num_joints))
-        self.gain = 1.0 - math.exp(-config.control_dt / config.parameter_smoothing_s)
+        self.gain = _smoothing_gain(config)
 
     def reset(self, index):
         super().reset(index)
