@@ -76,6 +76,11 @@ def main(argv):
     parser.add_argument("--snakes", type=int, default=4)
     parser.add_argument("--steps", type=int, default=600)
     args = parser.parse_args(argv)
+    if args.noise < 0 or min(args.taus) <= 0 or args.snakes < 1 or args.steps < 1:
+        parser.error(
+            f"--noise {args.noise} --taus {args.taus} --snakes {args.snakes} --steps {args.steps}"
+            " are out of range; accepted: noise >= 0, every tau > 0, snakes and steps >= 1"
+        )
     preset_name, plain, smooth = MODES[args.mode]
     preset = load_preset(preset_name)
     noise = args.noise if args.mode == "residual" else None

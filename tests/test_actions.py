@@ -200,3 +200,10 @@ def test_action_smoothing_measures_filtered_noise_below_the_jerky_one(tmp_path):
     ]
     gait, jerky, smooth = (float(r["mean_abs_power_w"]) for r in rows)
     assert jerky > smooth > gait
+
+
+def test_action_smoothing_refuses_a_negative_noise_by_name(tmp_path):
+    proc = run_script(
+        "action_smoothing.py", "--noise", "-0.1", "--out", str(tmp_path / "x.csv"), check=False
+    )
+    assert proc.returncode == 2 and "--noise -0.1" in proc.stderr and "noise >= 0" in proc.stderr
