@@ -35,3 +35,18 @@ class YieldingParallelEnv(ParallelEnv):
                 ):
                     break  # TorchRL's own wait reports the dead worker or the timeout
         super()._wait_for_workers(workers_range)
+
+    def _step(self, tensordict):
+        # torchrl's dead-worker check terminates the live workers, waits 0.1 s and closes them;
+        # a worker slower to exit makes close() raise ValueError, hiding which worker died
+        try:
+            return super()._step(tensordict)
+        except ValueError as err:
+            if "Cannot close a process" not in str(err):
+                raise
+            dead = [
+                f"worker {i} (exit code {p.exitcode})"
+                for i, p in enumerate(self._workers)
+                if not p._closed and not p.is_alive()
+            ]
+            raise RuntimeError(f"At least one process failed: {', '.join(dead)}") from err
