@@ -1,0 +1,168 @@
+"""Training throughput: our PPO and TRPO recipes against Stable-Baselines3 on the same env.
+
+    pip install -c constraints.txt -e ".[bench]"
+    python benchmarks/vs_sb3.py                          # PPO and TRPO, 20k frames a side
+    python benchmarks/vs_sb3.py --algos ppo --sb3-envs 2 4 --frames 40000
+
+Ours: the recipe's default config (``env.num_workers`` processes of ``env.num_envs`` snakes,
+``collector.frames_per_batch`` frames a batch), no evaluation inside the timed loop. SB3 (PPO)
+and sb3-contrib (TRPO): the `snake_trl/Snake-v1` gym env in ``SubprocVecEnv`` with each of
+``--sb3-envs`` envs, the same rollout length per env as ours (frames per batch / snakes), the
+same networks (100-50-25 tanh actor and critic), epochs, minibatch size and the recipe's
+hyperparameters, one torch thread. Each side runs in its own process, one after the other; the
+rate counts the training loop only (collection plus updates, from the first batch to the last),
+not imports or start-up. Prints frames/s of every side, the ratio of ours to the fastest SB3
+layout, and each side's peak memory (the summed resident memory of its process tree, polled every
+0.5 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+
+from snake_trl.config import RecipeConfig
+from snake_trl.rundir import read_scalar
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPES = {"ppo": "ppo_snake.py", "trpo": "trpo_snake.py"}
+
+
+def run_tree(args: list[str]) -> tuple[str, float]:
+    """Run a command; returns its stdout and the peak summed RSS (MiB) of its process tree."""
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    root, peak = psutil.Process(proc.pid), 0
+    while proc.poll() is None:
+        with contextlib.suppress(psutil.Error):
+            tree = [root, *root.children(recursive=True)]
+            peak = max(peak, sum(p.memory_info().rss for p in tree))
+        time.sleep(0.5)
+    out = proc.stdout.read()
+    if proc.returncode:
+        raise SystemExit(f"{args[1]} failed with exit code {proc.returncode}")
+    return out, peak / 2**20
+
+
+def run_ours(algo: str, frames: int, seed: int) -> tuple[float, float]:
+    run_dir = Path(tempfile.mkdtemp()) / algo
+    _, peak = run_tree(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / RECIPES[algo]),
+            f"collector.total_frames={frames}",
+            f"seed={seed}",
+            f"eval.interval_frames={frames + 1}",  # no evaluation inside the timed loop
+            f"logger.run_dir={run_dir}",
+            "logger.progress_bar=false",
+        ]
+    )
+    seconds = sum(
+        read_scalar(run_dir, f"charts/{k}")[:, 1].sum() for k in ("collect_s", "update_s")
+    )
+    return frames / seconds, peak
+
+
+SB3_SIDE = """
+import json, sys, time
+import gymnasium as gym
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+def make():
+    import snake_trl  # registers the gym id in the worker process
+    return gym.make(snake_trl.GYM_ID, preset="paper")
+
+class Clock(BaseCallback):
+    def _on_training_start(self):
+        self.start = time.perf_counter()
+    def _on_step(self):
+        return True
+    def _on_training_end(self):
+        self.end = time.perf_counter()
+
+if __name__ == "__main__":
+    algo, frames, envs, steps, seed = sys.argv[1], *map(int, sys.argv[2:6])
+    torch.set_num_threads(1)
+    env = SubprocVecEnv([make] * envs)
+    nets = {"net_arch": {"pi": [100, 50, 25], "vf": [100, 50, 25]},
+            "activation_fn": torch.nn.Tanh}
+    common = dict(n_steps=steps, batch_size=250, seed=seed, device="cpu", policy_kwargs=nets)
+    if algo == "ppo":
+        from stable_baselines3 import PPO
+        model = PPO("MlpPolicy", env, n_epochs=20, gamma=0.95, gae_lambda=0.95,
+                    clip_range=0.2, vf_coef=0.5, ent_coef=0.0, learning_rate=2e-4,
+                    max_grad_norm=0.5, **common)
+    else:
+        from sb3_contrib import TRPO
+        model = TRPO("MlpPolicy", env, gamma=0.99, gae_lambda=0.98, target_kl=0.01,
+                     cg_max_steps=10, cg_damping=0.1, line_search_shrinking_factor=0.5,
+                     line_search_max_iter=10, n_critic_updates=20, learning_rate=1e-3,
+                     **common)
+    clock = Clock()
+    model.learn(total_timesteps=frames, callback=clock)
+    env.close()
+    print(json.dumps({"frames": model.num_timesteps, "seconds": clock.end - clock.start}))
+"""
+
+
+def run_sb3(algo: str, frames: int, envs: int, steps: int, seed: int) -> tuple[float, float]:
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "sb3_side.py"
+        script.write_text(SB3_SIDE)
+        args = [sys.executable, str(script), algo, *map(str, (frames, envs, steps, seed))]
+        out, peak = run_tree(args)
+    result = json.loads(out.strip().splitlines()[-1])
+    return result["frames"] / result["seconds"], peak
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algos", nargs="+", choices=tuple(RECIPES), default=list(RECIPES))
+    parser.add_argument("--sb3-envs", nargs="+", type=int, default=[2, 4, 8])
+    parser.add_argument("--frames", type=int, default=20_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--sb3-steps", type=int, help="SB3's n_steps (default: ours, frames per batch / snakes)"
+    )
+    args = parser.parse_args()
+    defaults = RecipeConfig()
+    batch = defaults.collector.frames_per_batch
+    snakes = defaults.env.num_workers * defaults.env.num_envs
+    steps = batch // snakes  # each snake's rollout per batch, which SB3's n_steps matches
+    sb3_steps = args.sb3_steps or steps
+    if args.frames < batch or args.frames % batch or min(args.sb3_envs) < 1 or sb3_steps < 1:
+        parser.error(
+            f"--frames {args.frames} --sb3-envs {args.sb3_envs} --sb3-steps {sb3_steps} are out "
+            f"of range; accepted: frames a positive multiple of the recipes' batch ({batch}), "
+            "envs and steps >= 1"
+        )
+    start = time.perf_counter()
+    print(
+        f"{args.frames} frames a side; ours: {defaults.env.num_workers} workers x "
+        f"{defaults.env.num_envs} snakes, {steps} steps per snake and batch; SB3: {sb3_steps} "
+        "steps per env and batch"
+    )
+    print("| algorithm | side | frames/s | peak memory, all processes (MiB) |\n|---|---|---|---|")
+    for algo in args.algos:
+        ours, ours_mib = run_ours(algo, args.frames, args.seed)
+        print(f"| {algo} | snake_trl recipe | {ours:.1f} | {ours_mib:.0f} |", flush=True)
+        theirs = {}
+        for envs in args.sb3_envs:
+            theirs[envs], mib = run_sb3(algo, args.frames, envs, sb3_steps, args.seed)
+            print(f"| {algo} | SB3, SubprocVecEnv x {envs} | {theirs[envs]:.1f} | {mib:.0f} |")
+        best = max(theirs, key=theirs.get)
+        print(f"| {algo} | ratio, ours / fastest SB3 (x {best}) | {ours / theirs[best]:.2f} | |")
+    print(f"(took {time.perf_counter() - start:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
