@@ -45,12 +45,17 @@ def mean_ci(values, confidence: float = 0.95) -> dict:
     }
 
 
-def fmt_ci(ci: dict, digits: int = 2) -> str:
-    """`mean_ci`'s result as "mean [low, high]", "mean (n=1)" or "–" with no values."""
+def fmt_ci(ci: dict, digits: int = 2, positive: bool = False) -> str:
+    """`mean_ci`'s result as "mean [low, high]", "mean (n=1)" or "–" with no values.
+
+    With ``positive`` (a quantity that cannot be negative: a time, a power, a cost of transport),
+    an interval reaching below 0 says only that n is too small, and is shown as such."""
     if ci["n"] == 0 or math.isnan(ci["mean"]):
         return "–"
     if math.isnan(ci["low"]):
         return f"{ci['mean']:.{digits}f} (n={ci['n']})"
+    if positive and ci["low"] < 0:
+        return f"{ci['mean']:.{digits}f} (n={ci['n']}, too few for an interval)"
     return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
 
 
@@ -72,6 +77,28 @@ def welch_p(a, b) -> float:
     if len(a) < 2 or len(b) < 2:
         return math.nan
     return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def welch_diff(a, b, confidence: float = 0.95) -> dict:
+    """The difference of means ``mean(a) - mean(b)`` with its Welch (unequal variances) Student-t
+    interval: ``diff``, ``low``, ``high``, the two-sided ``p`` of no difference, ``n_a``, ``n_b``
+    (finite values only); NaN with fewer than 2 values on a side."""
+    _check_confidence(confidence)
+    a, b = (np.asarray(v, dtype=np.float64) for v in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    out = {"diff": math.nan, "low": math.nan, "high": math.nan, "p": math.nan}
+    out.update(n_a=len(a), n_b=len(b))
+    if len(a) < 2 or len(b) < 2:
+        return out
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    diff = float(a.mean() - b.mean())
+    se = math.sqrt(va + vb)
+    if se == 0:
+        return {**out, "diff": diff, "low": diff, "high": diff, "p": 1.0 if diff == 0 else 0.0}
+    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    half = float(stats.t.ppf((1 + confidence) / 2, dof) * se)
+    p = float(2 * stats.t.sf(abs(diff) / se, dof))
+    return {**out, "diff": diff, "low": diff - half, "high": diff + half, "p": p}
 
 
 def spread_p(a, b) -> float:

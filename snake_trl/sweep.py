@@ -130,7 +130,9 @@ def run_one(spec: dict, command: list[str], run_dir: str, cwd: str) -> dict:
     files say it finished (a valid ``eval.json`` beside ``last.pt``) is recorded ok and never
     retrained, whatever its ``status.json`` says; a run killed part-way is resumed from its
     ``last.pt``; the files of a run killed before its first checkpoint are moved to
-    ``abandoned/`` and the run starts again.
+    ``abandoned/`` and the run starts again. ``status.json`` lists every attempt
+    (``attempts``: status, seconds, host) and their sum (``total_seconds``): the compute a run
+    took, however many times it was resumed.
     """
     run_dir = Path(run_dir)
     start = time.time()
@@ -143,14 +145,34 @@ def run_one(spec: dict, command: list[str], run_dir: str, cwd: str) -> dict:
     except OSError as err:
         return {"status": "failed", "error": f"cannot use {run_dir}: {err}", "spec": spec}
     try:
+        earlier = read_status(run_dir)
         status = _run_locked(lock, command, run_dir, cwd)
-        status.update(spec=spec, seconds=round(time.time() - start, 1), host=os.uname().nodename)
+        seconds = round(time.time() - start, 1)
+        attempt = {"status": status["status"], "seconds": seconds, "host": os.uname().nodename}
+        attempts = [*_attempts(earlier), attempt]
+        status.update(
+            spec=spec,
+            seconds=seconds,
+            host=attempt["host"],
+            attempts=attempts,
+            total_seconds=round(sum(a["seconds"] for a in attempts), 1),
+        )
         write_json_atomic(status, run_dir / STATUS)
     except Exception:  # recording failed (a full disk, a vanished directory): say so
         status = {"status": "failed", "error": traceback.format_exc(limit=3), "spec": spec}
     finally:
         lock.release()
     return status
+
+
+def _attempts(status: dict | None) -> list[dict]:
+    """The attempts an earlier ``status.json`` recorded (one, for a file from before attempts
+    were listed)."""
+    if not status:
+        return []
+    if isinstance(status.get("attempts"), list):
+        return status["attempts"]
+    return [{k: status.get(k) for k in ("status", "seconds", "host")}]
 
 
 def _run_locked(lock: RunLock, command: list[str], run_dir: Path, cwd: str) -> dict:

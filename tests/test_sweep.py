@@ -122,6 +122,13 @@ def test_a_crash_is_recorded_and_the_rest_finish_then_a_rerun_does_only_what_is_
     assert results["fake__paper__s1"]["status"] == "failed"
     log = (root / "fake__paper__s2" / "log.txt").read_text()
     assert log.count("$ ") == 2 and "resume=" in log.splitlines()[-1]
+    # the resumed run's status keeps both attempts, and the compute of both
+    resumed = read_status(root / "fake__paper__s2")
+    assert [a["status"] for a in resumed["attempts"]] == ["failed", "ok"]
+    assert resumed["total_seconds"] == pytest.approx(
+        sum(a["seconds"] for a in resumed["attempts"]), abs=0.11
+    )
+    assert resumed["seconds"] == resumed["attempts"][-1]["seconds"]
 
 
 def test_a_run_that_cannot_start_is_recorded(tmp_path):

@@ -1,0 +1,173 @@
+"""Every claim function on small hand-made inputs, one per verdict branch."""
+
+import pytest
+
+from snake_trl import claims
+from snake_trl.claims import FEW, NO, NOT_SHOWN, YES
+from snake_trl.stats import fmt_ci, mean_ci, welch_diff
+
+HAND = [0.30, 0.31, 0.29, 0.30, 0.30]
+
+
+def test_welch_diff_matches_scipy_and_orders_its_interval():
+    from scipy import stats
+
+    a, b = [1.0, 2.0, 3.0, 4.5], [2.0, 3.0, 5.0, 6.0, 7.0]
+    d = welch_diff(a, b)
+    assert d["p"] == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert d["low"] < d["diff"] < d["high"] and d["diff"] == pytest.approx(-1.975)
+    assert welch_diff([1.0], b)["low"] != welch_diff([1.0], b)["low"]  # NaN with one value
+
+
+def test_a_positive_quantity_with_an_interval_below_zero_says_n_is_too_small():
+    ci = mean_ci([0.1, 3.0, 7.0])
+    assert ci["low"] < 0
+    assert "too few" in fmt_ci(ci, positive=True)
+    assert "[" in fmt_ci(ci) and "[" in fmt_ci(mean_ci([1.0, 1.1, 1.2]), positive=True)
+
+
+@pytest.mark.parametrize(
+    "learned, verdict",
+    [
+        ([0.75, 0.74, 0.76], f"faster: {YES}; 7.5%: {NO}"),
+        ([0.322, 0.323, 0.324], f"faster: {YES}; 7.5%: {YES}"),
+        ([0.2, 0.5, 0.3], f"faster: {NOT_SHOWN}; 7.5%: {YES}"),
+        ([0.20, 0.21, 0.19], f"faster: {NO}; 7.5%: {NO}"),
+        ([0.75], FEW),
+    ],
+)
+def test_speedup(learned, verdict):
+    assert claims.speedup(learned, HAND, 0.075).verdict == verdict
+
+
+@pytest.mark.parametrize(
+    "learned, verdict",
+    [([5.0, 5.2, 4.9], YES), ([14.0, 15.0, 14.5], NO), ([2.0, 14.0, 8.0], NOT_SHOWN), ([1], FEW)],
+)
+def test_power_saving(learned, verdict):
+    hand = [10.0, 10.5, 9.5, 10.2]
+    assert claims.power_saving(learned, hand, -0.38, "signed").verdict == verdict
+
+
+@pytest.mark.parametrize(
+    "ratios, verdict",
+    [([0.8, 0.85, 0.9], YES), ([1.2, 1.3, 1.25], NO), ([0.9, 1.1, 1.0], NOT_SHOWN), ([0.8], FEW)],
+)
+def test_matched_speed(ratios, verdict):
+    assert claims.matched_speed(ratios, "PPO").verdict == verdict
+
+
+SOONER, LATER, SAME = [13.0, 13.2, 12.9], [15.0, 15.2, 14.9], [12.0, 16.0, 14.0]
+MORE, LESS, EVEN = [15.0, 15.3, 15.1], [13.0, 13.2, 12.9], [12.0, 16.0, 14.0]
+PPO_TIME, PPO_POWER = [14.0, 14.1, 13.9], [14.0, 14.1, 14.2]
+
+
+@pytest.mark.parametrize(
+    "time, signed, absolute, verdict",
+    [
+        (SOONER, MORE, MORE, YES),
+        (SOONER, MORE, EVEN, YES),
+        (LATER, MORE, MORE, NO),
+        (SOONER, LESS, MORE, NO),
+        (SAME, EVEN, LESS, NO),
+        (SOONER, EVEN, EVEN, NOT_SHOWN),
+        (SAME, MORE, MORE, NOT_SHOWN),
+        ([13.0], MORE, MORE, FEW),
+    ],
+)
+def test_sooner_but_more_power_is_symmetric(time, signed, absolute, verdict):
+    v = claims.sooner_but_more_power((time, PPO_TIME), (signed, PPO_POWER), (absolute, PPO_POWER))
+    assert v.verdict == verdict
+    assert set(v.numbers) == {"time", "signed", "abs"}
+
+
+@pytest.mark.parametrize(
+    "ppo, trpo, verdict",
+    [
+        ([1.0, 1.1, 0.9], [3.0, 3.2, 2.9], YES),
+        ([3.0, 3.2, 2.9], [1.0, 1.1, 0.9], NO),
+        ([1.0, 3.0, 2.0], [2.0, 1.0, 3.0], NOT_SHOWN),
+        ([1.0], [2.0, 3.0], FEW),
+    ],
+)
+def test_consistency(ppo, trpo, verdict):
+    assert claims.consistency(ppo, trpo, "mean drop").verdict == verdict
+
+
+@pytest.mark.parametrize(
+    "rises, verdict",
+    [
+        ([0.1, -0.2, 0.0, 0.1], YES),
+        ([10.0, 11.0, 9.5], NO),
+        ([0.5, 0.7, 0.6], YES),  # clear of 0 but inside the margin: converged for the margin
+        ([4.5, -7.0, 16.0], NOT_SHOWN),
+        ([1.0], FEW),
+    ],
+)
+def test_converges_is_an_equivalence_test(rises, verdict):
+    v = claims.converges(rises, margin=2.0, label="PPO", budget=100_000)
+    assert v.verdict == verdict
+    assert "100k" in v.claim
+
+
+@pytest.mark.parametrize(
+    "values, verdict",
+    [([95.0, 96.0, 97.0], YES), ([10.0, 12.0, 9.0], NO), ([50.0, 100.0, 120.0], NOT_SHOWN)],
+)
+def test_approaches(values, verdict):
+    assert claims.approaches(values, 100.0, 0.9, "PPO").verdict == verdict
+    assert claims.approaches([95.0], 100.0, 0.9, "PPO").verdict == FEW
+
+
+@pytest.mark.parametrize(
+    "changes, verdict",
+    [([0.3, 0.2, 0.25], YES), ([-0.3, -0.35, -0.4], NO), ([0.3, -0.3, 0.1], NOT_SHOWN), ([1], FEW)],
+)
+def test_accelerates(changes, verdict):
+    assert claims.accelerates(changes, "TRPO").verdict == verdict
+
+
+HAND_Q = {5: [0.12, 0.121, 0.119], 10: [0.17, 0.171, 0.169]}
+
+
+@pytest.mark.parametrize(
+    "learned, verdict",
+    [
+        ({5: [0.05, 0.06, 0.055], 10: [0.1, 0.11, 0.105]}, YES),
+        ({5: [0.05, 0.06, 0.055], 10: [0.7, 0.71, 0.72]}, NO),
+        ({5: [0.05, 0.06, 0.055], 10: [0.1, 0.3, 0.2]}, NOT_SHOWN),
+        ({5: [0.05], 10: [0.1, 0.11]}, FEW),
+    ],
+)
+def test_below_at_every_count(learned, verdict):
+    assert claims.below_at_every_count(learned, HAND_Q).verdict == verdict
+
+
+@pytest.mark.parametrize(
+    "values, verdict",
+    [
+        ({5: [0.20, 0.201, 0.199], 10: [0.2, 0.2005, 0.1995], 15: [0.201, 0.2, 0.2]}, YES),
+        ({5: [0.118, 0.12, 0.119], 10: [0.16, 0.161, 0.159], 15: [0.2, 0.201, 0.199]}, NO),
+        ({5: [0.1, 0.3, 0.2], 10: [0.15, 0.25, 0.35], 15: [0.3, 0.1, 0.2]}, NOT_SHOWN),
+    ],
+)
+def test_flat_is_an_equivalence_test(values, verdict):
+    assert claims.flat(values, 0.1, "hand-tuned").verdict == verdict
+    assert claims.flat({5: [0.1]}, 0.1, "hand-tuned").verdict == FEW
+
+
+def test_most_efficient_count():
+    counts = range(5, 16)
+    # a clear minimum at 10, and no trend
+    valley = {n: [abs(n - 10) * 0.1 + 0.5 + e for e in (0.0, 0.01, -0.01)] for n in counts}
+    assert claims.most_efficient_count(valley).verdict == YES
+    # power rising with the joint count: the lowest is at 5, significantly
+    rising = {n: [0.03 * n + e for e in (0.0, 0.01, -0.01)] for n in counts}
+    v = claims.most_efficient_count(rising)
+    assert v.verdict == NO and v.numbers["best"] == 5 and 5 in v.numbers["beats"]
+    # noise only: another count has the lowest mean, but nothing is significant
+    noise = {n: [0.5 + 0.3 * ((n * 7 + k * 3) % 5 - 2) for k in range(3)] for n in counts}
+    v = claims.most_efficient_count(noise)
+    assert v.numbers["best"] != 10 and v.verdict == NOT_SHOWN
+    assert claims.most_efficient_count({5: [0.1], 10: [0.2]}).verdict == FEW
+    assert claims.most_efficient_count({5: [0.1, 0.2], 6: [0.3, 0.4]}).verdict == FEW
