@@ -22,7 +22,6 @@ matches, so adding a sweep re-plays only its runs.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import sys
@@ -32,7 +31,6 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from snake_trl import GYM_ID
 from snake_trl.actions import ACTION_MODES
 from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
@@ -40,12 +38,12 @@ from snake_trl.frontier import (
     RESET_NOISE,
     frontier_cot,
     load_frontier,
-    score_policy,
     score_serpenoid,
     summarize_starts,
 )
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.paper import PAPER_RESULTS
+from snake_trl.plots import binned
 from snake_trl.rundir import (
     finished_run,
     read_eval,
@@ -56,13 +54,13 @@ from snake_trl.rundir import (
     write_json_atomic,
     write_text_atomic,
 )
+from snake_trl.scores import run_scores
 from snake_trl.stats import fmt_ci, mean_ci
 from snake_trl.sweep import read_status
 from snake_trl.training import load_checkpoint, run_recipe
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from plot_curves import binned  # noqa: E402
 
 HAND_TUNED = {"amplitude": 0.2, "omega": 0.55, "phase_offset": 0.4}
 PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
@@ -74,31 +72,6 @@ TARGET_SPEEDS = (0.30, 0.35, 0.50)
 SPEED_MATCH = 0.05
 """A configuration is at a target speed when its mean speed lies within 5% of it."""
 KEYS = tuple(GAIT_METRICS)
-
-
-def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def run_scores(run: Path, cache: Path, starts: int) -> dict:
-    """The run's final policy over the starts: {"summary", "episodes"}, from the cache if its
-    checkpoint (which holds its env's arguments), the env version and the starts are
-    unchanged."""
-    checkpoint = run / "last.pt"
-    digest = sha256(checkpoint)
-    cached = cache / f"{run.parent.name}__{run.name}.json"
-    if cached.is_file():
-        data = json.loads(cached.read_text())
-        same = (data["sha256"], data["starts"], data.get("env"), data.get("reset_noise"))
-        if same == (digest, starts, GYM_ID, RESET_NOISE):
-            return data
-    summary, episodes = score_policy(checkpoint, range(starts), RESET_NOISE)
-    data = {"run": str(run), "sha256": digest, "starts": starts, "summary": summary}
-    data.update(env=GYM_ID, reset_noise=RESET_NOISE)
-    data["episodes"] = [{k: e[k] for k in ("reached", *KEYS)} for e in episodes]
-    cache.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(data, cached)
-    return data
 
 
 def configurations(sweeps: list[Path]) -> dict[str, list[Path]]:

@@ -14,14 +14,14 @@ import sys
 from pathlib import Path
 
 import imageio.v2 as imageio
-import matplotlib
 
 from snake_trl import evaluate, serpenoid_policy, summarize
 from snake_trl.actions import ACTION_MODES
 from snake_trl.checkpoints import run_label
 from snake_trl.metrics import rollout_metrics, rollouts
 from snake_trl.paper import PAPER_RESULTS
-from snake_trl.rundir import save_figure, write_atomic
+from snake_trl.plots import trajectories
+from snake_trl.rundir import write_atomic
 from snake_trl.training import (
     load_checkpoint,
     load_env,
@@ -29,9 +29,6 @@ from snake_trl.training import (
     run_recipe,
     write_json_atomic,
 )
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 
 def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int):
@@ -56,25 +53,6 @@ def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int
             lambda tmp: imageio.mimsave(tmp, frames, format="GIF", duration=duration, loop=0),
         )
     return results, first
-
-
-def plot_trajectories(runs: dict, path: Path, label: str, action_label: str):
-    first = next(iter(runs.values()))
-    n = first["next", "joint_angle"].shape[-1]
-    joints = sorted({0, n // 2, n - 1})
-    fig, axes = plt.subplots(len(joints) + 1, 1, figsize=(8, 2.2 * (len(joints) + 1)), sharex=True)
-    for name, td in runs.items():
-        t = td["next", "sim_time_s"].squeeze(-1).numpy()
-        for ax, j in zip(axes, joints, strict=False):
-            ax.plot(t, td["next", "joint_angle"][:, j].numpy(), label=name, lw=1)
-            ax.set_ylabel(f"joint {j + 1} (rad)")
-        axes[-1].plot(t, td["action"][:, 0].numpy(), label=name, lw=1)
-    axes[-1].set_ylabel(action_label)
-    axes[-1].set_xlabel("time (s)")
-    axes[0].legend(loc="upper right")
-    axes[0].set_title(f"Joint angles: {label} vs the equation controller")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=120)
 
 
 def main(argv):
@@ -118,7 +96,7 @@ def main(argv):
 
     write_json_atomic(result, args.out / "comparison.json")
     action_label = ACTION_MODES[env.action_mode].label
-    plot_trajectories(runs, args.out / "trajectories.png", label, action_label)
+    trajectories(runs, args.out / "trajectories.png", label, action_label)
     for name in gaits:
         s = result[name]["summary"]
         print(

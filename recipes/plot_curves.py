@@ -12,46 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import matplotlib
-import numpy as np
-
-from snake_trl.rundir import read_scalar, save_figure
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-
-def binned(rows: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Mean value of `rows` in each frame bin; NaN where a bin is empty."""
-    index = np.digitize(rows[:, 0], edges[1:-1], right=True)
-    return np.array(
-        [
-            rows[index == b, 1].mean() if (index == b).any() else np.nan
-            for b in range(len(edges) - 1)
-        ]
-    )
-
-
-def plot(run_dirs: list[Path], metric: str, out: Path, bins: int = 30, title: str | None = None):
-    runs = [read_scalar(d, metric) for d in run_dirs]
-    top = max(r[:, 0].max() for r in runs)
-    edges = np.linspace(0, top, bins + 1)
-    curves = np.stack([binned(r, edges) for r in runs])
-    centers = (edges[:-1] + edges[1:]) / 2
-    mean = np.nanmean(curves, axis=0)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(centers, mean, color="tab:red", label=f"mean of {len(runs)} run(s)")
-    if len(runs) > 1:
-        std = np.nanstd(curves, axis=0)
-        ax.fill_between(
-            centers, mean - std, mean + std, color="tab:blue", alpha=0.3, label="± std across runs"
-        )
-    ax.set_xlabel("frames")
-    ax.set_ylabel(metric)
-    ax.set_title(title or metric)
-    ax.legend()
-    fig.tight_layout()
-    save_figure(fig, out, dpi=120)
+from snake_trl.plots import plot_curves
 
 
 def main():
@@ -63,7 +24,7 @@ def main():
     parser.add_argument("--title")
     args = parser.parse_args()
     try:
-        plot(args.runs, args.metric, args.out, args.bins, args.title)
+        plot_curves(args.runs, args.metric, args.out, args.bins, args.title)
     except FileNotFoundError as err:
         parser.exit(2, f"error: {err}\n")
 

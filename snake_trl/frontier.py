@@ -13,6 +13,7 @@ it and writes ``envs/serpenoid_frontier.json``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Iterable, Sequence
@@ -84,17 +85,22 @@ def score_serpenoid(
     reset_noise: float = RESET_NOISE,
 ) -> dict:
     """The gait over the perturbed starts `seeds`: `summarize_starts` of its episodes."""
-    episodes = [
-        play_serpenoid(
-            config,
-            amplitude,
-            omega,
-            phase_offset,
-            perturbed_start(config.num_joints, reset_noise, k),
-        )
-        for k in seeds
-    ]
-    return summarize_starts(episodes)
+    return summarize_starts(
+        serpenoid_starts(config, amplitude, omega, phase_offset, seeds, reset_noise)
+    )
+
+
+def serpenoid_starts(
+    config: SnakeConfig,
+    amplitude: float,
+    omega: float,
+    phase_offset: float,
+    seeds: Iterable[int] = range(5),
+    reset_noise: float = RESET_NOISE,
+) -> list[dict]:
+    """The gait's episode from each of the perturbed starts `seeds` (`play_serpenoid`)."""
+    start = functools.partial(perturbed_start, config.num_joints, reset_noise)
+    return [play_serpenoid(config, amplitude, omega, phase_offset, start(k)) for k in seeds]
 
 
 def score_policy(checkpoint, seeds: Iterable[int] = range(10), reset_noise: float = RESET_NOISE):

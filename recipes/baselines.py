@@ -1,0 +1,154 @@
+"""Score the equation-gait baselines over perturbed starts, for the report.
+
+    python recipes/baselines.py                          # 17 joints, 20 starts
+    python recipes/baselines.py --joints 5-18 --starts 20 --jobs 2
+
+Every gait is played open-loop (`snake_trl.frontier.serpenoid_starts`, float64) from the
+perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad; start ``k`` is the first reset of
+``SnakeEnv(seed=k)``, the starts the learned gaits are scored on). The gaits:
+
+- ``pick``: the paper's A 0.2 and phi 0.4 at each omega of ``--pick-omegas`` on the paper's
+  body; the hand-tuned gait is the one whose *mean* time to target is closest to the paper's
+  33 s, not the one lucky episode that is;
+- ``hand``: that gait at every joint count of ``--joints``;
+- ``efficient`` and ``fastest``: the optimized serpenoid of each joint count
+  (``envs/optimized_serpenoid.json``);
+- ``omega``: the omega sweep (A 0.2, phi 0.4, constant omega) on the paper's body;
+- ``frontier``: every gait of the 17-joint speed-CoT frontier (``envs/serpenoid_frontier.json``).
+
+Writes ``--out/starts.csv`` (one row per gait and start) and ``--out/gaits.csv`` (per gait: the
+mean, std and count over starts of each metric, and the reach rate). Each gait's episodes are kept
+in ``--out/gaits/`` as it finishes, so a killed run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from snake_trl import SnakeConfig
+from snake_trl.frontier import RESET_NOISE, load_frontier, serpenoid_starts, summarize_starts
+from snake_trl.keys import GAIT_METRICS
+from snake_trl.paper import PAPER_RESULTS
+from snake_trl.presets import load_preset
+from snake_trl.rundir import write_csv_atomic, write_json_atomic
+from snake_trl.serpenoid import optimized_gait
+from snake_trl.sweep import parse_ints
+from snake_trl.training import run_recipe
+
+PAPER_JOINTS = 17
+KINDS = ("pick", "hand", "efficient", "fastest", "omega", "frontier")
+
+
+def gait_name(kind: str, num_joints: int, gait: dict) -> str:
+    values = "_".join(f"{gait[k]:.4f}" for k in ("amplitude", "omega", "phase_offset"))
+    return f"{kind}__n{num_joints:02d}__{values}"
+
+
+def play(job: tuple[str, int, dict, int, Path]) -> dict:
+    """One gait over the starts, from its file in ``gaits/`` if it has one."""
+    kind, n, gait, starts, folder = job
+    path = folder / f"{gait_name(kind, n, gait)}.json"
+    if path.is_file():
+        data = json.loads(path.read_text())
+        if data["starts"] == starts and data["reset_noise"] == RESET_NOISE:
+            return data
+    config = SnakeConfig(**{**load_preset("paper"), "num_joints": n})
+    episodes = serpenoid_starts(config, **gait, seeds=range(starts), reset_noise=RESET_NOISE)
+    keys = ("reached", *GAIT_METRICS)
+    data = {"kind": kind, "num_joints": n, **gait, "starts": starts, "reset_noise": RESET_NOISE}
+    data["episodes"] = [{k: e[k] for k in keys} for e in episodes]
+    write_json_atomic(data, path)
+    return data
+
+
+def hand_tuned_pick(results: list[dict]) -> dict:
+    """The pick gait whose mean time to target over the starts is closest to the paper's."""
+    target = PAPER_RESULTS["serpenoid"]["time_to_target_s"]
+    scored = [(summarize_starts(r["episodes"]), r) for r in results if r["kind"] == "pick"]
+    reached = [(s, r) for s, r in scored if s["reach_rate"] == 1.0]
+    _, best = min(reached, key=lambda sr: abs(sr[0]["time_to_target_s"] - target))
+    return {k: best[k] for k in ("amplitude", "omega", "phase_offset")}
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--joints", default=str(PAPER_JOINTS), help="e.g. 17 or 5-18")
+    parser.add_argument("--starts", type=int, default=20)
+    parser.add_argument("--pick-omegas", default="0.48:0.58:0.02", help="LOW:HIGH:STEP")
+    parser.add_argument("--omega-sweep", default="0.3:2.0:0.1", help="LOW:HIGH:STEP")
+    parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=Path("artifacts/baselines"))
+    args = parser.parse_args(argv)
+    joints = parse_ints(args.joints, 2, 64)
+    if not 2 <= args.starts <= 1000 or args.jobs < 1:
+        parser.error(
+            f"--starts {args.starts} --jobs {args.jobs} are out of range; accepted: starts 2 to "
+            "1000 (an interval needs two), jobs >= 1"
+        )
+    grids = {}
+    for name in ("pick_omegas", "omega_sweep"):
+        try:
+            low, high, step = (float(v) for v in getattr(args, name).split(":"))
+            if not (step > 0 and 0 < low <= high):
+                raise ValueError
+        except ValueError:
+            parser.error(
+                f"--{name.replace('_', '-')} {getattr(args, name)!r} is not accepted; accepted: "
+                "LOW:HIGH:STEP with 0 < LOW <= HIGH and STEP > 0"
+            )
+        grids[name] = [float(w) for w in np.round(np.arange(low, high + step / 2, step), 6)]
+    folder = args.out / "gaits"
+    folder.mkdir(parents=True, exist_ok=True)
+    paper = load_preset("paper")
+    base = {"amplitude": paper["amplitude"], "phase_offset": paper["phase_offset"]}
+
+    def jobs(kind: str) -> list[tuple]:
+        if kind == "pick":
+            gaits = [(PAPER_JOINTS, {**base, "omega": w}) for w in grids["pick_omegas"]]
+        elif kind == "omega":
+            gaits = [(PAPER_JOINTS, {**base, "omega": w}) for w in grids["omega_sweep"]]
+        elif kind == "frontier":
+            gaits = [(PAPER_JOINTS, _gait(p)) for p in load_frontier(PAPER_JOINTS)]
+        elif kind == "hand":
+            gaits = [(n, hand) for n in joints]
+        else:
+            gaits = [(n, _gait(optimized_gait(n, kind))) for n in joints]
+        return [(kind, n, g, args.starts, folder) for n, g in gaits]
+
+    results = []
+    with ProcessPoolExecutor(args.jobs) as pool:
+        for kind in ("pick", *[k for k in args.kinds if k != "pick"]):
+            if kind == "hand":
+                hand = hand_tuned_pick(results)
+                print(f"hand-tuned: {hand}", flush=True)
+            for data in pool.map(play, jobs(kind)):
+                s = summarize_starts(data["episodes"])
+                print(
+                    f"{gait_name(kind, data['num_joints'], data)}: reach {s['reach_rate']:.2f}, "
+                    f"time {s['time_to_target_s']:.2f} s, CoT {s['cost_of_transport']:.3f}",
+                    flush=True,
+                )
+                results.append(data)
+    rows, gaits = [], []
+    for data in results:
+        gait = {k: data[k] for k in ("kind", "num_joints", "amplitude", "omega", "phase_offset")}
+        rows += [{**gait, "start": k, **e} for k, e in enumerate(data["episodes"])]
+        gaits.append({**gait, **summarize_starts(data["episodes"])})
+    write_csv_atomic(rows, args.out / "starts.csv")
+    write_csv_atomic(gaits, args.out / "gaits.csv")
+    print(f"wrote {args.out}/starts.csv and gaits.csv")
+
+
+def _gait(point: dict) -> dict:
+    return {k: float(point[k]) for k in ("amplitude", "omega", "phase_offset")}
+
+
+if __name__ == "__main__":
+    run_recipe(main, sys.argv[1:])

@@ -1,0 +1,89 @@
+"""A run's final policy scored over perturbed starts, cached beside its checkpoint's hash.
+
+Start ``k`` is the first reset of ``SnakeEnv(seed=k, reset_noise=RESET_NOISE)``, the start
+`snake_trl.frontier.serpenoid_starts` gives the equation gaits, so learned and equation gaits
+meet the same starts. A run's value for a metric is its mean over the starts; the report's
+intervals are then over seeds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from snake_trl.frontier import RESET_NOISE
+from snake_trl.keys import GAIT_METRICS
+from snake_trl.rundir import write_json_atomic
+
+EPISODE_KEYS = ("reached", *GAIT_METRICS, "action_early", "action_late")
+"""What a scored episode keeps: its metrics, and its mean action over the first and the last
+third of the episode (how a policy's frequency drifts, Figs. 4-5; caches written before these
+two were kept lack them)."""
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def policy_episodes(checkpoint, seeds, reset_noise: float = RESET_NOISE) -> list[dict]:
+    """The checkpoint's deterministic policy from each perturbed start in `seeds`, on the env
+    it was trained on: one record of `EPISODE_KEYS` per start."""
+    from snake_trl.checkpoints import load_env, load_policy
+    from snake_trl.metrics import rollout_metrics, rollouts
+
+    policy, out = load_policy(checkpoint), []
+    for k in seeds:
+        env = load_env(checkpoint, reset_noise=reset_noise, seed=k)
+        try:
+            (td,) = rollouts(env, policy, 1)
+            metrics = rollout_metrics(env, td)
+        finally:
+            env.close()
+        action = td["action"].double().numpy()
+        third = max(1, len(action) // 3)
+        metrics["action_early"] = action[:third].mean(0).tolist()
+        metrics["action_late"] = action[-third:].mean(0).tolist()
+        out.append({key: metrics[key] for key in EPISODE_KEYS})
+    return out
+
+
+def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_NOISE) -> dict:
+    """The run's final policy (``last.pt``) over the starts ``0..starts-1``: ``{"run",
+    "sha256", "env", "reset_noise", "episodes"}``.
+
+    Kept in ``cache/<sweep>__<run>.json`` and reused while the checkpoint's SHA-256 (it holds
+    the env's arguments), the env version and the reset noise match; a cache of more starts
+    serves fewer, and a cache of fewer is extended by the missing starts only."""
+    from snake_trl import GYM_ID
+
+    checkpoint = Path(run) / "last.pt"
+    digest, cached = sha256(checkpoint), Path(cache) / f"{Path(run).parent.name}__{run.name}.json"
+    episodes = []
+    if cached.is_file():
+        data = json.loads(cached.read_text())
+        same = (data.get("sha256"), data.get("env"), data.get("reset_noise"))
+        if same == (digest, GYM_ID, reset_noise):
+            episodes = data["episodes"]
+    if len(episodes) < starts:
+        episodes = episodes + policy_episodes(checkpoint, range(len(episodes), starts), reset_noise)
+        data = {"run": str(run), "sha256": digest, "env": GYM_ID, "reset_noise": reset_noise}
+        data["episodes"] = episodes
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(data, cached)
+    return {**data, "starts": starts, "episodes": episodes[:starts]}
+
+
+def mean_over_starts(episodes: list[dict]) -> dict:
+    """A run's value of each metric: the mean over its starts (time to target over the starts
+    that reached; a cost of transport is infinite for a start that went backwards), the reach
+    rate, and the mean early and late action."""
+    from snake_trl.frontier import summarize_starts
+
+    out = summarize_starts(episodes)
+    for key in ("action_early", "action_late"):  # older caches did not keep them
+        if all(key in e for e in episodes):
+            out[key] = np.mean([e[key] for e in episodes], axis=0).tolist()
+    return out
