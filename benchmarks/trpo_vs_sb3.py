@@ -4,8 +4,9 @@
     python benchmarks/trpo_vs_sb3.py                      # the recipe's 100k frames
     python benchmarks/trpo_vs_sb3.py --frames 20000       # a quicker look
 
-Both sides: the paper preset (17 joints, omega mode), 2 env processes (the recipe's
-multi-process collector, SB3's SubprocVecEnv), 2000 frames per batch, gamma 0.99, GAE lambda
+Both sides: the paper preset (17 joints, omega mode), 2000 frames per batch (ours: the recipe's
+default 2 workers x 10 snakes; sb3-contrib: 2 ``SubprocVecEnv`` envs of 1000 steps; throughput
+at a matched layout is ``vs_sb3.py``'s), gamma 0.99, GAE lambda
 0.98, max KL 0.01, CG 10 iterations with damping 0.1, a 10-step line search shrinking by 0.5, 20
 critic epochs with Adam at 1e-3, and 100-50-25 tanh networks. The policies differ in one
 documented way: ours is a TanhNormal over the action bounds, SB3's a Gaussian whose samples are
