@@ -7,3 +7,7 @@ PAPER_RESULTS = {
 }
 """Time to target (s), speed (m/s) and mean signed power (W) of the learned gaits and the
 equation controller on the paper's 17-joint snake (its Table VI and text)."""
+
+PAPER_SPEEDUP = 0.075
+"""The paper's text: PPO's gait is 7.5% faster than the equation controller's (its own 0.35 vs
+0.30 m/s would be 16.7%, and 28.2 vs 33 s 17.0%)."""

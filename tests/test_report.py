@@ -69,7 +69,37 @@ def test_linear_trend():
         linear_trend([0, 1, 2], [0, 1, 2], confidence=1.5)
 
 
-def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None, preset="paper"):
+STARTS = 4
+
+
+def _episodes(time_s, power_w, reached=True, omega=(1.0, 1.0), spread=0.0):
+    """`STARTS` episodes of a gait on the paper's body (18 spheres of 1 kg, a 10 m target)."""
+    out = []
+    for k in range(STARTS):
+        t, w = time_s + spread * (k - 1.5), power_w + spread * (k - 1.5)
+        out.append(
+            {
+                "reached": reached,
+                "time_to_target_s": t if reached else math.nan,
+                "speed_mps": 10 / t,
+                "mean_power_w": w / 3,
+                "mean_abs_power_w": w,
+                "cost_of_transport": w * t / (18 * 9.81 * 10),
+                "action_early": [omega[0]],
+                "action_late": [omega[1]],
+            }
+        )
+    return out
+
+
+def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, preset="paper", **kw):
+    """A finished sweep run whose final policy's scores over the starts are already cached."""
+    import torch
+
+    from snake_trl import GYM_ID, SnakeConfig
+    from snake_trl.frontier import RESET_NOISE
+    from snake_trl.scores import sha256
+
     joints = "" if num_joints is None else f"__n{num_joints:02d}"
     run = root / f"{recipe}__{preset}{joints}__s{seed}"
     scalars = run / "logs" / "scalars"
@@ -80,87 +110,96 @@ def _fake_run(root, recipe, seed, time_s, power_w, reached=True, num_joints=None
     np.savetxt(scalars / "train/episode_return.csv", np.c_[frames, returns], delimiter=",")
     np.savetxt(scalars / "charts/collect_s.csv", np.c_[frames, np.full(50, 10.0)], delimiter=",")
     np.savetxt(scalars / "charts/update_s.csv", np.c_[frames, np.full(50, 1.0)], delimiter=",")
-    summary = {
-        "reach_rate": 1.0 if reached else 0.0,
-        "time_to_target_s": time_s if reached else math.nan,
-        "speed_mps": 10 / time_s,
-        "mean_power_w": power_w / 3,
-        "mean_abs_power_w": power_w,
-        "cost_of_transport": power_w * time_s / (18 * 9.81 * 10),
-    }
-    (run / "eval.json").write_text(json.dumps({"frames": 100_000, "summary": summary}))
+    (run / "eval.json").write_text(json.dumps({"frames": 100_000, "summary": {}}))
     spec = {"recipe": recipe, "preset": preset, "seed": seed, "num_joints": num_joints}
-    (run / "status.json").write_text(json.dumps({"status": "ok", "spec": spec, "seconds": 600}))
+    attempts = [{"status": "failed", "seconds": 100}, {"status": "ok", "seconds": 500}]
+    status = {"status": "ok", "spec": spec, "seconds": 500, "attempts": attempts}
+    (run / "status.json").write_text(json.dumps(status))
+    mode = "serpenoid" if preset == "paper_serpenoid" else "omega"
+    env = SnakeConfig(num_joints=num_joints or 17, action_mode=mode).to_dict()
+    label = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}[recipe]
+    torch.save({"actor": {}, "env_kwargs": env, "label": label}, run / "last.pt")
+    scores = {"sha256": sha256(run / "last.pt"), "env": GYM_ID, "reset_noise": RESET_NOISE}
+    scores["episodes"] = _episodes(time_s, power_w, **kw)
+    cache.mkdir(parents=True, exist_ok=True)
+    (cache / f"{root.name}__{run.name}.json").write_text(json.dumps(scores))
+
+
+def _gait(folder, kind, n, omega, time_s, power_w):
+    data = {"kind": kind, "num_joints": n, "amplitude": 0.2, "omega": omega}
+    data.update(phase_offset=0.4, starts=STARTS, reset_noise=0.05)
+    data["episodes"] = _episodes(time_s, power_w, spread=0.2)
+    (folder / f"{kind}__n{n:02d}__{omega}.json").write_text(json.dumps(data))
 
 
 @pytest.mark.slow
 def test_report_is_rendered_from_run_directories(tmp_path):
-    sweep = tmp_path / "sweep"
+    out, report = tmp_path / "report", tmp_path / "REPORT.md"
+    cache = out / "scores"
+    sweep = tmp_path / "paper_seeds"
     for seed, (t, w) in enumerate([(13.0, 40.0), (14.0, 41.0), (15.0, 39.0)]):
-        _fake_run(sweep, "ppo_snake", seed, t, w)
-    for seed, (t, w) in enumerate([(11.0, 46.0), (12.0, 47.0), (20.0, 45.0)]):
-        _fake_run(sweep, "trpo_snake", seed, t, w, reached=seed != 2)
+        _fake_run(sweep, cache, "ppo_snake", seed, t, w, omega=(1.0, 1.0 + seed / 10))
+    for seed, (t, w) in enumerate([(10.0, 46.0), (10.5, 47.0), (11.0, 45.0)]):
+        _fake_run(sweep, cache, "trpo_snake", seed, t, w, omega=(1.8, 1.5 - seed / 20))
     (sweep / "ppo_snake__paper__s9").mkdir()  # unfinished: no status, ignored
     joints = tmp_path / "joints"
-    # q_average = power / 3 / n: lowest at 6 joints, and 10 joints clearly above it
-    for n, power in ((5, 10.0), (6, 6.0), (10, 20.0)):
-        for seed in (0, 1):
-            _fake_run(joints, "ppo_snake", seed, 20.0, power + seed, num_joints=n)
+    for seed in (0, 1):
+        _fake_run(joints, cache, "ppo_snake", seed, 20.0, 10.0 + seed, num_joints=10)
     modes = tmp_path / "modes"
-    for seed, t in enumerate((10.0, 12.0)):
-        _fake_run(modes, "ppo_snake", seed, t, 30.0, preset="paper_serpenoid")
-    _fake_run(modes, "ppo_snake", 0, 30.0, 20.0, preset="paper_joints")
-    out, report = tmp_path / "report", tmp_path / "REPORT.md"
+    for seed, t in enumerate((30.0, 32.0)):
+        _fake_run(modes, cache, "ppo_snake", seed, t, 20.0, preset="paper_serpenoid")
+    baselines = tmp_path / "baselines"
+    (baselines / "gaits").mkdir(parents=True)
+    for n in (10, 17):
+        _gait(baselines / "gaits", "hand", n, 0.48, 33.0, 10.0)
+        _gait(baselines / "gaits", "efficient", n, 0.4, 38.0, 4.0)
+    _gait(baselines / "gaits", "fastest", 17, 2.0, 10.6, 55.0)
+    for omega, t, w in ((1.0, 16.0, 30.0), (1.7, 11.0, 35.0)):
+        _gait(baselines / "gaits", "omega", 17, omega, t, w)
     run_script(
         "report.py",
-        "--joints-sweep",
-        str(joints),
-        "--modes-sweep",
-        str(modes),
-        "--sweep",
-        str(sweep),
-        "--out",
-        str(out),
-        "--report",
-        str(report),
+        *("--seeds-sweep", str(sweep), "--joints-sweep", str(joints)),
+        *("--modes-sweep", str(modes), "--baselines", str(baselines)),
+        *("--starts", str(STARTS), "--out", str(out), "--report", str(report)),
         "--no-trajectories",
     )
     text = report.read_text()
-    assert "Finished runs: PPO 3, TRPO 3" in text
-    # PPO time 13, 14, 15: mean 14, half width t(0.975, 2) * 1 / sqrt(3) = 2.484
+    assert "Seed study: PPO 3, TRPO 3 finished runs." in text
+    # PPO's per-seed times 13, 14, 15: mean 14, half width t(0.975, 2) * 1 / sqrt(3) = 2.484
     assert "| PPO | 3 | 100% [44%, 100%] | 14.00 [11.52, 16.48] |" in text
-    # TRPO's unreached seed counts against its reach rate and not in its time
-    assert "| TRPO | 3 | 67% [21%, 94%] | 11.50 [5.15, 17.85] |" in text
-    assert "| TRPO arrives sooner but uses more power than PPO |" in text
-    # q_average = signed power / joints. 5 joints: 10/15, 11/15 -> mean 0.700, s = 0.04714,
-    # half width t(0.975, 1) * s / sqrt(2) = 12.706 * 0.03333 = 0.424; 6 joints: 6/18, 7/18
-    # -> mean 0.361, half width 12.706 * 0.02778 = 0.353
-    # and the total: 10/3, 11/3 -> 3.50, half width 12.706 * 0.16667 = 2.118
-    assert "| 5 | 2 | 0.700 [0.276, 1.124] | 3.50 [1.38, 5.62] |" in text
+    # the hand-tuned gait over its starts: 32.7, 32.9, 33.1, 33.3 s
     assert (
-        "lowest PPO q_average at 6 joints (0.361 [0.008, 0.714] W), of 5, 6, 10, 17 joints;" in text
+        "| hand-tuned serpenoid (A 0.200, omega 0.480, phi 0.400) | 4 | 100% [51%, 100%] |" in text
     )
-    # 6 against 10 alone has Welch p = 0.019, but it is the smallest of 3 tests against 10
-    # (5: 0.71, 17: 0.040), so Holm makes it 3 * 0.019 = 0.056: not significant
-    assert (
-        "| not shown | 1 of 3 other counts have a lower mean than 10; the strongest, 6 joints, "
-        "has Holm-adjusted Welch p = 0.06 against 10 (3 tests);" in text
-    )
-    # the seed study's three PPO runs are the 17-joint point: q_average = 40 / 3 / 17 = 0.784
-    assert "| 17 | 3 | 0.784 [" in text
-    assert (out / "joints.png").is_file()
-    assert len((out / "joint_runs.csv").read_text().splitlines()) == 1 + 6 + 3
-    # action modes: omega is the seed study's PPO; serpenoid's times 10, 12 -> 11 +- 12.706 * 1
-    assert "| omega | 3 | 100% [44%, 100%] | 14.00 [11.52, 16.48] |" in text
-    assert "| serpenoid | 2 | 100% [34%, 100%] | 11.00 [-1.71, 23.71] |" in text
-    assert "| joints | 1 | 100% [21%, 100%] | 30.00 (n=1) |" in text
-    assert "highest mean speed: `serpenoid`" in text
-    assert (out / "action_modes.png").is_file() and (out / "action_mode_curves.png").is_file()
-    assert len((out / "action_mode_runs.csv").read_text().splitlines()) == 1 + 3 + 2 + 1
-    rows = (out / "final_metrics.csv").read_text().splitlines()
-    assert len(rows) == 1 + 6  # the seed study's runs only
-    assert "15 runs of 100k frames" in text  # each distinct run once: 6 + 6 + 3
-    assert (out / "reward_curves.png").stat().st_size > 10_000
+    verdicts = {
+        row.split(" | ")[0][2:]: row.split(" | ")[3]
+        for row in text.splitlines()
+        if row.startswith("| ") and len(row.split(" | ")) == 5
+    }
+    assert verdicts["PPO is 7.5% faster than the equation controller"] == "faster: yes; 7.5%: no"
+    assert verdicts["PPO uses less power than the equation controller (absolute)"] == "no"
+    # TRPO 3.5 s sooner (interval [-5.6, -1.4]) at 6 W more: the paper's direction, significantly
+    assert verdicts["TRPO arrives sooner but uses more power than PPO"] == "yes"
+    # TRPO's omega falls from 1.8 to 1.5, 1.45, 1.4 over an episode: it decelerates
+    assert verdicts["TRPO accelerates its frequency during an episode"] == "no"
+    assert verdicts["PPO accelerates its frequency during an episode"] == "not shown"
+    # the fake curves rise by 100 (e^-3.2 - e^-4.2) = 2.6 at the end, above a 5% margin of ~4.3
+    assert "PPO converges within 100k frames" in verdicts
+    assert verdicts["PPO's returns approach 100"] == "yes"
+    assert "## At matched speed" in text and "| PPO | 3 | 0.717 [" in text
+    # constant omega 1.7: 11 s at 35 W against PPO's 14 s at 40 W, both intervals clear of PPO's
+    assert "| 1.70 | 100% [51%, 100%] |" in text and "on all three: 1.70 rad/s" in text
+    assert "## Joint count, 10 to 17 (Fig. 8)" in text
+    # q_average at 10 joints: signed 10/3 and 11/3 W over 10 joints
+    assert "| 10 | 2 | 0.350 [" in text
+    assert "| serpenoid | 2 |" in text and "| omega | 3 |" in text
+    # compute: 3 + 3 + 2 + 2 distinct runs of two attempts, 600 s each
+    assert "10 runs, 20 attempts in all" in text and "1.67 h of run wall-clock" in text
+    assert "trajectories_ppo.png" not in text  # --no-trajectories: no figure, and no link to one
+    for name in ("reward_curves.png", "speed_cot.png", "joints.png", "action_modes.png"):
+        assert (out / name).stat().st_size > 10_000
+    assert len((out / "runs.csv").read_text().splitlines()) == 1 + 3 + 3 + 2 + 2
+    assert len((out / "baselines.csv").read_text().splitlines()) == 1 + 7
 
 
 def test_fmt_ci_says_when_there_is_no_interval():

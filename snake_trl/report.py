@@ -1,0 +1,490 @@
+"""The report: the studies' runs and the baselines, pooled, tested and rendered as Markdown.
+
+`load_study` reads the run directories and the baselines (``recipes/baselines.py``) into a
+`Study`; `claim_verdicts` builds every paper claim's `snake_trl.claims.Verdict` from it; the
+``*_section`` functions and `render` turn it into ``REPORT.md``. ``recipes/report.py`` is the
+command. A learned gait's value per seed is its mean over the perturbed starts, and its interval
+is over seeds; an equation gait's interval is over the starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from snake_trl import claims
+from snake_trl.core import SnakeConfig
+from snake_trl.frontier import RESET_NOISE, frontier_cot, load_frontier
+from snake_trl.keys import GAIT_METRICS
+from snake_trl.paper import PAPER_RESULTS, PAPER_SPEEDUP
+from snake_trl.stats import fmt_ci, mean_ci, proportion_ci
+from snake_trl.study import (
+    baseline_episodes,
+    finished_runs,
+    late_mean,
+    late_rise,
+    return_drops,
+    return_range,
+    run_record,
+    summarize,
+)
+
+ALGOS = ("PPO", "TRPO")
+"""The labels of the algorithms the paper compares (their recipes declare them)."""
+PAPER_JOINTS = 17
+POSITIVE = {"time_to_target_s", "mean_abs_power_w", "cost_of_transport"}
+DIGITS = {"cost_of_transport": 3, "speed_mps": 3}
+CONVERGENCE_MARGIN = 0.05
+"""A converged run's late rise lies within 5% of the range its mean training curve spans."""
+APPROACH = 0.9
+"""Returns "approach 100" when their late mean reaches 90% of the goal reward."""
+FLAT_MARGIN = 0.10
+"""A flat curve changes by less than 10% of its mean over the joint counts."""
+
+
+@dataclass
+class Study:
+    """Everything the report is computed from."""
+
+    runs: dict[str, list[Path]]
+    """The seed study's run directories by label (PPO, TRPO)."""
+    records: dict[str, list[dict]]
+    """Their `run_record`s, in the same order."""
+    joints: dict[int, list[dict]] = field(default_factory=dict)
+    """PPO's records per joint count (the seed study's PPO at 17 unless the sweep ran 17)."""
+    modes: dict[str, list[dict]] = field(default_factory=dict)
+    """PPO's records per action mode (the seed study's PPO for omega)."""
+    mode_runs: dict[str, list[Path]] = field(default_factory=dict)
+    baselines: dict = field(default_factory=dict)
+    """`baseline_episodes`: {(kind, joints): [gait with its episodes]}."""
+    front: list[dict] = field(default_factory=list)
+    starts: int = 20
+    commands: list[str] = field(default_factory=list)
+    trajectories: bool = True
+    """Whether Figs. 4-5 were drawn (``trajectories_<label>.png``)."""
+
+    @property
+    def hand(self) -> dict:
+        """The hand-tuned gait on the paper's body, with its episodes."""
+        return self.baselines[("hand", PAPER_JOINTS)][0]
+
+    def gait(self, kind: str, n: int = PAPER_JOINTS) -> dict | None:
+        gaits = self.baselines.get((kind, n))
+        return gaits[0] if gaits else None
+
+
+def load_study(
+    seeds: Path,
+    baselines: Path,
+    cache: Path,
+    starts: int,
+    joints: Path | None = None,
+    modes: Path | None = None,
+) -> Study:
+    """Read the finished runs of the sweeps and score each over `starts` perturbed starts
+    (cached in `cache`), and the baselines' gaits."""
+    runs = {label: [] for label in ALGOS}
+    records = {label: [] for label in ALGOS}
+    for run in finished_runs(seeds):
+        record = run_record(run, cache, starts)
+        if record["label"] in runs:
+            runs[record["label"]].append(run)
+            records[record["label"]].append(record)
+    study = Study(runs, records, starts=starts)
+    study.baselines = baseline_episodes(Path(baselines) / "gaits")
+    study.front = load_frontier(PAPER_JOINTS)
+    if joints is not None:
+        for run in finished_runs(joints):
+            record = run_record(run, cache, starts)
+            study.joints.setdefault(record["num_joints"], []).append(record)
+    if records["PPO"]:
+        study.joints.setdefault(PAPER_JOINTS, records["PPO"])
+        study.modes["omega"], study.mode_runs["omega"] = records["PPO"], runs["PPO"]
+    if modes is not None:
+        for run in finished_runs(modes):
+            record = run_record(run, cache, starts)
+            if record["action_mode"] != "omega":
+                study.modes.setdefault(record["action_mode"], []).append(record)
+                study.mode_runs.setdefault(record["action_mode"], []).append(run)
+    study.joints = dict(sorted(study.joints.items()))
+    return study
+
+
+# -- numbers ----------------------------------------------------------------------------------
+def values(episodes_or_records: list[dict], key: str) -> list[float]:
+    """`key` of each episode (a gait's starts) or record (a study's seeds)."""
+    return [float(e[key]) for e in episodes_or_records]
+
+
+def per_joint(episodes: list[dict], n: int, key: str = "mean_power_w") -> list[float]:
+    return [float(e[key]) / n for e in episodes]
+
+
+def gait_stats(episodes: list[dict]) -> dict:
+    """An equation gait over its starts: the reach rate and each metric's mean and interval."""
+    reached = sum(bool(e["reached"]) for e in episodes)
+    out = {"reach_rate": proportion_ci(reached, len(episodes)), "seeds": len(episodes)}
+    out.update({k: mean_ci(values(episodes, k)) for k in GAIT_METRICS})
+    return out
+
+
+def frontier_ratios(records: list[dict], front: list[dict]) -> list[float]:
+    """Each seed's cost of transport over the frontier's at the seed's own speed."""
+    return [r["cost_of_transport"] / frontier_cot(r["speed_mps"], front) for r in records]
+
+
+def action_change(records: list[dict]) -> list[float]:
+    """Each seed's late minus early mean of its first action (omega, in omega mode)."""
+    return [r["action_late"][0] - r["action_early"][0] for r in records if "action_late" in r]
+
+
+def claim_verdicts(study: Study) -> list[claims.Verdict]:
+    """Every claim the report tests, from the study; a claim lacking data is left out."""
+    hand, out = study.hand["episodes"], []
+    ppo, trpo = study.records["PPO"], study.records["TRPO"]
+    saving = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"] - 1
+    if ppo:
+        out.append(
+            claims.speedup(values(ppo, "speed_mps"), values(hand, "speed_mps"), PAPER_SPEEDUP)
+        )
+        for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
+            out.append(claims.power_saving(values(ppo, key), values(hand, key), saving, quantity))
+    for label in ALGOS:
+        if study.records[label]:
+            out.append(
+                claims.matched_speed(frontier_ratios(study.records[label], study.front), label)
+            )
+    if ppo and trpo:
+        out.append(
+            claims.sooner_but_more_power(
+                *(
+                    (values(trpo, k), values(ppo, k))
+                    for k in ("time_to_target_s", "mean_power_w", "mean_abs_power_w")
+                )
+            )
+        )
+        drops = [[return_drops(d) for d in study.runs[a]] for a in ALGOS]
+        out.append(claims.consistency(*drops, "mean fall of the binned training return"))
+    for label in ALGOS:
+        runs = study.runs[label]
+        if runs:
+            margin = CONVERGENCE_MARGIN * return_range(runs)
+            budget = max(r["frames"] for r in study.records[label])
+            out.append(claims.converges([late_rise(d) for d in runs], margin, label, budget))
+            goal = SnakeConfig().goal_reward
+            out.append(claims.approaches([late_mean(d) for d in runs], goal, APPROACH, label))
+    for label in ALGOS:
+        changes = action_change(study.records[label])
+        if changes:
+            out.append(claims.accelerates(changes, label))
+    counts = [n for n in study.joints if study.gait("hand", n)]
+    if len(counts) > 1:
+        learned = {n: values(study.joints[n], "q_average_w") for n in counts}
+        hand_q = {n: per_joint(study.gait("hand", n)["episodes"], n) for n in counts}
+        out.append(claims.below_at_every_count(learned, hand_q))
+        out.append(claims.flat(hand_q, FLAT_MARGIN, "hand-tuned"))
+        out.append(claims.most_efficient_count(learned))
+    return out
+
+
+# -- sections ---------------------------------------------------------------------------------
+def _cell(ci: dict, key: str) -> str:
+    return fmt_ci(ci, DIGITS.get(key, 2), positive=key in POSITIVE)
+
+
+def _rate(rr: dict) -> str:
+    return f"{rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}]"
+
+
+def final_metrics_section(study: Study) -> list[str]:
+    lines = [
+        "## Final metrics",
+        "",
+        f"Learned gaits: mean [95% interval] over seeds, each seed its mean over {study.starts} "
+        "perturbed starts; the reach rate is the share of seeds that reached the target from "
+        f"every start. Equation gaits: mean [95% interval] over the same {study.starts} starts; "
+        "the reach rate is the share of starts. Time to target counts the starts that reached.",
+        "",
+        "| gait | n | reach rate | " + " | ".join(GAIT_METRICS.values()) + " |",
+        "|---|---|---|" + "---|" * len(GAIT_METRICS),
+    ]
+    rows = [(label, summarize(recs)) for label, recs in study.records.items() if recs]
+    for kind, name in (
+        ("hand", "hand-tuned serpenoid"),
+        ("efficient", "optimized serpenoid, efficient"),
+        ("fastest", "optimized serpenoid, fastest"),
+    ):
+        gait = study.gait(kind)
+        if gait:
+            label = f"{name} (A {gait['amplitude']:.3f}, omega {gait['omega']:.3f}, phi "
+            rows.append((label + f"{gait['phase_offset']:.3f})", gait_stats(gait["episodes"])))
+    for label, s in rows:
+        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
+        lines.append(f"| {label} | {s['seeds']} | {_rate(s['reach_rate'])} | {cells} |")
+    for label in ("PPO", "TRPO", "serpenoid"):
+        p = PAPER_RESULTS[label]
+        cells = " | ".join(str(p[k]) if k in p else "–" for k in GAIT_METRICS)
+        lines.append(f"| paper: {label} | – | – | {cells} |")
+    return [*lines, ""]
+
+
+def claims_section(verdicts: list[claims.Verdict]) -> list[str]:
+    lines = [
+        "## Claims",
+        "",
+        "Each verdict is computed (`snake_trl.claims`): **yes** when our data show the claim "
+        "significantly (95% intervals), **no** when they show the opposite significantly, "
+        "**not shown** otherwise; a claim of no change (converges, flat) needs its whole interval "
+        "inside the stated margin for yes.",
+        "",
+        "| claim | paper | ours | verdict | how it is decided |",
+        "|---|---|---|---|---|",
+    ]
+    lines += ["| " + " | ".join(v.row()) + " |" for v in verdicts]
+    return [*lines, ""]
+
+
+def matched_speed_section(study: Study) -> list[str]:
+    lines = [
+        "## At matched speed: learned gaits against the equation-gait frontier",
+        "",
+        "A faster gait costs more per metre, so a learned gait is compared with the cheapest "
+        "equation gait that is as fast: the 17-joint speed-CoT frontier "
+        "(`envs/serpenoid_frontier.json`), interpolated at each seed's own mean speed.",
+        "",
+        "| gait | seeds | speed (m/s) | cost of transport | frontier's CoT at that speed | ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, recs in study.records.items():
+        if not recs:
+            continue
+        front = [frontier_cot(r["speed_mps"], study.front) for r in recs]
+        ratio = mean_ci(frontier_ratios(recs, study.front))
+        lines.append(
+            f"| {label} | {len(recs)} | {_cell(mean_ci(values(recs, 'speed_mps')), 'speed_mps')} "
+            f"| {_cell(mean_ci(values(recs, 'cost_of_transport')), 'cost_of_transport')} | "
+            f"{_cell(mean_ci(front), 'cost_of_transport')} | {fmt_ci(ratio, 2, positive=True)}x |"
+        )
+    lines += ["", "![speed against cost of transport](report/speed_cot.png)", ""]
+    return lines
+
+
+def omega_section(study: Study) -> list[str]:
+    """The paper's own action space with a constant action: each omega at the paper's A and
+    phi, against PPO's learned gait."""
+    gaits = study.baselines.get(("omega", PAPER_JOINTS), [])
+    ppo = study.records["PPO"]
+    if not gaits:
+        return []
+    lines = [
+        "## The paper's action space with a constant action",
+        "",
+        f"A constant omega at the paper's A = {gaits[0]['amplitude']:g} and phi = "
+        f"{gaits[0]['phase_offset']:g} (the omega mode the agent acts in, holding one action), "
+        f"over the {study.starts} starts. A gait beats PPO when its interval lies below PPO's "
+        "on time, absolute power and cost of transport alike.",
+        "",
+        "| omega (rad/s) | reach rate | " + " | ".join(GAIT_METRICS.values()) + " | beats PPO |",
+        "|---|---|" + "---|" * len(GAIT_METRICS) + "---|",
+    ]
+    learned = summarize(ppo) if ppo else None
+    keys = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
+    beating = []
+    for gait in gaits:
+        s = gait_stats(gait["episodes"])
+        beats = learned is not None and all(s[k]["high"] < learned[k]["low"] for k in keys)
+        if beats:
+            beating.append(gait["omega"])
+        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
+        lines.append(
+            f"| {gait['omega']:.2f} | {_rate(s['reach_rate'])} | {cells} | "
+            f"{'yes' if beats else 'no' if learned else '–'} |"
+        )
+    lines.append("")
+    if learned is not None:
+        lines += [
+            "Constant omegas that beat PPO on all three: "
+            + (", ".join(f"{w:.2f}" for w in beating) if beating else "none")
+            + f" rad/s (PPO: {_cell(learned['time_to_target_s'], 'time_to_target_s')} s, "
+            f"{_cell(learned['mean_abs_power_w'], 'mean_abs_power_w')} W).",
+            "",
+        ]
+    return lines
+
+
+def power_scale_section(study: Study) -> list[str]:
+    hand = gait_stats(study.hand["episodes"])["mean_power_w"]
+    paper = PAPER_RESULTS["serpenoid"]["mean_power_w"]
+    return [
+        "## How our watts relate to the paper's",
+        "",
+        f"The paper gives 0.152 W (PPO), 0.201 W (TRPO) and {paper} W (serpenoid). Our "
+        f"hand-tuned gait's total signed power is {fmt_ci(hand, 2)} W, or "
+        f"{hand['mean'] / PAPER_JOINTS:.3f} W per joint over its {PAPER_JOINTS} joints: the "
+        "paper's values are on the scale of one joint (its Eq. 7, q_average), not of the whole "
+        "body. The claims above therefore compare ratios (ours against ours), never our totals "
+        "against the paper's watts.",
+        "",
+    ]
+
+
+def joint_section(study: Study) -> list[str]:
+    counts = [n for n in study.joints if study.gait("hand", n)]
+    if len(counts) < 2:
+        return []
+    lines = [
+        f"## Joint count, {counts[0]} to {counts[-1]} (Fig. 8)",
+        "",
+        "| joints | PPO seeds | PPO q_average (W) | PPO cost of transport | hand-tuned q_average "
+        "| hand-tuned CoT | optimized q_average | optimized CoT |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for n in counts:
+        recs, hand, opt = study.joints[n], study.gait("hand", n), study.gait("efficient", n)
+        cells = [
+            fmt_ci(mean_ci(values(recs, "q_average_w")), 3),
+            _cell(mean_ci(values(recs, "cost_of_transport")), "cost_of_transport"),
+            fmt_ci(mean_ci(per_joint(hand["episodes"], n)), 3),
+            _cell(mean_ci(values(hand["episodes"], "cost_of_transport")), "cost_of_transport"),
+        ]
+        if opt:
+            cells += [
+                fmt_ci(mean_ci(per_joint(opt["episodes"], n)), 3),
+                _cell(mean_ci(values(opt["episodes"], "cost_of_transport")), "cost_of_transport"),
+            ]
+        else:
+            cells += ["–", "–"]
+        lines.append(f"| {n} | {len(recs)} | " + " | ".join(cells) + " |")
+    return [*lines, "", "![power per joint against joint count](report/joints.png)", ""]
+
+
+def joint_rows(study: Study) -> list[dict]:
+    """Per joint count, the intervals `snake_trl.plots.joint_figure` draws."""
+    rows = []
+    for n, recs in study.joints.items():
+        hand, opt = study.gait("hand", n), study.gait("efficient", n)
+        if not (hand and opt):
+            continue
+        row = {"num_joints": n}
+        for who, eps in (("hand", hand["episodes"]), ("efficient", opt["episodes"])):
+            row[f"{who}_q_average_w"] = mean_ci(per_joint(eps, n))
+            row[f"{who}_cost_of_transport"] = mean_ci(values(eps, "cost_of_transport"))
+        row["ppo_q_average_w"] = mean_ci(values(recs, "q_average_w"))
+        row["ppo_cost_of_transport"] = mean_ci(values(recs, "cost_of_transport"))
+        rows.append(row)
+    return rows
+
+
+def mode_section(study: Study) -> list[str]:
+    if len(study.modes) < 2:
+        return []
+    lines = [
+        "## Action modes (PPO on the paper's body)",
+        "",
+        "| action mode | seeds | reach rate | " + " | ".join(GAIT_METRICS.values()) + " |",
+        "|---|---|---|" + "---|" * len(GAIT_METRICS),
+    ]
+    for mode, recs in study.modes.items():
+        s = summarize(recs)
+        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
+        lines.append(f"| {mode} | {len(recs)} | {_rate(s['reach_rate'])} | {cells} |")
+    return [*lines, "", "![per action mode](report/action_modes.png)", ""]
+
+
+def compute_section(study: Study) -> list[str]:
+    every = {r["run"] + str(r["num_joints"]) + r["action_mode"]: r for r in _all_records(study)}
+    runs = list(every.values())
+    attempts = sum(r["attempts"] for r in runs)
+    total = sum(r["compute_s"] for r in runs) / 3600
+    train = sum(r["train_s"] for r in runs) / 3600
+    return [
+        "## Compute",
+        "",
+        f"{len(runs)} runs, {attempts} attempts in all (a resumed run counts each attempt): "
+        f"{total:.2f} h of run wall-clock ({train:.2f} h in the training loops of the final "
+        "attempts), two runs at a time on the 2 cores of this machine.",
+        "",
+    ]
+
+
+def _all_records(study: Study) -> list[dict]:
+    groups = (study.records.values(), study.joints.values(), study.modes.values())
+    return [r for group in groups for recs in group for r in recs]
+
+
+METRIC_NOTES = [
+    "## Energy metrics",
+    "",
+    "- **Signed power** (the paper's Eq. 6-7): `q_k = 1/T ∫ tau_k phidot_k dt`, summed over "
+    "joints. Braking work counts as negative, as if every motor regenerated perfectly.",
+    "- **Absolute power**: `1/T ∫ sum_k |tau_k phidot_k| dt`, the work a motor without "
+    "regeneration must supply; the honest basis for efficiency.",
+    "- **Cost of transport**: absolute work / (m g d), dimensionless, comparable across speeds "
+    "and bodies.",
+    "- Power is metered with each physics substep's midpoint joint velocity, so motor work "
+    "balances the kinetic energy (`tests/test_env.py`'s energy-balance tests).",
+    "",
+]
+
+
+def render(study: Study) -> str:
+    """REPORT.md from the study."""
+    n = {label: len(recs) for label, recs in study.records.items()}
+    lines = [
+        "# Report: the paper's experiments, re-tested",
+        "",
+        "Made by `python recipes/report.py` from the committed run directories and baselines; "
+        "every number below is computed there. The inputs come from:",
+        "",
+        "```bash",
+        *study.commands,
+        "```",
+        "",
+        f"Seed study: PPO {n.get('PPO', 0)}, TRPO {n.get('TRPO', 0)} finished runs. Every gait "
+        f"is scored over the same {study.starts} perturbed starts (start k is the first reset "
+        f"of `SnakeEnv(seed=k, reset_noise={RESET_NOISE})`). The hand-tuned gait is the paper's "
+        "A and phi at the omega whose mean time to target over the starts is closest to the "
+        "paper's 33 s (`recipes/baselines.py`).",
+        "",
+        *final_metrics_section(study),
+        *claims_section(claim_verdicts(study)),
+        *matched_speed_section(study),
+        *omega_section(study),
+        *power_scale_section(study),
+        *joint_section(study),
+        *mode_section(study),
+        *METRIC_NOTES,
+        "## Figures",
+        "",
+        "![reward curves](report/reward_curves.png)",
+        "",
+        *[
+            f"![{a} joint angles](report/trajectories_{a.lower()}.png)\n"
+            for a in ALGOS
+            if n.get(a) and study.trajectories
+        ],
+        *compute_section(study),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def trajectory_figure(run: Path, hand: dict, path: Path):
+    """Figs. 4-5: a run's deterministic episode from start 0 against the hand-tuned gait's."""
+    from snake_trl.actions import ACTION_MODES
+    from snake_trl.checkpoints import load_checkpoint, load_env, load_policy, run_label
+    from snake_trl.metrics import rollouts
+    from snake_trl.plots import trajectories
+    from snake_trl.serpenoid import serpenoid_policy
+
+    checkpoint = run / "last.pt"
+    gait = {k: hand[k] for k in ("amplitude", "omega", "phase_offset")}
+    env = load_env(checkpoint, reset_noise=RESET_NOISE, seed=0, **gait)
+    try:
+        label = run_label(load_checkpoint(checkpoint))
+        out = {}
+        for name, policy in ((label, load_policy(checkpoint)), ("serpenoid", None)):
+            env.set_seed(0)  # both gaits meet start 0
+            (out[name],) = rollouts(env, policy or serpenoid_policy(env), 1)
+        trajectories(out, path, label, ACTION_MODES[env.action_mode].label)
+    finally:
+        env.close()
