@@ -427,6 +427,22 @@ METRIC_NOTES = [
 ]
 
 
+def pending_note(study: Study) -> list[str]:
+    """Which studies have no finished run yet, and where their earlier results are."""
+    missing = []
+    if not [n for n in study.joints if n != PAPER_JOINTS]:
+        missing.append("the joint-count sweep")
+    if not [m for m in study.modes if m != "omega"]:
+        missing.append("the action-mode sweep")
+    if not missing:
+        return []
+    return [
+        f"Not yet re-run on this code: {' and '.join(missing)}. Their earlier results (Snake-v0 "
+        "metering, one episode per gait) are in [the first report](archive/v0/REPORT.md).",
+        "",
+    ]
+
+
 def render(study: Study) -> str:
     """REPORT.md from the study."""
     n = {label: len(recs) for label, recs in study.records.items()}
@@ -446,6 +462,7 @@ def render(study: Study) -> str:
         "A and phi at the omega whose mean time to target over the starts is closest to the "
         "paper's 33 s (`recipes/baselines.py`).",
         "",
+        *pending_note(study),
         *final_metrics_section(study),
         *claims_section(claim_verdicts(study)),
         *matched_speed_section(study),
