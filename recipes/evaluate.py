@@ -15,7 +15,7 @@ from pathlib import Path
 
 import imageio.v2 as imageio
 
-from snake_trl import evaluate, serpenoid_policy, summarize
+from snake_trl import serpenoid_policy, summarize
 from snake_trl.actions import ACTION_MODES
 from snake_trl.checkpoints import run_label
 from snake_trl.metrics import rollout_metrics, rollouts
@@ -31,21 +31,24 @@ from snake_trl.training import (
 )
 
 
-def run_gait(env, policy, episodes: int, gif_path: Path | None, frame_every: int):
-    """Deterministic episodes of `policy`: (per-episode metrics, the first episode's rollout).
-
-    The first episode is rendered to `gif_path`, one frame every `frame_every` steps.
-    """
+def run_gait(env, policy, episodes: int, seed: int, gif_path: Path | None, frame_every: int):
+    """Deterministic episodes of `policy` from the starts ``seed, seed + 1, ...`` (episode k
+    meets ``SnakeEnv(seed=seed + k)``'s first reset, whatever gait played before): (per-episode
+    metrics, the first episode's rollout). The first episode is rendered to `gif_path`, one
+    frame every `frame_every` steps."""
     frames = []
 
     def grab(env_, _td):
         if (int(env_.core.steps[0]) - 1) % frame_every == 0:
             frames.append(env_.render())
 
-    (first,) = rollouts(env, policy, 1, callback=grab if gif_path else None)
-    results = [rollout_metrics(env, first)]
-    if episodes > 1:
-        results += evaluate(env, policy, episodes - 1)
+    results, first = [], None
+    for k in range(episodes):
+        env.set_seed(seed + k)
+        callback = grab if gif_path is not None and k == 0 else None
+        (td,) = rollouts(env, policy, 1, callback=callback)
+        results.append(rollout_metrics(env, td))
+        first = td if first is None else first
     if gif_path is not None:
         duration = frame_every * env.control_dt * 1000
         write_atomic(
@@ -60,7 +63,10 @@ def main(argv):
     parser.add_argument("checkpoint", type=Path)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument(
-        "--episodes", type=int, default=1, help="episodes per gait (with reset noise, they differ)"
+        "--episodes",
+        type=int,
+        default=1,
+        help="episodes per gait, from the starts --seed, --seed + 1, ... (differ with reset noise)",
     )
     parser.add_argument(
         "--reset-noise",
@@ -83,10 +89,9 @@ def main(argv):
     args.out.mkdir(parents=True, exist_ok=True)
 
     result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}
-    for name, gait in gaits.items():
-        env.set_seed(args.seed)  # both gaits meet the same reset noise
+    for name, gait in gaits.items():  # both gaits meet the same starts
         gif = None if args.no_gif else args.out / f"{name.lower()}.gif"
-        episodes, runs[name] = run_gait(env, gait, args.episodes, gif, args.frame_every)
+        episodes, runs[name] = run_gait(env, gait, args.episodes, args.seed, gif, args.frame_every)
         result[name] = {
             "summary": summarize(episodes),
             "episodes": episodes,

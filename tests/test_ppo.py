@@ -239,6 +239,14 @@ def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
     assert result["PPO"]["paper"]["time_to_target_s"] == 28.2, "the label finds the paper's row"
     noisy = [e["episode_return"] for e in result["serpenoid"]["episodes"]]
     assert noisy[0] != noisy[1], "with reset noise the two episodes start differently"
+    # episode k starts where SnakeEnv(seed=k) does, as every scored gait's start k
+    from snake_trl import SnakeConfig
+    from snake_trl.checkpoints import load_checkpoint
+    from snake_trl.serpenoid import play_gait
+
+    env = load_checkpoint(tiny_run / "last.pt")["env_kwargs"]
+    second = play_gait(SnakeConfig(**{**env, "reset_noise": 0.05}), seed=1)
+    assert noisy[1] == pytest.approx(second["episode_return"])
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
 
 
