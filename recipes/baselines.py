@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl import SnakeConfig
+from snake_trl.config import ConfigError
 from snake_trl.frontier import RESET_NOISE, load_frontier, serpenoid_starts, summarize_starts
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.paper import PAPER_RESULTS
@@ -72,6 +73,12 @@ def hand_tuned_pick(results: list[dict]) -> dict:
     target = PAPER_RESULTS["serpenoid"]["time_to_target_s"]
     scored = [(summarize_starts(r["episodes"]), r) for r in results if r["kind"] == "pick"]
     reached = [(s, r) for s, r in scored if s["reach_rate"] == 1.0]
+    if not reached:
+        omegas = ", ".join(f"{r['omega']:g}" for _, r in scored)
+        raise ConfigError(
+            f"no --pick-omegas gait ({omegas}) reached the target from every start; "
+            "accepted: a grid with at least one that does (faster omegas reach sooner)"
+        )
     _, best = min(reached, key=lambda sr: abs(sr[0]["time_to_target_s"] - target))
     return {k: best[k] for k in ("amplitude", "omega", "phase_offset")}
 

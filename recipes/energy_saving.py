@@ -329,7 +329,8 @@ def main(argv):
             summary = summarize_starts(data["episodes"])
             seeds.append(seed_row(name, run, summary, hand, front))
             scores += [
-                {"configuration": name, "run": run.name, "start": k, **e}
+                {"configuration": name, "run": run.name, "start": k}
+                | {key: e[key] for key in ("reached", *KEYS)}
                 for k, e in enumerate(data["episodes"])
             ]
             print(f"{name} {run.name}: {json.dumps({k: round(v, 3) for k, v in summary.items()})}")

@@ -51,12 +51,13 @@ def direction(low: float, high: float) -> int:
 
 
 def equivalence(low: float, high: float, margin: float) -> str:
-    """The verdict on "no change": inside ±margin is yes, clear of 0 (and not inside) is no."""
+    """The verdict on "no change": an interval inside ±margin is yes, one wholly beyond the
+    margin (a change larger than it, significantly) is no, anything else is not shown."""
     if math.isnan(low) or math.isnan(high):
         return FEW
     if -margin <= low and high <= margin:
         return YES
-    return NO if direction(low, high) else NOT_SHOWN
+    return NO if low > margin or high < -margin else NOT_SHOWN
 
 
 def _signed(sign: int, wanted: int) -> str:
@@ -71,13 +72,13 @@ def speedup(learned_speed: Sequence[float], hand_speed: Sequence[float], paper: 
     """PPO is `paper` (7.5%) faster than the equation controller: the learned gaits' speeds
     (one per seed) against the hand-tuned gait's (one per perturbed start)."""
     d = welch_diff(learned_speed, hand_speed)
-    base = mean_ci(hand_speed)["mean"]
+    base = abs(mean_ci(hand_speed)["mean"])
     rel = {k: d[k] / base for k in ("diff", "low", "high")}
     if math.isnan(d["low"]):
         verdict = FEW
     else:
         faster = _signed(direction(d["low"], d["high"]), +1)
-        exact = YES if rel["low"] <= paper <= rel["high"] else NO
+        exact = "consistent" if rel["low"] <= paper <= rel["high"] else "excluded"
         verdict = f"faster: {faster}; {paper:.1%}: {exact}"
     return Verdict(
         "PPO is 7.5% faster than the equation controller",
@@ -85,7 +86,8 @@ def speedup(learned_speed: Sequence[float], hand_speed: Sequence[float], paper: 
         f"{_pct(rel['diff'])} [{_pct(rel['low'])}, {_pct(rel['high'])}] (Welch p = {d['p']:.2g})",
         verdict,
         "mean speed per seed against the hand-tuned gait over its perturbed starts; the interval "
-        "is the difference's, over the hand-tuned mean",
+        "is the difference's, over the hand-tuned mean; the paper's size is consistent when the "
+        "interval holds it, excluded when not",
         {"diff": d, "relative": rel},
     )
 
@@ -96,12 +98,13 @@ def power_saving(
     """PPO uses `paper` (-38%) less power than the equation controller, in `quantity` (signed
     or absolute power): "less" is the verdict, the size is reported beside it."""
     d = welch_diff(learned, hand)
-    base = mean_ci(hand)["mean"]
+    base = abs(mean_ci(hand)["mean"])
     rel = {k: d[k] / base for k in ("diff", "low", "high")}
     verdict = FEW if math.isnan(d["low"]) else _signed(direction(d["low"], d["high"]), -1)
     return Verdict(
         f"PPO uses less power than the equation controller ({quantity})",
-        f"{paper:+.0%} (signed power per joint, 0.152 vs 0.247 W)",
+        f"{paper:+.0%} (signed power per joint, 0.152 vs 0.247 W)"
+        + ("" if quantity == "signed" else "; the paper gives no absolute power"),
         f"{_pct(rel['diff'])} [{_pct(rel['low'])}, {_pct(rel['high'])}]",
         verdict,
         "per-seed means against the hand-tuned gait's perturbed starts; the paper's reward has "
@@ -114,16 +117,26 @@ def matched_speed(ratios: Sequence[float], label: str) -> Verdict:
     """A learned gait's cost of transport over the frontier's at its own speed, one ratio per
     seed: is the learned gait cheaper than the best equation gait as fast as it?"""
     ci = mean_ci(ratios)
+    costly = sum(r == math.inf for r in ratios)  # a seed that went backwards from some start
+    outside = sum(math.isnan(r) for r in ratios)  # a speed the frontier does not span
     verdict = (
         FEW if math.isnan(ci["low"]) else _signed(direction(ci["low"] - 1, ci["high"] - 1), -1)
     )
+    if verdict == YES and costly:
+        verdict = NOT_SHOWN  # the seeds left out are the costliest: they cannot count for it
+    note = "yes means a ratio significantly below 1"
+    if costly or outside:
+        note += (
+            f"; of {len(ratios)} seeds, {costly} with an infinite CoT (a start that went "
+            f"backwards) and {outside} outside the frontier's speeds are left out of the interval"
+        )
     return Verdict(
         f"{label} saves energy at its speed (against the equation-gait frontier)",
         "not tested in the paper (it compares gaits at different speeds)",
         f"CoT {fmt_ci(ci, 3)}x the frontier's at the same speed",
         verdict,
-        "yes means a ratio significantly below 1",
-        {"ratio": ci},
+        note,
+        {"ratio": ci, "infinite": costly, "outside": outside},
     )
 
 
@@ -135,8 +148,9 @@ def sooner_but_more_power(
     """TRPO arrives sooner but uses more power than PPO; each pair is (TRPO, PPO) per seed.
 
     Each part is significant in the paper's direction, significant against it, or not shown:
-    "yes" needs sooner and more signed power (the paper's quantity), "no" any part
-    significantly against the paper, else "not shown"."""
+    "no" if any part (time, signed or absolute power) is significantly against the paper, else
+    "yes" if TRPO is significantly sooner with significantly more signed power (the paper's
+    quantity), else "not shown"."""
     d = {
         k: welch_diff(*pair) for k, pair in (("time", time), ("signed", signed), ("abs", absolute))
     }
@@ -144,10 +158,10 @@ def sooner_but_more_power(
         verdict = FEW
     else:
         sign = {k: direction(v["low"], v["high"]) for k, v in d.items()}
-        if sign["time"] == -1 and sign["signed"] == 1:
-            verdict = YES
-        elif sign["time"] == 1 or sign["signed"] == -1 or sign["abs"] == -1:
+        if sign["time"] == 1 or sign["signed"] == -1 or sign["abs"] == -1:
             verdict = NO
+        elif sign["time"] == -1 and sign["signed"] == 1:
+            verdict = YES
         else:
             verdict = NOT_SHOWN
 
@@ -191,8 +205,8 @@ def converges(rises: Sequence[float], margin: float, label: str, budget: int) ->
         "stated (Figs. 6-7; the PPO plot runs to 145k steps)",
         f"late rise of the training return {fmt_ci(ci, 1)}, margin ±{margin:.1f}",
         equivalence(ci["low"], ci["high"], margin),
-        "converged: the rise's interval lies inside the margin; still rising: it is clear of 0 "
-        "and not inside",
+        "converged: the rise's interval lies inside the margin; not converged: it lies wholly "
+        "beyond the margin (still rising, or falling)",
         {"rise": ci, "margin": margin},
     )
 
@@ -287,9 +301,9 @@ def most_efficient_count(values: Mapping[int, Sequence[float]], claimed: int = 1
     Picking the lowest of 14 means and testing it alone against `claimed` would overstate the
     evidence, so every other count is tested against it (Welch) with Holm's correction for that
     family, and the linear trend of q_average in the joint count over every run is tested
-    beside it: "yes" if `claimed` has the lowest mean and no count beats it after correction,
-    "no" if a count beats it after correction or a significant trend puts the lowest power at
-    an end of the range away from `claimed`, else "not shown".
+    beside it: "no" if a count beats it after correction, or if a significant trend leads to
+    the end of the range away from `claimed` and that end has the lowest mean; "yes" if
+    `claimed` has the lowest mean; else "not shown".
     """
     claim = f"{claimed} joints is the most efficient"
     means = {n: mean_ci(v)["mean"] for n, v in values.items()}
@@ -303,7 +317,9 @@ def most_efficient_count(values: Mapping[int, Sequence[float]], claimed: int = 1
     x = [n for n, vs in values.items() for _ in vs]
     trend = linear_trend(x, [v for vs in values.values() for v in vs])
     end = min(values) if trend["slope"] > 0 else max(values)
-    trend_away = trend["p"] < LEVEL and end != claimed
+    # a significant trend counts against the claim only where it leads: to an end of the range
+    # that has the lowest mean (a lopsided valley around `claimed` has a trend too)
+    trend_away = trend["p"] < LEVEL and end != claimed and best == end
     if beats or trend_away:
         verdict = NO
     elif best == claimed:

@@ -91,7 +91,7 @@ def load_study(
             runs[record["label"]].append(run)
             records[record["label"]].append(record)
     study = Study(runs, records, starts=starts)
-    study.baselines = baseline_episodes(Path(baselines) / "gaits")
+    study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
     study.front = load_frontier(PAPER_JOINTS)
     if joints is not None:
         for run in finished_runs(joints):

@@ -59,20 +59,23 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     serves fewer, and a cache of fewer is extended by the missing starts only."""
     from snake_trl import GYM_ID
 
-    checkpoint = Path(run) / "last.pt"
-    digest, cached = sha256(checkpoint), Path(cache) / f"{Path(run).parent.name}__{run.name}.json"
+    run = Path(run)
+    checkpoint = run / "last.pt"
+    digest, cached = sha256(checkpoint), Path(cache) / f"{run.parent.name}__{run.name}.json"
+    data = {"run": str(run), "sha256": digest, "env": GYM_ID, "reset_noise": reset_noise}
     episodes = []
     if cached.is_file():
-        data = json.loads(cached.read_text())
-        same = (data.get("sha256"), data.get("env"), data.get("reset_noise"))
-        if same == (digest, GYM_ID, reset_noise):
-            episodes = data["episodes"]
+        old = json.loads(cached.read_text())
+        if (old.get("sha256"), old.get("env"), old.get("reset_noise")) == (
+            digest,
+            GYM_ID,
+            reset_noise,
+        ):
+            episodes = old["episodes"]
     if len(episodes) < starts:
         episodes = episodes + policy_episodes(checkpoint, range(len(episodes), starts), reset_noise)
-        data = {"run": str(run), "sha256": digest, "env": GYM_ID, "reset_noise": reset_noise}
-        data["episodes"] = episodes
         cached.parent.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(data, cached)
+        write_json_atomic({**data, "episodes": episodes}, cached)
     return {**data, "starts": starts, "episodes": episodes[:starts]}
 
 

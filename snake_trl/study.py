@@ -123,12 +123,25 @@ def return_range(runs: list[Path], bins: int = 20) -> float:
     return float(np.nanmax(mean) - np.nanmin(mean))
 
 
-def baseline_episodes(folder: Path) -> dict[tuple[str, int], list[dict]]:
-    """``recipes/baselines.py``'s gaits: {(kind, joints): [gait dict with its episodes]}."""
+def baseline_episodes(folder: Path, starts: int) -> dict[tuple[str, int], list[dict]]:
+    """``recipes/baselines.py``'s gaits played from `starts` starts (at the report's reset
+    noise): {(kind, joints): [gait dict with its episodes]}, each kind's gaits by omega. Files of
+    another start count or noise are left out; two hand-tuned gaits for one body (a pick that
+    changed) are an error naming them."""
+    from snake_trl.frontier import RESET_NOISE
+
     out: dict[tuple[str, int], list[dict]] = {}
     for path in sorted(Path(folder).glob("*.json")):
         data = json.loads(path.read_text())
-        out.setdefault((data["kind"], data["num_joints"]), []).append(data)
-    for gaits in out.values():
+        if data["starts"] == starts and data["reset_noise"] == RESET_NOISE:
+            data["file"] = path.name
+            out.setdefault((data["kind"], data["num_joints"]), []).append(data)
+    for (kind, n), gaits in out.items():
         gaits.sort(key=lambda g: g["omega"])
+        if kind == "hand" and len(gaits) > 1:
+            names = ", ".join(g["file"] for g in gaits)
+            raise ValueError(
+                f"{folder} holds {len(gaits)} hand-tuned gaits for {n} joints ({names}); "
+                "accepted: one (remove the files of the earlier pick)"
+            )
     return out

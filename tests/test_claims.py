@@ -1,5 +1,7 @@
 """Every claim function on small hand-made inputs, one per verdict branch."""
 
+import math
+
 import pytest
 
 from snake_trl import claims
@@ -29,10 +31,10 @@ def test_a_positive_quantity_with_an_interval_below_zero_says_n_is_too_small():
 @pytest.mark.parametrize(
     "learned, verdict",
     [
-        ([0.75, 0.74, 0.76], f"faster: {YES}; 7.5%: {NO}"),
-        ([0.322, 0.323, 0.324], f"faster: {YES}; 7.5%: {YES}"),
-        ([0.2, 0.5, 0.3], f"faster: {NOT_SHOWN}; 7.5%: {YES}"),
-        ([0.20, 0.21, 0.19], f"faster: {NO}; 7.5%: {NO}"),
+        ([0.75, 0.74, 0.76], f"faster: {YES}; 7.5%: excluded"),
+        ([0.322, 0.323, 0.324], f"faster: {YES}; 7.5%: consistent"),
+        ([0.2, 0.5, 0.3], f"faster: {NOT_SHOWN}; 7.5%: consistent"),
+        ([0.20, 0.21, 0.19], f"faster: {NO}; 7.5%: excluded"),
         ([0.75], FEW),
     ],
 )
@@ -57,6 +59,13 @@ def test_matched_speed(ratios, verdict):
     assert claims.matched_speed(ratios, "PPO").verdict == verdict
 
 
+def test_matched_speed_does_not_count_a_seed_it_leaves_out_for_the_claim():
+    # the finite ratios are well below 1, but a seed with an infinite CoT was left out
+    v = claims.matched_speed([0.8, 0.85, 0.9, math.inf, math.nan], "PPO")
+    assert v.verdict == NOT_SHOWN
+    assert v.numbers["infinite"] == 1 and v.numbers["outside"] == 1 and "left out" in v.note
+
+
 SOONER, LATER, SAME = [13.0, 13.2, 12.9], [15.0, 15.2, 14.9], [12.0, 16.0, 14.0]
 MORE, LESS, EVEN = [15.0, 15.3, 15.1], [13.0, 13.2, 12.9], [12.0, 16.0, 14.0]
 PPO_TIME, PPO_POWER = [14.0, 14.1, 13.9], [14.0, 14.1, 14.2]
@@ -67,6 +76,7 @@ PPO_TIME, PPO_POWER = [14.0, 14.1, 13.9], [14.0, 14.1, 14.2]
     [
         (SOONER, MORE, MORE, YES),
         (SOONER, MORE, EVEN, YES),
+        (SOONER, MORE, LESS, NO),  # any part significantly against the paper decides
         (LATER, MORE, MORE, NO),
         (SOONER, LESS, MORE, NO),
         (SAME, EVEN, LESS, NO),
@@ -99,7 +109,9 @@ def test_consistency(ppo, trpo, verdict):
     [
         ([0.1, -0.2, 0.0, 0.1], YES),
         ([10.0, 11.0, 9.5], NO),
+        ([-10.0, -11.0, -9.5], NO),  # falling by more than the margin is no convergence either
         ([0.5, 0.7, 0.6], YES),  # clear of 0 but inside the margin: converged for the margin
+        ([1.5, 2.5, 3.5], NOT_SHOWN),  # clear of 0, but not wholly beyond the margin
         ([4.5, -7.0, 16.0], NOT_SHOWN),
         ([1.0], FEW),
     ],
@@ -169,5 +181,12 @@ def test_most_efficient_count():
     noise = {n: [0.5 + 0.3 * ((n * 7 + k * 3) % 5 - 2) for k in range(3)] for n in counts}
     v = claims.most_efficient_count(noise)
     assert v.numbers["best"] != 10 and v.verdict == NOT_SHOWN
+    # a lopsided valley: lowest at 10, shallow below it and steep above, so power trends up
+    lopsided = {
+        n: [(0.01 if n < 10 else 0.2) * abs(n - 10) + 0.5 + e for e in (0.0, 0.01, -0.01)]
+        for n in counts
+    }
+    v = claims.most_efficient_count(lopsided)
+    assert v.numbers["trend"]["p"] < 0.05 and v.numbers["best"] == 10 and v.verdict == YES
     assert claims.most_efficient_count({5: [0.1], 10: [0.2]}).verdict == FEW
     assert claims.most_efficient_count({5: [0.1, 0.2], 6: [0.3, 0.4]}).verdict == FEW

@@ -176,15 +176,18 @@ def test_report_is_rendered_from_run_directories(tmp_path):
         for row in text.splitlines()
         if row.startswith("| ") and len(row.split(" | ")) == 5
     }
-    assert verdicts["PPO is 7.5% faster than the equation controller"] == "faster: yes; 7.5%: no"
+    assert (
+        verdicts["PPO is 7.5% faster than the equation controller"] == "faster: yes; 7.5%: excluded"
+    )
     assert verdicts["PPO uses less power than the equation controller (absolute)"] == "no"
     # TRPO 3.5 s sooner (interval [-5.6, -1.4]) at 6 W more: the paper's direction, significantly
     assert verdicts["TRPO arrives sooner but uses more power than PPO"] == "yes"
     # TRPO's omega falls from 1.8 to 1.5, 1.45, 1.4 over an episode: it decelerates
     assert verdicts["TRPO accelerates its frequency during an episode"] == "no"
     assert verdicts["PPO accelerates its frequency during an episode"] == "not shown"
-    # the fake curves rise by 100 (e^-3.2 - e^-4.2) = 2.6 at the end, above a 5% margin of ~4.3
-    assert "PPO converges within 100k frames" in verdicts
+    # the fake curves rise by about 1.9 over the last fifth, inside a 5% margin of the curve's
+    # range (about 4.3): converged
+    assert verdicts["PPO converges within 100k frames"] == "yes"
     assert verdicts["PPO's returns approach 100"] == "yes"
     assert "## At matched speed" in text and "| PPO | 3 | 0.717 [" in text
     # constant omega 1.7: 11 s at 35 W against PPO's 14 s at 40 W, both intervals clear of PPO's
