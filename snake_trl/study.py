@@ -119,8 +119,9 @@ def return_range(runs: list[Path], bins: int = 20) -> float:
     for run in runs:
         rows = read_scalar(run, RETURN)
         curves.append(binned(rows, np.linspace(0, rows[:, 0].max(), bins + 1)))
-    mean = np.nanmean(np.stack(curves), axis=0)
-    return float(np.nanmax(mean) - np.nanmin(mean))
+    curves = np.stack(curves)
+    mean = np.nanmean(curves[:, np.isfinite(curves).any(axis=0)], axis=0)  # bins some run fills
+    return float(mean.max() - mean.min())
 
 
 def baseline_episodes(folder: Path, starts: int) -> dict[tuple[str, int], list[dict]]:
