@@ -14,7 +14,13 @@ from pathlib import Path
 
 from snake_trl import claims
 from snake_trl.core import SnakeConfig
-from snake_trl.frontier import RESET_NOISE, frontier_cot, load_frontier
+from snake_trl.frontier import (
+    RESET_NOISE,
+    frontier_cot,
+    load_frontier,
+    pareto_front,
+    summarize_starts,
+)
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.paper import PAPER_RESULTS, PAPER_SPEEDUP
 from snake_trl.stats import fmt_ci, mean_ci, proportion_ci
@@ -92,7 +98,7 @@ def load_study(
             records[record["label"]].append(record)
     study = Study(runs, records, starts=starts)
     study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
-    study.front = load_frontier(PAPER_JOINTS)
+    study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
     if joints is not None:
         for run in finished_runs(joints):
             record = run_record(run, cache, starts)
@@ -108,6 +114,19 @@ def load_study(
                 study.mode_runs.setdefault(record["action_mode"], []).append(run)
     study.joints = dict(sorted(study.joints.items()))
     return study
+
+
+def rescored_front(baselines: dict) -> list[dict]:
+    """The frontier's gaits re-scored over the report's starts (``baselines.py --kinds
+    frontier``), as a Pareto front again: the gaits that reached from every start, faster or
+    cheaper than any other. Empty without them."""
+    gaits = baselines.get(("frontier", PAPER_JOINTS), [])
+    points = []
+    for g in gaits:
+        s = summarize_starts(g["episodes"])
+        if s["reach_rate"] == 1.0:
+            points.append({k: g[k] for k in ("amplitude", "omega", "phase_offset")} | s)
+    return pareto_front(points)
 
 
 # -- numbers ----------------------------------------------------------------------------------
@@ -250,7 +269,7 @@ def matched_speed_section(study: Study) -> list[str]:
         "",
         "A faster gait costs more per metre, so a learned gait is compared with the cheapest "
         "equation gait that is as fast: the 17-joint speed-CoT frontier "
-        "(`envs/serpenoid_frontier.json`), interpolated at each seed's own mean speed.",
+        f"({frontier_source(study)}), interpolated at each seed's own mean speed.",
         "",
         "| gait | seeds | speed (m/s) | cost of transport | frontier's CoT at that speed | ratio |",
         "|---|---|---|---|---|---|",
@@ -267,6 +286,16 @@ def matched_speed_section(study: Study) -> list[str]:
         )
     lines += ["", "![speed against cost of transport](report/speed_cot.png)", ""]
     return lines
+
+
+def frontier_source(study: Study) -> str:
+    if study.baselines.get(("frontier", PAPER_JOINTS)):
+        n = len(study.baselines[("frontier", PAPER_JOINTS)])
+        return (
+            f"the {n} gaits of `envs/serpenoid_frontier.json` re-scored over the same "
+            f"{study.starts} starts, {len(study.front)} of them on the front again"
+        )
+    return "`envs/serpenoid_frontier.json`, searched over 5 perturbed starts"
 
 
 def omega_section(study: Study) -> list[str]:

@@ -211,3 +211,18 @@ def test_fmt_ci_says_when_there_is_no_interval():
     assert fmt_ci(mean_ci([1.0, 2.0, 3.0])) == "2.00 [-0.48, 4.48]"
     assert fmt_ci(mean_ci([1.5])) == "1.50 (n=1)"
     assert fmt_ci(mean_ci([math.nan])) == "–"
+
+
+def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach():
+    from snake_trl.report import rescored_front
+
+    def gait(omega, time_s, power_w, reached=True):
+        g = {"amplitude": 0.2, "omega": omega, "phase_offset": 0.4}
+        return g | {"episodes": _episodes(time_s, power_w, reached=reached)}
+
+    # 1.0 is slower and cheaper per metre than 1.5; 1.2 is beaten by 1.0 on both; 2.0 misses
+    gaits = [gait(1.0, 20.0, 10.0), gait(1.2, 21.0, 12.0), gait(1.5, 12.0, 30.0)]
+    gaits.append(gait(2.0, 10.0, 5.0, reached=False))
+    front = rescored_front({("frontier", 17): gaits})
+    assert [p["omega"] for p in front] == [1.0, 1.5]
+    assert rescored_front({}) == []
