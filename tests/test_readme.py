@@ -57,3 +57,31 @@ def test_the_readme_quotes_the_committed_results():
     ]
     for number in quoted:
         assert number in results, number
+
+
+def test_the_readme_quotes_the_committed_report():
+    """The README's seed-study numbers are the report's, recomputed from the committed runs."""
+    from snake_trl.report import PAPER_JOINTS, frontier_ratios, load_study, values
+    from snake_trl.stats import fmt_ci, mean_ci
+    from snake_trl.study import summarize
+
+    art = README.parent / "artifacts"
+    study = load_study(
+        art / "studies" / "paper_seeds", art / "baselines", art / "report" / "scores", 20
+    )
+    text = README.read_text()
+    results = text[text.index("## Results") : text.index("## Use it")]
+    ppo = study.records["PPO"]
+    s = summarize(ppo)
+    hand = mean_ci(values(study.hand["episodes"], "time_to_target_s"))
+    quoted = [
+        f"Over {len(ppo)} seeds",
+        fmt_ci(s["time_to_target_s"], 2),
+        f"{s['mean_abs_power_w']['mean']:.1f} W",
+        f"{hand['mean']:.2f} s",
+        f"omega {study.hand['omega']:.2f}",
+        fmt_ci(mean_ci(frontier_ratios(ppo, study.front)), 2) + "x",
+        f"{PAPER_JOINTS} joints",
+    ]
+    for number in quoted:
+        assert number in results, number
