@@ -70,7 +70,7 @@ def test_the_readme_quotes_the_committed_report():
         art / "studies" / "paper_seeds", art / "baselines", art / "report" / "scores", 20
     )
     text = README.read_text()
-    results = text[text.index("## Results") : text.index("## Use it")]
+    results = " ".join(text[text.index("## Results") : text.index("## Use it")].split())
     ppo = study.records["PPO"]
     s = summarize(ppo)
     hand = mean_ci(values(study.hand["episodes"], "time_to_target_s"))
