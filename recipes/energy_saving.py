@@ -43,7 +43,7 @@ from snake_trl.frontier import (
 )
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.paper import PAPER_RESULTS
-from snake_trl.plots import binned
+from snake_trl.plots import binned, frontier_line
 from snake_trl.rundir import (
     finished_run,
     read_eval,
@@ -201,13 +201,7 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
 
 def figure(hand: dict, summaries: dict, front: list, path: Path):
     fig, ax = plt.subplots(figsize=(7.5, 5))
-    ax.plot(
-        [p["speed_mps"] for p in front],
-        [p["cost_of_transport"] for p in front],
-        "k.-",
-        lw=1,
-        label="serpenoid frontier (17 joints)",
-    )
+    frontier_line(ax, front, "serpenoid frontier (17 joints)", "k.-")
     ax.plot(hand["speed_mps"], hand["cost_of_transport"], "k*", ms=12, label="hand-tuned")
     for name, s in summaries.items():
         x, y = s["speed_mps"], s["cost_of_transport"]

@@ -115,17 +115,17 @@ def bar_figure(stats: Mapping[str, Mapping[str, dict]], keys: Mapping[str, str],
     save_figure(fig, path)
 
 
+def frontier_line(ax, front: Sequence[dict], label: str, style: str = "k-"):
+    """The speed-CoT frontier (dicts with ``speed_mps`` and ``cost_of_transport``) as a line."""
+    speeds = [p["speed_mps"] for p in front]
+    ax.plot(speeds, [p["cost_of_transport"] for p in front], style, lw=1, label=label)
+
+
 def speed_cot_figure(points: Mapping[str, Sequence[dict]], front: Sequence[dict], path: Path):
     """Speed against cost of transport: the equation-gait frontier as a line, and each named
     set of gaits (dicts with ``speed_mps`` and ``cost_of_transport``) as points."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(
-        [p["speed_mps"] for p in front],
-        [p["cost_of_transport"] for p in front],
-        "k-",
-        lw=1,
-        label="equation-gait frontier",
-    )
+    frontier_line(ax, front, "equation-gait frontier", "k-")
     for (name, pts), marker in zip(points.items(), "os^vDP*", strict=False):
         ax.plot(
             [p["speed_mps"] for p in pts],

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl.frontier import RESET_NOISE
+from snake_trl.frontier import RESET_NOISE, summarize_starts
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.rundir import write_json_atomic
 
@@ -83,8 +83,6 @@ def mean_over_starts(episodes: list[dict]) -> dict:
     """A run's value of each metric: the mean over its starts (time to target over the starts
     that reached; a cost of transport is infinite for a start that went backwards), the reach
     rate, and the mean early and late action."""
-    from snake_trl.frontier import summarize_starts
-
     out = summarize_starts(episodes)
     for key in ("action_early", "action_late"):  # older caches did not keep them
         if all(key in e for e in episodes):

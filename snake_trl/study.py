@@ -98,14 +98,19 @@ def late_rise(run: Path, late: float = LATE) -> float:
     return float(last.mean() - before.mean()) if len(last) and len(before) else math.nan
 
 
+def binned_return(run: Path, bins: int) -> np.ndarray:
+    """The run's training return averaged in `bins` equal frame bins (NaN where one is empty)."""
+    from snake_trl.plots import binned
+
+    rows = read_scalar(run, RETURN)
+    return binned(rows, np.linspace(0, rows[:, 0].max(), bins + 1))
+
+
 def return_drops(run: Path, bins: int = 20) -> float:
     """How much the training return falls back during training: the mean over consecutive
     frame bins of ``max(0, previous - next)`` of the binned return ("TRPO can get results worse
     than the previous episode"); 0 for a curve that never falls."""
-    from snake_trl.plots import binned
-
-    rows = read_scalar(run, RETURN)
-    curve = binned(rows, np.linspace(0, rows[:, 0].max(), bins + 1))
+    curve = binned_return(run, bins)
     curve = curve[np.isfinite(curve)]
     return float(np.maximum(0.0, -np.diff(curve)).mean()) if len(curve) > 1 else math.nan
 
@@ -113,13 +118,7 @@ def return_drops(run: Path, bins: int = 20) -> float:
 def return_range(runs: list[Path], bins: int = 20) -> float:
     """The span of the mean binned training return over runs: the scale a convergence margin
     is a fraction of."""
-    from snake_trl.plots import binned
-
-    curves = []
-    for run in runs:
-        rows = read_scalar(run, RETURN)
-        curves.append(binned(rows, np.linspace(0, rows[:, 0].max(), bins + 1)))
-    curves = np.stack(curves)
+    curves = np.stack([binned_return(run, bins) for run in runs])
     mean = np.nanmean(curves[:, np.isfinite(curves).any(axis=0)], axis=0)  # bins some run fills
     return float(mean.max() - mean.min())
 
