@@ -1,16 +1,18 @@
 """Learned gaits against the equation-gait frontier, at matched speed, over perturbed starts.
 
     python recipes/energy_saving.py artifacts/energy_saving/residual_v040 \\
-        artifacts/energy_saving/smooth_v040 artifacts/sweeps/paper_seeds \\
+        artifacts/energy_saving/smooth_v040 artifacts/studies/paper_seeds \\
         --out artifacts/energy_saving
 
 Every finished run (a valid ``eval.json`` and ``last.pt``) in the sweep directories given is a
 seed of its configuration (the run name without ``__s<seed>``). Its final deterministic policy
 is played from the perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad, start ``k`` being
-``SnakeEnv(seed=k)``'s first reset), the same starts the hand-tuned serpenoid (A 0.2, omega
-0.55, phi 0.4) is scored on. A seed's value is its mean over the starts; a configuration's is
-the mean over seeds with a 95% Student-t interval. Its cost of transport (CoT) is set against
-the 17-joint frontier of ``envs/serpenoid_frontier.json`` at the seed's own speed.
+``SnakeEnv(seed=k)``'s first reset), the starts the equation gaits of ``--baselines``
+(``recipes/baselines.py``) were played from. A seed's value is its mean over the starts; a
+configuration's is the mean over seeds with a 95% Student-t interval. The references are the
+report's: the hand-tuned gait (the paper's A and phi at the omega whose mean time is closest to
+the paper's 33 s), and the 17-joint frontier (``envs/serpenoid_frontier.json``) re-scored over
+the same starts, against which each seed's cost of transport (CoT) is set at its own speed.
 
 Writes to --out: ``scores.csv`` (one row per run and start), ``summary.json`` (per seed and per
 configuration, the acceptance check of issue 16), ``table.md``, ``frontier_comparison.png``
@@ -44,6 +46,7 @@ from snake_trl.frontier import (
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.paper import PAPER_RESULTS
 from snake_trl.plots import binned, frontier_line
+from snake_trl.report import rescored_front
 from snake_trl.rundir import (
     finished_run,
     read_eval,
@@ -56,13 +59,14 @@ from snake_trl.rundir import (
 )
 from snake_trl.scores import run_scores
 from snake_trl.stats import fmt_ci, mean_ci
+from snake_trl.study import baseline_episodes
 from snake_trl.sweep import read_status
 from snake_trl.training import load_checkpoint, run_recipe
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-HAND_TUNED = {"amplitude": 0.2, "omega": 0.55, "phase_offset": 0.4}
+GAIT_KEYS = ("amplitude", "omega", "phase_offset")
 PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
 TIME_BOUND = PPO["time_to_target_s"] / SERPENOID["time_to_target_s"]  # 28.2 / 33 s
 POWER_BOUND = PPO["mean_power_w"] / SERPENOID["mean_power_w"]  # 0.152 / 0.247 W
@@ -131,16 +135,17 @@ def base_gait(run: Path, starts: int) -> dict | None:
     """The equation gait alone (zero correction) of a run in a mode that plays its config's
     whole gait (residual, smooth_residual), over the same starts: where its learning started."""
     kwargs = load_checkpoint(run / "last.pt")["env_kwargs"]
-    if set(ACTION_MODES[kwargs.get("action_mode", "omega")].config_gait) != set(HAND_TUNED):
+    if set(ACTION_MODES[kwargs.get("action_mode", "omega")].config_gait) != set(GAIT_KEYS):
         return None
     config = SnakeConfig(**{**kwargs, "action_mode": "serpenoid"})
-    gait = {k: config.to_dict()[k] for k in HAND_TUNED}
+    gait = {k: config.to_dict()[k] for k in GAIT_KEYS}
     return {**gait, **score_serpenoid(config, **gait, seeds=range(starts))}
 
 
 def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
+    gait = f"A {hand['amplitude']:g}, omega {hand['omega']:g}, phi {hand['phase_offset']:g}"
     lines = [
-        f"Hand-tuned serpenoid (A 0.2, omega 0.55, phi 0.4) over the same {starts} starts: "
+        f"Hand-tuned serpenoid ({gait}) over the same {starts} starts: "
         f"{hand['time_to_target_s']:.2f} s, {hand['speed_mps']:.3f} m/s, "
         f"{hand['mean_abs_power_w']:.2f} W absolute, CoT {hand['cost_of_transport']:.3f}. "
         f"Required per seed: reach every start, time <= {TIME_BOUND:.3f}x "
@@ -154,9 +159,17 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
     for name, s in summaries.items():
         lines.append(
             f"| {name} | {s['seeds']} | {s['seeds_meeting_bounds']} | "
-            f"{fmt_ci(s['time_to_target_s'], 2)} | {fmt_ci(s['speed_mps'], 3)} | "
-            f"{fmt_ci(s['mean_abs_power_w'], 2)} | {fmt_ci(s['cost_of_transport'], 3)} | "
-            f"{fmt_ci(s['cot_ratio'], 3)} |"
+            + " | ".join(
+                fmt_ci(s[k], d, positive=True)
+                for k, d in (
+                    ("time_to_target_s", 2),
+                    ("speed_mps", 3),
+                    ("mean_abs_power_w", 2),
+                    ("cost_of_transport", 3),
+                    ("cot_ratio", 3),
+                )
+            )
+            + " |"
         )
         base = s.get("base_gait")
         if base:
@@ -169,7 +182,8 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
             )
     lines += ["", "Training cost per run (wall-clock minutes on this machine, mean [95% CI]):", ""]
     lines += [
-        f"- {name}: {s['frames_per_run']:,} frames, {fmt_ci(s['minutes_per_run'], 1)} min"
+        f"- {name}: {s['frames_per_run']:,} frames, "
+        f"{fmt_ci(s['minutes_per_run'], 1, positive=True)} min"
         for name, s in summaries.items()
         if "frames_per_run" in s
     ]
@@ -191,9 +205,9 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
             s = near[best]
             cells = [
                 best,
-                fmt_ci(s["cost_of_transport"], 3),
-                fmt_ci(s["cot_ratio"], 3),
-                fmt_ci(s["mean_abs_power_w"], 2),
+                fmt_ci(s["cost_of_transport"], 3, positive=True),
+                fmt_ci(s["cot_ratio"], 3, positive=True),
+                fmt_ci(s["mean_abs_power_w"], 2, positive=True),
             ]
         lines.append(f"| {v:.2f} | {frontier_cot(v, front):.3f} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -299,7 +313,13 @@ def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--starts", type=int, default=10, help="perturbed starts per gait")
+    parser.add_argument("--starts", type=int, default=20, help="perturbed starts per gait")
+    parser.add_argument(
+        "--baselines",
+        type=Path,
+        default=Path("artifacts/baselines"),
+        help="recipes/baselines.py's output: the hand-tuned gait and the re-scored frontier",
+    )
     parser.add_argument(
         "--best-out", type=Path, help="copy the best seed within the bounds (and its scores) here"
     )
@@ -311,8 +331,16 @@ def main(argv):
             parser.error(f"sweep {str(sweep)!r} is not a directory")
 
     args.out.mkdir(parents=True, exist_ok=True)
-    front = load_frontier(17)
-    hand = score_serpenoid(SnakeConfig(), **HAND_TUNED, seeds=range(args.starts))
+    gaits = baseline_episodes(args.baselines / "gaits", args.starts)
+    if ("hand", 17) not in gaits:
+        parser.error(
+            f"--baselines {args.baselines} has no 17-joint hand-tuned gait played from "
+            f"{args.starts} starts; accepted: the output of python recipes/baselines.py "
+            f"--starts {args.starts} --out {args.baselines}"
+        )
+    hand_gait = gaits[("hand", 17)][0]
+    hand = {k: hand_gait[k] for k in GAIT_KEYS} | summarize_starts(hand_gait["episodes"])
+    front = rescored_front(gaits) or load_frontier(17)
     rows, scores, summaries, played = [], [], {}, {}
     configs = configurations(args.sweeps)
     for name, runs in configs.items():
@@ -341,7 +369,8 @@ def main(argv):
             "command": "python recipes/energy_saving.py " + " ".join(argv),
             "starts": args.starts,
             "reset_noise": RESET_NOISE,
-            "hand_tuned": {**HAND_TUNED, **hand},
+            "hand_tuned": hand,
+            "frontier": "re-scored" if gaits.get(("frontier", 17)) else "searched",
             "bounds": {"time_ratio": TIME_BOUND, "power_ratio": POWER_BOUND},
             "seeds": rows,
             "configurations": summaries,

@@ -410,13 +410,21 @@ def mode_section(study: Study) -> list[str]:
     lines = [
         "## Action modes (PPO on the paper's body)",
         "",
-        "| action mode | seeds | reach rate | " + " | ".join(GAIT_METRICS.values()) + " |",
-        "|---|---|---|" + "---|" * len(GAIT_METRICS),
+        "The paper's reward in every mode. The last column is each seed's cost of transport over "
+        "the 17-joint frontier's at the seed's own speed, as in the matched-speed section: below "
+        "1 would be a gait cheaper than every equation gait as fast.",
+        "",
+        "| action mode | seeds | reach rate | "
+        + " | ".join(GAIT_METRICS.values())
+        + " | CoT / frontier's at the same speed |",
+        "|---|---|---|" + "---|" * (len(GAIT_METRICS) + 1),
     ]
     for mode, recs in study.modes.items():
         s = summarize(recs)
         cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
-        lines.append(f"| {mode} | {len(recs)} | {_rate(s['reach_rate'])} | {cells} |")
+        ratio = mean_ci(frontier_ratios(recs, study.front))
+        ratio = f"{fmt_ci(ratio, 2, positive=True)}x" if ratio["n"] else "outside the frontier"
+        lines.append(f"| {mode} | {len(recs)} | {_rate(s['reach_rate'])} | {cells} | {ratio} |")
     return [*lines, "", "![per action mode](report/action_modes.png)", ""]
 
 

@@ -12,6 +12,7 @@ import energy_saving  # noqa: E402
 
 HAND = {"time_to_target_s": 32.0, "mean_abs_power_w": 10.0}
 FRONT = load_frontier(17)
+GAIT = {"amplitude": 0.2, "omega": 0.48, "phase_offset": 0.4}
 
 
 def summary(time, power, speed=0.4, cot=0.08, reach=1.0):
@@ -49,13 +50,23 @@ def test_the_table_puts_a_configuration_at_a_speed_only_within_5_percent(tmp_pat
         for v in (0.36, 0.37)
     ]
     text = energy_saving.table(
-        {**HAND, "speed_mps": 0.3, "cost_of_transport": 0.19},
+        {**HAND, "speed_mps": 0.3, "cost_of_transport": 0.19, **GAIT},
         {"c": energy_saving.config_summary(rows)},
         FRONT,
         10,
     )
+    assert text.startswith("Hand-tuned serpenoid (A 0.2, omega 0.48, phi 0.4) over the same 10")
     at = {line.split("|")[1].strip(): line for line in text.splitlines() if line.startswith("| 0.")}
     assert "| c |" in at["0.35"] and "none within 5%" in at["0.30"] and "none" in at["0.50"]
+
+
+def _hand_gait(folder, starts):
+    """A hand-tuned gait as recipes/baselines.py writes it: 33 s and 10 W from every start."""
+    episodes = [summary(33.0, 10.0, speed=10 / 33, cot=0.19) | {"reached": True}] * starts
+    data = {"kind": "hand", "num_joints": 17, **GAIT, "starts": starts, "reset_noise": 0.05}
+    data["episodes"] = episodes
+    folder.mkdir(parents=True)
+    (folder / "hand__n17.json").write_text(json.dumps(data))
 
 
 @pytest.mark.slow
@@ -76,9 +87,17 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
             f"seed={seed}",
             f"logger.run_dir={sweep / f'ppo_snake__energy_residual__s{seed}'}",
         )
-    out = tmp_path / "out"
-    run_script("energy_saving.py", str(sweep), "--out", str(out), "--starts", "2")
+    out, baselines = tmp_path / "out", tmp_path / "baselines"
+    args = (str(sweep), "--out", str(out), "--starts", "2", "--baselines", str(baselines))
+    proc = run_script("energy_saving.py", *args, check=False)
+    assert proc.returncode == 2 and "no 17-joint hand-tuned gait played from 2 starts" in (
+        proc.stderr
+    )
+    _hand_gait(baselines / "gaits", starts=2)
+    run_script("energy_saving.py", *args)
     data = json.loads((out / "summary.json").read_text())
+    assert data["hand_tuned"]["omega"] == 0.48 and data["frontier"] == "searched"
+    assert data["hand_tuned"]["time_to_target_s"] == pytest.approx(33.0)
     assert [r["run"] for r in data["seeds"]] == [
         f"ppo_snake__energy_residual__s{k}" for k in (0, 1)
     ]
@@ -90,7 +109,7 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
         assert (out / name).stat().st_size > 0, name
     cached = sorted((out / "scores").iterdir())
     stamps = [p.stat().st_mtime_ns for p in cached]
-    run_script("energy_saving.py", str(sweep), "--out", str(out), "--starts", "2")
+    run_script("energy_saving.py", *args)
     assert [p.stat().st_mtime_ns for p in cached] == stamps, "unchanged runs are not re-played"
 
 

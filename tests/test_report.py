@@ -196,6 +196,9 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # q_average at 10 joints: signed 10/3 and 11/3 W over 10 joints
     assert "| 10 | 2 | 0.350 [" in text
     assert "| serpenoid | 2 |" in text and "| omega | 3 |" in text
+    # serpenoid mode at 0.31-0.33 m/s and CoT 0.34-0.36: far above the frontier at that speed
+    (row,) = [line for line in text.splitlines() if line.startswith("| serpenoid | 2 |")]
+    assert row.endswith("x |") and float(row.split(" | ")[-1].split()[0]) > 2
     # compute: 3 + 3 + 2 + 2 distinct runs of two attempts, 600 s each
     assert "10 runs, 20 attempts in all" in text and "1.67 h of run wall-clock" in text
     assert "trajectories_ppo.png" not in text  # --no-trajectories: no figure, and no link to one
