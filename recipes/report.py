@@ -10,8 +10,9 @@ reads the equation gaits' episodes from ``--baselines`` (``recipes/baselines.py`
 ``--out``: ``runs.csv`` (every run's record: its means over the starts), ``baselines.csv`` (each
 equation gait over the starts), ``reward_curves.png`` (Figs. 6-7), ``trajectories_<algo>.png``
 (Figs. 4-5), ``speed_cot.png``, and with the sweeps ``joints.png`` (Fig. 8) and
-``action_modes.png``; then renders ``--report``. The numbers, tests and text are
-`snake_trl.report`'s; nothing in the report is typed in by hand.
+``action_modes.png``; then renders ``--report`` and rewrites the results table of ``--readme``
+(between its ``README_MARKERS``). The numbers, tests and text are `snake_trl.report`'s; nothing
+in the report is typed in by hand.
 """
 
 from __future__ import annotations
@@ -23,7 +24,14 @@ from pathlib import Path
 from snake_trl import plots
 from snake_trl.frontier import summarize_starts
 from snake_trl.keys import GAIT_METRICS
-from snake_trl.report import joint_rows, load_study, render, trajectory_figure
+from snake_trl.report import (
+    joint_rows,
+    load_study,
+    render,
+    results_table,
+    trajectory_figure,
+    with_results,
+)
 from snake_trl.rundir import write_csv_atomic, write_text_atomic
 from snake_trl.study import summarize
 from snake_trl.training import run_recipe
@@ -53,10 +61,15 @@ def main(argv):
     parser.add_argument("--starts", type=int, default=20, help="perturbed starts per gait")
     parser.add_argument("--out", type=Path, default=Path("artifacts/report"))
     parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
+    parser.add_argument("--readme", type=Path, default=Path("README.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip Figs. 4-5")
     args = parser.parse_args(argv)
     if not 2 <= args.starts <= 1000:
         parser.error(f"--starts {args.starts} is out of range; accepted: 2 to 1000")
+    try:
+        with_results(args.readme.read_text(), "")
+    except (OSError, ValueError) as err:
+        parser.error(f"--readme {args.readme}: {err}")
     if not (args.baselines / "gaits").is_dir():
         parser.error(f"--baselines {args.baselines}: no gaits/ (python recipes/baselines.py)")
     study = load_study(
@@ -105,7 +118,8 @@ def main(argv):
         keys = {k: GAIT_METRICS[k] for k in ("speed_mps", "cost_of_transport")}
         plots.bar_figure(stats, keys, args.out / "action_modes.png")
     write_text_atomic(render(study), args.report)
-    print(f"wrote {args.report} and {args.out}/")
+    write_text_atomic(with_results(args.readme.read_text(), results_table(study)), args.readme)
+    print(f"wrote {args.report}, {args.out}/ and the results table of {args.readme}")
 
 
 if __name__ == "__main__":

@@ -522,6 +522,53 @@ def render(study: Study) -> str:
     return "\n".join(lines) + "\n"
 
 
+README_MARKERS = ("<!-- results: made by python recipes/report.py -->", "<!-- /results -->")
+"""The README's results table lies between these two lines; `recipes/report.py` rewrites it."""
+
+
+def results_table(study: Study) -> str:
+    """The README's results table: every learned gait (per seed) and equation gait (per start)
+    of the 17-joint body, with the cost of transport against the frontier's at the same speed."""
+    keys = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
+    lines = [
+        f"| 17 joints, {study.starts} perturbed starts | n | "
+        + " | ".join(GAIT_METRICS[k] for k in keys)
+        + " | CoT / frontier's at the same speed |",
+        "|---|---|" + "---|" * (len(keys) + 1),
+    ]
+    rows = [(f"PPO, {m} mode" if m != "omega" else "PPO", r) for m, r in study.modes.items()]
+    rows = rows or [("PPO", study.records["PPO"])]
+    rows.insert(1, ("TRPO", study.records["TRPO"]))
+    for kind, name in (("hand", "hand-tuned serpenoid"), ("efficient", "optimized serpenoid")):
+        gait = study.gait(kind)
+        if gait:
+            rows.append((f"{name} (omega {gait['omega']:.2f})", gait["episodes"]))
+    for name, recs in rows:
+        if not recs:
+            continue
+        s = {k: mean_ci(values(recs, k)) for k in keys}
+        ratio = mean_ci(frontier_ratios(recs, study.front))
+        cells = [_cell(s[k], k) for k in keys] + [
+            f"{fmt_ci(ratio, 2, positive=True)}x" if ratio["n"] else "outside the frontier"
+        ]
+        lines.append(f"| {name} | {len(recs)} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Mean [95% interval]: a learned gait's over its n seeds (each seed its mean over the "
+        "starts), an equation gait's over its n starts.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def with_results(readme: str, table: str) -> str:
+    """`readme` with its results table (between `README_MARKERS`) replaced by `table`."""
+    start, end = README_MARKERS
+    if readme.count(start) != 1 or readme.count(end) != 1 or readme.find(end) < readme.find(start):
+        raise ValueError(f"the README needs one {start!r} line and one {end!r} line after it")
+    head, rest = readme.split(start)
+    return f"{head}{start}\n{table}{end}{rest.split(end, 1)[1]}"
+
+
 def trajectory_figure(run: Path, hand: dict, path: Path):
     """Figs. 4-5: a run's deterministic episode from start 0 against the hand-tuned gait's."""
     from snake_trl.actions import ACTION_MODES

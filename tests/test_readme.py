@@ -61,15 +61,21 @@ def test_the_readme_quotes_the_committed_results():
 
 def test_the_readme_quotes_the_committed_report():
     """The README's seed-study numbers are the report's, recomputed from the committed runs."""
-    from snake_trl.report import PAPER_JOINTS, frontier_ratios, load_study, values
+    from snake_trl.report import PAPER_JOINTS, frontier_ratios, load_study, results_table, values
     from snake_trl.stats import fmt_ci, mean_ci
     from snake_trl.study import summarize
 
     art = README.parent / "artifacts"
+    modes = art / "studies" / "action_modes"
     study = load_study(
-        art / "studies" / "paper_seeds", art / "baselines", art / "report" / "scores", 20
+        art / "studies" / "paper_seeds",
+        art / "baselines",
+        art / "report" / "scores",
+        20,
+        modes=modes if modes.is_dir() else None,
     )
     text = README.read_text()
+    assert results_table(study) in text, "the results table is stale: python recipes/report.py"
     results = " ".join(text[text.index("## Results") : text.index("## Use it")].split())
     ppo = study.records["PPO"]
     s = summarize(ppo)

@@ -156,13 +156,24 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     _gait(baselines / "gaits", "fastest", 17, 2.0, 10.6, 55.0)
     for omega, t, w in ((1.0, 16.0, 30.0), (1.7, 11.0, 35.0)):
         _gait(baselines / "gaits", "omega", 17, omega, t, w)
+    readme = tmp_path / "README.md"
+    readme.write_text(
+        "# x\n\n<!-- results: made by python recipes/report.py -->\nold\n<!-- /results -->\nend\n"
+    )
     run_script(
         "report.py",
         *("--seeds-sweep", str(sweep), "--joints-sweep", str(joints)),
         *("--modes-sweep", str(modes), "--baselines", str(baselines)),
         *("--starts", str(STARTS), "--out", str(out), "--report", str(report)),
-        "--no-trajectories",
+        *("--readme", str(readme), "--no-trajectories"),
     )
+    results = readme.read_text()
+    assert results.startswith("# x\n\n<!-- results") and results.endswith(
+        "<!-- /results -->\nend\n"
+    )
+    assert "old" not in results and "| PPO | 3 | 14.00 [11.52, 16.48] |" in results
+    assert "| TRPO | 3 |" in results and "| PPO, serpenoid mode | 2 |" in results
+    assert "| hand-tuned serpenoid (omega 0.48) | 4 | 33.00 [" in results
     text = report.read_text()
     assert "Seed study: PPO 3, TRPO 3 finished runs." in text
     # PPO's per-seed times 13, 14, 15: mean 14, half width t(0.975, 2) * 1 / sqrt(3) = 2.484
@@ -229,3 +240,19 @@ def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach(
     front = rescored_front({("frontier", 17): gaits})
     assert [p["omega"] for p in front] == [1.0, 1.5]
     assert rescored_front({}) == []
+
+
+def test_the_readme_results_table_is_replaced_between_its_markers():
+    from snake_trl.report import README_MARKERS, with_results
+
+    start, end = README_MARKERS
+    readme = f"intro\n{start}\nold table\n{end}\noutro\n"
+    assert with_results(readme, "| new |\n") == f"intro\n{start}\n| new |\n{end}\noutro\n"
+    for broken in (
+        "intro\n",
+        f"{start}\n{start}\n{end}\n",
+        f"{start}\nno end\n",
+        f"{end}\n{start}\n",
+    ):
+        with pytest.raises(ValueError, match="the README needs one"):
+            with_results(broken, "| new |\n")
