@@ -1,17 +1,19 @@
 """Run a grid of training runs: recipe x preset x joint count x seed.
 
-    python recipes/sweep.py --out artifacts/sweeps/paper_seeds \\
+    python recipes/sweep.py --out artifacts/studies/paper_seeds \\
         --recipes ppo_snake trpo_snake --seeds 0-9
-    python recipes/sweep.py --out artifacts/sweeps/joints --joints 5-18 --seeds 0-2 \\
-        collector.total_frames=50000
+    python recipes/sweep.py --out artifacts/studies/joints --joints 5-16,18 --seeds 0-2
     python recipes/sweep.py ... --ray-address auto      # or RAY_ADDRESS=...: Ray tasks
 
 Each run is ``recipes/{recipe}.py`` in its own process, writing to ``{out}/{run name}/``; the
 trailing ``group.field=value`` arguments go to every run. Runs use one env worker each
 (``env.num_workers=1``) unless the arguments say otherwise, and the local pool runs as many at
 once as there are cores for them. A re-run skips the runs whose ``status.json`` says ok, resumes
-the ones killed part-way from ``last.pt``, and retries the failed ones. On Ray, every node must
-see the same checkout and ``--out`` (a shared filesystem). The exit code is 1 if any run failed.
+the ones killed part-way from ``last.pt``, and retries the failed ones. To stop a local sweep
+running in the background, ``kill <its pid>`` (SIGTERM): the runs in progress checkpoint, record
+their attempt and stop, and the queued ones never start (exit code 130, as after Ctrl-C). On
+Ray, every node must see the same checkout and ``--out`` (a shared filesystem). The exit code is
+1 if any run failed.
 """
 
 from __future__ import annotations
@@ -130,15 +132,23 @@ def main(argv: list[str] | None = None) -> int:
     if args.ray_address:
         connect_ray(parser, args.ray_address)
         backend = "ray"
-    results = run_sweep(
-        specs,
-        args.out.resolve(),
-        command,
-        jobs=args.jobs,
-        backend=backend,
-        cpus_per_run=max(workers.values()),
-        cwd=RECIPES.parent,
-    )
+    try:
+        results = run_sweep(
+            specs,
+            args.out.resolve(),
+            command,
+            jobs=args.jobs,
+            backend=backend,
+            cpus_per_run=max(workers.values()),
+            cwd=RECIPES.parent,
+        )
+    except KeyboardInterrupt as err:
+        print(
+            f"sweep stopped ({err or 'Ctrl-C'}): the runs in progress checkpointed and recorded "
+            "their attempt; the same command resumes them",
+            file=sys.stderr,
+        )
+        return 130
     print(summarize_sweep(results))
     return 0 if all(r["status"] == "ok" for r in results.values()) else 1
 

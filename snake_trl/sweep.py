@@ -10,8 +10,13 @@ records how each run ended in its directory's ``status.json``:
 - ``{"status": "failed", "error": ...}``: the exit code and the last lines of its stderr. A
   re-run tries it again. A run that was killed part-way leaves ``last.pt`` and no status: the
   re-run resumes it from that checkpoint.
+- ``{"status": "stopped", ...}``: the local sweep was asked to stop (SIGTERM to its process,
+  as ``kill`` sends; or Ctrl-C) and the run checkpointed and exited. A re-run resumes it.
 - ``busy`` (returned, never written): another process holds the run's `RunLock` (another sweep,
   here or on another node of a Ray cluster sharing the filesystem); this sweep leaves it alone.
+
+Every attempt is listed in ``status.json`` with its seconds, so a run resumed after a stop
+counts the compute of each attempt.
 
 Every run's stdout and stderr go to ``log.txt`` in its directory. This module imports neither
 torch nor torchrl.
@@ -23,8 +28,10 @@ import contextlib
 import itertools
 import json
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -38,6 +45,10 @@ from snake_trl.rundir import LockHeld, RunLock, finished_run, run_files, write_j
 
 STATUS = "status.json"
 ERROR_LINES = 20
+_CHILDREN: set[subprocess.Popen] = set()
+"""The recipe processes the local pool's threads are waiting on, for a stop to reach."""
+_CHILDREN_LOCK = threading.Lock()
+_STOPPING = threading.Event()
 
 
 @dataclass(frozen=True)
@@ -194,23 +205,28 @@ def _run_locked(lock: RunLock, command: list[str], run_dir: Path, cwd: str) -> d
         with (run_dir / "log.txt").open("a") as log:
             log.write(f"$ {' '.join(args)}\n")
             log.flush()
-            proc = subprocess.run(
-                args,
-                cwd=cwd,
-                stdout=log,
-                stderr=subprocess.PIPE,
-                text=True,
-                check=False,
-                env=lock.child_env(),
+            proc = subprocess.Popen(
+                args, cwd=cwd, stdout=log, stderr=subprocess.PIPE, text=True, env=lock.child_env()
             )
-            log.write(proc.stderr)
+            with _CHILDREN_LOCK:
+                _CHILDREN.add(proc)
+            if _STOPPING.is_set():  # the stop came while this run was starting
+                proc.terminate()
+            try:
+                _, stderr = proc.communicate()
+            finally:
+                with _CHILDREN_LOCK:
+                    _CHILDREN.discard(proc)
+            log.write(stderr)
     except Exception:  # the run could not even start: record that, like any failure
         return {"status": "failed", "error": traceback.format_exc(limit=3), "returncode": None}
+    tail = "\n".join(stderr.strip().splitlines()[-ERROR_LINES:])
     if proc.returncode == 0 and finished_run(run_dir):
         status = {"status": "ok"}
+    elif _STOPPING.is_set():
+        status = {"status": "stopped", "error": f"stopped (exit code {proc.returncode}): {tail}"}
     else:
-        tail = proc.stderr.strip().splitlines()[-ERROR_LINES:]
-        status = {"status": "failed", "error": f"exit code {proc.returncode}: " + "\n".join(tail)}
+        status = {"status": "failed", "error": f"exit code {proc.returncode}: {tail}"}
     return {**status, "returncode": proc.returncode, **note}
 
 
@@ -264,18 +280,35 @@ def _name(call) -> str:
 
 def _run_local(calls, jobs, cpus_per_run):
     """Run the calls `jobs` at a time. On Ctrl-C the runs in progress (which get the same
-    SIGINT) checkpoint and stop, and the queued ones never start."""
+    SIGINT) checkpoint and stop, and the queued ones never start; SIGTERM to this process does
+    the same, passing the SIGTERM on to the runs in progress (a background sweep ignores
+    SIGINT). Either way each stopped run records its attempt."""
     jobs = jobs or max(1, (os.cpu_count() or 1) // cpus_per_run)
     pool = ThreadPoolExecutor(max_workers=jobs)
+    _STOPPING.clear()
+    main = threading.current_thread() is threading.main_thread()  # where signals are handled
+    previous = signal.signal(signal.SIGTERM, _stop) if main else None
     try:
         futures = {pool.submit(run_one, *call): _name(call) for call in calls}
         for future in as_completed(futures):
             yield futures[future], future.result()
     except BaseException:  # Ctrl-C, or the caller closing the generator on its own Ctrl-C
+        _STOPPING.set()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     finally:
         pool.shutdown(wait=True)
+        if main:
+            signal.signal(signal.SIGTERM, previous or signal.SIG_DFL)
+
+
+def _stop(signum, frame):
+    """SIGTERM: pass it on to every run in progress, then stop as on Ctrl-C."""
+    _STOPPING.set()
+    with _CHILDREN_LOCK:
+        for proc in _CHILDREN:
+            proc.send_signal(signal.SIGTERM)
+    raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
 
 
 def _run_ray(calls, jobs, cpus_per_run):

@@ -294,6 +294,48 @@ def test_ctrl_c_stops_a_local_sweep_without_starting_the_queued_runs(tmp_path):
     assert not (sweep / "fake__paper__s3" / "log.txt").exists(), "the queued run never started"
 
 
+STOPPABLE = textwrap.dedent(
+    """
+    import signal, sys, time
+    from pathlib import Path
+    args = dict(a.split("=", 1) for a in sys.argv[1:])
+    run = Path(args["logger.run_dir"])
+    def stop(signum, frame):  # as the recipes do: checkpoint, then exit
+        (run / "last.pt").write_text("checkpoint")
+        sys.exit(1)
+    signal.signal(signal.SIGTERM, stop)
+    (run / "started").write_text("")
+    time.sleep(60)
+    """
+)
+
+
+def test_sigterm_stops_a_background_sweep_and_each_stopped_run_records_its_attempt(tmp_path):
+    (tmp_path / "slow_recipe.py").write_text(STOPPABLE)
+    code = SLOW_SWEEP.format(root=str(tmp_path)).replace("jobs=2", "jobs=1")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as under nohup &
+    )
+    run = tmp_path / "sweep" / "fake__paper__s0"
+    for _ in range(600):
+        if (run / "started").exists():
+            break
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.terminate()  # to the sweep's process only: it passes the stop on to its runs
+    _, err = proc.communicate(timeout=50)
+    assert proc.returncode != 0 and "KeyboardInterrupt: stopped by SIGTERM" in err
+    status = read_status(run)
+    assert status["status"] == "stopped" and (run / "last.pt").read_text() == "checkpoint"
+    (attempt,) = status["attempts"]
+    assert attempt["status"] == "stopped" and attempt["seconds"] >= 0.3
+    assert not (tmp_path / "sweep" / "fake__paper__s3" / "log.txt").exists(), "never started"
+
+
 TINY_PPO = [  # one 64-frame batch of the PPO recipe: 4 snakes x 16 steps, 5 joints
     "env.overrides.num_joints=5",
     "env.overrides.max_episode_steps=40",
