@@ -464,18 +464,37 @@ METRIC_NOTES = [
 ]
 
 
+PLANNED_SEEDS = 3
+"""Seeds per joint count and per action mode in the sweeps' commands (``--seeds 0-2``)."""
+PLANNED_JOINTS = tuple(range(5, 19))
+PLANNED_MODES = ("omega", "serpenoid", "joints", "smooth_serpenoid", "residual", "smooth_residual")
+
+
 def pending_note(study: Study) -> list[str]:
-    """Which studies have no finished run yet, and where their earlier results are."""
-    missing = []
-    if not [n for n in study.joints if n != PAPER_JOINTS]:
-        missing.append("the joint-count sweep")
-    if not [m for m in study.modes if m != "omega"]:
-        missing.append("the action-mode sweep")
-    if not missing:
+    """Which planned runs of the joint-count and action-mode sweeps have not finished: the
+    sections and verdicts that use them rest on the runs finished so far."""
+    lines = []
+    for name, planned, have in (
+        ("joint-count", PLANNED_JOINTS, study.joints),
+        ("action-mode", PLANNED_MODES, study.modes),
+    ):
+        seeds = {k: len(have.get(k, [])) for k in planned}
+        short = [f"{k} ({n})" for k, n in seeds.items() if n < PLANNED_SEEDS]
+        if short:
+            done = sum(min(n, PLANNED_SEEDS) for n in seeds.values())
+            lines += (
+                f"**The {name} sweep is not finished**: {done} of "
+                f"{PLANNED_SEEDS * len(planned)} planned runs (seeds finished, where fewer than "
+                f"{PLANNED_SEEDS}: {', '.join(short)}). Its section and verdicts rest on the runs "
+                "finished so far; the same sweep command resumes it.",
+                "",
+            )
+    if not lines:
         return []
     return [
-        f"Not yet re-run on this code: {' and '.join(missing)}. Their earlier results (Snake-v0 "
-        "metering, one episode per gait) are in [the first report](archive/v0/REPORT.md).",
+        *lines,
+        "The first report, on Snake-v0 metering with one episode per gait, is kept in "
+        "[archive/v0](archive/v0/REPORT.md).",
         "",
     ]
 

@@ -256,3 +256,18 @@ def test_the_readme_results_table_is_replaced_between_its_markers():
     ):
         with pytest.raises(ValueError, match="the README needs one"):
             with_results(broken, "| new |\n")
+
+
+def test_the_report_says_which_planned_sweep_runs_have_not_finished():
+    from snake_trl.report import PLANNED_JOINTS, PLANNED_MODES, Study, pending_note
+
+    joints = {n: [{}] * 3 for n in PLANNED_JOINTS}
+    modes = {m: [{}] * 3 for m in PLANNED_MODES}
+    assert pending_note(Study({}, {}, joints=joints, modes=modes)) == []
+    joints[7], modes["serpenoid"] = [{}], [{}] * 4  # a fourth seed does not make up for 7
+    del modes["joints"]
+    text = "\n".join(pending_note(Study({}, {}, joints=joints, modes=modes)))
+    assert "joint-count sweep is not finished**: 40 of 42 planned runs" in text
+    assert "where fewer than 3: 7 (1))" in text
+    assert "action-mode sweep is not finished**: 15 of 18 planned runs" in text
+    assert "joints (0)" in text and "serpenoid (4)" not in text
