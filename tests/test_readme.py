@@ -34,7 +34,9 @@ def test_the_readme_quotes_the_committed_results():
     import json
 
     from snake_trl.frontier import frontier_cot, load_frontier
+    from snake_trl.report import rescored_front
     from snake_trl.stats import fmt_ci
+    from snake_trl.study import baseline_episodes
 
     text = README.read_text()
     results = text[text.index("## Results") : text.index("## Use it")]
@@ -43,7 +45,8 @@ def test_the_readme_quotes_the_committed_results():
     hand = summary["hand_tuned"]
     best = json.loads((art / "best" / "scores.json").read_text())
     config = summary["configurations"][best["configuration"]]
-    front = load_frontier(17)
+    searched = load_frontier(17)
+    front = rescored_front(baseline_episodes(README.parent / "artifacts/baselines/gaits", 20))
     quoted = [
         f"{hand['time_to_target_s']:.2f} s",
         f"{hand['mean_abs_power_w']:.2f} W",
@@ -54,6 +57,7 @@ def test_the_readme_quotes_the_committed_results():
         f"{best['time_to_target_s']:.2f} s",
         f"{best['mean_abs_power_w']:.2f} W",
         *(f"{frontier_cot(v, front):.3f}" for v in (0.30, 0.35, 0.50)),
+        f"keeps {len(front)} of its {len(searched)} gaits",
     ]
     for number in quoted:
         assert number in results, number
