@@ -211,6 +211,18 @@ def _cell(ci: dict, key: str) -> str:
     return fmt_ci(ci, DIGITS.get(key, 2), positive=key in POSITIVE)
 
 
+def _ratio_cell(records: list[dict], front: list[dict]) -> str:
+    """The cost of transport over the frontier's at the same speed, over the seeds (or starts)
+    whose speed the frontier spans, saying how many those are when not all."""
+    ratio = mean_ci(frontier_ratios(records, front))
+    if not ratio["n"]:
+        return "outside the frontier's speeds"
+    cell = f"{fmt_ci(ratio, 2, positive=True)}x"
+    if ratio["n"] < len(records):
+        cell += f" ({ratio['n']} of {len(records)} inside the frontier's speeds)"
+    return cell
+
+
 def _rate(rr: dict) -> str:
     return f"{rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}]"
 
@@ -278,11 +290,10 @@ def matched_speed_section(study: Study) -> list[str]:
         if not recs:
             continue
         front = [frontier_cot(r["speed_mps"], study.front) for r in recs]
-        ratio = mean_ci(frontier_ratios(recs, study.front))
         lines.append(
             f"| {label} | {len(recs)} | {_cell(mean_ci(values(recs, 'speed_mps')), 'speed_mps')} "
             f"| {_cell(mean_ci(values(recs, 'cost_of_transport')), 'cost_of_transport')} | "
-            f"{_cell(mean_ci(front), 'cost_of_transport')} | {fmt_ci(ratio, 2, positive=True)}x |"
+            f"{_cell(mean_ci(front), 'cost_of_transport')} | {_ratio_cell(recs, study.front)} |"
         )
     lines += ["", "![speed against cost of transport](report/speed_cot.png)", ""]
     return lines
@@ -422,8 +433,7 @@ def mode_section(study: Study) -> list[str]:
     for mode, recs in study.modes.items():
         s = summarize(recs)
         cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
-        ratio = mean_ci(frontier_ratios(recs, study.front))
-        ratio = f"{fmt_ci(ratio, 2, positive=True)}x" if ratio["n"] else "outside the frontier"
+        ratio = _ratio_cell(recs, study.front)
         lines.append(f"| {mode} | {len(recs)} | {_rate(s['reach_rate'])} | {cells} | {ratio} |")
     return [*lines, "", "![per action mode](report/action_modes.png)", ""]
 
@@ -566,10 +576,7 @@ def results_table(study: Study) -> str:
         if not recs:
             continue
         s = {k: mean_ci(values(recs, k)) for k in keys}
-        ratio = mean_ci(frontier_ratios(recs, study.front))
-        cells = [_cell(s[k], k) for k in keys] + [
-            f"{fmt_ci(ratio, 2, positive=True)}x" if ratio["n"] else "outside the frontier"
-        ]
+        cells = [_cell(s[k], k) for k in keys] + [_ratio_cell(recs, study.front)]
         lines.append(f"| {name} | {len(recs)} | " + " | ".join(cells) + " |")
     lines += [
         "",

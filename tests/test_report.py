@@ -271,3 +271,18 @@ def test_the_report_says_which_planned_sweep_runs_have_not_finished():
     assert "where fewer than 3: 7 (1))" in text
     assert "action-mode sweep is not finished**: 15 of 18 planned runs" in text
     assert "joints (0)" in text and "serpenoid (4)" not in text
+
+
+def test_a_ratio_to_the_frontier_says_how_many_seeds_it_rests_on():
+    from snake_trl.report import _ratio_cell
+
+    front = [
+        {"speed_mps": 0.3, "cost_of_transport": 0.1},
+        {"speed_mps": 0.5, "cost_of_transport": 0.2},
+    ]
+    seeds = [{"speed_mps": v, "cost_of_transport": 0.3} for v in (0.3, 0.4, 0.5, 0.6)]
+    # ratios 3, 2 and 1.5 (mean 2.17); 0.6 m/s is beyond the frontier's fastest gait
+    cell = _ratio_cell(seeds, front)
+    assert cell.startswith("2.17 [") and cell.endswith("]x (3 of 4 inside the frontier's speeds)")
+    assert _ratio_cell(seeds[:3], front).endswith("]x")
+    assert _ratio_cell(seeds[3:], front) == "outside the frontier's speeds"
