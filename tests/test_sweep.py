@@ -271,22 +271,29 @@ SLEEPER = textwrap.dedent(
 )
 
 
-def test_ctrl_c_stops_a_local_sweep_without_starting_the_queued_runs(tmp_path):
-    (tmp_path / "slow_recipe.py").write_text(SLEEPER)
+def _start_sweep(tmp_path, recipe: str, **popen) -> subprocess.Popen:
+    """A one-at-a-time sweep of two runs of `recipe`, once its first run's process is running."""
+    (tmp_path / "slow_recipe.py").write_text(recipe)
     code = SLOW_SWEEP.format(root=str(tmp_path)).replace("jobs=2", "jobs=1")
     proc = subprocess.Popen(
-        [sys.executable, "-c", code],
-        stdout=subprocess.PIPE,
-        text=True,
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, **popen
+    )
+    for _ in range(600):
+        if list((tmp_path / "sweep").glob("*/started")):
+            break
+        time.sleep(0.05)
+    return proc
+
+
+def test_ctrl_c_stops_a_local_sweep_without_starting_the_queued_runs(tmp_path):
+    proc = _start_sweep(
+        tmp_path,
+        SLEEPER,
         start_new_session=True,
         # a shell's background job ignores SIGINT, and the ignoring is inherited: undo it
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     sweep = tmp_path / "sweep"
-    for _ in range(600):  # until the first run's process is running
-        if list(sweep.glob("*/started")):
-            break
-        time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole group
     proc.communicate(timeout=50)
     assert proc.returncode != 0
@@ -311,20 +318,13 @@ STOPPABLE = textwrap.dedent(
 
 
 def test_sigterm_stops_a_background_sweep_and_each_stopped_run_records_its_attempt(tmp_path):
-    (tmp_path / "slow_recipe.py").write_text(STOPPABLE)
-    code = SLOW_SWEEP.format(root=str(tmp_path)).replace("jobs=2", "jobs=1")
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code],
-        stdout=subprocess.PIPE,
+    proc = _start_sweep(
+        tmp_path,
+        STOPPABLE,
         stderr=subprocess.PIPE,
-        text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as under nohup &
     )
     run = tmp_path / "sweep" / "fake__paper__s0"
-    for _ in range(600):
-        if (run / "started").exists():
-            break
-        time.sleep(0.05)
     time.sleep(0.3)
     proc.terminate()  # to the sweep's process only: it passes the stop on to its runs
     _, err = proc.communicate(timeout=50)
