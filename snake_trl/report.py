@@ -375,9 +375,14 @@ def joint_section(study: Study) -> list[str]:
     lines = [
         f"## Joint count, {counts[0]} to {counts[-1]} (Fig. 8)",
         "",
+        f"Every gait over the same {study.starts} starts. The optimized gait is each count's "
+        "efficient pick in `envs/optimized_serpenoid.json`, which was chosen from single "
+        "episodes; its reach rate over the starts says how robust that pick is. The hand-tuned "
+        "gait is the 17-joint pick at every count.",
+        "",
         "| joints | PPO seeds | PPO q_average (W) | PPO cost of transport | hand-tuned q_average "
-        "| hand-tuned CoT | optimized q_average | optimized CoT |",
-        "|---|---|---|---|---|---|---|---|",
+        "| hand-tuned CoT | optimized reach rate | optimized q_average | optimized CoT |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for n in counts:
         recs, hand, opt = study.joints[n], study.gait("hand", n), study.gait("efficient", n)
@@ -389,11 +394,12 @@ def joint_section(study: Study) -> list[str]:
         ]
         if opt:
             cells += [
+                _rate(gait_stats(opt["episodes"])["reach_rate"]),
                 fmt_ci(mean_ci(per_joint(opt["episodes"], n)), 3),
                 _cell(mean_ci(values(opt["episodes"], "cost_of_transport")), "cost_of_transport"),
             ]
         else:
-            cells += ["–", "–"]
+            cells += ["–", "–", "–"]
         lines.append(f"| {n} | {len(recs)} | " + " | ".join(cells) + " |")
     return [*lines, "", "![power per joint against joint count](report/joints.png)", ""]
 
@@ -499,14 +505,7 @@ def pending_note(study: Study) -> list[str]:
                 "finished so far; the same sweep command resumes it.",
                 "",
             )
-    if not lines:
-        return []
-    return [
-        *lines,
-        "The first report, on Snake-v0 metering with one episode per gait, is kept in "
-        "[archive/v0](archive/v0/REPORT.md).",
-        "",
-    ]
+    return lines
 
 
 def render(study: Study) -> str:

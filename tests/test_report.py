@@ -125,10 +125,10 @@ def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, prese
     (cache / f"{root.name}__{run.name}.json").write_text(json.dumps(scores))
 
 
-def _gait(folder, kind, n, omega, time_s, power_w):
+def _gait(folder, kind, n, omega, time_s, power_w, reached=True):
     data = {"kind": kind, "num_joints": n, "amplitude": 0.2, "omega": omega}
     data.update(phase_offset=0.4, starts=STARTS, reset_noise=0.05)
-    data["episodes"] = _episodes(time_s, power_w, spread=0.2)
+    data["episodes"] = _episodes(time_s, power_w, reached=reached, spread=0.2)
     (folder / f"{kind}__n{n:02d}__{omega}.json").write_text(json.dumps(data))
 
 
@@ -152,7 +152,7 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     (baselines / "gaits").mkdir(parents=True)
     for n in (10, 17):
         _gait(baselines / "gaits", "hand", n, 0.48, 33.0, 10.0)
-        _gait(baselines / "gaits", "efficient", n, 0.4, 38.0, 4.0)
+        _gait(baselines / "gaits", "efficient", n, 0.4, 38.0, 4.0, reached=n == 17)
     _gait(baselines / "gaits", "fastest", 17, 2.0, 10.6, 55.0)
     for omega, t, w in ((1.0, 16.0, 30.0), (1.7, 11.0, 35.0)):
         _gait(baselines / "gaits", "omega", 17, omega, t, w)
@@ -206,6 +206,9 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     assert "## Joint count, 10 to 17 (Fig. 8)" in text
     # q_average at 10 joints: signed 10/3 and 11/3 W over 10 joints
     assert "| 10 | 2 | 0.350 [" in text
+    # the 10-joint optimized gait reaches from none of its 4 starts (Wilson: 0% to 49%)
+    (row,) = [line for line in text.splitlines() if line.startswith("| 10 | 2 | 0.350 [")]
+    assert row.split(" | ")[6] == "0% [0%, 49%]"
     assert "| serpenoid | 2 |" in text and "| omega | 3 |" in text
     # serpenoid mode at 0.31-0.33 m/s and CoT 0.34-0.36: far above the frontier at that speed
     (row,) = [line for line in text.splitlines() if line.startswith("| serpenoid | 2 |")]
