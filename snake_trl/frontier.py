@@ -129,7 +129,8 @@ def summarize_starts(episodes: Sequence[dict]) -> dict:
         values = np.array([e[key] for e in episodes], dtype=float)
         values = values[~np.isnan(values)]  # a miss has no time; a retreat costs inf per metre
         out[key] = float(values.mean()) if len(values) else math.nan
-        out[f"{key}_std"] = float(values.std(ddof=1)) if len(values) > 1 else math.nan
+        spread = len(values) > 1 and np.isfinite(values).all()  # inf - inf has no spread
+        out[f"{key}_std"] = float(values.std(ddof=1)) if spread else math.nan
     return out
 
 

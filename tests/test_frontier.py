@@ -76,3 +76,24 @@ def test_play_gait_plays_the_config_s_gait_unless_told_otherwise():
     faster = play_gait(config, omega=1.5)
     assert faster == play_gait(SnakeConfig(**{**config.to_dict(), "omega": 1.5}))
     assert plain["reached"] and faster["time_to_target_s"] < plain["time_to_target_s"]
+
+
+def test_a_summary_over_starts_skips_misses_and_gives_a_retreat_no_spread():
+    import warnings
+
+    from snake_trl.frontier import SCORE_KEYS, summarize_starts
+
+    def episode(reached, time_s, cot):
+        e = {key: 1.0 for key in SCORE_KEYS}
+        return e | {"reached": reached, "time_to_target_s": time_s, "cost_of_transport": cot}
+
+    episodes = [episode(True, 30.0, 0.1), episode(True, 32.0, 0.2), episode(False, math.nan, 0.3)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = summarize_starts(episodes)
+        retreat = summarize_starts([*episodes, episode(False, math.nan, math.inf)])
+    assert out["reach_rate"] == pytest.approx(2 / 3) and out["starts"] == 3
+    assert out["time_to_target_s"] == 31.0  # the miss has no time
+    assert out["time_to_target_s_std"] == pytest.approx(math.sqrt(2))
+    assert out["cost_of_transport"] == pytest.approx(0.2)
+    assert retreat["cost_of_transport"] == math.inf and math.isnan(retreat["cost_of_transport_std"])
