@@ -393,10 +393,11 @@ def joint_section(study: Study) -> list[str]:
             _cell(mean_ci(values(hand["episodes"], "cost_of_transport")), "cost_of_transport"),
         ]
         if opt:
+            s = gait_stats(opt["episodes"])
             cells += [
-                _rate(gait_stats(opt["episodes"])["reach_rate"]),
+                _rate(s["reach_rate"]),
                 fmt_ci(mean_ci(per_joint(opt["episodes"], n)), 3),
-                _cell(mean_ci(values(opt["episodes"], "cost_of_transport")), "cost_of_transport"),
+                _cell(s["cost_of_transport"], "cost_of_transport"),
             ]
         else:
             cells += ["–", "–", "–"]
