@@ -61,7 +61,7 @@ def run_gait(env, policy, episodes: int, seed: int, gif_path: Path | None, frame
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", type=Path)
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=Path, help="default: the checkpoint's directory")
     parser.add_argument(
         "--episodes",
         type=int,
@@ -81,6 +81,7 @@ def main(argv):
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
 
+    args.out = args.checkpoint.parent if args.out is None else args.out
     policy = load_policy(args.checkpoint)
     label = run_label(load_checkpoint(args.checkpoint))
     gaits = {label: policy}

@@ -115,7 +115,7 @@ def read_trials(path: Path) -> list[dict]:
     return rows
 
 
-def main():
+def main(argv: list[str] | None = None):
     from snake_trl.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -125,7 +125,7 @@ def main():
     parser.add_argument("--jobs", type=int, default=os.cpu_count(), help="joint counts at once")
     parser.add_argument("--out", type=Path, default=ROOT / "artifacts/serpenoid/optimized")
     parser.add_argument("--data", type=Path, default=ROOT / "envs/optimized_serpenoid.json")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.trials < 0 or args.jobs < 1:
         parser.error(f"--trials={args.trials} --jobs={args.jobs}; accepted: trials >= 0, jobs >= 1")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -15,18 +15,21 @@ from pathlib import Path
 from snake_trl.plots import plot_curves
 
 
-def main():
+def main(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--metric", default="train/episode_return")
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=Path, help="default: <first run>/<metric>.png")
     parser.add_argument("--bins", type=int, default=30)
     parser.add_argument("--title")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = args.runs[0] / f"{args.metric.replace('/', '_')}.png"
     try:
         plot_curves(args.runs, args.metric, args.out, args.bins, args.title)
     except FileNotFoundError as err:
         parser.exit(2, f"error: {err}\n")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

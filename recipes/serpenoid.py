@@ -55,7 +55,7 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main():
+def main(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="paper", choices=preset_names())
     parser.add_argument("--seed", type=int, default=0)
@@ -63,7 +63,7 @@ def main():
     parser.add_argument("--table", type=int, nargs="+", metavar="JOINTS")
     parser.add_argument("--omega-sweep", type=float, nargs=3, metavar=("LOW", "HIGH", "STEP"))
     parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid"))
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     bad = [n for n in [args.joints, *(args.table or [])] if n is not None]
     bad = [n for n in bad if not MIN_JOINTS <= n <= MAX_JOINTS]

@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             jobs=args.jobs,
             backend=backend,
             cpus_per_run=max(workers.values()),
-            cwd=RECIPES.parent,
+            cwd=Path.cwd(),
         )
     except KeyboardInterrupt as err:
         print(

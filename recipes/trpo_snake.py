@@ -89,7 +89,7 @@ def main(argv: list[str]) -> None:
     torch.set_num_threads(1)
 
     # Create the models
-    actor, critic = make_models(env, init_scale=cfg.model.init_scale)
+    actor, critic = make_models(env, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init)
 
     # Create the advantage module, the trust-region step and the critic's optimizer
     advantage = GAE(

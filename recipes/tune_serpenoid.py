@@ -47,10 +47,10 @@ def run(params):
     }
 
 
-def main():
+def main(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid/tuning.csv"))
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     grid = list(itertools.product([0.2, 0.3, 0.4], [0.4, 0.45, 0.5, 0.55, 0.6], [0.4, 0.5, 0.6]))
     with ProcessPoolExecutor(os.cpu_count()) as pool:
         rows = list(pool.map(run, grid))

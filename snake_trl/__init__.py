@@ -6,17 +6,25 @@ imported on first use.
 """
 
 import importlib
+import importlib.metadata
 
 import gymnasium
 
 from snake_trl.core import SnakeConfig, SnakeCore
 from snake_trl.presets import load_preset, preset_names
 
-__version__ = "0.1.0"
+try:
+    __version__ = importlib.metadata.version("snake_trl")
+except importlib.metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 GYM_ID = "snake_trl/Snake-v1"
 
 if GYM_ID not in gymnasium.registry:
-    gymnasium.register(GYM_ID, entry_point="snake_trl.gym_env:SnakeGymEnv")
+    gymnasium.register(
+        GYM_ID,
+        entry_point="snake_trl.gym_env:SnakeGymEnv",
+        max_episode_steps=SnakeConfig().max_episode_steps,
+    )
 
 _LAZY = {
     "SnakeEnv": "snake_trl.env",

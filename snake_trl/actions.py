@@ -5,8 +5,13 @@ declares its action bounds, what it appends to the observation, and keeps its ow
 state (the serpenoid wave phase, filtered parameters). Adding a mode is one class plus a preset
 in ``envs/`` that selects it.
 
-The serpenoid wave is ``theta_i = A sin(psi - i phi)`` for joint ``i = 0..N-1``, its phase
-integrated, ``psi <- psi + omega dt``, so a change of omega never makes the joints jump.
+The wave every mode plays is the travelling wave ``theta_i = A e_i sin(psi - phi L_i)`` for
+joint ``i = 0..N-1``, its phase integrated, ``psi <- psi + omega dt``, so a change of omega never
+makes the joints jump. Its shape along the body (`wave_shape`) is the config's
+``amplitude_shape`` and ``phase_shape``: Legendre coefficients over the body coordinate
+``s in [-1, 1]`` (head to tail) of the amplitude envelope ``e_i = 1 + sum_k a_k P_k(s_i)`` and of
+the lag between neighbouring joints, ``L_i = sum_{j<i} (1 + sum_k p_k P_k(s_j))``. Both empty
+(the default) is the serpenoid, ``e_i = 1`` and ``L_i = i``.
 """
 
 from __future__ import annotations
@@ -14,8 +19,29 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.polynomial import legendre
 
 ACTION_MODES: dict[str, type[ActionMode]] = {}
+
+
+def wave_shape(
+    num_joints: int, amplitude_shape=(), phase_shape=()
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The wave's amplitude envelope ``e`` (num_joints,) and cumulative lag ``L`` (num_joints,)
+    for the Legendre coefficients `amplitude_shape` (``a_1..a_K``) and `phase_shape`
+    (``p_1..p_K``); ``e`` is None for a flat envelope, and ``L`` is ``0..N-1`` for a flat lag.
+    Joint ``i`` sits at ``s_i = 2 i / (N - 1) - 1``, the lag between joints ``j`` and ``j + 1``
+    at their midpoint."""
+    envelope = None
+    if any(amplitude_shape):
+        s = np.linspace(-1.0, 1.0, num_joints)
+        envelope = 1.0 + legendre.legval(s, [0.0, *amplitude_shape])
+    lag = np.arange(num_joints)
+    if any(phase_shape):
+        mid = (np.arange(num_joints - 1) + 0.5) * 2.0 / (num_joints - 1) - 1.0
+        gaps = 1.0 + legendre.legval(mid, [0.0, *phase_shape])
+        lag = np.concatenate([[0.0], np.cumsum(gaps)])
+    return envelope, lag
 
 
 def register(cls: type[ActionMode]) -> type[ActionMode]:
@@ -40,6 +66,9 @@ class ActionMode:
     def __init__(self, config, num_snakes: int):
         self.config = config
         self.phase = np.zeros(num_snakes)
+        self.envelope, self.lag = wave_shape(
+            config.num_joints, config.amplitude_shape, config.phase_shape
+        )
 
     @staticmethod
     def bounds(config) -> list[tuple[float, float]]:
@@ -63,10 +92,11 @@ class ActionMode:
         return None
 
     def _wave(self, amplitude, omega, phase_offset) -> np.ndarray:
-        """The serpenoid targets at the current phase; then advance the phase by omega dt."""
-        cfg = self.config
-        targets = amplitude * np.sin(self.phase[:, None] - phase_offset * np.arange(cfg.num_joints))
-        self.phase = self.phase + omega * cfg.control_dt
+        """The wave's targets at the current phase; then advance the phase by omega dt."""
+        targets = amplitude * np.sin(self.phase[:, None] - phase_offset * self.lag)
+        if self.envelope is not None:
+            targets = targets * self.envelope
+        self.phase = self.phase + omega * self.config.control_dt
         return targets
 
 

@@ -11,6 +11,7 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
@@ -107,6 +108,9 @@ def make_collector(
         cat_results="stack",
         pre_collect_hook=_BatchSeed(seed, start_frames // frames_per_batch),
         auto_register_policy_transforms=False,
+        # The workers wait while the policy updates (sync), so reading its weights in place is
+        # safe; said explicitly, it is also TorchRL 0.15's behaviour without its FutureWarning.
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=False)},
     )
     collector.set_seed(seed)
     return collector

@@ -119,6 +119,9 @@ class ModelConfig:
     init_scale: float = 1.0
     """The actor's initial standard deviation, before its tanh squashes it to the action bounds
     (1.0 spans them): a residual mode explores near its equation gait with a small one."""
+    zero_init: bool = False
+    """Zero the actor's output layer, so the policy starts at the middle of the action bounds
+    from every observation (in a residual mode: the equation gait, with no correction)."""
 
     def __post_init__(self):
         check("model.init_scale", self.init_scale, 0, 100, low_open=True)
@@ -223,7 +226,7 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
     """
     argv = sys.argv[1:] if argv is None else argv
     if any(a in HELP_FLAGS for a in argv):
-        print(config_help(schema, sys.modules["__main__"].__doc__))
+        print(config_help(schema, sys.modules[schema.__module__].__doc__))
         raise SystemExit(0)
     bad = [a for a in argv if "=" not in a or a.startswith("-")]
     if bad:

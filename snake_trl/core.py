@@ -71,6 +71,14 @@ class SnakeConfig:
     the base gait's in "residual" mode, the start in "smooth_serpenoid" mode."""
     phase_offset: float = 0.4
     """Serpenoid phase offset phi between neighbouring joints in rad; used as `amplitude` is."""
+    amplitude_shape: tuple[float, ...] = ()
+    """The wave's amplitude envelope along the body, as Legendre coefficients a_1..a_K over
+    head (-1) to tail (+1): joint i's amplitude is A (1 + sum_k a_k P_k(s_i)). Empty: the
+    serpenoid's flat envelope. Every mode's wave takes it (`snake_trl.actions.wave_shape`)."""
+    phase_shape: tuple[float, ...] = ()
+    """The wave's lag between neighbouring joints along the body, as Legendre coefficients
+    p_1..p_K: the lag after joint j is phi (1 + sum_k p_k P_k(s_j)). Empty: the serpenoid's
+    constant phi."""
     omega_range: tuple[float, float] = (0.0, 2.0)
     """Bounds of the omega action in rad/s ("omega" and "serpenoid" modes)."""
     amplitude_range: tuple[float, float] = (0.0, 1.0)
@@ -162,6 +170,8 @@ class SnakeConfig:
         _check_real("omega", self.omega)
         _check_real("phase_offset", self.phase_offset)
         _check_real("goal_reward", self.goal_reward)
+        for name in ("amplitude_shape", "phase_shape"):
+            setattr(self, name, _check_shape(name, getattr(self, name)))
         weighted = [t for t in REWARD_TERMS if t != "energy"]
         if not isinstance(self.reward_weights, dict) or set(self.reward_weights) - set(weighted):
             raise ValueError(
@@ -246,6 +256,25 @@ def _check_numbers(name, value, length) -> tuple[float, ...]:
         ok = False
     if not ok:
         raise ValueError(f"{name}={value!r} is not accepted; accepted: {length} finite numbers")
+    return numbers
+
+
+MAX_SHAPE_TERMS = 8
+
+
+def _check_shape(name, value) -> tuple[float, ...]:
+    """`value` as a tuple of at most `MAX_SHAPE_TERMS` finite floats in [-10, 10]."""
+    try:
+        numbers = tuple(float(v) for v in value if not isinstance(v, (bool, str)))
+        ok = len(numbers) == len(value) <= MAX_SHAPE_TERMS
+        ok = ok and all(math.isfinite(v) and abs(v) <= 10 for v in numbers)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(
+            f"{name}={value!r} is not accepted; accepted: a list of at most {MAX_SHAPE_TERMS} "
+            "finite numbers in [-10, 10] (Legendre coefficients; empty for the serpenoid)"
+        )
     return numbers
 
 

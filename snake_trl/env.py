@@ -40,7 +40,9 @@ class SnakeEnv(EnvBase):
     ## Action space, by ``action_mode``
     The serpenoid gait is ``theta_i = A sin(psi - i phi)`` for joint ``i = 0..N-1`` (the paper's
     ``(i - 1) phi`` with 1-based ``i``), where the wave phase is integrated,
-    ``psi <- psi + omega dt``, so changing omega never makes the joints jump.
+    ``psi <- psi + omega dt``, so changing omega never makes the joints jump. With a shape along
+    the body (``amplitude_shape``, ``phase_shape``) every mode plays the travelling wave
+    ``theta_i = A e_i sin(psi - phi L_i)`` instead (`snake_trl.actions.wave_shape`).
 
     | Mode                   | Shape | Meaning                          | Range (defaults)         |
     |------------------------|-------|----------------------------------|--------------------------|

@@ -14,8 +14,11 @@ class SnakeGymEnv(gym.Env):
     """`snake_trl.SnakeEnv`'s robot and task as a `gymnasium.Env`.
 
     Keyword arguments are `SnakeConfig` fields; ``preset`` starts from an ``envs/`` preset.
-    The reward terms are in ``info["reward_terms"]`` and the power and positions under the names
-    the TorchRL env uses. Reset noise, if any, comes from Gymnasium's ``np_random``.
+    ``info`` is flat (numbers and arrays only, so vector envs and TorchRL's ``GymEnv`` batch
+    it): the power and positions under the names the TorchRL env uses, each reward term as
+    ``reward_<term>`` and ``physics_fault``. The registered id truncates after the config's
+    ``max_episode_steps`` (1800); ``gymnasium.make(..., max_episode_steps=N)`` sets both limits.
+    Reset noise, if any, comes from Gymnasium's ``np_random``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -53,7 +56,7 @@ class SnakeGymEnv(gym.Env):
             )
         out = self.core.step(action)
         info = self._info(out)
-        info["reward_terms"] = out["reward_terms"]
+        info.update({f"reward_{k}": v for k, v in out["reward_terms"].items()})
         info["physics_fault"] = out["physics_fault"]
         return (
             out["observation"].astype(np.float32),

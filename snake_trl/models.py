@@ -19,19 +19,26 @@ def make_models(
     cfg: SnakeConfig,
     interaction: InteractionType = InteractionType.RANDOM,
     init_scale: float = 1.0,
+    zero_init: bool = False,
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """The paper's actor (a TanhNormal over the action bounds) and critic, for the env `cfg`.
 
     `interaction` is the actor's behaviour outside any ``set_exploration_type`` context;
-    `init_scale` the actor's initial standard deviation before the tanh.
+    `init_scale` the actor's initial standard deviation before the tanh. `zero_init` zeroes the
+    actor's output layer, so its mean action starts at the middle of the bounds whatever it
+    observes: in a residual mode, a zero correction, the equation gait itself.
     """
     n_obs, n_act = cfg.observation_size, len(cfg.action_low)
     low = torch.as_tensor(cfg.action_low, dtype=torch.float32)
     high = torch.as_tensor(cfg.action_high, dtype=torch.float32)
+    mean = MLP(
+        in_features=n_obs, out_features=n_act, num_cells=list(HIDDEN), activation_class=nn.Tanh
+    )
+    if zero_init:
+        nn.init.zeros_(mean[-1].weight)
+        nn.init.zeros_(mean[-1].bias)
     actor_net = nn.Sequential(
-        MLP(
-            in_features=n_obs, out_features=n_act, num_cells=list(HIDDEN), activation_class=nn.Tanh
-        ),
+        mean,
         AddStateIndependentNormalScale(n_act, scale_lb=1e-4, init_value=math.log(init_scale)),
     )
     actor = ProbabilisticActor(

@@ -94,9 +94,16 @@ def read_scalar(directory, metric: str):
     (``train/speed_mps``, ``losses/multiplier``...) in a run directory."""
     import numpy as np
 
-    path = Path(directory) / "logs" / "scalars" / f"{metric}.csv"
+    scalars = Path(directory) / "logs" / "scalars"
+    path = scalars / f"{metric}.csv"
     if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist; is {directory} a run directory?")
+        if not (Path(directory) / "config.json").is_file():
+            raise FileNotFoundError(f"{directory} is not a run directory (it has no config.json)")
+        logged = sorted(str(p.relative_to(scalars))[:-4] for p in scalars.rglob("*.csv"))
+        raise FileNotFoundError(
+            f"run {directory} has logged no {metric!r} (train/* metrics need a finished "
+            f"episode); it has: {', '.join(logged) or 'nothing yet'}"
+        )
     with path.open() as f:
         return np.array([(float(s), float(v)) for s, v in csv.reader(f)]).reshape(-1, 2)
 

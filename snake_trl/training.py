@@ -302,11 +302,11 @@ def _check_finite(metrics: dict, models: dict, before: int):
         )
 
 
-def run_recipe(main, argv: list[str]):
-    """Run a recipe's ``main(argv)``: a `ConfigError` exits with 2 and a `TrainingError` with 1,
-    each with a one-line message."""
+def run_recipe(main, argv: list[str]) -> int:
+    """Run a recipe's ``main(argv)`` and return its exit code (0 if it returns None): a
+    `ConfigError` exits with 2 and a `TrainingError` with 1, each with a one-line message."""
     try:
-        main(argv)
+        return main(argv) or 0
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None

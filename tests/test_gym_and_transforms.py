@@ -31,7 +31,9 @@ def test_gym_env_is_the_same_physics(make_env):
             obs, reward, terminated, truncated, info = gym_env.step(action.numpy())
             np.testing.assert_array_equal(obs, expected["observation"][t].numpy())
             assert reward == pytest.approx(expected["reward"][t].item(), abs=1e-6)
-            assert sum(info["reward_terms"].values()) == pytest.approx(reward, abs=1e-6)
+            terms = [v for k, v in info.items() if k.startswith("reward_")]
+            assert len(terms) == 5 and sum(terms) == pytest.approx(reward, abs=1e-6)
+            assert not any(isinstance(v, dict) for v in info.values())
             assert info["joint_abs_power"].shape == (5,)
     finally:
         gym_env.close()
@@ -169,5 +171,30 @@ def test_stable_baselines3_trains_on_the_gym_id():
         assert any(not torch.equal(b, a) for b, a in zip(before, after, strict=True))
         action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
         assert env.action_space.contains(action.astype(np.float32))
+    finally:
+        env.close()
+
+
+def test_the_registered_id_carries_the_episode_limit_and_make_can_shorten_it():
+    assert gym.spec(snake_trl.GYM_ID).max_episode_steps == 1800
+    env = gym.make(snake_trl.GYM_ID, num_joints=5, max_episode_steps=3)
+    try:
+        env.reset(seed=0)
+        ends = [env.step(env.action_space.sample())[3] for _ in range(3)]
+        assert ends == [False, False, True]
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_torchrl_gym_env_batches_the_flat_info():
+    from torchrl.envs import GymEnv
+
+    env = GymEnv("snake_trl:snake_trl/Snake-v1", num_envs=2, num_joints=5)
+    try:
+        td = env.rollout(3)
+        assert td.batch_size == (2, 3)
+        assert td["next", "reward_progress"].shape == (2, 3)
+        assert td["next", "joint_abs_power"].shape == (2, 3, 5)
     finally:
         env.close()

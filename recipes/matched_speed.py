@@ -1,0 +1,201 @@
+"""Learned gaits against the serpenoid and wave frontiers at matched speed, on held-out starts.
+
+    python recipes/matched_speed.py artifacts/wave_learning/residual_v035 \\
+        --out artifacts/wave_learning --best-out artifacts/energy_saving/best
+
+Every finished run in the sweep directories is a seed of its configuration. Each seed's final
+deterministic policy, the hand-tuned gait (``recipes/baselines.py``'s pick, chosen on starts
+0-19), the serpenoid frontier's gaits near the learned speeds (``envs/serpenoid_frontier.json``)
+and the wave frontier's (``envs/wave_frontier.json``) are played from the selection starts
+0-19 and the held-out starts 1000-1019 (`snake_trl.matched`). The best configuration and its
+best seed are chosen on the selection starts (lowest CoT ratio to the wave frontier); every
+number claimed is from the held-out starts, with paired-bootstrap 95% intervals.
+
+Writes to --out: ``summary.json`` (both start sets, every configuration), ``table.md`` and
+``matched_speed.png``; episodes are cached in ``--out/scores/``. --best-out gets the chosen
+seed's files and its held-out scores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from snake_trl.core import SnakeConfig
+from snake_trl.frontier import load_frontier
+from snake_trl.matched import (
+    HELD_OUT_STARTS,
+    SELECTION_STARTS,
+    compare,
+    configurations,
+    fmt,
+    gait_starts,
+    policy_starts,
+)
+from snake_trl.paper import PAPER_RESULTS
+from snake_trl.presets import load_preset
+from snake_trl.rundir import write_atomic, write_json_atomic, write_text_atomic
+from snake_trl.study import baseline_episodes
+from snake_trl.training import run_recipe
+from snake_trl.wave import load_wave_frontier
+
+GAIT = ("amplitude", "omega", "phase_offset")
+PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
+TIME_BOUND = PPO["time_to_target_s"] / SERPENOID["time_to_target_s"]  # 28.2 / 33 s
+POWER_BOUND = PPO["mean_power_w"] / SERPENOID["mean_power_w"]  # 0.152 / 0.247 W
+BEST_FILES = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
+
+
+def references(config, speeds, cache):
+    """The hand-tuned gait, and the frontiers' gaits near `speeds`, over both start sets."""
+    hand = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))[
+        ("hand", config.num_joints)
+    ][0]
+    low, high = 0.8 * min(speeds), 1.2 * max(speeds)
+    serpenoid = [p for p in load_frontier(config.num_joints) if low <= p["speed_mps"] <= high]
+    wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
+    gaits = {"hand": [{k: hand[k] for k in GAIT}], "serpenoid": serpenoid, "wave": wave}
+    return {
+        which: {
+            name: [gait_starts(config, g, starts, cache) for g in group]
+            for name, group in gaits.items()
+        }
+        for which, starts in (("selection", SELECTION_STARTS), ("held_out", HELD_OUT_STARTS))
+    }
+
+
+def meets(s: dict) -> bool:
+    """The paper's headline on intervals: every start reached and both upper ends in bounds."""
+    return (
+        s["reached"]["low"] == 1.0
+        and s["time_ratio"]["high"] <= TIME_BOUND
+        and s["power_ratio"]["high"] <= POWER_BOUND
+    )
+
+
+def table(summary: dict) -> str:
+    lines = [
+        "Held-out starts 1000-1019 (no choice saw them); mean [95% paired-bootstrap interval] "
+        f"over seeds and starts. Bounds: time <= {TIME_BOUND:.3f}x and absolute power <= "
+        f"{POWER_BOUND:.3f}x the hand-tuned gait's, met when the interval's upper end is within.",
+        "",
+        "| configuration | seeds | speed (m/s) | CoT | CoT / serpenoid frontier "
+        "| CoT / wave frontier | time / hand-tuned | abs power / hand-tuned | meets bounds |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, both in summary["configurations"].items():
+        s = both["held_out"]
+        cells = [fmt(s["speed_mps"]), fmt(s["cost_of_transport"])]
+        for front in ("serpenoid", "wave"):
+            ratio = s[f"cot_ratio_{front}"]
+            note = f" ({ratio['outside']} outside its speeds)" if ratio["outside"] else ""
+            cells.append(fmt(ratio) + note)
+        cells += [fmt(s["time_ratio"]), fmt(s["power_ratio"]), "yes" if meets(s) else "no"]
+        lines.append(f"| {name} | {s['seeds']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(summary: dict, fronts: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from snake_trl.matched import metric_array
+    from snake_trl.rundir import save_figure
+
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for name, style in (("serpenoid", "k.-"), ("wave", "b.--")):
+        points = sorted(
+            (metric_array(e, "speed_mps").mean(), metric_array(e, "cost_of_transport").mean())
+            for e in fronts[name]
+        )
+        ax.plot(*zip(*points, strict=True), style, label=f"{name} frontier (held-out starts)")
+    for name, both in summary["configurations"].items():
+        s = both["held_out"]
+        x, y = s["speed_mps"], s["cost_of_transport"]
+        ax.errorbar(
+            x["mean"],
+            y["mean"],
+            xerr=[[x["mean"] - x["low"]], [x["high"] - x["mean"]]],
+            yerr=[[y["mean"] - y["low"]], [y["high"] - y["mean"]]],
+            fmt="o",
+            capsize=3,
+            label=name,
+        )
+    ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title="held-out starts 1000-1019")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--best-out", type=Path, help="copy the chosen seed here")
+    args = parser.parse_args(argv)
+    for sweep in args.sweeps:
+        if not sweep.is_dir():
+            parser.error(f"sweep {str(sweep)!r} is not a directory")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
+    cache = args.out / "scores"
+    configs = configurations(args.sweeps)
+    if not configs:
+        parser.error(f"no finished runs in {', '.join(map(str, args.sweeps))}")
+    config = SnakeConfig(**load_preset("paper"))
+    learned = {
+        name: {
+            which: [policy_starts(run, starts, cache) for run in runs]
+            for which, starts in (("selection", SELECTION_STARTS), ("held_out", HELD_OUT_STARTS))
+        }
+        for name, runs in configs.items()
+    }
+    speeds = [e["speed_mps"] for c in learned.values() for s in c["selection"] for e in s]
+    refs = references(config, speeds, cache)
+    summary = {"command": "python recipes/matched_speed.py " + " ".join(argv), "configurations": {}}
+    for name, sets in learned.items():
+        summary["configurations"][name] = {
+            which: compare(
+                sets[which],
+                refs[which]["hand"][0],
+                {k: refs[which][k] for k in ("serpenoid", "wave")},
+            )
+            for which in sets
+        }
+        print(name, json.dumps(summary["configurations"][name]["held_out"]["cot_ratio_wave"]))
+    chosen = min(
+        summary["configurations"],
+        key=lambda k: summary["configurations"][k]["selection"]["cot_ratio_wave"]["mean"],
+    )
+    per_seed = summary["configurations"][chosen]["selection"]["cot_ratio_wave"]["per_seed"]
+    best_run = configs[chosen][min(range(len(per_seed)), key=per_seed.__getitem__)]
+    summary["chosen"] = {"configuration": chosen, "run": str(best_run)}
+    write_json_atomic(summary, args.out / "summary.json")
+    text = table(summary)
+    write_text_atomic(text, args.out / "table.md")
+    figure(summary, refs["held_out"], args.out / "matched_speed.png")
+    if args.best_out is not None:
+        args.best_out.mkdir(parents=True, exist_ok=True)
+        for name in BEST_FILES:
+            if (best_run / name).is_file():
+                payload = (best_run / name).read_bytes()
+                write_atomic(args.best_out / name, lambda t, p=payload: Path(t).write_bytes(p))
+        index = configs[chosen].index(best_run)
+        scores = {
+            "configuration": chosen,
+            "run": str(best_run),
+            "selection_cot_ratio_wave": per_seed[index],
+            "held_out_episodes": learned[chosen]["held_out"][index],
+        }
+        write_json_atomic(scores, args.best_out / "scores.json")
+        print(f"chosen on the selection starts: {chosen}, {best_run.name} -> {args.best_out}")
+    print(text)
+
+
+if __name__ == "__main__":
+    run_recipe(main, sys.argv[1:])

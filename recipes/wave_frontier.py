@@ -1,0 +1,181 @@
+"""The travelling-wave frontier: the least cost of transport at each target speed, by CMA-ES.
+
+    python recipes/wave_frontier.py --joints 17 --speeds 0.35,0.30,0.40,0.50,0.60 --jobs 2
+
+For each joint count and target speed, CMA-ES over the wave family of `snake_trl.wave.SPACE`
+(A, phi and the linear terms of the amplitude envelope and of the lag profile; omega follows
+from the speed), started from the serpenoid frontier's gait nearest that speed with a flat
+shape, minimises the mean cost
+of transport over the search starts 0-4 (reset noise 0.05 rad) with a mean speed within 3% of
+the target and every start reached; the stopping rule is `snake_trl.wave`'s. The best gait is
+then re-scored over the report's starts 0-19 and over the held-out starts 1000-1019, which no
+search saw.
+
+Each search is journaled in ``artifacts/wave/frontier/search_nXX_vY.jsonl`` and resumes from it;
+its result goes to ``result_nXX_vY.json``. All results are gathered into
+``envs/wave_frontier.json`` (`snake_trl.wave.load_wave_frontier`) and
+``artifacts/wave/frontier/frontier.png``. A failed search costs only its own speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from snake_trl.matched import HELD_OUT_STARTS
+from snake_trl.matched import SELECTION_STARTS as REPORT_STARTS
+
+OUT = Path("artifacts/wave/frontier")
+DATA = Path("envs/wave_frontier.json")
+
+
+def task_name(num_joints: int, speed: float) -> str:
+    return f"n{num_joints:02d}_v{speed:.2f}"
+
+
+def run_task(num_joints: int, speed: float, seed: int, out: Path) -> dict:
+    """Search one speed (or resume its search), then re-score its best gait."""
+    from snake_trl.core import SnakeConfig
+    from snake_trl.frontier import load_frontier
+    from snake_trl.presets import load_preset
+    from snake_trl.rundir import write_json_atomic
+    from snake_trl.wave import score_wave, search_speed
+
+    config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints})
+    start = min(load_frontier(num_joints), key=lambda p: abs(p["speed_mps"] - speed))
+    x0 = [start["amplitude"], start["phase_offset"], 0.0, 0.0]
+    name = task_name(num_joints, speed)
+    result = search_speed(
+        config,
+        speed,
+        x0,
+        start["omega"],
+        out / f"search_{name}.jsonl",
+        seed=seed,
+        log=lambda line: print(f"[{name}] {line}", flush=True),
+    )
+    result["num_joints"] = num_joints
+    result["x0"] = {"shape": x0, "omega": start["omega"]}
+    if result["gait"] is not None:
+        result["report"] = score_wave(config, result["gait"], REPORT_STARTS)
+        result["held_out"] = score_wave(config, result["gait"], HELD_OUT_STARTS)
+    write_json_atomic(result, out / f"result_{name}.json")
+    return result
+
+
+def gather(command: str, out: Path, path: Path) -> dict:
+    """Every result file in `out` into `path` (``envs/wave_frontier.json``)."""
+    from snake_trl.rundir import write_json_atomic
+    from snake_trl.wave import SEARCH_STARTS, SPEED_TOLERANCE
+
+    data = {
+        "_made_by": command,
+        "_searched_over": f"starts {SEARCH_STARTS.start}-{SEARCH_STARTS.stop - 1}, reset noise "
+        f"0.05 rad, mean speed within {SPEED_TOLERANCE:.0%} of the target",
+        "_report": f"starts {REPORT_STARTS.start}-{REPORT_STARTS.stop - 1}",
+        "_held_out": f"starts {HELD_OUT_STARTS.start}-{HELD_OUT_STARTS.stop - 1}",
+    }
+    for result_path in sorted(out.glob("result_n*_v*.json")):
+        try:
+            result = json.loads(result_path.read_text())
+        except (OSError, ValueError):
+            print(f"warning: {result_path} does not parse; skipped", file=sys.stderr)
+            continue
+        count = data.setdefault(str(result["num_joints"]), {})
+        count[f"{result['target_speed']:.2f}"] = result
+    write_json_atomic(data, path)
+    return data
+
+
+def plot(data: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from snake_trl.frontier import load_frontier
+    from snake_trl.rundir import save_figure
+
+    counts = sorted(int(k) for k in data if k.isdigit())
+    fig, axes = plt.subplots(1, len(counts), figsize=(5 * len(counts), 4), squeeze=False)
+    for ax, n in zip(axes[0], counts, strict=True):
+        front = load_frontier(n)
+        ax.plot(
+            [p["speed_mps"] for p in front],
+            [p["cost_of_transport"] for p in front],
+            "o-",
+            ms=3,
+            label="serpenoid frontier (5 search starts)",
+        )
+        points = sorted(
+            (p for p in data[str(n)].values() if p.get("gait")), key=lambda p: p["target_speed"]
+        )
+        for key, style, label in (
+            ("report", "s-", "wave frontier, starts 0-19"),
+            ("held_out", "^--", "wave frontier, held-out starts 1000-1019"),
+        ):
+            ax.plot(
+                [p[key]["speed_mps"] for p in points],
+                [p[key]["cost_of_transport"] for p in points],
+                style,
+                ms=4,
+                label=label,
+            )
+        ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title=f"{n} joints")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from snake_trl.sweep import parse_ints
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--joints", default="17", help="e.g. 10,17")
+    parser.add_argument("--speeds", default="0.35,0.30,0.40,0.50,0.60", help="m/s, e.g. 0.35,0.5")
+    parser.add_argument("--seed", type=int, default=0, help="CMA-ES's seed")
+    parser.add_argument("--jobs", type=int, default=2, help="searches at once")
+    parser.add_argument("--out", type=Path, default=OUT, help="journals, results, figure")
+    parser.add_argument("--data", type=Path, default=DATA, help="the frontier file to write")
+    args = parser.parse_args(argv)
+    try:
+        joints = parse_ints(args.joints, 5, 64)
+    except ValueError as err:
+        parser.error(f"--joints: {err}")
+    try:
+        speeds = [float(v) for v in args.speeds.split(",")]
+    except ValueError:
+        parser.error(f"--speeds={args.speeds!r}; accepted: comma-separated speeds in (0, 2] m/s")
+    if not all(0 < v <= 2 for v in speeds):
+        parser.error(f"--speeds={args.speeds!r}; accepted: comma-separated speeds in (0, 2] m/s")
+    if args.jobs < 1 or args.seed < 0:
+        parser.error(f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed >= 0")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
+    args.out.mkdir(parents=True, exist_ok=True)
+    tasks = [(n, v) for n in joints for v in speeds]
+    failed = []
+    with ProcessPoolExecutor(args.jobs) as pool:
+        futures = {t: pool.submit(run_task, *t, args.seed, args.out) for t in tasks}
+        for (n, v), future in futures.items():
+            try:
+                r = future.result()
+                print(
+                    f"{task_name(n, v)}: {r['generations']} generations, {r['evaluations']} "
+                    f"evaluations ({r['stopped']}); held-out CoT "
+                    f"{r['held_out']['cost_of_transport'] if r['gait'] else 'none feasible'}"
+                )
+            except Exception as err:  # one search failing costs only that search
+                failed.append((n, v))
+                print(f"{task_name(n, v)}: failed: {err!r}", file=sys.stderr)
+    command = f"python recipes/wave_frontier.py --joints {args.joints} --seed {args.seed}"
+    data = gather(command, args.out, args.data)
+    plot(data, args.out / "frontier.png")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""``snake-trl``: every recipe as one installed command.
+
+    snake-trl train ppo collector.total_frames=2000
+    snake-trl evaluate artifacts/runs/<run>/last.pt --out artifacts/runs/<run>
+    snake-trl plot artifacts/runs/<run> --out reward.png
+    snake-trl sweep --out artifacts/studies/seeds --seeds 0-2
+
+A subcommand runs the recipe of its name with the arguments after it: ``recipes/<name>.py`` in a
+checkout, installed as ``snake_trl.recipes.<name>`` by a wheel. So ``snake-trl train ppo ...``
+and ``python recipes/ppo_snake.py ...`` are the same code, with the same arguments and the same
+``--help``. The list below is read from the recipes' docstrings without importing them.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import importlib.util
+import sys
+
+COMMANDS = {
+    "train ppo": "ppo_snake",
+    "train trpo": "trpo_snake",
+    "evaluate": "evaluate",
+    "plot": "plot_curves",
+    "sweep": "sweep",
+    "baselines": "baselines",
+    "frontier": "frontier",
+    "wave-frontier": "wave_frontier",
+    "matched-speed": "matched_speed",
+    "energy-saving": "energy_saving",
+    "report": "report",
+    "serpenoid": "serpenoid",
+}
+"""Subcommand -> recipe module."""
+PACKAGE = "snake_trl.recipes"
+HELP = ("-h", "--help")
+
+
+def summary(module: str) -> str:
+    """The first line of a recipe's docstring, read from its source."""
+    spec = importlib.util.find_spec(f"{PACKAGE}.{module}")
+    if spec is None or spec.origin is None:
+        return "(not installed)"
+    with open(spec.origin, encoding="utf-8") as f:
+        doc = ast.get_docstring(ast.parse(f.read())) or ""
+    return doc.splitlines()[0] if doc else ""
+
+
+def usage(prefix: str = "") -> str:
+    """The subcommands (those under `prefix`, e.g. ``"train"``) with what each does."""
+    names = [c for c in COMMANDS if c.startswith(prefix)]
+    width = max(len(c) for c in names)
+    lines = [
+        f"usage: snake-trl {prefix + ' ' if prefix else ''}<command> [arguments]",
+        "",
+        "commands (each takes --help):",
+        *(f"  {c:<{width}}  {summary(COMMANDS[c])}" for c in names),
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] in HELP:
+        print(usage())
+        return 0 if argv else 2
+    if argv[0] == "--version":
+        from snake_trl import __version__
+
+        print(f"snake-trl {__version__}")
+        return 0
+    command, rest = argv[0], argv[1:]
+    if command not in COMMANDS:
+        groups = {c.split()[0] for c in COMMANDS if " " in c}
+        if command in groups:
+            if not rest or rest[0] in HELP:
+                print(usage(command))
+                return 0 if rest else 2
+            command, rest = f"{command} {rest[0]}", rest[1:]
+        if command not in COMMANDS:
+            accepted = ", ".join(COMMANDS)
+            print(f"error: command {command!r} is not known; accepted: {accepted}", file=sys.stderr)
+            return 2
+    module = importlib.import_module(f"{PACKAGE}.{COMMANDS[command]}")
+    sys.argv[0] = f"snake-trl {command}"  # argparse's prog and usage lines
+    from snake_trl.training import run_recipe
+
+    return run_recipe(module.main, rest)

@@ -1,0 +1,54 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from snake_trl import cli
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(autouse=True)
+def keep_argv0(monkeypatch):
+    monkeypatch.setattr(sys, "argv", list(sys.argv))
+
+
+def test_the_installed_command_lists_every_subcommand():
+    out = subprocess.run(
+        [BIN / "snake-trl", "--help"], capture_output=True, text=True, check=True
+    ).stdout
+    for command in cli.COMMANDS:
+        assert command in out
+    assert "(not installed)" not in out
+    module = subprocess.run(
+        [sys.executable, "-m", "snake_trl", "--version"], capture_output=True, text=True
+    )
+    assert module.returncode == 0 and module.stdout.startswith("snake-trl ")
+
+
+@pytest.mark.parametrize("command", list(cli.COMMANDS))
+def test_every_subcommand_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([*command.split(), "--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert cli.summary(cli.COMMANDS[command]).split("`")[0][:30] in " ".join(out.split())
+
+
+def test_unknown_and_incomplete_commands_are_one_line_errors(capsys):
+    assert cli.main(["bogus"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'bogus' is not known; accepted: train ppo" in err
+    assert cli.main(["train", "sac"]) == 2
+    assert "'train sac' is not known" in capsys.readouterr().err
+    assert cli.main(["train"]) == 2 and "train ppo" in capsys.readouterr().out
+    assert cli.main([]) == 2
+
+
+def test_a_training_subcommand_passes_bad_config_on_as_a_one_line_error(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "ppo", "collector.total_frames=0"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "collector.total_frames=0 is out of range" in err

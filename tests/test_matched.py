@@ -1,0 +1,78 @@
+import math
+
+import numpy as np
+import pytest
+
+from snake_trl.matched import _cached, compare
+
+
+def episodes(speed, cot, time=None, power=5.0, starts=10, spread=0.02, seed=0, reached=True):
+    """Episodes over `starts` starts around the given means."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(starts):
+        jitter = 1 + spread * rng.standard_normal()
+        out.append(
+            {
+                "reached": reached,
+                "speed_mps": speed * jitter,
+                "cost_of_transport": cot * jitter,
+                "time_to_target_s": (10 / speed if time is None else time) / jitter,
+                "mean_power_w": power,
+                "mean_abs_power_w": power * jitter,
+            }
+        )
+    return out
+
+
+FRONT = [episodes(0.30, 0.070, seed=1), episodes(0.40, 0.090, seed=2)]
+HAND = episodes(0.30, 0.160, power=8.7, seed=3)
+
+
+def test_a_gait_on_the_frontier_has_a_ratio_near_one_and_half_the_cost_a_ratio_near_half():
+    on = compare([episodes(0.35, 0.080, seed=s) for s in range(5)], HAND, {"f": FRONT}, 400)
+    ratio = on["cot_ratio_f"]
+    assert ratio["low"] < 1.0 < ratio["high"] and abs(ratio["mean"] - 1) < 0.03
+    assert ratio["outside"] == 0
+    half = compare([episodes(0.35, 0.040, seed=s) for s in range(5)], HAND, {"f": FRONT}, 400)
+    assert half["cot_ratio_f"]["high"] < 0.55
+    assert half["power_ratio"]["mean"] == pytest.approx(5.0 / 8.7, rel=0.03)
+    assert half["time_ratio"]["high"] < 1.0  # faster than the hand-tuned gait
+
+
+def test_the_interval_carries_the_references_own_spread():
+    learned = [episodes(0.35, 0.080, spread=0.001, seed=s) for s in range(5)]
+    tight = [episodes(0.30, 0.070, spread=0.001, seed=1), episodes(0.40, 0.090, spread=0.001)]
+    loose = [episodes(0.30, 0.070, spread=0.1, seed=1), episodes(0.40, 0.090, spread=0.1)]
+    width = {
+        name: compare(learned, HAND, {"f": front}, 400)["cot_ratio_f"]
+        for name, front in (("tight", tight), ("loose", loose))
+    }
+    assert (width["loose"]["high"] - width["loose"]["low"]) > 5 * (
+        width["tight"]["high"] - width["tight"]["low"]
+    )
+
+
+def test_seeds_outside_the_frontier_are_counted_not_dropped_silently():
+    learned = [episodes(0.35, 0.08, seed=0), episodes(0.50, 0.1, seed=1)]
+    ratio = compare(learned, HAND, {"f": FRONT}, 100)["cot_ratio_f"]
+    assert ratio["outside"] == 1 and math.isnan(ratio["per_seed"][1])
+
+
+def test_starts_must_match():
+    with pytest.raises(ValueError, match="same starts"):
+        compare([episodes(0.35, 0.08, starts=5)], HAND, {"f": FRONT})
+
+
+def test_a_cache_that_does_not_parse_is_recomputed(tmp_path):
+    path, calls = tmp_path / "c.json", []
+
+    def compute():
+        calls.append(1)
+        return episodes(0.3, 0.07, starts=2)
+
+    first = _cached(path, {"k": 1}, compute)
+    assert _cached(path, {"k": 1}, compute) == first and len(calls) == 1
+    path.write_text('{"key": ')
+    assert _cached(path, {"k": 1}, compute) == first and len(calls) == 2
+    assert _cached(path, {"k": 2}, compute) == first and len(calls) == 3

@@ -1,0 +1,125 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from snake_trl import SnakeConfig
+from snake_trl import wave as wave_mod
+from snake_trl.actions import wave_shape
+from snake_trl.core import SnakeBatch
+
+GAIT = {"amplitude": 0.136, "omega": 0.589, "phase_offset": 0.517}
+
+
+def targets(steps=3, **kwargs):
+    """The joint targets of `steps` zero-correction residual steps of one 5-joint snake."""
+    cfg = SnakeConfig(num_joints=5, action_mode="residual", **GAIT, **kwargs)
+    batch = SnakeBatch(cfg, 1)
+    try:
+        batch.reset()
+        return np.stack([batch.joint_targets(np.zeros((1, 5)))[0] for _ in range(steps)])
+    finally:
+        batch.close()
+
+
+def test_a_flat_shape_is_the_serpenoid():
+    envelope, lag = wave_shape(5)
+    assert envelope is None
+    np.testing.assert_array_equal(lag, np.arange(5))
+    np.testing.assert_array_equal(targets(), targets(amplitude_shape=(), phase_shape=(0.0,)))
+
+
+def test_linear_shapes_grow_the_amplitude_and_the_lag_toward_the_tail():
+    envelope, lag = wave_shape(5, (0.5,), (0.5,))
+    np.testing.assert_allclose(envelope, [0.5, 0.75, 1.0, 1.25, 1.5])
+    gaps = np.diff(lag)
+    np.testing.assert_allclose(gaps, 1 + 0.5 * np.array([-0.75, -0.25, 0.25, 0.75]))
+    shaped = targets(amplitude_shape=(0.5,), phase_shape=(0.5,))
+    psi = GAIT["omega"] * SnakeConfig().control_dt * np.arange(3)[:, None]
+    expected = GAIT["amplitude"] * envelope * np.sin(psi - GAIT["phase_offset"] * lag)
+    np.testing.assert_allclose(shaped, expected)
+
+
+@pytest.mark.parametrize("bad", [(math.nan,), (11.0,), "ab", 0.5, (0.1,) * 9])
+def test_a_bad_shape_is_named(bad):
+    with pytest.raises(ValueError, match="amplitude_shape=.*accepted"):
+        SnakeConfig(amplitude_shape=bad)
+
+
+def test_the_penalty_is_zero_only_at_the_target_speed_with_every_start_reached():
+    score = {"speed_mps": 0.36, "reach_rate": 1.0, "cost_of_transport": 0.07}
+    assert wave_mod.penalized(score, 0.35) == (0.07, True)
+    value, feasible = wave_mod.penalized({**score, "speed_mps": 0.40}, 0.35)
+    assert not feasible and value == pytest.approx(0.07 + 0.40 / 0.35 - 1 - 0.03)
+    value, feasible = wave_mod.penalized({**score, "reach_rate": 0.8}, 0.35)
+    assert not feasible and value == pytest.approx(0.27)
+
+
+def fake_scorer(calls):
+    """A score whose CoT is least at A 0.3, phi 0.6, with speed proportional to omega."""
+
+    def score(config, gait, seeds, reset_noise=0.05):
+        calls.append(len(seeds))
+        a, phi = gait["amplitude"], gait["phase_offset"]
+        cot = 0.05 + (a - 0.3) ** 2 + (phi - 0.6) ** 2 + 0.1 * gait["amplitude_shape"][0] ** 2
+        return {"speed_mps": 0.5 * gait["omega"], "reach_rate": 1.0, "cost_of_transport": cot}
+
+    return score
+
+
+def test_the_search_finds_the_optimum_and_a_resume_replays_its_journal(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(wave_mod, "score_wave", fake_scorer(calls))
+    monkeypatch.setattr(wave_mod, "MAX_GENERATIONS", 12)
+    journal = tmp_path / "search.jsonl"
+    args = (SnakeConfig(num_joints=5), 0.35, [0.2, 0.5, 0.0, 0.0], 1.0, journal)
+    first = wave_mod.search_speed(*args, log=lambda line: None)
+    assert first["gait"]["omega"] == pytest.approx(0.7)  # speed 0.35 = 0.5 omega
+    assert first["search"]["cost_of_transport"] < 0.06
+    assert len(calls) == 3 * first["evaluations"]  # two probes and a score per candidate
+
+    lines = journal.read_text().splitlines()
+    journal.write_text("\n".join(lines[:-3]) + "\n" + lines[-3][:10])  # lost 3, one torn
+    calls.clear()
+    again = wave_mod.search_speed(*args, log=lambda line: None)
+    assert len(calls) == 3 * 3  # only the lost evaluations ran again
+    assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)
+
+
+def test_a_zero_init_actor_starts_at_zero_correction_from_any_observation():
+    import torch
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from snake_trl.models import make_models
+
+    cfg = SnakeConfig(num_joints=5, action_mode="residual", amplitude_shape=(0.4,))
+    obs = 10 * torch.randn(4, cfg.observation_size, generator=torch.Generator().manual_seed(0))
+    for zero, expect_zero in ((True, True), (False, False)):
+        torch.manual_seed(0)
+        actor, _ = make_models(cfg, zero_init=zero)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = actor(TensorDict({"observation": obs}, [4]))["action"]
+        assert (action.abs().max().item() == 0.0) is expect_zero
+
+
+def test_the_recipe_gathers_every_result_and_skips_one_that_does_not_parse(tmp_path, capsys):
+    from snake_trl.recipes import wave_frontier
+
+    score = {"speed_mps": 0.35, "cost_of_transport": 0.06, "reach_rate": 1.0}
+    gait = wave_mod.wave_gait([0.15, 0.5, 0.2, -0.1], 0.5)
+    for speed in (0.40, 0.35):
+        result = {"num_joints": 17, "target_speed": speed, "gait": gait, "search": score}
+        result.update(report=score, held_out=score)
+        name = f"result_{wave_frontier.task_name(17, speed)}.json"
+        (tmp_path / name).write_text(json.dumps(result))
+    (tmp_path / "result_n17_v0.50.json").write_text("{")
+    data = tmp_path / "wave_frontier.json"
+    wave_frontier.gather("cmd", tmp_path, data)
+    assert "result_n17_v0.50.json does not parse; skipped" in capsys.readouterr().err
+    front = wave_mod.load_wave_frontier(17, data)
+    assert [p["target_speed"] for p in front] == [0.35, 0.40]
+    assert front[0]["gait"]["amplitude_shape"] == [0.2]
+    with pytest.raises(ValueError, match="num_joints=10 has no wave frontier; accepted: \\[17\\]"):
+        wave_mod.load_wave_frontier(10, data)
