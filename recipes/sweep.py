@@ -72,6 +72,14 @@ def connect_ray(parser, address: str):
     default of ``ray start`` since Ray 2.59) takes the token the way Ray documents: the
     ``RAY_AUTH_TOKEN`` variable, a file named by ``RAY_AUTH_TOKEN_PATH``, or
     ``~/.ray/auth_token``."""
+    import socket
+
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if host and port.isdigit():  # host:port: fail fast where nothing listens (Ray retries long)
+        try:
+            socket.create_connection((host, int(port)), timeout=10).close()
+        except OSError as err:
+            parser.error(f"cannot connect to the Ray cluster at {address}: nothing answers ({err})")
     import ray
 
     try:

@@ -140,6 +140,8 @@ class LoggerConfig:
     """Write to exactly this directory instead; it must not hold another run."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
+    project: str = "snake_trl"
+    """The W&B project a wandb run is logged to (the run is named after its directory)."""
 
     def __post_init__(self):
         if self.backend not in LOGGER_PACKAGES:

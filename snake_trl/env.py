@@ -319,12 +319,19 @@ class SnakeEnv(EnvBase):
             )
         return self._to_tensordict(self.core.step(actions))
 
-    def render(self, snake: int = 0) -> np.ndarray:
-        """An RGB frame (H, W, 3) of the current state of snake `snake` (the only one, unless
-        batched); the camera follows its centroid."""
-        if not 0 <= snake < self.core.num_snakes:
+    def render(self, snake: int | None = None) -> np.ndarray:
+        """RGB frames of the current state, the camera following each snake's centroid: one
+        frame (H, W, 3) of snake `snake`, or with None one per snake (N, H, W, 3) for a
+        batched env (as TorchRL's ``PixelRenderTransform`` and ``VideoRecorder`` take a
+        batch) and the one snake's (H, W, 3) otherwise."""
+        count = self.core.num_snakes
+        if snake is None:
+            if not self.batch_size:
+                return self.core.render(0)
+            return np.stack([self.core.render(k) for k in range(count)])
+        if isinstance(snake, bool) or not isinstance(snake, int) or not 0 <= snake < count:
             raise ValueError(
-                f"snake={snake!r} is out of range; accepted: 0 to {self.core.num_snakes - 1}"
+                f"snake={snake!r} is out of range; accepted: None or an integer in 0 to {count - 1}"
             )
         return self.core.render(snake)
 

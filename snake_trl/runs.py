@@ -69,9 +69,7 @@ class Run:
             raise ConfigError(
                 f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
             ) from None
-        self.logger = get_logger(
-            cfg.logger.backend, logger_name=str(self.dir), experiment_name="logs"
-        )
+        self.logger = make_logger(cfg, self.dir)
 
     @staticmethod
     def _directory(recipe: str, cfg) -> tuple[Path, bool]:
@@ -114,6 +112,36 @@ class Run:
 
     def close(self):
         self.lock.release()
+
+
+def make_logger(cfg, directory: Path):
+    """The torchrl logger of ``cfg.logger.backend`` for the run in `directory`. Its files go to
+    ``directory/logs``; a W&B run is named after the directory, in ``cfg.logger.project``, with
+    the whole config; TensorBoard gets the config as hparams."""
+    config = to_dict(cfg)
+    if cfg.logger.backend == "wandb":
+        return get_logger(
+            "wandb",
+            logger_name=str(directory / "logs"),
+            experiment_name=directory.name,
+            wandb_kwargs={"project": cfg.logger.project, "config": config},
+        )
+    logger = get_logger(cfg.logger.backend, logger_name=str(directory), experiment_name="logs")
+    if cfg.logger.backend == "tensorboard":
+        logger.log_hparams(_flat(config))
+    return logger
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    """A nested config as ``{"group.field": value}`` with scalar values (others as text)."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            ok = isinstance(value, (bool, int, float, str))
+            out[f"{prefix}{key}"] = value if ok else str(value)
+    return out
 
 
 def _step(line: str) -> int | None:

@@ -1,7 +1,9 @@
 """`SnakeEnv(num_envs=N)`: specs, partial resets, and every snake bit-identical to a solo one."""
 
+import numpy as np
 import pytest
 import torch
+from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from snake_trl import SnakeEnv
@@ -102,6 +104,26 @@ def test_bad_batched_input(make_env):
     with pytest.raises(ValueError, match="snake=2 is out of range"):
         env.render(2)
     assert env.render(1).shape == (240, 320, 3)
+    with pytest.raises(ValueError, match="snake='1' is out of range"):
+        env.render("1")
+
+
+def test_a_batched_env_renders_every_snake_for_torchrl_video(make_env, tmp_path):
+    from torchrl.record import PixelRenderTransform, VideoRecorder
+    from torchrl.record.loggers import CSVLogger
+
+    env = make_env(5, seed=0, num_envs=2, render_size=(64, 48))
+    env.reset()
+    frames = env.render()
+    assert frames.shape == (2, 48, 64, 3)
+    np.testing.assert_array_equal(frames[1], env.render(1))
+    logger = CSVLogger("video", log_dir=str(tmp_path), video_format="pt")
+    video = TransformedEnv(env, PixelRenderTransform())
+    video.append_transform(VideoRecorder(logger, tag="snakes", in_keys=["pixels"]))
+    td = video.rollout(3)
+    assert td["pixels"].shape == (2, 3, 48, 64, 3)
+    video.transform[-1].dump()
+    assert list(tmp_path.rglob("*.pt"))
 
 
 def test_an_empty_reset_mask_resets_nothing(make_env):

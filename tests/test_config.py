@@ -131,3 +131,33 @@ def test_the_omega_sweep_refuses_low_above_high():
 
     proc = run_script("serpenoid.py", "--omega-sweep", "2.0", "1.0", "0.1", check=False)
     assert proc.returncode == 2 and "accepted LOW <= HIGH, STEP > 0" in proc.stderr
+
+
+class FakeLogger:
+    def __init__(self, calls, kind, **kwargs):
+        self.calls = calls
+        calls.append((kind, kwargs))
+
+    def log_hparams(self, hparams):
+        self.calls.append(("hparams", hparams))
+
+
+def test_the_loggers_carry_the_run_name_project_and_config(monkeypatch, tmp_path):
+    import snake_trl.runs as runs
+
+    calls = []
+    monkeypatch.setattr(runs, "get_logger", lambda kind, **kw: FakeLogger(calls, kind, **kw))
+    cfg = PPO()
+    run = tmp_path / "ppo_snake__paper__0__x"
+    cfg.logger.backend = "wandb"  # set after the check that the package is installed
+    runs.make_logger(cfg, run)
+    kind, kwargs = calls.pop()
+    assert kind == "wandb" and kwargs["experiment_name"] == run.name
+    assert kwargs["wandb_kwargs"]["project"] == "snake_trl"
+    assert kwargs["wandb_kwargs"]["config"]["loss"]["gamma"] == cfg.loss.gamma
+    cfg.logger.backend = "tensorboard"
+    runs.make_logger(cfg, run)
+    (kind, hparams), (tb, kwargs) = calls.pop(), calls.pop()
+    assert tb == "tensorboard" and kwargs["experiment_name"] == "logs"
+    assert kind == "hparams" and hparams["loss.gamma"] == cfg.loss.gamma
+    assert hparams["env.preset"] == "paper" and hparams["seed"] == 0

@@ -10,7 +10,7 @@ def episodes(speed, cot, time=None, power=5.0, starts=10, spread=0.02, seed=0, r
     """Episodes over `starts` starts around the given means."""
     rng = np.random.default_rng(seed)
     out = []
-    for k in range(starts):
+    for _ in range(starts):
         jitter = 1 + spread * rng.standard_normal()
         out.append(
             {

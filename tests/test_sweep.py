@@ -439,3 +439,16 @@ def test_a_sweep_s_runs_collect_in_their_own_process_unless_told_otherwise(
     assert cli.main(["--out", str(tmp_path), *given]) == 0
     assert seen["cpus"] == workers
     assert f"env.num_workers={workers}" in seen["argv"]
+
+
+def test_a_ray_address_where_nothing_listens_is_a_one_line_error_within_seconds(tmp_path, capsys):
+    import time
+
+    from snake_trl.recipes import sweep as sweep_cli
+
+    start = time.perf_counter()
+    with pytest.raises(SystemExit) as exit_:
+        sweep_cli.main(["--out", str(tmp_path / "s"), "--ray-address", "127.0.0.1:1"])
+    assert exit_.value.code == 2 and time.perf_counter() - start < 30
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "cannot connect to the Ray cluster at 127.0.0.1:1: nothing answers" in err
