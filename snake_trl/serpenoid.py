@@ -8,15 +8,26 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from snake_trl.actions import ACTION_MODES
+from snake_trl.actions import ACTION_MODES, wave_shape
 
 
 def serpenoid_angles(
-    time_s: torch.Tensor, num_joints: int, amplitude: float, omega: float, phase_offset: float
+    time_s: torch.Tensor,
+    num_joints: int,
+    amplitude: float,
+    omega: float,
+    phase_offset: float,
+    amplitude_shape=(),
+    phase_shape=(),
 ) -> torch.Tensor:
-    """Joint angles (..., num_joints) at times `time_s` (..., 1); joint 0 is next to the head."""
-    joint = torch.arange(num_joints, dtype=time_s.dtype, device=time_s.device)
-    return amplitude * torch.sin(omega * time_s - phase_offset * joint)
+    """Joint angles (..., num_joints) at times `time_s` (..., 1); joint 0 is next to the head.
+    With a shape along the body, the travelling wave of `snake_trl.actions.wave_shape`."""
+    envelope, lag = wave_shape(num_joints, amplitude_shape, phase_shape)
+    joint = torch.as_tensor(lag, dtype=time_s.dtype, device=time_s.device)
+    angles = amplitude * torch.sin(omega * time_s - phase_offset * joint)
+    if envelope is not None:
+        angles = angles * torch.as_tensor(envelope, dtype=time_s.dtype, device=time_s.device)
+    return angles
 
 
 class SerpenoidGait(nn.Module):
@@ -30,10 +41,18 @@ class SerpenoidGait(nn.Module):
     """
 
     def __init__(
-        self, action_mode: str, num_joints: int, amplitude: float, omega: float, phase_offset: float
+        self,
+        action_mode: str,
+        num_joints: int,
+        amplitude: float,
+        omega: float,
+        phase_offset: float,
+        amplitude_shape=(),
+        phase_shape=(),
     ):
         super().__init__()
         self.action_mode, self.num_joints = action_mode, num_joints
+        self.shape = (tuple(amplitude_shape), tuple(phase_shape))
         self.amplitude, self.omega, self.phase_offset = amplitude, omega, phase_offset
         action = ACTION_MODES[action_mode].gait_action(num_joints, amplitude, omega, phase_offset)
         self.varies = action is None
@@ -42,7 +61,12 @@ class SerpenoidGait(nn.Module):
     def forward(self, sim_time_s: torch.Tensor) -> torch.Tensor:
         if self.varies:  # "joints": the joint angles themselves
             return serpenoid_angles(
-                sim_time_s, self.num_joints, self.amplitude, self.omega, self.phase_offset
+                sim_time_s,
+                self.num_joints,
+                self.amplitude,
+                self.omega,
+                self.phase_offset,
+                *self.shape,
             )
         return self.constant.expand(*sim_time_s.shape[:-1], len(self.constant))
 
@@ -73,6 +97,8 @@ def serpenoid_policy(
         cfg.amplitude if amplitude is None else amplitude,
         cfg.omega if omega is None else omega,
         cfg.phase_offset if phase_offset is None else phase_offset,
+        cfg.amplitude_shape,
+        cfg.phase_shape,
     )
     return TensorDictModule(gait, in_keys=["sim_time_s"], out_keys=["action"])
 

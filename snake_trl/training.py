@@ -58,6 +58,10 @@ class TrainingError(RuntimeError):
     why, and the last good ``last.pt`` is kept."""
 
 
+class _Stopped(Exception):
+    """A signal arrived during the final evaluation; the message is the signal's name."""
+
+
 class _StopRequest:
     """SIGINT and SIGTERM ask the loop to stop at the end of the current batch, so the
     checkpoint it writes never holds a half-applied update."""
@@ -87,7 +91,8 @@ class Trainer:
     its metrics (``losses/*``) and the timing (``charts/*``), evaluate deterministically every
     ``eval.interval_frames`` (``eval/*``, keeping ``best.pt``), and write ``last.pt``. At the
     end, a final evaluation goes to ``eval.json``. SIGINT or SIGTERM stops it at the end of the
-    current batch, after ``last.pt``, with exit code 130. Resuming restores the frame count, the
+    current batch, after ``last.pt``, with exit code 130 (during the final evaluation: at its
+    next step, without ``eval.json``). Resuming restores the frame count, the
     weights, the torch RNG and everything in `state` (the optimizers, and the minibatch sampler,
     which carries a pre-drawn permutation from one batch to the next), so a run resumed where its
     episodes end is bit-identical to one that was never stopped (without reset noise: the
@@ -163,8 +168,8 @@ class Trainer:
             },
         )
 
-    def evaluation(self, episodes: int) -> tuple[dict, list[dict]]:
-        summary, results = evaluate_policy(self.actor, self.env, episodes, self.cfg.seed)
+    def evaluation(self, episodes: int, stop=None) -> tuple[dict, list[dict]]:
+        summary, results = evaluate_policy(self.actor, self.env, episodes, self.cfg.seed, stop)
         self.run.log({f"eval/{k}": v for k, v in summary.items()}, self.frames)
         if summary["episode_return"] > self.best_score:
             self.best_score = summary["episode_return"]
@@ -229,8 +234,8 @@ class Trainer:
             pbar.close()
             collector.shutdown()
 
-        try:  # a signal now waits for eval.json
-            summary, episodes = self.evaluation(cfg.eval.final_episodes)
+        try:
+            summary, episodes = self.evaluation(cfg.eval.final_episodes, stop)
             write_json_atomic(
                 {
                     "recipe": self.recipe.name,
@@ -241,6 +246,12 @@ class Trainer:
                 },
                 run.dir / "eval.json",
             )
+        except _Stopped as err:
+            print(
+                f"stopped by signal {err} during the final evaluation at {self.frames} frames; "
+                f"resume with resume={run.dir / 'last.pt'} (it runs that evaluation alone)"
+            )
+            raise SystemExit(130) from None
         finally:
             stop.restore()
             run.close()
@@ -316,12 +327,18 @@ def run_recipe(main, argv: list[str]) -> int:
 
 
 def evaluate_policy(
-    actor, config: SnakeConfig, episodes: int, seed: int
+    actor, config: SnakeConfig, episodes: int, seed: int, stop=None
 ) -> tuple[dict, list[dict]]:
-    """Deterministic episodes of `actor` on a fresh env: (summary, per-episode metrics)."""
+    """Deterministic episodes of `actor` on a fresh env: (summary, per-episode metrics). With
+    `stop` (a `_StopRequest`), a signal raises `_Stopped` at the next step."""
+
+    def check(_env, _td):
+        if stop is not None and stop.requested:
+            raise _Stopped(stop.requested)
+
     env = SnakeEnv(**config.to_dict(), seed=seed)
     try:
-        results = evaluate(env, actor, episodes=episodes)
+        results = evaluate(env, actor, episodes=episodes, callback=check)
     finally:
         env.close()
     return summarize(results), results

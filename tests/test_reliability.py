@@ -107,6 +107,44 @@ def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
     assert not list(run_dir.glob(".*.tmp")), "no half-written file is left behind"
 
 
+@pytest.mark.slow
+def test_a_signal_during_the_final_evaluation_stops_it_within_seconds(tmp_path):
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "ppo_snake.py"),
+            *ALIGNED,
+            "collector.total_frames=256",
+            "eval.final_episodes=40",  # about a minute of evaluation
+            f"logger.run_dir={run_dir}",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "last.pt").exists():  # the last batch is in: evaluation starts
+            assert proc.poll() is None, proc.stderr.read()[-2000:]
+            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            time.sleep(0.2)
+        time.sleep(2)
+        proc.send_signal(signal.SIGTERM)
+        sent = time.monotonic()
+        out, err = proc.communicate(timeout=60)
+        waited = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert waited < 10, f"the evaluation went on for {waited:.0f} s after SIGTERM"
+    assert "during the final evaluation" in out and "resume with resume=" in out
+    assert not (run_dir / "eval.json").exists()
+    assert load_checkpoint(run_dir / "last.pt")["frames"] == 256
+
+
 def test_dead_parallel_worker_is_an_error_not_a_hang():
     env = YieldingParallelEnv(2, partial(SnakeEnv, 5, seed=0))
     try:

@@ -123,3 +123,26 @@ def test_the_recipe_gathers_every_result_and_skips_one_that_does_not_parse(tmp_p
     assert front[0]["gait"]["amplitude_shape"] == [0.2]
     with pytest.raises(ValueError, match="num_joints=10 has no wave frontier; accepted: \\[17\\]"):
         wave_mod.load_wave_frontier(10, data)
+
+
+def test_the_equation_policy_plays_the_same_wave_in_every_mode():
+    from snake_trl import SnakeEnv, serpenoid_policy
+
+    shape = {"amplitude_shape": (0.5,), "phase_shape": (-0.3,), **GAIT}
+    rollouts = {}
+    for mode in ("serpenoid", "joints", "residual"):
+        env = SnakeEnv(num_joints=5, action_mode=mode, seed=0, **shape)
+        try:
+            rollouts[mode] = env.rollout(20, serpenoid_policy(env))["next", "joint_angle"]
+        finally:
+            env.close()
+    plain = SnakeEnv(num_joints=5, action_mode="serpenoid", seed=0, **GAIT)
+    try:
+        serpenoid = plain.rollout(20, serpenoid_policy(plain))["next", "joint_angle"]
+    finally:
+        plain.close()
+    # the actions are float32 (and "joints" computes the angles from float32 time), which the
+    # contacts amplify a little over 20 steps; the shape itself moves the joints by far more
+    for mode in ("joints", "residual"):
+        np.testing.assert_allclose(rollouts[mode], rollouts["serpenoid"], atol=2e-3)
+    assert (rollouts["serpenoid"] - serpenoid).abs().max() > 1e-2
