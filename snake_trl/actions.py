@@ -86,9 +86,12 @@ class ActionMode:
         raise NotImplementedError
 
     @staticmethod
-    def gait_action(num_joints: int, amplitude, omega, phase_offset) -> list[float] | None:
-        """The constant action that plays the serpenoid (A, omega, phi) in this mode, or None
-        where that action changes with time."""
+    def gait_action(
+        num_joints: int, amplitude, omega, phase_offset, shape=((), ())
+    ) -> list[float] | None:
+        """The constant action that plays the wave (A, omega, phi) of shape `shape` (the
+        config's ``amplitude_shape`` and ``phase_shape``) in this mode, or None where that
+        action changes with time."""
         return None
 
     def _wave(self, amplitude, omega, phase_offset) -> np.ndarray:
@@ -115,7 +118,7 @@ class Omega(ActionMode):
     config_gait = ("amplitude", "phase_offset")
 
     @staticmethod
-    def gait_action(num_joints, amplitude, omega, phase_offset):
+    def gait_action(num_joints, amplitude, omega, phase_offset, shape=((), ())):
         return [omega]
 
     @staticmethod
@@ -138,7 +141,7 @@ class Serpenoid(ActionMode):
         return [config.amplitude_range, config.omega_range, config.phase_offset_range]
 
     @staticmethod
-    def gait_action(num_joints, amplitude, omega, phase_offset):
+    def gait_action(num_joints, amplitude, omega, phase_offset, shape=((), ())):
         return [amplitude, omega, phase_offset]
 
     def targets(self, actions):
@@ -203,7 +206,7 @@ class Residual(ActionMode):
     config_gait = ("amplitude", "omega", "phase_offset")
 
     @staticmethod
-    def gait_action(num_joints, amplitude, omega, phase_offset):
+    def gait_action(num_joints, amplitude, omega, phase_offset, shape=((), ())):
         return [0.0] * num_joints
 
     @staticmethod
@@ -245,3 +248,77 @@ class SmoothResidual(Residual):
         self.correction = self.correction + self.gain * (actions - self.correction)
         cfg = self.config
         return self._wave(cfg.amplitude, cfg.omega, cfg.phase_offset) + self.correction
+
+
+@register
+class Wave(ActionMode):
+    """The action is (A, omega, phi, a_1, p_1): the serpenoid's parameters and the linear terms
+    of the wave's amplitude envelope and lag profile (`wave_shape`), used as given every step;
+    the config's higher terms, if any, are kept. (A, omega, phi, 0, 0) is the serpenoid."""
+
+    name = "wave"
+    label = "A (rad)"
+
+    @staticmethod
+    def bounds(config):
+        slope = config.wave_slope_range
+        return [config.amplitude_range, config.omega_range, config.phase_offset_range, slope, slope]
+
+    @staticmethod
+    def gait_action(num_joints, amplitude, omega, phase_offset, shape=((), ())):
+        a1, p1 = (float(terms[0]) if len(terms) else 0.0 for terms in shape)
+        return [amplitude, omega, phase_offset, a1, p1]
+
+    def __init__(self, config, num_snakes):
+        super().__init__(config, num_snakes)
+        n = config.num_joints
+        rest = [(0.0, *terms[1:]) for terms in (config.amplitude_shape, config.phase_shape)]
+        envelope, lag = wave_shape(n, *rest)
+        self.rest_envelope = np.ones(n) if envelope is None else envelope
+        self.rest_gaps = np.diff(lag)
+        self.s = np.linspace(-1.0, 1.0, n)
+        self.mid = (np.arange(n - 1) + 0.5) * 2.0 / (n - 1) - 1.0
+
+    def targets(self, actions):
+        amplitude, omega, phi, a1, p1 = (actions[:, k : k + 1] for k in range(5))
+        envelope = self.rest_envelope + a1 * self.s
+        gaps = self.rest_gaps + p1 * self.mid
+        lag = np.concatenate([np.zeros((len(actions), 1)), np.cumsum(gaps, axis=1)], axis=1)
+        targets = amplitude * envelope * np.sin(self.phase[:, None] - phi * lag)
+        self.phase = self.phase + omega[:, 0] * self.config.control_dt
+        return targets
+
+
+@register
+class SmoothWave(Wave):
+    """The action is the (A, omega, phi, a_1, p_1) the wave's parameters follow through a
+    first-order low-pass filter of time constant ``parameter_smoothing_s``, as
+    `SmoothSerpenoid`'s, starting each episode from the config's gait; the current parameters
+    are observed. A policy that chooses the wave's parameters changes the gait slowly, so its
+    exploration noise costs little energy."""
+
+    name = "smooth_wave"
+    label = "A target (rad)"
+    observed = ("amplitude", "omega", "phase_offset", "amplitude_slope", "phase_slope")
+
+    def __init__(self, config, num_snakes):
+        super().__init__(config, num_snakes)
+        shape = (config.amplitude_shape, config.phase_shape)
+        self.start = np.array(
+            Wave.gait_action(
+                config.num_joints, config.amplitude, config.omega, config.phase_offset, shape
+            )
+        )
+        self.params = np.tile(self.start, (num_snakes, 1))
+        self.gain = _smoothing_gain(config)
+
+    def reset(self, index):
+        super().reset(index)
+        self.params[index] = self.start
+
+    def observe(self, index):
+        return self.params[index].copy()
+
+    def targets(self, actions):
+        self.params = self.params + self.gain * (actions - self.params)
+        return super().targets(self.params)

@@ -61,8 +61,9 @@ class SnakeConfig:
     """Revolute z-axis joints; the body has `num_joints + 1` spheres. Accepted: 2 to 64."""
     action_mode: str = "omega"
     """"omega" (the paper's), "serpenoid" (A, omega, phi), "joints" (one angle per joint),
-    "smooth_serpenoid" (low-pass filtered A, omega, phi) or "residual" (the config's serpenoid
-    plus a correction per joint); `snake_trl.actions` defines them."""
+    "smooth_serpenoid" (low-pass filtered A, omega, phi), "residual" or "smooth_residual" (the
+    config's wave plus a correction per joint), "wave" or "smooth_wave" (A, omega, phi and the
+    wave's linear shape terms); `snake_trl.actions` defines them."""
     amplitude: float = 0.2
     """Serpenoid amplitude A in rad: fixed in "omega" mode, the base gait's in "residual" mode,
     the start in "smooth_serpenoid" mode."""
@@ -85,6 +86,9 @@ class SnakeConfig:
     """Bounds of the A action in rad ("serpenoid" mode)."""
     phase_offset_range: tuple[float, float] = (0.0, 1.5)
     """Bounds of the phi action in rad ("serpenoid" mode)."""
+    wave_slope_range: tuple[float, float] = (-0.95, 0.95)
+    """Bounds of the linear envelope and lag terms a_1 and p_1 ("wave" and "smooth_wave"
+    modes)."""
     residual_limit: float = 0.1
     """Bound in rad of each joint's correction in "residual" mode."""
     parameter_smoothing_s: float = 1.0
@@ -158,7 +162,7 @@ class SnakeConfig:
         _check_int("max_episode_steps", self.max_episode_steps, 1, 10**9)
         if self.goal_radius is not None:
             _check_real("goal_radius", self.goal_radius, low=0.0, low_open=True)
-        for name in ("omega_range", "amplitude_range", "phase_offset_range"):
+        for name in ("omega_range", "amplitude_range", "phase_offset_range", "wave_slope_range"):
             low, high = _check_range(name, getattr(self, name))
             setattr(self, name, (low, high))
         if self.amplitude_range[1] > self.joint_limit:

@@ -59,9 +59,18 @@ class SnakeEnv(EnvBase):
     | ``residual``           | (N,)  | a correction (rad) per joint,    | ``residual_limit``       |
     |                        |       | added to the config's serpenoid  | [-0.1, 0.1]              |
     | ``joints``             | (N,)  | target angle per joint (rad)     | ``joint_limit`` [-1, 1]  |
+    | ``smooth_residual``    | (N,)  | the correction the joints follow | as ``residual``          |
+    |                        |       | through the low-pass filter      |                          |
+    | ``wave``               | (5,)  | A, omega, phi and the linear     | as ``serpenoid``, and    |
+    |                        |       | envelope and lag terms a_1, p_1  | ``wave_slope_range``     |
+    |                        |       |                                  | [-0.95, 0.95]            |
+    | ``smooth_wave``        | (5,)  | the (A, omega, phi, a_1, p_1)    | as ``wave``              |
+    |                        |       | the wave follows, low-pass       |                          |
+    |                        |       | filtered                         |                          |
 
     `snake_trl.actions` defines the modes, one class each; a new one is registered there.
-    ``smooth_serpenoid`` appends its current (A, omega, phi) to the observation, ``residual``
+    ``smooth_serpenoid`` appends its current (A, omega, phi) to the observation,
+    ``smooth_wave`` its current (A, omega, phi, a_1, p_1), ``residual`` and ``smooth_residual``
     the sine and cosine of the wave phase psi.
 
     An out-of-range action is clipped to the spec before it is used, as Gymnasium's MuJoCo envs

@@ -54,7 +54,9 @@ class SerpenoidGait(nn.Module):
         self.action_mode, self.num_joints = action_mode, num_joints
         self.shape = (tuple(amplitude_shape), tuple(phase_shape))
         self.amplitude, self.omega, self.phase_offset = amplitude, omega, phase_offset
-        action = ACTION_MODES[action_mode].gait_action(num_joints, amplitude, omega, phase_offset)
+        action = ACTION_MODES[action_mode].gait_action(
+            num_joints, amplitude, omega, phase_offset, self.shape
+        )
         self.varies = action is None
         self.register_buffer("constant", torch.tensor(action or [], dtype=torch.float32))
 

@@ -146,3 +146,43 @@ def test_the_equation_policy_plays_the_same_wave_in_every_mode():
     for mode in ("joints", "residual"):
         np.testing.assert_allclose(rollouts[mode], rollouts["serpenoid"], atol=2e-3)
     assert (rollouts["serpenoid"] - serpenoid).abs().max() > 1e-2
+
+
+def wave_targets(mode, action, steps=3, **kwargs):
+    cfg = SnakeConfig(num_joints=6, action_mode=mode, **kwargs)
+    batch = SnakeBatch(cfg, 2)
+    try:
+        batch.reset()
+        return np.stack([batch.joint_targets(np.tile(action, (2, 1))) for _ in range(steps)])
+    finally:
+        batch.close()
+
+
+def test_the_wave_mode_plays_the_serpenoid_at_zero_slopes_and_the_shaped_wave_otherwise():
+    a, w, phi = GAIT.values()
+    serpenoid = wave_targets("serpenoid", [a, w, phi])
+    np.testing.assert_array_equal(wave_targets("wave", [a, w, phi, 0.0, 0.0]), serpenoid)
+    shaped = wave_targets("serpenoid", [a, w, phi], amplitude_shape=(0.4,), phase_shape=(-0.3,))
+    np.testing.assert_allclose(wave_targets("wave", [a, w, phi, 0.4, -0.3]), shaped, atol=1e-12)
+    # the config's higher terms stay; the action's slopes replace its linear ones
+    higher = {"amplitude_shape": (0.1, 0.2), "phase_shape": (0.0, -0.1)}
+    expected = wave_targets(
+        "serpenoid", [a, w, phi], amplitude_shape=(0.4, 0.2), phase_shape=(-0.3, -0.1)
+    )
+    got = wave_targets("wave", [a, w, phi, 0.4, -0.3], **higher)
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+
+
+def test_the_smooth_wave_starts_at_the_configs_gait_and_observes_its_parameters():
+    shape = {"amplitude_shape": (0.4,), "phase_shape": (-0.3,), **GAIT}
+    start = [*GAIT.values(), 0.4, -0.3]
+    held = wave_targets("smooth_wave", start, **shape)
+    np.testing.assert_allclose(held, wave_targets("serpenoid", list(GAIT.values()), **shape))
+    cfg = SnakeConfig(num_joints=6, action_mode="smooth_wave", **shape)
+    assert cfg.observation_size == 9 + 5 and len(cfg.action_low) == 5
+    batch = SnakeBatch(cfg, 1)
+    try:
+        obs = batch.reset()["observation"]
+        np.testing.assert_allclose(obs[0, 9:], start)
+    finally:
+        batch.close()
