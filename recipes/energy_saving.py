@@ -34,7 +34,6 @@ import matplotlib
 import numpy as np
 
 from snake_trl.actions import ACTION_MODES
-from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
 from snake_trl.frontier import (
     RESET_NOISE,
@@ -44,11 +43,11 @@ from snake_trl.frontier import (
     summarize_starts,
 )
 from snake_trl.keys import GAIT_METRICS
+from snake_trl.matched import configurations
 from snake_trl.paper import PAPER_RESULTS
 from snake_trl.plots import binned, frontier_line
 from snake_trl.report import rescored_front
 from snake_trl.rundir import (
-    finished_run,
     read_eval,
     read_scalar,
     save_figure,
@@ -76,29 +75,6 @@ TARGET_SPEEDS = (0.30, 0.35, 0.50)
 SPEED_MATCH = 0.05
 """A configuration is at a target speed when its mean speed lies within 5% of it."""
 KEYS = tuple(GAIT_METRICS)
-
-
-def configurations(sweeps: list[Path]) -> dict[str, list[Path]]:
-    """Finished runs by configuration (``<sweep>/<run name without __s<seed>>``), seed order."""
-    out: dict[str, list[Path]] = {}
-    for sweep in sweeps:
-        runs = [d for d in sweep.glob("*__s*") if d.is_dir() and finished_run(d)]
-        for run in sorted(runs, key=lambda d: int(d.name.rsplit("__s", 1)[1])):
-            out.setdefault(f"{sweep.name}/{run.name.rsplit('__s', 1)[0]}", []).append(run)
-    for name, runs in out.items():
-        settings = {json.dumps(_settings(run), sort_keys=True) for run in runs}
-        if len(settings) > 1:
-            raise ConfigError(
-                f"the seeds of {name} were trained with different settings; "
-                "accepted: one configuration per sweep directory and preset"
-            )
-    return out
-
-
-def _settings(run: Path) -> dict:
-    """A run's config without what may differ between seeds of one configuration."""
-    config = json.loads((run / "config.json").read_text())
-    return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}
 
 
 def seed_row(config: str, run: Path, summary: dict, hand: dict, front: list) -> dict:

@@ -42,26 +42,46 @@ from snake_trl.training import run_recipe
 from snake_trl.wave import load_wave_frontier
 
 GAIT = ("amplitude", "omega", "phase_offset")
+SHAPE = ("amplitude_shape", "phase_shape")
 PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
 TIME_BOUND = PPO["time_to_target_s"] / SERPENOID["time_to_target_s"]  # 28.2 / 33 s
 POWER_BOUND = PPO["mean_power_w"] / SERPENOID["mean_power_w"]  # 0.152 / 0.247 W
 BEST_FILES = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
 
 
+def bracket(front: list[dict], speeds: list[float], margin: float = 0.05) -> list[dict]:
+    """The frontier's gaits (sorted by speed) that span `speeds` with `margin` to spare: from the
+    last one below the slowest to the first one above the fastest."""
+    front = sorted(front, key=lambda p: p["speed_mps"])
+    low, high = (1 - margin) * min(speeds), (1 + margin) * max(speeds)
+    first = max([i for i, p in enumerate(front) if p["speed_mps"] <= low], default=0)
+    last = min([i for i, p in enumerate(front) if p["speed_mps"] >= high], default=len(front) - 1)
+    return front[first : last + 1]
+
+
 def references(config, speeds, cache):
-    """The hand-tuned gait, and the frontiers' gaits near `speeds`, over both start sets."""
-    hand = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))[
-        ("hand", config.num_joints)
-    ][0]
-    low, high = 0.8 * min(speeds), 1.2 * max(speeds)
-    serpenoid = [p for p in load_frontier(config.num_joints) if low <= p["speed_mps"] <= high]
+    """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets.
+    On the selection starts, ``recipes/baselines.py``'s episodes serve where it played a gait."""
+    played = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))
+    hand = played[("hand", config.num_joints)][0]
+    known = {
+        tuple(g[k] for k in GAIT): g["episodes"]
+        for g in [hand, *played.get(("frontier", config.num_joints), [])]
+    }
+    serpenoid = bracket(load_frontier(config.num_joints), speeds)
     wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
     gaits = {"hand": [{k: hand[k] for k in GAIT}], "serpenoid": serpenoid, "wave": wave}
+
+    def episodes(gait, starts):
+        key = tuple(gait[k] for k in GAIT)
+        if starts == SELECTION_STARTS and not gait.get("amplitude_shape") and key in known:
+            return known[key]
+        return gait_starts(
+            config, {k: gait[k] for k in (*GAIT, *SHAPE) if k in gait}, starts, cache
+        )
+
     return {
-        which: {
-            name: [gait_starts(config, g, starts, cache) for g in group]
-            for name, group in gaits.items()
-        }
+        which: {name: [episodes(g, starts) for g in group] for name, group in gaits.items()}
         for which, starts in (("selection", SELECTION_STARTS), ("held_out", HELD_OUT_STARTS))
     }
 

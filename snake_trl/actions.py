@@ -163,20 +163,17 @@ class Joints(ActionMode):
         return actions
 
 
-@register
-class SmoothSerpenoid(Serpenoid):
-    """The action is the (A, omega, phi) the gait moves toward: the gait's parameters follow it
-    through a first-order low-pass filter of time constant ``parameter_smoothing_s``,
-    ``p <- p + (1 - exp(-dt / tau)) (a - p)``, starting each episode from the config's
-    (amplitude, omega, phase_offset). The current parameters are observed."""
-
-    name = "smooth_serpenoid"
-    label = "A target (rad)"
-    observed = ("amplitude", "omega", "phase_offset")
+class _Filtered(ActionMode):
+    """A mode whose parameters follow its action through a first-order low-pass filter of time
+    constant ``parameter_smoothing_s``, ``p <- p + (1 - exp(-dt / tau)) (a - p)``, starting each
+    episode from the config's gait (the mode's `gait_action`); the current parameters are
+    observed. Put it before the unfiltered mode in the bases."""
 
     def __init__(self, config, num_snakes):
         super().__init__(config, num_snakes)
-        self.start = np.array([config.amplitude, config.omega, config.phase_offset])
+        shape = (config.amplitude_shape, config.phase_shape)
+        gait = (config.amplitude, config.omega, config.phase_offset)
+        self.start = np.array(self.gait_action(config.num_joints, *gait, shape))
         self.params = np.tile(self.start, (num_snakes, 1))
         self.gain = _smoothing_gain(config)
 
@@ -189,8 +186,19 @@ class SmoothSerpenoid(Serpenoid):
 
     def targets(self, actions):
         self.params = self.params + self.gain * (actions - self.params)
-        p = self.params
-        return self._wave(p[:, :1], p[:, 1], p[:, 2:])
+        return super().targets(self.params)
+
+
+@register
+class SmoothSerpenoid(_Filtered, Serpenoid):
+    """The action is the (A, omega, phi) the gait moves toward: the gait's parameters follow it
+    through a first-order low-pass filter of time constant ``parameter_smoothing_s``,
+    ``p <- p + (1 - exp(-dt / tau)) (a - p)``, starting each episode from the config's
+    (amplitude, omega, phase_offset). The current parameters are observed."""
+
+    name = "smooth_serpenoid"
+    label = "A target (rad)"
+    observed = ("amplitude", "omega", "phase_offset")
 
 
 @register
@@ -290,35 +298,12 @@ class Wave(ActionMode):
 
 
 @register
-class SmoothWave(Wave):
-    """The action is the (A, omega, phi, a_1, p_1) the wave's parameters follow through a
-    first-order low-pass filter of time constant ``parameter_smoothing_s``, as
-    `SmoothSerpenoid`'s, starting each episode from the config's gait; the current parameters
-    are observed. A policy that chooses the wave's parameters changes the gait slowly, so its
-    exploration noise costs little energy."""
+class SmoothWave(_Filtered, Wave):
+    """The action is the (A, omega, phi, a_1, p_1) the wave's parameters follow through the
+    low-pass filter of `SmoothSerpenoid`, starting each episode from the config's gait; the
+    current parameters are observed. A policy that chooses the wave's parameters so changes the
+    gait slowly, and its exploration noise costs little energy."""
 
     name = "smooth_wave"
     label = "A target (rad)"
     observed = ("amplitude", "omega", "phase_offset", "amplitude_slope", "phase_slope")
-
-    def __init__(self, config, num_snakes):
-        super().__init__(config, num_snakes)
-        shape = (config.amplitude_shape, config.phase_shape)
-        self.start = np.array(
-            Wave.gait_action(
-                config.num_joints, config.amplitude, config.omega, config.phase_offset, shape
-            )
-        )
-        self.params = np.tile(self.start, (num_snakes, 1))
-        self.gain = _smoothing_gain(config)
-
-    def reset(self, index):
-        super().reset(index)
-        self.params[index] = self.start
-
-    def observe(self, index):
-        return self.params[index].copy()
-
-    def targets(self, actions):
-        self.params = self.params + self.gain * (actions - self.params)
-        return super().targets(self.params)

@@ -72,18 +72,12 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     assert load_checkpoint(straight / "last.pt")["frames"] == 512
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
-    run_dir = tmp_path / "run"
+def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):
+    """Start ppo_snake.py into `run_dir`, send `sig` `delay` seconds after its first
+    ``last.pt``; (the process, its stdout, its stderr, seconds from the signal to its end)."""
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            str(ROOT / "recipes" / "ppo_snake.py"),
-            *ALIGNED,
-            "collector.total_frames=1000000",
-            f"logger.run_dir={run_dir}",
-        ],
+        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *ALIGNED, *args]
+        + [f"logger.run_dir={run_dir}"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -95,11 +89,21 @@ def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
             assert proc.poll() is None, proc.stderr.read()[-2000:]
             assert time.monotonic() < deadline, "no checkpoint within 120 s"
             time.sleep(0.2)
+        time.sleep(delay)
         proc.send_signal(sig)
+        sent = time.monotonic()
         out, err = proc.communicate(timeout=60)
+        return proc, out, err, time.monotonic() - sent
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
+    run_dir = tmp_path / "run"
+    proc, out, err, _ = signal_at_first_checkpoint(run_dir, sig, "collector.total_frames=1000000")
     assert proc.returncode == 130, err[-2000:]
     assert "resume with resume=" in out
     ckpt = load_checkpoint(run_dir / "last.pt")
@@ -110,34 +114,13 @@ def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
 @pytest.mark.slow
 def test_a_signal_during_the_final_evaluation_stops_it_within_seconds(tmp_path):
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            str(ROOT / "recipes" / "ppo_snake.py"),
-            *ALIGNED,
-            "collector.total_frames=256",
-            "eval.final_episodes=40",  # about a minute of evaluation
-            f"logger.run_dir={run_dir}",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    proc, out, err, waited = signal_at_first_checkpoint(
+        run_dir,
+        signal.SIGTERM,
+        "collector.total_frames=256",  # one batch: its last.pt starts the final evaluation
+        "eval.final_episodes=40",  # about a minute of evaluation
+        delay=2.0,
     )
-    try:
-        deadline = time.monotonic() + 120
-        while not (run_dir / "last.pt").exists():  # the last batch is in: evaluation starts
-            assert proc.poll() is None, proc.stderr.read()[-2000:]
-            assert time.monotonic() < deadline, "no checkpoint within 120 s"
-            time.sleep(0.2)
-        time.sleep(2)
-        proc.send_signal(signal.SIGTERM)
-        sent = time.monotonic()
-        out, err = proc.communicate(timeout=60)
-        waited = time.monotonic() - sent
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert proc.returncode == 130, err[-2000:]
     assert waited < 10, f"the evaluation went on for {waited:.0f} s after SIGTERM"
     assert "during the final evaluation" in out and "resume with resume=" in out
