@@ -16,6 +16,7 @@ from __future__ import annotations
 import ast
 import importlib
 import importlib.util
+import os
 import sys
 
 COMMANDS = {
@@ -61,7 +62,14 @@ def usage(prefix: str = "") -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        return _main(sys.argv[1:] if argv is None else list(argv))
+    except BrokenPipeError:  # `snake-trl --help | head`: the reader left; so do we, quietly
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python's advice for a closed pipe)
+        return 1
+
+
+def _main(argv: list[str]) -> int:
     if not argv or argv[0] in HELP:
         print(usage())
         return 0 if argv else 2

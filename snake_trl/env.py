@@ -303,11 +303,18 @@ class SnakeEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        if mask is None or self.num_envs is None:
-            index = np.arange(self.core.num_snakes)
+        count = self.core.num_snakes
+        if mask is None:
+            index = np.arange(count)
         else:
-            index = mask.reshape(self.num_envs).nonzero().flatten().numpy()
+            if mask.dtype != torch.bool or mask.numel() != count:
+                raise ValueError(
+                    f"_reset mask of shape {tuple(mask.shape)} and dtype {mask.dtype} is not "
+                    f"accepted; accepted: a torch.bool mask of {count} element(s), one per snake"
+                )
+            index = mask.reshape(count).nonzero().flatten().numpy()
             if not len(index):  # an empty mask resets nothing, as in TorchRL
+                self.core.require("a reset with an all-False _reset mask")
                 return self._to_tensordict({k: v.copy() for k, v in self.core._last.items()})
         return self._to_tensordict(self.core.reset(index, self._initial_joint_angles(index)))
 

@@ -2,8 +2,8 @@
 
 A wave gait is the serpenoid ``(A, omega, phi)`` with a shape along the body: an amplitude
 envelope and a lag profile (`snake_trl.actions.wave_shape`, the config's ``amplitude_shape``
-and ``phase_shape``). The searched family has the linear terms of both, five numbers in all
-(`SPACE`); with both zero it is the serpenoid.
+and ``phase_shape``). The searched family has the linear terms of both: five numbers in all,
+the four of `SPACE` and omega; with both terms zero it is the serpenoid.
 
 The frontier is found one target speed at a time: CMA-ES (the ``cma`` package) minimises the
 mean cost of transport over the search starts, subject to a mean speed within `SPEED_TOLERANCE`

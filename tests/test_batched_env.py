@@ -134,3 +134,32 @@ def test_an_empty_reset_mask_resets_nothing(make_env):
     again = env.reset(td.clone().set("_reset", torch.zeros(3, 1, dtype=torch.bool)))
     assert torch.equal(again["observation"], td["observation"])
     assert (again["sim_time_s"] > 0).all(), "no snake went back to its start"
+
+
+@pytest.mark.parametrize(
+    ("num_envs", "mask"),
+    [
+        (2, torch.ones(2, 2, dtype=torch.bool)),
+        (2, torch.ones(2, 1)),
+        (None, torch.ones(2, dtype=torch.bool)),
+    ],
+)
+def test_a_reset_mask_of_the_wrong_shape_or_dtype_is_named(make_env, num_envs, mask):
+    env = make_env(5, seed=0, num_envs=num_envs)
+    env.reset()
+    td = env.reset().set("_reset", mask)
+    with pytest.raises(
+        ValueError, match=r"_reset mask of shape .* is not accepted; accepted: a torch.bool"
+    ):
+        env.reset(td)
+
+
+def test_an_unbatched_reset_with_a_false_mask_does_not_reset(make_env):
+    env = make_env(5, seed=0)
+    td = env.reset()
+    td["action"] = torch.full((1,), 1.5)
+    moved = env.step(td)["next"]
+    kept = env.reset(moved.clone().set("_reset", torch.zeros(1, dtype=torch.bool)))
+    torch.testing.assert_close(kept["observation"], moved["observation"])
+    fresh = env.reset(moved.clone().set("_reset", torch.ones(1, dtype=torch.bool)))
+    assert not torch.equal(fresh["observation"], moved["observation"])

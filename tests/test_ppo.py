@@ -256,7 +256,10 @@ def test_plot_curves(tiny_run, tmp_path):
     run_script("plot_curves.py", str(tiny_run), str(tiny_run), "--out", str(out))
     assert out.stat().st_size > 1000
     proc = run_script("plot_curves.py", str(tmp_path), "--out", str(out), check=False)
-    assert proc.returncode == 2 and "does not exist" in proc.stderr
+    assert proc.returncode == 2 and "is not a run directory (it has no config.json)" in proc.stderr
+    proc = run_script("plot_curves.py", str(tiny_run), "--metric", "train/nothing", check=False)
+    assert proc.returncode == 2 and "has logged no 'train/nothing'" in proc.stderr
+    assert "eval/speed_mps" in proc.stderr  # what it has instead
 
 
 def snapshot(run_dir):
