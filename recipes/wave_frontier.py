@@ -59,33 +59,50 @@ def run_task(num_joints: int, speed: float, seed: int, out: Path) -> dict:
     )
     result["num_joints"] = num_joints
     result["x0"] = {"shape": x0, "omega": start["omega"]}
+    path = out / f"result_{name}.json"
+    old = _read(path)
     if result["gait"] is not None:
-        result["report"] = score_wave(config, result["gait"], REPORT_STARTS)
-        result["held_out"] = score_wave(config, result["gait"], HELD_OUT_STARTS)
-    write_json_atomic(result, out / f"result_{name}.json")
+        for key, starts in (("report", REPORT_STARTS), ("held_out", HELD_OUT_STARTS)):
+            same = old.get("gait") == result["gait"] and key in old  # re-scored already
+            result[key] = old[key] if same else score_wave(config, result["gait"], starts)
+    write_json_atomic(result, path)
     return result
 
 
-def gather(command: str, out: Path, path: Path) -> dict:
-    """Every result file in `out` into `path` (``envs/wave_frontier.json``)."""
+def _read(path: Path) -> dict:
+    """A result file, or {} if it is missing or does not parse."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def gather(options: str, out: Path, path: Path) -> dict:
+    """Every result file in `out` into `path` (``envs/wave_frontier.json``), with the command
+    that remakes them all (`options` appended)."""
     from snake_trl.rundir import write_json_atomic
     from snake_trl.wave import SEARCH_STARTS, SPEED_TOLERANCE
 
     data = {
-        "_made_by": command,
         "_searched_over": f"starts {SEARCH_STARTS.start}-{SEARCH_STARTS.stop - 1}, reset noise "
         f"0.05 rad, mean speed within {SPEED_TOLERANCE:.0%} of the target",
         "_report": f"starts {REPORT_STARTS.start}-{REPORT_STARTS.stop - 1}",
         "_held_out": f"starts {HELD_OUT_STARTS.start}-{HELD_OUT_STARTS.stop - 1}",
     }
     for result_path in sorted(out.glob("result_n*_v*.json")):
-        try:
-            result = json.loads(result_path.read_text())
-        except (OSError, ValueError):
+        result = _read(result_path)
+        if not result:
             print(f"warning: {result_path} does not parse; skipped", file=sys.stderr)
             continue
         count = data.setdefault(str(result["num_joints"]), {})
         count[f"{result['target_speed']:.2f}"] = result
+    counts = sorted(k for k in data if k.isdigit())
+    speeds = sorted({v for k in counts for v in data[k]})
+    data["_made_by"] = (
+        f"python recipes/wave_frontier.py --joints {','.join(counts)} --speeds "
+        f"{','.join(speeds)} {options}"
+    )
     write_json_atomic(data, path)
     return data
 
@@ -171,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             except Exception as err:  # one search failing costs only that search
                 failed.append((n, v))
                 print(f"{task_name(n, v)}: failed: {err!r}", file=sys.stderr)
-    command = f"python recipes/wave_frontier.py --joints {args.joints} --seed {args.seed}"
-    data = gather(command, args.out, args.data)
+    data = gather(f"--seed {args.seed}", args.out, args.data)
     plot(data, args.out / "frontier.png")
     return 1 if failed else 0
 

@@ -116,8 +116,10 @@ def test_the_recipe_gathers_every_result_and_skips_one_that_does_not_parse(tmp_p
         (tmp_path / name).write_text(json.dumps(result))
     (tmp_path / "result_n17_v0.50.json").write_text("{")
     data = tmp_path / "wave_frontier.json"
-    wave_frontier.gather("cmd", tmp_path, data)
+    wave_frontier.gather("--seed 0", tmp_path, data)
     assert "result_n17_v0.50.json does not parse; skipped" in capsys.readouterr().err
+    made_by = json.loads(data.read_text())["_made_by"]
+    assert made_by == "python recipes/wave_frontier.py --joints 17 --speeds 0.35,0.40 --seed 0"
     front = wave_mod.load_wave_frontier(17, data)
     assert [p["target_speed"] for p in front] == [0.35, 0.40]
     assert front[0]["gait"]["amplitude_shape"] == [0.2]
