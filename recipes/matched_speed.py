@@ -110,7 +110,9 @@ def table(summary: dict) -> str:
         cells = [fmt(s["speed_mps"]), fmt(s["cost_of_transport"])]
         for front in ("serpenoid", "wave"):
             ratio = s[f"cot_ratio_{front}"]
-            note = f" ({ratio['outside']} outside its speeds)" if ratio["outside"] else ""
+            notes = [f"{ratio['outside']} outside its speeds"] * bool(ratio["outside"])
+            notes += [f"{ratio['at_end']} at its end point, within 3%"] * bool(ratio["at_end"])
+            note = f" ({'; '.join(notes)})" if notes else ""
             cells.append(fmt(ratio) + note)
         cells += [fmt(s["time_ratio"]), fmt(s["power_ratio"]), "yes" if meets(s) else "no"]
         lines.append(f"| {name} | {s['seeds']} | " + " | ".join(cells) + " |")

@@ -7,7 +7,8 @@ first reset of ``SnakeEnv(seed=k, reset_noise=0.05)``): the selection starts
 (`HELD_OUT_STARTS`, which no choice saw and on which every claim rests). A seed's value is its
 mean over the starts. A ratio to a frontier sets a seed's cost of transport against the
 frontier's, interpolated at the seed's own speed between the frontier's gaits as scored over the
-same starts.
+same starts; a seed just outside the frontier's speeds, within the 3% its points were searched
+to, is set against the end point (and counted).
 
 Intervals are a paired bootstrap (`bootstrap`): each replicate draws the seeds and the starts
 with replacement, the same starts for the learned gaits and for the references, and recomputes
@@ -34,6 +35,9 @@ SELECTION_STARTS = range(20)
 HELD_OUT_STARTS = range(1000, 1020)
 KEYS = ("reached", *GAIT_METRICS)
 BOOTSTRAP = 2000
+SPEED_TOLERANCE = 0.03
+"""A seed within 3% of a frontier's end speed is set against that end point: the tolerance the
+wave frontier's points were searched with (`snake_trl.wave.SPEED_TOLERANCE`)."""
 GAIT_KEYS = ("amplitude", "omega", "phase_offset", "amplitude_shape", "phase_shape")
 
 
@@ -128,17 +132,23 @@ def _mean(values: np.ndarray, axis: int = -1) -> np.ndarray:
         return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
-def _interp(speed: np.ndarray, front_speed: np.ndarray, front_cot: np.ndarray) -> np.ndarray:
+def _interp(
+    speed: np.ndarray, front_speed: np.ndarray, front_cot: np.ndarray, tolerance: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Each row's frontier CoT at `speed` (..., seeds), linear between the points sorted by
-    speed; NaN outside their speeds. `front_*` are (..., points)."""
-    out = np.full(speed.shape, np.nan)
+    speed; a speed outside them but within `tolerance` (relative) of the nearest end takes
+    that end's CoT, the tolerance a frontier point was searched with; NaN beyond. Also returns
+    where the end was taken. `front_*` are (..., points)."""
+    out, ends = np.full(speed.shape, np.nan), np.zeros(speed.shape, dtype=bool)
     for index in np.ndindex(speed.shape[:-1]):
         order = np.argsort(front_speed[index])
         xs, ys = front_speed[index][order], front_cot[index][order]
         v = speed[index]
         inside = (v >= xs[0]) & (v <= xs[-1])
-        out[index] = np.where(inside, np.interp(v, xs, ys), np.nan)
-    return out
+        near = ~inside & (np.abs(v / np.where(v < xs[0], xs[0], xs[-1]) - 1) <= tolerance)
+        out[index] = np.where(inside | near, np.interp(v, xs, ys), np.nan)
+        ends[index] = near
+    return out, ends
 
 
 def compare(
@@ -147,13 +157,15 @@ def compare(
     fronts: dict[str, list[list[dict]]],
     replicates: int = BOOTSTRAP,
     seed: int = 0,
+    tolerance: float = SPEED_TOLERANCE,
 ) -> dict:
     """A configuration's seeds (`learned`: per seed, its episodes over the starts) against the
     hand-tuned gait's episodes over the same starts and each frontier of `fronts` (per gait, its
     episodes over the same starts): the mean over seeds of each metric, the time and power
     ratios to the hand-tuned gait, and the CoT ratio to each frontier at each seed's speed, each
-    with its paired-bootstrap 95% interval (``mean``, ``low``, ``high``) and ``outside``, the
-    seeds whose speed lies outside that frontier's."""
+    with its paired-bootstrap 95% interval (``mean``, ``low``, ``high``), ``outside``, the
+    seeds whose speed lies outside that frontier's (beyond `tolerance`), and ``at_end``, those
+    set against an end point within `tolerance` of their speed."""
     starts = len(hand)
     if any(len(e) != starts for e in learned) or any(
         len(e) != starts for f in fronts.values() for e in f
@@ -183,12 +195,13 @@ def compare(
     for name, front in fronts.items():
         front_speed = _mean(per_start(front, "speed_mps"))
         front_cot = _mean(per_start(front, "cost_of_transport"))
-        ratio = means["cost_of_transport"] / _interp(means["speed_mps"], front_speed, front_cot)
-        outside = int(np.isnan(ratio[0]).sum())
+        reference, ends = _interp(means["speed_mps"], front_speed, front_cot, tolerance)
+        ratio = means["cost_of_transport"] / reference
         drawn = ratio[rows, seed_draws]
         out[f"cot_ratio_{name}"] = {
             **_interval(_mean(drawn)),
-            "outside": outside,
+            "outside": int(np.isnan(ratio[0]).sum()),
+            "at_end": int(ends[0].sum()),
             "per_seed": [float(v) for v in ratio[0]],
         }
     return out

@@ -59,6 +59,14 @@ def test_seeds_outside_the_frontier_are_counted_not_dropped_silently():
     assert ratio["outside"] == 1 and math.isnan(ratio["per_seed"][1])
 
 
+def test_a_seed_within_the_tolerance_of_an_end_point_is_set_against_it():
+    point = [episodes(0.36, 0.065, spread=0.0)]
+    near = [episodes(0.352, 0.0585, spread=0.0), episodes(0.30, 0.05, spread=0.0)]
+    ratio = compare(near, HAND, {"wave": point}, 100)["cot_ratio_wave"]
+    assert ratio["per_seed"][0] == pytest.approx(0.9) and math.isnan(ratio["per_seed"][1])
+    assert ratio["at_end"] == 1 and ratio["outside"] == 1
+
+
 def test_starts_must_match():
     with pytest.raises(ValueError, match="same starts"):
         compare([episodes(0.35, 0.08, starts=5)], HAND, {"f": FRONT})
