@@ -190,8 +190,17 @@ def main(argv):
             for which in sets
         }
         print(name, json.dumps(summary["configurations"][name]["held_out"]["cot_ratio_wave"]))
+    for k, point in enumerate(load_wave_frontier(config.num_joints)):  # the references alone
+        summary["configurations"][f"wave gait at {point['target_speed']:.2f} m/s, no learning"] = {
+            which: compare(
+                [refs[which]["wave"][k]],
+                refs[which]["hand"][0],
+                {f: refs[which][f] for f in ("serpenoid", "wave")},
+            )
+            for which in ("selection", "held_out")
+        }
     chosen = min(
-        summary["configurations"],
+        configs,
         key=lambda k: summary["configurations"][k]["selection"]["cot_ratio_wave"]["mean"],
     )
     per_seed = summary["configurations"][chosen]["selection"]["cot_ratio_wave"]["per_seed"]
