@@ -5,9 +5,9 @@
 For each joint count and target speed, CMA-ES over the wave family of `snake_trl.wave.SPACE`
 (A, phi and the linear terms of the amplitude envelope and of the lag profile; omega follows
 from the speed), started from the serpenoid frontier's gait nearest that speed with a flat
-shape, minimises the mean cost
-of transport over the search starts 0-4 (reset noise 0.05 rad) with a mean speed within 3% of
-the target and every start reached; the stopping rule is `snake_trl.wave`'s. The best gait is
+shape, minimises the mean cost of transport over the search starts 0-4 (reset noise 0.05 rad)
+with a mean speed within 3% of the target and every start reached; the stopping rule is
+`snake_trl.wave`'s. The best gait is
 then re-scored over the report's starts 0-19 and over the held-out starts 1000-1019, which no
 search saw.
 

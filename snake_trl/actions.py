@@ -24,6 +24,13 @@ from numpy.polynomial import legendre
 ACTION_MODES: dict[str, type[ActionMode]] = {}
 
 
+def body_coordinates(num_joints: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where the joints sit along the body, ``s in [-1, 1]`` head to tail (num_joints,), and
+    where the gaps between neighbouring joints do, their midpoints (num_joints - 1,)."""
+    mid = (np.arange(num_joints - 1) + 0.5) * 2.0 / (num_joints - 1) - 1.0
+    return np.linspace(-1.0, 1.0, num_joints), mid
+
+
 def wave_shape(
     num_joints: int, amplitude_shape=(), phase_shape=()
 ) -> tuple[np.ndarray | None, np.ndarray]:
@@ -33,12 +40,11 @@ def wave_shape(
     Joint ``i`` sits at ``s_i = 2 i / (N - 1) - 1``, the lag between joints ``j`` and ``j + 1``
     at their midpoint."""
     envelope = None
+    s, mid = body_coordinates(num_joints)
     if any(amplitude_shape):
-        s = np.linspace(-1.0, 1.0, num_joints)
         envelope = 1.0 + legendre.legval(s, [0.0, *amplitude_shape])
     lag = np.arange(num_joints)
     if any(phase_shape):
-        mid = (np.arange(num_joints - 1) + 0.5) * 2.0 / (num_joints - 1) - 1.0
         gaps = 1.0 + legendre.legval(mid, [0.0, *phase_shape])
         lag = np.concatenate([[0.0], np.cumsum(gaps)])
     return envelope, lag
@@ -284,8 +290,7 @@ class Wave(ActionMode):
         envelope, lag = wave_shape(n, *rest)
         self.rest_envelope = np.ones(n) if envelope is None else envelope
         self.rest_gaps = np.diff(lag)
-        self.s = np.linspace(-1.0, 1.0, n)
-        self.mid = (np.arange(n - 1) + 0.5) * 2.0 / (n - 1) - 1.0
+        self.s, self.mid = body_coordinates(n)
 
     def targets(self, actions):
         amplitude, omega, phi, a1, p1 = (actions[:, k : k + 1] for k in range(5))

@@ -10,7 +10,7 @@ frontier's, interpolated at the seed's own speed between the frontier's gaits as
 same starts; a seed just outside the frontier's speeds, within the 3% its points were searched
 to, is set against the end point (and counted).
 
-Intervals are a paired bootstrap (`bootstrap`): each replicate draws the seeds and the starts
+Intervals are a paired bootstrap (`compare`): each replicate draws the seeds and the starts
 with replacement, the same starts for the learned gaits and for the references, and recomputes
 every mean and every frontier point. So an interval carries the spread over seeds, over starts
 and the references' own sampling error.
@@ -30,14 +30,12 @@ from snake_trl.config import ConfigError
 from snake_trl.frontier import RESET_NOISE, serpenoid_starts
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.rundir import finished_run, write_json_atomic
+from snake_trl.wave import SPEED_TOLERANCE  # a seed this near a frontier's end takes that end
 
 SELECTION_STARTS = range(20)
 HELD_OUT_STARTS = range(1000, 1020)
 KEYS = ("reached", *GAIT_METRICS)
 BOOTSTRAP = 2000
-SPEED_TOLERANCE = 0.03
-"""A seed within 3% of a frontier's end speed is set against that end point: the tolerance the
-wave frontier's points were searched with (`snake_trl.wave.SPEED_TOLERANCE`)."""
 GAIT_KEYS = ("amplitude", "omega", "phase_offset", "amplitude_shape", "phase_shape")
 
 
