@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 
 $(BIN)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet -c constraints.txt -e ".[dev,experiments,ray]"
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[dev,experiments,ray,video,tensorboard]"
 	touch $@
 
 run: $(BIN)/.installed  ## the main job

@@ -4,7 +4,9 @@
 
 Writes to --out: ``comparison.json`` (per-episode metrics and summaries of both gaits, beside
 the paper's numbers), ``trajectories.png`` (joint angles over time, learned vs equation, as in
-the paper's Figs. 4-5, plus the action) and one GIF per gait.
+the paper's Figs. 4-5, plus the action) and one video of each gait's first episode: a GIF by
+default, an mp4 with ``--video mp4`` (through imageio's ffmpeg plugin, the ``[video]`` extra:
+``pip install "snake-trl[video]"``), none with ``--video none``.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import imageio.v2 as imageio
 from snake_trl import serpenoid_policy, summarize
 from snake_trl.actions import ACTION_MODES
 from snake_trl.checkpoints import run_label
+from snake_trl.config import ConfigError
 from snake_trl.metrics import rollout_metrics, rollouts
 from snake_trl.paper import PAPER_RESULTS
 from snake_trl.plots import trajectories
@@ -30,12 +33,34 @@ from snake_trl.training import (
     write_json_atomic,
 )
 
+VIDEO_FORMATS = ("gif", "mp4", "none")
 
-def run_gait(env, policy, episodes: int, seed: int, gif_path: Path | None, frame_every: int):
+
+def write_video(path: Path, frames: list, seconds_per_frame: float) -> None:
+    """`frames` as a GIF or an mp4 (by `path`'s suffix), written atomically."""
+    if path.suffix == ".gif":
+        kwargs = {"format": "GIF", "duration": seconds_per_frame * 1000, "loop": 0}
+    else:
+        kwargs = {"format": "FFMPEG", "fps": 1 / seconds_per_frame, "macro_block_size": 8}
+    write_atomic(path, lambda tmp: imageio.mimsave(tmp, frames, **kwargs))
+
+
+def check_mp4_writer() -> None:
+    """A one-line error, before any episode runs, if imageio cannot write mp4 here."""
+    try:
+        import imageio_ffmpeg  # noqa: F401 (the plugin imageio's FFMPEG format needs)
+    except ImportError:
+        raise ConfigError(
+            "--video mp4 needs imageio's ffmpeg plugin; install it with "
+            'pip install "snake-trl[video]" (or imageio-ffmpeg), or use --video gif'
+        ) from None
+
+
+def run_gait(env, policy, episodes: int, seed: int, video: Path | None, frame_every: int):
     """Deterministic episodes of `policy` from the starts ``seed, seed + 1, ...`` (episode k
     meets ``SnakeEnv(seed=seed + k)``'s first reset, whatever gait played before): (per-episode
-    metrics, the first episode's rollout). The first episode is rendered to `gif_path`, one
-    frame every `frame_every` steps."""
+    metrics, the first episode's rollout). The first episode is rendered to `video` (a GIF or
+    an mp4), one frame every `frame_every` steps."""
     frames = []
 
     def grab(env_, _td):
@@ -45,16 +70,12 @@ def run_gait(env, policy, episodes: int, seed: int, gif_path: Path | None, frame
     results, first = [], None
     for k in range(episodes):
         env.set_seed(seed + k)
-        callback = grab if gif_path is not None and k == 0 else None
+        callback = grab if video is not None and k == 0 else None
         (td,) = rollouts(env, policy, 1, callback=callback)
         results.append(rollout_metrics(env, td))
         first = td if first is None else first
-    if gif_path is not None:
-        duration = frame_every * env.control_dt * 1000
-        write_atomic(
-            gif_path,
-            lambda tmp: imageio.mimsave(tmp, frames, format="GIF", duration=duration, loop=0),
-        )
+    if video is not None:
+        write_video(video, frames, frame_every * env.control_dt)
     return results, first
 
 
@@ -75,11 +96,19 @@ def main(argv):
         help="initial joint-angle noise in rad (0: the paper's fixed pose)",
     )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--frame-every", type=int, default=6, help="steps between GIF frames")
-    parser.add_argument("--no-gif", action="store_true")
+    parser.add_argument("--frame-every", type=int, default=6, help="steps between video frames")
+    parser.add_argument(
+        "--video", choices=VIDEO_FORMATS, default="gif", help="each gait's first episode as"
+    )
+    parser.add_argument("--no-gif", action="store_true", help="the same as --video none")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
+    if args.frame_every < 1:
+        parser.error(f"--frame-every {args.frame_every} is out of range; accepted: >= 1")
+    video = "none" if args.no_gif else args.video
+    if video == "mp4":
+        check_mp4_writer()
 
     args.out = args.checkpoint.parent if args.out is None else args.out
     policy = load_policy(args.checkpoint)
@@ -91,8 +120,8 @@ def main(argv):
 
     result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}
     for name, gait in gaits.items():  # both gaits meet the same starts
-        gif = None if args.no_gif else args.out / f"{name.lower()}.gif"
-        episodes, runs[name] = run_gait(env, gait, args.episodes, args.seed, gif, args.frame_every)
+        path = None if video == "none" else args.out / f"{name.lower()}.{video}"
+        episodes, runs[name] = run_gait(env, gait, args.episodes, args.seed, path, args.frame_every)
         result[name] = {
             "summary": summarize(episodes),
             "episodes": episodes,

@@ -3,7 +3,8 @@
     python recipes/plot_curves.py artifacts/ppo_paper/run --out artifacts/ppo_paper/reward.png
     python recipes/plot_curves.py artifacts/runs/ppo_snake__paper__* --metric train/mean_abs_power_w
 
-Each run's per-episode values (the torchrl CSV logger's ``logs/scalars/<metric>.csv``) are
+Each run's per-episode values (the torchrl CSV logger's ``logs/scalars/<metric>.csv``, or the
+TensorBoard logger's event files in ``logs/`` for a run with ``logger.backend=tensorboard``) are
 averaged in frame bins; with several runs the line is their mean and the band their std.
 """
 

@@ -12,7 +12,7 @@ from torchrl.modules import ProbabilisticActor
 from snake_trl.config import ConfigError
 from snake_trl.core import SnakeConfig
 from snake_trl.env import SnakeEnv
-from snake_trl.models import make_models
+from snake_trl.models import make_feedback_policy, make_models
 from snake_trl.rundir import write_atomic
 
 
@@ -66,9 +66,16 @@ def load_env(path, **overrides) -> SnakeEnv:
 
 
 def load_policy(path) -> ProbabilisticActor:
-    """The deterministic policy of a checkpoint: ``observation`` -> the distribution's mode."""
+    """The deterministic policy of a checkpoint: ``observation`` -> the distribution's mode,
+    or for an evolution strategy's checkpoint (``"policy": "joint_feedback"``) its
+    `snake_trl.models.JointFeedback` policy."""
     ckpt = load_checkpoint(path)
-    actor, _ = make_models(SnakeConfig(**ckpt["env_kwargs"]), InteractionType.DETERMINISTIC)
+    cfg = SnakeConfig(**ckpt["env_kwargs"])
+    if ckpt.get("policy") == "joint_feedback":
+        policy = make_feedback_policy(cfg)
+        policy.module.load_state_dict(ckpt["actor"])
+        return policy.eval()
+    actor, _ = make_models(cfg, InteractionType.DETERMINISTIC)
     actor.load_state_dict(ckpt["actor"])
     return actor.eval()
 

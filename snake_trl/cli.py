@@ -22,6 +22,7 @@ import sys
 COMMANDS = {
     "train ppo": "ppo_snake",
     "train trpo": "trpo_snake",
+    "train es": "es_snake",
     "evaluate": "evaluate",
     "plot": "plot_curves",
     "sweep": "sweep",

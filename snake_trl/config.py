@@ -221,7 +221,9 @@ HELP_FLAGS = ("-h", "--help")
 
 
 def parse_config(schema: type, argv: list[str] | None = None, base: dict | None = None):
-    """Build `schema` from its defaults, then `base` (a saved config), then ``key=value`` args.
+    """Build `schema` from its defaults, then `base` (a saved config), then the files of any
+    ``config=path`` args (YAML or JSON, such as a run's ``config.json``; in order), then the
+    other ``key=value`` args.
 
     Raises `ConfigError` with a one-line message for unknown keys, wrong types or bad values.
     ``-h`` or ``--help`` prints `config_help` and exits 0.
@@ -236,13 +238,32 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
             f"arguments {bad} are not accepted; accepted: group.key=value, "
             "e.g. collector.total_frames=20000 (--help lists them)"
         )
+    files = [read_config_file(a.split("=", 1)[1]) for a in argv if a.startswith("config=")]
+    argv = [a for a in argv if not a.startswith("config=")]
     try:
         merged = OmegaConf.merge(
-            OmegaConf.structured(schema), base or {}, OmegaConf.from_dotlist(argv)
+            OmegaConf.structured(schema), base or {}, *files, OmegaConf.from_dotlist(argv)
         )
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ConfigError(str(err).splitlines()[0] + _where(err)) from None
+
+
+def read_config_file(path: str):
+    """A ``config=path`` file as an OmegaConf tree, with a one-line error if it is missing or
+    is not a YAML or JSON mapping."""
+    from pathlib import Path
+
+    if not Path(path).is_file():
+        raise ConfigError(f"config={path!r} does not exist or is not a file")
+    try:
+        tree = OmegaConf.load(path)
+    except Exception as err:  # yaml raises its own types for a malformed file
+        reason = str(err).splitlines()[0]
+        raise ConfigError(f"config={path!r} is not readable as YAML or JSON ({reason})") from None
+    if not OmegaConf.is_dict(tree):
+        raise ConfigError(f"config={path!r} is not a mapping; accepted: group: {{field: value}}")
+    return tree
 
 
 def _where(err) -> str:
@@ -282,7 +303,12 @@ def field_docs(cls: type) -> dict[str, str]:
 def config_help(schema: type, doc: str | None = None) -> str:
     """Every field of a recipe config, by group, with its default and docstring."""
     lines = [doc.strip(), ""] if doc else []
-    lines += ["Arguments: group.field=value (for example collector.total_frames=20000).", ""]
+    lines += [
+        "Arguments: group.field=value (for example collector.total_frames=20000), and",
+        "config=path: a YAML or JSON file of the same fields (a run's config.json re-runs its",
+        "settings), under the group.field=value arguments.",
+        "",
+    ]
     defaults = schema()
     docs = field_docs(schema)
     top, groups = [], []

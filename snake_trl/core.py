@@ -44,6 +44,9 @@ with _silenced(1, 2):
     from pybullet_utils.bullet_client import BulletClient
 
 REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
+BASE_OBSERVATION = 9
+"""The paper's observation: head x, y, sin and cos of its yaw; the same of the centroid; the
+centroid's velocity toward the target. The joint state and the mode's values follow it."""
 MIN_JOINTS, MAX_JOINTS = 2, 64
 MAX_RENDER = 4096
 GRAVITY = 9.81
@@ -229,7 +232,7 @@ class SnakeConfig:
     @property
     def observation_size(self) -> int:
         joint_state = 2 * self.num_joints if self.include_joint_state else 0
-        return 9 + joint_state + len(ACTION_MODES[self.action_mode].observed)
+        return BASE_OBSERVATION + joint_state + len(ACTION_MODES[self.action_mode].observed)
 
     def to_dict(self) -> dict:
         return asdict(self)

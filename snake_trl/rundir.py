@@ -35,9 +35,10 @@ RUN_FILES = ("config.json", "last.pt", "best.pt", "eval.json", "logs")
 
 def write_atomic(path, write) -> None:
     """Call ``write(tmp_path)``, then rename the temporary file onto `path`: a kill never leaves
-    a half-written file, and a failed write leaves the old one."""
+    a half-written file, and a failed write leaves the old one. The temporary file keeps
+    `path`'s suffix, for writers that pick the format by it."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -90,22 +91,47 @@ def read_eval(directory) -> dict | None:
 
 
 def read_scalar(directory, metric: str):
-    """(step, value) rows, a NumPy array (n, 2), that the torchrl CSV logger wrote for `metric`
-    (``train/speed_mps``, ``losses/multiplier``...) in a run directory."""
+    """(step, value) rows, a NumPy array (n, 2), that the run's torchrl logger wrote for
+    `metric` (``train/speed_mps``, ``losses/multiplier``...) in a run directory: the CSV
+    logger's ``logs/scalars/<metric>.csv``, or the TensorBoard logger's event files in
+    ``logs/`` (read with tensorboard's `EventAccumulator`)."""
     import numpy as np
 
-    scalars = Path(directory) / "logs" / "scalars"
-    path = scalars / f"{metric}.csv"
-    if not path.is_file():
-        if not (Path(directory) / "config.json").is_file():
-            raise FileNotFoundError(f"{directory} is not a run directory (it has no config.json)")
-        logged = sorted(str(p.relative_to(scalars))[:-4] for p in scalars.rglob("*.csv"))
+    logs = Path(directory) / "logs"
+    path = logs / "scalars" / f"{metric}.csv"
+    if path.is_file():
+        with path.open() as f:
+            return np.array([(float(s), float(v)) for s, v in csv.reader(f)]).reshape(-1, 2)
+    if not (Path(directory) / "config.json").is_file():
+        raise FileNotFoundError(f"{directory} is not a run directory (it has no config.json)")
+    logged = sorted(
+        str(p.relative_to(logs / "scalars"))[:-4] for p in logs.glob("scalars/**/*.csv")
+    )
+    if not logged and any(logs.glob("events.out.tfevents.*")):
+        events = _tensorboard_scalars(logs)
+        if metric in events:
+            return np.array(events[metric], dtype=float).reshape(-1, 2)
+        logged = sorted(events)
+    raise FileNotFoundError(
+        f"run {directory} has logged no {metric!r} (train/* metrics need a finished "
+        f"episode); it has: {', '.join(logged) or 'nothing yet'}"
+    )
+
+
+def _tensorboard_scalars(logs: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar series in the TensorBoard event files of `logs`, by tag."""
+    try:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    except ImportError:
         raise FileNotFoundError(
-            f"run {directory} has logged no {metric!r} (train/* metrics need a finished "
-            f"episode); it has: {', '.join(logged) or 'nothing yet'}"
-        )
-    with path.open() as f:
-        return np.array([(float(s), float(v)) for s, v in csv.reader(f)]).reshape(-1, 2)
+            f"{logs} holds TensorBoard logs; reading them needs tensorboard "
+            '(pip install "snake-trl[tensorboard]")'
+        ) from None
+    events = EventAccumulator(str(logs), size_guidance={"scalars": 0})  # 0: keep every point
+    events.Reload()
+    return {
+        tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]
+    }
 
 
 def finished_run(directory) -> bool:

@@ -18,10 +18,10 @@ from snake_trl.frontier import RESET_NOISE, summarize_starts
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.rundir import write_json_atomic
 
-EPISODE_KEYS = ("reached", *GAIT_METRICS, "action_early", "action_late")
-"""What a scored episode keeps: its metrics, and its mean action over the first and the last
-third of the episode (how a policy's frequency drifts, Figs. 4-5; caches written before these
-two were kept lack them)."""
+EPISODE_KEYS = ("reached", *GAIT_METRICS, "episode_steps", "action_early", "action_late")
+"""What a scored episode keeps: its metrics, its control steps, and its mean action over the
+first and the last third of the episode (how a policy's frequency drifts, Figs. 4-5; caches
+written before these were kept lack them)."""
 
 
 def sha256(path: Path) -> str:
@@ -31,12 +31,21 @@ def sha256(path: Path) -> str:
 def policy_episodes(checkpoint, seeds, reset_noise: float = RESET_NOISE) -> list[dict]:
     """The checkpoint's deterministic policy from each perturbed start in `seeds`, on the env
     it was trained on: one record of `EPISODE_KEYS` per start."""
-    from snake_trl.checkpoints import load_env, load_policy
+    from snake_trl.checkpoints import load_checkpoint, load_policy
+
+    env_kwargs = load_checkpoint(checkpoint)["env_kwargs"]
+    return play_policy(load_policy(checkpoint), env_kwargs, seeds, reset_noise)
+
+
+def play_policy(policy, env_kwargs: dict, seeds, reset_noise: float = RESET_NOISE) -> list[dict]:
+    """The deterministic `policy` from each perturbed start in `seeds` on
+    ``SnakeEnv(**env_kwargs)``: one record of `EPISODE_KEYS` per start."""
+    from snake_trl.env import SnakeEnv
     from snake_trl.metrics import rollout_metrics, rollouts
 
-    policy, out = load_policy(checkpoint), []
+    out = []
     for k in seeds:
-        env = load_env(checkpoint, reset_noise=reset_noise, seed=k)
+        env = SnakeEnv(**{**env_kwargs, "reset_noise": reset_noise, "seed": k})
         try:
             (td,) = rollouts(env, policy, 1)
             metrics = rollout_metrics(env, td)

@@ -131,7 +131,8 @@ def read_journal(path: Path) -> dict[tuple[int, int], dict]:
     return records
 
 
-def _append(path: Path, record: dict) -> None:
+def append_journal(path: Path, record: dict) -> None:
+    """Append `record` to the JSONL journal `path` as one line, synced to disk."""
     with path.open("a") as f:
         f.write(json.dumps(record) + "\n")
         f.flush()
@@ -177,7 +178,7 @@ def search_speed(
                     "feasible": feasible,
                     "score": score,
                 }
-                _append(journal, rec)
+                append_journal(journal, rec)
             evaluations += 1
             values.append(rec["value"])
             if rec["feasible"] and (best is None or rec["value"] < best["value"]):

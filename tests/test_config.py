@@ -113,6 +113,32 @@ def test_a_budget_off_the_batch_is_rounded_up_and_said():
     assert parse_config(PPO, ["collector.total_frames=4000"]).collector.total_frames == 4000
 
 
+def test_a_config_file_sets_fields_under_the_command_line(tmp_path):
+    yaml = tmp_path / "run.yaml"
+    yaml.write_text("seed: 3\nloss:\n  gamma: 0.99\ncollector:\n  total_frames: 6000\n")
+    cfg = parse_config(PPO, [f"config={yaml}", "loss.gamma=0.97"])
+    assert (cfg.seed, cfg.loss.gamma, cfg.collector.total_frames) == (3, 0.97, 6000)
+
+    saved = tmp_path / "config.json"  # a run's own config.json re-runs its settings
+    saved.write_text('{"seed": 5, "loss": {"clip_epsilon": 0.1}}')
+    assert parse_config(PPO, [f"config={saved}"]).loss.clip_epsilon == 0.1
+
+    (tmp_path / "bad.yaml").write_text("loss:\n  gamma: 2.0\n")
+    with pytest.raises(ConfigError, match="loss.gamma=2.0 is out of range"):
+        parse_config(PPO, [f"config={tmp_path / 'bad.yaml'}"])
+    (tmp_path / "typo.yaml").write_text("loss:\n  gama: 0.9\n")
+    with pytest.raises(ConfigError, match="gama"):
+        parse_config(PPO, [f"config={tmp_path / 'typo.yaml'}"])
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="is not a mapping"):
+        parse_config(PPO, [f"config={tmp_path / 'list.yaml'}"])
+    (tmp_path / "torn.yaml").write_text("loss: {gamma: [")
+    with pytest.raises(ConfigError, match="is not readable as YAML or JSON"):
+        parse_config(PPO, [f"config={tmp_path / 'torn.yaml'}"])
+    with pytest.raises(ConfigError, match="config='nowhere.yaml' does not exist"):
+        parse_config(PPO, ["config=nowhere.yaml"])
+
+
 def test_help_lists_every_group_with_defaults_and_docs():
     text = config_help(PPO, "PPO learns the gait.")
     assert text.startswith("PPO learns the gait.")
@@ -161,3 +187,39 @@ def test_the_loggers_carry_the_run_name_project_and_config(monkeypatch, tmp_path
     assert tb == "tensorboard" and kwargs["experiment_name"] == "logs"
     assert kind == "hparams" and hparams["loss.gamma"] == cfg.loss.gamma
     assert hparams["env.preset"] == "paper" and hparams["seed"] == 0
+
+
+def tensorboard_run(path):
+    """A run directory whose torchrl TensorBoard logger wrote two returns."""
+    from torchrl.record.loggers import get_logger
+
+    path.mkdir()
+    (path / "config.json").write_text("{}")
+    logger = get_logger("tensorboard", logger_name=str(path), experiment_name="logs")
+    for step, value in ((100, -5.0), (200, -3.0)):
+        logger.log_scalar("train/episode_return", value, step=step)
+    logger.experiment.close()
+    return path
+
+
+def test_tensorboard_logs_are_read_and_plotted_like_csv(tmp_path):
+    from snake_trl.plots import plot_curves
+    from snake_trl.rundir import read_scalar
+
+    run = tensorboard_run(tmp_path / "run")
+    rows = read_scalar(run, "train/episode_return")
+    assert rows.tolist() == [[100, -5.0], [200, -3.0]]
+    with pytest.raises(FileNotFoundError, match="no 'train/speed'.*it has: train/episode_return"):
+        read_scalar(run, "train/speed")
+    plot_curves([run], "train/episode_return", tmp_path / "reward.png", bins=2)
+    assert (tmp_path / "reward.png").stat().st_size > 1000
+
+
+def test_tensorboard_logs_without_tensorboard_name_the_install(tmp_path, monkeypatch):
+    from snake_trl.rundir import read_scalar
+
+    run = tensorboard_run(tmp_path / "run")
+    module = "tensorboard.backend.event_processing.event_accumulator"
+    monkeypatch.setitem(sys.modules, module, None)
+    with pytest.raises(FileNotFoundError, match='pip install "snake-trl\\[tensorboard\\]"'):
+        read_scalar(run, "train/episode_return")

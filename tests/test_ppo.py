@@ -1,4 +1,5 @@
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -248,6 +249,28 @@ def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
     second = play_gait(SnakeConfig(**{**env, "reset_noise": 0.05}), seed=1)
     assert noisy[1] == pytest.approx(second["episode_return"])
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_evaluate_writes_an_mp4_of_each_gait(tiny_run, tmp_path):
+    import imageio.v2 as imageio
+    from snake_trl.recipes import evaluate
+
+    evaluate.main([str(tiny_run / "last.pt"), "--out", str(tmp_path), "--video", "mp4"])
+    for gait in ("ppo", "serpenoid"):
+        reader = imageio.get_reader(tmp_path / f"{gait}.mp4", format="FFMPEG")
+        assert reader.count_frames() >= 4, "one frame every 6 steps of a 30-step episode"
+    assert not list(tmp_path.glob("*.gif")) and not list(tmp_path.glob(".*.tmp*"))
+
+
+def test_mp4_without_the_video_extra_names_the_install(monkeypatch, tmp_path):
+    from snake_trl.recipes import evaluate
+
+    from snake_trl.config import ConfigError
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if it were not installed
+    with pytest.raises(ConfigError, match='pip install "snake-trl\\[video\\]"'):
+        evaluate.main([str(tmp_path / "last.pt"), "--video", "mp4"])
 
 
 @pytest.mark.slow

@@ -108,7 +108,7 @@ def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
     assert "resume with resume=" in out
     ckpt = load_checkpoint(run_dir / "last.pt")
     assert 0 < ckpt["frames"] < 1_000_000
-    assert not list(run_dir.glob(".*.tmp")), "no half-written file is left behind"
+    assert not list(run_dir.glob(".*.tmp*")), "no half-written file is left behind"
 
 
 @pytest.mark.slow

@@ -1,0 +1,152 @@
+"""An evolution strategy learns a feedback gait on the wave gait: CMA-ES over a policy's eight
+gains, scored by the cost of transport its deterministic rollouts pay.
+
+    python recipes/es_snake.py --out artifacts/wave_learning/es_feedback --seeds 0-4 --jobs 2
+
+The policy is `snake_trl.models.JointFeedback` on the residual env of ``--preset`` (the
+0.35 m/s wave-frontier gait by default): each joint's correction is a feedback of the wave's
+target, its own angle and velocity, and the path's lateral offset and heading, with gains that
+vary along the body. The search (`snake_trl.evolution.evolve`) starts from zero, the wave gait
+itself, and keeps the best candidate whose speed over the training starts 0-3 is at least the
+wave gait's and every start reached. No exploration noise is paid: each candidate is played
+deterministically, so its score is the energy it costs.
+
+Each seed is a run directory ``{out}/es_feedback__{preset}__s{seed}/`` like a training recipe's:
+``config.json``, the journal ``search.jsonl`` (a re-run resumes it; a re-run with other settings
+is refused), ``last.pt`` (``snake_trl.load_policy`` replays it) and ``eval.json`` (the chosen
+policy's training-start episodes). `recipes/matched_speed.py` scores the runs on the selection
+and held-out starts. A failed seed costs only that seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from snake_trl import evolution
+
+OUT = Path("artifacts/wave_learning/es_feedback")
+RECIPE, LABEL = "es_snake", "ES"
+
+
+def settings(args: argparse.Namespace, seed: int) -> dict:
+    return {
+        "recipe": RECIPE,
+        "preset": args.preset,
+        "seed": seed,
+        "generations": args.generations,
+        "popsize": args.popsize,
+        "sigma0": evolution.SIGMA0,
+        "train_starts": list(evolution.TRAIN_STARTS),
+    }
+
+
+def run_seed(config: dict, run_dir: Path) -> dict:
+    """Search one seed (or resume it), then write its ``last.pt`` and ``eval.json``."""
+    from snake_trl.checkpoints import save_atomic
+    from snake_trl.config import ConfigError
+    from snake_trl.core import SnakeConfig
+    from snake_trl.frontier import RESET_NOISE
+    from snake_trl.models import make_feedback_policy
+    from snake_trl.presets import load_preset
+    from snake_trl.rundir import write_json_atomic
+    from snake_trl.scores import play_policy
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = run_dir / "config.json"
+    if saved.is_file():
+        old = json.loads(saved.read_text())
+        if old != config:
+            changed = sorted(k for k in {**old, **config} if old.get(k) != config.get(k))
+            raise ConfigError(
+                f"{run_dir} was searched with other settings ({', '.join(changed)}); "
+                "accepted: the same settings, or another --out"
+            )
+    write_json_atomic(config, saved)
+    env_kwargs = SnakeConfig(**load_preset(config["preset"])).to_dict()
+    starts = config["train_starts"]
+    result = evolution.evolve(
+        evolution.policy_score(env_kwargs, starts),
+        run_dir / "search.jsonl",
+        seed=config["seed"],
+        generations=config["generations"],
+        popsize=config["popsize"],
+        log=lambda line: print(f"[{run_dir.name}] {line}", flush=True),
+    )
+    policy = make_feedback_policy(SnakeConfig(**env_kwargs), result["parameters"])
+    episodes = play_policy(policy, env_kwargs, starts, RESET_NOISE)
+    frames = result["frames"]
+    checkpoint = {
+        "recipe": RECIPE,
+        "label": LABEL,
+        "policy": "joint_feedback",
+        "actor": policy.module.state_dict(),
+        "env_kwargs": env_kwargs,
+        "search": {k: v for k, v in result.items() if k != "score"},
+        "frames": frames,
+    }
+    save_atomic(checkpoint, run_dir / "last.pt")
+    summary = {k: v for k, v in result["score"].items() if not k.endswith("_std")}
+    write_json_atomic(
+        {
+            "recipe": RECIPE,
+            "label": LABEL,
+            "frames": frames,
+            "summary": summary,
+            "episodes": episodes,
+        },
+        run_dir / "eval.json",
+    )
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    from snake_trl.presets import load_preset
+    from snake_trl.sweep import parse_ints
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=OUT, help="the runs' parent directory")
+    parser.add_argument("--preset", default="wave_residual_v035", help="a residual env preset")
+    parser.add_argument("--seeds", default="0-4", help="CMA-ES seeds, e.g. 0-4 or 0,3")
+    parser.add_argument("--jobs", type=int, default=2, help="seeds at once")
+    parser.add_argument("--generations", type=int, default=evolution.GENERATIONS)
+    parser.add_argument("--popsize", type=int, default=evolution.POPSIZE)
+    args = parser.parse_args(argv)
+    try:
+        seeds = parse_ints(args.seeds, 0, 2**31 - 1)
+    except ValueError as err:
+        parser.error(f"--seeds: {err}")
+    for name, low in (("jobs", 1), ("generations", 1), ("popsize", 2)):
+        if getattr(args, name) < low:
+            parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")
+    try:
+        load_preset(args.preset)
+    except Exception as err:
+        parser.error(f"--preset: {err}")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
+    stem = Path(args.preset).stem
+    runs = {s: args.out / f"es_feedback__{stem}__s{s}" for s in seeds}
+    failed = []
+    with ProcessPoolExecutor(args.jobs) as pool:
+        futures = {s: pool.submit(run_seed, settings(args, s), runs[s]) for s in seeds}
+        for s, future in futures.items():
+            try:
+                r = future.result()
+                print(
+                    f"{runs[s].name}: {r['evaluations']} evaluations; CoT "
+                    f"{r['score']['cost_of_transport']:.4f} at {r['score']['speed_mps']:.3f} m/s "
+                    f"(the wave gait's {r['reference']['cost_of_transport']:.4f} at "
+                    f"{r['reference']['speed_mps']:.3f} m/s) over the training starts"
+                )
+            except Exception as err:  # one seed failing costs only that seed
+                failed.append(s)
+                print(f"{runs[s].name}: failed: {err}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

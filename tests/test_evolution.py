@@ -1,0 +1,127 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from snake_trl import SnakeConfig, evolution
+from snake_trl.config import ConfigError
+from snake_trl.models import JointFeedback, make_feedback_policy
+
+CFG = SnakeConfig(
+    num_joints=5,
+    action_mode="residual",
+    include_joint_state=True,
+    amplitude=0.2,
+    omega=0.6,
+    phase_offset=0.5,
+    amplitude_shape=(0.4,),
+    residual_limit=0.1,
+)
+
+
+def observation(n=4, seed=0):
+    return torch.randn(n, CFG.observation_size, generator=torch.Generator().manual_seed(seed))
+
+
+def test_zero_feedback_is_a_zero_correction_and_each_gain_acts_on_its_own_signal():
+    obs = observation()
+    policy = make_feedback_policy(CFG)
+    assert policy(TensorDict({"observation": obs}, [4]))["action"].abs().max().item() == 0.0
+
+    angle = obs[:, 9:14]
+    softer = make_feedback_policy(CFG, [0, 0, -0.05, 0, 0, 0, 0, 0])  # g_a = -0.05 everywhere
+    action = softer(TensorDict({"observation": obs}, [4]))["action"]
+    torch.testing.assert_close(action, (-0.05 * angle).clamp(-0.1, 0.1))
+
+    # the wave term is the config's wave at the observed phase: A e_i sin(psi - phi L_i)
+    psi = torch.tensor([0.3, 1.1, 2.0, -0.7])
+    obs[:, -2], obs[:, -1] = torch.sin(psi), torch.cos(psi)
+    envelope = 1 + 0.4 * torch.linspace(-1, 1, 5)
+    wave = 0.2 * envelope * torch.sin(psi[:, None] - 0.5 * torch.arange(5.0))
+    tracking = make_feedback_policy(CFG, [0.3, 0, 0, 0, 0, 0, 0, 0])
+    action = tracking(TensorDict({"observation": obs}, [4]))["action"]
+    torch.testing.assert_close(action, (0.3 * wave).clamp(-0.1, 0.1))
+
+
+def test_the_correction_is_clipped_to_the_residual_limit():
+    big = make_feedback_policy(CFG, [0, 0, 0, 0, 0, 0, 5.0, 0])  # 5 rad per metre of offset
+    obs = observation()
+    obs[:, 5] = torch.tensor([-1.0, -0.01, 0.01, 1.0])
+    action = big(TensorDict({"observation": obs}, [4]))["action"]
+    torch.testing.assert_close(action[:, 0], torch.tensor([-0.1, -0.05, 0.05, 0.1]))
+
+
+@pytest.mark.parametrize(
+    "bad", [{"action_mode": "omega"}, {"include_joint_state": False}, {"action_mode": "wave"}]
+)
+def test_feedback_needs_a_residual_env_with_the_joint_state(bad):
+    cfg = SnakeConfig(**{**CFG.to_dict(), **bad})
+    with pytest.raises(ConfigError, match="JointFeedback needs .*accepted: action_mode in"):
+        JointFeedback(cfg)
+
+
+def test_a_feedback_checkpoint_loads_as_its_policy(tmp_path):
+    from snake_trl.checkpoints import load_policy, save_atomic
+
+    policy = make_feedback_policy(CFG, np.arange(8) / 10)
+    path = tmp_path / "last.pt"
+    ckpt = {"policy": "joint_feedback", "actor": policy.module.state_dict()}
+    save_atomic({**ckpt, "env_kwargs": CFG.to_dict()}, path)
+    loaded = load_policy(path)
+    obs = TensorDict({"observation": observation()}, [4])
+    torch.testing.assert_close(loaded(obs.clone())["action"], policy(obs.clone())["action"])
+
+
+def test_the_objective_holds_the_speed_at_or_just_above_the_wave_gaits():
+    score = {"speed_mps": 0.36, "reach_rate": 1.0, "cost_of_transport": 0.06}
+    assert evolution.objective(score, 0.36) == (0.06, True)
+    assert evolution.objective(score, 0.355) == (0.06, True)
+    value, feasible = evolution.objective(score, 0.37)  # slower than the wave gait
+    assert not feasible and value == pytest.approx(0.06 + 1 - 0.36 / 0.37)
+    value, feasible = evolution.objective(score, 0.30)  # 20% faster: past the 3% allowed
+    assert not feasible and value == pytest.approx(0.06 + 0.36 / 0.30 - 1.03)
+    assert not evolution.objective({**score, "reach_rate": 0.75}, 0.36)[1]
+
+
+def fake_evaluate(calls):
+    """A score whose CoT is least at parameters (0.1, -0.2, 0...) (in SCALE units), at the
+    reference speed everywhere but where the first gain is negative (slower there)."""
+    target = np.zeros(8)
+    target[:2] = [0.1, -0.2]
+
+    def evaluate(parameters):
+        calls.append(1)
+        u = np.asarray(parameters) / evolution.SCALE
+        speed = 0.35 if u[0] >= 0 else 0.34
+        cot = 0.06 + float(((u - target) ** 2).sum())
+        return {"speed_mps": speed, "reach_rate": 1.0, "cost_of_transport": cot, "frames": 10}
+
+    return evaluate
+
+
+def test_the_search_improves_on_the_wave_gait_and_a_resume_replays_its_journal(tmp_path):
+    calls, journal = [], tmp_path / "search.jsonl"
+    first = evolution.evolve(fake_evaluate(calls), journal, seed=3, generations=6, log=print)
+    assert first["score"]["cost_of_transport"] < first["reference"]["cost_of_transport"]
+    assert first["score"]["speed_mps"] == 0.35  # the slower half of the space is infeasible
+    assert len(calls) == first["evaluations"] == 1 + 6 * evolution.POPSIZE
+    assert first["frames"] == 10 * first["evaluations"]
+
+    lines = journal.read_text().splitlines()
+    journal.write_text("\n".join(lines[:-2]) + "\n" + lines[-2][:10])  # lost 2, one torn
+    calls.clear()
+    again = evolution.evolve(fake_evaluate(calls), journal, seed=3, generations=6, log=print)
+    assert len(calls) == 2
+    assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)
+
+
+def test_a_rerun_with_other_settings_is_refused(tmp_path):
+    from snake_trl.recipes import es_snake
+
+    run = tmp_path / "es_feedback__wave_residual_v035__s0"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"recipe": "es_snake", "popsize": 6, "seed": 0}))
+    with pytest.raises(ConfigError, match="searched with other settings \\(popsize"):
+        es_snake.run_seed({"recipe": "es_snake", "popsize": 8, "seed": 0}, run)
