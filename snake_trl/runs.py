@@ -144,6 +144,15 @@ def _flat(tree: dict, prefix: str = "") -> dict:
     return out
 
 
+def _leaves(tree: dict, prefix: str = ""):
+    """(``group.field``, value) of every leaf of a nested config; an empty group has none."""
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
 def _step(line: str) -> int | None:
     step, sep, value = line.partition(",")
     try:
@@ -168,4 +177,32 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
     if ckpt["recipe"] != recipe:
         raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
     base = {**ckpt["config"], "logger": {**ckpt["config"].get("logger", {}), "run_dir": None}}
-    return parse_config(schema, argv, base=base), ckpt
+    cfg = parse_config(schema, argv, base=base)
+    if Run._directory(recipe, cfg)[1]:
+        check_same_run(ckpt["config"], to_dict(cfg), cfg.resume)
+    return cfg, ckpt
+
+
+MAY_CHANGE_IN_PLACE = ("resume", "collector.total_frames", "logger.run_dir", "logger.progress_bar")
+"""What a resume in place may change: the budget (it may only grow, `Trainer` checks), where it
+was resumed from, and how it shows progress."""
+
+
+def check_same_run(saved: dict, now: dict, resume: str) -> None:
+    """A resume in place continues the same run: every setting but `MAY_CHANGE_IN_PLACE` must
+    be the checkpoint's, else a one-line `ConfigError` lists the differences."""
+    old, new = dict(_leaves(saved)), dict(_leaves(now))
+    changed = [k for k in sorted({*old, *new}) if old.get(k) != new.get(k)]
+    changed = [k for k in changed if k not in MAY_CHANGE_IN_PLACE]
+    budget = "collector.total_frames"
+    if new.get(budget, 0) < old.get(budget, 0):  # the budget may grow, never shrink
+        changed.append(budget)
+    if changed:
+        shown = ", ".join(
+            f"{k}={old.get(k, '(unset)')!r} -> {new.get(k, '(unset)')!r}" for k in changed
+        )
+        raise ConfigError(
+            f"resume={resume!r} continues its run in place, and these settings differ from the "
+            f"run's: {shown}; accepted: the run's settings with collector.total_frames at least "
+            "its own, or logger.run_dir=<a new directory> to branch a new run from it"
+        )

@@ -151,6 +151,16 @@ def test_resume_with_another_joint_count_is_one_line_error(tiny_run):
         "collector.total_frames=512",
         check=False,
     )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "continues its run in place" in proc.stderr
+    assert "env.overrides.num_joints=5 -> 6" in proc.stderr
+    branch = tiny_run.parent / "branch"  # a branch may change settings, not the networks' shapes
+    proc = run_recipe(
+        f"resume={tiny_run / 'last.pt'}",
+        "env.overrides.num_joints=6",
+        f"logger.run_dir={branch}",
+        check=False,
+    )
     assert proc.returncode == 2
     assert "trained with num_joints=5; the env now has num_joints=6" in proc.stderr
 
@@ -348,6 +358,10 @@ def test_the_speed_constrained_objective_trains_logs_and_resumes_its_multiplier(
     assert float(ckpt["state"]["objective"]["multiplier"]) == pytest.approx(expected, rel=1e-6)
     run_recipe(f"resume={run_dir / 'last.pt'}", "collector.total_frames=384")
     assert [s for s, _ in read_scalar(run_dir, "losses/multiplier")] == [128, 256, 384]
-    # a paper-reward checkpoint cannot silently start a multiplier from scratch
+    # a paper-reward run is not continued in place under another objective...
     proc = run_recipe(f"resume={tiny_run / 'last.pt'}", *args, check=False)
+    assert proc.returncode == 2 and "objective.name='paper' -> 'speed_constrained'" in proc.stderr
+    # ...and a branch from it cannot silently start a multiplier from scratch
+    branch = f"logger.run_dir={tmp_path / 'branch'}"
+    proc = run_recipe(f"resume={tiny_run / 'last.pt'}", *args, branch, check=False)
     assert proc.returncode == 2 and "holds no objective state" in proc.stderr

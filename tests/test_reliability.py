@@ -408,3 +408,26 @@ def test_records_without_a_label_take_their_recipe_s():
     assert run_label({"recipe": "trpo_snake", "label": "TRPO (ours)"}) == "TRPO (ours)"
     assert run_label({"recipe": "trpo_snake"}) == "TRPO", "written before labels were kept"
     assert run_label({"recipe": "my_recipe"}) == "my_recipe"
+
+
+@pytest.mark.parametrize(
+    ("args", "shown"),
+    [
+        (["env.overrides.motor_force=5.0"], "env.overrides.motor_force='(unset)' -> 5.0"),
+        (["seed=7"], "seed=0 -> 7"),
+        (["collector.frames_per_batch=4000"], "collector.frames_per_batch=2000 -> 4000"),
+        (["objective.multiplier_lr=1.0"], "objective.multiplier_lr="),
+        (["collector.total_frames=50000"], "collector.total_frames=100000 -> 50000"),
+    ],
+)
+def test_a_resume_in_place_with_other_settings_is_refused_with_the_differences(args, shown):
+    from snake_trl.config import ConfigError, to_dict
+    from snake_trl.runs import check_same_run
+
+    saved = to_dict(ppo_config())
+    with pytest.raises(ConfigError, match="continues its run in place") as err:
+        check_same_run(saved, to_dict(ppo_config(*args)), "run/last.pt")
+    assert shown in str(err.value) and "logger.run_dir=<a new directory>" in str(err.value)
+    # the budget may grow, and progress and the resume path may change
+    more = ppo_config("collector.total_frames=200000", "logger.progress_bar=false", "resume=x")
+    check_same_run(saved, to_dict(more), "run/last.pt")
