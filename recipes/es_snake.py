@@ -12,8 +12,8 @@ wave gait's and every start reached. No exploration noise is paid: each candidat
 deterministically, so its score is the energy it costs.
 
 Each seed is a run directory ``{out}/es_feedback__{preset}__s{seed}/`` like a training recipe's:
-``config.json``, the journal ``search.jsonl`` (a re-run resumes it; a re-run with other settings
-is refused), ``last.pt`` (``snake_trl.load_policy`` replays it) and ``eval.json`` (the chosen
+``config.json``, the journal ``search.jsonl`` (a re-run resumes it, with more or fewer
+``--generations`` if asked; a re-run with any other setting is refused), ``last.pt`` (``snake_trl.load_policy`` replays it) and ``eval.json`` (the chosen
 policy's training-start episodes). `recipes/matched_speed.py` scores the runs on the selection
 and held-out starts. A failed seed costs only that seed.
 """
@@ -59,8 +59,9 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     saved = run_dir / "config.json"
     if saved.is_file():
         old = json.loads(saved.read_text())
-        if old != config:
-            changed = sorted(k for k in {**old, **config} if old.get(k) != config.get(k))
+        changed = sorted(k for k in {**old, **config} if old.get(k) != config.get(k))
+        changed = [k for k in changed if k != "generations"]  # the budget: the journal replays
+        if changed:
             raise ConfigError(
                 f"{run_dir} was searched with other settings ({', '.join(changed)}); "
                 "accepted: the same settings, or another --out"

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from snake_trl.core import SnakeConfig
@@ -47,6 +48,7 @@ PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
 TIME_BOUND = PPO["time_to_target_s"] / SERPENOID["time_to_target_s"]  # 28.2 / 33 s
 POWER_BOUND = PPO["mean_power_w"] / SERPENOID["mean_power_w"]  # 0.152 / 0.247 W
 BEST_FILES = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
+START_SETS = (SELECTION_STARTS, HELD_OUT_STARTS)
 
 
 def bracket(front: list[dict], speeds: list[float], margin: float = 0.05) -> list[dict]:
@@ -159,7 +161,10 @@ def main(argv):
     parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--best-out", type=Path, help="copy the chosen seed here")
+    parser.add_argument("--jobs", type=int, default=2, help="runs scored at once")
     args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs={args.jobs}; accepted: an integer >= 1")
     for sweep in args.sweeps:
         if not sweep.is_dir():
             parser.error(f"sweep {str(sweep)!r} is not a directory")
@@ -170,10 +175,13 @@ def main(argv):
     if not configs:
         parser.error(f"no finished runs in {', '.join(map(str, args.sweeps))}")
     config = SnakeConfig(**load_preset("paper"))
+    tasks = [(run, starts) for runs in configs.values() for run in runs for starts in START_SETS]
+    with ProcessPoolExecutor(args.jobs) as pool:  # fill the score cache, one run at a time each
+        list(pool.map(policy_starts, *zip(*tasks, strict=True), [cache] * len(tasks)))
     learned = {
         name: {
             which: [policy_starts(run, starts, cache) for run in runs]
-            for which, starts in (("selection", SELECTION_STARTS), ("held_out", HELD_OUT_STARTS))
+            for which, starts in zip(("selection", "held_out"), START_SETS, strict=True)
         }
         for name, runs in configs.items()
     }

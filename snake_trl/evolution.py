@@ -37,7 +37,7 @@ carries the motors' chatter, and a gain of 0.1 s fed back through the 1/30 s con
 raises the gait's cost of transport 30-fold."""
 SIGMA0 = 0.1
 POPSIZE = 6
-GENERATIONS = 8
+GENERATIONS = 6
 
 
 def objective(score: dict, reference_speed: float) -> tuple[float, bool]:

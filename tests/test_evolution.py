@@ -117,7 +117,9 @@ def test_the_search_improves_on_the_wave_gait_and_a_resume_replays_its_journal(t
     assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)
 
 
-def test_a_rerun_with_other_settings_is_refused(tmp_path):
+def test_a_rerun_with_other_settings_is_refused_but_may_change_the_generations(
+    tmp_path, monkeypatch
+):
     from snake_trl.recipes import es_snake
 
     run = tmp_path / "es_feedback__wave_residual_v035__s0"
@@ -125,3 +127,17 @@ def test_a_rerun_with_other_settings_is_refused(tmp_path):
     (run / "config.json").write_text(json.dumps({"recipe": "es_snake", "popsize": 6, "seed": 0}))
     with pytest.raises(ConfigError, match="searched with other settings \\(popsize"):
         es_snake.run_seed({"recipe": "es_snake", "popsize": 8, "seed": 0}, run)
+
+    class Searched(Exception):
+        pass
+
+    def search(*args, **kwargs):
+        raise Searched
+
+    monkeypatch.setattr(evolution, "evolve", search)  # more generations: the journal replays
+    more = {"recipe": "es_snake", "popsize": 6, "seed": 0, "generations": 9}
+    more.update(preset="wave_residual_v035", train_starts=[0])
+    (run / "config.json").write_text(json.dumps({**more, "generations": 6}))
+    with pytest.raises(Searched):
+        es_snake.run_seed(more, run)
+    assert json.loads((run / "config.json").read_text())["generations"] == 9
