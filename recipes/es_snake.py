@@ -13,8 +13,9 @@ deterministically, so its score is the energy it costs.
 
 Each seed is a run directory ``{out}/es_feedback__{preset}__s{seed}/`` like a training recipe's:
 ``config.json``, the journal ``search.jsonl`` (a re-run resumes it, with more or fewer
-``--generations`` if asked; a re-run with any other setting is refused), ``last.pt`` (``snake_trl.load_policy`` replays it) and ``eval.json`` (the chosen
-policy's training-start episodes). `recipes/matched_speed.py` scores the runs on the selection
+``--generations`` if asked; a re-run with any other setting is refused), ``last.pt``
+(``snake_trl.load_policy`` replays it) and ``eval.json`` (the chosen policy's training-start
+episodes). `recipes/matched_speed.py` scores the runs on the selection
 and held-out starts. A failed seed costs only that seed.
 """
 

@@ -24,9 +24,10 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.config import ConfigError, parse_config
+from snake_trl.config import ConfigError, parse_config, to_dict
 from snake_trl.core import MAX_JOINTS, MIN_JOINTS
-from snake_trl.sweep import expand_grid, parse_ints, run_sweep, summarize_sweep
+from snake_trl.rundir import config_differences, recorded_config
+from snake_trl.sweep import SWEEP_MAY_CHANGE, expand_grid, parse_ints, run_sweep, summarize_sweep
 
 RECIPES = Path(__file__).resolve().parent
 
@@ -52,19 +53,33 @@ def recipe_config(recipe: str) -> type:
     return module.Config
 
 
-def check_runs(specs, out: Path) -> dict[str, int]:
+def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
     """Parse every run's config, env included, before any run starts: a typo or a bad value is
-    one error now, not a failure in every run. Returns each run's collector worker count."""
+    one error now, not a failure in every run. Returns each run's collector worker count and
+    its resolved config (a finished run with other settings is not done)."""
     from snake_trl.training import env_config  # imports torchrl: only the CLI needs it
 
-    schemas, workers = {}, {}
+    schemas, workers, configs = {}, {}, {}
     for spec in specs:
         if spec.recipe not in schemas:
             schemas[spec.recipe] = recipe_config(spec.recipe)
         cfg = parse_config(schemas[spec.recipe], spec.recipe_args(out / spec.name))
         env_config(cfg.env)
-        workers[spec.name] = cfg.env.num_workers
-    return workers
+        workers[spec.name], configs[spec.name] = cfg.env.num_workers, to_dict(cfg)
+        saved = recorded_config(out / spec.name)
+        if saved and same_settings(schemas[spec.recipe], saved, configs[spec.name]):
+            configs[spec.name] = saved  # written before a field was added: the same settings
+    return workers, configs
+
+
+def same_settings(schema: type, saved: dict, expected: dict) -> bool:
+    """Whether a run's saved config, read by today's `schema` (fields added since take their
+    defaults), has the `expected` settings."""
+    try:
+        now = to_dict(parse_config(schema, [], base=saved))
+    except ConfigError:
+        return False
+    return not config_differences(now, expected, SWEEP_MAY_CHANGE)
 
 
 def connect_ray(parser, address: str):
@@ -126,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--jobs={args.jobs} is out of range; accepted: >= 1")
     try:
         specs = expand_grid(args.recipes, args.presets, args.seeds, args.joints, overrides)
-        workers = check_runs(specs, args.out.resolve())
+        workers, configs = check_runs(specs, args.out.resolve())
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
     if args.dry_run:
@@ -149,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
             backend=backend,
             cpus_per_run=max(workers.values()),
             cwd=Path.cwd(),
+            expected=configs,
         )
     except KeyboardInterrupt as err:
         print(

@@ -25,6 +25,7 @@ import secrets
 import socket
 import threading
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 LOCK = "run.lock"
@@ -136,9 +137,44 @@ def _tensorboard_scalars(logs: Path) -> dict[str, list[tuple[int, float]]]:
 
 def finished_run(directory) -> bool:
     """Whether the files say the run is done: a valid ``eval.json`` and a non-empty
-    ``last.pt``."""
+    ``last.pt``, the evaluation at the budget ``config.json`` records (where it records one):
+    a run extended past its budget is not done until its new evaluation is written."""
     last = Path(directory) / "last.pt"
-    return read_eval(directory) is not None and last.is_file() and last.stat().st_size > 0
+    evaluation = read_eval(directory)
+    if evaluation is None or not last.is_file() or last.stat().st_size == 0:
+        return False
+    budget = recorded_config(directory).get("collector", {}).get("total_frames")
+    return budget is None or evaluation["frames"] == budget
+
+
+def recorded_config(directory) -> dict:
+    """A run's ``config.json``, or {} where it is missing or does not parse."""
+    try:
+        config = json.loads((Path(directory) / "config.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return config if isinstance(config, dict) else {}
+
+
+def config_differences(saved: dict, now: dict, may_change: Iterable[str] = ()) -> list[str]:
+    """The ``group.field`` settings (leaves of the nested configs) where `saved` and `now`
+    differ, but those in `may_change`, sorted."""
+    old, new = dict(config_leaves(saved)), dict(config_leaves(now))
+    keys = sorted({*old, *new} - set(may_change))
+    return [k for k in keys if old.get(k, UNSET) != new.get(k, UNSET)]
+
+
+UNSET = "(unset)"
+"""How `config_differences`' callers show a setting one side lacks."""
+
+
+def config_leaves(tree: dict, prefix: str = ""):
+    """(``group.field``, value) of every leaf of a nested config; an empty group has none."""
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from config_leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
 
 
 class LockHeld(RuntimeError):

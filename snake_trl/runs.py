@@ -4,6 +4,7 @@ and the config of a resumed run."""
 from __future__ import annotations
 
 import atexit
+import os
 import time
 from pathlib import Path
 
@@ -12,8 +13,12 @@ from torchrl.record.loggers import get_logger
 from snake_trl.checkpoints import load_checkpoint, save_atomic
 from snake_trl.config import ConfigError, parse_config, to_dict
 from snake_trl.rundir import (
+    UNSET,
     LockHeld,
     RunLock,
+    config_differences,
+    config_leaves,
+    read_eval,
     run_files,
     write_json_atomic,
     write_text_atomic,
@@ -63,13 +68,23 @@ class Run:
             print(f"resume={cfg.resume} branches into a new run directory: {self.dir}")
         if self.in_place:
             self._drop_rows_after(frames)
+        # A finished run trained on past its budget stays finished, files and all, until the
+        # extension's first checkpoint exists: then its evaluation is kept as eval_<frames>.json
+        # and config.json records the new budget (`save`).
+        finished = read_eval(self.dir) if self.in_place else None
+        extends = finished and finished["frames"] < cfg.collector.total_frames
+        self._extends = finished if extends else None
+        if self._extends is None:
+            self._write_config()
+        self.logger = make_logger(cfg, self.dir)
+
+    def _write_config(self):
         try:
-            write_json_atomic(to_dict(cfg), self.dir / "config.json")
+            write_json_atomic(to_dict(self.cfg), self.dir / "config.json")
         except OSError as err:
             raise ConfigError(
                 f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
             ) from None
-        self.logger = make_logger(cfg, self.dir)
 
     @staticmethod
     def _directory(recipe: str, cfg) -> tuple[Path, bool]:
@@ -106,6 +121,10 @@ class Run:
             self.logger.log_scalar(name, float(value), step=step)
 
     def save(self, name: str, state: dict):
+        if self._extends is not None:  # the extension's first checkpoint: it now holds the run
+            frames, self._extends = self._extends["frames"], None
+            os.replace(self.dir / "eval.json", self.dir / f"eval_{frames}.json")
+            self._write_config()
         save_atomic(
             {"recipe": self.recipe, "config": to_dict(self.cfg), **state}, self.dir / f"{name}.pt"
         )
@@ -144,15 +163,6 @@ def _flat(tree: dict, prefix: str = "") -> dict:
     return out
 
 
-def _leaves(tree: dict, prefix: str = ""):
-    """(``group.field``, value) of every leaf of a nested config; an empty group has none."""
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            yield from _leaves(value, f"{prefix}{key}.")
-        else:
-            yield f"{prefix}{key}", value
-
-
 def _step(line: str) -> int | None:
     step, sep, value = line.partition(",")
     try:
@@ -178,29 +188,26 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
         raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
     base = {**ckpt["config"], "logger": {**ckpt["config"].get("logger", {}), "run_dir": None}}
     cfg = parse_config(schema, argv, base=base)
-    if Run._directory(recipe, cfg)[1]:
-        check_same_run(ckpt["config"], to_dict(cfg), cfg.resume)
+    if Run._directory(recipe, cfg)[1]:  # the saved config as today's schema reads it
+        saved = to_dict(parse_config(schema, [], base=ckpt["config"]))
+        check_same_run(saved, to_dict(cfg), cfg.resume)
     return cfg, ckpt
 
 
 MAY_CHANGE_IN_PLACE = ("resume", "collector.total_frames", "logger.run_dir", "logger.progress_bar")
-"""What a resume in place may change: the budget (it may only grow, `Trainer` checks), where it
+"""What a resume in place may change: the budget (it may only grow), where it
 was resumed from, and how it shows progress."""
 
 
 def check_same_run(saved: dict, now: dict, resume: str) -> None:
     """A resume in place continues the same run: every setting but `MAY_CHANGE_IN_PLACE` must
     be the checkpoint's, else a one-line `ConfigError` lists the differences."""
-    old, new = dict(_leaves(saved)), dict(_leaves(now))
-    changed = [k for k in sorted({*old, *new}) if old.get(k) != new.get(k)]
-    changed = [k for k in changed if k not in MAY_CHANGE_IN_PLACE]
-    budget = "collector.total_frames"
-    if new.get(budget, 0) < old.get(budget, 0):  # the budget may grow, never shrink
-        changed.append(budget)
+    changed = config_differences(saved, now, MAY_CHANGE_IN_PLACE)
+    if now["collector"]["total_frames"] < saved["collector"]["total_frames"]:
+        changed.append("collector.total_frames")  # the budget may grow, never shrink
     if changed:
-        shown = ", ".join(
-            f"{k}={old.get(k, '(unset)')!r} -> {new.get(k, '(unset)')!r}" for k in changed
-        )
+        old, new = dict(config_leaves(saved)), dict(config_leaves(now))
+        shown = ", ".join(f"{k}={old.get(k, UNSET)!r} -> {new.get(k, UNSET)!r}" for k in changed)
         raise ConfigError(
             f"resume={resume!r} continues its run in place, and these settings differ from the "
             f"run's: {shown}; accepted: the run's settings with collector.total_frames at least "

@@ -41,7 +41,15 @@ from pathlib import Path
 
 import tqdm
 
-from snake_trl.rundir import LockHeld, RunLock, finished_run, run_files, write_json_atomic
+from snake_trl.rundir import (
+    LockHeld,
+    RunLock,
+    config_differences,
+    finished_run,
+    recorded_config,
+    run_files,
+    write_json_atomic,
+)
 
 STATUS = "status.json"
 ERROR_LINES = 20
@@ -132,18 +140,21 @@ def read_status(run_dir: Path) -> dict | None:
     return status if isinstance(status, dict) and "status" in status else None
 
 
-def run_one(spec: dict, command: list[str], run_dir: str, cwd: str) -> dict:
+def run_one(
+    spec: dict, command: list[str], run_dir: str, cwd: str, expected: dict | None = None
+) -> dict:
     """Run one recipe process to its end and record how it ended; never raises.
 
     `spec` is a `RunSpec` as a dict (it travels to Ray workers as plain data). The run
     directory's `RunLock` is held throughout and handed down to the recipe: a run that another
     process holds is left alone (status ``busy``, nothing written). Under the lock, a run whose
-    files say it finished (a valid ``eval.json`` beside ``last.pt``) is recorded ok and never
-    retrained, whatever its ``status.json`` says; a run killed part-way is resumed from its
-    ``last.pt``; the files of a run killed before its first checkpoint are moved to
-    ``abandoned/`` and the run starts again. ``status.json`` lists every attempt
-    (``attempts``: status, seconds, host) and their sum (``total_seconds``): the compute a run
-    took, however many times it was resumed.
+    files say it finished (`done`: a valid ``eval.json`` at its budget beside ``last.pt``, and a
+    ``config.json`` with the `expected` settings) is recorded ok and never retrained, whatever
+    its ``status.json`` says; any other run with a ``last.pt`` is resumed from it (the recipe
+    extends a run to a larger budget and refuses other changes in one line); the files of a
+    run killed before its first checkpoint are moved to ``abandoned/`` and the run starts
+    again. ``status.json`` lists every attempt (``attempts``: status, seconds, host) and their
+    sum (``total_seconds``): the compute a run took, however many times it was resumed.
     """
     run_dir = Path(run_dir)
     start = time.time()
@@ -157,7 +168,7 @@ def run_one(spec: dict, command: list[str], run_dir: str, cwd: str) -> dict:
         return {"status": "failed", "error": f"cannot use {run_dir}: {err}", "spec": spec}
     try:
         earlier = read_status(run_dir)
-        status = _run_locked(lock, command, run_dir, cwd)
+        status = _run_locked(lock, command, run_dir, cwd, expected)
         seconds = round(time.time() - start, 1)
         attempt = {"status": status["status"], "seconds": seconds, "host": os.uname().nodename}
         attempts = [*_attempts(earlier), attempt]
@@ -186,11 +197,25 @@ def _attempts(status: dict | None) -> list[dict]:
     return [{k: status.get(k) for k in ("status", "seconds", "host")}]
 
 
-def _run_locked(lock: RunLock, command: list[str], run_dir: Path, cwd: str) -> dict:
+SWEEP_MAY_CHANGE = ("resume", "logger.run_dir", "logger.progress_bar")
+
+
+def done(run_dir: Path, expected: dict | None = None) -> bool:
+    """Whether the run's files say it is finished (`finished_run`) with the `expected`
+    settings (its resolved config; None: any), the budget included."""
+    if not finished_run(run_dir):
+        return False
+    saved = recorded_config(run_dir)
+    return expected is None or not config_differences(saved, expected, SWEEP_MAY_CHANGE)
+
+
+def _run_locked(
+    lock: RunLock, command: list[str], run_dir: Path, cwd: str, expected: dict | None
+) -> dict:
     note = {}
     if (run_dir / STATUS).exists() and read_status(run_dir) is None:
         note["recovered"] = f"{STATUS} was unreadable; the run's own files decided"
-    if finished_run(run_dir):
+    if done(run_dir, expected):
         return {"status": "ok", "returncode": None, **note}
     args = list(command)
     if (run_dir / "last.pt").is_file():
@@ -221,7 +246,7 @@ def _run_locked(lock: RunLock, command: list[str], run_dir: Path, cwd: str) -> d
     except Exception:  # the run could not even start: record that, like any failure
         return {"status": "failed", "error": traceback.format_exc(limit=3), "returncode": None}
     tail = "\n".join(stderr.strip().splitlines()[-ERROR_LINES:])
-    if proc.returncode == 0 and finished_run(run_dir):
+    if proc.returncode == 0 and done(run_dir, expected):
         status = {"status": "ok"}
     elif _STOPPING.is_set():
         status = {"status": "stopped", "error": f"stopped (exit code {proc.returncode}): {tail}"}
@@ -240,6 +265,7 @@ def run_sweep(
     cpus_per_run: int = 1,
     cwd: Path | None = None,
     progress: bool = True,
+    expected: dict[str, dict] | None = None,
 ) -> dict[str, dict]:
     """Run every spec not yet done under ``root/{spec.name}``; returns {name: status}.
 
@@ -247,15 +273,25 @@ def run_sweep(
     (default: every core, ``os.cpu_count() // cpus_per_run``); ``backend="ray"`` submits each run
     as a Ray task asking for `cpus_per_run` CPUs, on the Ray instance already initialised or the
     one ``ray.init()`` finds (``RAY_ADDRESS``). A failed run is recorded and the others go on.
+    `expected` maps a run's name to its resolved config: a run counts as done only where its
+    files say so with those settings (`done`), whatever its ``status.json`` says.
     """
     if backend not in ("local", "ray"):
         raise ValueError(f"backend={backend!r} is not known; accepted: local, ray")
     root, cwd = Path(root), Path(cwd or os.getcwd())
     specs = list(specs)
+    expected = expected or {}
     statuses = {s.name: read_status(root / s.name) for s in specs}
-    results = {k: v for k, v in statuses.items() if v and v.get("status") == "ok"}
+    results = {
+        k: v
+        for k, v in statuses.items()
+        if v and v.get("status") == "ok" and done(root / k, expected.get(k))
+    }
     todo = [s for s in specs if s.name not in results]
-    calls = [(asdict(s), command(s, root / s.name), str(root / s.name), str(cwd)) for s in todo]
+    calls = [
+        (asdict(s), command(s, root / s.name), str(root / s.name), str(cwd), expected.get(s.name))
+        for s in todo
+    ]
     bar = tqdm.tqdm(
         total=len(specs), initial=len(results), unit="run", disable=not progress, file=sys.stdout
     )

@@ -7,7 +7,6 @@ and `snake_trl.runs` (run directories); their names are re-exported here."""
 from __future__ import annotations
 
 import math
-import os
 import signal
 import sys
 import time
@@ -37,7 +36,6 @@ from snake_trl.env import SnakeEnv
 from snake_trl.metrics import evaluate, summarize
 from snake_trl.models import HIDDEN, make_models
 from snake_trl.rundir import (
-    read_eval,
     write_json_atomic,
 )
 from snake_trl.runs import Run, load_recipe_config
@@ -145,10 +143,6 @@ class Trainer:
         self.run = Run(recipe.name, cfg, self.frames)
         if getattr(cfg.collector, "note", None):
             print(cfg.collector.note, file=sys.stderr)
-        previous = read_eval(self.run.dir)
-        if self.run.in_place and previous and self.frames < cfg.collector.total_frames:
-            # training goes on past a finished evaluation: keep it, under its frame count
-            os.replace(self.run.dir / "eval.json", self.run.dir / f"eval_{previous['frames']}.json")
 
     @property
     def remaining_frames(self) -> int:

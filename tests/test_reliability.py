@@ -1,5 +1,6 @@
 import contextlib
 import dataclasses
+import json
 import os
 import re
 import signal
@@ -431,3 +432,25 @@ def test_a_resume_in_place_with_other_settings_is_refused_with_the_differences(a
     # the budget may grow, and progress and the resume path may change
     more = ppo_config("collector.total_frames=200000", "logger.progress_bar=false", "resume=x")
     check_same_run(saved, to_dict(more), "run/last.pt")
+
+
+def test_an_extension_leaves_the_finished_run_whole_until_its_first_checkpoint(tmp_path):
+    from snake_trl.rundir import finished_run
+    from snake_trl.training import Run
+
+    before = fake_finished_run(tmp_path / "done")  # 256 frames, evaluated
+    cfg = ppo_config(f"resume={tmp_path / 'done' / 'last.pt'}", "collector.total_frames=4000")
+    run = Run("ppo_snake", cfg, frames=256)
+    try:
+        # a failure before the extension's first checkpoint leaves the run as it was: finished
+        files = {p.name: p.read_bytes() for p in run.dir.iterdir() if p.name in before}
+        assert files == before
+        assert finished_run(run.dir)
+        run.save("last", {"frames": 2000})
+        assert json.loads((run.dir / "eval_256.json").read_text())["frames"] == 256
+        assert not (run.dir / "eval.json").exists()
+        assert (
+            json.loads((run.dir / "config.json").read_text())["collector"]["total_frames"] == 4000
+        )
+    finally:
+        run.close()

@@ -1,3 +1,4 @@
+import contextlib
 import json
 import os
 import re
@@ -452,3 +453,45 @@ def test_a_ray_address_where_nothing_listens_is_a_one_line_error_within_seconds(
     assert exit_.value.code == 2 and time.perf_counter() - start < 30
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "cannot connect to the Ray cluster at 127.0.0.1:1: nothing answers" in err
+
+
+BUDGET_RECIPE = textwrap.dedent(
+    """
+    import json, sys
+    from pathlib import Path
+    args = dict(a.split("=", 1) for a in sys.argv[1:])
+    run, frames = Path(args["logger.run_dir"]), int(args["collector.total_frames"])
+    with (run.parent / "calls.txt").open("a") as f:
+        f.write(f"{run.name} {frames}" + (" resume" if "resume" in args else "") + "\\n")
+    config = {"seed": int(args["seed"]), "collector": {"total_frames": frames}}
+    (run / "config.json").write_text(json.dumps(config))
+    (run / "last.pt").write_text("checkpoint")
+    (run / "eval.json").write_text(json.dumps({"frames": frames, "summary": {}}))
+    """
+)
+
+
+def test_a_rerun_trusts_the_runs_files_and_settings_not_its_status(tmp_path):
+    script = tmp_path / "budget_recipe.py"
+    script.write_text(BUDGET_RECIPE)
+    root = tmp_path / "sweep"
+
+    def sweep(frames: int):
+        specs = expand_grid(["fake"], ["paper"], [0], args=[f"collector.total_frames={frames}"])
+        expected = {s.name: {"seed": 0, "collector": {"total_frames": frames}} for s in specs}
+
+        def command(spec, run_dir):
+            return [sys.executable, str(script), *spec.recipe_args(run_dir)]
+
+        with contextlib.suppress(FileNotFoundError):
+            (root / "calls.txt").unlink()
+        results = run_sweep(specs, root, command, progress=False, expected=expected)
+        assert results["fake__paper__s0"]["status"] == "ok"
+        return calls(root) if (root / "calls.txt").exists() else []
+
+    assert sweep(100) == ["fake__paper__s0 100"]
+    assert sweep(100) == [], "finished with these settings: skipped"
+    (root / "fake__paper__s0" / "eval.json").unlink()  # its status still says ok
+    assert sweep(100) == ["fake__paper__s0 100 resume"], "lost its evaluation: resumed"
+    assert sweep(200) == ["fake__paper__s0 200 resume"], "a larger budget: resumed to extend it"
+    assert sweep(200) == []
