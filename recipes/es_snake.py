@@ -1,5 +1,7 @@
-"""An evolution strategy learns a feedback gait on the wave gait: CMA-ES over a policy's eight
-gains, scored by the cost of transport its deterministic rollouts pay.
+"""An evolution strategy (CMA-ES) learns a feedback gait on the wave gait.
+
+The search is over a policy's eight gains, each candidate scored by the cost of transport its
+deterministic rollouts pay.
 
     python recipes/es_snake.py --out artifacts/wave_learning/es_feedback --seeds 0-4 --jobs 2
 
