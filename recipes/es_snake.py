@@ -49,7 +49,7 @@ def settings(args: argparse.Namespace, seed: int) -> dict:
 
 def run_seed(config: dict, run_dir: Path) -> dict:
     """Search one seed (or resume it), then write its ``last.pt`` and ``eval.json``."""
-    from snake_trl.checkpoints import save_atomic
+    from snake_trl.checkpoints import FORMAT, save_atomic
     from snake_trl.config import ConfigError
     from snake_trl.core import SnakeConfig
     from snake_trl.frontier import RESET_NOISE
@@ -84,6 +84,7 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     episodes = play_policy(policy, env_kwargs, starts, RESET_NOISE)
     frames = result["frames"]
     checkpoint = {
+        "format": FORMAT,
         "recipe": RECIPE,
         "label": LABEL,
         "policy": "joint_feedback",

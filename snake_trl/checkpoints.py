@@ -15,6 +15,10 @@ from snake_trl.env import SnakeEnv
 from snake_trl.models import make_feedback_policy, make_models
 from snake_trl.rundir import write_atomic
 
+FORMAT = 1
+"""The checkpoint format this version writes and reads (a checkpoint without one is format 1,
+the format before the field existed)."""
+
 
 def save_atomic(obj, path: Path):
     """torch.save to a temporary file, then rename: a kill never leaves a half-written file."""
@@ -45,7 +49,25 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
             f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
             f"(missing: {', '.join(missing)})"
         )
+    if ckpt.get("format", 1) != FORMAT:
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is format {ckpt['format']!r}; this snake_trl reads "
+            f"format {FORMAT}"
+        )
     return ckpt
+
+
+def load_weights(module, state: dict, path, name: str = "actor") -> None:
+    """`module.load_state_dict(state)`, with a one-line error naming the missing, unexpected
+    or misshapen tensors of a checkpoint that does not fit."""
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as err:
+        details = "; ".join(line.strip() for line in str(err).splitlines()[1:] if line.strip())
+        raise ConfigError(
+            f"checkpoint {str(path)!r}: its {name} does not fit this version's network "
+            f"({details or err})"
+        ) from None
 
 
 LEGACY_LABELS = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}
@@ -73,10 +95,10 @@ def load_policy(path) -> ProbabilisticActor:
     cfg = SnakeConfig(**ckpt["env_kwargs"])
     if ckpt.get("policy") == "joint_feedback":
         policy = make_feedback_policy(cfg)
-        policy.module.load_state_dict(ckpt["actor"])
+        load_weights(policy.module, ckpt["actor"], path)
         return policy.eval()
     actor, _ = make_models(cfg, InteractionType.DETERMINISTIC)
-    actor.load_state_dict(ckpt["actor"])
+    load_weights(actor, ckpt["actor"], path)
     return actor.eval()
 
 

@@ -25,8 +25,11 @@ def preset_names() -> list[str]:
     return sorted(p.name[:-5] for p in _preset_folder().iterdir() if p.name.endswith(".toml"))
 
 
-def load_preset(name: str) -> dict:
+def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
     """The `SnakeEnv` keyword arguments of preset `name`, or of the TOML file at path `name`."""
+    if name in _chain:
+        loop = " -> ".join([*_chain, name])
+        raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
     path = Path(name)
     if path.suffix == ".toml" and path.is_file():
         text = path.read_text()
@@ -47,4 +50,4 @@ def load_preset(name: str) -> dict:
             f"preset {name!r} has unknown keys {sorted(unknown)}; accepted: "
             f"{', '.join(sorted(_FIELDS))}"
         )
-    return {**load_preset(base), **data} if base else data
+    return {**load_preset(base, (*_chain, name)), **data} if base else data

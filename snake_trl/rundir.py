@@ -248,7 +248,10 @@ class RunLock:
                     self.token, self.inherited = inherited, True
                     self._start_beating()
                     return self
-                if not self.is_stale(holder):
+                # a lock is made whole at once (`_create`), so one that does not parse is
+                # corrupt, not half-written: it is broken like a stale one
+                corrupt = bool(text) and not holder
+                if not corrupt and not self.is_stale(holder):
                     raise LockHeld(f"{self.path.parent} is in use by {self.describe(holder)}")
                 self._break(text)
                 continue

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from torchrl.record.loggers import get_logger
 
-from snake_trl.checkpoints import load_checkpoint, save_atomic
+from snake_trl.checkpoints import FORMAT, load_checkpoint, save_atomic
 from snake_trl.config import ConfigError, parse_config, to_dict
 from snake_trl.rundir import (
     UNSET,
@@ -125,9 +125,8 @@ class Run:
             frames, self._extends = self._extends["frames"], None
             os.replace(self.dir / "eval.json", self.dir / f"eval_{frames}.json")
             self._write_config()
-        save_atomic(
-            {"recipe": self.recipe, "config": to_dict(self.cfg), **state}, self.dir / f"{name}.pt"
-        )
+        payload = {"format": FORMAT, "recipe": self.recipe, "config": to_dict(self.cfg), **state}
+        save_atomic(payload, self.dir / f"{name}.pt")
 
     def close(self):
         self.lock.release()

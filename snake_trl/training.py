@@ -20,6 +20,7 @@ from snake_trl.checkpoints import (
     load_checkpoint,
     load_env,
     load_policy,
+    load_weights,
     save_atomic,
 )
 from snake_trl.collection import (
@@ -123,7 +124,7 @@ class Trainer:
                 )
             _check_same_shapes(checkpoint["env_kwargs"], env.to_dict(), cfg.resume)
             for name, model in models.items():
-                model.load_state_dict(checkpoint[name])
+                load_weights(model, checkpoint[name], cfg.resume, name)
             missing = sorted(set(state) - set(checkpoint["state"]))
             if missing:
                 raise ConfigError(

@@ -308,6 +308,17 @@ def test_preset_file_with_unknown_key(tmp_path):
     assert load_preset(str(path))["num_joints"] == 6
 
 
+def test_a_preset_whose_base_leads_back_to_itself_is_named(tmp_path):
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(f'base = "{b}"\nnum_joints = 6\n')
+    b.write_text(f'base = "{a}"\n')
+    with pytest.raises(ValueError, match="has a base that leads back to itself .* -> "):
+        load_preset(str(a))
+    a.write_text(f'base = "{a}"\n')
+    with pytest.raises(ValueError, match="leads back to itself"):
+        load_preset(str(a))
+
+
 def test_render_follows_the_body(make_env):
     env = make_env(5, seed=0, render_size=(64, 48))
     env.reset()

@@ -454,3 +454,30 @@ def test_an_extension_leaves_the_finished_run_whole_until_its_first_checkpoint(t
         )
     finally:
         run.close()
+
+
+def test_a_checkpoint_of_another_format_or_network_is_one_line_error(tmp_path):
+    import torch
+
+    from snake_trl import SnakeConfig
+    from snake_trl.checkpoints import FORMAT, load_policy, save_atomic
+    from snake_trl.config import ConfigError
+    from snake_trl.models import make_models
+
+    cfg = SnakeConfig(num_joints=5)
+    actor, _ = make_models(cfg)
+    path = tmp_path / "last.pt"
+    save_atomic(
+        {"format": FORMAT + 1, "actor": actor.state_dict(), "env_kwargs": cfg.to_dict()}, path
+    )
+    with pytest.raises(ConfigError, match=f"is format {FORMAT + 1}; this snake_trl reads format"):
+        load_policy(path)
+    state = actor.state_dict()
+    key = next(k for k in state if k.endswith("weight"))
+    state[key] = torch.zeros(3, 3)  # a tensor of another shape
+    state["extra.weight"] = torch.zeros(1)
+    save_atomic({"actor": state, "env_kwargs": cfg.to_dict()}, path)  # no format: format 1
+    with pytest.raises(ConfigError, match="its actor does not fit") as err:
+        load_policy(path)
+    message = str(err.value)
+    assert "\n" not in message and "size mismatch" in message and "extra.weight" in message

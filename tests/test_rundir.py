@@ -36,6 +36,14 @@ def test_a_held_lock_is_refused_with_its_owner(tmp_path):
     RunLock(tmp_path).acquire().release()
 
 
+@pytest.mark.parametrize("text", ["garbage{", "[1, 2]", '{"pid": '])
+def test_a_corrupt_lock_is_broken_at_once_not_held(tmp_path, text):
+    (tmp_path / LOCK).write_text(text)  # a lock is written whole, so this one is corrupt
+    lock = RunLock(tmp_path).acquire()
+    assert json.loads((tmp_path / LOCK).read_text())["token"] == lock.token
+    lock.release()
+
+
 def age(directory, seconds):
     old = time.time() - seconds
     os.utime(directory / LOCK, (old, old))
