@@ -52,3 +52,15 @@ def test_a_training_subcommand_passes_bad_config_on_as_a_one_line_error(capsys):
     assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "collector.total_frames=0 is out of range" in err
+
+
+@pytest.mark.parametrize("command", list(cli.COMMANDS))
+def test_every_subcommand_answers_bad_arguments_with_an_error_line(command, capsys):
+    bogus = "no_such.key=1" if command.startswith("train ") and command != "train es" else "--bogus"
+    with pytest.raises(SystemExit) as exit_:
+        code = cli.main([*command.split(), bogus])
+        raise SystemExit(code)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and "error:" in err[-1], err  # argparse's usage, then its one error line
+    assert "Traceback" not in "\n".join(err)
