@@ -33,8 +33,8 @@ SCALE = np.array([0.5, 0.5, 0.5, 0.5, 0.02, 0.02, 0.1, 0.1])
 """The unit of each parameter in CMA-ES's space: the six joint gains (wave, angle, velocity;
 each its mean over the body and its slope along it), then the two path gains (lateral offset
 in m, sine of the heading). The velocity gains' unit is small: the observed joint velocity
-carries the motors' chatter, and a gain of 0.1 s fed back through the 1/30 s control step
-raises the gait's cost of transport 30-fold."""
+carries the motors' chatter, and gains of about 0.1 s fed back through the 1/30 s control
+step raised the gait's cost of transport 28- to 75-fold in a first search."""
 SIGMA0 = 0.1
 POPSIZE = 6
 GENERATIONS = 6
