@@ -19,6 +19,7 @@ from numbers import Integral, Real
 import numpy as np
 
 from snake_trl.actions import ACTION_MODES
+from snake_trl.config import ConfigError
 from snake_trl.keys import OBSERVED
 
 
@@ -145,7 +146,9 @@ class SnakeConfig:
         _check_int("num_joints", self.num_joints, MIN_JOINTS, MAX_JOINTS)
         if self.action_mode not in ACTION_MODES:
             accepted = ", ".join(ACTION_MODES)
-            raise ValueError(f"action_mode={self.action_mode!r} is not known; accepted: {accepted}")
+            raise ConfigError(
+                f"action_mode={self.action_mode!r} is not known; accepted: {accepted}"
+            )
         for name in (
             "motor_force",
             "sphere_radius",
@@ -169,7 +172,7 @@ class SnakeConfig:
             low, high = _check_range(name, getattr(self, name))
             setattr(self, name, (low, high))
         if self.amplitude_range[1] > self.joint_limit:
-            raise ValueError(
+            raise ConfigError(
                 f"amplitude_range={self.amplitude_range} exceeds joint_limit={self.joint_limit}; "
                 "accepted: an upper bound <= joint_limit"
             )
@@ -181,7 +184,7 @@ class SnakeConfig:
             setattr(self, name, _check_shape(name, getattr(self, name)))
         weighted = [t for t in REWARD_TERMS if t != "energy"]
         if not isinstance(self.reward_weights, dict) or set(self.reward_weights) - set(weighted):
-            raise ValueError(
+            raise ConfigError(
                 f"reward_weights={self.reward_weights!r} is not accepted; accepted: a table of "
                 f"weights for {', '.join(weighted)} (energy's is energy_weight)"
             )
@@ -189,20 +192,20 @@ class SnakeConfig:
             _check_real(f"reward_weights.{term}", weight)
         self.reward_weights = {t: float(self.reward_weights.get(t, 1.0)) for t in weighted}
         if not isinstance(self.include_joint_state, bool):
-            raise ValueError(
+            raise ConfigError(
                 f"include_joint_state={self.include_joint_state!r} is not accepted; "
                 "accepted: true or false"
             )
         friction = _check_numbers("anisotropic_friction", self.anisotropic_friction, 3)
         if min(friction) < 0 or max(friction) <= 0:
-            raise ValueError(
+            raise ConfigError(
                 f"anisotropic_friction={self.anisotropic_friction!r} is out of range; accepted: "
                 "3 finite numbers >= 0, not all 0"
             )
         self.anisotropic_friction = friction
         size = _check_numbers("render_size", self.render_size, 2)
         if not all(v == int(v) and 1 <= v <= MAX_RENDER for v in size):
-            raise ValueError(
+            raise ConfigError(
                 f"render_size={self.render_size!r} is out of range; accepted: "
                 f"(width, height), integers in [1, {MAX_RENDER}]"
             )
@@ -240,7 +243,7 @@ class SnakeConfig:
 
 def _check_int(name, value, low, high):
     if isinstance(value, bool) or not isinstance(value, Integral) or not low <= value <= high:
-        raise ValueError(
+        raise ConfigError(
             f"{name}={value!r} is out of range; accepted: an integer in [{low}, {high}]"
         )
 
@@ -251,7 +254,7 @@ def _check_real(name, value, low=-math.inf, high=math.inf, low_open=False):
     if not ok:
         bracket = "(" if low_open else "["
         accepted = f"a finite number in {bracket}{low}, {high}]"
-        raise ValueError(f"{name}={value!r} is out of range; accepted: {accepted}")
+        raise ConfigError(f"{name}={value!r} is out of range; accepted: {accepted}")
 
 
 def _check_numbers(name, value, length) -> tuple[float, ...]:
@@ -262,7 +265,7 @@ def _check_numbers(name, value, length) -> tuple[float, ...]:
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError(f"{name}={value!r} is not accepted; accepted: {length} finite numbers")
+        raise ConfigError(f"{name}={value!r} is not accepted; accepted: {length} finite numbers")
     return numbers
 
 
@@ -278,7 +281,7 @@ def _check_shape(name, value) -> tuple[float, ...]:
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError(
+        raise ConfigError(
             f"{name}={value!r} is not accepted; accepted: a list of at most {MAX_SHAPE_TERMS} "
             "finite numbers in [-10, 10] (Legendre coefficients; empty for the serpenoid)"
         )
@@ -289,9 +292,9 @@ def _check_range(name, value):
     try:
         low, high = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} is not a (low, high) pair of numbers") from None
+        raise ConfigError(f"{name}={value!r} is not a (low, high) pair of numbers") from None
     if not (math.isfinite(low) and math.isfinite(high) and low < high):
-        raise ValueError(f"{name}={value!r} is out of range; accepted: finite low < high")
+        raise ConfigError(f"{name}={value!r} is out of range; accepted: finite low < high")
     return low, high
 
 

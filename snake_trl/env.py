@@ -11,6 +11,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from snake_trl.config import ConfigError
 from snake_trl.core import REWARD_TERMS, SnakeBatch, SnakeConfig
 from snake_trl.keys import STEP_KEYS, key_table
 from snake_trl.presets import load_preset
@@ -174,7 +175,7 @@ class SnakeEnv(EnvBase):
             or not isinstance(num_envs, Integral)
             or not 1 <= num_envs <= 4096
         ):
-            raise ValueError(
+            raise ConfigError(
                 f"num_envs={num_envs!r} is out of range; accepted: None or an integer in [1, 4096]"
             )
         self.num_envs = num_envs

@@ -1,6 +1,7 @@
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import re
 import signal
@@ -8,6 +9,7 @@ import subprocess
 import sys
 import time
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -481,3 +483,38 @@ def test_a_checkpoint_of_another_format_or_network_is_one_line_error(tmp_path):
         load_policy(path)
     message = str(err.value)
     assert "\n" not in message and "size mismatch" in message and "extra.weight" in message
+
+
+def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys):
+    import errno
+
+    from snake_trl.recipes import evaluate
+
+    from snake_trl.training import run_recipe
+
+    def full(argv):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "last.pt"))
+
+    with pytest.raises(SystemExit) as exit_:
+        run_recipe(full, [])
+    assert exit_.value.code == 1
+    assert capsys.readouterr().err == f"error: No space left on device: {tmp_path / 'last.pt'}\n"
+
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    ckpt = Path(__file__).parents[1] / "artifacts/wave_learning/best/last.pt"
+    with pytest.raises(SystemExit) as exit_:
+        run_recipe(evaluate.main, [str(ckpt), "--out", str(afile), "--video", "none"])
+    assert exit_.value.code == 1
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"error: File exists: {afile}"
+
+
+def test_every_env_argument_check_is_a_config_error_so_recipes_print_one_line():
+    from snake_trl import SnakeConfig, SnakeEnv
+    from snake_trl.config import ConfigError
+
+    for bad in ({"reset_noise": math.nan}, {"num_joints": 1}, {"action_mode": "fly"}):
+        with pytest.raises(ConfigError):
+            SnakeConfig(**bad)
+    with pytest.raises(ConfigError, match="num_envs=0 is out of range"):
+        SnakeEnv(num_envs=0)
