@@ -37,7 +37,7 @@ carries the motors' chatter, and gains of about 0.1 s fed back through the 1/30 
 step raised the gait's cost of transport 28- to 75-fold in a first search."""
 SIGMA0 = 0.1
 POPSIZE = 6
-GENERATIONS = 6
+GENERATIONS = 10
 
 
 def objective(score: dict, reference_speed: float) -> tuple[float, bool]:
