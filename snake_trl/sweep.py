@@ -4,9 +4,11 @@
 local pool (one thread per slot, each waiting on its run's subprocess) or as Ray tasks, and
 records how each run ended in its directory's ``status.json``:
 
-- ``{"status": "ok", ...}``: the recipe exited 0, and its files show a finished run (a valid
-  ``eval.json`` beside ``last.pt``); a re-run skips it. A run whose files show it finished is
-  never retrained, even if its ``status.json`` is lost or corrupt (``recovered`` says so).
+- ``{"status": "ok", ...}``: the recipe exited 0, and its files show a finished run (`done`: a
+  valid ``eval.json`` at its budget beside ``last.pt``, and the settings the sweep asks for);
+  a re-run skips it while its files still say so. A run whose files show it finished is never
+  retrained, even if its ``status.json`` is lost or corrupt (``recovered`` says so); one that
+  says ok but lost its evaluation, or was made with other settings, is resumed.
 - ``{"status": "failed", "error": ...}``: the exit code and the last lines of its stderr. A
   re-run tries it again. A run that was killed part-way leaves ``last.pt`` and no status: the
   re-run resumes it from that checkpoint.
