@@ -44,14 +44,14 @@ from snake_trl.frontier import (
 )
 from snake_trl.keys import GAIT_METRICS
 from snake_trl.matched import configurations
-from snake_trl.paper import PAPER_RESULTS
+from snake_trl.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.plots import binned, frontier_line
 from snake_trl.report import rescored_front
 from snake_trl.rundir import (
+    copy_run,
     read_eval,
     read_scalar,
     save_figure,
-    write_atomic,
     write_csv_atomic,
     write_json_atomic,
     write_text_atomic,
@@ -66,11 +66,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 GAIT_KEYS = ("amplitude", "omega", "phase_offset")
-PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
-TIME_BOUND = PPO["time_to_target_s"] / SERPENOID["time_to_target_s"]  # 28.2 / 33 s
-POWER_BOUND = PPO["mean_power_w"] / SERPENOID["mean_power_w"]  # 0.152 / 0.247 W
-"""Issue 16's required bounds, the paper's headline: at most 0.855x the hand-tuned gait's time
-to target and 0.62x its absolute power, on the same starts."""
+TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
+"""The required bounds, the paper's headline: at most 0.855x the hand-tuned gait's time to
+target and 0.615x its absolute power, on the same starts."""
 TARGET_SPEEDS = (0.30, 0.35, 0.50)
 SPEED_MATCH = 0.05
 """A configuration is at a target speed when its mean speed lies within 5% of it."""
@@ -252,9 +250,6 @@ def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
     save_figure(fig, path)
 
 
-BEST_FILES = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
-
-
 def pick_best(rows: list[dict], summaries: dict) -> dict | None:
     """The seed to commit as the energy-saving gait: from the configuration with the most seeds
     within the bounds (then the lowest mean CoT), its seed within the bounds of lowest CoT."""
@@ -274,11 +269,7 @@ def pick_best(rows: list[dict], summaries: dict) -> dict | None:
 
 def copy_best(best: dict, run: Path, data: dict, hand: dict, out: Path):
     """The run's files, and its scores over the starts beside the hand-tuned gait's."""
-    out.mkdir(parents=True, exist_ok=True)
-    for name in BEST_FILES:
-        if (run / name).is_file():
-            payload = (run / name).read_bytes()
-            write_atomic(out / name, lambda tmp, payload=payload: Path(tmp).write_bytes(payload))
+    copy_run(run, out)
     write_json_atomic(
         {"run": str(run), **best, "episodes": data["episodes"], "hand_tuned": hand},
         out / "scores.json",

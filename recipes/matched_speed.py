@@ -35,19 +35,16 @@ from snake_trl.matched import (
     gait_starts,
     policy_starts,
 )
-from snake_trl.paper import PAPER_RESULTS
+from snake_trl.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.presets import load_preset
-from snake_trl.rundir import write_atomic, write_json_atomic, write_text_atomic
+from snake_trl.rundir import copy_run, write_json_atomic, write_text_atomic
 from snake_trl.study import baseline_episodes
 from snake_trl.training import run_recipe
 from snake_trl.wave import load_wave_frontier
 
 GAIT = ("amplitude", "omega", "phase_offset")
 SHAPE = ("amplitude_shape", "phase_shape")
-PPO, SERPENOID = PAPER_RESULTS["PPO"], PAPER_RESULTS["serpenoid"]
-TIME_BOUND = PPO["time_to_target_s"] / SERPENOID["time_to_target_s"]  # 28.2 / 33 s
-POWER_BOUND = PPO["mean_power_w"] / SERPENOID["mean_power_w"]  # 0.152 / 0.247 W
-BEST_FILES = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
+TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
 START_SETS = (SELECTION_STARTS, HELD_OUT_STARTS)
 
 
@@ -219,11 +216,7 @@ def main(argv):
     write_text_atomic(text, args.out / "table.md")
     figure(summary, refs["held_out"], args.out / "matched_speed.png")
     if args.best_out is not None:
-        args.best_out.mkdir(parents=True, exist_ok=True)
-        for name in BEST_FILES:
-            if (best_run / name).is_file():
-                payload = (best_run / name).read_bytes()
-                write_atomic(args.best_out / name, lambda t, p=payload: Path(t).write_bytes(p))
+        copy_run(best_run, args.best_out)
         index = configs[chosen].index(best_run)
         scores = {
             "configuration": chosen,

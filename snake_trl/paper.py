@@ -11,3 +11,10 @@ equation controller on the paper's 17-joint snake (its Table VI and text)."""
 PAPER_SPEEDUP = 0.075
 """The paper's text: PPO's gait is 7.5% faster than the equation controller's (its own 0.35 vs
 0.30 m/s would be 16.7%, and 28.2 vs 33 s 17.0%)."""
+
+HEADLINE_TIME = (
+    PAPER_RESULTS["PPO"]["time_to_target_s"] / PAPER_RESULTS["serpenoid"]["time_to_target_s"]
+)
+HEADLINE_POWER = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"]
+"""The paper's headline as bounds on a learned gait against the hand-tuned one on the same
+starts: at most 0.855x its time to target (28.2 / 33 s) and 0.615x its power (0.152 / 0.247 W)."""

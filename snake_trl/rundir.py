@@ -48,6 +48,20 @@ def write_atomic(path, write) -> None:
             tmp.unlink()
 
 
+RUN_COPY = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
+"""The files of a run that a copy of it (a chosen seed's ``--best-out``) carries."""
+
+
+def copy_run(run, out) -> None:
+    """The `RUN_COPY` files `run` has, copied into `out`, each written atomically."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in RUN_COPY:
+        if (Path(run) / name).is_file():
+            payload = (Path(run) / name).read_bytes()
+            write_atomic(out / name, lambda tmp, payload=payload: Path(tmp).write_bytes(payload))
+
+
 def write_text_atomic(text: str, path) -> None:
     write_atomic(path, lambda tmp: Path(tmp).write_text(text))
 
