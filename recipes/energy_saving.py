@@ -269,11 +269,8 @@ def pick_best(rows: list[dict], summaries: dict) -> dict | None:
 
 def copy_best(best: dict, run: Path, data: dict, hand: dict, out: Path):
     """The run's files, and its scores over the starts beside the hand-tuned gait's."""
-    copy_run(run, out)
-    write_json_atomic(
-        {"run": str(run), **best, "episodes": data["episodes"], "hand_tuned": hand},
-        out / "scores.json",
-    )
+    scores = {"run": str(run), **best, "episodes": data["episodes"], "hand_tuned": hand}
+    copy_run(run, out, scores)
 
 
 def main(argv):

@@ -216,7 +216,6 @@ def main(argv):
     write_text_atomic(text, args.out / "table.md")
     figure(summary, refs["held_out"], args.out / "matched_speed.png")
     if args.best_out is not None:
-        copy_run(best_run, args.best_out)
         index = configs[chosen].index(best_run)
         scores = {
             "configuration": chosen,
@@ -224,7 +223,7 @@ def main(argv):
             "selection_cot_ratio_wave": per_seed[index],
             "held_out_episodes": learned[chosen]["held_out"][index],
         }
-        write_json_atomic(scores, args.best_out / "scores.json")
+        copy_run(best_run, args.best_out, scores)
         print(f"chosen on the selection starts: {chosen}, {best_run.name} -> {args.best_out}")
     print(text)
 

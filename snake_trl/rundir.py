@@ -22,6 +22,7 @@ import io
 import json
 import os
 import secrets
+import shutil
 import socket
 import threading
 import time
@@ -52,14 +53,27 @@ RUN_COPY = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
 """The files of a run that a copy of it (a chosen seed's ``--best-out``) carries."""
 
 
-def copy_run(run, out) -> None:
-    """The `RUN_COPY` files `run` has, copied into `out`, each written atomically."""
+def copy_run(run, out, scores: dict) -> None:
+    """The `RUN_COPY` files `run` has, and `scores` as ``scores.json``, as the directory `out`,
+    whole: they are written to a fresh directory beside it, which then takes its place. A kill
+    or a failure leaves the old copy (or, between the two renames, none), never a mix of two
+    runs' files."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for name in RUN_COPY:
-        if (Path(run) / name).is_file():
-            payload = (Path(run) / name).read_bytes()
-            write_atomic(out / name, lambda tmp, payload=payload: Path(tmp).write_bytes(payload))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp, old = (out.with_name(f".{out.name}.{os.getpid()}.{end}") for end in ("tmp", "old"))
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        for name in RUN_COPY:
+            if (Path(run) / name).is_file():
+                shutil.copyfile(Path(run) / name, tmp / name)
+        (tmp / "scores.json").write_text(json.dumps(scores, indent=2, allow_nan=True) + "\n")
+        if out.exists():
+            os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def write_text_atomic(text: str, path) -> None:

@@ -137,3 +137,24 @@ def test_the_sweep_and_the_stats_import_without_torchrl():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "[]", proc.stdout[:300]
+
+
+def test_a_run_copy_is_whole_the_old_one_or_the_new_one(tmp_path):
+    from snake_trl.rundir import copy_run
+
+    first, second, out = tmp_path / "s0", tmp_path / "s1", tmp_path / "best"
+    for run in (first, second):
+        run.mkdir()
+        (run / "last.pt").write_text(run.name)
+    (first / "log.txt").write_text("only the first run has a log")
+    copy_run(first, out, {"run": "s0"})
+    (out / "ppo.gif").write_text("made later from the first run")
+    copy_run(second, out, {"run": "s1"})
+    assert sorted(p.name for p in out.iterdir()) == ["last.pt", "scores.json"]
+    assert (out / "last.pt").read_text() == "s1", "no file of the first run is left"
+
+    with pytest.raises(TypeError):  # a failure while the new copy is written...
+        copy_run(first, out, {"run": object()})
+    assert (out / "last.pt").read_text() == "s1", "...leaves the old copy as it was"
+    assert json.loads((out / "scores.json").read_text()) == {"run": "s1"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best", "s0", "s1"], "no temp dirs"
