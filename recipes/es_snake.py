@@ -55,15 +55,14 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     from snake_trl.frontier import RESET_NOISE
     from snake_trl.models import make_feedback_policy
     from snake_trl.presets import load_preset
-    from snake_trl.rundir import write_json_atomic
+    from snake_trl.rundir import config_differences, write_json_atomic
     from snake_trl.scores import play_policy
 
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = run_dir / "config.json"
     if saved.is_file():
-        old = json.loads(saved.read_text())
-        changed = sorted(k for k in {**old, **config} if old.get(k) != config.get(k))
-        changed = [k for k in changed if k != "generations"]  # the budget: the journal replays
+        # the generations are the budget: the journal replays, so they may change
+        changed = config_differences(json.loads(saved.read_text()), config, ("generations",))
         if changed:
             raise ConfigError(
                 f"{run_dir} was searched with other settings ({', '.join(changed)}); "
