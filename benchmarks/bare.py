@@ -7,7 +7,7 @@ import pybullet
 
 
 def bare_control_step(body, targets: list[float]):
-    """One control step of `body` (a `snake_trl.core._Body`): the same commands and substeps
+    """One control step of `body` (a `snake_trl.sim.body.Body`): the same commands and substeps
     `SnakeBatch.step` sends, without its reads, metering, observation or reward."""
     pybullet.setJointMotorControlArray(
         body.body,

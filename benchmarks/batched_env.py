@@ -23,8 +23,9 @@ import torch
 from bare import bare_control_step
 
 from snake_trl import SnakeEnv
-from snake_trl.core import SnakeBatch, SnakeConfig
-from snake_trl.sweep import parse_ints
+from snake_trl.infra.sweep import parse_ints
+from snake_trl.sim.batch import SnakeBatch
+from snake_trl.sim.config import SnakeConfig
 
 
 def measure(num_joints: int, num_envs: int, steps: int) -> dict:

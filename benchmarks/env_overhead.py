@@ -23,8 +23,10 @@ import torch
 from bare import bare_control_step
 
 from snake_trl import SnakeEnv
-from snake_trl.core import SnakeBatch, SnakeConfig, SnakeCore
-from snake_trl.sweep import parse_ints
+from snake_trl.infra.sweep import parse_ints
+from snake_trl.sim.batch import SnakeBatch
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.single import SnakeCore
 
 
 class _Floor(SnakeEnv):

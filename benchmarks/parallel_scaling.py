@@ -21,11 +21,11 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 
-from snake_trl.core import SnakeConfig
-from snake_trl.env import SnakeEnv
-from snake_trl.parallel import YieldingParallelEnv
-from snake_trl.presets import load_preset
-from snake_trl.training import make_collector, make_models
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.env import SnakeEnv
+from snake_trl.sim.parallel import YieldingParallelEnv
+from snake_trl.sim.presets import load_preset
+from snake_trl.train.loop import make_collector, make_models
 
 
 def rate(make_collector_for, frames: int) -> float:
@@ -55,7 +55,7 @@ def on_env(make_env):
 
 
 def recipe(workers):
-    """The recipes' own collector (`snake_trl.training.make_collector`)."""
+    """The recipes' own collector (`snake_trl.train.loop.make_collector`)."""
     return lambda kwargs, actor, frames: make_collector(
         SnakeConfig(**kwargs), 0, actor, frames, 2 * frames, workers
     )

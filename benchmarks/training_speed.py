@@ -31,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def bare_loop(seconds: float, queue):
     from bare import bare_control_step
 
-    from snake_trl.core import SnakeBatch, SnakeConfig
+    from snake_trl.sim.batch import SnakeBatch
+    from snake_trl.sim.config import SnakeConfig
 
     bare = SnakeBatch(SnakeConfig(), 1)
     bare.reset()

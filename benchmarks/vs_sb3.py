@@ -29,8 +29,8 @@ from pathlib import Path
 
 import psutil
 
-from snake_trl.config import RecipeConfig
-from snake_trl.rundir import read_scalar
+from snake_trl.infra.rundir import read_scalar
+from snake_trl.train.config import RecipeConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = {"ppo": "ppo_snake.py", "trpo": "trpo_snake.py"}

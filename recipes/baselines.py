@@ -3,7 +3,7 @@
     python recipes/baselines.py                          # 17 joints, 20 starts
     python recipes/baselines.py --joints 5-18 --starts 20 --jobs 2
 
-Every gait is played open-loop (`snake_trl.frontier.serpenoid_starts`, float64) from the
+Every gait is played open-loop (`snake_trl.studies.frontier.serpenoid_starts`, float64) from the
 perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad; start ``k`` is the first reset of
 ``SnakeEnv(seed=k)``, the starts the learned gaits are scored on). The gaits:
 
@@ -32,15 +32,16 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl import SnakeConfig
-from snake_trl.config import ConfigError
-from snake_trl.frontier import RESET_NOISE, load_frontier, serpenoid_starts, summarize_starts
-from snake_trl.keys import GAIT_METRICS
-from snake_trl.paper import PAPER_RESULTS
-from snake_trl.presets import load_preset
-from snake_trl.rundir import write_csv_atomic, write_json_atomic
-from snake_trl.serpenoid import optimized_gait
-from snake_trl.sweep import parse_ints
-from snake_trl.training import run_recipe
+from snake_trl.infra.files import write_csv_atomic, write_json_atomic
+from snake_trl.infra.sweep import parse_ints
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
+from snake_trl.sim.presets import load_preset
+from snake_trl.sim.serpenoid import optimized_gait
+from snake_trl.studies.frontier import load_frontier, serpenoid_starts
+from snake_trl.studies.paper import PAPER_RESULTS
+from snake_trl.train.loop import run_recipe
 
 PAPER_JOINTS = 17
 KINDS = ("pick", "hand", "efficient", "fastest", "omega", "frontier")

@@ -33,34 +33,27 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from snake_trl.actions import ACTION_MODES
-from snake_trl.core import SnakeConfig
-from snake_trl.frontier import (
-    RESET_NOISE,
-    frontier_cot,
-    load_frontier,
-    score_serpenoid,
-    summarize_starts,
-)
-from snake_trl.keys import GAIT_METRICS
-from snake_trl.matched import configurations
-from snake_trl.paper import HEADLINE_POWER, HEADLINE_TIME
-from snake_trl.plots import binned, frontier_line
-from snake_trl.report import rescored_front
-from snake_trl.rundir import (
-    copy_run,
-    read_eval,
-    read_scalar,
+from snake_trl.infra.files import (
     save_figure,
     write_csv_atomic,
     write_json_atomic,
     write_text_atomic,
 )
-from snake_trl.scores import run_scores
-from snake_trl.stats import fmt_ci, mean_ci
-from snake_trl.study import baseline_episodes
-from snake_trl.sweep import read_status
-from snake_trl.training import load_checkpoint, run_recipe
+from snake_trl.infra.rundir import copy_run, read_eval, read_scalar
+from snake_trl.infra.sweep import read_status
+from snake_trl.sim.actions import ACTION_MODES
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
+from snake_trl.studies.frontier import frontier_cot, load_frontier, score_serpenoid
+from snake_trl.studies.matched import configurations
+from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
+from snake_trl.studies.plots import binned, frontier_line
+from snake_trl.studies.records import baseline_episodes
+from snake_trl.studies.report import rescored_front
+from snake_trl.studies.scores import run_scores
+from snake_trl.studies.stats import fmt_ci, mean_ci
+from snake_trl.train.loop import load_checkpoint, run_recipe
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

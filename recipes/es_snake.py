@@ -5,10 +5,10 @@ deterministic rollouts pay.
 
     python recipes/es_snake.py --out artifacts/wave_learning/es_feedback --seeds 0-4 --jobs 2
 
-The policy is `snake_trl.models.JointFeedback` on the residual env of ``--preset`` (the
+The policy is `snake_trl.train.models.JointFeedback` on the residual env of ``--preset`` (the
 0.35 m/s wave-frontier gait by default): each joint's correction is a feedback of the wave's
 target, its own angle and velocity, and the path's lateral offset and heading, with gains that
-vary along the body. The search (`snake_trl.evolution.evolve`) starts from zero, the wave gait
+vary along the body. The search (`snake_trl.train.evolution.evolve`) starts from zero, the wave gait
 itself, and keeps the best candidate whose speed over the training starts 0-3 is at least the
 wave gait's and every start reached. No exploration noise is paid: each candidate is played
 deterministically, so its score is the energy it costs.
@@ -29,7 +29,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl import evolution
+from snake_trl.train import evolution
 
 OUT = Path("artifacts/wave_learning/es_feedback")
 RECIPE, LABEL = "es_snake", "ES"
@@ -49,14 +49,14 @@ def settings(args: argparse.Namespace, seed: int) -> dict:
 
 def run_seed(config: dict, run_dir: Path) -> dict:
     """Search one seed (or resume it), then write its ``last.pt`` and ``eval.json``."""
-    from snake_trl.checkpoints import FORMAT, save_atomic
-    from snake_trl.config import ConfigError
-    from snake_trl.core import SnakeConfig
-    from snake_trl.frontier import RESET_NOISE
-    from snake_trl.models import make_feedback_policy
-    from snake_trl.presets import load_preset
-    from snake_trl.rundir import config_differences, write_json_atomic
-    from snake_trl.scores import play_policy
+    from snake_trl.infra.files import write_json_atomic
+    from snake_trl.infra.rundir import config_differences
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.sim.metrics import RESET_NOISE, play_policy
+    from snake_trl.sim.presets import load_preset
+    from snake_trl.train.checkpoints import FORMAT, save_atomic
+    from snake_trl.train.models import make_feedback_policy
 
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = run_dir / "config.json"
@@ -108,8 +108,8 @@ def run_seed(config: dict, run_dir: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from snake_trl.presets import load_preset
-    from snake_trl.sweep import parse_ints
+    from snake_trl.infra.sweep import parse_ints
+    from snake_trl.sim.presets import load_preset
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=OUT, help="the runs' parent directory")

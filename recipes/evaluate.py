@@ -18,14 +18,14 @@ from pathlib import Path
 import imageio.v2 as imageio
 
 from snake_trl import serpenoid_policy, summarize
-from snake_trl.actions import ACTION_MODES
-from snake_trl.checkpoints import run_label
-from snake_trl.config import ConfigError
-from snake_trl.metrics import rollout_metrics, rollouts
-from snake_trl.paper import PAPER_RESULTS
-from snake_trl.plots import trajectories
-from snake_trl.rundir import write_atomic
-from snake_trl.training import (
+from snake_trl.infra.files import write_atomic
+from snake_trl.sim.actions import ACTION_MODES
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.metrics import rollout_metrics, rollouts
+from snake_trl.studies.paper import PAPER_RESULTS
+from snake_trl.studies.plots import trajectories
+from snake_trl.train.checkpoints import run_label
+from snake_trl.train.loop import (
     load_checkpoint,
     load_env,
     load_policy,

@@ -6,14 +6,15 @@ For each joint count, a multi-objective search (optuna's TPE, multivariate, with
 constraint that the gait reaches the target from every start) over A, omega and phi on the
 paper's body: maximize the mean speed and minimize the mean cost of transport (absolute work
 per weight and distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
-`snake_trl.frontier.score_serpenoid`). The first trials are the earlier search's 48-point grid
-(``artifacts/serpenoid/optimized/``), the hand-tuned gait and the gaits the energy-saving issue
+`snake_trl.studies.frontier.score_serpenoid`). The first trials are the earlier search's 48-point
+grid (``artifacts/serpenoid/optimized/``), the hand-tuned gait and the gaits the energy-saving issue
 names; TPE goes on from them.
 
 Every trial is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a
 killed search resumes where it stopped (its remaining trials are drawn afresh). Writes
 ``artifacts/serpenoid/frontier/trials_nXX.csv`` (every trial), ``frontier.png`` and the front
-of each joint count into ``envs/serpenoid_frontier.json`` (`snake_trl.frontier.load_frontier`).
+of each joint count into ``envs/serpenoid_frontier.json``
+(`snake_trl.studies.frontier.load_frontier`).
 """
 
 from __future__ import annotations
@@ -56,9 +57,9 @@ def search(num_joints: int, trials: int, seed: int) -> list[dict]:
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
-    from snake_trl.core import SnakeConfig
-    from snake_trl.frontier import score_serpenoid
-    from snake_trl.presets import load_preset
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.sim.presets import load_preset
+    from snake_trl.studies.frontier import score_serpenoid
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints})
@@ -98,8 +99,9 @@ def search(num_joints: int, trials: int, seed: int) -> list[dict]:
 
 
 def write_outputs(rows_by_count: dict[int, list[dict]], command: str):
-    from snake_trl.frontier import RESET_NOISE, pareto_front
-    from snake_trl.rundir import write_json_atomic, write_text_atomic
+    from snake_trl.infra.files import write_json_atomic, write_text_atomic
+    from snake_trl.sim.metrics import RESET_NOISE
+    from snake_trl.studies.frontier import pareto_front
 
     data = json.loads(DATA.read_text()) if DATA.is_file() else {}
     data["_made_by"] = command
@@ -163,7 +165,7 @@ def plot(data: dict):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from snake_trl.sweep import parse_ints
+    from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", default="10,17", help="e.g. 10,17")

@@ -7,7 +7,7 @@ Every finished run in the sweep directories is a seed of its configuration. Each
 deterministic policy, the hand-tuned gait (``recipes/baselines.py``'s pick, chosen on starts
 0-19), the serpenoid frontier's gaits near the learned speeds (``envs/serpenoid_frontier.json``)
 and the wave frontier's (``envs/wave_frontier.json``) are played from the selection starts
-0-19 and the held-out starts 1000-1019 (`snake_trl.matched`). The best configuration and its
+0-19 and the held-out starts 1000-1019 (`snake_trl.studies.matched`). The best configuration and its
 best seed are chosen on the selection starts (lowest CoT ratio to the wave frontier); every
 number claimed is from the held-out starts, with paired-bootstrap 95% intervals.
 
@@ -24,9 +24,12 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.core import SnakeConfig
-from snake_trl.frontier import load_frontier
-from snake_trl.matched import (
+from snake_trl.infra.files import write_json_atomic, write_text_atomic
+from snake_trl.infra.rundir import copy_run
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.presets import load_preset
+from snake_trl.studies.frontier import load_frontier
+from snake_trl.studies.matched import (
     HELD_OUT_STARTS,
     SELECTION_STARTS,
     compare,
@@ -35,12 +38,10 @@ from snake_trl.matched import (
     gait_starts,
     policy_starts,
 )
-from snake_trl.paper import HEADLINE_POWER, HEADLINE_TIME
-from snake_trl.presets import load_preset
-from snake_trl.rundir import copy_run, write_json_atomic, write_text_atomic
-from snake_trl.study import baseline_episodes
-from snake_trl.training import run_recipe
-from snake_trl.wave import load_wave_frontier
+from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
+from snake_trl.studies.records import baseline_episodes
+from snake_trl.studies.wave import load_wave_frontier
+from snake_trl.train.loop import run_recipe
 
 GAIT = ("amplitude", "omega", "phase_offset")
 SHAPE = ("amplitude_shape", "phase_shape")
@@ -124,8 +125,8 @@ def figure(summary: dict, fronts: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from snake_trl.matched import metric_array
-    from snake_trl.rundir import save_figure
+    from snake_trl.infra.files import save_figure
+    from snake_trl.studies.matched import metric_array
 
     fig, ax = plt.subplots(figsize=(7.5, 5))
     for name, style in (("serpenoid", "k.-"), ("wave", "b.--")):

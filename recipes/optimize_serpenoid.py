@@ -11,7 +11,7 @@ Each gait is one deterministic episode in omega mode, as the paper preset plays 
 
 Writes ``artifacts/serpenoid/optimized/trials_nXX.csv`` (every trial of a joint count) and
 updates ``envs/optimized_serpenoid.json`` (the two chosen gaits per joint count, which
-`snake_trl.serpenoid.optimized_gait` reads). A joint count whose trials file exists is skipped,
+`snake_trl.sim.serpenoid.optimized_gait` reads). A joint count whose trials file exists is skipped,
 so an interrupted run resumes where it stopped.
 """
 
@@ -26,7 +26,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.rundir import write_csv_atomic, write_text_atomic
+from snake_trl.infra.files import write_csv_atomic, write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = {
@@ -41,8 +41,8 @@ KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_po
 def play(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
     """One deterministic episode of the serpenoid on the paper's body with `num_joints`."""
     from snake_trl import SnakeConfig
-    from snake_trl.presets import load_preset
-    from snake_trl.serpenoid import play_gait
+    from snake_trl.sim.presets import load_preset
+    from snake_trl.sim.serpenoid import play_gait
 
     gait = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
     config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints, **gait})
@@ -116,7 +116,7 @@ def read_trials(path: Path) -> list[dict]:
 
 
 def main(argv: list[str] | None = None):
-    from snake_trl.sweep import parse_ints
+    from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", type=parse_ints, default=[17], help="e.g. 5-18")

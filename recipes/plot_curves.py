@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from snake_trl.plots import plot_curves
+from snake_trl.studies.plots import plot_curves
 
 
 def main(argv: list[str] | None = None):

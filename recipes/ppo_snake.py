@@ -24,9 +24,9 @@ import torch
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from snake_trl.config import RecipeConfig, check, check_mini_batch, counts
-from snake_trl.objectives import ObjectiveConfig, make_objective
-from snake_trl.training import (
+from snake_trl.sim.checks import check, counts
+from snake_trl.train.config import RecipeConfig, check_mini_batch
+from snake_trl.train.loop import (
     Recipe,
     Trainer,
     env_config,
@@ -36,6 +36,7 @@ from snake_trl.training import (
     make_models,
     run_recipe,
 )
+from snake_trl.train.objectives import ObjectiveConfig, make_objective
 
 RECIPE = Recipe(name="ppo_snake", label="PPO")
 
@@ -104,7 +105,8 @@ def main(argv: list[str]) -> None:
     # Create the replay buffer for the minibatch epochs
     buffer = make_minibatch_buffer(cfg.collector.frames_per_batch, cfg.loss.mini_batch_size)
 
-    # The objective: the env's (paper) reward, or one that prices energy (snake_trl.objectives)
+    # The objective: the env's (paper) reward, or one that prices energy
+    # (snake_trl.train.objectives)
     objective = make_objective(cfg.objective, env)
 
     # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)

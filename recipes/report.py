@@ -11,8 +11,8 @@ reads the equation gaits' episodes from ``--baselines`` (``recipes/baselines.py`
 equation gait over the starts), ``reward_curves.png`` (Figs. 6-7), ``trajectories_<algo>.png``
 (Figs. 4-5), ``speed_cot.png``, and with the sweeps ``joints.png`` (Fig. 8) and
 ``action_modes.png``; then renders ``--report`` and rewrites the results table of ``--readme``
-(between its ``README_MARKERS``). The numbers, tests and text are `snake_trl.report`'s; nothing
-in the report is typed in by hand.
+(between its ``README_MARKERS``). The numbers, tests and text are `snake_trl.studies.report`'s;
+nothing in the report is typed in by hand.
 """
 
 from __future__ import annotations
@@ -21,10 +21,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from snake_trl import plots
-from snake_trl.frontier import summarize_starts
-from snake_trl.keys import GAIT_METRICS
-from snake_trl.report import (
+from snake_trl.infra.files import write_csv_atomic, write_text_atomic
+from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.metrics import summarize_starts
+from snake_trl.studies import plots
+from snake_trl.studies.records import summarize
+from snake_trl.studies.report import (
     joint_rows,
     load_study,
     render,
@@ -32,9 +34,7 @@ from snake_trl.report import (
     trajectory_figure,
     with_results,
 )
-from snake_trl.rundir import write_csv_atomic, write_text_atomic
-from snake_trl.study import summarize
-from snake_trl.training import run_recipe
+from snake_trl.train.loop import run_recipe
 
 STUDIES = Path("artifacts/studies")
 

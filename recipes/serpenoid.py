@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl import SnakeConfig, preset_names
-from snake_trl.core import MAX_JOINTS, MIN_JOINTS
-from snake_trl.keys import GAIT_METRICS
-from snake_trl.presets import load_preset
-from snake_trl.rundir import write_text_atomic
-from snake_trl.serpenoid import play_gait
+from snake_trl.infra.files import write_text_atomic
+from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
+from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.presets import load_preset
+from snake_trl.sim.serpenoid import play_gait
 
 COLUMNS = {"reached": "reached", **GAIT_METRICS}
 

@@ -24,10 +24,17 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.config import ConfigError, parse_config, to_dict
-from snake_trl.core import MAX_JOINTS, MIN_JOINTS
-from snake_trl.rundir import config_differences, recorded_config
-from snake_trl.sweep import SWEEP_MAY_CHANGE, expand_grid, parse_ints, run_sweep, summarize_sweep
+from snake_trl.infra.rundir import config_differences, recorded_config
+from snake_trl.infra.sweep import (
+    SWEEP_MAY_CHANGE,
+    expand_grid,
+    parse_ints,
+    run_sweep,
+    summarize_sweep,
+)
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
+from snake_trl.train.config import parse_config, to_dict
 
 RECIPES = Path(__file__).resolve().parent
 
@@ -57,7 +64,7 @@ def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
     """Parse every run's config, env included, before any run starts: a typo or a bad value is
     one error now, not a failure in every run. Returns each run's collector worker count and
     its resolved config (a finished run with other settings is not done)."""
-    from snake_trl.training import env_config  # imports torchrl: only the CLI needs it
+    from snake_trl.train.loop import env_config  # imports torchrl: only the CLI needs it
 
     schemas, workers, configs = {}, {}, {}
     for spec in specs:

@@ -1,10 +1,10 @@
-"""TRPO learns the paper's snake gait, with the trust-region step of `snake_trl.trpo`.
+"""TRPO learns the paper's snake gait, with the trust-region step of `snake_trl.train.trpo`.
 
     python recipes/trpo_snake.py                                 # the paper's setting
     python recipes/trpo_snake.py loss.max_kl=0.02 seed=3
 
 It shares the env, the models, the run directory, the logging, the checkpoints and the
-evaluation with `recipes/ppo_snake.py` (all in `snake_trl.training`); what differs is the
+evaluation with `recipes/ppo_snake.py` (all in `snake_trl.train.loop`); what differs is the
 ``loss`` group and the update below: one natural-gradient policy step per batch inside a KL
 trust region, then the critic fitted by Adam on the same batch.
 
@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 import torch
 from torchrl.objectives.value import GAE
 
-from snake_trl.config import OptimConfig, RecipeConfig, check, check_mini_batch, counts
-from snake_trl.training import (
+from snake_trl.sim.checks import check, counts
+from snake_trl.train.config import OptimConfig, RecipeConfig, check_mini_batch
+from snake_trl.train.loop import (
     Recipe,
     Trainer,
     env_config,
@@ -30,7 +31,7 @@ from snake_trl.training import (
     make_models,
     run_recipe,
 )
-from snake_trl.trpo import TRPOStep
+from snake_trl.train.trpo import TRPOStep
 
 RECIPE = Recipe(name="trpo_snake", label="TRPO")
 

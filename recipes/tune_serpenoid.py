@@ -15,14 +15,14 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.rundir import write_csv_atomic
+from snake_trl.infra.files import write_csv_atomic
 
 PAPER_TIME_S = 33.0
 
 
 def run(params):
     from snake_trl import SnakeConfig
-    from snake_trl.serpenoid import play_gait
+    from snake_trl.sim.serpenoid import play_gait
 
     amplitude, omega, phase_offset = params
     # omega mode, exactly as the paper preset plays it: the contact dynamics amplify even a

@@ -2,18 +2,18 @@
 
     python recipes/wave_frontier.py --joints 17 --speeds 0.35,0.30,0.40,0.50,0.60 --jobs 2
 
-For each joint count and target speed, CMA-ES over the wave family of `snake_trl.wave.SPACE`
+For each joint count and target speed, CMA-ES over the wave family of `snake_trl.studies.wave.SPACE`
 (A, phi and the linear terms of the amplitude envelope and of the lag profile; omega follows
 from the speed), started from the serpenoid frontier's gait nearest that speed with a flat
 shape, minimises the mean cost of transport over the search starts 0-4 (reset noise 0.05 rad)
 with a mean speed within 3% of the target and every start reached; the stopping rule is
-`snake_trl.wave`'s. The best gait is
+`snake_trl.studies.wave`'s. The best gait is
 then re-scored over the report's starts 0-19 and over the held-out starts 1000-1019, which no
 search saw.
 
 Each search is journaled in ``artifacts/wave/frontier/search_nXX_vY.jsonl`` and resumes from it;
 its result goes to ``result_nXX_vY.json``. All results are gathered into
-``envs/wave_frontier.json`` (`snake_trl.wave.load_wave_frontier`) and
+``envs/wave_frontier.json`` (`snake_trl.studies.wave.load_wave_frontier`) and
 ``artifacts/wave/frontier/frontier.png``. A failed search costs only its own speed.
 """
 
@@ -25,8 +25,8 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.matched import HELD_OUT_STARTS
-from snake_trl.matched import SELECTION_STARTS as REPORT_STARTS
+from snake_trl.studies.matched import HELD_OUT_STARTS
+from snake_trl.studies.matched import SELECTION_STARTS as REPORT_STARTS
 
 OUT = Path("artifacts/wave/frontier")
 DATA = Path("envs/wave_frontier.json")
@@ -38,11 +38,11 @@ def task_name(num_joints: int, speed: float) -> str:
 
 def run_task(num_joints: int, speed: float, seed: int, out: Path) -> dict:
     """Search one speed (or resume its search), then re-score its best gait."""
-    from snake_trl.core import SnakeConfig
-    from snake_trl.frontier import load_frontier
-    from snake_trl.presets import load_preset
-    from snake_trl.rundir import write_json_atomic
-    from snake_trl.wave import score_wave, search_speed
+    from snake_trl.infra.files import write_json_atomic
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.sim.presets import load_preset
+    from snake_trl.studies.frontier import load_frontier
+    from snake_trl.studies.wave import score_wave, search_speed
 
     config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints})
     start = min(load_frontier(num_joints), key=lambda p: abs(p["speed_mps"] - speed))
@@ -81,8 +81,9 @@ def _read(path: Path) -> dict:
 def gather(options: str, out: Path, path: Path) -> dict:
     """Every result file in `out` into `path` (``envs/wave_frontier.json``), with the command
     that remakes them all (`options` appended)."""
-    from snake_trl.rundir import write_json_atomic
-    from snake_trl.wave import SEARCH_STARTS, SPEED_TOLERANCE
+    from snake_trl.infra.files import write_json_atomic
+    from snake_trl.sim.metrics import SPEED_TOLERANCE
+    from snake_trl.studies.wave import SEARCH_STARTS
 
     data = {
         "_searched_over": f"starts {SEARCH_STARTS.start}-{SEARCH_STARTS.stop - 1}, reset noise "
@@ -113,8 +114,8 @@ def plot(data: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from snake_trl.frontier import load_frontier
-    from snake_trl.rundir import save_figure
+    from snake_trl.infra.files import save_figure
+    from snake_trl.studies.frontier import load_frontier
 
     counts = sorted(int(k) for k in data if k.isdigit())
     fig, axes = plt.subplots(1, len(counts), figsize=(5 * len(counts), 4), squeeze=False)
@@ -148,7 +149,7 @@ def plot(data: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from snake_trl.sweep import parse_ints
+    from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", default="17", help="e.g. 10,17")

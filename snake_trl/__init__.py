@@ -1,8 +1,8 @@
 """snake_trl: the energy-saving snake gait paper as a native TorchRL pipeline on PyBullet.
 
-The torch-free parts (`SnakeConfig`, `SnakeCore`, the presets, `snake_trl.sweep`,
-`snake_trl.stats`, `snake_trl.rundir`) import without torch; the TorchRL parts below are
-imported on first use.
+The torch-free parts (`SnakeConfig`, `SnakeCore`, the presets, `snake_trl.infra.sweep`,
+`snake_trl.studies.stats`, `snake_trl.infra.rundir`) import without torch; the TorchRL parts below
+are imported on first use.
 """
 
 import importlib
@@ -10,8 +10,9 @@ import importlib.metadata
 
 import gymnasium
 
-from snake_trl.core import SnakeConfig, SnakeCore
-from snake_trl.presets import load_preset, preset_names
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.presets import load_preset, preset_names
+from snake_trl.sim.single import SnakeCore
 
 try:
     __version__ = importlib.metadata.version("snake_trl")
@@ -22,22 +23,22 @@ GYM_ID = "snake_trl/Snake-v1"
 if GYM_ID not in gymnasium.registry:
     gymnasium.register(
         GYM_ID,
-        entry_point="snake_trl.gym_env:SnakeGymEnv",
+        entry_point="snake_trl.sim.gym_env:SnakeGymEnv",
         max_episode_steps=SnakeConfig().max_episode_steps,
     )
 
 _LAZY = {
-    "SnakeEnv": "snake_trl.env",
-    "EpisodeEnergy": "snake_trl.transforms",
-    "episode_metrics": "snake_trl.metrics",
-    "evaluate": "snake_trl.metrics",
-    "summarize": "snake_trl.metrics",
-    "SerpenoidGait": "snake_trl.serpenoid",
-    "optimized_gait": "snake_trl.serpenoid",
-    "serpenoid_angles": "snake_trl.serpenoid",
-    "serpenoid_policy": "snake_trl.serpenoid",
-    "load_env": "snake_trl.checkpoints",
-    "load_policy": "snake_trl.checkpoints",
+    "SnakeEnv": "snake_trl.sim.env",
+    "EpisodeEnergy": "snake_trl.sim.transforms",
+    "episode_metrics": "snake_trl.sim.metrics",
+    "evaluate": "snake_trl.sim.metrics",
+    "summarize": "snake_trl.sim.metrics",
+    "SerpenoidGait": "snake_trl.sim.serpenoid",
+    "optimized_gait": "snake_trl.sim.serpenoid",
+    "serpenoid_angles": "snake_trl.sim.serpenoid",
+    "serpenoid_policy": "snake_trl.sim.serpenoid",
+    "load_env": "snake_trl.train.checkpoints",
+    "load_policy": "snake_trl.train.checkpoints",
 }
 
 

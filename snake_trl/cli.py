@@ -93,6 +93,6 @@ def _main(argv: list[str]) -> int:
             return 2
     module = importlib.import_module(f"{PACKAGE}.{COMMANDS[command]}")
     sys.argv[0] = f"snake-trl {command}"  # argparse's prog and usage lines
-    from snake_trl.training import run_recipe
+    from snake_trl.train.loop import run_recipe
 
     return run_recipe(module.main, rest)

@@ -8,9 +8,9 @@ from conftest import play, random_actions, run_script
 from torchrl.envs.utils import check_env_specs
 
 from snake_trl import SnakeConfig, SnakeEnv, serpenoid_policy
-from snake_trl.actions import ACTION_MODES, ActionMode, register
-from snake_trl.core import SnakeBatch
-from snake_trl.training import load_checkpoint, make_models
+from snake_trl.sim.actions import ACTION_MODES, ActionMode, register
+from snake_trl.sim.batch import SnakeBatch
+from snake_trl.train.loop import load_checkpoint, make_models
 
 GAIT = {"amplitude": 0.136, "omega": 0.589, "phase_offset": 0.517}
 
@@ -175,7 +175,7 @@ def test_a_residual_policy_replays_from_its_checkpoint(tmp_path):
         f"logger.run_dir={run}",
     )
     from snake_trl import load_env, load_policy
-    from snake_trl.frontier import perturbed_start
+    from snake_trl.sim.metrics import perturbed_start
 
     assert load_checkpoint(run / "last.pt")["config"]["model"]["init_scale"] == 0.1
     env = load_env(run / "last.pt", reset_noise=0.05, seed=3)

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from snake_trl import claims
-from snake_trl.claims import FEW, NO, NOT_SHOWN, YES
-from snake_trl.stats import fmt_ci, mean_ci, welch_diff
+from snake_trl.studies import claims
+from snake_trl.studies.claims import FEW, NO, NOT_SHOWN, YES
+from snake_trl.studies.stats import fmt_ci, mean_ci, welch_diff
 
 HAND = [0.30, 0.31, 0.29, 0.30, 0.30]
 

@@ -8,8 +8,9 @@ import sys
 import pytest
 from conftest import ROOT
 
-from snake_trl.config import ConfigError, config_help, parse_config
-from snake_trl.training import env_config
+from snake_trl.sim.checks import ConfigError
+from snake_trl.train.config import config_help, parse_config
+from snake_trl.train.loop import env_config
 
 
 def recipe(name):
@@ -169,7 +170,7 @@ class FakeLogger:
 
 
 def test_the_loggers_carry_the_run_name_project_and_config(monkeypatch, tmp_path):
-    import snake_trl.runs as runs
+    import snake_trl.train.run as runs
 
     calls = []
     monkeypatch.setattr(runs, "get_logger", lambda kind, **kw: FakeLogger(calls, kind, **kw))
@@ -203,8 +204,8 @@ def tensorboard_run(path):
 
 
 def test_tensorboard_logs_are_read_and_plotted_like_csv(tmp_path):
-    from snake_trl.plots import plot_curves
-    from snake_trl.rundir import read_scalar
+    from snake_trl.infra.rundir import read_scalar
+    from snake_trl.studies.plots import plot_curves
 
     run = tensorboard_run(tmp_path / "run")
     rows = read_scalar(run, "train/episode_return")
@@ -216,7 +217,7 @@ def test_tensorboard_logs_are_read_and_plotted_like_csv(tmp_path):
 
 
 def test_tensorboard_logs_without_tensorboard_name_the_install(tmp_path, monkeypatch):
-    from snake_trl.rundir import read_scalar
+    from snake_trl.infra.rundir import read_scalar
 
     run = tensorboard_run(tmp_path / "run")
     module = "tensorboard.backend.event_processing.event_accumulator"

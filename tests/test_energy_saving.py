@@ -5,7 +5,7 @@ import sys
 import pytest
 from conftest import ROOT, run_script
 
-from snake_trl.frontier import frontier_cot, load_frontier
+from snake_trl.studies.frontier import frontier_cot, load_frontier
 
 sys.path.insert(0, str(ROOT / "recipes"))
 import energy_saving  # noqa: E402

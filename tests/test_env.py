@@ -11,7 +11,7 @@ from torchrl.envs.utils import check_env_specs
 from trajectory_pin import CASES, PIN, rollout_digest
 
 from snake_trl import SnakeEnv, evaluate, load_preset, preset_names, serpenoid_policy
-from snake_trl.env import REWARD_TERMS
+from snake_trl.sim.env import REWARD_TERMS
 
 
 @pytest.mark.parametrize("num_joints", [5, 10, 17])
@@ -218,10 +218,10 @@ def test_bad_num_joints(num_joints):
 @pytest.mark.parametrize(
     ("kwargs", "pattern"),
     [
-        ({"motor_force": 0.0}, r"motor_force=0.0 .*\(0.0, inf\]"),
+        ({"motor_force": 0.0}, r"motor_force=0.0 .*\(0.0, inf\)"),
         ({"motor_force": -1}, r"motor_force=-1 "),
         ({"action_mode": "torque"}, r"action_mode='torque' .*omega, serpenoid, joints"),
-        ({"reset_noise": -0.1}, r"reset_noise=-0.1 .*\[0.0, inf\]"),
+        ({"reset_noise": -0.1}, r"reset_noise=-0.1 .*\[0.0, inf\)"),
         ({"omega_range": (2.0, 1.0)}, r"omega_range=\(2.0, 1.0\).*low < high"),
         ({"amplitude": 3.0}, r"amplitude=3.0 .*\[0.0, 1.0\]"),
         ({"goal_radius": 0}, r"goal_radius=0 "),
@@ -393,7 +393,7 @@ def test_metered_work_equals_the_kinetic_energy_of_two_free_bodies():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
-    from snake_trl.core import substep_power
+    from snake_trl.sim.body import substep_power
 
     c = BulletClient(pybullet.DIRECT)
     try:
@@ -430,7 +430,8 @@ def test_metered_work_equals_the_kinetic_energy_of_two_free_bodies():
 def test_a_floating_snakes_metered_work_is_its_kinetic_energy():
     """The same balance through `SnakeCore.step`'s ``joint_power``, on the 17-joint body lifted
     off the ground (a chain's explicit integration leaves a residual well under 1%)."""
-    from snake_trl.core import SnakeConfig, SnakeCore
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.sim.single import SnakeCore
 
     core = SnakeCore(SnakeConfig(action_mode="serpenoid"))
     try:
@@ -462,8 +463,8 @@ def test_fewer_solver_iterations_are_another_trajectory(make_env):
 
 
 def test_the_step_key_table_makes_the_specs_the_gym_info_and_the_docstring(make_env):
-    from snake_trl.gym_env import SnakeGymEnv
-    from snake_trl.keys import STEP_KEYS
+    from snake_trl.sim.gym_env import SnakeGymEnv
+    from snake_trl.sim.keys import STEP_KEYS
 
     env = make_env(num_joints=5, num_envs=2, seed=0, include_joint_state=True)
     gym_env = SnakeGymEnv(num_joints=5, include_joint_state=True)

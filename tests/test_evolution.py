@@ -5,9 +5,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from snake_trl import SnakeConfig, evolution
-from snake_trl.config import ConfigError
-from snake_trl.models import JointFeedback, make_feedback_policy
+from snake_trl import SnakeConfig
+from snake_trl.sim.checks import ConfigError
+from snake_trl.train import evolution
+from snake_trl.train.models import JointFeedback, make_feedback_policy
 
 CFG = SnakeConfig(
     num_joints=5,
@@ -63,7 +64,7 @@ def test_feedback_needs_a_residual_env_with_the_joint_state(bad):
 
 
 def test_a_feedback_checkpoint_loads_as_its_policy(tmp_path):
-    from snake_trl.checkpoints import load_policy, save_atomic
+    from snake_trl.train.checkpoints import load_policy, save_atomic
 
     policy = make_feedback_policy(CFG, np.arange(8) / 10)
     path = tmp_path / "last.pt"

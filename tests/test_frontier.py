@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from snake_trl import SnakeEnv, evaluate, serpenoid_policy
-from snake_trl.core import SnakeConfig
-from snake_trl.frontier import frontier_cot, pareto_front, perturbed_start, play_serpenoid
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.metrics import perturbed_start
+from snake_trl.studies.frontier import frontier_cot, pareto_front, play_serpenoid
 
 
 def test_a_perturbed_start_is_the_first_reset_of_an_env_with_that_seed(make_env):
@@ -52,7 +53,7 @@ def test_the_pareto_front_keeps_what_nothing_beats_on_both():
 
 
 def test_the_committed_frontier_is_a_front():
-    from snake_trl.frontier import load_frontier
+    from snake_trl.studies.frontier import load_frontier
 
     front = load_frontier(17)
     speeds = [p["speed_mps"] for p in front]
@@ -66,7 +67,7 @@ def test_the_committed_frontier_is_a_front():
 
 
 def test_play_gait_plays_the_config_s_gait_unless_told_otherwise():
-    from snake_trl.serpenoid import play_gait
+    from snake_trl.sim.serpenoid import play_gait
 
     config = SnakeConfig(num_joints=5, target_distance=0.5, max_episode_steps=600)
     plain = play_gait(config)
@@ -81,7 +82,8 @@ def test_play_gait_plays_the_config_s_gait_unless_told_otherwise():
 def test_a_summary_over_starts_skips_misses_and_gives_a_retreat_no_spread():
     import warnings
 
-    from snake_trl.frontier import SCORE_KEYS, summarize_starts
+    from snake_trl.sim.keys import GAIT_METRICS as SCORE_KEYS
+    from snake_trl.sim.metrics import summarize_starts
 
     def episode(reached, time_s, cot):
         e = {key: 1.0 for key in SCORE_KEYS}

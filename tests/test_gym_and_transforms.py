@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs
 
 import snake_trl
 from snake_trl import EpisodeEnergy, episode_metrics, evaluate, serpenoid_policy
-from snake_trl.gym_env import SnakeGymEnv
+from snake_trl.sim.gym_env import SnakeGymEnv
 
 
 def test_gym_id_passes_gymnasium_checker():

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from snake_trl.matched import _cached, compare
+from snake_trl.studies.matched import _cached, compare
 
 
 def episodes(speed, cot, time=None, power=5.0, starts=10, spread=0.02, seed=0, reached=True):

@@ -6,9 +6,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from snake_trl.config import ConfigError
-from snake_trl.core import GRAVITY, SnakeConfig
-from snake_trl.objectives import ObjectiveConfig, SpeedConstrainedEnergy, make_objective
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.config import GRAVITY, SnakeConfig
+from snake_trl.train.objectives import ObjectiveConfig, SpeedConstrainedEnergy, make_objective
 
 ENV = SnakeConfig(num_joints=5, action_mode="omega")  # 6 spheres of 1 kg, 1/30 s steps
 

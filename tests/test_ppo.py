@@ -14,8 +14,8 @@ from torchrl.modules import ValueOperator
 from torchrl.objectives.value import GAE
 
 from snake_trl import SnakeConfig, evaluate
-from snake_trl.rundir import read_scalar
-from snake_trl.training import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
+from snake_trl.infra.rundir import read_scalar
+from snake_trl.train.loop import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
 
 TINY = [
     "env.preset=paper",
@@ -252,8 +252,8 @@ def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
     assert noisy[0] != noisy[1], "with reset noise the two episodes start differently"
     # episode k starts where SnakeEnv(seed=k) does, as every scored gait's start k
     from snake_trl import SnakeConfig
-    from snake_trl.checkpoints import load_checkpoint
-    from snake_trl.serpenoid import play_gait
+    from snake_trl.sim.serpenoid import play_gait
+    from snake_trl.train.checkpoints import load_checkpoint
 
     env = load_checkpoint(tiny_run / "last.pt")["env_kwargs"]
     second = play_gait(SnakeConfig(**{**env, "reset_noise": 0.05}), seed=1)
@@ -276,7 +276,7 @@ def test_evaluate_writes_an_mp4_of_each_gait(tiny_run, tmp_path):
 def test_mp4_without_the_video_extra_names_the_install(monkeypatch, tmp_path):
     from snake_trl.recipes import evaluate
 
-    from snake_trl.config import ConfigError
+    from snake_trl.sim.checks import ConfigError
 
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if it were not installed
     with pytest.raises(ConfigError, match='pip install "snake-trl\\[video\\]"'):

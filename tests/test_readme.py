@@ -33,10 +33,10 @@ def test_the_readme_quotes_the_committed_results():
     """Every number of the README's results section is read from the artifacts here."""
     import json
 
-    from snake_trl.frontier import frontier_cot, load_frontier
-    from snake_trl.report import rescored_front
-    from snake_trl.stats import fmt_ci
-    from snake_trl.study import baseline_episodes
+    from snake_trl.studies.frontier import frontier_cot, load_frontier
+    from snake_trl.studies.records import baseline_episodes
+    from snake_trl.studies.report import rescored_front
+    from snake_trl.studies.stats import fmt_ci
 
     text = README.read_text()
     results = text[text.index("## Results") : text.index("## Use it")]
@@ -65,9 +65,15 @@ def test_the_readme_quotes_the_committed_results():
 
 def test_the_readme_quotes_the_committed_report():
     """The README's seed-study numbers are the report's, recomputed from the committed runs."""
-    from snake_trl.report import PAPER_JOINTS, frontier_ratios, load_study, results_table, values
-    from snake_trl.stats import fmt_ci, mean_ci
-    from snake_trl.study import summarize
+    from snake_trl.studies.records import summarize
+    from snake_trl.studies.report import (
+        PAPER_JOINTS,
+        frontier_ratios,
+        load_study,
+        results_table,
+        values,
+    )
+    from snake_trl.studies.stats import fmt_ci, mean_ci
 
     art = README.parent / "artifacts"
     modes = art / "studies" / "action_modes"

@@ -17,10 +17,10 @@ import torch
 from conftest import ROOT, run_script
 
 from snake_trl import SnakeConfig, SnakeEnv
-from snake_trl.parallel import YieldingParallelEnv
-from snake_trl.presets import load_preset
-from snake_trl.rundir import read_scalar
-from snake_trl.training import load_checkpoint, make_collector, make_models, save_atomic
+from snake_trl.infra.rundir import read_scalar
+from snake_trl.sim.parallel import YieldingParallelEnv
+from snake_trl.sim.presets import load_preset
+from snake_trl.train.loop import load_checkpoint, make_collector, make_models, save_atomic
 
 # Episodes of 16 steps and batches of 128 frames over 2 workers of 4 snakes each end every
 # batch on an episode boundary, which is what makes a resumed run bit-identical (see
@@ -214,14 +214,14 @@ def test_physics_fault_is_not_a_reached_target(make_env):
 def ppo_config(*args):
     from test_config import PPO
 
-    from snake_trl.config import parse_config
+    from snake_trl.train.config import parse_config
 
     return parse_config(PPO, list(args))
 
 
 def tiny_trainer(tmp_path, **kwargs_overrides):
     """A Trainer on a 5-joint env, and an in-process collector of 2 batches of 128 frames."""
-    from snake_trl.training import Recipe, Trainer, env_config
+    from snake_trl.train.loop import Recipe, Trainer, env_config
 
     cfg = ppo_config(
         *ALIGNED,
@@ -237,7 +237,7 @@ def tiny_trainer(tmp_path, **kwargs_overrides):
 
 
 def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
-    from snake_trl.training import TrainingError
+    from snake_trl.train.loop import TrainingError
 
     trainer, collector = tiny_trainer(tmp_path)
     updates = []
@@ -264,8 +264,8 @@ def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_
 
 
 def test_a_run_whose_episodes_mostly_fault_stops_with_a_clear_error(tmp_path, monkeypatch):
-    from snake_trl.core import SnakeBatch
-    from snake_trl.training import TrainingError
+    from snake_trl.sim.batch import SnakeBatch
+    from snake_trl.train.loop import TrainingError
 
     monkeypatch.setattr(SnakeBatch, "_faulty", lambda self, positions, *_: positions[:, 0, 0] < 1e9)
     trainer, collector = tiny_trainer(tmp_path)
@@ -287,8 +287,8 @@ def fake_finished_run(directory):
 
 
 def test_a_new_run_refuses_a_directory_that_holds_a_run(tmp_path):
-    from snake_trl.config import ConfigError
-    from snake_trl.training import Run
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.loop import Run
 
     before = fake_finished_run(tmp_path / "done")
     cfg = ppo_config("seed=1", f"logger.run_dir={tmp_path / 'done'}")
@@ -302,7 +302,7 @@ def test_a_new_run_refuses_a_directory_that_holds_a_run(tmp_path):
 
 
 def test_a_resume_from_best_pt_branches_and_leaves_the_run_alone(tmp_path):
-    from snake_trl.training import Run
+    from snake_trl.train.loop import Run
 
     before = fake_finished_run(tmp_path / "done")
     cfg = ppo_config(f"resume={tmp_path / 'done' / 'best.pt'}", f"logger.run_root={tmp_path}")
@@ -319,9 +319,9 @@ def test_a_resume_from_best_pt_branches_and_leaves_the_run_alone(tmp_path):
 
 
 def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
-    from snake_trl.config import ConfigError
-    from snake_trl.rundir import RunLock
-    from snake_trl.training import Run
+    from snake_trl.infra.lock import RunLock
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.loop import Run
 
     (tmp_path / "run").mkdir()
     held = RunLock(tmp_path / "run").acquire()  # another sweep or recipe holds it
@@ -332,8 +332,8 @@ def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
 
 @pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
 def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
-    from snake_trl.config import ConfigError
-    from snake_trl.training import Run
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.loop import Run
 
     (tmp_path / "file").write_text("x")
     run_dir = {
@@ -355,7 +355,7 @@ def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
     ],
 )
 def test_a_bad_checkpoint_says_what_is_wrong(tmp_path, content, message):
-    from snake_trl.config import ConfigError
+    from snake_trl.sim.checks import ConfigError
 
     path = tmp_path / "last.pt"
     if content is None:
@@ -368,7 +368,7 @@ def test_a_bad_checkpoint_says_what_is_wrong(tmp_path, content, message):
 
 def test_a_resume_in_place_drops_the_log_rows_past_its_checkpoint(tmp_path):
     """Killed after logging a batch but before its last.pt: the resumed run logs it again."""
-    from snake_trl.training import Run
+    from snake_trl.train.loop import Run
 
     scalars = tmp_path / "run" / "logs" / "scalars"
     scalars.mkdir(parents=True)
@@ -384,7 +384,7 @@ def test_a_resume_in_place_drops_the_log_rows_past_its_checkpoint(tmp_path):
 
 
 def test_a_few_faults_among_long_healthy_episodes_do_not_stop_a_run():
-    from snake_trl.training import TrainingError, _check_faults
+    from snake_trl.train.loop import TrainingError, _check_faults
 
     few = [{"physics_fault": True}] * 3 + [{"physics_fault": False}]
     _check_faults(few, 0, 2000, SnakeConfig())  # 3 faults in 2000 frames: rare, the run goes on
@@ -395,7 +395,7 @@ def test_a_few_faults_among_long_healthy_episodes_do_not_stop_a_run():
 
 
 def test_the_trainer_needs_an_actor_and_model_names_that_are_not_checkpoint_keys(tmp_path):
-    from snake_trl.training import Recipe, Trainer
+    from snake_trl.train.loop import Recipe, Trainer
 
     cfg = ppo_config(*ALIGNED, f"logger.run_dir={tmp_path / 'run'}")
     critic = torch.nn.Linear(1, 1)
@@ -406,7 +406,7 @@ def test_the_trainer_needs_an_actor_and_model_names_that_are_not_checkpoint_keys
 
 
 def test_records_without_a_label_take_their_recipe_s():
-    from snake_trl.checkpoints import run_label
+    from snake_trl.train.checkpoints import run_label
 
     assert run_label({"recipe": "trpo_snake", "label": "TRPO (ours)"}) == "TRPO (ours)"
     assert run_label({"recipe": "trpo_snake"}) == "TRPO", "written before labels were kept"
@@ -424,8 +424,9 @@ def test_records_without_a_label_take_their_recipe_s():
     ],
 )
 def test_a_resume_in_place_with_other_settings_is_refused_with_the_differences(args, shown):
-    from snake_trl.config import ConfigError, to_dict
-    from snake_trl.runs import check_same_run
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.config import to_dict
+    from snake_trl.train.run import check_same_run
 
     saved = to_dict(ppo_config())
     with pytest.raises(ConfigError, match="continues its run in place") as err:
@@ -437,8 +438,8 @@ def test_a_resume_in_place_with_other_settings_is_refused_with_the_differences(a
 
 
 def test_an_extension_leaves_the_finished_run_whole_until_its_first_checkpoint(tmp_path):
-    from snake_trl.rundir import finished_run
-    from snake_trl.training import Run
+    from snake_trl.infra.rundir import finished_run
+    from snake_trl.train.loop import Run
 
     before = fake_finished_run(tmp_path / "done")  # 256 frames, evaluated
     cfg = ppo_config(f"resume={tmp_path / 'done' / 'last.pt'}", "collector.total_frames=4000")
@@ -462,9 +463,9 @@ def test_a_checkpoint_of_another_format_or_network_is_one_line_error(tmp_path):
     import torch
 
     from snake_trl import SnakeConfig
-    from snake_trl.checkpoints import FORMAT, load_policy, save_atomic
-    from snake_trl.config import ConfigError
-    from snake_trl.models import make_models
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.checkpoints import FORMAT, load_policy, save_atomic
+    from snake_trl.train.models import make_models
 
     cfg = SnakeConfig(num_joints=5)
     actor, _ = make_models(cfg)
@@ -490,7 +491,7 @@ def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys
 
     from snake_trl.recipes import evaluate
 
-    from snake_trl.training import run_recipe
+    from snake_trl.train.loop import run_recipe
 
     def full(argv):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "last.pt"))
@@ -511,7 +512,7 @@ def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys
 
 def test_every_env_argument_check_is_a_config_error_so_recipes_print_one_line():
     from snake_trl import SnakeConfig, SnakeEnv
-    from snake_trl.config import ConfigError
+    from snake_trl.sim.checks import ConfigError
 
     for bad in ({"reset_noise": math.nan}, {"num_joints": 1}, {"action_mode": "fly"}):
         with pytest.raises(ConfigError):

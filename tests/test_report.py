@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import run_script
 
-from snake_trl.stats import holm, linear_trend, mean_ci, proportion_ci, spread_p, welch_p
+from snake_trl.studies.stats import holm, linear_trend, mean_ci, proportion_ci, spread_p, welch_p
 
 
 def test_mean_ci_matches_a_hand_computed_example():
@@ -97,8 +97,8 @@ def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, prese
     import torch
 
     from snake_trl import GYM_ID, SnakeConfig
-    from snake_trl.frontier import RESET_NOISE
-    from snake_trl.scores import sha256
+    from snake_trl.sim.metrics import RESET_NOISE
+    from snake_trl.studies.scores import sha256
 
     joints = "" if num_joints is None else f"__n{num_joints:02d}"
     run = root / f"{recipe}__{preset}{joints}__s{seed}"
@@ -223,7 +223,7 @@ def test_report_is_rendered_from_run_directories(tmp_path):
 
 
 def test_fmt_ci_says_when_there_is_no_interval():
-    from snake_trl.stats import fmt_ci
+    from snake_trl.studies.stats import fmt_ci
 
     assert fmt_ci(mean_ci([1.0, 2.0, 3.0])) == "2.00 [-0.48, 4.48]"
     assert fmt_ci(mean_ci([1.5])) == "1.50 (n=1)"
@@ -231,7 +231,7 @@ def test_fmt_ci_says_when_there_is_no_interval():
 
 
 def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach():
-    from snake_trl.report import rescored_front
+    from snake_trl.studies.report import rescored_front
 
     def gait(omega, time_s, power_w, reached=True):
         g = {"amplitude": 0.2, "omega": omega, "phase_offset": 0.4}
@@ -246,7 +246,7 @@ def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach(
 
 
 def test_the_readme_results_table_is_replaced_between_its_markers():
-    from snake_trl.report import README_MARKERS, with_results
+    from snake_trl.studies.report import README_MARKERS, with_results
 
     start, end = README_MARKERS
     readme = f"intro\n{start}\nold table\n{end}\noutro\n"
@@ -262,7 +262,7 @@ def test_the_readme_results_table_is_replaced_between_its_markers():
 
 
 def test_the_report_says_which_planned_sweep_runs_have_not_finished():
-    from snake_trl.report import PLANNED_JOINTS, PLANNED_MODES, Study, pending_note
+    from snake_trl.studies.report import PLANNED_JOINTS, PLANNED_MODES, Study, pending_note
 
     joints = {n: [{}] * 3 for n in PLANNED_JOINTS}
     modes = {m: [{}] * 3 for m in PLANNED_MODES}
@@ -277,7 +277,7 @@ def test_the_report_says_which_planned_sweep_runs_have_not_finished():
 
 
 def test_a_ratio_to_the_frontier_says_how_many_seeds_it_rests_on():
-    from snake_trl.report import _ratio_cell
+    from snake_trl.studies.report import _ratio_cell
 
     front = [
         {"speed_mps": 0.3, "cost_of_transport": 0.1},

@@ -9,16 +9,9 @@ import time
 
 import pytest
 
-from snake_trl.rundir import (
-    LOCK,
-    TOKEN_ENV,
-    LockHeld,
-    RunLock,
-    finished_run,
-    read_eval,
-    run_files,
-    write_json_atomic,
-)
+from snake_trl.infra.files import write_json_atomic
+from snake_trl.infra.lock import LOCK, TOKEN_ENV, LockHeld, RunLock
+from snake_trl.infra.rundir import finished_run, read_eval, run_files
 
 
 def write_lock(directory, **holder):
@@ -132,7 +125,7 @@ def test_a_finished_run_is_told_by_its_files(tmp_path):
 
 def test_the_sweep_and_the_stats_import_without_torchrl():
     code = (
-        "import sys, snake_trl.sweep, snake_trl.rundir, snake_trl.stats; "
+        "import sys, snake_trl.infra.sweep, snake_trl.infra.rundir, snake_trl.studies.stats; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchrl')))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -140,7 +133,7 @@ def test_the_sweep_and_the_stats_import_without_torchrl():
 
 
 def test_a_run_copy_is_whole_the_old_one_or_the_new_one(tmp_path):
-    from snake_trl.rundir import copy_run
+    from snake_trl.infra.rundir import copy_run
 
     first, second, out = tmp_path / "s0", tmp_path / "s1", tmp_path / "best"
     for run in (first, second):

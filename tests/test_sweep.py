@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, run_script
 
-from snake_trl.sweep import RunSpec, expand_grid, parse_ints, read_status, run_sweep
+from snake_trl.infra.sweep import RunSpec, expand_grid, parse_ints, read_status, run_sweep
 
 # A stand-in recipe: seed 1 crashes, seed 2 dies part-way once (leaving last.pt), the rest
 # finish; every call is appended to calls.txt next to the run directories.
@@ -234,7 +234,7 @@ SLOW_SWEEP = textwrap.dedent(
     """
     import sys
     from pathlib import Path
-    from snake_trl.sweep import expand_grid, run_sweep
+    from snake_trl.infra.sweep import expand_grid, run_sweep
     script = Path({root!r}) / "slow_recipe.py"
     def command(spec, run_dir):
         return [sys.executable, str(script), *spec.recipe_args(run_dir)]

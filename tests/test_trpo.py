@@ -13,9 +13,9 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.value import GAE
 
 from snake_trl import SnakeEnv, evaluate, load_env, load_policy
-from snake_trl.rundir import read_scalar
-from snake_trl.training import EPISODE_KEYS, make_models
-from snake_trl.trpo import (
+from snake_trl.infra.rundir import read_scalar
+from snake_trl.train.loop import EPISODE_KEYS, make_models
+from snake_trl.train.trpo import (
     TRPOStep,
     conjugate_gradient,
     fisher_vector_product,

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from snake_trl import SnakeConfig
-from snake_trl import wave as wave_mod
-from snake_trl.actions import wave_shape
-from snake_trl.core import SnakeBatch
+from snake_trl.sim.actions import wave_shape
+from snake_trl.sim.batch import SnakeBatch
+from snake_trl.studies import wave as wave_mod
 
 GAIT = {"amplitude": 0.136, "omega": 0.589, "phase_offset": 0.517}
 
@@ -92,7 +92,7 @@ def test_a_zero_init_actor_starts_at_zero_correction_from_any_observation():
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from snake_trl.models import make_models
+    from snake_trl.train.models import make_models
 
     cfg = SnakeConfig(num_joints=5, action_mode="residual", amplitude_shape=(0.4,))
     obs = 10 * torch.randn(4, cfg.observation_size, generator=torch.Generator().manual_seed(0))

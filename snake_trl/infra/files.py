@@ -1,0 +1,74 @@
+"""Atomic writes: a kill never leaves a half-written file, and a failed write leaves the old one;
+and the JSON-lines journals that searches append to and resume from."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import os
+from pathlib import Path
+
+
+def write_atomic(path, write) -> None:
+    """Call ``write(tmp_path)``, then rename the temporary file onto `path`: a kill never leaves
+    a half-written file, and a failed write leaves the old one. The temporary file keeps
+    `path`'s suffix, for writers that pick the format by it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def write_text_atomic(text: str, path) -> None:
+    write_atomic(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def write_json_atomic(obj, path) -> None:
+    write_text_atomic(json.dumps(obj, indent=2, allow_nan=True) + "\n", path)
+
+
+def write_csv_atomic(rows: list[dict], path) -> None:
+    """`rows` as CSV with a header of every key, in first-seen order."""
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(text.getvalue(), path)
+
+
+def save_figure(fig, path, dpi: int = 110) -> None:
+    """Save a matplotlib figure atomically (format from the suffix) and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=path.suffix[1:]))
+    plt.close(fig)
+
+
+def read_journal(path: Path) -> dict[tuple[int, int], dict]:
+    """The evaluations of a search journal by (generation, index); a torn last line (a kill
+    mid-write) is dropped."""
+    records = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+                records[rec["generation"], rec["index"]] = rec
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue
+    return records
+
+
+def append_journal(path: Path, record: dict) -> None:
+    """Append `record` to the JSONL journal `path` as one line, synced to disk."""
+    with path.open("a") as f:
+        f.write(json.dumps(record) + "\n")
+        f.flush()
+        os.fsync(f.fileno())

@@ -1,0 +1,147 @@
+"""Run directories without torch: what a directory holds, and whether it is a finished run.
+
+`run_files` lists what a directory holds of a run; `finished_run` says, from those files alone,
+whether the run is done (a valid ``eval.json`` beside its ``last.pt``); `read_scalar` reads what
+its logger wrote.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+from collections.abc import Iterable
+from pathlib import Path
+
+RUN_FILES = ("config.json", "last.pt", "best.pt", "eval.json", "logs")
+"""The files a training run writes; a directory holding any of them holds a run."""
+
+
+RUN_COPY = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
+"""The files of a run that a copy of it (a chosen seed's ``--best-out``) carries."""
+
+
+def copy_run(run, out, scores: dict) -> None:
+    """The `RUN_COPY` files `run` has, and `scores` as ``scores.json``, as the directory `out`,
+    whole: they are written to a fresh directory beside it, which then takes its place. A kill
+    or a failure leaves the old copy (or, between the two renames, none), never a mix of two
+    runs' files."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp, old = (out.with_name(f".{out.name}.{os.getpid()}.{end}") for end in ("tmp", "old"))
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        for name in RUN_COPY:
+            if (Path(run) / name).is_file():
+                shutil.copyfile(Path(run) / name, tmp / name)
+        (tmp / "scores.json").write_text(json.dumps(scores, indent=2, allow_nan=True) + "\n")
+        if out.exists():
+            os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_files(directory) -> list[str]:
+    """The `RUN_FILES` that `directory` holds."""
+    directory = Path(directory)
+    return [name for name in RUN_FILES if (directory / name).exists()]
+
+
+def read_eval(directory) -> dict | None:
+    """A run's ``eval.json`` if it is a valid final evaluation, else None."""
+    try:
+        data = json.loads((Path(directory) / "eval.json").read_text())
+    except (OSError, ValueError):
+        return None
+    ok = isinstance(data, dict) and isinstance(data.get("summary"), dict) and "frames" in data
+    return data if ok else None
+
+
+def read_scalar(directory, metric: str):
+    """(step, value) rows, a NumPy array (n, 2), that the run's torchrl logger wrote for
+    `metric` (``train/speed_mps``, ``losses/multiplier``...) in a run directory: the CSV
+    logger's ``logs/scalars/<metric>.csv``, or the TensorBoard logger's event files in
+    ``logs/`` (read with tensorboard's `EventAccumulator`)."""
+    import numpy as np
+
+    logs = Path(directory) / "logs"
+    path = logs / "scalars" / f"{metric}.csv"
+    if path.is_file():
+        with path.open() as f:
+            return np.array([(float(s), float(v)) for s, v in csv.reader(f)]).reshape(-1, 2)
+    if not (Path(directory) / "config.json").is_file():
+        raise FileNotFoundError(f"{directory} is not a run directory (it has no config.json)")
+    logged = sorted(
+        str(p.relative_to(logs / "scalars"))[:-4] for p in logs.glob("scalars/**/*.csv")
+    )
+    if not logged and any(logs.glob("events.out.tfevents.*")):
+        events = _tensorboard_scalars(logs)
+        if metric in events:
+            return np.array(events[metric], dtype=float).reshape(-1, 2)
+        logged = sorted(events)
+    raise FileNotFoundError(
+        f"run {directory} has logged no {metric!r} (train/* metrics need a finished "
+        f"episode); it has: {', '.join(logged) or 'nothing yet'}"
+    )
+
+
+def _tensorboard_scalars(logs: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar series in the TensorBoard event files of `logs`, by tag."""
+    try:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    except ImportError:
+        raise FileNotFoundError(
+            f"{logs} holds TensorBoard logs; reading them needs tensorboard "
+            '(pip install "snake-trl[tensorboard]")'
+        ) from None
+    events = EventAccumulator(str(logs), size_guidance={"scalars": 0})  # 0: keep every point
+    events.Reload()
+    return {
+        tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]
+    }
+
+
+def finished_run(directory) -> bool:
+    """Whether the files say the run is done: a valid ``eval.json`` and a non-empty
+    ``last.pt``, the evaluation at the budget ``config.json`` records (where it records one):
+    a run extended past its budget is not done until its new evaluation is written."""
+    last = Path(directory) / "last.pt"
+    evaluation = read_eval(directory)
+    if evaluation is None or not last.is_file() or last.stat().st_size == 0:
+        return False
+    budget = recorded_config(directory).get("collector", {}).get("total_frames")
+    return budget is None or evaluation["frames"] == budget
+
+
+def recorded_config(directory) -> dict:
+    """A run's ``config.json``, or {} where it is missing or does not parse."""
+    try:
+        config = json.loads((Path(directory) / "config.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return config if isinstance(config, dict) else {}
+
+
+def config_differences(saved: dict, now: dict, may_change: Iterable[str] = ()) -> list[str]:
+    """The ``group.field`` settings (leaves of the nested configs) where `saved` and `now`
+    differ, but those in `may_change`, sorted."""
+    old, new = dict(config_leaves(saved)), dict(config_leaves(now))
+    keys = sorted({*old, *new} - set(may_change))
+    return [k for k in keys if old.get(k, UNSET) != new.get(k, UNSET)]
+
+
+UNSET = "(unset)"
+"""How `config_differences`' callers show a setting one side lacks."""
+
+
+def config_leaves(tree: dict, prefix: str = ""):
+    """(``group.field``, value) of every leaf of a nested config; an empty group has none."""
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from config_leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value

@@ -1,0 +1,206 @@
+"""The robot's and the task's settings: `SnakeConfig`, every tunable with its accepted range."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from snake_trl.sim.actions import ACTION_MODES
+from snake_trl.sim.checks import ConfigError, check, check_numbers, check_range, check_shape
+
+REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
+BASE_OBSERVATION = 9
+"""The paper's observation: head x, y, sin and cos of its yaw; the same of the centroid; the
+centroid's velocity toward the target. The joint state and the mode's values follow it."""
+MIN_JOINTS, MAX_JOINTS = 2, 64
+MAX_RENDER = 4096
+GRAVITY = 9.81
+PLAUSIBLE_ACCELERATION = 2.0
+"""Only friction pushes the body sideways, so its centroid cannot accelerate faster than
+``lateral_friction * max(anisotropic_friction) * g``; a step whose centroid does by more than this
+factor is a physics fault (the solver, not the ground, moved the body)."""
+
+
+@dataclass
+class SnakeConfig:
+    """Every tunable of the robot and the task. `SnakeEnv` takes these as keyword arguments."""
+
+    num_joints: int = 17
+    """Revolute z-axis joints; the body has `num_joints + 1` spheres. Accepted: 2 to 64."""
+    action_mode: str = "omega"
+    """"omega" (the paper's), "serpenoid" (A, omega, phi), "joints" (one angle per joint),
+    "smooth_serpenoid" (low-pass filtered A, omega, phi), "residual" or "smooth_residual" (the
+    config's wave plus a correction per joint), "wave" or "smooth_wave" (A, omega, phi and the
+    wave's linear shape terms); `snake_trl.sim.actions` defines them."""
+    amplitude: float = 0.2
+    """Serpenoid amplitude A in rad: fixed in "omega" mode, the base gait's in "residual" mode,
+    the start in "smooth_serpenoid" mode."""
+    omega: float = 0.55
+    """Angular frequency in rad/s of the hand-tuned equation controller (`serpenoid_policy`);
+    the base gait's in "residual" mode, the start in "smooth_serpenoid" mode."""
+    phase_offset: float = 0.4
+    """Serpenoid phase offset phi between neighbouring joints in rad; used as `amplitude` is."""
+    amplitude_shape: tuple[float, ...] = ()
+    """The wave's amplitude envelope along the body, as Legendre coefficients a_1..a_K over
+    head (-1) to tail (+1): joint i's amplitude is A (1 + sum_k a_k P_k(s_i)). Empty: the
+    serpenoid's flat envelope. Every mode's wave takes it (`snake_trl.sim.actions.wave_shape`)."""
+    phase_shape: tuple[float, ...] = ()
+    """The wave's lag between neighbouring joints along the body, as Legendre coefficients
+    p_1..p_K: the lag after joint j is phi (1 + sum_k p_k P_k(s_j)). Empty: the serpenoid's
+    constant phi."""
+    omega_range: tuple[float, float] = (0.0, 2.0)
+    """Bounds of the omega action in rad/s ("omega" and "serpenoid" modes)."""
+    amplitude_range: tuple[float, float] = (0.0, 1.0)
+    """Bounds of the A action in rad ("serpenoid" mode)."""
+    phase_offset_range: tuple[float, float] = (0.0, 1.5)
+    """Bounds of the phi action in rad ("serpenoid" mode)."""
+    wave_slope_range: tuple[float, float] = (-0.95, 0.95)
+    """Bounds of the linear envelope and lag terms a_1 and p_1 ("wave" and "smooth_wave"
+    modes)."""
+    residual_limit: float = 0.1
+    """Bound in rad of each joint's correction in "residual" mode."""
+    parameter_smoothing_s: float = 1.0
+    """Time constant in s of the low-pass filter on the parameters in "smooth_serpenoid" mode."""
+    joint_limit: float = 1.0
+    """Every joint target is clipped to [-joint_limit, joint_limit] rad."""
+    motor_force: float = 10.0
+    """Torque limit of each joint's position controller in N·m (PyBullet's ``force``, which for a
+    revolute joint is a torque): the paper's "10 N" motors."""
+    sphere_radius: float = 0.25
+    """Radius of each sphere in m (PyBullet's snake example)."""
+    link_mass: float = 1.0
+    """Mass of each sphere in kg."""
+    link_gap: float = 0.01
+    """Gap between neighbouring spheres in m."""
+    lateral_friction: float = 2.0
+    """Coulomb friction coefficient, scaled per axis by `anisotropic_friction` (as in PyBullet's
+    snake example)."""
+    anisotropic_friction: tuple[float, float, float] = (1.0, 0.01, 0.01)
+    """Per-axis friction scale in each link's frame: across the body, along it, vertical."""
+    physics_hz: int = 240
+    """PyBullet's fixed time step is 1/physics_hz s."""
+    substeps: int = 8
+    """Physics steps per control step: 8 at 240 Hz is the paper's 1/30 s control step."""
+    solver_iterations: int = 50
+    """PyBullet's constraint-solver iterations per physics step (``numSolverIterations``); 50 is
+    PyBullet's default and the paper's physics. Fewer run faster, on another trajectory."""
+    target_distance: float = 10.0
+    """The target lies this far in front of the head, along the body axis, in m."""
+    goal_radius: float | None = None
+    """None: the goal is the line through the target, square to the body axis. A number: the
+    head must come within this radius (m) of the target point."""
+    max_episode_steps: int = 1800
+    """Episodes are truncated after this many control steps (1800 steps = 60 s)."""
+    goal_reward: float = 100.0
+    """The reward on the step that reaches the goal."""
+    energy_weight: float = 0.0
+    """Penalty per joule of absolute mechanical work (the ``energy`` term's weight); 0 is the
+    paper's reward."""
+    reward_weights: dict[str, float] = field(default_factory=dict)
+    """Weight of each other reward term (progress, velocity, time, goal); a term left out
+    weighs 1, as in the paper's reward (``envs/paper.toml`` lists them)."""
+    reset_noise: float = 0.0
+    """Initial joint angles are drawn uniformly in [-reset_noise, reset_noise] rad."""
+    include_joint_state: bool = False
+    """Append the joint angles and velocities to the observation."""
+    render_size: tuple[int, int] = (320, 240)
+    """Width and height in pixels of `render()` frames."""
+
+    def __post_init__(self):
+        check("num_joints", self.num_joints, MIN_JOINTS, MAX_JOINTS, integer=True)
+        if self.action_mode not in ACTION_MODES:
+            accepted = ", ".join(ACTION_MODES)
+            raise ConfigError(
+                f"action_mode={self.action_mode!r} is not known; accepted: {accepted}"
+            )
+        for name in (
+            "motor_force",
+            "sphere_radius",
+            "link_mass",
+            "joint_limit",
+            "target_distance",
+            "lateral_friction",
+        ):
+            check(name, getattr(self, name), 0.0, low_open=True)
+        for name in ("link_gap", "energy_weight", "reset_noise"):
+            check(name, getattr(self, name), 0.0)
+        check("residual_limit", self.residual_limit, 0.0, self.joint_limit, low_open=True)
+        check("parameter_smoothing_s", self.parameter_smoothing_s, 0.0, 1e4, low_open=True)
+        check("physics_hz", self.physics_hz, 1, 100_000, integer=True)
+        check("substeps", self.substeps, 1, 10_000, integer=True)
+        check("solver_iterations", self.solver_iterations, 1, 1000, integer=True)
+        check("max_episode_steps", self.max_episode_steps, 1, 10**9, integer=True)
+        if self.goal_radius is not None:
+            check("goal_radius", self.goal_radius, 0.0, low_open=True)
+        for name in ("omega_range", "amplitude_range", "phase_offset_range", "wave_slope_range"):
+            low, high = check_range(name, getattr(self, name))
+            setattr(self, name, (low, high))
+        if self.amplitude_range[1] > self.joint_limit:
+            raise ConfigError(
+                f"amplitude_range={self.amplitude_range} exceeds joint_limit={self.joint_limit}; "
+                "accepted: an upper bound <= joint_limit"
+            )
+        check("amplitude", self.amplitude, 0.0, self.joint_limit)
+        check("omega", self.omega)
+        check("phase_offset", self.phase_offset)
+        check("goal_reward", self.goal_reward)
+        for name in ("amplitude_shape", "phase_shape"):
+            setattr(self, name, check_shape(name, getattr(self, name)))
+        weighted = [t for t in REWARD_TERMS if t != "energy"]
+        if not isinstance(self.reward_weights, dict) or set(self.reward_weights) - set(weighted):
+            raise ConfigError(
+                f"reward_weights={self.reward_weights!r} is not accepted; accepted: a table of "
+                f"weights for {', '.join(weighted)} (energy's is energy_weight)"
+            )
+        for term, weight in self.reward_weights.items():
+            check(f"reward_weights.{term}", weight)
+        self.reward_weights = {t: float(self.reward_weights.get(t, 1.0)) for t in weighted}
+        if not isinstance(self.include_joint_state, bool):
+            raise ConfigError(
+                f"include_joint_state={self.include_joint_state!r} is not accepted; "
+                "accepted: true or false"
+            )
+        friction = check_numbers("anisotropic_friction", self.anisotropic_friction, 3)
+        if min(friction) < 0 or max(friction) <= 0:
+            raise ConfigError(
+                f"anisotropic_friction={self.anisotropic_friction!r} is out of range; accepted: "
+                "3 finite numbers >= 0, not all 0"
+            )
+        self.anisotropic_friction = friction
+        size = check_numbers("render_size", self.render_size, 2)
+        if not all(v == int(v) and 1 <= v <= MAX_RENDER for v in size):
+            raise ConfigError(
+                f"render_size={self.render_size!r} is out of range; accepted: "
+                f"(width, height), integers in [1, {MAX_RENDER}]"
+            )
+        self.render_size = tuple(int(v) for v in size)
+
+    @property
+    def control_dt(self) -> float:
+        return self.substeps / self.physics_hz
+
+    @property
+    def total_mass(self) -> float:
+        return (self.num_joints + 1) * self.link_mass
+
+    @property
+    def action_low(self) -> np.ndarray:
+        return self._action_bounds()[0]
+
+    @property
+    def action_high(self) -> np.ndarray:
+        return self._action_bounds()[1]
+
+    def _action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        bounds = ACTION_MODES[self.action_mode].bounds(self)
+        low, high = np.array(bounds, dtype=np.float64).T
+        return low, high
+
+    @property
+    def observation_size(self) -> int:
+        joint_state = 2 * self.num_joints if self.include_joint_state else 0
+        return BASE_OBSERVATION + joint_state + len(ACTION_MODES[self.action_mode].observed)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

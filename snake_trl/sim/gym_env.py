@@ -1,0 +1,78 @@
+"""``snake_trl/Snake-v1``: the same `SnakeCore` physics behind Gymnasium's API, for SB3."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.keys import INFO_KEYS
+from snake_trl.sim.presets import load_preset
+from snake_trl.sim.single import SnakeCore
+
+
+class SnakeGymEnv(gym.Env):
+    """`snake_trl.SnakeEnv`'s robot and task as a `gymnasium.Env`.
+
+    Keyword arguments are `SnakeConfig` fields; ``preset`` starts from an ``envs/`` preset.
+    ``info`` is flat (numbers and arrays only, so vector envs and TorchRL's ``GymEnv`` batch
+    it): the power and positions under the names the TorchRL env uses, each reward term as
+    ``reward_<term>`` and ``physics_fault``. The registered id truncates after the config's
+    ``max_episode_steps`` (1800); ``gymnasium.make(..., max_episode_steps=N)`` sets both limits.
+    Reset noise, if any, comes from Gymnasium's ``np_random``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, preset: str | None = None, render_mode: str | None = None, **kwargs):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(
+                f"render_mode={render_mode!r} is not accepted; accepted: None, 'rgb_array'"
+            )
+        self.config = SnakeConfig(**{**(load_preset(preset) if preset else {}), **kwargs})
+        self.core = SnakeCore(self.config)
+        self.render_mode = render_mode
+        low, high = self.config.action_low, self.config.action_high
+        self.action_space = gym.spaces.Box(
+            low.astype(np.float32), high.astype(np.float32), dtype=np.float32
+        )
+        size = self.config.observation_size
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        noise = self.config.reset_noise
+        angles = (
+            self.np_random.uniform(-noise, noise, self.config.num_joints) if noise > 0 else None
+        )
+        out = self.core.reset(angles)
+        return out["observation"].astype(np.float32), self._info(out)
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64).reshape(self.action_space.shape)
+        if not np.isfinite(action).all():
+            raise ValueError(
+                f"action {action.tolist()} is not finite; accepted: finite values "
+                "(out-of-range values are clipped to the action space)"
+            )
+        out = self.core.step(action)
+        info = self._info(out)
+        info.update({f"reward_{k}": v for k, v in out["reward_terms"].items()})
+        info["physics_fault"] = out["physics_fault"]
+        return (
+            out["observation"].astype(np.float32),
+            out["reward"],
+            out["terminated"],
+            out["truncated"],
+            info,
+        )
+
+    @staticmethod
+    def _info(out: dict) -> dict:
+        return {k: out[k] for k in INFO_KEYS if k in out}
+
+    def render(self):
+        return self.core.render() if self.render_mode == "rgb_array" else None
+
+    def close(self):
+        self.core.close()

@@ -1,0 +1,53 @@
+"""Environment presets: TOML files in the top-level ``envs/`` folder (installed as
+``snake_trl._presets`` by a wheel). A preset holds `SnakeEnv` keyword arguments;
+``base = "other"`` starts from another preset and overrides it."""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+from snake_trl.sim.config import SnakeConfig
+
+_FIELDS = set(SnakeConfig.__dataclass_fields__)
+
+
+def _preset_folder():
+    source = Path(__file__).resolve().parents[1] / "envs"
+    if (source / "paper.toml").is_file():
+        return source
+    return resources.files("snake_trl._presets")
+
+
+def preset_names() -> list[str]:
+    """The names of the presets shipped in ``envs/``."""
+    return sorted(p.name[:-5] for p in _preset_folder().iterdir() if p.name.endswith(".toml"))
+
+
+def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
+    """The `SnakeEnv` keyword arguments of preset `name`, or of the TOML file at path `name`."""
+    if name in _chain:
+        loop = " -> ".join([*_chain, name])
+        raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
+    path = Path(name)
+    if path.suffix == ".toml" and path.is_file():
+        text = path.read_text()
+    else:
+        names = preset_names()
+        if name not in names:
+            raise ValueError(
+                f"preset {name!r} is not known; accepted: {', '.join(names)} "
+                "or a path to a .toml file"
+            )
+        text = _preset_folder().joinpath(f"{name}.toml").read_text()
+    data = tomllib.loads(text)
+    base = data.pop("base", None)
+    data.pop("description", None)
+    unknown = set(data) - _FIELDS
+    if unknown:
+        raise ValueError(
+            f"preset {name!r} has unknown keys {sorted(unknown)}; accepted: "
+            f"{', '.join(sorted(_FIELDS))}"
+        )
+    return {**load_preset(base, (*_chain, name)), **data} if base else data

@@ -1,0 +1,346 @@
+"""The paper's claims, each tested on our numbers and given a verdict.
+
+Every function here is pure: it takes plain numbers (a value per seed, or per perturbed start of
+an equation gait) and returns a `Verdict` that carries the numbers it was decided on. The
+report (``recipes/report.py``) gathers the numbers from the run directories and renders the
+verdicts; the tests feed these functions small hand-made inputs, one per verdict branch.
+
+The verdicts are symmetric: a claim is "yes" when our data shows it significantly (95%
+intervals), "no" when they show the opposite significantly, and "not shown" otherwise. A claim
+of no change ("converges", "flat") is an equivalence claim: "yes" needs the whole interval inside
+a stated margin, "no" an interval clear of zero and not inside the margin. Too few values for an
+interval give "n too small".
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from snake_trl.studies.stats import fmt_ci, holm, linear_trend, mean_ci, welch_diff
+
+YES, NO, NOT_SHOWN, FEW = "yes", "no", "not shown", "n too small"
+LEVEL = 0.05
+"""The significance level of every test (its intervals are at 1 - LEVEL)."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One row of the claims table: what the paper says, what we measured, and the verdict."""
+
+    claim: str
+    paper: str
+    ours: str
+    verdict: str
+    note: str
+    numbers: dict = field(default_factory=dict)
+    """What the verdict was decided on (intervals as `mean_ci` / `welch_diff` dicts)."""
+
+    def row(self) -> list[str]:
+        return [self.claim, self.paper, self.ours, self.verdict, self.note]
+
+
+def direction(low: float, high: float) -> int:
+    """+1 if an interval lies above 0, -1 if below, 0 if it holds 0; NaN bounds give 0."""
+    if low > 0:
+        return 1
+    if high < 0:
+        return -1
+    return 0
+
+
+def equivalence(low: float, high: float, margin: float) -> str:
+    """The verdict on "no change": an interval inside ±margin is yes, one wholly beyond the
+    margin (a change larger than it, significantly) is no, anything else is not shown."""
+    if math.isnan(low) or math.isnan(high):
+        return FEW
+    if -margin <= low and high <= margin:
+        return YES
+    return NO if low > margin or high < -margin else NOT_SHOWN
+
+
+def _signed(sign: int, wanted: int) -> str:
+    return YES if sign == wanted else NOT_SHOWN if sign == 0 else NO
+
+
+def _pct(x: float) -> str:
+    return f"{x:+.0%}"
+
+
+def speedup(learned_speed: Sequence[float], hand_speed: Sequence[float], paper: float) -> Verdict:
+    """PPO is `paper` (7.5%) faster than the equation controller: the learned gaits' speeds
+    (one per seed) against the hand-tuned gait's (one per perturbed start)."""
+    d = welch_diff(learned_speed, hand_speed)
+    base = abs(mean_ci(hand_speed)["mean"])
+    rel = {k: d[k] / base for k in ("diff", "low", "high")}
+    if math.isnan(d["low"]):
+        verdict = FEW
+    else:
+        faster = _signed(direction(d["low"], d["high"]), +1)
+        exact = "consistent" if rel["low"] <= paper <= rel["high"] else "excluded"
+        verdict = f"faster: {faster}; {paper:.1%}: {exact}"
+    return Verdict(
+        "PPO is 7.5% faster than the equation controller",
+        f"{paper:.1%}",
+        f"{_pct(rel['diff'])} [{_pct(rel['low'])}, {_pct(rel['high'])}] (Welch p = {d['p']:.2g})",
+        verdict,
+        "mean speed per seed against the hand-tuned gait over its perturbed starts; the interval "
+        "is the difference's, over the hand-tuned mean; the paper's size is consistent when the "
+        "interval holds it, excluded when not",
+        {"diff": d, "relative": rel},
+    )
+
+
+def power_saving(
+    learned: Sequence[float], hand: Sequence[float], paper: float, quantity: str
+) -> Verdict:
+    """PPO uses `paper` (-38%) less power than the equation controller, in `quantity` (signed
+    or absolute power): "less" is the verdict, the size is reported beside it."""
+    d = welch_diff(learned, hand)
+    base = abs(mean_ci(hand)["mean"])
+    rel = {k: d[k] / base for k in ("diff", "low", "high")}
+    verdict = FEW if math.isnan(d["low"]) else _signed(direction(d["low"], d["high"]), -1)
+    return Verdict(
+        f"PPO uses less power than the equation controller ({quantity})",
+        f"{paper:+.0%} (signed power per joint, 0.152 vs 0.247 W)"
+        + ("" if quantity == "signed" else "; the paper gives no absolute power"),
+        f"{_pct(rel['diff'])} [{_pct(rel['low'])}, {_pct(rel['high'])}]",
+        verdict,
+        "per-seed means against the hand-tuned gait's perturbed starts; the paper's reward has "
+        "no energy term",
+        {"diff": d, "relative": rel},
+    )
+
+
+def matched_speed(ratios: Sequence[float], label: str) -> Verdict:
+    """A learned gait's cost of transport over the frontier's at its own speed, one ratio per
+    seed: is the learned gait cheaper than the best equation gait as fast as it?"""
+    ci = mean_ci(ratios)
+    costly = sum(r == math.inf for r in ratios)  # a seed that went backwards from some start
+    outside = sum(math.isnan(r) for r in ratios)  # a speed the frontier does not span
+    verdict = (
+        FEW if math.isnan(ci["low"]) else _signed(direction(ci["low"] - 1, ci["high"] - 1), -1)
+    )
+    if verdict == YES and costly:
+        verdict = NOT_SHOWN  # the seeds left out are the costliest: they cannot count for it
+    note = "yes means a ratio significantly below 1"
+    if costly or outside:
+        note += (
+            f"; of {len(ratios)} seeds, {costly} with an infinite CoT (a start that went "
+            f"backwards) and {outside} outside the frontier's speeds are left out of the interval"
+        )
+    return Verdict(
+        f"{label} saves energy at its speed (against the equation-gait frontier)",
+        "not tested in the paper (it compares gaits at different speeds)",
+        f"CoT {fmt_ci(ci, 3)}x the frontier's at the same speed",
+        verdict,
+        note,
+        {"ratio": ci, "infinite": costly, "outside": outside},
+    )
+
+
+def sooner_but_more_power(
+    time: tuple[Sequence[float], Sequence[float]],
+    signed: tuple[Sequence[float], Sequence[float]],
+    absolute: tuple[Sequence[float], Sequence[float]],
+) -> Verdict:
+    """TRPO arrives sooner but uses more power than PPO; each pair is (TRPO, PPO) per seed.
+
+    Each part is significant in the paper's direction, significant against it, or not shown:
+    "no" if any part (time, signed or absolute power) is significantly against the paper, else
+    "yes" if TRPO is significantly sooner with significantly more signed power (the paper's
+    quantity), else "not shown"."""
+    d = {
+        k: welch_diff(*pair) for k, pair in (("time", time), ("signed", signed), ("abs", absolute))
+    }
+    if any(math.isnan(v["low"]) for v in d.values()):
+        verdict = FEW
+    else:
+        sign = {k: direction(v["low"], v["high"]) for k, v in d.items()}
+        if sign["time"] == 1 or sign["signed"] == -1 or sign["abs"] == -1:
+            verdict = NO
+        elif sign["time"] == -1 and sign["signed"] == 1:
+            verdict = YES
+        else:
+            verdict = NOT_SHOWN
+
+    def fmt(v, unit):
+        return f"{v['diff']:+.2f} [{v['low']:+.2f}, {v['high']:+.2f}] {unit}"
+
+    return Verdict(
+        "TRPO arrives sooner but uses more power than PPO",
+        "26 s at 0.201 W vs 28.2 s at 0.152 W",
+        f"TRPO minus PPO: time {fmt(d['time'], 's')}, signed q {fmt(d['signed'], 'W')}, "
+        f"absolute power {fmt(d['abs'], 'W')}",
+        verdict,
+        "Welch 95% intervals of the differences over seeds",
+        d,
+    )
+
+
+def consistency(ppo: Sequence[float], trpo: Sequence[float], what: str) -> Verdict:
+    """PPO is more consistent during training than TRPO ("TRPO can get results worse than the
+    previous episode"): `what` per seed (e.g. the mean drop of the training return between
+    consecutive bins), lower is more consistent."""
+    d = welch_diff(ppo, trpo)
+    verdict = FEW if math.isnan(d["low"]) else _signed(direction(d["low"], d["high"]), -1)
+    return Verdict(
+        "PPO is more consistent than TRPO during training",
+        "stated, no numbers",
+        f"{what}: PPO {fmt_ci(mean_ci(ppo))}, TRPO {fmt_ci(mean_ci(trpo))}; PPO minus TRPO "
+        f"{d['diff']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]",
+        verdict,
+        "per seed, over training; yes means PPO's significantly smaller",
+        {"diff": d},
+    )
+
+
+def converges(rises: Sequence[float], margin: float, label: str, budget: int) -> Verdict:
+    """`label` converges within `budget` frames: the rise of the training return over the
+    last stretch (one per seed) lies within ±`margin`."""
+    ci = mean_ci(rises)
+    return Verdict(
+        f"{label} converges within {budget // 1000}k frames",
+        "stated (Figs. 6-7; the PPO plot runs to 145k steps)",
+        f"late rise of the training return {fmt_ci(ci, 1)}, margin ±{margin:.1f}",
+        equivalence(ci["low"], ci["high"], margin),
+        "converged: the rise's interval lies inside the margin; not converged: it lies wholly "
+        "beyond the margin (still rising, or falling)",
+        {"rise": ci, "margin": margin},
+    )
+
+
+def approaches(values: Sequence[float], target: float, fraction: float, label: str) -> Verdict:
+    """The late training return of `label` approaches `target` (the goal reward): its interval
+    over seeds reaches `fraction` of it ("yes" if the whole interval is above, "no" if below)."""
+    ci, bar = mean_ci(values), fraction * target
+    if math.isnan(ci["low"]):
+        verdict = FEW
+    else:
+        verdict = YES if ci["low"] >= bar else NO if ci["high"] < bar else NOT_SHOWN
+    return Verdict(
+        f"{label}'s returns approach {target:g}",
+        "Figs. 6-7",
+        f"late training return {fmt_ci(ci, 1)}",
+        verdict,
+        f"approach: at least {fraction:.0%} of {target:g}",
+        {"return": ci, "bar": bar},
+    )
+
+
+def accelerates(changes: Sequence[float], label: str) -> Verdict:
+    """`label` accelerates its frequency over an episode: the late minus early mean omega of
+    the deterministic episode, one per seed."""
+    ci = mean_ci(changes)
+    verdict = FEW if math.isnan(ci["low"]) else _signed(direction(ci["low"], ci["high"]), +1)
+    return Verdict(
+        f"{label} accelerates its frequency during an episode",
+        "Figs. 4-5",
+        f"omega, last third minus first third of the episode: {fmt_ci(ci, 2)} rad/s",
+        verdict,
+        "per seed, the deterministic episodes from the perturbed starts",
+        {"change": ci},
+    )
+
+
+def below_at_every_count(
+    learned: Mapping[int, Sequence[float]], hand: Mapping[int, Sequence[float]]
+) -> Verdict:
+    """PPO uses less power (q_average) than the hand-tuned controller at every joint count:
+    per count, PPO's seeds against the hand-tuned gait's starts."""
+    counts = sorted(set(learned) & set(hand))
+    d = {n: welch_diff(learned[n], hand[n]) for n in counts}
+    signs = {n: direction(v["low"], v["high"]) for n, v in d.items()}
+    if not counts or any(math.isnan(v["low"]) for v in d.values()):
+        verdict = FEW
+    elif all(s == -1 for s in signs.values()):
+        verdict = YES
+    elif any(s == 1 for s in signs.values()):
+        verdict = NO
+    else:
+        verdict = NOT_SHOWN
+    above = [n for n, s in signs.items() if s == 1]
+    below = [n for n, s in signs.items() if s == -1]
+    return Verdict(
+        "PPO uses less power than the hand-tuned controller at every joint count",
+        "Fig. 8",
+        f"PPO significantly below at {len(below)}, above at {len(above)} of {len(counts)} "
+        f"counts" + (f" (above: {', '.join(map(str, above))})" if above else ""),
+        verdict,
+        "q_average (signed power per joint), Welch 95% interval per count",
+        {"diff": d},
+    )
+
+
+def flat(values: Mapping[int, Sequence[float]], margin_fraction: float, label: str) -> Verdict:
+    """`label`'s curve over joint counts is flat: the linear trend's change over the whole
+    range lies within ±`margin_fraction` of the mean value."""
+    x = [n for n, vs in values.items() for _ in vs]
+    y = [v for vs in values.values() for v in vs]
+    trend = linear_trend(x, y)
+    span = max(values) - min(values) if values else 0
+    mean = mean_ci(y)["mean"]
+    margin = margin_fraction * abs(mean)
+    low, high = trend["low"] * span, trend["high"] * span
+    return Verdict(
+        f"the {label} curve is flat over joint counts",
+        "Fig. 8",
+        f"change from {min(values, default=0)} to {max(values, default=0)} joints: "
+        f"{trend['slope'] * span:+.3f} [{low:+.3f}, {high:+.3f}] W (linear trend, "
+        f"{trend['n']} values), margin ±{margin:.3f} W",
+        equivalence(low, high, margin),
+        f"flat: the change lies within {margin_fraction:.0%} of the mean ({mean:.3f} W)",
+        {"trend": trend, "margin": margin},
+    )
+
+
+def most_efficient_count(values: Mapping[int, Sequence[float]], claimed: int = 10) -> Verdict:
+    """`claimed` (10) joints is the most efficient: lowest q_average over joint counts.
+
+    Picking the lowest of 14 means and testing it alone against `claimed` would overstate the
+    evidence, so every other count is tested against it (Welch) with Holm's correction for that
+    family, and the linear trend of q_average in the joint count over every run is tested
+    beside it: "no" if a count beats it after correction, or if a significant trend leads to
+    the end of the range away from `claimed` and that end has the lowest mean; "yes" if
+    `claimed` has the lowest mean; else "not shown".
+    """
+    claim = f"{claimed} joints is the most efficient"
+    means = {n: mean_ci(v)["mean"] for n, v in values.items()}
+    if claimed not in values or min((len(v) for v in values.values()), default=0) < 2:
+        return Verdict(claim, "Fig. 8", "–", FEW, "needs 2 or more seeds per count", {})
+    best = min(means, key=means.get)
+    others = [n for n in sorted(values) if n != claimed]
+    tests = {n: welch_diff(values[n], values[claimed]) for n in others}
+    adjusted = dict(zip(others, holm([tests[n]["p"] for n in others]), strict=True))
+    beats = [n for n in others if means[n] < means[claimed] and adjusted[n] < LEVEL]
+    x = [n for n, vs in values.items() for _ in vs]
+    trend = linear_trend(x, [v for vs in values.values() for v in vs])
+    end = min(values) if trend["slope"] > 0 else max(values)
+    # a significant trend counts against the claim only where it leads: to an end of the range
+    # that has the lowest mean (a lopsided valley around `claimed` has a trend too)
+    trend_away = trend["p"] < LEVEL and end != claimed and best == end
+    if beats or trend_away:
+        verdict = NO
+    elif best == claimed:
+        verdict = YES
+    else:
+        verdict = NOT_SHOWN
+    lower = [n for n in others if means[n] < means[claimed]]
+    note = f"{len(lower)} of {len(others)} other counts have a lower mean than {claimed}"
+    if lower:
+        strongest = min(lower, key=adjusted.get)
+        note += (
+            f"; the strongest, {strongest} joints, has Holm-adjusted Welch p = "
+            f"{adjusted[strongest]:.2g} ({len(others)} tests)"
+        )
+    return Verdict(
+        claim,
+        "Fig. 8",
+        f"lowest mean q_average at {best} joints ({fmt_ci(mean_ci(values[best]), 3)} W); "
+        f"q_average changes by {trend['slope']:+.3f} [{trend['low']:+.3f}, {trend['high']:+.3f}] "
+        f"W per added joint (p = {trend['p']:.1g}, {trend['n']} runs)",
+        verdict,
+        note,
+        {"best": best, "beats": beats, "trend": trend, "adjusted_p": adjusted},
+    )

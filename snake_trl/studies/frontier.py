@@ -1,0 +1,138 @@
+"""Equation gaits scored over perturbed starts, and their speed-cost-of-transport frontier.
+
+A serpenoid gait ``(A, omega, phi)`` is played open-loop on `SnakeCore` (float64 parameters,
+no policy, no TorchRL) from a set of perturbed starts. Start ``k`` of reset noise ``r`` is the
+pose the first ``reset()`` of ``SnakeEnv(seed=k, reset_noise=r)`` draws (`perturbed_start`),
+so an equation gait and a learned gait evaluated with ``seed=k`` meet the same starts.
+
+The frontier is the Pareto front of the gaits that reached the target from every start:
+faster, or cheaper per metre, than any other. `frontier_cot` interpolates its cost of transport
+at a given speed, the matched-speed baseline for a learned gait. ``recipes/frontier.py`` finds
+it and writes ``envs/serpenoid_frontier.json``.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.metrics import RESET_NOISE, perturbed_start, summarize_starts
+from snake_trl.sim.single import SnakeCore
+
+
+def play_serpenoid(
+    config: SnakeConfig, amplitude: float, omega: float, phase_offset: float, start=None
+) -> dict:
+    """One episode of the serpenoid from joint angles `start` (None: straight): its metrics, as
+    `snake_trl.sim.metrics.episode_metrics` defines them."""
+    from snake_trl.sim.metrics import episode_metrics
+
+    cfg = SnakeConfig(**{**config.to_dict(), "action_mode": "serpenoid"})
+    core = SnakeCore(cfg)
+    action = np.array([amplitude, omega, phase_offset], dtype=np.float64)
+    try:
+        core.reset(start)
+        signed, absolute, progress, steps = np.zeros(cfg.num_joints), 0.0, 0.0, 0
+        while True:
+            out = core.step(action)
+            steps += 1
+            signed += out["joint_power"] * cfg.control_dt
+            absolute += float(out["joint_abs_power"].sum()) * cfg.control_dt
+            progress += out["progress_m"]
+            if out["terminated"] or out["truncated"]:
+                break
+    finally:
+        core.close()
+    return episode_metrics(
+        reached=bool(out["terminated"] and not out["physics_fault"]),
+        steps=steps,
+        dt=cfg.control_dt,
+        progress_m=progress,
+        joint_energy_j=signed,
+        abs_energy_j=absolute,
+        total_mass_kg=cfg.total_mass,
+        episode_return=math.nan,
+    )
+
+
+def score_serpenoid(
+    config: SnakeConfig,
+    amplitude: float,
+    omega: float,
+    phase_offset: float,
+    seeds: Iterable[int] = range(5),
+    reset_noise: float = RESET_NOISE,
+) -> dict:
+    """The gait over the perturbed starts `seeds`: `summarize_starts` of its episodes."""
+    return summarize_starts(
+        serpenoid_starts(config, amplitude, omega, phase_offset, seeds, reset_noise)
+    )
+
+
+def serpenoid_starts(
+    config: SnakeConfig,
+    amplitude: float,
+    omega: float,
+    phase_offset: float,
+    seeds: Iterable[int] = range(5),
+    reset_noise: float = RESET_NOISE,
+) -> list[dict]:
+    """The gait's episode from each of the perturbed starts `seeds` (`play_serpenoid`)."""
+    start = functools.partial(perturbed_start, config.num_joints, reset_noise)
+    return [play_serpenoid(config, amplitude, omega, phase_offset, start(k)) for k in seeds]
+
+
+def score_policy(checkpoint, seeds: Iterable[int] = range(10), reset_noise: float = RESET_NOISE):
+    """A checkpoint's deterministic policy over the perturbed starts `seeds`, on the env it was
+    trained on (``snake_trl.load_env(checkpoint, reset_noise=..., seed=k)``, so start ``k`` is
+    the equation gaits' start ``k``): (`summarize_starts` of the episodes, the episodes)."""
+    from snake_trl.sim.metrics import evaluate
+    from snake_trl.train.checkpoints import load_env, load_policy
+
+    policy, episodes = load_policy(checkpoint), []
+    for k in seeds:
+        env = load_env(checkpoint, reset_noise=reset_noise, seed=k)
+        try:
+            episodes += evaluate(env, policy, 1)
+        finally:
+            env.close()
+    return summarize_starts(episodes), episodes
+
+
+def pareto_front(points: Sequence[dict], x: str = "speed_mps", y: str = "cost_of_transport"):
+    """The points no other point beats on both: higher `x` and lower `y`; sorted by `x`."""
+    ordered = sorted(points, key=lambda p: (-p[x], p[y]))
+    front, best = [], math.inf
+    for p in ordered:
+        if p[y] < best:
+            front.append(p)
+            best = p[y]
+    return front[::-1]
+
+
+def load_frontier(num_joints: int) -> list[dict]:
+    """The frontier of `num_joints` from ``envs/serpenoid_frontier.json``, sorted by speed."""
+    from snake_trl.sim.presets import _preset_folder
+
+    data = json.loads(_preset_folder().joinpath("serpenoid_frontier.json").read_text())
+    counts = sorted(int(k) for k in data if k.isdigit())
+    if num_joints not in counts:
+        raise ValueError(
+            f"num_joints={num_joints!r} has no frontier; accepted: {counts} "
+            "(python recipes/frontier.py --joints N adds one)"
+        )
+    return data[str(num_joints)]["front"]
+
+
+def frontier_cot(speed: float, front: Sequence[dict]) -> float:
+    """The frontier's cost of transport at `speed` (m/s), linear between its points; NaN
+    outside the speeds it spans."""
+    speeds = [p["speed_mps"] for p in front]
+    if not speeds or not speeds[0] <= speed <= speeds[-1]:
+        return math.nan
+    return float(np.interp(speed, speeds, [p["cost_of_transport"] for p in front]))

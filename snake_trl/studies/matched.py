@@ -1,0 +1,222 @@
+"""Learned gaits against the equation gaits at matched speed, chosen on one set of starts and
+claimed on another.
+
+Every gait, learned or equation, is played from the same perturbed starts (start ``k`` is the
+first reset of ``SnakeEnv(seed=k, reset_noise=0.05)``): the selection starts
+(`SELECTION_STARTS`, on which configurations and seeds are chosen) and the held-out starts
+(`HELD_OUT_STARTS`, which no choice saw and on which every claim rests). A seed's value is its
+mean over the starts. A ratio to a frontier sets a seed's cost of transport against the
+frontier's, interpolated at the seed's own speed between the frontier's gaits as scored over the
+same starts; a seed just outside the frontier's speeds, within the 3% its points were searched
+to, is set against the end point (and counted).
+
+Intervals are a paired bootstrap (`compare`): each replicate draws the seeds and the starts
+with replacement, the same starts for the learned gaits and for the references, and recomputes
+every mean and every frontier point. So an interval carries the spread over seeds, over starts
+and the references' own sampling error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from snake_trl.infra.files import write_json_atomic
+from snake_trl.infra.rundir import finished_run
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.metrics import (
+    RESET_NOISE,
+    SPEED_TOLERANCE,  # a seed this near a frontier's end takes that end
+)
+from snake_trl.studies.frontier import serpenoid_starts
+
+SELECTION_STARTS = range(20)
+HELD_OUT_STARTS = range(1000, 1020)
+KEYS = ("reached", *GAIT_METRICS)
+BOOTSTRAP = 2000
+GAIT_KEYS = ("amplitude", "omega", "phase_offset", "amplitude_shape", "phase_shape")
+
+
+def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
+    """Finished runs by configuration (``<sweep>/<run name without __s<seed>>``), seed order;
+    a `ConfigError` if the seeds of one configuration were trained with different settings."""
+    out: dict[str, list[Path]] = {}
+    for sweep in sweeps:
+        runs = [d for d in Path(sweep).glob("*__s*") if d.is_dir() and finished_run(d)]
+        for run in sorted(runs, key=lambda d: int(d.name.rsplit("__s", 1)[1])):
+            out.setdefault(f"{Path(sweep).name}/{run.name.rsplit('__s', 1)[0]}", []).append(run)
+    for name, runs in out.items():
+        settings = {json.dumps(_settings(run), sort_keys=True) for run in runs}
+        if len(settings) > 1:
+            raise ConfigError(
+                f"the seeds of {name} were trained with different settings; "
+                "accepted: one configuration per sweep directory and preset"
+            )
+    return out
+
+
+def _settings(run: Path) -> dict:
+    """A run's config without what may differ between seeds of one configuration."""
+    config = json.loads((run / "config.json").read_text())
+    return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}
+
+
+def _cached(path: Path, key: dict, compute: Callable[[], list[dict]]) -> list[dict]:
+    """The episodes in `path` if it was written for `key`, else `compute()`'s, written there.
+    A cache that does not parse is recomputed."""
+    try:
+        data = json.loads(path.read_text())
+        if data.get("key") == key:
+            return data["episodes"]
+    except (OSError, ValueError, AttributeError):
+        pass
+    episodes = [{k: e[k] for k in KEYS} for e in compute()]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic({"key": key, "episodes": episodes}, path)
+    return episodes
+
+
+def policy_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]:
+    """The run's final deterministic policy (``last.pt``) from each start in `seeds`, cached
+    by the checkpoint's SHA-256, the env id, the reset noise and the starts."""
+    from snake_trl import GYM_ID
+    from snake_trl.studies.scores import policy_episodes
+
+    checkpoint = Path(run) / "last.pt"
+    digest = hashlib.sha256(checkpoint.read_bytes()).hexdigest()
+    key = {"sha256": digest, "env": GYM_ID, "reset_noise": RESET_NOISE, "starts": list(seeds)}
+    name = f"{Path(run).parent.name}__{Path(run).name}__{seeds[0]}-{seeds[-1]}.json"
+    return _cached(Path(cache) / name, key, lambda: policy_episodes(checkpoint, seeds))
+
+
+def gait_starts(config, gait: dict, seeds: Sequence[int], cache: Path) -> list[dict]:
+    """The equation gait `gait` (A, omega, phi and optionally a wave shape) on the body of
+    `config` from each start in `seeds`, cached by the gait, the body and the starts."""
+    import dataclasses
+
+    from snake_trl import GYM_ID
+
+    shape = {k: tuple(gait.get(k, ())) for k in ("amplitude_shape", "phase_shape")}
+    shaped = dataclasses.replace(config, **shape)
+    body = {k: v for k, v in shaped.to_dict().items() if k not in ("action_mode", *GAIT_KEYS)}
+    key = {
+        "gait": {k: list(v) if isinstance(v, tuple) else v for k, v in {**gait, **shape}.items()},
+        "body": json.loads(json.dumps(body)),
+        "env": GYM_ID,
+        "reset_noise": RESET_NOISE,
+        "starts": list(seeds),
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    params = (gait["amplitude"], gait["omega"], gait["phase_offset"])
+    return _cached(
+        Path(cache) / f"gait__{digest}.json",
+        key,
+        lambda: serpenoid_starts(shaped, *params, seeds, RESET_NOISE),
+    )
+
+
+def metric_array(episodes: list[dict], key: str) -> np.ndarray:
+    """One metric over the starts, float (a miss's NaN time stays NaN)."""
+    return np.array([np.nan if e[key] is None else e[key] for e in episodes], dtype=float)
+
+
+def _mean(values: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Means over starts that ignore NaNs (a miss has no time); all-NaN gives NaN."""
+    with np.errstate(invalid="ignore"):
+        count = np.isfinite(values).sum(axis)
+        total = np.where(np.isfinite(values), values, 0.0).sum(axis)
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def _interp(
+    speed: np.ndarray, front_speed: np.ndarray, front_cot: np.ndarray, tolerance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's frontier CoT at `speed` (..., seeds), linear between the points sorted by
+    speed; a speed outside them but within `tolerance` (relative) of the nearest end takes
+    that end's CoT, the tolerance a frontier point was searched with; NaN beyond. Also returns
+    where the end was taken. `front_*` are (..., points)."""
+    out, ends = np.full(speed.shape, np.nan), np.zeros(speed.shape, dtype=bool)
+    for index in np.ndindex(speed.shape[:-1]):
+        order = np.argsort(front_speed[index])
+        xs, ys = front_speed[index][order], front_cot[index][order]
+        v = speed[index]
+        inside = (v >= xs[0]) & (v <= xs[-1])
+        near = ~inside & (np.abs(v / np.where(v < xs[0], xs[0], xs[-1]) - 1) <= tolerance)
+        out[index] = np.where(inside | near, np.interp(v, xs, ys), np.nan)
+        ends[index] = near
+    return out, ends
+
+
+def compare(
+    learned: list[list[dict]],
+    hand: list[dict],
+    fronts: dict[str, list[list[dict]]],
+    replicates: int = BOOTSTRAP,
+    seed: int = 0,
+    tolerance: float = SPEED_TOLERANCE,
+) -> dict:
+    """A configuration's seeds (`learned`: per seed, its episodes over the starts) against the
+    hand-tuned gait's episodes over the same starts and each frontier of `fronts` (per gait, its
+    episodes over the same starts): the mean over seeds of each metric, the time and power
+    ratios to the hand-tuned gait, and the CoT ratio to each frontier at each seed's speed, each
+    with its paired-bootstrap 95% interval (``mean``, ``low``, ``high``), ``outside``, the
+    seeds whose speed lies outside that frontier's (beyond `tolerance`), and ``at_end``, those
+    set against an end point within `tolerance` of their speed."""
+    starts = len(hand)
+    if any(len(e) != starts for e in learned) or any(
+        len(e) != starts for f in fronts.values() for e in f
+    ):
+        raise ValueError("every gait must be scored over the same starts")
+    rng = np.random.default_rng(seed)
+    seeds = len(learned)
+    seed_draws = np.vstack([np.arange(seeds), rng.integers(0, seeds, (replicates, seeds))])
+    start_draws = np.vstack([np.arange(starts), rng.integers(0, starts, (replicates, starts))])
+
+    def per_start(episodes, key):  # (..., starts) -> (replicates + 1, ..., starts) resampled
+        values = np.array([metric_array(e, key) for e in episodes])
+        return values[:, start_draws].swapaxes(0, 1)
+
+    def seed_mean(key):  # (replicates + 1, seeds): each seed's mean over the drawn starts
+        return _mean(per_start(learned, key))
+
+    out = {"seeds": seeds, "starts": starts}
+    rows = np.arange(replicates + 1)[:, None]
+    means = {key: seed_mean(key) for key in (*GAIT_METRICS, "reached")}
+    for key, values in means.items():
+        out[key] = _interval(_mean(values[rows, seed_draws]))
+    hand_mean = {k: _mean(per_start([hand], k))[:, 0] for k in GAIT_METRICS}
+    for name, key in (("time_ratio", "time_to_target_s"), ("power_ratio", "mean_abs_power_w")):
+        out[name] = _interval(_mean(means[key][rows, seed_draws]) / hand_mean[key])
+    out["hand"] = {k: float(v[0]) for k, v in hand_mean.items()}
+    for name, front in fronts.items():
+        front_speed = _mean(per_start(front, "speed_mps"))
+        front_cot = _mean(per_start(front, "cost_of_transport"))
+        reference, ends = _interp(means["speed_mps"], front_speed, front_cot, tolerance)
+        ratio = means["cost_of_transport"] / reference
+        drawn = ratio[rows, seed_draws]
+        out[f"cot_ratio_{name}"] = {
+            **_interval(_mean(drawn)),
+            "outside": int(np.isnan(ratio[0]).sum()),
+            "at_end": int(ends[0].sum()),
+            "per_seed": [float(v) for v in ratio[0]],
+        }
+    return out
+
+
+def _interval(values: np.ndarray) -> dict:
+    """The first value (the data's own) and the 2.5 and 97.5 percentiles of the replicates."""
+    rest = values[1:][np.isfinite(values[1:])]
+    low, high = np.percentile(rest, [2.5, 97.5]) if len(rest) else (math.nan, math.nan)
+    return {"mean": float(values[0]), "low": float(low), "high": float(high)}
+
+
+def fmt(ci: dict, digits: int = 3) -> str:
+    if not math.isfinite(ci["mean"]):
+        return "–"
+    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"

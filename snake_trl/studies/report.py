@@ -1,0 +1,612 @@
+"""The report: the studies' runs and the baselines, pooled, tested and rendered as Markdown.
+
+`load_study` reads the run directories and the baselines (``recipes/baselines.py``) into a
+`Study`; `claim_verdicts` builds every paper claim's `snake_trl.studies.claims.Verdict` from it; the
+``*_section`` functions and `render` turn it into ``REPORT.md``. ``recipes/report.py`` is the
+command. A learned gait's value per seed is its mean over the perturbed starts, and its interval
+is over seeds; an equation gait's interval is over the starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
+from snake_trl.studies import claims
+from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
+from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
+from snake_trl.studies.records import (
+    baseline_episodes,
+    finished_runs,
+    late_mean,
+    late_rise,
+    return_drops,
+    return_range,
+    run_record,
+    summarize,
+)
+from snake_trl.studies.stats import fmt_ci, mean_ci, proportion_ci
+
+ALGOS = ("PPO", "TRPO")
+"""The labels of the algorithms the paper compares (their recipes declare them)."""
+PAPER_JOINTS = 17
+POSITIVE = {"time_to_target_s", "mean_abs_power_w", "cost_of_transport"}
+DIGITS = {"cost_of_transport": 3, "speed_mps": 3}
+CONVERGENCE_MARGIN = 0.05
+"""A converged run's late rise lies within 5% of the range its mean training curve spans."""
+APPROACH = 0.9
+"""Returns "approach 100" when their late mean reaches 90% of the goal reward."""
+FLAT_MARGIN = 0.10
+"""A flat curve changes by less than 10% of its mean over the joint counts."""
+
+
+@dataclass
+class Study:
+    """Everything the report is computed from."""
+
+    runs: dict[str, list[Path]]
+    """The seed study's run directories by label (PPO, TRPO)."""
+    records: dict[str, list[dict]]
+    """Their `run_record`s, in the same order."""
+    joints: dict[int, list[dict]] = field(default_factory=dict)
+    """PPO's records per joint count (the seed study's PPO at 17 unless the sweep ran 17)."""
+    modes: dict[str, list[dict]] = field(default_factory=dict)
+    """PPO's records per action mode (the seed study's PPO for omega)."""
+    mode_runs: dict[str, list[Path]] = field(default_factory=dict)
+    baselines: dict = field(default_factory=dict)
+    """`baseline_episodes`: {(kind, joints): [gait with its episodes]}."""
+    front: list[dict] = field(default_factory=list)
+    starts: int = 20
+    commands: list[str] = field(default_factory=list)
+    trajectories: bool = True
+    """Whether Figs. 4-5 were drawn (``trajectories_<label>.png``)."""
+
+    @property
+    def hand(self) -> dict:
+        """The hand-tuned gait on the paper's body, with its episodes."""
+        return self.baselines[("hand", PAPER_JOINTS)][0]
+
+    def gait(self, kind: str, n: int = PAPER_JOINTS) -> dict | None:
+        gaits = self.baselines.get((kind, n))
+        return gaits[0] if gaits else None
+
+
+def load_study(
+    seeds: Path,
+    baselines: Path,
+    cache: Path,
+    starts: int,
+    joints: Path | None = None,
+    modes: Path | None = None,
+) -> Study:
+    """Read the finished runs of the sweeps and score each over `starts` perturbed starts
+    (cached in `cache`), and the baselines' gaits."""
+    runs = {label: [] for label in ALGOS}
+    records = {label: [] for label in ALGOS}
+    for run in finished_runs(seeds):
+        record = run_record(run, cache, starts)
+        if record["label"] in runs:
+            runs[record["label"]].append(run)
+            records[record["label"]].append(record)
+    study = Study(runs, records, starts=starts)
+    study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
+    study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
+    if joints is not None:
+        for run in finished_runs(joints):
+            record = run_record(run, cache, starts)
+            study.joints.setdefault(record["num_joints"], []).append(record)
+    if records["PPO"]:
+        study.joints.setdefault(PAPER_JOINTS, records["PPO"])
+        study.modes["omega"], study.mode_runs["omega"] = records["PPO"], runs["PPO"]
+    if modes is not None:
+        for run in finished_runs(modes):
+            record = run_record(run, cache, starts)
+            if record["action_mode"] != "omega":
+                study.modes.setdefault(record["action_mode"], []).append(record)
+                study.mode_runs.setdefault(record["action_mode"], []).append(run)
+    study.joints = dict(sorted(study.joints.items()))
+    return study
+
+
+def rescored_front(baselines: dict) -> list[dict]:
+    """The frontier's gaits re-scored over the report's starts (``baselines.py --kinds
+    frontier``), as a Pareto front again: the gaits that reached from every start, faster or
+    cheaper than any other. Empty without them."""
+    gaits = baselines.get(("frontier", PAPER_JOINTS), [])
+    points = []
+    for g in gaits:
+        s = summarize_starts(g["episodes"])
+        if s["reach_rate"] == 1.0:
+            points.append({k: g[k] for k in ("amplitude", "omega", "phase_offset")} | s)
+    return pareto_front(points)
+
+
+# -- numbers ----------------------------------------------------------------------------------
+def values(episodes_or_records: list[dict], key: str) -> list[float]:
+    """`key` of each episode (a gait's starts) or record (a study's seeds)."""
+    return [float(e[key]) for e in episodes_or_records]
+
+
+def per_joint(episodes: list[dict], n: int, key: str = "mean_power_w") -> list[float]:
+    return [float(e[key]) / n for e in episodes]
+
+
+def gait_stats(episodes: list[dict]) -> dict:
+    """An equation gait over its starts: the reach rate and each metric's mean and interval."""
+    reached = sum(bool(e["reached"]) for e in episodes)
+    out = {"reach_rate": proportion_ci(reached, len(episodes)), "seeds": len(episodes)}
+    out.update({k: mean_ci(values(episodes, k)) for k in GAIT_METRICS})
+    return out
+
+
+def frontier_ratios(records: list[dict], front: list[dict]) -> list[float]:
+    """Each seed's cost of transport over the frontier's at the seed's own speed."""
+    return [r["cost_of_transport"] / frontier_cot(r["speed_mps"], front) for r in records]
+
+
+def action_change(records: list[dict]) -> list[float]:
+    """Each seed's late minus early mean of its first action (omega, in omega mode)."""
+    return [r["action_late"][0] - r["action_early"][0] for r in records if "action_late" in r]
+
+
+def claim_verdicts(study: Study) -> list[claims.Verdict]:
+    """Every claim the report tests, from the study; a claim lacking data is left out."""
+    hand, out = study.hand["episodes"], []
+    ppo, trpo = study.records["PPO"], study.records["TRPO"]
+    saving = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"] - 1
+    if ppo:
+        out.append(
+            claims.speedup(values(ppo, "speed_mps"), values(hand, "speed_mps"), PAPER_SPEEDUP)
+        )
+        for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
+            out.append(claims.power_saving(values(ppo, key), values(hand, key), saving, quantity))
+    for label in ALGOS:
+        if study.records[label]:
+            out.append(
+                claims.matched_speed(frontier_ratios(study.records[label], study.front), label)
+            )
+    if ppo and trpo:
+        out.append(
+            claims.sooner_but_more_power(
+                *(
+                    (values(trpo, k), values(ppo, k))
+                    for k in ("time_to_target_s", "mean_power_w", "mean_abs_power_w")
+                )
+            )
+        )
+        drops = [[return_drops(d) for d in study.runs[a]] for a in ALGOS]
+        out.append(claims.consistency(*drops, "mean fall of the binned training return"))
+    for label in ALGOS:
+        runs = study.runs[label]
+        if runs:
+            margin = CONVERGENCE_MARGIN * return_range(runs)
+            budget = max(r["frames"] for r in study.records[label])
+            out.append(claims.converges([late_rise(d) for d in runs], margin, label, budget))
+            goal = SnakeConfig().goal_reward
+            out.append(claims.approaches([late_mean(d) for d in runs], goal, APPROACH, label))
+    for label in ALGOS:
+        changes = action_change(study.records[label])
+        if changes:
+            out.append(claims.accelerates(changes, label))
+    counts = [n for n in study.joints if study.gait("hand", n)]
+    if len(counts) > 1:
+        learned = {n: values(study.joints[n], "q_average_w") for n in counts}
+        hand_q = {n: per_joint(study.gait("hand", n)["episodes"], n) for n in counts}
+        out.append(claims.below_at_every_count(learned, hand_q))
+        out.append(claims.flat(hand_q, FLAT_MARGIN, "hand-tuned"))
+        out.append(claims.most_efficient_count(learned))
+    return out
+
+
+# -- sections ---------------------------------------------------------------------------------
+def _cell(ci: dict, key: str) -> str:
+    return fmt_ci(ci, DIGITS.get(key, 2), positive=key in POSITIVE)
+
+
+def _ratio_cell(records: list[dict], front: list[dict]) -> str:
+    """The cost of transport over the frontier's at the same speed, over the seeds (or starts)
+    whose speed the frontier spans, saying how many those are when not all."""
+    ratio = mean_ci(frontier_ratios(records, front))
+    if not ratio["n"]:
+        return "outside the frontier's speeds"
+    cell = f"{fmt_ci(ratio, 2, positive=True)}x"
+    if ratio["n"] < len(records):
+        cell += f" ({ratio['n']} of {len(records)} inside the frontier's speeds)"
+    return cell
+
+
+def _rate(rr: dict) -> str:
+    return f"{rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}]"
+
+
+def final_metrics_section(study: Study) -> list[str]:
+    lines = [
+        "## Final metrics",
+        "",
+        f"Learned gaits: mean [95% interval] over seeds, each seed its mean over {study.starts} "
+        "perturbed starts; the reach rate is the share of seeds that reached the target from "
+        f"every start. Equation gaits: mean [95% interval] over the same {study.starts} starts; "
+        "the reach rate is the share of starts. Time to target counts the starts that reached.",
+        "",
+        "| gait | n | reach rate | " + " | ".join(GAIT_METRICS.values()) + " |",
+        "|---|---|---|" + "---|" * len(GAIT_METRICS),
+    ]
+    rows = [(label, summarize(recs)) for label, recs in study.records.items() if recs]
+    for kind, name in (
+        ("hand", "hand-tuned serpenoid"),
+        ("efficient", "optimized serpenoid, efficient"),
+        ("fastest", "optimized serpenoid, fastest"),
+    ):
+        gait = study.gait(kind)
+        if gait:
+            label = f"{name} (A {gait['amplitude']:.3f}, omega {gait['omega']:.3f}, phi "
+            rows.append((label + f"{gait['phase_offset']:.3f})", gait_stats(gait["episodes"])))
+    for label, s in rows:
+        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
+        lines.append(f"| {label} | {s['seeds']} | {_rate(s['reach_rate'])} | {cells} |")
+    for label in ("PPO", "TRPO", "serpenoid"):
+        p = PAPER_RESULTS[label]
+        cells = " | ".join(str(p[k]) if k in p else "–" for k in GAIT_METRICS)
+        lines.append(f"| paper: {label} | – | – | {cells} |")
+    return [*lines, ""]
+
+
+def claims_section(verdicts: list[claims.Verdict]) -> list[str]:
+    lines = [
+        "## Claims",
+        "",
+        "Each verdict is computed (`snake_trl.studies.claims`): **yes** when our data show the "
+        "claim significantly (95% intervals), **no** when they show the opposite significantly, "
+        "**not shown** otherwise; a claim of no change (converges, flat) needs its whole interval "
+        "inside the stated margin for yes.",
+        "",
+        "| claim | paper | ours | verdict | how it is decided |",
+        "|---|---|---|---|---|",
+    ]
+    lines += ["| " + " | ".join(v.row()) + " |" for v in verdicts]
+    return [*lines, ""]
+
+
+def matched_speed_section(study: Study) -> list[str]:
+    lines = [
+        "## At matched speed: learned gaits against the equation-gait frontier",
+        "",
+        "A faster gait costs more per metre, so a learned gait is compared with the cheapest "
+        "equation gait that is as fast: the 17-joint speed-CoT frontier "
+        f"({frontier_source(study)}), interpolated at each seed's own mean speed.",
+        "",
+        "| gait | seeds | speed (m/s) | cost of transport | frontier's CoT at that speed | ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, recs in study.records.items():
+        if not recs:
+            continue
+        front = [frontier_cot(r["speed_mps"], study.front) for r in recs]
+        lines.append(
+            f"| {label} | {len(recs)} | {_cell(mean_ci(values(recs, 'speed_mps')), 'speed_mps')} "
+            f"| {_cell(mean_ci(values(recs, 'cost_of_transport')), 'cost_of_transport')} | "
+            f"{_cell(mean_ci(front), 'cost_of_transport')} | {_ratio_cell(recs, study.front)} |"
+        )
+    lines += ["", "![speed against cost of transport](report/speed_cot.png)", ""]
+    return lines
+
+
+def frontier_source(study: Study) -> str:
+    if study.baselines.get(("frontier", PAPER_JOINTS)):
+        n = len(study.baselines[("frontier", PAPER_JOINTS)])
+        return (
+            f"the {n} gaits of `envs/serpenoid_frontier.json` re-scored over the same "
+            f"{study.starts} starts, {len(study.front)} of them on the front again"
+        )
+    return "`envs/serpenoid_frontier.json`, searched over 5 perturbed starts"
+
+
+def omega_section(study: Study) -> list[str]:
+    """The paper's own action space with a constant action: each omega at the paper's A and
+    phi, against PPO's learned gait."""
+    gaits = study.baselines.get(("omega", PAPER_JOINTS), [])
+    ppo = study.records["PPO"]
+    if not gaits:
+        return []
+    lines = [
+        "## The paper's action space with a constant action",
+        "",
+        f"A constant omega at the paper's A = {gaits[0]['amplitude']:g} and phi = "
+        f"{gaits[0]['phase_offset']:g} (the omega mode the agent acts in, holding one action), "
+        f"over the {study.starts} starts. A gait beats PPO when its interval lies below PPO's "
+        "on time, absolute power and cost of transport alike.",
+        "",
+        "| omega (rad/s) | reach rate | " + " | ".join(GAIT_METRICS.values()) + " | beats PPO |",
+        "|---|---|" + "---|" * len(GAIT_METRICS) + "---|",
+    ]
+    learned = summarize(ppo) if ppo else None
+    keys = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
+    beating = []
+    for gait in gaits:
+        s = gait_stats(gait["episodes"])
+        beats = learned is not None and all(s[k]["high"] < learned[k]["low"] for k in keys)
+        if beats:
+            beating.append(gait["omega"])
+        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
+        lines.append(
+            f"| {gait['omega']:.2f} | {_rate(s['reach_rate'])} | {cells} | "
+            f"{'yes' if beats else 'no' if learned else '–'} |"
+        )
+    lines.append("")
+    if learned is not None:
+        lines += [
+            "Constant omegas that beat PPO on all three: "
+            + (", ".join(f"{w:.2f}" for w in beating) if beating else "none")
+            + f" rad/s (PPO: {_cell(learned['time_to_target_s'], 'time_to_target_s')} s, "
+            f"{_cell(learned['mean_abs_power_w'], 'mean_abs_power_w')} W).",
+            "",
+        ]
+    return lines
+
+
+def power_scale_section(study: Study) -> list[str]:
+    hand = gait_stats(study.hand["episodes"])["mean_power_w"]
+    paper = PAPER_RESULTS["serpenoid"]["mean_power_w"]
+    return [
+        "## How our watts relate to the paper's",
+        "",
+        f"The paper gives 0.152 W (PPO), 0.201 W (TRPO) and {paper} W (serpenoid). Our "
+        f"hand-tuned gait's total signed power is {fmt_ci(hand, 2)} W, or "
+        f"{hand['mean'] / PAPER_JOINTS:.3f} W per joint over its {PAPER_JOINTS} joints: the "
+        "paper's values are on the scale of one joint (its Eq. 7, q_average), not of the whole "
+        "body. The claims above therefore compare ratios (ours against ours), never our totals "
+        "against the paper's watts.",
+        "",
+    ]
+
+
+def joint_section(study: Study) -> list[str]:
+    counts = [n for n in study.joints if study.gait("hand", n)]
+    if len(counts) < 2:
+        return []
+    lines = [
+        f"## Joint count, {counts[0]} to {counts[-1]} (Fig. 8)",
+        "",
+        f"Every gait over the same {study.starts} starts. The optimized gait is each count's "
+        "efficient pick in `envs/optimized_serpenoid.json`, which was chosen from single "
+        "episodes; its reach rate over the starts says how robust that pick is. The hand-tuned "
+        "gait is the 17-joint pick at every count.",
+        "",
+        "| joints | PPO seeds | PPO q_average (W) | PPO cost of transport | hand-tuned q_average "
+        "| hand-tuned CoT | optimized reach rate | optimized q_average | optimized CoT |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n in counts:
+        recs, hand, opt = study.joints[n], study.gait("hand", n), study.gait("efficient", n)
+        cells = [
+            fmt_ci(mean_ci(values(recs, "q_average_w")), 3),
+            _cell(mean_ci(values(recs, "cost_of_transport")), "cost_of_transport"),
+            fmt_ci(mean_ci(per_joint(hand["episodes"], n)), 3),
+            _cell(mean_ci(values(hand["episodes"], "cost_of_transport")), "cost_of_transport"),
+        ]
+        if opt:
+            s = gait_stats(opt["episodes"])
+            cells += [
+                _rate(s["reach_rate"]),
+                fmt_ci(mean_ci(per_joint(opt["episodes"], n)), 3),
+                _cell(s["cost_of_transport"], "cost_of_transport"),
+            ]
+        else:
+            cells += ["–", "–", "–"]
+        lines.append(f"| {n} | {len(recs)} | " + " | ".join(cells) + " |")
+    return [*lines, "", "![power per joint against joint count](report/joints.png)", ""]
+
+
+def joint_rows(study: Study) -> list[dict]:
+    """Per joint count, the intervals `snake_trl.studies.plots.joint_figure` draws."""
+    rows = []
+    for n, recs in study.joints.items():
+        hand, opt = study.gait("hand", n), study.gait("efficient", n)
+        if not (hand and opt):
+            continue
+        row = {"num_joints": n}
+        for who, eps in (("hand", hand["episodes"]), ("efficient", opt["episodes"])):
+            row[f"{who}_q_average_w"] = mean_ci(per_joint(eps, n))
+            row[f"{who}_cost_of_transport"] = mean_ci(values(eps, "cost_of_transport"))
+        row["ppo_q_average_w"] = mean_ci(values(recs, "q_average_w"))
+        row["ppo_cost_of_transport"] = mean_ci(values(recs, "cost_of_transport"))
+        rows.append(row)
+    return rows
+
+
+def mode_section(study: Study) -> list[str]:
+    if len(study.modes) < 2:
+        return []
+    lines = [
+        "## Action modes (PPO on the paper's body)",
+        "",
+        "The paper's reward in every mode. The last column is each seed's cost of transport over "
+        "the 17-joint frontier's at the seed's own speed, as in the matched-speed section: below "
+        "1 would be a gait cheaper than every equation gait as fast.",
+        "",
+        "| action mode | seeds | reach rate | "
+        + " | ".join(GAIT_METRICS.values())
+        + " | CoT / frontier's at the same speed |",
+        "|---|---|---|" + "---|" * (len(GAIT_METRICS) + 1),
+    ]
+    for mode, recs in study.modes.items():
+        s = summarize(recs)
+        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
+        ratio = _ratio_cell(recs, study.front)
+        lines.append(f"| {mode} | {len(recs)} | {_rate(s['reach_rate'])} | {cells} | {ratio} |")
+    return [*lines, "", "![per action mode](report/action_modes.png)", ""]
+
+
+def compute_section(study: Study) -> list[str]:
+    every = {r["run"] + str(r["num_joints"]) + r["action_mode"]: r for r in _all_records(study)}
+    runs = list(every.values())
+    attempts = sum(r["attempts"] for r in runs)
+    total = sum(r["compute_s"] for r in runs) / 3600
+    train = sum(r["train_s"] for r in runs) / 3600
+    return [
+        "## Compute",
+        "",
+        f"{len(runs)} runs, {attempts} attempts in all (a resumed run counts each attempt): "
+        f"{total:.2f} h of run wall-clock ({train:.2f} h in the training loops of the final "
+        "attempts), two runs at a time on the 2 cores of this machine.",
+        "",
+    ]
+
+
+def _all_records(study: Study) -> list[dict]:
+    groups = (study.records.values(), study.joints.values(), study.modes.values())
+    return [r for group in groups for recs in group for r in recs]
+
+
+METRIC_NOTES = [
+    "## Energy metrics",
+    "",
+    "- **Signed power** (the paper's Eq. 6-7): `q_k = 1/T ∫ tau_k phidot_k dt`, summed over "
+    "joints. Braking work counts as negative, as if every motor regenerated perfectly.",
+    "- **Absolute power**: `1/T ∫ sum_k |tau_k phidot_k| dt`, the work a motor without "
+    "regeneration must supply; the honest basis for efficiency.",
+    "- **Cost of transport**: absolute work / (m g d), dimensionless, comparable across speeds "
+    "and bodies.",
+    "- Power is metered with each physics substep's midpoint joint velocity, so motor work "
+    "balances the kinetic energy (`tests/test_env.py`'s energy-balance tests).",
+    "",
+]
+
+
+PLANNED_SEEDS = 3
+"""Seeds per joint count and per action mode in the sweeps' commands (``--seeds 0-2``)."""
+PLANNED_JOINTS = tuple(range(5, 19))
+PLANNED_MODES = ("omega", "serpenoid", "joints", "smooth_serpenoid", "residual", "smooth_residual")
+
+
+def pending_note(study: Study) -> list[str]:
+    """Which planned runs of the joint-count and action-mode sweeps have not finished: the
+    sections and verdicts that use them rest on the runs finished so far."""
+    lines = []
+    for name, planned, have in (
+        ("joint-count", PLANNED_JOINTS, study.joints),
+        ("action-mode", PLANNED_MODES, study.modes),
+    ):
+        seeds = {k: len(have.get(k, [])) for k in planned}
+        short = [f"{k} ({n})" for k, n in seeds.items() if n < PLANNED_SEEDS]
+        if short:
+            done = sum(min(n, PLANNED_SEEDS) for n in seeds.values())
+            lines += (
+                f"**The {name} sweep is not finished**: {done} of "
+                f"{PLANNED_SEEDS * len(planned)} planned runs (seeds finished, where fewer than "
+                f"{PLANNED_SEEDS}: {', '.join(short)}). Its section and verdicts rest on the runs "
+                "finished so far; the same sweep command resumes it.",
+                "",
+            )
+    return lines
+
+
+def render(study: Study) -> str:
+    """REPORT.md from the study."""
+    n = {label: len(recs) for label, recs in study.records.items()}
+    lines = [
+        "# Report: the paper's experiments, re-tested",
+        "",
+        "Made by `python recipes/report.py` from the committed run directories and baselines; "
+        "every number below is computed there. The inputs come from:",
+        "",
+        "```bash",
+        *study.commands,
+        "```",
+        "",
+        f"Seed study: PPO {n.get('PPO', 0)}, TRPO {n.get('TRPO', 0)} finished runs. Every gait "
+        f"is scored over the same {study.starts} perturbed starts (start k is the first reset "
+        f"of `SnakeEnv(seed=k, reset_noise={RESET_NOISE})`). The hand-tuned gait is the paper's "
+        "A and phi at the omega whose mean time to target over the starts is closest to the "
+        "paper's 33 s (`recipes/baselines.py`).",
+        "",
+        *pending_note(study),
+        *final_metrics_section(study),
+        *claims_section(claim_verdicts(study)),
+        *matched_speed_section(study),
+        *omega_section(study),
+        *power_scale_section(study),
+        *joint_section(study),
+        *mode_section(study),
+        *METRIC_NOTES,
+        "## Figures",
+        "",
+        "![reward curves](report/reward_curves.png)",
+        "",
+        *[
+            f"![{a} joint angles](report/trajectories_{a.lower()}.png)\n"
+            for a in ALGOS
+            if n.get(a) and study.trajectories
+        ],
+        *compute_section(study),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+README_MARKERS = ("<!-- results: made by python recipes/report.py -->", "<!-- /results -->")
+"""The README's results table lies between these two lines; `recipes/report.py` rewrites it."""
+
+
+def results_table(study: Study) -> str:
+    """The README's results table: every learned gait (per seed) and equation gait (per start)
+    of the 17-joint body, with the cost of transport against the frontier's at the same speed."""
+    keys = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
+    lines = [
+        f"| 17 joints, {study.starts} perturbed starts | n | "
+        + " | ".join(GAIT_METRICS[k] for k in keys)
+        + " | CoT / frontier's at the same speed |",
+        "|---|---|" + "---|" * (len(keys) + 1),
+    ]
+    rows = [(f"PPO, {m} mode" if m != "omega" else "PPO", r) for m, r in study.modes.items()]
+    rows = rows or [("PPO", study.records["PPO"])]
+    rows.insert(1, ("TRPO", study.records["TRPO"]))
+    for kind, name in (("hand", "hand-tuned serpenoid"), ("efficient", "optimized serpenoid")):
+        gait = study.gait(kind)
+        if gait:
+            rows.append((f"{name} (omega {gait['omega']:.2f})", gait["episodes"]))
+    for name, recs in rows:
+        if not recs:
+            continue
+        s = {k: mean_ci(values(recs, k)) for k in keys}
+        cells = [_cell(s[k], k) for k in keys] + [_ratio_cell(recs, study.front)]
+        lines.append(f"| {name} | {len(recs)} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Mean [95% interval]: a learned gait's over its n seeds (each seed its mean over the "
+        "starts), an equation gait's over its n starts.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def with_results(readme: str, table: str) -> str:
+    """`readme` with its results table (between `README_MARKERS`) replaced by `table`."""
+    start, end = README_MARKERS
+    if readme.count(start) != 1 or readme.count(end) != 1 or readme.find(end) < readme.find(start):
+        raise ValueError(f"the README needs one {start!r} line and one {end!r} line after it")
+    head, rest = readme.split(start)
+    return f"{head}{start}\n{table}{end}{rest.split(end, 1)[1]}"
+
+
+def trajectory_figure(run: Path, hand: dict, path: Path):
+    """Figs. 4-5: a run's deterministic episode from start 0 against the hand-tuned gait's."""
+    from snake_trl.sim.actions import ACTION_MODES
+    from snake_trl.sim.metrics import rollouts
+    from snake_trl.sim.serpenoid import serpenoid_policy
+    from snake_trl.studies.plots import trajectories
+    from snake_trl.train.checkpoints import load_checkpoint, load_env, load_policy, run_label
+
+    checkpoint = run / "last.pt"
+    gait = {k: hand[k] for k in ("amplitude", "omega", "phase_offset")}
+    env = load_env(checkpoint, reset_noise=RESET_NOISE, seed=0, **gait)
+    try:
+        label = run_label(load_checkpoint(checkpoint))
+        out = {}
+        for name, policy in ((label, load_policy(checkpoint)), ("serpenoid", None)):
+            env.set_seed(0)  # both gaits meet start 0
+            (out[name],) = rollouts(env, policy or serpenoid_policy(env), 1)
+        trajectories(out, path, label, ACTION_MODES[env.action_mode].label)
+    finally:
+        env.close()

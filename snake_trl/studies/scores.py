@@ -1,0 +1,75 @@
+"""A run's final policy scored over perturbed starts, cached beside its checkpoint's hash.
+
+Start ``k`` is the first reset of ``SnakeEnv(seed=k, reset_noise=RESET_NOISE)``, the start
+`snake_trl.studies.frontier.serpenoid_starts` gives the equation gaits, so learned and equation
+gaits meet the same starts. A run's value for a metric is its mean over the starts; the report's
+intervals are then over seeds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from snake_trl.infra.files import write_json_atomic
+from snake_trl.sim.metrics import RESET_NOISE, play_policy, summarize_starts
+
+"""What a scored episode keeps: its metrics, its control steps, and its mean action over the
+first and the last third of the episode (how a policy's frequency drifts, Figs. 4-5; caches
+written before these were kept lack them)."""
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def policy_episodes(checkpoint, seeds, reset_noise: float = RESET_NOISE) -> list[dict]:
+    """The checkpoint's deterministic policy from each perturbed start in `seeds`, on the env
+    it was trained on: one record of `SCORE_KEYS` per start."""
+    from snake_trl.train.checkpoints import load_checkpoint, load_policy
+
+    env_kwargs = load_checkpoint(checkpoint)["env_kwargs"]
+    return play_policy(load_policy(checkpoint), env_kwargs, seeds, reset_noise)
+
+
+def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_NOISE) -> dict:
+    """The run's final policy (``last.pt``) over the starts ``0..starts-1``: ``{"run",
+    "sha256", "env", "reset_noise", "episodes"}``.
+
+    Kept in ``cache/<sweep>__<run>.json`` and reused while the checkpoint's SHA-256 (it holds
+    the env's arguments), the env version and the reset noise match; a cache of more starts
+    serves fewer, and a cache of fewer is extended by the missing starts only."""
+    from snake_trl import GYM_ID
+
+    run = Path(run)
+    checkpoint = run / "last.pt"
+    digest, cached = sha256(checkpoint), Path(cache) / f"{run.parent.name}__{run.name}.json"
+    data = {"run": str(run), "sha256": digest, "env": GYM_ID, "reset_noise": reset_noise}
+    episodes = []
+    if cached.is_file():
+        old = json.loads(cached.read_text())
+        if (old.get("sha256"), old.get("env"), old.get("reset_noise")) == (
+            digest,
+            GYM_ID,
+            reset_noise,
+        ):
+            episodes = old["episodes"]
+    if len(episodes) < starts:
+        episodes = episodes + policy_episodes(checkpoint, range(len(episodes), starts), reset_noise)
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic({**data, "episodes": episodes}, cached)
+    return {**data, "starts": starts, "episodes": episodes[:starts]}
+
+
+def mean_over_starts(episodes: list[dict]) -> dict:
+    """A run's value of each metric: the mean over its starts (time to target over the starts
+    that reached; a cost of transport is infinite for a start that went backwards), the reach
+    rate, and the mean early and late action."""
+    out = summarize_starts(episodes)
+    for key in ("action_early", "action_late"):  # older caches did not keep them
+        if all(key in e for e in episodes):
+            out[key] = np.mean([e[key] for e in episodes], axis=0).tolist()
+    return out

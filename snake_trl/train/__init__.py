@@ -1,0 +1,3 @@
+"""Learning: the recipes' config, models, objectives, collection, checkpoints, run directories,
+the training loop, TRPO and the evolution strategy. Imports `sim` and `infra`, never
+`studies`."""

@@ -1,0 +1,113 @@
+"""Recipe checkpoints: saving them atomically, loading them with one-line errors, and the policy
+and env a checkpoint holds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict.nn import InteractionType
+from torchrl.modules import ProbabilisticActor
+
+from snake_trl.infra.files import write_atomic
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.env import SnakeEnv
+from snake_trl.train.models import make_feedback_policy, make_models
+
+FORMAT = 1
+"""The checkpoint format this version writes and reads (a checkpoint without one is format 1,
+the format before the field existed)."""
+
+
+def save_atomic(obj, path: Path):
+    """torch.save to a temporary file, then rename: a kill never leaves a half-written file."""
+    write_atomic(path, lambda tmp: torch.save(obj, tmp))
+
+
+def load_checkpoint(path, *, for_resume: bool = False) -> dict:
+    """A recipe checkpoint, with a one-line error if it is missing, unreadable or not one of
+    ours; `for_resume` also asks for the training state a resume needs."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"checkpoint {str(path)!r} does not exist or is not a file")
+    if path.stat().st_size == 0:
+        raise ConfigError(f"checkpoint {str(path)!r} is empty (0 bytes)")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a corrupt file
+        reason = f"{type(err).__name__}: {err}".splitlines()[0]
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is not readable as a torch checkpoint ({reason})"
+        ) from None
+    needed = {"actor", "env_kwargs"}
+    if for_resume:
+        needed |= {"recipe", "config", "critic", "frames", "best_score", "rng"}
+    missing = sorted(needed - set(ckpt)) if isinstance(ckpt, dict) else sorted(needed)
+    if missing:
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
+            f"(missing: {', '.join(missing)})"
+        )
+    if ckpt.get("format", 1) != FORMAT:
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is format {ckpt['format']!r}; this snake_trl reads "
+            f"format {FORMAT}"
+        )
+    return ckpt
+
+
+def load_weights(module, state: dict, path, name: str = "actor") -> None:
+    """`module.load_state_dict(state)`, with a one-line error naming the missing, unexpected
+    or misshapen tensors of a checkpoint that does not fit."""
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as err:
+        details = "; ".join(line.strip() for line in str(err).splitlines()[1:] if line.strip())
+        raise ConfigError(
+            f"checkpoint {str(path)!r}: its {name} does not fit this version's network "
+            f"({details or err})"
+        ) from None
+
+
+LEGACY_LABELS = {"ppo_snake": "PPO", "trpo_snake": "TRPO"}
+"""The labels of the recipes whose older checkpoints and ``eval.json`` files carry no label."""
+
+
+def run_label(record: dict) -> str:
+    """The label of the recipe a checkpoint or an ``eval.json`` record came from."""
+    if "label" in record:
+        return record["label"]
+    recipe = record.get("recipe", "policy")
+    return LEGACY_LABELS.get(recipe, recipe)
+
+
+def load_env(path, **overrides) -> SnakeEnv:
+    """Rebuild the `SnakeEnv` a checkpoint was trained on (`overrides` change its kwargs)."""
+    return SnakeEnv(**{**load_checkpoint(path)["env_kwargs"], **overrides})
+
+
+def load_policy(path) -> ProbabilisticActor:
+    """The deterministic policy of a checkpoint: ``observation`` -> the distribution's mode,
+    or for an evolution strategy's checkpoint (``"policy": "joint_feedback"``) its
+    `snake_trl.train.models.JointFeedback` policy."""
+    ckpt = load_checkpoint(path)
+    cfg = SnakeConfig(**ckpt["env_kwargs"])
+    if ckpt.get("policy") == "joint_feedback":
+        policy = make_feedback_policy(cfg)
+        load_weights(policy.module, ckpt["actor"], path)
+        return policy.eval()
+    actor, _ = make_models(cfg, InteractionType.DETERMINISTIC)
+    load_weights(actor, ckpt["actor"], path)
+    return actor.eval()
+
+
+def _check_same_shapes(saved: dict, now: dict, path: str):
+    """The networks of a checkpoint fit only an env with the same observation and action."""
+    a, b = SnakeConfig(**saved), SnakeConfig(**now)
+    for name in ("num_joints", "action_mode", "include_joint_state"):
+        if getattr(a, name) != getattr(b, name):
+            raise ConfigError(
+                f"resume={path!r} was trained with {name}={getattr(a, name)!r}; "
+                f"the env now has {name}={getattr(b, name)!r}"
+            )

@@ -1,0 +1,138 @@
+"""The env a recipe trains on, its TorchRL collector, the minibatch buffer and the episode logs."""
+
+from __future__ import annotations
+
+import signal
+from functools import partial
+
+import numpy as np
+import torch
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
+from torchrl.weight_update import SharedMemWeightSyncScheme
+
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.env import SnakeEnv
+from snake_trl.sim.metrics import episode_metrics, reached_target
+from snake_trl.sim.presets import load_preset
+from snake_trl.sim.transforms import EpisodeEnergy
+
+
+def env_config(env_cfg) -> SnakeConfig:
+    """The `SnakeConfig` of an ``env`` config group: its preset, then its overrides, every
+    value checked now with `SnakeEnv`'s own messages."""
+    try:
+        return SnakeConfig(**{**load_preset(env_cfg.preset), **dict(env_cfg.overrides)})
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"env: {err}") from None
+
+
+def make_env(config: SnakeConfig, seed: int, num_envs: int | None = None) -> TransformedEnv:
+    """`SnakeEnv` (of `num_envs` snakes, if given) with episode meters: every step carries
+    ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals."""
+    return TransformedEnv(
+        SnakeEnv(**config.to_dict(), seed=seed, num_envs=num_envs),
+        Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=config.control_dt)),
+    )
+
+
+def _worker_env(config: SnakeConfig, num_envs: int | None = None) -> TransformedEnv:
+    """A collector worker's env; `Collector.set_seed` seeds it. A terminal's Ctrl-C reaches
+    every process of the group; the workers ignore it so that the parent can finish its batch,
+    checkpoint and shut them down."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return make_env(config, seed=0, num_envs=num_envs)
+
+
+def episode_records(data, cfg: SnakeConfig) -> list[dict]:
+    """The metrics of every episode that ended in a collector batch."""
+    ended = data["next"][data["next", "done"].squeeze(-1)]
+    return [
+        {"physics_fault": bool(ep["physics_fault"].item())}
+        | episode_metrics(
+            reached=reached_target(ep),
+            steps=int(ep["step_count"].item()),
+            dt=cfg.control_dt,
+            progress_m=ep["episode_progress_m"].item(),
+            joint_energy_j=ep["episode_joint_energy_j"].double().numpy(),
+            abs_energy_j=ep["episode_abs_energy_j"].item(),
+            total_mass_kg=cfg.total_mass,
+            episode_return=ep["episode_reward"].item(),
+        )
+        for ep in ended.unbind(0)
+    ]
+
+
+def make_collector(
+    config: SnakeConfig,
+    seed: int,
+    actor,
+    frames_per_batch: int,
+    total_frames: int,
+    num_workers: int = 1,
+    start_frames: int = 0,
+    num_envs: int | None = None,
+) -> Collector:
+    """A TorchRL `Collector` that runs `actor` on `make_env(config)` for `total_frames` frames.
+
+    Each env is a batched `SnakeEnv` of `num_envs` snakes (None: one unbatched snake), stepped
+    with one policy call per step. With ``num_workers > 1`` it is TorchRL's synchronous
+    multi-process collector: each worker process runs its own env and a copy of the actor and
+    returns ``frames_per_batch / num_workers`` frames, stacked into a ``(num_workers,
+    num_envs, T)`` batch, so no env step waits on a message between processes. TorchRL seeds
+    each worker's env and torch RNG from `seed`; on top of that `_BatchSeed` reseeds every
+    worker's RNG before each batch, so a run resumed at `start_frames` samples the same
+    exploration noise as one that never stopped.
+    """
+    if num_workers == 1:
+        return Collector(
+            make_env(config, seed, num_envs),
+            actor,
+            frames_per_batch=frames_per_batch,
+            total_frames=total_frames,
+            auto_register_policy_transforms=False,
+        )
+    collector = Collector(
+        [partial(_worker_env, config, num_envs)] * num_workers,
+        actor,
+        num_collectors=num_workers,
+        sync=True,
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        cat_results="stack",
+        pre_collect_hook=_BatchSeed(seed, start_frames // frames_per_batch),
+        auto_register_policy_transforms=False,
+        # The workers wait while the policy updates (sync), so reading its weights in place is
+        # safe; said explicitly, it is also TorchRL 0.15's behaviour without its FutureWarning.
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=False)},
+    )
+    collector.set_seed(seed)
+    return collector
+
+
+class _BatchSeed:
+    """Called in each collector worker before each batch: seeds torch from (the run's seed, the
+    worker's own seed, the batch index). The workers' RNG states are not in a checkpoint; this
+    makes them a function of where the run is."""
+
+    def __init__(self, seed: int, batch: int):
+        self.seed, self.batch, self.worker_seed = seed, batch, None
+
+    def __call__(self):
+        if self.worker_seed is None:
+            self.worker_seed = torch.initial_seed()  # what Collector.set_seed gave this worker
+        entropy = [self.seed, self.worker_seed, self.batch]
+        torch.manual_seed(int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0]))
+        self.batch += 1
+
+
+def make_minibatch_buffer(frames_per_batch: int, mini_batch_size: int) -> TensorDictReplayBuffer:
+    """A replay buffer holding one batch; iterating it yields one epoch of shuffled minibatches."""
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(frames_per_batch),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=mini_batch_size,
+    )

@@ -1,0 +1,293 @@
+"""One config system for every recipe: dataclass groups, overridden from the command line.
+
+A recipe declares its config as a dataclass of groups (``env``, ``collector``, ``loss``,
+``optim``, ``logger``, ``eval``); every field has a one-line docstring. `parse_config` merges
+``group.field=value`` arguments onto it with OmegaConf, so an unknown key or a value of the wrong
+type is an error that names it, and each group's ``__post_init__`` checks its fields' ranges
+with `check`. ``--help`` prints every group with its fields, defaults and docstrings.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib.util
+import inspect
+import sys
+import textwrap
+from dataclasses import dataclass, field
+from typing import Any
+
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from snake_trl.sim.checks import ConfigError, check, counts, positive
+
+MAX_SEED = 2**32 - 1
+"""Seeds are 32-bit, like the seeds TorchRL's collectors derive for their workers."""
+
+
+@dataclass
+class EnvConfig:
+    preset: str = "paper"
+    """An `envs/` preset name or a path to a preset file."""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    """`SnakeEnv` keyword arguments on top of the preset, e.g. env.overrides.reset_noise=0.1."""
+    num_workers: int = 2
+    """Collector worker processes (1: collect in the main process)."""
+    num_envs: int = 10
+    """Snakes each worker steps as one batched SnakeEnv, with one policy call per step (10 was
+    the fastest of 1, 4 and 10 on 2 cores: benchmarks/RESULTS.md)."""
+
+    def __post_init__(self):
+        check("env.num_workers", self.num_workers, 1, 64, integer=True)
+        check("env.num_envs", self.num_envs, 1, 4096, integer=True)
+
+
+@dataclass
+class CollectorConfig:
+    total_frames: int = 100_000
+    """Environment steps to train for, summed over workers; rounded up to whole batches."""
+    frames_per_batch: int = 2000
+    """Steps per collector batch (split evenly across workers)."""
+
+    def __post_init__(self):
+        counts("collector", total_frames=self.total_frames, frames_per_batch=self.frames_per_batch)
+
+    def round_up(self):
+        """Round ``total_frames`` up to whole batches, as TorchRL's collector would: the saved
+        config then holds the frames the run really collects. `note` says so, or is None."""
+        batches = -(-self.total_frames // self.frames_per_batch)
+        rounded = batches * self.frames_per_batch
+        self.note = None
+        if rounded != self.total_frames:
+            self.note = (
+                f"note: collector.total_frames={self.total_frames} is rounded up to {rounded}, "
+                f"{batches} whole batches of {self.frames_per_batch}"
+            )
+            self.total_frames = rounded
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 2e-4
+    """Adam learning rate."""
+    max_grad_norm: float = 0.5
+    """Gradient norm clip."""
+
+    def __post_init__(self):
+        check("optim.lr", self.lr, 0, 1, low_open=True)
+        positive("optim", max_grad_norm=self.max_grad_norm)
+
+
+@dataclass
+class ModelConfig:
+    init_scale: float = 1.0
+    """The actor's initial standard deviation, before its tanh squashes it to the action bounds
+    (1.0 spans them): a residual mode explores near its equation gait with a small one."""
+    zero_init: bool = False
+    """Zero the actor's output layer, so the policy starts at the middle of the action bounds
+    from every observation (in a residual mode: the equation gait, with no correction)."""
+
+    def __post_init__(self):
+        check("model.init_scale", self.init_scale, 0, 100, low_open=True)
+
+
+LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"
+    """A torchrl logger: csv, tensorboard or wandb."""
+    run_root: str = "artifacts/runs"
+    """Runs go to {run_root}/{recipe}__{preset}__{seed}__{time}/."""
+    run_dir: str | None = None
+    """Write to exactly this directory instead; it must not hold another run."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar."""
+    project: str = "snake_trl"
+    """The W&B project a wandb run is logged to (the run is named after its directory)."""
+
+    def __post_init__(self):
+        if self.backend not in LOGGER_PACKAGES:
+            raise ConfigError(
+                f"logger.backend={self.backend!r} is not known; "
+                f"accepted: {', '.join(LOGGER_PACKAGES)}"
+            )
+        package = LOGGER_PACKAGES[self.backend]
+        if package and importlib.util.find_spec(package) is None:
+            raise ConfigError(
+                f"logger.backend={self.backend!r} needs the {package} package, which is not "
+                f"installed; install it with: pip install {package}"
+            )
+
+
+@dataclass
+class EvalConfig:
+    interval_frames: int = 20_000
+    """Run a deterministic evaluation every this many frames, and at the end."""
+    episodes: int = 1
+    """Evaluation episodes each time (the paper's env resets to one fixed pose)."""
+    final_episodes: int = 1
+    """Episodes of the final evaluation written to eval.json."""
+
+    def __post_init__(self):
+        counts(
+            "eval",
+            interval_frames=self.interval_frames,
+            episodes=self.episodes,
+            final_episodes=self.final_episodes,
+        )
+
+
+@dataclass
+class RecipeConfig:
+    """The groups every training recipe shares; a recipe subclasses it and adds ``loss``."""
+
+    seed: int = 0
+    """Seeds torch, the env workers (TorchRL spreads it over them) and the evaluation env."""
+    resume: str | None = None
+    """A checkpoint to continue from: its last.pt continues the run in place; best.pt, or
+    any checkpoint with another logger.run_dir, branches into a new run directory."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def __post_init__(self):
+        check("seed", self.seed, 0, MAX_SEED, integer=True)
+        batch, workers, envs = (
+            self.collector.frames_per_batch,
+            self.env.num_workers,
+            self.env.num_envs,
+        )
+        if batch % (workers * envs):
+            raise ConfigError(
+                f"collector.frames_per_batch={batch} does not split evenly over "
+                f"env.num_workers={workers} x env.num_envs={envs} snakes; accepted: a multiple "
+                f"of {workers * envs}"
+            )
+        self.collector.round_up()
+
+
+def check_mini_batch(cfg) -> None:
+    """A recipe's ``loss.mini_batch_size`` must fit in one collector batch."""
+    size, batch = cfg.loss.mini_batch_size, cfg.collector.frames_per_batch
+    if size > batch:
+        raise ConfigError(
+            f"loss.mini_batch_size={size} is out of range; accepted: an integer in "
+            f"[1, collector.frames_per_batch={batch}]"
+        )
+
+
+HELP_FLAGS = ("-h", "--help")
+
+
+def parse_config(schema: type, argv: list[str] | None = None, base: dict | None = None):
+    """Build `schema` from its defaults, then `base` (a saved config), then the files of any
+    ``config=path`` args (YAML or JSON, such as a run's ``config.json``; in order), then the
+    other ``key=value`` args.
+
+    Raises `ConfigError` with a one-line message for unknown keys, wrong types or bad values.
+    ``-h`` or ``--help`` prints `config_help` and exits 0.
+    """
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a in HELP_FLAGS for a in argv):
+        print(config_help(schema, sys.modules[schema.__module__].__doc__))
+        raise SystemExit(0)
+    bad = [a for a in argv if "=" not in a or a.startswith("-")]
+    if bad:
+        raise ConfigError(
+            f"arguments {bad} are not accepted; accepted: group.key=value, "
+            "e.g. collector.total_frames=20000 (--help lists them)"
+        )
+    files = [read_config_file(a.split("=", 1)[1]) for a in argv if a.startswith("config=")]
+    argv = [a for a in argv if not a.startswith("config=")]
+    try:
+        merged = OmegaConf.merge(
+            OmegaConf.structured(schema), base or {}, *files, OmegaConf.from_dotlist(argv)
+        )
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ConfigError(str(err).splitlines()[0] + _where(err)) from None
+
+
+def read_config_file(path: str):
+    """A ``config=path`` file as an OmegaConf tree, with a one-line error if it is missing or
+    is not a YAML or JSON mapping."""
+    from pathlib import Path
+
+    if not Path(path).is_file():
+        raise ConfigError(f"config={path!r} does not exist or is not a file")
+    try:
+        tree = OmegaConf.load(path)
+    except Exception as err:  # yaml raises its own types for a malformed file
+        reason = str(err).splitlines()[0]
+        raise ConfigError(f"config={path!r} is not readable as YAML or JSON ({reason})") from None
+    if not OmegaConf.is_dict(tree):
+        raise ConfigError(f"config={path!r} is not a mapping; accepted: group: {{field: value}}")
+    return tree
+
+
+def _where(err) -> str:
+    key = getattr(err, "full_key", None)
+    return f" (key: {key})" if key else ""
+
+
+def to_dict(config) -> dict:
+    return OmegaConf.to_container(OmegaConf.structured(config), resolve=True)
+
+
+# -- --help -----------------------------------------------------------------------------------
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings (the string literal under each field) of a dataclass and its
+    bases."""
+    docs = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body
+        for node, after in zip(body, body[1:], strict=False):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)
+            ):
+                docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+def config_help(schema: type, doc: str | None = None) -> str:
+    """Every field of a recipe config, by group, with its default and docstring."""
+    lines = [doc.strip(), ""] if doc else []
+    lines += [
+        "Arguments: group.field=value (for example collector.total_frames=20000), and",
+        "config=path: a YAML or JSON file of the same fields (a run's config.json re-runs its",
+        "settings), under the group.field=value arguments.",
+        "",
+    ]
+    defaults = schema()
+    docs = field_docs(schema)
+    top, groups = [], []
+    for f in dataclasses.fields(schema):
+        value = getattr(defaults, f.name)
+        (groups if dataclasses.is_dataclass(value) else top).append((f.name, value))
+    for name, value in top:
+        lines.append(f"  {name}={value!r}\n      {docs.get(name, '')}")
+    for group, value in groups:
+        lines.append(f"\n{group}:")
+        group_docs = field_docs(type(value))
+        for f in dataclasses.fields(value):
+            lines.append(
+                f"  {group}.{f.name}={getattr(value, f.name)!r}\n      {group_docs.get(f.name, '')}"
+            )
+    return "\n".join(lines)

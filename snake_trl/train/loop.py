@@ -1,0 +1,370 @@
+"""The training loop every recipe shares (`Trainer`), its stop conditions and `run_recipe`.
+
+The pieces a recipe composes live beside it: `snake_trl.train.models` (the actor and critic),
+`snake_trl.train.collection` (env, collector, minibatch buffer, episode logs),
+`snake_trl.train.checkpoints` and `snake_trl.train.run` (run directories); their names are
+re-exported here."""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+import torch
+import tqdm
+
+from snake_trl.infra.files import write_json_atomic
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.env import SnakeEnv
+from snake_trl.sim.keys import EPISODE_KEYS
+from snake_trl.sim.metrics import evaluate, summarize
+from snake_trl.train.checkpoints import (
+    _check_same_shapes,
+    load_checkpoint,
+    load_env,
+    load_policy,
+    load_weights,
+    save_atomic,
+)
+from snake_trl.train.collection import (
+    env_config,
+    episode_records,
+    make_collector,
+    make_env,
+    make_minibatch_buffer,
+)
+from snake_trl.train.models import HIDDEN, make_models
+from snake_trl.train.run import Run, load_recipe_config
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """What a recipe declares once: its `name` (its script ``recipes/<name>.py``, its run
+    directories and sweeps) and the `label` its runs carry in checkpoints and ``eval.json``,
+    by which reports and plots name them."""
+
+    name: str
+    label: str
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (a diverged update, an env that only faults); the message says
+    why, and the last good ``last.pt`` is kept."""
+
+
+class _Stopped(Exception):
+    """A signal arrived during the final evaluation; the message is the signal's name."""
+
+
+class _StopRequest:
+    """SIGINT and SIGTERM ask the loop to stop at the end of the current batch, so the
+    checkpoint it writes never holds a half-applied update."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.requested = None
+        self._previous = {sig: signal.signal(sig, self._request) for sig in self.SIGNALS}
+
+    def _request(self, signum, frame):
+        self.requested = signal.Signals(signum).name
+
+    def restore(self):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+class Trainer:
+    """The loop every recipe shares; the recipe passes its own ``update(data) -> metrics``.
+
+    `models` are the recipe's networks by name: each is checkpointed and restored under its
+    name, every update is checked for non-finite weights in all of them, and ``"actor"`` is the
+    one evaluated (and the one `load_policy` reads back).
+
+    Each collector batch: log every episode that ended in it (``train/*``), call `update`, log
+    its metrics (``losses/*``) and the timing (``charts/*``), evaluate deterministically every
+    ``eval.interval_frames`` (``eval/*``, keeping ``best.pt``), and write ``last.pt``. At the
+    end, a final evaluation goes to ``eval.json``. SIGINT or SIGTERM stops it at the end of the
+    current batch, after ``last.pt``, with exit code 130 (during the final evaluation: at its
+    next step, without ``eval.json``). Resuming restores the frame count, the
+    weights, the torch RNG and everything in `state` (the optimizers, and the minibatch sampler,
+    which carries a pre-drawn permutation from one batch to the next), so a run resumed where its
+    episodes end is bit-identical to one that was never stopped (without reset noise: the
+    envs' own generators are seeded afresh). A checkpoint that already has every frame (a run
+    stopped during its final evaluation) goes straight to the final evaluation.
+    """
+
+    def __init__(
+        self,
+        recipe: Recipe,
+        cfg,
+        env: SnakeConfig,
+        models: dict[str, torch.nn.Module],
+        state: dict,
+        checkpoint: dict | None = None,
+    ):
+        if "actor" not in models or RESERVED & set(models):
+            raise ValueError(
+                f"models={sorted(models)}: they must include the 'actor' (it is evaluated, and "
+                f"load_policy reads it) and none of {sorted(RESERVED)}"
+            )
+        self.recipe, self.cfg, self.env = recipe, cfg, env
+        self.models, self.actor, self.state = models, models["actor"], state
+        self.frames, self.best_score, self._rng_state = 0, -float("inf"), None
+        if checkpoint is not None:
+            if "state" not in checkpoint:
+                raise ConfigError(
+                    f"resume={cfg.resume!r} holds no training state to resume "
+                    "(an older checkpoint); load_policy still reads it"
+                )
+            _check_same_shapes(checkpoint["env_kwargs"], env.to_dict(), cfg.resume)
+            for name, model in models.items():
+                load_weights(model, checkpoint[name], cfg.resume, name)
+            missing = sorted(set(state) - set(checkpoint["state"]))
+            if missing:
+                raise ConfigError(
+                    f"resume={cfg.resume!r} holds no {', '.join(missing)} state: it was trained "
+                    "with another setting (objective.name?); start a new run instead"
+                )
+            for name, obj in state.items():
+                obj.load_state_dict(checkpoint["state"][name])
+            self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
+            self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
+        if self.frames > cfg.collector.total_frames:  # equal: stopped in its final evaluation
+            raise ConfigError(
+                f"collector.total_frames={cfg.collector.total_frames} is below "
+                f"the {self.frames} frames the checkpoint already has"
+            )
+        # only a run that will go ahead touches its directory
+        self.run = Run(recipe.name, cfg, self.frames)
+        if getattr(cfg.collector, "note", None):
+            print(cfg.collector.note, file=sys.stderr)
+
+    @property
+    def remaining_frames(self) -> int:
+        return self.cfg.collector.total_frames - self.frames
+
+    def checkpoint(self, name: str):
+        self.run.save(
+            name,
+            {
+                "label": self.recipe.label,
+                "frames": self.frames,
+                "best_score": self.best_score,
+                "env_kwargs": self.env.to_dict(),
+                **{name: model.state_dict() for name, model in self.models.items()},
+                "state": {k: obj.state_dict() for k, obj in self.state.items()},
+                "rng": torch.get_rng_state(),
+            },
+        )
+
+    def evaluation(self, episodes: int, stop=None) -> tuple[dict, list[dict]]:
+        summary, results = evaluate_policy(self.actor, self.env, episodes, self.cfg.seed, stop)
+        self.run.log({f"eval/{k}": v for k, v in summary.items()}, self.frames)
+        if summary["episode_return"] > self.best_score:
+            self.best_score = summary["episode_return"]
+            self.checkpoint("best")
+        return summary, results
+
+    def train(self, collector, update) -> dict:
+        cfg, run = self.cfg, self.run
+        total, interval = cfg.collector.total_frames, cfg.eval.interval_frames
+        next_eval = (self.frames // interval + 1) * interval
+        pbar = tqdm.tqdm(
+            total=total, initial=self.frames, file=sys.stdout, disable=not cfg.logger.progress_bar
+        )
+        if self._rng_state is not None:
+            # Building the collector and its workers draws from the RNG; a resumed run restores
+            # the state here, where the uninterrupted run would draw its next batch.
+            torch.set_rng_state(self._rng_state)
+        stop = _StopRequest()
+        start = time.perf_counter()
+        try:
+            for data in collector:
+                collected = time.perf_counter()
+                before, self.frames = self.frames, self.frames + data.numel()
+                episodes = episode_records(data, self.env)
+                for episode in episodes:
+                    run.log({f"train/{k}": episode[k] for k in EPISODE_KEYS}, self.frames)
+                    pbar.set_postfix(
+                        reward=f"{episode['episode_return']:.1f}",
+                        power=f"{episode['mean_abs_power_w']:.1f}W",
+                    )
+                _check_faults(episodes, before, self.frames, self.env)
+                metrics = update(data)
+                _check_finite(metrics, self.models, before)
+                run.log({f"losses/{k}": v for k, v in metrics.items()}, self.frames)
+                collector.update_policy_weights_()
+                now = time.perf_counter()
+                run.log(
+                    {
+                        "charts/frames_per_s": data.numel() / (now - start),
+                        "charts/collect_s": collected - start,
+                        "charts/update_s": now - collected,
+                    },
+                    self.frames,
+                )
+                start = now
+                pbar.update(self.frames - pbar.n)
+                if next_eval <= self.frames < total:  # the final evaluation covers the last
+                    next_eval += interval
+                    self.evaluation(cfg.eval.episodes)
+                self.checkpoint("last")
+                if stop.requested:
+                    print(
+                        f"stopped by signal {stop.requested} at {self.frames} frames; "
+                        f"resume with resume={run.dir / 'last.pt'}"
+                    )
+                    raise SystemExit(130)
+        except BaseException:
+            stop.restore()
+            run.close()
+            raise
+        finally:
+            pbar.close()
+            collector.shutdown()
+
+        try:
+            summary, episodes = self.evaluation(cfg.eval.final_episodes, stop)
+            write_json_atomic(
+                {
+                    "recipe": self.recipe.name,
+                    "label": self.recipe.label,
+                    "frames": self.frames,
+                    "summary": summary,
+                    "episodes": episodes,
+                },
+                run.dir / "eval.json",
+            )
+        except _Stopped as err:
+            print(
+                f"stopped by signal {err} during the final evaluation at {self.frames} frames; "
+                f"resume with resume={run.dir / 'last.pt'} (it runs that evaluation alone)"
+            )
+            raise SystemExit(130) from None
+        finally:
+            stop.restore()
+            run.close()
+        shown = ("reach_rate", "time_to_target_s", "speed_mps", "mean_abs_power_w")
+        print(
+            f"{self.frames} frames; final evaluation: "
+            + ", ".join(f"{k}={summary[k]:.3f}" for k in shown)
+        )
+        print(f"run directory: {run.dir}")
+        return summary
+
+
+RESERVED = frozenset(
+    {"recipe", "label", "config", "frames", "best_score", "env_kwargs", "state", "rng"}
+)
+"""Checkpoint keys that are not models."""
+
+FAULT_SHARE = 0.5
+"""A batch in which more than this share of the ended episodes were physics faults stops the run."""
+MIN_FAULT_EPISODES = 4
+
+
+FAULT_FRAMES = 0.01
+"""... and at least this share of its frames ended an episode by a fault: a few faults in a
+batch where few episodes end (long healthy episodes) do not stop a run."""
+
+
+def _check_faults(episodes: list[dict], before: int, after: int, env: SnakeConfig):
+    """Stop a run whose env mostly faults: it would learn from nothing but broken physics."""
+    faults = sum(e["physics_fault"] for e in episodes)
+    many = faults >= FAULT_FRAMES * (after - before)
+    if len(episodes) >= MIN_FAULT_EPISODES and faults > FAULT_SHARE * len(episodes) and many:
+        raise TrainingError(
+            f"{faults} of the {len(episodes)} episodes that ended in frames {before}-{after} "
+            "were physics faults (a non-finite state, a body off the plane or an acceleration "
+            "no friction can give); the env settings are not physical: check env.overrides "
+            f"and the preset ({_settings(env)})"
+        )
+
+
+def _settings(env: SnakeConfig) -> str:
+    """The settings of `env` that differ from the defaults, as ``name=value`` pairs."""
+    default = SnakeConfig().to_dict()
+    return ", ".join(f"{k}={v}" for k, v in env.to_dict().items() if v != default[k])
+
+
+def _check_finite(metrics: dict, models: dict, before: int):
+    """Stop at the first update that left a loss or a weight non-finite, before it is saved."""
+    bad = [f"{k}={v}" for k, v in metrics.items() if k.startswith("loss") and not math.isfinite(v)]
+    for name, model in models.items():
+        tensors = list(model.state_dict().values())
+        broken = sum(not torch.isfinite(t).all() for t in tensors if t.is_floating_point())
+        if broken:
+            bad.append(f"{broken} of {len(tensors)} {name} tensors not finite")
+    if bad:
+        raise TrainingError(
+            f"the update after frame {before} diverged ({'; '.join(bad)}); "
+            "last.pt still holds the run before it: lower optim.lr or check the loss settings"
+        )
+
+
+def run_recipe(main, argv: list[str]) -> int:
+    """Run a recipe's ``main(argv)`` and return its exit code (0 if it returns None): a
+    `ConfigError` (any bad value the library checks: a config, an env argument) exits with 2,
+    and a `TrainingError` or a file that cannot be read or written (a full disk, a path that is
+    a file) with 1, each with a one-line message."""
+    try:
+        return main(argv) or 0
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except TrainingError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(1) from None
+    except BrokenPipeError:  # the reader of our output left: the CLI exits quietly
+        raise
+    except OSError as err:
+        where = f": {err.filename}" if err.filename else ""
+        print(f"error: {err.strerror or err}{where}", file=sys.stderr)
+        raise SystemExit(1) from None
+
+
+def evaluate_policy(
+    actor, config: SnakeConfig, episodes: int, seed: int, stop=None
+) -> tuple[dict, list[dict]]:
+    """Deterministic episodes of `actor` on a fresh env: (summary, per-episode metrics). With
+    `stop` (a `_StopRequest`), a signal raises `_Stopped` at the next step."""
+
+    def check(_env, _td):
+        if stop is not None and stop.requested:
+            raise _Stopped(stop.requested)
+
+    env = SnakeEnv(**config.to_dict(), seed=seed)
+    try:
+        results = evaluate(env, actor, episodes=episodes, callback=check)
+    finally:
+        env.close()
+    return summarize(results), results
+
+
+__all__ = [  # what the recipes import from here, wherever it lives
+    "EPISODE_KEYS",
+    "HIDDEN",
+    "Recipe",
+    "Run",
+    "Trainer",
+    "TrainingError",
+    "env_config",
+    "episode_records",
+    "evaluate_policy",
+    "load_checkpoint",
+    "load_env",
+    "load_policy",
+    "load_recipe_config",
+    "make_collector",
+    "make_env",
+    "make_minibatch_buffer",
+    "make_models",
+    "run_recipe",
+    "save_atomic",
+    "write_json_atomic",
+]

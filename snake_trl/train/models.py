@@ -1,0 +1,118 @@
+"""The paper's actor and critic, and the joint-feedback policy an evolution strategy trains."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict.nn import AddStateIndependentNormalScale, InteractionType, TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+from snake_trl.sim.actions import body_coordinates, wave_shape
+from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.config import BASE_OBSERVATION, SnakeConfig
+
+HIDDEN = (100, 50, 25)
+"""The paper's actor and critic: three tanh layers of 100, 50 and 25 units (Tables IV, V)."""
+
+
+def make_models(
+    cfg: SnakeConfig,
+    interaction: InteractionType = InteractionType.RANDOM,
+    init_scale: float = 1.0,
+    zero_init: bool = False,
+) -> tuple[ProbabilisticActor, ValueOperator]:
+    """The paper's actor (a TanhNormal over the action bounds) and critic, for the env `cfg`.
+
+    `interaction` is the actor's behaviour outside any ``set_exploration_type`` context;
+    `init_scale` the actor's initial standard deviation before the tanh. `zero_init` zeroes the
+    actor's output layer, so its mean action starts at the middle of the bounds whatever it
+    observes: in a residual mode, a zero correction, the equation gait itself.
+    """
+    n_obs, n_act = cfg.observation_size, len(cfg.action_low)
+    low = torch.as_tensor(cfg.action_low, dtype=torch.float32)
+    high = torch.as_tensor(cfg.action_high, dtype=torch.float32)
+    mean = MLP(
+        in_features=n_obs, out_features=n_act, num_cells=list(HIDDEN), activation_class=nn.Tanh
+    )
+    if zero_init:
+        nn.init.zeros_(mean[-1].weight)
+        nn.init.zeros_(mean[-1].bias)
+    actor_net = nn.Sequential(
+        mean,
+        AddStateIndependentNormalScale(n_act, scale_lb=1e-4, init_value=math.log(init_scale)),
+    )
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, in_keys=["observation"], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low, "high": high, "tanh_loc": False},
+        return_log_prob=True,
+        default_interaction_type=interaction,
+    )
+    critic = ValueOperator(
+        MLP(in_features=n_obs, out_features=1, num_cells=list(HIDDEN), activation_class=nn.Tanh),
+        in_keys=["observation"],
+    )
+    return actor, critic
+
+
+FEEDBACK_MODES = ("residual", "smooth_residual")
+
+
+class JointFeedback(nn.Module):
+    """A residual policy of few parameters: each joint's correction is a linear feedback of its
+    own state and of the path, ``c_i = g_w(s_i) w_i + g_a(s_i) theta_i + g_v(s_i) thetadot_i +
+    k_y y + k_h sin(yaw)``, clipped to the residual limit.
+
+    ``w_i`` is the wave's own target this step (the config's wave at the observed phase),
+    ``theta_i`` and ``thetadot_i`` the observed joint angle and velocity, ``y`` and ``yaw`` the
+    centroid's lateral offset and heading. Each gain varies linearly along the body,
+    ``g(s) = g_0 + g_1 s`` over ``s in [-1, 1]`` head to tail: `gains` is (3, 2) and `steering`
+    (2,), eight numbers in all, zero playing the wave gait. ``g_w = -g_a = k`` is a tracking
+    gain (``k (w_i - theta_i)``); ``g_a < 0`` alone softens the joints toward straight.
+    """
+
+    def __init__(self, cfg: SnakeConfig):
+        super().__init__()
+        if cfg.action_mode not in FEEDBACK_MODES or not cfg.include_joint_state:
+            raise ConfigError(
+                f"JointFeedback needs a residual env with the joint state observed; got "
+                f"action_mode={cfg.action_mode!r}, include_joint_state={cfg.include_joint_state!r}"
+                f" (accepted: action_mode in {FEEDBACK_MODES} with include_joint_state=true)"
+            )
+        n = cfg.num_joints
+        envelope, lag = wave_shape(n, cfg.amplitude_shape, cfg.phase_shape)
+        envelope = torch.ones(n) if envelope is None else torch.as_tensor(envelope)
+        lag = torch.as_tensor(cfg.phase_offset * lag)
+        s = torch.as_tensor(body_coordinates(n)[0])
+        self.num_joints = n
+        self.register_buffer("amplitude", (cfg.amplitude * envelope).float())
+        self.register_buffer("cos_lag", torch.cos(lag).float())
+        self.register_buffer("sin_lag", torch.sin(lag).float())
+        self.register_buffer("basis", torch.stack([torch.ones(n), s]).float())
+        self.register_buffer("limit", torch.tensor(float(cfg.residual_limit)))
+        self.gains = nn.Parameter(torch.zeros(3, 2))
+        self.steering = nn.Parameter(torch.zeros(2))
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        n, b = self.num_joints, BASE_OBSERVATION
+        angle, velocity = observation[..., b : b + n], observation[..., b + n : b + 2 * n]
+        sin_psi, cos_psi = observation[..., -2:-1], observation[..., -1:]
+        wave = self.amplitude * (sin_psi * self.cos_lag - cos_psi * self.sin_lag)
+        g = self.gains @ self.basis  # (3, joints)
+        path = observation[..., 5:7] @ self.steering  # centroid y, sin(centroid yaw)
+        correction = g[0] * wave + g[1] * angle + g[2] * velocity + path.unsqueeze(-1)
+        return correction.clamp(-self.limit, self.limit)
+
+
+def make_feedback_policy(cfg: SnakeConfig, parameters=None) -> TensorDictModule:
+    """A `JointFeedback` policy for the env `cfg` (``observation`` -> ``action``), its eight
+    parameters (`gains` then `steering`) set from `parameters` if given."""
+    module = JointFeedback(cfg)
+    if parameters is not None:
+        nn.utils.vector_to_parameters(
+            torch.as_tensor(parameters, dtype=torch.float32), module.parameters()
+        )
+    return TensorDictModule(module, in_keys=["observation"], out_keys=["action"])

@@ -1,0 +1,207 @@
+"""Run directories of the training recipes: the config, the logger, the checkpoints, the lock,
+and the config of a resumed run."""
+
+from __future__ import annotations
+
+import atexit
+import os
+import time
+from pathlib import Path
+
+from torchrl.record.loggers import get_logger
+
+from snake_trl.infra.files import write_json_atomic, write_text_atomic
+from snake_trl.infra.lock import LockHeld, RunLock
+from snake_trl.infra.rundir import UNSET, config_differences, config_leaves, read_eval, run_files
+from snake_trl.sim.checks import ConfigError
+from snake_trl.train.checkpoints import FORMAT, load_checkpoint, save_atomic
+from snake_trl.train.config import parse_config, to_dict
+
+
+class Run:
+    """A run directory: resolved config, logger, checkpoints and the final evaluation.
+
+    ``{run_root}/{recipe}__{preset}__{seed}__{time}/`` (or ``logger.run_dir``) holds
+    ``config.json``, ``logs/`` (the torchrl logger's files), ``last.pt``, ``best.pt`` and
+    ``eval.json``. The run holds the directory's `RunLock` while it lives. A new run refuses a
+    directory that already holds a run; ``resume=<dir>/last.pt`` continues that run in place,
+    and a resume from any other checkpoint (``best.pt``, or with another ``logger.run_dir``)
+    branches into a new directory, leaving the original run as it was.
+    """
+
+    def __init__(self, recipe: str, cfg, frames: int = 0):
+        self.recipe, self.cfg = recipe, cfg
+        self.dir, self.in_place = self._directory(recipe, cfg)
+        self.lock = RunLock(self.dir)
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            self.lock.acquire()
+        except LockHeld as err:
+            raise ConfigError(f"logger.run_dir: {err}") from None
+        except OSError as err:
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
+            ) from None
+        atexit.register(self.lock.release)
+        try:
+            self._open(cfg, frames)
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _open(self, cfg, frames: int):
+        held = run_files(self.dir)
+        if held and not self.in_place:
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} already holds a run ({', '.join(held)}); "
+                "choose a new directory, or continue that run with "
+                f"resume={self.dir / 'last.pt'}"
+            )
+        if cfg.resume and not self.in_place:
+            print(f"resume={cfg.resume} branches into a new run directory: {self.dir}")
+        if self.in_place:
+            self._drop_rows_after(frames)
+        # A finished run trained on past its budget stays finished, files and all, until the
+        # extension's first checkpoint exists: then its evaluation is kept as eval_<frames>.json
+        # and config.json records the new budget (`save`).
+        finished = read_eval(self.dir) if self.in_place else None
+        extends = finished and finished["frames"] < cfg.collector.total_frames
+        self._extends = finished if extends else None
+        if self._extends is None:
+            self._write_config()
+        self.logger = make_logger(cfg, self.dir)
+
+    def _write_config(self):
+        try:
+            write_json_atomic(to_dict(self.cfg), self.dir / "config.json")
+        except OSError as err:
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
+            ) from None
+
+    @staticmethod
+    def _directory(recipe: str, cfg) -> tuple[Path, bool]:
+        """The run's directory, and whether the run continues the one already in it."""
+        resume = Path(cfg.resume).resolve() if cfg.resume else None
+        if cfg.logger.run_dir:
+            directory = Path(cfg.logger.run_dir)
+        elif resume is not None and resume.name == "last.pt":
+            directory = resume.parent
+        else:
+            preset = Path(cfg.env.preset).stem
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            base = Path(cfg.logger.run_root) / f"{recipe}__{preset}__{cfg.seed}__{stamp}"
+            directory, n = base, 1
+            while directory.exists():  # another run of the same name started this second
+                n += 1
+                directory = base.with_name(f"{base.name}-{n}")
+        in_place = resume is not None and resume == (directory / "last.pt").resolve()
+        return directory, in_place
+
+    def _drop_rows_after(self, frames: int):
+        """A run killed after logging a batch but before its checkpoint would log that batch
+        twice on resume: drop the CSV rows past the checkpoint's frames (and a row cut off
+        mid-write). Other logger backends keep what they wrote."""
+        for path in sorted((self.dir / "logs").glob("**/*.csv")):
+            lines = path.read_text().splitlines()
+            kept = [line for line in lines if _step(line) is not None and _step(line) <= frames]
+            if kept != lines:
+                write_text_atomic("".join(f"{line}\n" for line in kept), path)
+
+    def log(self, metrics: dict, step: int):
+        """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped."""
+        for name, value in metrics.items():
+            self.logger.log_scalar(name, float(value), step=step)
+
+    def save(self, name: str, state: dict):
+        if self._extends is not None:  # the extension's first checkpoint: it now holds the run
+            frames, self._extends = self._extends["frames"], None
+            os.replace(self.dir / "eval.json", self.dir / f"eval_{frames}.json")
+            self._write_config()
+        payload = {"format": FORMAT, "recipe": self.recipe, "config": to_dict(self.cfg), **state}
+        save_atomic(payload, self.dir / f"{name}.pt")
+
+    def close(self):
+        self.lock.release()
+
+
+def make_logger(cfg, directory: Path):
+    """The torchrl logger of ``cfg.logger.backend`` for the run in `directory`. Its files go to
+    ``directory/logs``; a W&B run is named after the directory, in ``cfg.logger.project``, with
+    the whole config; TensorBoard gets the config as hparams."""
+    config = to_dict(cfg)
+    if cfg.logger.backend == "wandb":
+        return get_logger(
+            "wandb",
+            logger_name=str(directory / "logs"),
+            experiment_name=directory.name,
+            wandb_kwargs={"project": cfg.logger.project, "config": config},
+        )
+    logger = get_logger(cfg.logger.backend, logger_name=str(directory), experiment_name="logs")
+    if cfg.logger.backend == "tensorboard":
+        logger.log_hparams(_flat(config))
+    return logger
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    """A nested config as ``{"group.field": value}`` with scalar values (others as text)."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            ok = isinstance(value, (bool, int, float, str))
+            out[f"{prefix}{key}"] = value if ok else str(value)
+    return out
+
+
+def _step(line: str) -> int | None:
+    step, sep, value = line.partition(",")
+    try:
+        float(value)
+        return int(step) if sep else None
+    except ValueError:
+        return None
+
+
+def _why(err: OSError) -> str:
+    return err.strerror or str(err) if not err.filename else f"{err.strerror}: {err.filename}"
+
+
+def load_recipe_config(schema: type, recipe: str, argv: list[str]):
+    """A recipe's config from ``key=value`` args; with ``resume=path``, the checkpoint's config
+    under the new args (its ``logger.run_dir`` only if the args name it again). Returns
+    (config, checkpoint or None)."""
+    cfg = parse_config(schema, argv)
+    if not cfg.resume:
+        return cfg, None
+    ckpt = load_checkpoint(cfg.resume, for_resume=True)
+    if ckpt["recipe"] != recipe:
+        raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
+    base = {**ckpt["config"], "logger": {**ckpt["config"].get("logger", {}), "run_dir": None}}
+    cfg = parse_config(schema, argv, base=base)
+    if Run._directory(recipe, cfg)[1]:  # the saved config as today's schema reads it
+        saved = to_dict(parse_config(schema, [], base=ckpt["config"]))
+        check_same_run(saved, to_dict(cfg), cfg.resume)
+    return cfg, ckpt
+
+
+MAY_CHANGE_IN_PLACE = ("resume", "collector.total_frames", "logger.run_dir", "logger.progress_bar")
+"""What a resume in place may change: the budget (it may only grow), where it
+was resumed from, and how it shows progress."""
+
+
+def check_same_run(saved: dict, now: dict, resume: str) -> None:
+    """A resume in place continues the same run: every setting but `MAY_CHANGE_IN_PLACE` must
+    be the checkpoint's, else a one-line `ConfigError` lists the differences."""
+    changed = config_differences(saved, now, MAY_CHANGE_IN_PLACE)
+    if now["collector"]["total_frames"] < saved["collector"]["total_frames"]:
+        changed.append("collector.total_frames")  # the budget may grow, never shrink
+    if changed:
+        old, new = dict(config_leaves(saved)), dict(config_leaves(now))
+        shown = ", ".join(f"{k}={old.get(k, UNSET)!r} -> {new.get(k, UNSET)!r}" for k in changed)
+        raise ConfigError(
+            f"resume={resume!r} continues its run in place, and these settings differ from the "
+            f"run's: {shown}; accepted: the run's settings with collector.total_frames at least "
+            "its own, or logger.run_dir=<a new directory> to branch a new run from it"
+        )
