@@ -45,7 +45,7 @@ def measure(num_joints: int, steps: int) -> dict:
     td = env.reset()
     floor = _Floor(num_joints, seed=0)
     floor_td = floor.reset()
-    floor._computed = floor.core.step(np.array([[floor.config.omega]]))
+    floor._computed = floor.batch.step(np.array([[floor.config.omega]]))
     cfg, body = bare.config, bare.bodies[0]
     action = np.array([cfg.omega])
     env_action = torch.tensor([cfg.omega])

@@ -35,7 +35,7 @@ from snake_trl import SnakeConfig
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic
 from snake_trl.infra.sweep import parse_ints
 from snake_trl.sim.checks import ConfigError
-from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
 from snake_trl.sim.presets import load_preset
 from snake_trl.sim.serpenoid import optimized_gait
@@ -48,7 +48,7 @@ KINDS = ("pick", "hand", "efficient", "fastest", "omega", "frontier")
 
 
 def gait_name(kind: str, num_joints: int, gait: dict) -> str:
-    values = "_".join(f"{gait[k]:.4f}" for k in ("amplitude", "omega", "phase_offset"))
+    values = "_".join(f"{gait[k]:.4f}" for k in GAIT_PARAMETERS)
     return f"{kind}__n{num_joints:02d}__{values}"
 
 
@@ -60,7 +60,7 @@ def play(job: tuple[str, int, dict, int, Path]) -> dict:
         data = json.loads(path.read_text())
         if data["starts"] == starts and data["reset_noise"] == RESET_NOISE:
             return data
-    config = SnakeConfig(**{**load_preset("paper"), "num_joints": n})
+    config = SnakeConfig.from_preset("paper", num_joints=n)
     episodes = serpenoid_starts(config, **gait, seeds=range(starts), reset_noise=RESET_NOISE)
     keys = ("reached", *GAIT_METRICS)
     data = {"kind": kind, "num_joints": n, **gait, "starts": starts, "reset_noise": RESET_NOISE}
@@ -81,7 +81,7 @@ def hand_tuned_pick(results: list[dict]) -> dict:
             "accepted: a grid with at least one that does (faster omegas reach sooner)"
         )
     _, best = min(reached, key=lambda sr: abs(sr[0]["time_to_target_s"] - target))
-    return {k: best[k] for k in ("amplitude", "omega", "phase_offset")}
+    return {k: best[k] for k in GAIT_PARAMETERS}
 
 
 def main(argv):
@@ -155,7 +155,7 @@ def main(argv):
 
 
 def _gait(point: dict) -> dict:
-    return {k: float(point[k]) for k in ("amplitude", "omega", "phase_offset")}
+    return {k: float(point[k]) for k in GAIT_PARAMETERS}
 
 
 if __name__ == "__main__":

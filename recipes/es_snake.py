@@ -54,7 +54,6 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     from snake_trl.sim.checks import ConfigError
     from snake_trl.sim.config import SnakeConfig
     from snake_trl.sim.metrics import RESET_NOISE, play_policy
-    from snake_trl.sim.presets import load_preset
     from snake_trl.train.checkpoints import FORMAT, save_atomic
     from snake_trl.train.models import make_feedback_policy
 
@@ -69,7 +68,7 @@ def run_seed(config: dict, run_dir: Path) -> dict:
                 "accepted: the same settings, or another --out"
             )
     write_json_atomic(config, saved)
-    env_kwargs = SnakeConfig(**load_preset(config["preset"])).to_dict()
+    env_kwargs = SnakeConfig.from_preset(config["preset"]).to_dict()
     starts = config["train_starts"]
     result = evolution.evolve(
         evolution.policy_score(env_kwargs, starts),

@@ -64,7 +64,7 @@ def run_gait(env, policy, episodes: int, seed: int, video: Path | None, frame_ev
     frames = []
 
     def grab(env_, _td):
-        if (int(env_.core.steps[0]) - 1) % frame_every == 0:
+        if (int(env_.batch.steps[0]) - 1) % frame_every == 0:
             frames.append(env_.render())
 
     results, first = [], None

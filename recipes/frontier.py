@@ -26,12 +26,12 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "artifacts" / "serpenoid" / "frontier"
-DATA = ROOT / "envs" / "serpenoid_frontier.json"
-SPACE = {"amplitude": (0.05, 1.0), "omega": (0.1, 2.0), "phase_offset": (0.05, 1.5)}
-NAMED = [  # the hand-tuned gait, and the gaits issue 16 reads off the earlier search
-    {"amplitude": 0.2, "omega": 0.55, "phase_offset": 0.4},
+from snake_trl.studies.frontier import SPACE, hand_tuned_gait
+
+OUT = Path("artifacts/serpenoid/frontier")
+DATA = Path("envs/serpenoid_frontier.json")
+EARLIER = Path("artifacts/serpenoid/optimized")
+NAMED = [  # beside the hand-tuned gait, the efficient gaits the earlier search found
     {"amplitude": 0.12, "omega": 0.7, "phase_offset": 0.6},
     {"amplitude": 0.12, "omega": 0.8, "phase_offset": 0.55},
     {"amplitude": 0.15, "omega": 0.7, "phase_offset": 0.7},
@@ -41,29 +41,28 @@ STARTS = range(5)
 
 def first_trials(num_joints: int) -> list[dict]:
     """The earlier search's grid for this joint count, then the named gaits."""
-    path = ROOT / "artifacts" / "serpenoid" / "optimized" / f"trials_n{num_joints:02d}.csv"
+    path = EARLIER / f"trials_n{num_joints:02d}.csv"
     grid = []
     if path.is_file():
         with path.open() as f:
             grid = [
                 {k: float(r[k]) for k in SPACE} for r in csv.DictReader(f) if r["phase"] == "grid"
             ]
-    return grid + NAMED
+    return [*grid, hand_tuned_gait(), *NAMED]
 
 
-def search(num_joints: int, trials: int, seed: int) -> list[dict]:
+def search(num_joints: int, trials: int, seed: int, out: Path) -> list[dict]:
     """Run (or resume) the study of one joint count to `trials` finished trials."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.sim.presets import load_preset
     from snake_trl.studies.frontier import score_serpenoid
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints})
-    storage = JournalStorage(JournalFileBackend(str(OUT / f"study_n{num_joints:02d}.log")))
+    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
+    storage = JournalStorage(JournalFileBackend(str(out / f"study_n{num_joints:02d}.log")))
     sampler = optuna.samplers.TPESampler(
         seed=seed,
         multivariate=True,
@@ -98,70 +97,23 @@ def search(num_joints: int, trials: int, seed: int) -> list[dict]:
     ]
 
 
-def write_outputs(rows_by_count: dict[int, list[dict]], command: str):
+def write_outputs(rows_by_count: dict[int, list[dict]], command: str, out: Path, path: Path):
     from snake_trl.infra.files import write_json_atomic, write_text_atomic
     from snake_trl.sim.metrics import RESET_NOISE
     from snake_trl.studies.frontier import pareto_front
+    from snake_trl.studies.plots import serpenoid_frontier_figure
 
-    data = json.loads(DATA.read_text()) if DATA.is_file() else {}
+    data = json.loads(path.read_text()) if path.is_file() else {}
     data["_made_by"] = command
     data["_scored_over"] = f"{len(STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
     for n, rows in sorted(rows_by_count.items()):
         lines = [",".join(rows[0])] + [",".join(str(r[k]) for k in rows[0]) for r in rows]
-        write_text_atomic("\n".join(lines) + "\n", OUT / f"trials_n{n:02d}.csv")
+        write_text_atomic("\n".join(lines) + "\n", out / f"trials_n{n:02d}.csv")
         feasible = [r for r in rows if r["reach_rate"] == 1.0]
         front = pareto_front(feasible)
         data[str(n)] = {"trials": len(rows), "feasible": len(feasible), "front": front}
-    write_json_atomic(data, DATA)
-    plot(data)
-
-
-def plot(data: dict):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    counts = sorted(int(k) for k in data if k.isdigit())
-    fig, axes = plt.subplots(1, len(counts), figsize=(5 * len(counts), 4), squeeze=False)
-    for ax, n in zip(axes[0], counts, strict=True):
-        with (OUT / f"trials_n{n:02d}.csv").open() as f:
-            rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
-        ok = [r for r in rows if r["reach_rate"] == 1.0]
-        ax.scatter(
-            [r["speed_mps"] for r in ok],
-            [r["cost_of_transport"] for r in ok],
-            s=8,
-            c="0.7",
-            label="gaits that always reached",
-        )
-        front = data[str(n)]["front"]
-        ax.errorbar(
-            [p["speed_mps"] for p in front],
-            [p["cost_of_transport"] for p in front],
-            xerr=[p["speed_mps_std"] for p in front],
-            yerr=[p["cost_of_transport_std"] for p in front],
-            fmt="o-",
-            ms=3,
-            lw=1,
-            capsize=2,
-            label="frontier (mean ± std over starts)",
-        )
-        hand = next(
-            (
-                r
-                for r in rows
-                if (r["amplitude"], r["omega"], r["phase_offset"]) == (0.2, 0.55, 0.4)
-            ),
-            None,
-        )
-        if hand:
-            ax.plot(hand["speed_mps"], hand["cost_of_transport"], "r*", ms=10, label="hand-tuned")
-        ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title=f"{n} joints")
-        ax.set_ylim(0, max(p["cost_of_transport"] for p in front) * 1.5)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(OUT / "frontier.png", dpi=120)
+    write_json_atomic(data, path)
+    serpenoid_frontier_figure(data, out, out / "frontier.png")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -172,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=300, help="finished trials per count")
     parser.add_argument("--seed", type=int, default=0, help="TPE's seed")
     parser.add_argument("--jobs", type=int, default=2, help="joint counts at once")
+    parser.add_argument("--out", type=Path, default=OUT, help="journals, trials, figure")
+    parser.add_argument("--data", type=Path, default=DATA, help="the frontier file to write")
     args = parser.parse_args(argv)
     try:
         joints = parse_ints(args.joints, 2, 64)
@@ -179,10 +133,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--joints: {err}")
     if args.trials < 1 or args.jobs < 1:
         parser.error(f"--trials={args.trials} --jobs={args.jobs}; accepted: both >= 1")
-    OUT.mkdir(parents=True, exist_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
     rows, failed = {}, []
     with ProcessPoolExecutor(args.jobs) as pool:
-        futures = {n: pool.submit(search, n, args.trials, args.seed) for n in joints}
+        futures = {n: pool.submit(search, n, args.trials, args.seed, args.out) for n in joints}
         for n, future in futures.items():
             try:
                 rows[n] = future.result()
@@ -191,9 +145,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"n={n}: failed: {err!r}", file=sys.stderr)
     if rows:
         command = f"python recipes/frontier.py --joints {args.joints} --trials {args.trials}"
-        write_outputs(rows, command + f" --seed {args.seed}")
+        write_outputs(rows, command + f" --seed {args.seed}", args.out, args.data)
         for n, r in sorted(rows.items()):
-            front = json.loads(DATA.read_text())[str(n)]["front"]
+            front = json.loads(args.data.read_text())[str(n)]["front"]
             speeds = ", ".join(f"{p['speed_mps']:.2f}" for p in front)
             print(f"n={n}: {len(r)} trials, {len(front)} on the front (speeds {speeds} m/s)")
     return 1 if failed else 0

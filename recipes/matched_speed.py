@@ -28,130 +28,17 @@ from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import copy_run
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.presets import load_preset
-from snake_trl.studies.frontier import load_frontier
 from snake_trl.studies.matched import (
-    HELD_OUT_STARTS,
-    SELECTION_STARTS,
+    START_SETS,
     compare,
     configurations,
-    fmt,
-    gait_starts,
     policy_starts,
+    references,
+    table,
 )
-from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
-from snake_trl.studies.records import baseline_episodes
+from snake_trl.studies.plots import matched_speed_figure
 from snake_trl.studies.wave import load_wave_frontier
 from snake_trl.train.loop import run_recipe
-
-GAIT = ("amplitude", "omega", "phase_offset")
-SHAPE = ("amplitude_shape", "phase_shape")
-TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
-START_SETS = (SELECTION_STARTS, HELD_OUT_STARTS)
-
-
-def bracket(front: list[dict], speeds: list[float], margin: float = 0.05) -> list[dict]:
-    """The frontier's gaits (sorted by speed) that span `speeds` with `margin` to spare: from the
-    last one below the slowest to the first one above the fastest."""
-    front = sorted(front, key=lambda p: p["speed_mps"])
-    low, high = (1 - margin) * min(speeds), (1 + margin) * max(speeds)
-    first = max([i for i, p in enumerate(front) if p["speed_mps"] <= low], default=0)
-    last = min([i for i, p in enumerate(front) if p["speed_mps"] >= high], default=len(front) - 1)
-    return front[first : last + 1]
-
-
-def references(config, speeds, cache):
-    """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets.
-    On the selection starts, ``recipes/baselines.py``'s episodes serve where it played a gait."""
-    played = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))
-    hand = played[("hand", config.num_joints)][0]
-    known = {
-        tuple(g[k] for k in GAIT): g["episodes"]
-        for g in [hand, *played.get(("frontier", config.num_joints), [])]
-    }
-    serpenoid = bracket(load_frontier(config.num_joints), speeds)
-    wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
-    gaits = {"hand": [{k: hand[k] for k in GAIT}], "serpenoid": serpenoid, "wave": wave}
-
-    def episodes(gait, starts):
-        key = tuple(gait[k] for k in GAIT)
-        if starts == SELECTION_STARTS and not gait.get("amplitude_shape") and key in known:
-            return known[key]
-        return gait_starts(
-            config, {k: gait[k] for k in (*GAIT, *SHAPE) if k in gait}, starts, cache
-        )
-
-    return {
-        which: {name: [episodes(g, starts) for g in group] for name, group in gaits.items()}
-        for which, starts in (("selection", SELECTION_STARTS), ("held_out", HELD_OUT_STARTS))
-    }
-
-
-def meets(s: dict) -> bool:
-    """The paper's headline on intervals: every start reached and both upper ends in bounds."""
-    return (
-        s["reached"]["low"] == 1.0
-        and s["time_ratio"]["high"] <= TIME_BOUND
-        and s["power_ratio"]["high"] <= POWER_BOUND
-    )
-
-
-def table(summary: dict) -> str:
-    lines = [
-        "Held-out starts 1000-1019 (no choice saw them); mean [95% paired-bootstrap interval] "
-        f"over seeds and starts. Bounds: time <= {TIME_BOUND:.3f}x and absolute power <= "
-        f"{POWER_BOUND:.3f}x the hand-tuned gait's, met when the interval's upper end is within.",
-        "",
-        "| configuration | seeds | speed (m/s) | CoT | CoT / serpenoid frontier "
-        "| CoT / wave frontier | time / hand-tuned | abs power / hand-tuned | meets bounds |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, both in summary["configurations"].items():
-        s = both["held_out"]
-        cells = [fmt(s["speed_mps"]), fmt(s["cost_of_transport"])]
-        for front in ("serpenoid", "wave"):
-            ratio = s[f"cot_ratio_{front}"]
-            notes = [f"{ratio['outside']} outside its speeds"] * bool(ratio["outside"])
-            notes += [f"{ratio['at_end']} at its end point, within 3%"] * bool(ratio["at_end"])
-            note = f" ({'; '.join(notes)})" if notes else ""
-            cells.append(fmt(ratio) + note)
-        cells += [fmt(s["time_ratio"]), fmt(s["power_ratio"]), "yes" if meets(s) else "no"]
-        lines.append(f"| {name} | {s['seeds']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def figure(summary: dict, fronts: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from snake_trl.infra.files import save_figure
-    from snake_trl.studies.matched import metric_array
-
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    for name, style in (("serpenoid", "k.-"), ("wave", "b.--")):
-        points = sorted(
-            (metric_array(e, "speed_mps").mean(), metric_array(e, "cost_of_transport").mean())
-            for e in fronts[name]
-        )
-        ax.plot(*zip(*points, strict=True), style, label=f"{name} frontier (held-out starts)")
-    for name, both in summary["configurations"].items():
-        s = both["held_out"]
-        x, y = s["speed_mps"], s["cost_of_transport"]
-        ax.errorbar(
-            x["mean"],
-            y["mean"],
-            xerr=[[x["mean"] - x["low"]], [x["high"] - x["mean"]]],
-            yerr=[[y["mean"] - y["low"]], [y["high"] - y["mean"]]],
-            fmt="o",
-            capsize=3,
-            label=name,
-        )
-    ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title="held-out starts 1000-1019")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure(fig, path)
 
 
 def main(argv):
@@ -215,7 +102,7 @@ def main(argv):
     write_json_atomic(summary, args.out / "summary.json")
     text = table(summary)
     write_text_atomic(text, args.out / "table.md")
-    figure(summary, refs["held_out"], args.out / "matched_speed.png")
+    matched_speed_figure(summary, refs["held_out"], args.out / "matched_speed.png")
     if args.best_out is not None:
         index = configs[chosen].index(best_run)
         scores = {

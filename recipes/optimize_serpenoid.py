@@ -27,6 +27,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from snake_trl.infra.files import write_csv_atomic, write_text_atomic
+from snake_trl.studies.frontier import SPACE
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = {
@@ -34,18 +35,16 @@ GRID = {
     "omega": [0.3, 0.7, 1.2, 2.0],
     "phase_offset": [0.3, 0.7, 1.2],
 }
-SPACE = {"amplitude": (0.05, 1.0), "omega": (0.1, 2.0), "phase_offset": (0.05, 1.5)}
 KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_power_w")
 
 
 def play(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
     """One deterministic episode of the serpenoid on the paper's body with `num_joints`."""
     from snake_trl import SnakeConfig
-    from snake_trl.sim.presets import load_preset
     from snake_trl.sim.serpenoid import play_gait
 
     gait = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
-    config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints, **gait})
+    config = SnakeConfig.from_preset("paper", num_joints=num_joints, **gait)
     m = play_gait(config)
     distance = m["speed_mps"] * m["episode_steps"] * config.control_dt
     return {

@@ -79,12 +79,14 @@ class Config(RecipeConfig):
 
 def main(argv: list[str]) -> None:
     cfg, checkpoint = load_recipe_config(Config, RECIPE.name, argv)
-    env = env_config(cfg.env)
+    snake = env_config(cfg.env)  # the SnakeConfig: body and task
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
     # Create the models
-    actor, critic = make_models(env, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init)
+    actor, critic = make_models(
+        snake, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init
+    )
 
     # Create the advantage module, the loss and the optimizer
     advantage = GAE(
@@ -107,17 +109,17 @@ def main(argv: list[str]) -> None:
 
     # The objective: the env's (paper) reward, or one that prices energy
     # (snake_trl.train.objectives)
-    objective = make_objective(cfg.objective, env)
+    objective = make_objective(cfg.objective, snake)
 
     # Create the run: logger, checkpoints, evaluation (and the state of a resumed run)
     state = {"adam": optim, "sampler": buffer.sampler}
     if objective is not None:
         state["objective"] = objective
-    trainer = Trainer(RECIPE, cfg, env, {"actor": actor, "critic": critic}, state, checkpoint)
+    trainer = Trainer(RECIPE, cfg, snake, {"actor": actor, "critic": critic}, state, checkpoint)
 
     # Create the collector: env.num_workers processes, each stepping env.num_envs snakes
     collector = make_collector(
-        env,
+        snake,
         cfg.seed,
         actor,
         cfg.collector.frames_per_batch,

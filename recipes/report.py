@@ -25,15 +25,9 @@ from snake_trl.infra.files import write_csv_atomic, write_text_atomic
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.sim.metrics import summarize_starts
 from snake_trl.studies import plots
-from snake_trl.studies.records import summarize
-from snake_trl.studies.report import (
-    joint_rows,
-    load_study,
-    render,
-    results_table,
-    trajectory_figure,
-    with_results,
-)
+from snake_trl.studies.plots import trajectory_figure
+from snake_trl.studies.records import joint_rows, load_study, seed_intervals
+from snake_trl.studies.report import render, results_table, with_results
 from snake_trl.train.loop import run_recipe
 
 STUDIES = Path("artifacts/studies")
@@ -114,7 +108,7 @@ def main(argv):
     if len(rows) > 1:
         plots.joint_figure(rows, args.out / "joints.png")
     if len(study.modes) > 1:
-        stats = {m: summarize(recs) for m, recs in study.modes.items()}
+        stats = {m: seed_intervals(recs) for m, recs in study.modes.items()}
         keys = {k: GAIT_METRICS[k] for k in ("speed_mps", "cost_of_transport")}
         plots.bar_figure(stats, keys, args.out / "action_modes.png")
     write_text_atomic(render(study), args.report)

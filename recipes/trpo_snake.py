@@ -85,12 +85,14 @@ class Config(RecipeConfig):
 
 def main(argv: list[str]) -> None:
     cfg, checkpoint = load_recipe_config(Config, RECIPE.name, argv)
-    env = env_config(cfg.env)
+    snake = env_config(cfg.env)  # the SnakeConfig: body and task
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 
     # Create the models
-    actor, critic = make_models(env, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init)
+    actor, critic = make_models(
+        snake, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init
+    )
 
     # Create the advantage module, the trust-region step and the critic's optimizer
     advantage = GAE(
@@ -113,7 +115,7 @@ def main(argv: list[str]) -> None:
     trainer = Trainer(
         RECIPE,
         cfg,
-        env,
+        snake,
         {"actor": actor, "critic": critic},
         {"critic_adam": critic_optim, "sampler": buffer.sampler},
         checkpoint,
@@ -121,7 +123,7 @@ def main(argv: list[str]) -> None:
 
     # Create the collector: env.num_workers processes, each stepping env.num_envs snakes
     collector = make_collector(
-        env,
+        snake,
         cfg.seed,
         actor,
         cfg.collector.frames_per_batch,

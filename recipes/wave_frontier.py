@@ -40,11 +40,10 @@ def run_task(num_joints: int, speed: float, seed: int, out: Path) -> dict:
     """Search one speed (or resume its search), then re-score its best gait."""
     from snake_trl.infra.files import write_json_atomic
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.sim.presets import load_preset
     from snake_trl.studies.frontier import load_frontier
     from snake_trl.studies.wave import score_wave, search_speed
 
-    config = SnakeConfig(**{**load_preset("paper"), "num_joints": num_joints})
+    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
     start = min(load_frontier(num_joints), key=lambda p: abs(p["speed_mps"] - speed))
     x0 = [start["amplitude"], start["phase_offset"], 0.0, 0.0]
     name = task_name(num_joints, speed)

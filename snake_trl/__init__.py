@@ -11,6 +11,7 @@ import importlib.metadata
 import gymnasium
 
 from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.gym_env import GYM_ID
 from snake_trl.sim.presets import load_preset, preset_names
 from snake_trl.sim.single import SnakeCore
 
@@ -18,7 +19,6 @@ try:
     __version__ = importlib.metadata.version("snake_trl")
 except importlib.metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
-GYM_ID = "snake_trl/Snake-v1"
 
 if GYM_ID not in gymnasium.registry:
     gymnasium.register(

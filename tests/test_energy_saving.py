@@ -1,14 +1,11 @@
 import json
 import math
-import sys
 
 import pytest
-from conftest import ROOT, run_script
+from conftest import run_script
 
+from snake_trl.studies import energy as energy_saving
 from snake_trl.studies.frontier import frontier_cot, load_frontier
-
-sys.path.insert(0, str(ROOT / "recipes"))
-import energy_saving  # noqa: E402
 
 HAND = {"time_to_target_s": 32.0, "mean_abs_power_w": 10.0}
 FRONT = load_frontier(17)

@@ -329,7 +329,7 @@ def test_render_follows_the_body(make_env):
 
 def test_envs_in_one_process_share_no_state(make_env):
     a, b = make_env(5, seed=0), make_env(5, seed=0)
-    assert a.core.bodies[0].cid != b.core.bodies[0].cid
+    assert a.batch.bodies[0].cid != b.batch.bodies[0].cid
     ra = a.rollout(10, serpenoid_policy(a))
     b.rollout(3, serpenoid_policy(b, omega=2.0))  # b diverges first
     rb = b.rollout(10, serpenoid_policy(b))

@@ -142,7 +142,7 @@ def test_joints_mode_policy_sends_the_omega_mode_targets(make_env):
     env = make_env(5, "joints", seed=0)
     td = env.rollout(50, serpenoid_policy(env))
     # the omega-mode core turns a constant omega into these targets, step after step
-    core = make_env(5, "omega", seed=0).core
+    core = make_env(5, "omega", seed=0).batch
     core.reset()
     targets = np.stack([core.joint_targets(np.array([[env.config.omega]]))[0] for _ in range(50)])
     np.testing.assert_allclose(td["action"].numpy(), targets, atol=1e-5)

@@ -34,8 +34,7 @@ def test_the_readme_quotes_the_committed_results():
     import json
 
     from snake_trl.studies.frontier import frontier_cot, load_frontier
-    from snake_trl.studies.records import baseline_episodes
-    from snake_trl.studies.report import rescored_front
+    from snake_trl.studies.records import baseline_episodes, rescored_front
     from snake_trl.studies.stats import fmt_ci
 
     text = README.read_text()
@@ -65,14 +64,9 @@ def test_the_readme_quotes_the_committed_results():
 
 def test_the_readme_quotes_the_committed_report():
     """The README's seed-study numbers are the report's, recomputed from the committed runs."""
-    from snake_trl.studies.records import summarize
-    from snake_trl.studies.report import (
-        PAPER_JOINTS,
-        frontier_ratios,
-        load_study,
-        results_table,
-        values,
-    )
+    from snake_trl.studies.paper import PAPER_JOINTS
+    from snake_trl.studies.records import frontier_ratios, load_study, seed_intervals, values
+    from snake_trl.studies.report import results_table
     from snake_trl.studies.stats import fmt_ci, mean_ci
 
     art = README.parent / "artifacts"
@@ -88,7 +82,7 @@ def test_the_readme_quotes_the_committed_report():
     assert results_table(study) in text, "the results table is stale: python recipes/report.py"
     results = " ".join(text[text.index("## Results") : text.index("## Use it")].split())
     ppo = study.records["PPO"]
-    s = summarize(ppo)
+    s = seed_intervals(ppo)
     hand = mean_ci(values(study.hand["episodes"], "time_to_target_s"))
     quoted = [
         f"Over {len(ppo)} seeds",

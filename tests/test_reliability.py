@@ -174,7 +174,7 @@ FAULTS = {
 
 def _inject_fault_at(env, step, fault="non-finite"):
     """Make the simulation report a broken state after its `step`-th step."""
-    core = env.core
+    core = env.batch
     real, calls = core._link_states, {"n": 0}
 
     def link_states(index):

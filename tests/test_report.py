@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -231,7 +232,7 @@ def test_fmt_ci_says_when_there_is_no_interval():
 
 
 def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach():
-    from snake_trl.studies.report import rescored_front
+    from snake_trl.studies.records import rescored_front
 
     def gait(omega, time_s, power_w, reached=True):
         g = {"amplitude": 0.2, "omega": omega, "phase_offset": 0.4}
@@ -262,7 +263,9 @@ def test_the_readme_results_table_is_replaced_between_its_markers():
 
 
 def test_the_report_says_which_planned_sweep_runs_have_not_finished():
-    from snake_trl.studies.report import PLANNED_JOINTS, PLANNED_MODES, Study, pending_note
+    from snake_trl.studies.paper import PLANNED_JOINTS, PLANNED_MODES
+    from snake_trl.studies.records import Study
+    from snake_trl.studies.report import pending_note
 
     joints = {n: [{}] * 3 for n in PLANNED_JOINTS}
     modes = {m: [{}] * 3 for m in PLANNED_MODES}
@@ -289,3 +292,25 @@ def test_a_ratio_to_the_frontier_says_how_many_seeds_it_rests_on():
     assert cell.startswith("2.17 [") and cell.endswith("]x (3 of 4 inside the frontier's speeds)")
     assert _ratio_cell(seeds[:3], front).endswith("]x")
     assert _ratio_cell(seeds[3:], front) == "outside the frontier's speeds"
+
+
+def test_a_label_the_paper_does_not_name_appears_in_the_report(tmp_path, monkeypatch):
+    from snake_trl.sim.keys import GAIT_METRICS
+    from snake_trl.studies import records
+    from snake_trl.studies.report import final_metrics_section
+
+    def record(run, cache, starts):  # a run's record, without playing its policy
+        metrics = {key: 0.5 for key in GAIT_METRICS}
+        return {"label": run.name.split("__")[0], "reach_rate": 1.0, "frames": 10, **metrics}
+
+    for name in ("SAC__s0", "PPO__s0"):
+        (tmp_path / "seeds" / name).mkdir(parents=True)
+    monkeypatch.setattr(records, "finished_runs", lambda sweep: sorted(Path(sweep).iterdir()))
+    monkeypatch.setattr(records, "run_record", record)
+    monkeypatch.setattr(records, "baseline_episodes", lambda folder, starts: {})
+    monkeypatch.setattr(records, "load_frontier", lambda n: [])
+    study = records.load_study(tmp_path / "seeds", tmp_path, tmp_path, 20)
+    assert list(study.runs) == ["PPO", "TRPO", "SAC"]
+    assert [r["label"] for r in study.records["SAC"]] == ["SAC"]
+    rows = [line.split(" | ")[:2] for line in final_metrics_section(study)]
+    assert ["| SAC", "1"] in rows and ["| PPO", "1"] in rows and ["| TRPO", "1"] not in rows

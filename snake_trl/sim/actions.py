@@ -21,6 +21,8 @@ import math
 import numpy as np
 from numpy.polynomial import legendre
 
+from snake_trl.sim.keys import GAIT_PARAMETERS
+
 ACTION_MODES: dict[str, type[ActionMode]] = {}
 
 
@@ -48,6 +50,18 @@ def wave_shape(
         gaps = 1.0 + legendre.legval(mid, [0.0, *phase_shape])
         lag = np.concatenate([[0.0], np.cumsum(gaps)])
     return envelope, lag
+
+
+def mode_table(config) -> str:
+    """The registered action modes as a Markdown table, their action sizes for `config`'s body
+    (a `SnakeConfig`): for the docstrings and the docs, so a new mode is listed once it is
+    registered."""
+    rows = ["| Mode | Action size | Observes | The action |", "|------|------|------|------|"]
+    for name, cls in ACTION_MODES.items():
+        observed = ", ".join(f"``{k}``" for k in cls.observed) or "–"
+        doc = " ".join(cls.__doc__.split())
+        rows.append(f"| ``{name}`` | {len(cls.bounds(config))} | {observed} | {doc} |")
+    return "\n".join(rows)
 
 
 def register(cls: type[ActionMode]) -> type[ActionMode]:
@@ -217,7 +231,7 @@ class Residual(ActionMode):
     name = "residual"
     label = "joint 1 correction (rad)"
     observed = ("sin_wave_phase", "cos_wave_phase")
-    config_gait = ("amplitude", "omega", "phase_offset")
+    config_gait = GAIT_PARAMETERS
 
     @staticmethod
     def gait_action(num_joints, amplitude, omega, phase_offset, shape=((), ())):

@@ -161,20 +161,12 @@ class SnakeBatch:
         return np.clip(targets, -limit, limit)
 
     def step(self, actions: np.ndarray) -> dict:
-        """One control step of every snake, `actions` (snakes, action) in float64."""
+        """One control step of every snake, `actions` (snakes, action) in float64: the physics,
+        the kinematics, the episode end, the reward and the observation."""
         self.require("step()")
-        cfg, dt, index = self.config, self.config.control_dt, np.arange(self.num_snakes)
+        dt, index = self.config.control_dt, np.arange(self.num_snakes)
         targets = self.joint_targets(np.asarray(actions, dtype=np.float64))
-        raw = itertools.chain.from_iterable(
-            itertools.chain.from_iterable(body.physics(t.tolist()))
-            for body, t in zip(self.bodies, targets, strict=True)
-        )
-        # (snakes, substeps, joints, [angle, velocity, applied torque]), converted at once
-        shape = (self.num_snakes, cfg.substeps, cfg.num_joints, 3)
-        states = np.fromiter(raw, dtype=np.float64, count=math.prod(shape)).reshape(shape)
-        power = substep_power(states[..., 2], self.joint_velocity, states[..., 1])
-        self.joint_angle, self.joint_velocity = states[:, -1, :, 0], states[:, -1, :, 1]
-        self.steps += 1
+        joint_power, joint_abs_power = self._physics(targets)
 
         positions, yaws = self._link_states(index)
         centroid = positions[:, :, :2].mean(axis=1)
@@ -191,22 +183,10 @@ class SnakeBatch:
             distance[ok],
         )
 
-        joint_power = power.sum(axis=1) / cfg.substeps
-        joint_abs_power = np.abs(power).sum(axis=1) / cfg.substeps
-        reached = distance <= (0.0 if cfg.goal_radius is None else cfg.goal_radius)
-        terms = {
-            "progress": np.where(reached, 0.0, np.maximum(progress, 0.0)),
-            "velocity": np.where(reached, 0.0, forward_velocity),
-            "time": np.where(reached, 0.0, -1.0),
-            "goal": np.where(reached, cfg.goal_reward, 0.0),
-        }
-        terms = {k: v * cfg.reward_weights[k] for k, v in terms.items()}
-        terms["energy"] = -cfg.energy_weight * joint_abs_power.sum(axis=1) * dt
-        # Terms and reward are float32 sums in a fixed order, so they add up exactly.
-        terms = {k: v.astype(np.float32) for k, v in terms.items()}
-        reward = np.zeros(self.num_snakes, dtype=np.float32)
-        for value in terms.values():
-            reward = reward + value
+        terminated, truncated = self._compute_done(distance)
+        reward, terms = self._compute_reward(
+            terminated, progress, forward_velocity, joint_abs_power
+        )
         out = self._observe(index, positions, yaws, velocity, forward_velocity)
         out.update(
             reward=reward,
@@ -214,8 +194,8 @@ class SnakeBatch:
             progress_m=progress,
             joint_power=joint_power,
             joint_abs_power=joint_abs_power,
-            terminated=reached,
-            truncated=~reached & (self.steps >= cfg.max_episode_steps),
+            terminated=terminated,
+            truncated=truncated,
             physics_fault=np.zeros(self.num_snakes, dtype=bool),
         )
         if fault.any():
@@ -223,6 +203,47 @@ class SnakeBatch:
         for key in OBSERVED:
             self._last[key][ok] = out[key][ok]
         return out
+
+    def _physics(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Run every snake's substeps toward `targets` (snakes, joints); update the joint state
+        and the step count. Returns each joint's mean signed and absolute power over the step,
+        (snakes, joints) each, in W."""
+        cfg = self.config
+        raw = itertools.chain.from_iterable(
+            itertools.chain.from_iterable(body.physics(t.tolist()))
+            for body, t in zip(self.bodies, targets, strict=True)
+        )
+        # (snakes, substeps, joints, [angle, velocity, applied torque]), converted at once
+        shape = (self.num_snakes, cfg.substeps, cfg.num_joints, 3)
+        states = np.fromiter(raw, dtype=np.float64, count=math.prod(shape)).reshape(shape)
+        power = substep_power(states[..., 2], self.joint_velocity, states[..., 1])
+        self.joint_angle, self.joint_velocity = states[:, -1, :, 0], states[:, -1, :, 1]
+        self.steps += 1
+        return power.sum(axis=1) / cfg.substeps, np.abs(power).sum(axis=1) / cfg.substeps
+
+    def _compute_done(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(terminated, truncated) per snake: the goal reached, or the step limit hit first."""
+        cfg = self.config
+        reached = distance <= (0.0 if cfg.goal_radius is None else cfg.goal_radius)
+        return reached, ~reached & (self.steps >= cfg.max_episode_steps)
+
+    def _compute_reward(self, reached, progress, forward_velocity, joint_abs_power):
+        """(reward, terms) per snake: each of `REWARD_TERMS` times its weight, as float32, and
+        their sum in that order, so the terms add up to the reward exactly."""
+        cfg = self.config
+        terms = {
+            "progress": np.where(reached, 0.0, np.maximum(progress, 0.0)),
+            "velocity": np.where(reached, 0.0, forward_velocity),
+            "time": np.where(reached, 0.0, -1.0),
+            "goal": np.where(reached, cfg.goal_reward, 0.0),
+        }
+        terms = {k: v * cfg.reward_weights[k] for k, v in terms.items()}
+        terms["energy"] = -cfg.energy_weight * joint_abs_power.sum(axis=1) * cfg.control_dt
+        terms = {k: v.astype(np.float32) for k, v in terms.items()}
+        reward = np.zeros(self.num_snakes, dtype=np.float32)
+        for value in terms.values():
+            reward = reward + value
+        return reward, terms
 
     def _fault(self, out: dict, fault: np.ndarray):
         """End the faulted snakes' episodes, flagged: the last good observation, no reward, no

@@ -176,6 +176,13 @@ class SnakeConfig:
             )
         self.render_size = tuple(int(v) for v in size)
 
+    @classmethod
+    def from_preset(cls, name: str, **overrides) -> SnakeConfig:
+        """The config of preset `name` (a file in ``envs/`` or a path), with `overrides`."""
+        from snake_trl.sim.presets import load_preset
+
+        return cls(**{**load_preset(name), **overrides})
+
     @property
     def control_dt(self) -> float:
         return self.substeps / self.physics_hz

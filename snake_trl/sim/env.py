@@ -11,6 +11,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from snake_trl.sim.actions import mode_table
 from snake_trl.sim.batch import SnakeBatch
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import REWARD_TERMS, SnakeConfig
@@ -97,6 +98,12 @@ class SnakeEnv(EnvBase):
     Yaw 0 is the starting pose, body axis along -y. The centroid velocity is the mean over the
     control step, ``(c_t - c_{t-1}) / dt``.
 
+    ## Action modes
+    ``action_mode`` picks how an action becomes the joint targets (`snake_trl.sim.actions`;
+    sizes for 17 joints):
+
+    {action_modes}
+
     ## Step keys
     Besides ``reward``, ``done``, ``terminated``, ``truncated`` and ``physics_fault``, every
     step (and, where it makes sense, every reset) carries, per snake (`snake_trl.sim.keys`):
@@ -182,12 +189,17 @@ class SnakeEnv(EnvBase):
         self.num_envs = num_envs
         batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
         super().__init__(device=device, batch_size=batch)
-        self.core = SnakeBatch(self.config, num_envs or 1)
+        self.batch = SnakeBatch(self.config, num_envs or 1)
         self.preset = None
         self._make_spec()
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
+
+    @classmethod
+    def from_config(cls, config: SnakeConfig, **env_options) -> SnakeEnv:
+        """The env of `config`; `env_options` are the env's own (seed, num_envs, device)."""
+        return cls(**config.to_dict(), **env_options)
 
     @classmethod
     def from_preset(cls, name: str, **overrides) -> SnakeEnv:
@@ -269,7 +281,7 @@ class SnakeEnv(EnvBase):
     def _to_tensordict(self, out: dict) -> TensorDict:
         """One float32 tensor (snakes, values) for every float value of the step, split into
         views: one conversion instead of one per key."""
-        rows = self.core.num_snakes
+        rows = self.batch.num_snakes
         # a reset reports no progress or power: zeros of the width a step's values have
         parts = [
             np.reshape(out[k.name], (rows, -1))
@@ -305,7 +317,7 @@ class SnakeEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        count = self.core.num_snakes
+        count = self.batch.num_snakes
         if mask is None:
             index = np.arange(count)
         else:
@@ -316,9 +328,9 @@ class SnakeEnv(EnvBase):
                 )
             index = mask.reshape(count).nonzero().flatten().numpy()
             if not len(index):  # an empty mask resets nothing, as in TorchRL
-                self.core.require("a reset with an all-False _reset mask")
-                return self._to_tensordict({k: v.copy() for k, v in self.core._last.items()})
-        return self._to_tensordict(self.core.reset(index, self._initial_joint_angles(index)))
+                self.batch.require("a reset with an all-False _reset mask")
+                return self._to_tensordict({k: v.copy() for k, v in self.batch._last.items()})
+        return self._to_tensordict(self.batch.reset(index, self._initial_joint_angles(index)))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
@@ -329,35 +341,37 @@ class SnakeEnv(EnvBase):
                 f"action shape {tuple(action.shape)} is not accepted; accepted: "
                 f"{tuple(self.action_spec.shape)} in {self.action_mode!r} mode"
             )
-        actions = action.detach().cpu().double().numpy().reshape(self.core.num_snakes, -1)
+        actions = action.detach().cpu().double().numpy().reshape(self.batch.num_snakes, -1)
         if not np.isfinite(actions).all():
             raise ValueError(
                 f"action {action.tolist()} is not finite; accepted: finite values "
                 "(out-of-range values are clipped to the action spec)"
             )
-        return self._to_tensordict(self.core.step(actions))
+        return self._to_tensordict(self.batch.step(actions))
 
     def render(self, snake: int | None = None) -> np.ndarray:
         """RGB frames of the current state, the camera following each snake's centroid: one
         frame (H, W, 3) of snake `snake`, or with None one per snake (N, H, W, 3) for a
         batched env (as TorchRL's ``PixelRenderTransform`` and ``VideoRecorder`` take a
         batch) and the one snake's (H, W, 3) otherwise."""
-        count = self.core.num_snakes
+        count = self.batch.num_snakes
         if snake is None:
             if not self.batch_size:
-                return self.core.render(0)
-            return np.stack([self.core.render(k) for k in range(count)])
+                return self.batch.render(0)
+            return np.stack([self.batch.render(k) for k in range(count)])
         if isinstance(snake, bool) or not isinstance(snake, int) or not 0 <= snake < count:
             raise ValueError(
                 f"snake={snake!r} is out of range; accepted: None or an integer in 0 to {count - 1}"
             )
-        return self.core.render(snake)
+        return self.batch.render(snake)
 
     def close(self, *, raise_if_closed: bool = True):
-        core = self.__dict__.get("core")
-        if core is not None:
-            core.close()
+        batch = self.__dict__.get("batch")
+        if batch is not None:
+            batch.close()
         super().close(raise_if_closed=raise_if_closed)
 
 
-SnakeEnv.__doc__ = SnakeEnv.__doc__.replace("    {step_keys}", textwrap.indent(key_table(), "    "))
+SnakeEnv.__doc__ = SnakeEnv.__doc__.replace(
+    "    {step_keys}", textwrap.indent(key_table(), "    ")
+).replace("    {action_modes}", textwrap.indent(mode_table(SnakeConfig()), "    "))

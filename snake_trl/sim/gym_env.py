@@ -7,8 +7,10 @@ import numpy as np
 
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import INFO_KEYS
-from snake_trl.sim.presets import load_preset
 from snake_trl.sim.single import SnakeCore
+
+GYM_ID = "snake_trl/Snake-v1"
+"""The id ``import snake_trl`` registers this env under."""
 
 
 class SnakeGymEnv(gym.Env):
@@ -29,8 +31,8 @@ class SnakeGymEnv(gym.Env):
             raise ValueError(
                 f"render_mode={render_mode!r} is not accepted; accepted: None, 'rgb_array'"
             )
-        self.config = SnakeConfig(**{**(load_preset(preset) if preset else {}), **kwargs})
-        self.core = SnakeCore(self.config)
+        self.config = SnakeConfig.from_preset(preset, **kwargs) if preset else SnakeConfig(**kwargs)
+        self.snake = SnakeCore(self.config)
         self.render_mode = render_mode
         low, high = self.config.action_low, self.config.action_high
         self.action_space = gym.spaces.Box(
@@ -45,7 +47,7 @@ class SnakeGymEnv(gym.Env):
         angles = (
             self.np_random.uniform(-noise, noise, self.config.num_joints) if noise > 0 else None
         )
-        out = self.core.reset(angles)
+        out = self.snake.reset(angles)
         return out["observation"].astype(np.float32), self._info(out)
 
     def step(self, action):
@@ -55,7 +57,7 @@ class SnakeGymEnv(gym.Env):
                 f"action {action.tolist()} is not finite; accepted: finite values "
                 "(out-of-range values are clipped to the action space)"
             )
-        out = self.core.step(action)
+        out = self.snake.step(action)
         info = self._info(out)
         info.update({f"reward_{k}": v for k, v in out["reward_terms"].items()})
         info["physics_fault"] = out["physics_fault"]
@@ -72,7 +74,7 @@ class SnakeGymEnv(gym.Env):
         return {k: out[k] for k in INFO_KEYS if k in out}
 
     def render(self):
-        return self.core.render() if self.render_mode == "rgb_array" else None
+        return self.snake.render() if self.render_mode == "rgb_array" else None
 
     def close(self):
-        self.core.close()
+        self.snake.close()

@@ -73,6 +73,10 @@ GAIT_METRICS = {
 their labels for tables."""
 
 
+GAIT_PARAMETERS = ("amplitude", "omega", "phase_offset")
+"""The serpenoid's parameters A, omega and phi, as `SnakeConfig` fields."""
+SHAPE_PARAMETERS = ("amplitude_shape", "phase_shape")
+"""The wave's shape along the body, as `SnakeConfig` fields (empty: the serpenoid)."""
 EPISODE_KEYS = ("episode_return", "episode_steps", *GAIT_METRICS, "reached", "physics_fault")
 """What every finished episode records (`snake_trl.sim.metrics.episode_metrics`): the training
 logs' ``train/*`` scalars and a run's ``eval.json`` episodes."""

@@ -136,7 +136,7 @@ def perturbed_start(num_joints: int, reset_noise: float, seed: int) -> np.ndarra
 def summarize_starts(episodes: Sequence[dict]) -> dict:
     """The mean and standard deviation over episodes of each of `GAIT_METRICS` (time to target
     over the episodes that reached; one that went backwards has an infinite cost of transport),
-    and the reach rate."""
+    the reach rate, and (where every episode kept them) the mean early and late action."""
     out = {"starts": len(episodes), "reach_rate": float(np.mean([e["reached"] for e in episodes]))}
     for key in GAIT_METRICS:
         values = np.array([e[key] for e in episodes], dtype=float)
@@ -144,6 +144,9 @@ def summarize_starts(episodes: Sequence[dict]) -> dict:
         out[key] = float(values.mean()) if len(values) else math.nan
         spread = len(values) > 1 and np.isfinite(values).all()  # inf - inf has no spread
         out[f"{key}_std"] = float(values.std(ddof=1)) if spread else math.nan
+    for key in ("action_early", "action_late"):
+        if episodes and all(key in e for e in episodes):
+            out[key] = np.mean([e[key] for e in episodes], axis=0).tolist()
     return out
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import torch
@@ -113,7 +114,7 @@ def play_gait(config, seed: int = 0, **gait) -> dict:
     from snake_trl.sim.env import SnakeEnv
     from snake_trl.sim.metrics import evaluate
 
-    env = SnakeEnv(**{**config.to_dict(), **gait}, seed=seed)
+    env = SnakeEnv.from_config(dataclasses.replace(config, **gait), seed=seed)
     try:
         (metrics,) = evaluate(env, serpenoid_policy(env))
     finally:

@@ -13,6 +13,7 @@ it and writes ``envs/serpenoid_frontier.json``.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -21,8 +22,21 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.keys import GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, perturbed_start, summarize_starts
 from snake_trl.sim.single import SnakeCore
+
+SPACE = {"amplitude": (0.05, 1.0), "omega": (0.1, 2.0), "phase_offset": (0.05, 1.5)}
+"""The serpenoid gaits the searches range over (``recipes/frontier.py``,
+``recipes/optimize_serpenoid.py``): A, omega and phi in rad, rad/s and rad."""
+
+
+def hand_tuned_gait() -> dict:
+    """The hand-tuned equation controller's A, omega and phi: the paper preset's."""
+    from snake_trl.sim.presets import load_preset
+
+    config = SnakeConfig(**load_preset("paper"))
+    return {k: getattr(config, k) for k in GAIT_PARAMETERS}
 
 
 def play_serpenoid(
@@ -32,7 +46,7 @@ def play_serpenoid(
     `snake_trl.sim.metrics.episode_metrics` defines them."""
     from snake_trl.sim.metrics import episode_metrics
 
-    cfg = SnakeConfig(**{**config.to_dict(), "action_mode": "serpenoid"})
+    cfg = dataclasses.replace(config, action_mode="serpenoid")
     core = SnakeCore(cfg)
     action = np.array([amplitude, omega, phase_offset], dtype=np.float64)
     try:
@@ -85,23 +99,6 @@ def serpenoid_starts(
     """The gait's episode from each of the perturbed starts `seeds` (`play_serpenoid`)."""
     start = functools.partial(perturbed_start, config.num_joints, reset_noise)
     return [play_serpenoid(config, amplitude, omega, phase_offset, start(k)) for k in seeds]
-
-
-def score_policy(checkpoint, seeds: Iterable[int] = range(10), reset_noise: float = RESET_NOISE):
-    """A checkpoint's deterministic policy over the perturbed starts `seeds`, on the env it was
-    trained on (``snake_trl.load_env(checkpoint, reset_noise=..., seed=k)``, so start ``k`` is
-    the equation gaits' start ``k``): (`summarize_starts` of the episodes, the episodes)."""
-    from snake_trl.sim.metrics import evaluate
-    from snake_trl.train.checkpoints import load_env, load_policy
-
-    policy, episodes = load_policy(checkpoint), []
-    for k in seeds:
-        env = load_env(checkpoint, reset_noise=reset_noise, seed=k)
-        try:
-            episodes += evaluate(env, policy, 1)
-        finally:
-            env.close()
-    return summarize_starts(episodes), episodes
 
 
 def pareto_front(points: Sequence[dict], x: str = "speed_mps", y: str = "cost_of_transport"):

@@ -29,18 +29,21 @@ import numpy as np
 from snake_trl.infra.files import write_json_atomic
 from snake_trl.infra.rundir import finished_run
 from snake_trl.sim.checks import ConfigError
-from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS, SHAPE_PARAMETERS
 from snake_trl.sim.metrics import (
     RESET_NOISE,
     SPEED_TOLERANCE,  # a seed this near a frontier's end takes that end
 )
-from snake_trl.studies.frontier import serpenoid_starts
+from snake_trl.studies.frontier import load_frontier, serpenoid_starts
+from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
+from snake_trl.studies.records import baseline_episodes
+from snake_trl.studies.wave import load_wave_frontier
 
 SELECTION_STARTS = range(20)
 HELD_OUT_STARTS = range(1000, 1020)
 KEYS = ("reached", *GAIT_METRICS)
 BOOTSTRAP = 2000
-GAIT_KEYS = ("amplitude", "omega", "phase_offset", "amplitude_shape", "phase_shape")
+GAIT_KEYS = (*GAIT_PARAMETERS, *SHAPE_PARAMETERS)
 
 
 def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
@@ -85,7 +88,7 @@ def _cached(path: Path, key: dict, compute: Callable[[], list[dict]]) -> list[di
 def policy_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]:
     """The run's final deterministic policy (``last.pt``) from each start in `seeds`, cached
     by the checkpoint's SHA-256, the env id, the reset noise and the starts."""
-    from snake_trl import GYM_ID
+    from snake_trl.sim.gym_env import GYM_ID
     from snake_trl.studies.scores import policy_episodes
 
     checkpoint = Path(run) / "last.pt"
@@ -100,7 +103,7 @@ def gait_starts(config, gait: dict, seeds: Sequence[int], cache: Path) -> list[d
     `config` from each start in `seeds`, cached by the gait, the body and the starts."""
     import dataclasses
 
-    from snake_trl import GYM_ID
+    from snake_trl.sim.gym_env import GYM_ID
 
     shape = {k: tuple(gait.get(k, ())) for k in ("amplitude_shape", "phase_shape")}
     shaped = dataclasses.replace(config, **shape)
@@ -220,3 +223,88 @@ def fmt(ci: dict, digits: int = 3) -> str:
     if not math.isfinite(ci["mean"]):
         return "–"
     return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
+
+
+GAIT_PARAMETERS = ("amplitude", "omega", "phase_offset")
+
+
+SHAPE_PARAMETERS = ("amplitude_shape", "phase_shape")
+
+
+TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
+
+
+START_SETS = (SELECTION_STARTS, HELD_OUT_STARTS)
+
+
+def bracket(front: list[dict], speeds: list[float], margin: float = 0.05) -> list[dict]:
+    """The frontier's gaits (sorted by speed) that span `speeds` with `margin` to spare: from the
+    last one below the slowest to the first one above the fastest."""
+    front = sorted(front, key=lambda p: p["speed_mps"])
+    low, high = (1 - margin) * min(speeds), (1 + margin) * max(speeds)
+    first = max([i for i, p in enumerate(front) if p["speed_mps"] <= low], default=0)
+    last = min([i for i, p in enumerate(front) if p["speed_mps"] >= high], default=len(front) - 1)
+    return front[first : last + 1]
+
+
+def references(config, speeds, cache):
+    """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets.
+    On the selection starts, ``recipes/baselines.py``'s episodes serve where it played a gait."""
+    played = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))
+    hand = played[("hand", config.num_joints)][0]
+    known = {
+        tuple(g[k] for k in GAIT_PARAMETERS): g["episodes"]
+        for g in [hand, *played.get(("frontier", config.num_joints), [])]
+    }
+    serpenoid = bracket(load_frontier(config.num_joints), speeds)
+    wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
+    gaits = {"hand": [{k: hand[k] for k in GAIT_PARAMETERS}], "serpenoid": serpenoid, "wave": wave}
+
+    def episodes(gait, starts):
+        key = tuple(gait[k] for k in GAIT_PARAMETERS)
+        if starts == SELECTION_STARTS and not gait.get("amplitude_shape") and key in known:
+            return known[key]
+        return gait_starts(
+            config,
+            {k: gait[k] for k in (*GAIT_PARAMETERS, *SHAPE_PARAMETERS) if k in gait},
+            starts,
+            cache,
+        )
+
+    return {
+        which: {name: [episodes(g, starts) for g in group] for name, group in gaits.items()}
+        for which, starts in (("selection", SELECTION_STARTS), ("held_out", HELD_OUT_STARTS))
+    }
+
+
+def meets(s: dict) -> bool:
+    """The paper's headline on intervals: every start reached and both upper ends in bounds."""
+    return (
+        s["reached"]["low"] == 1.0
+        and s["time_ratio"]["high"] <= TIME_BOUND
+        and s["power_ratio"]["high"] <= POWER_BOUND
+    )
+
+
+def table(summary: dict) -> str:
+    lines = [
+        "Held-out starts 1000-1019 (no choice saw them); mean [95% paired-bootstrap interval] "
+        f"over seeds and starts. Bounds: time <= {TIME_BOUND:.3f}x and absolute power <= "
+        f"{POWER_BOUND:.3f}x the hand-tuned gait's, met when the interval's upper end is within.",
+        "",
+        "| configuration | seeds | speed (m/s) | CoT | CoT / serpenoid frontier "
+        "| CoT / wave frontier | time / hand-tuned | abs power / hand-tuned | meets bounds |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, both in summary["configurations"].items():
+        s = both["held_out"]
+        cells = [fmt(s["speed_mps"]), fmt(s["cost_of_transport"])]
+        for front in ("serpenoid", "wave"):
+            ratio = s[f"cot_ratio_{front}"]
+            notes = [f"{ratio['outside']} outside its speeds"] * bool(ratio["outside"])
+            notes += [f"{ratio['at_end']} at its end point, within 3%"] * bool(ratio["at_end"])
+            note = f" ({'; '.join(notes)})" if notes else ""
+            cells.append(fmt(ratio) + note)
+        cells += [fmt(s["time_ratio"]), fmt(s["power_ratio"]), "yes" if meets(s) else "no"]
+        lines.append(f"| {name} | {s['seeds']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -18,3 +18,20 @@ HEADLINE_TIME = (
 HEADLINE_POWER = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"]
 """The paper's headline as bounds on a learned gait against the hand-tuned one on the same
 starts: at most 0.855x its time to target (28.2 / 33 s) and 0.615x its power (0.152 / 0.247 W)."""
+
+
+ALGOS = ("PPO", "TRPO")
+"""The labels of the algorithms the paper compares (their recipes declare them)."""
+
+
+PAPER_JOINTS = 17
+
+
+PLANNED_SEEDS = 3
+"""Seeds per joint count and per action mode in the sweeps' commands (``--seeds 0-2``)."""
+
+
+PLANNED_JOINTS = tuple(range(5, 19))
+
+
+PLANNED_MODES = ("omega", "serpenoid", "joints", "smooth_serpenoid", "residual", "smooth_residual")

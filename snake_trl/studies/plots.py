@@ -7,6 +7,9 @@ and the band their standard deviation, like the paper's Figs. 6-7.
 
 from __future__ import annotations
 
+import csv
+import math
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -15,6 +18,8 @@ import numpy as np
 
 from snake_trl.infra.files import save_figure
 from snake_trl.infra.rundir import read_scalar
+from snake_trl.sim.keys import GAIT_PARAMETERS
+from snake_trl.sim.metrics import RESET_NOISE
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -158,5 +163,167 @@ def trajectories(runs: Mapping[str, object], path: Path, label: str, action_labe
     axes[-1].set_xlabel("time (s)")
     axes[0].legend(loc="upper right")
     axes[0].set_title(f"Joint angles: {label} vs the equation controller")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+
+
+def trajectory_figure(run: Path, hand: dict, path: Path):
+    """Figs. 4-5: a run's deterministic episode from start 0 against the hand-tuned gait's."""
+    from snake_trl.sim.actions import ACTION_MODES
+    from snake_trl.sim.metrics import rollouts
+    from snake_trl.sim.serpenoid import serpenoid_policy
+    from snake_trl.studies.plots import trajectories
+    from snake_trl.train.checkpoints import load_checkpoint, load_env, load_policy, run_label
+
+    checkpoint = run / "last.pt"
+    gait = {k: hand[k] for k in GAIT_PARAMETERS}
+    env = load_env(checkpoint, reset_noise=RESET_NOISE, seed=0, **gait)
+    try:
+        label = run_label(load_checkpoint(checkpoint))
+        out = {}
+        for name, policy in ((label, load_policy(checkpoint)), ("serpenoid", None)):
+            env.set_seed(0)  # both gaits meet start 0
+            (out[name],) = rollouts(env, policy or serpenoid_policy(env), 1)
+        trajectories(out, path, label, ACTION_MODES[env.action_mode].label)
+    finally:
+        env.close()
+
+
+def energy_frontier_figure(hand: dict, summaries: dict, front: list, path: Path):
+    """`snake_trl.studies.energy`'s configurations, each with its equation gait alone, against
+    the frontier and the hand-tuned gait, in speed and cost of transport."""
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    frontier_line(ax, front, "serpenoid frontier (17 joints)", "k.-")
+    ax.plot(hand["speed_mps"], hand["cost_of_transport"], "k*", ms=12, label="hand-tuned")
+    for name, s in summaries.items():
+        x, y = s["speed_mps"], s["cost_of_transport"]
+        xerr = None if math.isnan(x["low"]) else [[x["mean"] - x["low"]], [x["high"] - x["mean"]]]
+        yerr = None if math.isnan(y["low"]) else [[y["mean"] - y["low"]], [y["high"] - y["mean"]]]
+        line = ax.errorbar(
+            x["mean"], y["mean"], xerr=xerr, yerr=yerr, fmt="o", capsize=3, label=name
+        )
+        if s.get("base_gait"):
+            base = s["base_gait"]
+            ax.plot(
+                base["speed_mps"],
+                base["cost_of_transport"],
+                "x",
+                ms=9,
+                color=line[0].get_color(),
+                label=f"{name}: its equation gait alone",
+            )
+    ax.set_xlabel("speed (m/s)")
+    ax.set_ylabel("cost of transport (absolute work / m g d)")
+    ax.set_title("Learned gaits vs the equation-gait frontier (mean, 95% CI over seeds)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+CURVES = {
+    "train/mean_abs_power_w": "absolute power, training episodes (W)",
+    "eval/speed_mps": "speed, deterministic evaluation (m/s)",
+    "eval/cost_of_transport": "CoT, deterministic evaluation",
+    "losses/multiplier": "Lagrange multiplier",
+}
+
+
+def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
+    """Per configuration, the mean over seeds of each of `CURVES` against frames."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for name, runs in configs.items():
+        for ax, metric in zip(axes.flat, CURVES, strict=True):
+            logged = [run for run in runs if (run / "logs/scalars" / f"{metric}.csv").is_file()]
+            series = [read_scalar(run, metric) for run in logged]  # the paper's logs no multiplier
+            if not series:
+                continue
+            edges = np.linspace(0, max(r[:, 0].max() for r in series), bins + 1)
+            with warnings.catch_warnings():  # a bin no seed logged an episode in stays NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean = np.nanmean(np.stack([binned(r, edges) for r in series]), axis=0)
+            centre, seen = (edges[:-1] + edges[1:]) / 2, np.isfinite(mean)  # eval logs sparsely
+            ax.plot(centre[seen], mean[seen], label=f"{name} ({len(series)})")
+    for ax, title in zip(axes.flat, CURVES.values(), strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("frames")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def matched_speed_figure(summary: dict, fronts: dict, path: Path) -> None:
+    """`snake_trl.studies.matched`'s configurations on the held-out starts, against both
+    frontiers there, in speed and cost of transport."""
+    from snake_trl.studies.matched import metric_array
+
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for name, style in (("serpenoid", "k.-"), ("wave", "b.--")):
+        points = sorted(
+            (metric_array(e, "speed_mps").mean(), metric_array(e, "cost_of_transport").mean())
+            for e in fronts[name]
+        )
+        ax.plot(*zip(*points, strict=True), style, label=f"{name} frontier (held-out starts)")
+    for name, both in summary["configurations"].items():
+        s = both["held_out"]
+        x, y = s["speed_mps"], s["cost_of_transport"]
+        ax.errorbar(
+            x["mean"],
+            y["mean"],
+            xerr=[[x["mean"] - x["low"]], [x["high"] - x["mean"]]],
+            yerr=[[y["mean"] - y["low"]], [y["high"] - y["mean"]]],
+            fmt="o",
+            capsize=3,
+            label=name,
+        )
+    ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title="held-out starts 1000-1019")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def serpenoid_frontier_figure(data: dict, trials: Path, path: Path):
+    """Per joint count of `data` (``envs/serpenoid_frontier.json``), every trial that always
+    reached (``trials/trials_nXX.csv``), the front and the hand-tuned gait."""
+    from snake_trl.studies.frontier import hand_tuned_gait
+
+    hand_gait = tuple(hand_tuned_gait().values())
+    counts = sorted(int(k) for k in data if k.isdigit())
+    fig, axes = plt.subplots(1, len(counts), figsize=(5 * len(counts), 4), squeeze=False)
+    for ax, n in zip(axes[0], counts, strict=True):
+        with (trials / f"trials_n{n:02d}.csv").open() as f:
+            rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        ok = [r for r in rows if r["reach_rate"] == 1.0]
+        ax.scatter(
+            [r["speed_mps"] for r in ok],
+            [r["cost_of_transport"] for r in ok],
+            s=8,
+            c="0.7",
+            label="gaits that always reached",
+        )
+        front = data[str(n)]["front"]
+        ax.errorbar(
+            [p["speed_mps"] for p in front],
+            [p["cost_of_transport"] for p in front],
+            xerr=[p["speed_mps_std"] for p in front],
+            yerr=[p["cost_of_transport_std"] for p in front],
+            fmt="o-",
+            ms=3,
+            lw=1,
+            capsize=2,
+            label="frontier (mean ± std over starts)",
+        )
+        hand = next(
+            (r for r in rows if tuple(r[k] for k in GAIT_PARAMETERS) == hand_gait),
+            None,
+        )
+        if hand:
+            ax.plot(hand["speed_mps"], hand["cost_of_transport"], "r*", ms=10, label="hand-tuned")
+        ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title=f"{n} joints")
+        ax.set_ylim(0, max(p["cost_of_transport"] for p in front) * 1.5)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)

@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from snake_trl.infra.rundir import finished_run, read_eval, read_scalar
 from snake_trl.infra.sweep import read_status
-from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.studies.scores import mean_over_starts, run_scores
+from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
+from snake_trl.sim.metrics import summarize_starts
+from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
+from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
+from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import mean_ci, proportion_ci
 
 RETURN = "train/episode_return"
@@ -46,7 +50,7 @@ def run_record(run: Path, cache: Path, starts: int) -> dict:
 
     checkpoint = load_checkpoint(run / "last.pt")
     env, status = checkpoint["env_kwargs"], read_status(run)
-    means = mean_over_starts(run_scores(run, cache, starts)["episodes"])
+    means = summarize_starts(run_scores(run, cache, starts)["episodes"])
     n = int(env.get("num_joints", 17))
     attempts = status.get("attempts") or [{"seconds": status["seconds"]}]
     record = {
@@ -72,7 +76,7 @@ def run_record(run: Path, cache: Path, starts: int) -> dict:
     return record
 
 
-def summarize(records: list[dict], keys=tuple(GAIT_METRICS)) -> dict:
+def seed_intervals(records: list[dict], keys=tuple(GAIT_METRICS)) -> dict:
     """Mean and 95% interval over seeds of each key, and the share of seeds that reached the
     target from every start (Wilson interval)."""
     everywhere = sum(r["reach_rate"] == 1.0 for r in records)
@@ -145,3 +149,132 @@ def baseline_episodes(folder: Path, starts: int) -> dict[tuple[str, int], list[d
                 "accepted: one (remove the files of the earlier pick)"
             )
     return out
+
+
+@dataclass
+class Study:
+    """Everything the report is computed from."""
+
+    runs: dict[str, list[Path]]
+    """The seed study's run directories by label (PPO, TRPO)."""
+    records: dict[str, list[dict]]
+    """Their `run_record`s, in the same order."""
+    joints: dict[int, list[dict]] = field(default_factory=dict)
+    """PPO's records per joint count (the seed study's PPO at 17 unless the sweep ran 17)."""
+    modes: dict[str, list[dict]] = field(default_factory=dict)
+    """PPO's records per action mode (the seed study's PPO for omega)."""
+    mode_runs: dict[str, list[Path]] = field(default_factory=dict)
+    baselines: dict = field(default_factory=dict)
+    """`baseline_episodes`: {(kind, joints): [gait with its episodes]}."""
+    front: list[dict] = field(default_factory=list)
+    starts: int = 20
+    commands: list[str] = field(default_factory=list)
+    trajectories: bool = True
+    """Whether Figs. 4-5 were drawn (``trajectories_<label>.png``)."""
+
+    @property
+    def hand(self) -> dict:
+        """The hand-tuned gait on the paper's body, with its episodes."""
+        return self.baselines[("hand", PAPER_JOINTS)][0]
+
+    def gait(self, kind: str, n: int = PAPER_JOINTS) -> dict | None:
+        gaits = self.baselines.get((kind, n))
+        return gaits[0] if gaits else None
+
+
+def load_study(
+    seeds: Path,
+    baselines: Path,
+    cache: Path,
+    starts: int,
+    joints: Path | None = None,
+    modes: Path | None = None,
+) -> Study:
+    """Read the finished runs of the sweeps and score each over `starts` perturbed starts
+    (cached in `cache`), and the baselines' gaits."""
+    runs = {label: [] for label in ALGOS}  # the paper's two first, then any label a run carries
+    records = {label: [] for label in ALGOS}
+    for run in finished_runs(seeds):
+        record = run_record(run, cache, starts)
+        runs.setdefault(record["label"], []).append(run)
+        records.setdefault(record["label"], []).append(record)
+    study = Study(runs, records, starts=starts)
+    study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
+    study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
+    if joints is not None:
+        for run in finished_runs(joints):
+            record = run_record(run, cache, starts)
+            study.joints.setdefault(record["num_joints"], []).append(record)
+    if records["PPO"]:
+        study.joints.setdefault(PAPER_JOINTS, records["PPO"])
+        study.modes["omega"], study.mode_runs["omega"] = records["PPO"], runs["PPO"]
+    if modes is not None:
+        for run in finished_runs(modes):
+            record = run_record(run, cache, starts)
+            if record["action_mode"] != "omega":
+                study.modes.setdefault(record["action_mode"], []).append(record)
+                study.mode_runs.setdefault(record["action_mode"], []).append(run)
+    study.joints = dict(sorted(study.joints.items()))
+    return study
+
+
+def rescored_front(baselines: dict) -> list[dict]:
+    """The frontier's gaits re-scored over the report's starts (``baselines.py --kinds
+    frontier``), as a Pareto front again: the gaits that reached from every start, faster or
+    cheaper than any other. Empty without them."""
+    gaits = baselines.get(("frontier", PAPER_JOINTS), [])
+    points = []
+    for g in gaits:
+        s = summarize_starts(g["episodes"])
+        if s["reach_rate"] == 1.0:
+            points.append({k: g[k] for k in GAIT_PARAMETERS} | s)
+    return pareto_front(points)
+
+
+def values(episodes_or_records: list[dict], key: str) -> list[float]:
+    """`key` of each episode (a gait's starts) or record (a study's seeds)."""
+    return [float(e[key]) for e in episodes_or_records]
+
+
+def per_joint(episodes: list[dict], n: int, key: str = "mean_power_w") -> list[float]:
+    return [float(e[key]) / n for e in episodes]
+
+
+def gait_stats(episodes: list[dict]) -> dict:
+    """An equation gait over its starts: the reach rate and each metric's mean and interval."""
+    reached = sum(bool(e["reached"]) for e in episodes)
+    out = {"reach_rate": proportion_ci(reached, len(episodes)), "seeds": len(episodes)}
+    out.update({k: mean_ci(values(episodes, k)) for k in GAIT_METRICS})
+    return out
+
+
+def frontier_ratios(records: list[dict], front: list[dict]) -> list[float]:
+    """Each seed's cost of transport over the frontier's at the seed's own speed."""
+    return [r["cost_of_transport"] / frontier_cot(r["speed_mps"], front) for r in records]
+
+
+def action_change(records: list[dict]) -> list[float]:
+    """Each seed's late minus early mean of its first action (omega, in omega mode)."""
+    return [r["action_late"][0] - r["action_early"][0] for r in records if "action_late" in r]
+
+
+def joint_rows(study: Study) -> list[dict]:
+    """Per joint count, the intervals `snake_trl.studies.plots.joint_figure` draws."""
+    rows = []
+    for n, recs in study.joints.items():
+        hand, opt = study.gait("hand", n), study.gait("efficient", n)
+        if not (hand and opt):
+            continue
+        row = {"num_joints": n}
+        for who, eps in (("hand", hand["episodes"]), ("efficient", opt["episodes"])):
+            row[f"{who}_q_average_w"] = mean_ci(per_joint(eps, n))
+            row[f"{who}_cost_of_transport"] = mean_ci(values(eps, "cost_of_transport"))
+        row["ppo_q_average_w"] = mean_ci(values(recs, "q_average_w"))
+        row["ppo_cost_of_transport"] = mean_ci(values(recs, "cost_of_transport"))
+        rows.append(row)
+    return rows
+
+
+def all_records(study: Study) -> list[dict]:
+    groups = (study.records.values(), study.joints.values(), study.modes.values())
+    return [r for group in groups for recs in group for r in recs]

@@ -9,196 +9,34 @@ is over seeds; an equation gait's interval is over the starts.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
-
-from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
+from snake_trl.sim.metrics import RESET_NOISE
 from snake_trl.studies import claims
-from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
-from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
-from snake_trl.studies.records import (
-    baseline_episodes,
-    finished_runs,
-    late_mean,
-    late_rise,
-    return_drops,
-    return_range,
-    run_record,
-    summarize,
+from snake_trl.studies.frontier import frontier_cot
+from snake_trl.studies.paper import (
+    PAPER_JOINTS,
+    PAPER_RESULTS,
+    PLANNED_JOINTS,
+    PLANNED_MODES,
+    PLANNED_SEEDS,
 )
-from snake_trl.studies.stats import fmt_ci, mean_ci, proportion_ci
+from snake_trl.studies.records import (
+    Study,
+    all_records,
+    frontier_ratios,
+    gait_stats,
+    per_joint,
+    seed_intervals,
+    values,
+)
+from snake_trl.studies.stats import fmt_ci, mean_ci
+from snake_trl.studies.verdicts import claim_verdicts
 
-ALGOS = ("PPO", "TRPO")
-"""The labels of the algorithms the paper compares (their recipes declare them)."""
-PAPER_JOINTS = 17
 POSITIVE = {"time_to_target_s", "mean_abs_power_w", "cost_of_transport"}
 DIGITS = {"cost_of_transport": 3, "speed_mps": 3}
-CONVERGENCE_MARGIN = 0.05
-"""A converged run's late rise lies within 5% of the range its mean training curve spans."""
-APPROACH = 0.9
-"""Returns "approach 100" when their late mean reaches 90% of the goal reward."""
-FLAT_MARGIN = 0.10
-"""A flat curve changes by less than 10% of its mean over the joint counts."""
-
-
-@dataclass
-class Study:
-    """Everything the report is computed from."""
-
-    runs: dict[str, list[Path]]
-    """The seed study's run directories by label (PPO, TRPO)."""
-    records: dict[str, list[dict]]
-    """Their `run_record`s, in the same order."""
-    joints: dict[int, list[dict]] = field(default_factory=dict)
-    """PPO's records per joint count (the seed study's PPO at 17 unless the sweep ran 17)."""
-    modes: dict[str, list[dict]] = field(default_factory=dict)
-    """PPO's records per action mode (the seed study's PPO for omega)."""
-    mode_runs: dict[str, list[Path]] = field(default_factory=dict)
-    baselines: dict = field(default_factory=dict)
-    """`baseline_episodes`: {(kind, joints): [gait with its episodes]}."""
-    front: list[dict] = field(default_factory=list)
-    starts: int = 20
-    commands: list[str] = field(default_factory=list)
-    trajectories: bool = True
-    """Whether Figs. 4-5 were drawn (``trajectories_<label>.png``)."""
-
-    @property
-    def hand(self) -> dict:
-        """The hand-tuned gait on the paper's body, with its episodes."""
-        return self.baselines[("hand", PAPER_JOINTS)][0]
-
-    def gait(self, kind: str, n: int = PAPER_JOINTS) -> dict | None:
-        gaits = self.baselines.get((kind, n))
-        return gaits[0] if gaits else None
-
-
-def load_study(
-    seeds: Path,
-    baselines: Path,
-    cache: Path,
-    starts: int,
-    joints: Path | None = None,
-    modes: Path | None = None,
-) -> Study:
-    """Read the finished runs of the sweeps and score each over `starts` perturbed starts
-    (cached in `cache`), and the baselines' gaits."""
-    runs = {label: [] for label in ALGOS}
-    records = {label: [] for label in ALGOS}
-    for run in finished_runs(seeds):
-        record = run_record(run, cache, starts)
-        if record["label"] in runs:
-            runs[record["label"]].append(run)
-            records[record["label"]].append(record)
-    study = Study(runs, records, starts=starts)
-    study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
-    study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
-    if joints is not None:
-        for run in finished_runs(joints):
-            record = run_record(run, cache, starts)
-            study.joints.setdefault(record["num_joints"], []).append(record)
-    if records["PPO"]:
-        study.joints.setdefault(PAPER_JOINTS, records["PPO"])
-        study.modes["omega"], study.mode_runs["omega"] = records["PPO"], runs["PPO"]
-    if modes is not None:
-        for run in finished_runs(modes):
-            record = run_record(run, cache, starts)
-            if record["action_mode"] != "omega":
-                study.modes.setdefault(record["action_mode"], []).append(record)
-                study.mode_runs.setdefault(record["action_mode"], []).append(run)
-    study.joints = dict(sorted(study.joints.items()))
-    return study
-
-
-def rescored_front(baselines: dict) -> list[dict]:
-    """The frontier's gaits re-scored over the report's starts (``baselines.py --kinds
-    frontier``), as a Pareto front again: the gaits that reached from every start, faster or
-    cheaper than any other. Empty without them."""
-    gaits = baselines.get(("frontier", PAPER_JOINTS), [])
-    points = []
-    for g in gaits:
-        s = summarize_starts(g["episodes"])
-        if s["reach_rate"] == 1.0:
-            points.append({k: g[k] for k in ("amplitude", "omega", "phase_offset")} | s)
-    return pareto_front(points)
 
 
 # -- numbers ----------------------------------------------------------------------------------
-def values(episodes_or_records: list[dict], key: str) -> list[float]:
-    """`key` of each episode (a gait's starts) or record (a study's seeds)."""
-    return [float(e[key]) for e in episodes_or_records]
-
-
-def per_joint(episodes: list[dict], n: int, key: str = "mean_power_w") -> list[float]:
-    return [float(e[key]) / n for e in episodes]
-
-
-def gait_stats(episodes: list[dict]) -> dict:
-    """An equation gait over its starts: the reach rate and each metric's mean and interval."""
-    reached = sum(bool(e["reached"]) for e in episodes)
-    out = {"reach_rate": proportion_ci(reached, len(episodes)), "seeds": len(episodes)}
-    out.update({k: mean_ci(values(episodes, k)) for k in GAIT_METRICS})
-    return out
-
-
-def frontier_ratios(records: list[dict], front: list[dict]) -> list[float]:
-    """Each seed's cost of transport over the frontier's at the seed's own speed."""
-    return [r["cost_of_transport"] / frontier_cot(r["speed_mps"], front) for r in records]
-
-
-def action_change(records: list[dict]) -> list[float]:
-    """Each seed's late minus early mean of its first action (omega, in omega mode)."""
-    return [r["action_late"][0] - r["action_early"][0] for r in records if "action_late" in r]
-
-
-def claim_verdicts(study: Study) -> list[claims.Verdict]:
-    """Every claim the report tests, from the study; a claim lacking data is left out."""
-    hand, out = study.hand["episodes"], []
-    ppo, trpo = study.records["PPO"], study.records["TRPO"]
-    saving = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"] - 1
-    if ppo:
-        out.append(
-            claims.speedup(values(ppo, "speed_mps"), values(hand, "speed_mps"), PAPER_SPEEDUP)
-        )
-        for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
-            out.append(claims.power_saving(values(ppo, key), values(hand, key), saving, quantity))
-    for label in ALGOS:
-        if study.records[label]:
-            out.append(
-                claims.matched_speed(frontier_ratios(study.records[label], study.front), label)
-            )
-    if ppo and trpo:
-        out.append(
-            claims.sooner_but_more_power(
-                *(
-                    (values(trpo, k), values(ppo, k))
-                    for k in ("time_to_target_s", "mean_power_w", "mean_abs_power_w")
-                )
-            )
-        )
-        drops = [[return_drops(d) for d in study.runs[a]] for a in ALGOS]
-        out.append(claims.consistency(*drops, "mean fall of the binned training return"))
-    for label in ALGOS:
-        runs = study.runs[label]
-        if runs:
-            margin = CONVERGENCE_MARGIN * return_range(runs)
-            budget = max(r["frames"] for r in study.records[label])
-            out.append(claims.converges([late_rise(d) for d in runs], margin, label, budget))
-            goal = SnakeConfig().goal_reward
-            out.append(claims.approaches([late_mean(d) for d in runs], goal, APPROACH, label))
-    for label in ALGOS:
-        changes = action_change(study.records[label])
-        if changes:
-            out.append(claims.accelerates(changes, label))
-    counts = [n for n in study.joints if study.gait("hand", n)]
-    if len(counts) > 1:
-        learned = {n: values(study.joints[n], "q_average_w") for n in counts}
-        hand_q = {n: per_joint(study.gait("hand", n)["episodes"], n) for n in counts}
-        out.append(claims.below_at_every_count(learned, hand_q))
-        out.append(claims.flat(hand_q, FLAT_MARGIN, "hand-tuned"))
-        out.append(claims.most_efficient_count(learned))
-    return out
 
 
 # -- sections ---------------------------------------------------------------------------------
@@ -234,7 +72,7 @@ def final_metrics_section(study: Study) -> list[str]:
         "| gait | n | reach rate | " + " | ".join(GAIT_METRICS.values()) + " |",
         "|---|---|---|" + "---|" * len(GAIT_METRICS),
     ]
-    rows = [(label, summarize(recs)) for label, recs in study.records.items() if recs]
+    rows = [(label, seed_intervals(recs)) for label, recs in study.records.items() if recs]
     for kind, name in (
         ("hand", "hand-tuned serpenoid"),
         ("efficient", "optimized serpenoid, efficient"),
@@ -322,7 +160,7 @@ def omega_section(study: Study) -> list[str]:
         "| omega (rad/s) | reach rate | " + " | ".join(GAIT_METRICS.values()) + " | beats PPO |",
         "|---|---|" + "---|" * len(GAIT_METRICS) + "---|",
     ]
-    learned = summarize(ppo) if ppo else None
+    learned = seed_intervals(ppo) if ppo else None
     keys = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
     beating = []
     for gait in gaits:
@@ -400,23 +238,6 @@ def joint_section(study: Study) -> list[str]:
     return [*lines, "", "![power per joint against joint count](report/joints.png)", ""]
 
 
-def joint_rows(study: Study) -> list[dict]:
-    """Per joint count, the intervals `snake_trl.studies.plots.joint_figure` draws."""
-    rows = []
-    for n, recs in study.joints.items():
-        hand, opt = study.gait("hand", n), study.gait("efficient", n)
-        if not (hand and opt):
-            continue
-        row = {"num_joints": n}
-        for who, eps in (("hand", hand["episodes"]), ("efficient", opt["episodes"])):
-            row[f"{who}_q_average_w"] = mean_ci(per_joint(eps, n))
-            row[f"{who}_cost_of_transport"] = mean_ci(values(eps, "cost_of_transport"))
-        row["ppo_q_average_w"] = mean_ci(values(recs, "q_average_w"))
-        row["ppo_cost_of_transport"] = mean_ci(values(recs, "cost_of_transport"))
-        rows.append(row)
-    return rows
-
-
 def mode_section(study: Study) -> list[str]:
     if len(study.modes) < 2:
         return []
@@ -433,7 +254,7 @@ def mode_section(study: Study) -> list[str]:
         "|---|---|---|" + "---|" * (len(GAIT_METRICS) + 1),
     ]
     for mode, recs in study.modes.items():
-        s = summarize(recs)
+        s = seed_intervals(recs)
         cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
         ratio = _ratio_cell(recs, study.front)
         lines.append(f"| {mode} | {len(recs)} | {_rate(s['reach_rate'])} | {cells} | {ratio} |")
@@ -441,7 +262,7 @@ def mode_section(study: Study) -> list[str]:
 
 
 def compute_section(study: Study) -> list[str]:
-    every = {r["run"] + str(r["num_joints"]) + r["action_mode"]: r for r in _all_records(study)}
+    every = {r["run"] + str(r["num_joints"]) + r["action_mode"]: r for r in all_records(study)}
     runs = list(every.values())
     attempts = sum(r["attempts"] for r in runs)
     total = sum(r["compute_s"] for r in runs) / 3600
@@ -454,11 +275,6 @@ def compute_section(study: Study) -> list[str]:
         "attempts), two runs at a time on the 2 cores of this machine.",
         "",
     ]
-
-
-def _all_records(study: Study) -> list[dict]:
-    groups = (study.records.values(), study.joints.values(), study.modes.values())
-    return [r for group in groups for recs in group for r in recs]
 
 
 METRIC_NOTES = [
@@ -474,12 +290,6 @@ METRIC_NOTES = [
     "balances the kinetic energy (`tests/test_env.py`'s energy-balance tests).",
     "",
 ]
-
-
-PLANNED_SEEDS = 3
-"""Seeds per joint count and per action mode in the sweeps' commands (``--seeds 0-2``)."""
-PLANNED_JOINTS = tuple(range(5, 19))
-PLANNED_MODES = ("omega", "serpenoid", "joints", "smooth_serpenoid", "residual", "smooth_residual")
 
 
 def pending_note(study: Study) -> list[str]:
@@ -538,7 +348,7 @@ def render(study: Study) -> str:
         "",
         *[
             f"![{a} joint angles](report/trajectories_{a.lower()}.png)\n"
-            for a in ALGOS
+            for a in study.runs
             if n.get(a) and study.trajectories
         ],
         *compute_section(study),
@@ -588,25 +398,3 @@ def with_results(readme: str, table: str) -> str:
         raise ValueError(f"the README needs one {start!r} line and one {end!r} line after it")
     head, rest = readme.split(start)
     return f"{head}{start}\n{table}{end}{rest.split(end, 1)[1]}"
-
-
-def trajectory_figure(run: Path, hand: dict, path: Path):
-    """Figs. 4-5: a run's deterministic episode from start 0 against the hand-tuned gait's."""
-    from snake_trl.sim.actions import ACTION_MODES
-    from snake_trl.sim.metrics import rollouts
-    from snake_trl.sim.serpenoid import serpenoid_policy
-    from snake_trl.studies.plots import trajectories
-    from snake_trl.train.checkpoints import load_checkpoint, load_env, load_policy, run_label
-
-    checkpoint = run / "last.pt"
-    gait = {k: hand[k] for k in ("amplitude", "omega", "phase_offset")}
-    env = load_env(checkpoint, reset_noise=RESET_NOISE, seed=0, **gait)
-    try:
-        label = run_label(load_checkpoint(checkpoint))
-        out = {}
-        for name, policy in ((label, load_policy(checkpoint)), ("serpenoid", None)):
-            env.set_seed(0)  # both gaits meet start 0
-            (out[name],) = rollouts(env, policy or serpenoid_policy(env), 1)
-        trajectories(out, path, label, ACTION_MODES[env.action_mode].label)
-    finally:
-        env.close()

@@ -12,10 +12,8 @@ import hashlib
 import json
 from pathlib import Path
 
-import numpy as np
-
 from snake_trl.infra.files import write_json_atomic
-from snake_trl.sim.metrics import RESET_NOISE, play_policy, summarize_starts
+from snake_trl.sim.metrics import RESET_NOISE, play_policy
 
 """What a scored episode keeps: its metrics, its control steps, and its mean action over the
 first and the last third of the episode (how a policy's frequency drifts, Figs. 4-5; caches
@@ -42,7 +40,7 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     Kept in ``cache/<sweep>__<run>.json`` and reused while the checkpoint's SHA-256 (it holds
     the env's arguments), the env version and the reset noise match; a cache of more starts
     serves fewer, and a cache of fewer is extended by the missing starts only."""
-    from snake_trl import GYM_ID
+    from snake_trl.sim.gym_env import GYM_ID
 
     run = Path(run)
     checkpoint = run / "last.pt"
@@ -62,14 +60,3 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
         cached.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic({**data, "episodes": episodes}, cached)
     return {**data, "starts": starts, "episodes": episodes[:starts]}
-
-
-def mean_over_starts(episodes: list[dict]) -> dict:
-    """A run's value of each metric: the mean over its starts (time to target over the starts
-    that reached; a cost of transport is infinite for a start that went backwards), the reach
-    rate, and the mean early and late action."""
-    out = summarize_starts(episodes)
-    for key in ("action_early", "action_late"):  # older caches did not keep them
-        if all(key in e for e in episodes):
-            out[key] = np.mean([e[key] for e in episodes], axis=0).tolist()
-    return out

@@ -17,7 +17,6 @@ from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.metrics import episode_metrics, reached_target
-from snake_trl.sim.presets import load_preset
 from snake_trl.sim.transforms import EpisodeEnergy
 
 
@@ -25,7 +24,7 @@ def env_config(env_cfg) -> SnakeConfig:
     """The `SnakeConfig` of an ``env`` config group: its preset, then its overrides, every
     value checked now with `SnakeEnv`'s own messages."""
     try:
-        return SnakeConfig(**{**load_preset(env_cfg.preset), **dict(env_cfg.overrides)})
+        return SnakeConfig.from_preset(env_cfg.preset, **dict(env_cfg.overrides))
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
 
@@ -34,7 +33,7 @@ def make_env(config: SnakeConfig, seed: int, num_envs: int | None = None) -> Tra
     """`SnakeEnv` (of `num_envs` snakes, if given) with episode meters: every step carries
     ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals."""
     return TransformedEnv(
-        SnakeEnv(**config.to_dict(), seed=seed, num_envs=num_envs),
+        SnakeEnv.from_config(config, seed=seed, num_envs=num_envs),
         Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=config.control_dt)),
     )
 

@@ -102,7 +102,7 @@ class Trainer:
         self,
         recipe: Recipe,
         cfg,
-        env: SnakeConfig,
+        snake: SnakeConfig,
         models: dict[str, torch.nn.Module],
         state: dict,
         checkpoint: dict | None = None,
@@ -112,7 +112,7 @@ class Trainer:
                 f"models={sorted(models)}: they must include the 'actor' (it is evaluated, and "
                 f"load_policy reads it) and none of {sorted(RESERVED)}"
             )
-        self.recipe, self.cfg, self.env = recipe, cfg, env
+        self.recipe, self.cfg, self.snake = recipe, cfg, snake
         self.models, self.actor, self.state = models, models["actor"], state
         self.frames, self.best_score, self._rng_state = 0, -float("inf"), None
         if checkpoint is not None:
@@ -121,7 +121,7 @@ class Trainer:
                     f"resume={cfg.resume!r} holds no training state to resume "
                     "(an older checkpoint); load_policy still reads it"
                 )
-            _check_same_shapes(checkpoint["env_kwargs"], env.to_dict(), cfg.resume)
+            _check_same_shapes(checkpoint["env_kwargs"], snake.to_dict(), cfg.resume)
             for name, model in models.items():
                 load_weights(model, checkpoint[name], cfg.resume, name)
             missing = sorted(set(state) - set(checkpoint["state"]))
@@ -155,7 +155,7 @@ class Trainer:
                 "label": self.recipe.label,
                 "frames": self.frames,
                 "best_score": self.best_score,
-                "env_kwargs": self.env.to_dict(),
+                "env_kwargs": self.snake.to_dict(),
                 **{name: model.state_dict() for name, model in self.models.items()},
                 "state": {k: obj.state_dict() for k, obj in self.state.items()},
                 "rng": torch.get_rng_state(),
@@ -163,7 +163,7 @@ class Trainer:
         )
 
     def evaluation(self, episodes: int, stop=None) -> tuple[dict, list[dict]]:
-        summary, results = evaluate_policy(self.actor, self.env, episodes, self.cfg.seed, stop)
+        summary, results = evaluate_policy(self.actor, self.snake, episodes, self.cfg.seed, stop)
         self.run.log({f"eval/{k}": v for k, v in summary.items()}, self.frames)
         if summary["episode_return"] > self.best_score:
             self.best_score = summary["episode_return"]
@@ -187,14 +187,14 @@ class Trainer:
             for data in collector:
                 collected = time.perf_counter()
                 before, self.frames = self.frames, self.frames + data.numel()
-                episodes = episode_records(data, self.env)
+                episodes = episode_records(data, self.snake)
                 for episode in episodes:
                     run.log({f"train/{k}": episode[k] for k in EPISODE_KEYS}, self.frames)
                     pbar.set_postfix(
                         reward=f"{episode['episode_return']:.1f}",
                         power=f"{episode['mean_abs_power_w']:.1f}W",
                     )
-                _check_faults(episodes, before, self.frames, self.env)
+                _check_faults(episodes, before, self.frames, self.snake)
                 metrics = update(data)
                 _check_finite(metrics, self.models, before)
                 run.log({f"losses/{k}": v for k, v in metrics.items()}, self.frames)
@@ -273,7 +273,7 @@ FAULT_FRAMES = 0.01
 batch where few episodes end (long healthy episodes) do not stop a run."""
 
 
-def _check_faults(episodes: list[dict], before: int, after: int, env: SnakeConfig):
+def _check_faults(episodes: list[dict], before: int, after: int, snake: SnakeConfig):
     """Stop a run whose env mostly faults: it would learn from nothing but broken physics."""
     faults = sum(e["physics_fault"] for e in episodes)
     many = faults >= FAULT_FRAMES * (after - before)
@@ -282,14 +282,14 @@ def _check_faults(episodes: list[dict], before: int, after: int, env: SnakeConfi
             f"{faults} of the {len(episodes)} episodes that ended in frames {before}-{after} "
             "were physics faults (a non-finite state, a body off the plane or an acceleration "
             "no friction can give); the env settings are not physical: check env.overrides "
-            f"and the preset ({_settings(env)})"
+            f"and the preset ({_settings(snake)})"
         )
 
 
-def _settings(env: SnakeConfig) -> str:
-    """The settings of `env` that differ from the defaults, as ``name=value`` pairs."""
+def _settings(snake: SnakeConfig) -> str:
+    """The settings of `snake` that differ from the defaults, as ``name=value`` pairs."""
     default = SnakeConfig().to_dict()
-    return ", ".join(f"{k}={v}" for k, v in env.to_dict().items() if v != default[k])
+    return ", ".join(f"{k}={v}" for k, v in snake.to_dict().items() if v != default[k])
 
 
 def _check_finite(metrics: dict, models: dict, before: int):
@@ -338,7 +338,7 @@ def evaluate_policy(
         if stop is not None and stop.requested:
             raise _Stopped(stop.requested)
 
-    env = SnakeEnv(**config.to_dict(), seed=seed)
+    env = SnakeEnv.from_config(config, seed=seed)
     try:
         results = evaluate(env, actor, episodes=episodes, callback=check)
     finally:

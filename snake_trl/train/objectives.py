@@ -25,7 +25,19 @@ import torch
 from snake_trl.sim.checks import ConfigError, check
 from snake_trl.sim.config import GRAVITY, SnakeConfig
 
-OBJECTIVES = ("paper", "speed_constrained")
+OBJECTIVES: dict[str, type | None] = {"paper": None}
+"""The objectives by name (``objective.name``): a class built as ``cls(cfg, snake)`` that relabels
+each batch's rewards, or None for the env's own reward. `register` adds one."""
+
+
+def register(name: str):
+    """Class decorator: make the objective class selectable as ``objective.name=name``."""
+
+    def add(cls):
+        OBJECTIVES[name] = cls
+        return cls
+
+    return add
 
 
 @dataclass
@@ -52,14 +64,15 @@ class ObjectiveConfig:
         check("objective.scale", self.scale, 0, 1e6, low_open=True)
 
 
+@register("speed_constrained")
 class SpeedConstrainedEnergy:
     """The speed-constrained energy objective (see the module docstring); a checkpointable
     state (`state_dict`), so a resumed run goes on with its multiplier."""
 
-    def __init__(self, cfg: ObjectiveConfig, env: SnakeConfig):
+    def __init__(self, cfg: ObjectiveConfig, snake: SnakeConfig):
         self.target, self.lr, self.scale = cfg.target_speed, cfg.multiplier_lr, cfg.scale
         self.multiplier = float(cfg.multiplier)
-        self.dt, self.weight = env.control_dt, env.total_mass * GRAVITY
+        self.dt, self.weight = snake.control_dt, snake.total_mass * GRAVITY
 
     def relabel(self, data) -> None:
         """Replace the batch's rewards (``("next", "reward")``) by the objective's."""
@@ -84,8 +97,7 @@ class SpeedConstrainedEnergy:
         self.multiplier = float(state["multiplier"])
 
 
-def make_objective(cfg: ObjectiveConfig, env: SnakeConfig) -> SpeedConstrainedEnergy | None:
+def make_objective(cfg: ObjectiveConfig, snake: SnakeConfig):
     """The objective of `cfg`, or None for the env's own (paper) reward."""
-    if cfg.name == "paper":
-        return None
-    return SpeedConstrainedEnergy(cfg, env)
+    cls = OBJECTIVES[cfg.name]
+    return None if cls is None else cls(cfg, snake)

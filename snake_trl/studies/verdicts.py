@@ -1,0 +1,79 @@
+"""The inputs of every claim the report tests: from a `Study` to `snake_trl.studies.claims`'
+verdicts. The claims are pure functions of numbers; this module picks the numbers."""
+
+from __future__ import annotations
+
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.studies import claims
+from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
+from snake_trl.studies.records import (
+    Study,
+    action_change,
+    frontier_ratios,
+    late_mean,
+    late_rise,
+    per_joint,
+    return_drops,
+    return_range,
+    values,
+)
+
+CONVERGENCE_MARGIN = 0.05
+"""A converged run's late rise lies within 5% of the range its mean training curve spans."""
+
+
+APPROACH = 0.9
+"""Returns "approach 100" when their late mean reaches 90% of the goal reward."""
+
+
+FLAT_MARGIN = 0.10
+"""A flat curve changes by less than 10% of its mean over the joint counts."""
+
+
+def claim_verdicts(study: Study) -> list[claims.Verdict]:
+    """Every claim the report tests, from the study; a claim lacking data is left out."""
+    hand, out = study.hand["episodes"], []
+    ppo, trpo = study.records.get("PPO", []), study.records.get("TRPO", [])
+    saving = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"] - 1
+    if ppo:
+        out.append(
+            claims.speedup(values(ppo, "speed_mps"), values(hand, "speed_mps"), PAPER_SPEEDUP)
+        )
+        for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
+            out.append(claims.power_saving(values(ppo, key), values(hand, key), saving, quantity))
+    for label in study.runs:
+        if study.records[label]:
+            out.append(
+                claims.matched_speed(frontier_ratios(study.records[label], study.front), label)
+            )
+    if ppo and trpo:
+        out.append(
+            claims.sooner_but_more_power(
+                *(
+                    (values(trpo, k), values(ppo, k))
+                    for k in ("time_to_target_s", "mean_power_w", "mean_abs_power_w")
+                )
+            )
+        )
+        drops = [[return_drops(d) for d in study.runs[a]] for a in ("PPO", "TRPO")]
+        out.append(claims.consistency(*drops, "mean fall of the binned training return"))
+    for label in study.runs:
+        runs = study.runs[label]
+        if runs:
+            margin = CONVERGENCE_MARGIN * return_range(runs)
+            budget = max(r["frames"] for r in study.records[label])
+            out.append(claims.converges([late_rise(d) for d in runs], margin, label, budget))
+            goal = SnakeConfig().goal_reward
+            out.append(claims.approaches([late_mean(d) for d in runs], goal, APPROACH, label))
+    for label in study.runs:
+        changes = action_change(study.records[label])
+        if changes:
+            out.append(claims.accelerates(changes, label))
+    counts = [n for n in study.joints if study.gait("hand", n)]
+    if len(counts) > 1:
+        learned = {n: values(study.joints[n], "q_average_w") for n in counts}
+        hand_q = {n: per_joint(study.gait("hand", n)["episodes"], n) for n in counts}
+        out.append(claims.below_at_every_count(learned, hand_q))
+        out.append(claims.flat(hand_q, FLAT_MARGIN, "hand-tuned"))
+        out.append(claims.most_efficient_count(learned))
+    return out
