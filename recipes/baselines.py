@@ -32,16 +32,15 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl import SnakeConfig
+from snake_trl.cli import run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic
 from snake_trl.infra.sweep import parse_ints
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
-from snake_trl.sim.presets import load_preset
-from snake_trl.sim.serpenoid import optimized_gait
+from snake_trl.sim.presets import load_preset, optimized_gait
 from snake_trl.studies.frontier import load_frontier, serpenoid_starts
 from snake_trl.studies.paper import PAPER_RESULTS
-from snake_trl.train.loop import run_recipe
 
 PAPER_JOINTS = 17
 KINDS = ("pick", "hand", "efficient", "fastest", "omega", "frontier")

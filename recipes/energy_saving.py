@@ -18,8 +18,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from snake_trl.cli import run_recipe
 from snake_trl.studies.energy import run_study
-from snake_trl.train.loop import run_recipe
 
 
 def main(argv):

@@ -17,21 +17,13 @@ from pathlib import Path
 
 import imageio.v2 as imageio
 
-from snake_trl import serpenoid_policy, summarize
-from snake_trl.infra.files import write_atomic
+from snake_trl.cli import run_recipe
+from snake_trl.infra.files import write_atomic, write_json_atomic
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import ConfigError
-from snake_trl.sim.metrics import rollout_metrics, rollouts
+from snake_trl.sim.metrics import rollout_metrics, rollouts, summarize
 from snake_trl.studies.paper import PAPER_RESULTS
 from snake_trl.studies.plots import trajectories
-from snake_trl.train.checkpoints import run_label
-from snake_trl.train.loop import (
-    load_checkpoint,
-    load_env,
-    load_policy,
-    run_recipe,
-    write_json_atomic,
-)
 
 VIDEO_FORMATS = ("gif", "mp4", "none")
 
@@ -111,6 +103,10 @@ def main(argv):
         check_mp4_writer()
 
     args.out = args.checkpoint.parent if args.out is None else args.out
+    # torch and TorchRL load here, once the arguments are known to be good
+    from snake_trl.sim.serpenoid import serpenoid_policy
+    from snake_trl.train.checkpoints import load_checkpoint, load_env, load_policy, run_label
+
     policy = load_policy(args.checkpoint)
     label = run_label(load_checkpoint(args.checkpoint))
     gaits = {label: policy}

@@ -24,6 +24,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.cli import run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import copy_run
 from snake_trl.sim.config import SnakeConfig
@@ -38,7 +39,6 @@ from snake_trl.studies.matched import (
 )
 from snake_trl.studies.plots import matched_speed_figure
 from snake_trl.studies.wave import load_wave_frontier
-from snake_trl.train.loop import run_recipe
 
 
 def main(argv):

@@ -24,6 +24,7 @@ import torch
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.config import RecipeConfig, check_mini_batch
 from snake_trl.train.loop import (
@@ -34,7 +35,6 @@ from snake_trl.train.loop import (
     make_collector,
     make_minibatch_buffer,
     make_models,
-    run_recipe,
 )
 from snake_trl.train.objectives import ObjectiveConfig, make_objective
 

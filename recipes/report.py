@@ -21,6 +21,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from snake_trl.cli import run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_text_atomic
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.sim.metrics import summarize_starts
@@ -28,7 +29,6 @@ from snake_trl.studies import plots
 from snake_trl.studies.plots import trajectory_figure
 from snake_trl.studies.records import joint_rows, load_study, seed_intervals
 from snake_trl.studies.report import render, results_table, with_results
-from snake_trl.train.loop import run_recipe
 
 STUDIES = Path("artifacts/studies")
 

@@ -23,20 +23,18 @@ import numpy as np
 from snake_trl import SnakeConfig, preset_names
 from snake_trl.infra.files import write_text_atomic
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
-from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.sim.presets import load_preset
-from snake_trl.sim.serpenoid import play_gait
+from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 
 COLUMNS = {"reached": "reached", **GAIT_METRICS}
 
 
 def run(preset: str, seed: int, omega: float | None = None, joints: int | None = None) -> dict:
+    from snake_trl.sim.serpenoid import play_gait  # torch loads in the worker, not at startup
+
     body = {} if joints is None else {"num_joints": joints}
-    cfg = SnakeConfig(
-        **{**load_preset(preset), **body, **({} if omega is None else {"omega": omega})}
-    )
+    cfg = SnakeConfig.from_preset(preset, **body, **({} if omega is None else {"omega": omega}))
     metrics = play_gait(cfg, seed)
-    gait = {"amplitude": cfg.amplitude, "omega": cfg.omega, "phase_offset": cfg.phase_offset}
+    gait = {k: getattr(cfg, k) for k in GAIT_PARAMETERS}
     return {"preset": preset, "num_joints": cfg.num_joints, **gait, **metrics}
 
 

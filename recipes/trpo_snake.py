@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import torch
 from torchrl.objectives.value import GAE
 
+from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.config import OptimConfig, RecipeConfig, check_mini_batch
 from snake_trl.train.loop import (
@@ -29,7 +30,6 @@ from snake_trl.train.loop import (
     make_collector,
     make_minibatch_buffer,
     make_models,
-    run_recipe,
 )
 from snake_trl.train.trpo import TRPOStep
 

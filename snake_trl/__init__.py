@@ -34,7 +34,7 @@ _LAZY = {
     "evaluate": "snake_trl.sim.metrics",
     "summarize": "snake_trl.sim.metrics",
     "SerpenoidGait": "snake_trl.sim.serpenoid",
-    "optimized_gait": "snake_trl.sim.serpenoid",
+    "optimized_gait": "snake_trl.sim.presets",
     "serpenoid_angles": "snake_trl.sim.serpenoid",
     "serpenoid_policy": "snake_trl.sim.serpenoid",
     "load_env": "snake_trl.train.checkpoints",

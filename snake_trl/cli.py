@@ -93,6 +93,27 @@ def _main(argv: list[str]) -> int:
             return 2
     module = importlib.import_module(f"{PACKAGE}.{COMMANDS[command]}")
     sys.argv[0] = f"snake-trl {command}"  # argparse's prog and usage lines
-    from snake_trl.train.loop import run_recipe
-
     return run_recipe(module.main, rest)
+
+
+def run_recipe(main, argv: list[str]) -> int:
+    """Run a recipe's ``main(argv)`` and return its exit code (0 if it returns None): a
+    `ConfigError` (any bad value the library checks: a config, an env argument) exits with 2,
+    and a `TrainingError` or a file that cannot be read or written (a full disk, a path that is
+    a file) with 1, each with a one-line message."""
+    from snake_trl.sim.checks import ConfigError, TrainingError
+
+    try:
+        return main(argv) or 0
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except TrainingError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(1) from None
+    except BrokenPipeError:  # the reader of our output left: the CLI exits quietly
+        raise
+    except OSError as err:
+        where = f": {err.filename}" if err.filename else ""
+        print(f"error: {err.strerror or err}{where}", file=sys.stderr)
+        raise SystemExit(1) from None

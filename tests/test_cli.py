@@ -64,3 +64,29 @@ def test_every_subcommand_answers_bad_arguments_with_an_error_line(command, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert err and "error:" in err[-1], err  # argparse's usage, then its one error line
     assert "Traceback" not in "\n".join(err)
+
+
+TRAINING = {"ppo_snake", "trpo_snake"}
+"""The recipes that train with TorchRL: only they may load it before their arguments are read."""
+PROBE = """
+import runpy, sys
+loaded = {}
+for path in sys.argv[1:]:
+    sys.argv = [path, "--no-such-flag"]
+    try:
+        runpy.run_path(path, run_name="__main__")
+    except SystemExit:
+        pass
+    loaded[path] = "torchrl" in sys.modules or "torch" in sys.modules
+print(sorted(p for p, heavy in loaded.items() if heavy))
+"""
+
+
+def test_recipes_that_do_not_train_refuse_bad_input_without_loading_torch():
+    root = Path(__file__).resolve().parents[1] / "recipes"
+    light = sorted(
+        str(p) for p in root.glob("*.py") if p.stem not in TRAINING and p.stem != "__init__"
+    )
+    assert len(light) > 10
+    out = subprocess.run([sys.executable, "-c", PROBE, *light], capture_output=True, text=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr[-2000:]

@@ -491,7 +491,7 @@ def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys
 
     from snake_trl.recipes import evaluate
 
-    from snake_trl.train.loop import run_recipe
+    from snake_trl.cli import run_recipe
 
     def full(argv):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "last.pt"))

@@ -11,6 +11,11 @@ class ConfigError(ValueError):
     """A bad config value; the message names the key, the value and what is accepted."""
 
 
+class TrainingError(RuntimeError):
+    """Training cannot go on (a diverged update, an env that only faults); the message says
+    why, and the last good ``last.pt`` is kept."""
+
+
 def check(key: str, value, low=None, high=None, *, low_open=False, high_open=False, integer=False):
     """Raise `ConfigError` unless `value` is a finite number (an integer if `integer`) between
     `low` and `high` (None: unbounded; the ends are closed unless `low_open` / `high_open`)."""

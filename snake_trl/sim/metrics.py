@@ -14,8 +14,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import torch
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from snake_trl.sim.config import GRAVITY
 from snake_trl.sim.keys import GAIT_METRICS, SCORE_KEYS
@@ -64,7 +62,7 @@ def reached_target(step) -> bool:
 
 def _base_env(env):
     base = getattr(env, "base_env", env)
-    if not hasattr(base, "config") or env.batch_size != torch.Size([]):
+    if not hasattr(base, "config") or tuple(env.batch_size) != ():
         raise ValueError(
             f"evaluate needs an unbatched SnakeEnv (or a TransformedEnv of one), "
             f"got {type(env).__name__} with batch_size {tuple(env.batch_size)}"
@@ -107,6 +105,9 @@ def rollouts(env, policy, episodes: int = 1, callback=None):
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} is out of range; accepted: an integer >= 1")
     max_steps = _base_env(env).max_episode_steps
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):
             yield env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
@@ -128,6 +129,8 @@ def perturbed_start(num_joints: int, reset_noise: float, seed: int) -> np.ndarra
     """The joint angles of ``SnakeEnv(seed=seed, reset_noise=reset_noise)``'s first reset."""
     if reset_noise == 0:
         return None
+    import torch
+
     rng = torch.Generator().manual_seed(int(seed))
     u = torch.rand(num_joints, generator=rng, dtype=torch.float64)
     return ((2 * u - 1) * reset_noise).numpy()

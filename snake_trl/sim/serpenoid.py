@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -120,38 +119,3 @@ def play_gait(config, seed: int = 0, **gait) -> dict:
     finally:
         env.close()
     return metrics
-
-
-GAIT_KINDS = ("efficient", "fastest")
-
-
-def optimized_gait(num_joints: int, kind: str = "efficient") -> dict:
-    """The optimized serpenoid for `num_joints`, from ``envs/optimized_serpenoid.json``.
-
-    ``kind="efficient"``: the least absolute energy per metre among gaits that reach the
-    target in time; ``"fastest"``: the shortest time to target. Returns the gait's
-    ``amplitude``, ``omega`` and ``phase_offset`` (keyword arguments for `SnakeEnv`) and the
-    metrics measured for it. ``recipes/optimize_serpenoid.py`` writes the file.
-    """
-    if kind not in GAIT_KINDS:
-        raise ValueError(f"kind={kind!r} is not known; accepted: {', '.join(GAIT_KINDS)}")
-    data = _optimized_data()
-    counts = optimized_gait_counts(data)
-    if num_joints not in counts:
-        raise ValueError(
-            f"num_joints={num_joints!r} has no optimized gait; accepted: {counts} "
-            "(python recipes/optimize_serpenoid.py --joints N adds one)"
-        )
-    return dict(data[str(num_joints)][kind])
-
-
-def optimized_gait_counts(data: dict | None = None) -> list[int]:
-    """The joint counts ``envs/optimized_serpenoid.json`` holds a gait for."""
-    data = _optimized_data() if data is None else data
-    return sorted(int(k) for k in data if k.isdigit() and data[k])
-
-
-def _optimized_data() -> dict:
-    from snake_trl.sim.presets import _preset_folder
-
-    return json.loads(_preset_folder().joinpath("optimized_serpenoid.json").read_text())

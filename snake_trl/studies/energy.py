@@ -30,7 +30,6 @@ from snake_trl.studies.plots import energy_frontier_figure, learning_curves
 from snake_trl.studies.records import baseline_episodes, rescored_front
 from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import fmt_ci, mean_ci
-from snake_trl.train.checkpoints import load_checkpoint
 
 TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
 """The required bounds, the paper's headline: at most 0.855x the hand-tuned gait's time to
@@ -80,6 +79,8 @@ def training_cost(runs: list[Path]) -> dict:
 def base_gait(run: Path, starts: int) -> dict | None:
     """The equation gait alone (zero correction) of a run in a mode that plays its config's
     whole gait (residual, smooth_residual), over the same starts: where its learning started."""
+    from snake_trl.train.checkpoints import load_checkpoint
+
     kwargs = load_checkpoint(run / "last.pt")["env_kwargs"]
     if set(ACTION_MODES[kwargs.get("action_mode", "omega")].config_gait) != set(GAIT_PARAMETERS):
         return None

@@ -1,4 +1,4 @@
-"""The training loop every recipe shares (`Trainer`), its stop conditions and `run_recipe`.
+"""The training loop every recipe shares (`Trainer`) and its stop conditions.
 
 The pieces a recipe composes live beside it: `snake_trl.train.models` (the actor and critic),
 `snake_trl.train.collection` (env, collector, minibatch buffer, episode logs),
@@ -17,7 +17,7 @@ import torch
 import tqdm
 
 from snake_trl.infra.files import write_json_atomic
-from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.checks import ConfigError, TrainingError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.keys import EPISODE_KEYS
@@ -49,11 +49,6 @@ class Recipe:
 
     name: str
     label: str
-
-
-class TrainingError(RuntimeError):
-    """Training cannot go on (a diverged update, an env that only faults); the message says
-    why, and the last good ``last.pt`` is kept."""
 
 
 class _Stopped(Exception):
@@ -307,27 +302,6 @@ def _check_finite(metrics: dict, models: dict, before: int):
         )
 
 
-def run_recipe(main, argv: list[str]) -> int:
-    """Run a recipe's ``main(argv)`` and return its exit code (0 if it returns None): a
-    `ConfigError` (any bad value the library checks: a config, an env argument) exits with 2,
-    and a `TrainingError` or a file that cannot be read or written (a full disk, a path that is
-    a file) with 1, each with a one-line message."""
-    try:
-        return main(argv) or 0
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except TrainingError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(1) from None
-    except BrokenPipeError:  # the reader of our output left: the CLI exits quietly
-        raise
-    except OSError as err:
-        where = f": {err.filename}" if err.filename else ""
-        print(f"error: {err.strerror or err}{where}", file=sys.stderr)
-        raise SystemExit(1) from None
-
-
 def evaluate_policy(
     actor, config: SnakeConfig, episodes: int, seed: int, stop=None
 ) -> tuple[dict, list[dict]]:
@@ -364,7 +338,6 @@ __all__ = [  # what the recipes import from here, wherever it lives
     "make_env",
     "make_minibatch_buffer",
     "make_models",
-    "run_recipe",
     "save_atomic",
     "write_json_atomic",
 ]
