@@ -7,8 +7,8 @@ constraint that the gait reaches the target from every start) over A, omega and 
 paper's body: maximize the mean speed and minimize the mean cost of transport (absolute work
 per weight and distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
 `snake_trl.studies.frontier.score_serpenoid`). The first trials are the earlier search's 48-point
-grid (``artifacts/serpenoid/optimized/``), the hand-tuned gait and the gaits the energy-saving issue
-names; TPE goes on from them.
+grid (``artifacts/serpenoid/optimized/``), the hand-tuned gait and the efficient gaits that search
+found; TPE goes on from them.
 
 Every trial is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a
 killed search resumes where it stopped (its remaining trials are drawn afresh). Writes

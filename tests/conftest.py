@@ -58,3 +58,36 @@ def run_script(script, *args, check=True):
     if check and proc.returncode != 0:
         raise AssertionError(f"{script} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     return proc
+
+
+def run_in_process(script, *args):
+    """``recipes/<script>``'s ``main`` the way the command runs it (`snake_trl.cli.run_recipe`),
+    in this process, from the repository root: its exit code and output, without a
+    subprocess's start of torch and TorchRL. For the one-line errors; each command keeps one
+    subprocess test of its own."""
+    import contextlib
+    import importlib.util
+    import io
+    import os
+    import types
+
+    from snake_trl.cli import run_recipe
+
+    name = f"_recipe_{Path(script).stem}"
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "recipes" / script)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # before it runs: its dataclasses look their module up
+        spec.loader.exec_module(module)
+    out, err, here = io.StringIO(), io.StringIO(), os.getcwd()
+    os.chdir(ROOT)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = run_recipe(module.main, list(args))
+            except SystemExit as exit_:
+                code = exit_.code if isinstance(exit_.code, int) else 1
+    finally:
+        os.chdir(here)
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())

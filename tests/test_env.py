@@ -57,6 +57,7 @@ def test_same_seed_same_rollout_and_different_seed_differs(make_env):
     assert (play(a, actions) == ra).all()
 
 
+@pytest.mark.slow
 def test_parallel_env_matches_serial(make_env):
     def make(seed):
         return partial(SnakeEnv, 5, "joints", seed=seed, reset_noise=0.1)

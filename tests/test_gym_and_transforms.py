@@ -160,6 +160,7 @@ def test_serpenoid_policy_rejects_fixed_parameters_in_omega_mode(make_env):
     assert serpenoid_policy(env, omega=1.0)(env.reset())["action"].item() == 1.0
 
 
+@pytest.mark.slow
 def test_stable_baselines3_trains_on_the_gym_id():
     sb3 = pytest.importorskip("stable_baselines3")
     env = gym.make(snake_trl.GYM_ID, num_joints=5, max_episode_steps=64)

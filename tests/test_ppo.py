@@ -4,7 +4,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import run_script
+from conftest import run_in_process, run_script
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
@@ -138,9 +138,16 @@ def test_load_policy_round_trip(tiny_run):
     ],
 )
 def test_recipe_bad_config_is_one_line_error(args, message):
-    proc = run_recipe(*args, check=False)
+    proc = run_in_process("ppo_snake.py", *args)
     assert proc.returncode == 2
     assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_the_recipe_s_process_answers_bad_config_with_one_line_and_exit_2():
+    proc = run_recipe("loss.gama=0.9", check=False)
+    assert proc.returncode == 2
+    assert "gama" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.slow
@@ -168,7 +175,7 @@ def test_resume_with_another_joint_count_is_one_line_error(tiny_run):
 def test_corrupt_checkpoint_is_one_line_error(tmp_path):
     bad = tmp_path / "last.pt"
     bad.write_bytes(b"not a checkpoint")
-    proc = run_recipe(f"resume={bad}", check=False)
+    proc = run_in_process("ppo_snake.py", f"resume={bad}")
     assert proc.returncode == 2 and "not readable" in proc.stderr
 
 

@@ -131,6 +131,7 @@ def test_a_signal_during_the_final_evaluation_stops_it_within_seconds(tmp_path):
     assert load_checkpoint(run_dir / "last.pt")["frames"] == 256
 
 
+@pytest.mark.slow
 def test_dead_parallel_worker_is_an_error_not_a_hang():
     env = YieldingParallelEnv(2, partial(SnakeEnv, 5, seed=0))
     try:
@@ -147,6 +148,7 @@ def test_dead_parallel_worker_is_an_error_not_a_hang():
             env.close(raise_if_closed=False)
 
 
+@pytest.mark.slow
 def test_dead_collector_worker_is_an_error_not_a_hang():
     """The recipes' multi-process collector reports a killed worker at the next batch."""
     config = SnakeConfig(**{**load_preset("paper"), "num_joints": 5, "max_episode_steps": 50})

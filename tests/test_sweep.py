@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, run_script
+from conftest import ROOT, run_in_process, run_script
 
 from snake_trl.infra.sweep import RunSpec, expand_grid, parse_ints, read_status, run_sweep
 
@@ -184,11 +184,12 @@ def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
     ],
 )
 def test_sweep_cli_bad_input_is_a_one_line_error(tmp_path, args, message):
-    proc = run_script("sweep.py", "--out", str(tmp_path), *args, check=False)
+    proc = run_in_process("sweep.py", "--out", str(tmp_path), *args)
     assert proc.returncode == 2
     assert message in proc.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_sweep_cli_dry_run_lists_the_grid(tmp_path):
     proc = run_script(
         "sweep.py", "--out", str(tmp_path), "--joints", "5,10", "--seeds", "0-1", "--dry-run"

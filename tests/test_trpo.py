@@ -99,6 +99,7 @@ def snake_batch(steps=200):
     return actor, data
 
 
+@pytest.mark.slow
 def test_trpo_step_respects_the_trust_region_and_improves():
     actor, data = snake_batch()
     trpo = TRPOStep(actor, max_kl=0.01)
