@@ -254,11 +254,9 @@ class SmoothResidual(Residual):
     """The residual mode with its correction low-pass filtered like `SmoothSerpenoid`'s
     parameters (time constant ``parameter_smoothing_s``, starting each episode at zero): the
     action is the correction the joints move toward. A policy's exploration noise, new every
-    1/30 s, then reaches the joints as a slow wander, not a jerk (white noise of 0.03 rad costs
-    7.8x the gait's power unfiltered and 1.2x through a 0.5 s filter,
-    ``recipes/action_smoothing.py --mode residual``), while the gait's own period (about 10 s)
-    leaves the correction room to shape it. The correction is not observed: the observed joint
-    angles less the wave give it."""
+    control step, then reaches the joints as a slow wander, not a jerk
+    (``recipes/action_smoothing.py --mode residual`` measures what that saves). The correction
+    is not observed: the observed joint angles less the wave give it."""
 
     name = "smooth_residual"
     label = "joint 1 correction target (rad)"

@@ -18,6 +18,7 @@ from snake_trl.sim.body import Body, dots, norms, pybullet, substep_power, yaw
 from snake_trl.sim.checks import check
 from snake_trl.sim.config import GRAVITY, PLAUSIBLE_ACCELERATION, SnakeConfig
 from snake_trl.sim.keys import OBSERVED
+from snake_trl.sim.rewards import TERMS, Step
 
 
 class SnakeBatch:
@@ -228,18 +229,10 @@ class SnakeBatch:
         return reached, ~reached & (self.steps >= cfg.max_episode_steps)
 
     def _compute_reward(self, reached, progress, forward_velocity, joint_abs_power):
-        """(reward, terms) per snake: each of `REWARD_TERMS` times its weight, as float32, and
-        their sum in that order, so the terms add up to the reward exactly."""
-        cfg = self.config
-        terms = {
-            "progress": np.where(reached, 0.0, np.maximum(progress, 0.0)),
-            "velocity": np.where(reached, 0.0, forward_velocity),
-            "time": np.where(reached, 0.0, -1.0),
-            "goal": np.where(reached, cfg.goal_reward, 0.0),
-        }
-        terms = {k: v * cfg.reward_weights[k] for k, v in terms.items()}
-        terms["energy"] = -cfg.energy_weight * joint_abs_power.sum(axis=1) * cfg.control_dt
-        terms = {k: v.astype(np.float32) for k, v in terms.items()}
+        """(reward, terms) per snake: each term of `snake_trl.sim.rewards.TERMS`, weighted, as
+        float32, and their sum in that order, so the terms add up to the reward exactly."""
+        step = Step(reached, progress, forward_velocity, joint_abs_power)
+        terms = {name: term(step, self.config).astype(np.float32) for name, term in TERMS.items()}
         reward = np.zeros(self.num_snakes, dtype=np.float32)
         for value in terms.values():
             reward = reward + value

@@ -8,8 +8,10 @@ import numpy as np
 
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import ConfigError, check, check_numbers, check_range, check_shape
+from snake_trl.sim.rewards import TERMS
 
-REWARD_TERMS = ("progress", "velocity", "time", "goal", "energy")
+REWARD_TERMS = tuple(TERMS)
+"""The reward's terms, in order (`snake_trl.sim.rewards`)."""
 BASE_OBSERVATION = 9
 """The paper's observation: head x, y, sin and cos of its yaw; the same of the centroid; the
 centroid's velocity toward the target. The joint state and the mode's values follow it."""

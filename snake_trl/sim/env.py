@@ -16,6 +16,7 @@ from snake_trl.sim.batch import SnakeBatch
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import REWARD_TERMS, SnakeConfig
 from snake_trl.sim.keys import STEP_KEYS, key_table
+from snake_trl.sim.metrics import start_angles
 from snake_trl.sim.presets import load_preset
 
 
@@ -273,8 +274,7 @@ class SnakeEnv(EnvBase):
         noise, n = self.config.reset_noise, self.config.num_joints
         if noise == 0:
             return [None] * len(index)
-        draws = [torch.rand(n, generator=self.rngs[k], dtype=torch.float64) for k in index]
-        return [((2 * u - 1) * noise).numpy() for u in draws]
+        return [start_angles(self.rngs[k], n, noise) for k in index]
 
     _FLOAT_KEYS = tuple(k.name for k in STEP_KEYS)
 
