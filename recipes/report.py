@@ -28,7 +28,8 @@ from snake_trl.sim.metrics import summarize_starts
 from snake_trl.studies import plots
 from snake_trl.studies.plots import trajectory_figure
 from snake_trl.studies.records import joint_rows, load_study, seed_intervals
-from snake_trl.studies.report import render, results_table, with_results
+from snake_trl.studies.report import render
+from snake_trl.studies.tables import results_table, with_results
 
 STUDIES = Path("artifacts/studies")
 
@@ -97,7 +98,8 @@ def main(argv):
     plots.reward_curves(study.runs, args.out / "reward_curves.png")
     points = {label: recs for label, recs in study.records.items() if recs}
     points["hand-tuned"] = [summarize_starts(study.hand["episodes"])]
-    plots.speed_cot_figure(points, study.front, args.out / "speed_cot.png")
+    wave = [p["report"] for p in study.wave_front]
+    plots.speed_cot_figure(points, study.front, args.out / "speed_cot.png", wave)
     if not args.no_trajectories:
         for label, runs in study.runs.items():
             if runs:

@@ -66,8 +66,8 @@ def test_the_readme_quotes_the_committed_report():
     """The README's seed-study numbers are the report's, recomputed from the committed runs."""
     from snake_trl.studies.paper import PAPER_JOINTS
     from snake_trl.studies.records import frontier_ratios, load_study, seed_intervals, values
-    from snake_trl.studies.report import results_table
     from snake_trl.studies.stats import fmt_ci, mean_ci
+    from snake_trl.studies.tables import results_table
 
     art = README.parent / "artifacts"
     modes = art / "studies" / "action_modes"

@@ -247,7 +247,7 @@ def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach(
 
 
 def test_the_readme_results_table_is_replaced_between_its_markers():
-    from snake_trl.studies.report import README_MARKERS, with_results
+    from snake_trl.studies.tables import README_MARKERS, with_results
 
     start, end = README_MARKERS
     readme = f"intro\n{start}\nold table\n{end}\noutro\n"
@@ -280,7 +280,7 @@ def test_the_report_says_which_planned_sweep_runs_have_not_finished():
 
 
 def test_a_ratio_to_the_frontier_says_how_many_seeds_it_rests_on():
-    from snake_trl.studies.report import _ratio_cell
+    from snake_trl.studies.tables import ratio_cell as _ratio_cell
 
     front = [
         {"speed_mps": 0.3, "cost_of_transport": 0.1},
@@ -314,3 +314,21 @@ def test_a_label_the_paper_does_not_name_appears_in_the_report(tmp_path, monkeyp
     assert [r["label"] for r in study.records["SAC"]] == ["SAC"]
     rows = [line.split(" | ")[:2] for line in final_metrics_section(study)]
     assert ["| SAC", "1"] in rows and ["| PPO", "1"] in rows and ["| TRPO", "1"] not in rows
+
+
+def test_the_report_sets_each_wave_frontier_point_against_the_serpenoid_frontier():
+    from snake_trl.studies.records import Study
+    from snake_trl.studies.report import wave_frontier_section
+
+    front = [
+        {"speed_mps": 0.3, "cost_of_transport": 0.08},
+        {"speed_mps": 0.5, "cost_of_transport": 0.1},
+    ]
+    scores = {"speed_mps": 0.4, "speed_mps_std": 0.01, "cost_of_transport": 0.072}
+    scores["cost_of_transport_std"] = 0.002
+    point = {"target_speed": 0.4, "generations": 7, "stopped": "its rule", "report": scores}
+    point["held_out"] = scores
+    assert wave_frontier_section(Study({}, {}, front=front)) == []
+    lines = wave_frontier_section(Study({}, {}, front=front, wave_front=[point]))
+    row = next(line for line in lines if line.startswith("| 0.40 |"))
+    assert "| 0.0900 | 0.800 |" in row  # the serpenoid frontier at 0.4 m/s, and 0.072 / 0.09

@@ -127,11 +127,16 @@ def frontier_line(ax, front: Sequence[dict], label: str, style: str = "k-"):
     ax.plot(speeds, [p["cost_of_transport"] for p in front], style, lw=1, label=label)
 
 
-def speed_cot_figure(points: Mapping[str, Sequence[dict]], front: Sequence[dict], path: Path):
-    """Speed against cost of transport: the equation-gait frontier as a line, and each named
-    set of gaits (dicts with ``speed_mps`` and ``cost_of_transport``) as points."""
+def speed_cot_figure(
+    points: Mapping[str, Sequence[dict]], front: Sequence[dict], path: Path, wave=()
+):
+    """Speed against cost of transport: the serpenoid frontier and, if given, the wave
+    frontier (`wave`: dicts with ``speed_mps`` and ``cost_of_transport``) as lines, and each
+    named set of gaits as points."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    frontier_line(ax, front, "equation-gait frontier", "k-")
+    frontier_line(ax, front, "serpenoid frontier", "k-")
+    if wave:
+        frontier_line(ax, wave, "travelling-wave frontier", "b.--")
     for (name, pts), marker in zip(points.items(), "os^vDP*", strict=False):
         ax.plot(
             [p["speed_mps"] for p in pts],

@@ -8,6 +8,7 @@ Intervals are then over seeds: one value per seed, each a mean over the same sta
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -23,6 +24,7 @@ from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import mean_ci, proportion_ci
+from snake_trl.studies.wave import load_wave_frontier
 
 RETURN = "train/episode_return"
 LATE = 0.2
@@ -167,6 +169,10 @@ class Study:
     baselines: dict = field(default_factory=dict)
     """`baseline_episodes`: {(kind, joints): [gait with its episodes]}."""
     front: list[dict] = field(default_factory=list)
+    """The serpenoid frontier (17 joints), re-scored over the report's starts where it was."""
+    wave_front: list[dict] = field(default_factory=list)
+    """The wave frontier's points (`snake_trl.studies.wave.load_wave_frontier`), each scored
+    over the search, report and held-out starts."""
     starts: int = 20
     commands: list[str] = field(default_factory=list)
     trajectories: bool = True
@@ -201,6 +207,8 @@ def load_study(
     study = Study(runs, records, starts=starts)
     study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
     study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
+    with contextlib.suppress(ValueError):  # a body with no wave frontier shows none
+        study.wave_front = load_wave_frontier(PAPER_JOINTS)
     if joints is not None:
         for run in finished_runs(joints):
             record = run_record(run, cache, starts)

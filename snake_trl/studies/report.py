@@ -23,41 +23,19 @@ from snake_trl.studies.paper import (
 from snake_trl.studies.records import (
     Study,
     all_records,
-    frontier_ratios,
     gait_stats,
     per_joint,
     seed_intervals,
     values,
 )
 from snake_trl.studies.stats import fmt_ci, mean_ci
+from snake_trl.studies.tables import cell, rate, ratio_cell
 from snake_trl.studies.verdicts import claim_verdicts
-
-POSITIVE = {"time_to_target_s", "mean_abs_power_w", "cost_of_transport"}
-DIGITS = {"cost_of_transport": 3, "speed_mps": 3}
-
 
 # -- numbers ----------------------------------------------------------------------------------
 
 
 # -- sections ---------------------------------------------------------------------------------
-def _cell(ci: dict, key: str) -> str:
-    return fmt_ci(ci, DIGITS.get(key, 2), positive=key in POSITIVE)
-
-
-def _ratio_cell(records: list[dict], front: list[dict]) -> str:
-    """The cost of transport over the frontier's at the same speed, over the seeds (or starts)
-    whose speed the frontier spans, saying how many those are when not all."""
-    ratio = mean_ci(frontier_ratios(records, front))
-    if not ratio["n"]:
-        return "outside the frontier's speeds"
-    cell = f"{fmt_ci(ratio, 2, positive=True)}x"
-    if ratio["n"] < len(records):
-        cell += f" ({ratio['n']} of {len(records)} inside the frontier's speeds)"
-    return cell
-
-
-def _rate(rr: dict) -> str:
-    return f"{rr['mean']:.0%} [{rr['low']:.0%}, {rr['high']:.0%}]"
 
 
 def final_metrics_section(study: Study) -> list[str]:
@@ -83,8 +61,8 @@ def final_metrics_section(study: Study) -> list[str]:
             label = f"{name} (A {gait['amplitude']:.3f}, omega {gait['omega']:.3f}, phi "
             rows.append((label + f"{gait['phase_offset']:.3f})", gait_stats(gait["episodes"])))
     for label, s in rows:
-        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
-        lines.append(f"| {label} | {s['seeds']} | {_rate(s['reach_rate'])} | {cells} |")
+        cells = " | ".join(cell(s[k], k) for k in GAIT_METRICS)
+        lines.append(f"| {label} | {s['seeds']} | {rate(s['reach_rate'])} | {cells} |")
     for label in ("PPO", "TRPO", "serpenoid"):
         p = PAPER_RESULTS[label]
         cells = " | ".join(str(p[k]) if k in p else "–" for k in GAIT_METRICS)
@@ -124,11 +102,52 @@ def matched_speed_section(study: Study) -> list[str]:
             continue
         front = [frontier_cot(r["speed_mps"], study.front) for r in recs]
         lines.append(
-            f"| {label} | {len(recs)} | {_cell(mean_ci(values(recs, 'speed_mps')), 'speed_mps')} "
-            f"| {_cell(mean_ci(values(recs, 'cost_of_transport')), 'cost_of_transport')} | "
-            f"{_cell(mean_ci(front), 'cost_of_transport')} | {_ratio_cell(recs, study.front)} |"
+            f"| {label} | {len(recs)} | {cell(mean_ci(values(recs, 'speed_mps')), 'speed_mps')} "
+            f"| {cell(mean_ci(values(recs, 'cost_of_transport')), 'cost_of_transport')} | "
+            f"{cell(mean_ci(front), 'cost_of_transport')} | {ratio_cell(recs, study.front)} |"
         )
     lines += ["", "![speed against cost of transport](report/speed_cot.png)", ""]
+    return lines
+
+
+def wave_frontier_section(study: Study) -> list[str]:
+    """The travelling-wave frontier beside the serpenoid's, point by point."""
+    if not study.wave_front:
+        return []
+    lines = [
+        "## The travelling-wave frontier",
+        "",
+        "The serpenoid is not the best equation gait on this body. A travelling wave whose "
+        "amplitude grows and whose lag changes linearly along the body "
+        "(`snake_trl.studies.wave`, `envs/wave_frontier.json`, made by "
+        "`python recipes/wave_frontier.py`) is searched by CMA-ES at each target speed for the "
+        "least cost of transport over the search starts 0-4, its mean speed within 3% of the "
+        "target and every start reached, until the search stops by its rule; each point is then "
+        "scored over the report's starts 0-19 and over the held-out starts 1000-1019, which no "
+        "search saw. Mean ± standard deviation over the starts; the serpenoid frontier is "
+        "interpolated at the wave gait's own speed on the report's starts.",
+        "",
+        "| target (m/s) | search | speed (m/s), starts 0-19 | CoT, starts 0-19 "
+        "| serpenoid frontier's CoT there | ratio | speed (m/s), held out | CoT, held out |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for p in study.wave_front:
+        report, held = p["report"], p["held_out"]
+        serpenoid = frontier_cot(report["speed_mps"], study.front)
+        lines.append(
+            f"| {p['target_speed']:.2f} | {p['generations']} generations ({p['stopped']}) | "
+            f"{report['speed_mps']:.3f} ± {report['speed_mps_std']:.3f} | "
+            f"{report['cost_of_transport']:.4f} ± {report['cost_of_transport_std']:.4f} | "
+            f"{serpenoid:.4f} | {report['cost_of_transport'] / serpenoid:.3f} | "
+            f"{held['speed_mps']:.3f} ± {held['speed_mps_std']:.3f} | "
+            f"{held['cost_of_transport']:.4f} ± {held['cost_of_transport_std']:.4f} |"
+        )
+    lines += [
+        "",
+        "Learned gaits against both frontiers at their own speed, with intervals, on the "
+        "held-out starts: [`wave_learning/table.md`](wave_learning/table.md).",
+        "",
+    ]
     return lines
 
 
@@ -168,9 +187,9 @@ def omega_section(study: Study) -> list[str]:
         beats = learned is not None and all(s[k]["high"] < learned[k]["low"] for k in keys)
         if beats:
             beating.append(gait["omega"])
-        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
+        cells = " | ".join(cell(s[k], k) for k in GAIT_METRICS)
         lines.append(
-            f"| {gait['omega']:.2f} | {_rate(s['reach_rate'])} | {cells} | "
+            f"| {gait['omega']:.2f} | {rate(s['reach_rate'])} | {cells} | "
             f"{'yes' if beats else 'no' if learned else '–'} |"
         )
     lines.append("")
@@ -178,8 +197,8 @@ def omega_section(study: Study) -> list[str]:
         lines += [
             "Constant omegas that beat PPO on all three: "
             + (", ".join(f"{w:.2f}" for w in beating) if beating else "none")
-            + f" rad/s (PPO: {_cell(learned['time_to_target_s'], 'time_to_target_s')} s, "
-            f"{_cell(learned['mean_abs_power_w'], 'mean_abs_power_w')} W).",
+            + f" rad/s (PPO: {cell(learned['time_to_target_s'], 'time_to_target_s')} s, "
+            f"{cell(learned['mean_abs_power_w'], 'mean_abs_power_w')} W).",
             "",
         ]
     return lines
@@ -221,16 +240,16 @@ def joint_section(study: Study) -> list[str]:
         recs, hand, opt = study.joints[n], study.gait("hand", n), study.gait("efficient", n)
         cells = [
             fmt_ci(mean_ci(values(recs, "q_average_w")), 3),
-            _cell(mean_ci(values(recs, "cost_of_transport")), "cost_of_transport"),
+            cell(mean_ci(values(recs, "cost_of_transport")), "cost_of_transport"),
             fmt_ci(mean_ci(per_joint(hand["episodes"], n)), 3),
-            _cell(mean_ci(values(hand["episodes"], "cost_of_transport")), "cost_of_transport"),
+            cell(mean_ci(values(hand["episodes"], "cost_of_transport")), "cost_of_transport"),
         ]
         if opt:
             s = gait_stats(opt["episodes"])
             cells += [
-                _rate(s["reach_rate"]),
+                rate(s["reach_rate"]),
                 fmt_ci(mean_ci(per_joint(opt["episodes"], n)), 3),
-                _cell(s["cost_of_transport"], "cost_of_transport"),
+                cell(s["cost_of_transport"], "cost_of_transport"),
             ]
         else:
             cells += ["–", "–", "–"]
@@ -255,9 +274,9 @@ def mode_section(study: Study) -> list[str]:
     ]
     for mode, recs in study.modes.items():
         s = seed_intervals(recs)
-        cells = " | ".join(_cell(s[k], k) for k in GAIT_METRICS)
-        ratio = _ratio_cell(recs, study.front)
-        lines.append(f"| {mode} | {len(recs)} | {_rate(s['reach_rate'])} | {cells} | {ratio} |")
+        cells = " | ".join(cell(s[k], k) for k in GAIT_METRICS)
+        ratio = ratio_cell(recs, study.front)
+        lines.append(f"| {mode} | {len(recs)} | {rate(s['reach_rate'])} | {cells} | {ratio} |")
     return [*lines, "", "![per action mode](report/action_modes.png)", ""]
 
 
@@ -337,6 +356,7 @@ def render(study: Study) -> str:
         *final_metrics_section(study),
         *claims_section(claim_verdicts(study)),
         *matched_speed_section(study),
+        *wave_frontier_section(study),
         *omega_section(study),
         *power_scale_section(study),
         *joint_section(study),
@@ -354,47 +374,3 @@ def render(study: Study) -> str:
         *compute_section(study),
     ]
     return "\n".join(lines) + "\n"
-
-
-README_MARKERS = ("<!-- results: made by python recipes/report.py -->", "<!-- /results -->")
-"""The README's results table lies between these two lines; `recipes/report.py` rewrites it."""
-
-
-def results_table(study: Study) -> str:
-    """The README's results table: every learned gait (per seed) and equation gait (per start)
-    of the 17-joint body, with the cost of transport against the frontier's at the same speed."""
-    keys = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
-    lines = [
-        f"| 17 joints, {study.starts} perturbed starts | n | "
-        + " | ".join(GAIT_METRICS[k] for k in keys)
-        + " | CoT / frontier's at the same speed |",
-        "|---|---|" + "---|" * (len(keys) + 1),
-    ]
-    rows = [(f"PPO, {m} mode" if m != "omega" else "PPO", r) for m, r in study.modes.items()]
-    rows = rows or [("PPO", study.records["PPO"])]
-    rows.insert(1, ("TRPO", study.records["TRPO"]))
-    for kind, name in (("hand", "hand-tuned serpenoid"), ("efficient", "optimized serpenoid")):
-        gait = study.gait(kind)
-        if gait:
-            rows.append((f"{name} (omega {gait['omega']:.2f})", gait["episodes"]))
-    for name, recs in rows:
-        if not recs:
-            continue
-        s = {k: mean_ci(values(recs, k)) for k in keys}
-        cells = [_cell(s[k], k) for k in keys] + [_ratio_cell(recs, study.front)]
-        lines.append(f"| {name} | {len(recs)} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "Mean [95% interval]: a learned gait's over its n seeds (each seed its mean over the "
-        "starts), an equation gait's over its n starts.",
-    ]
-    return "\n".join(lines) + "\n"
-
-
-def with_results(readme: str, table: str) -> str:
-    """`readme` with its results table (between `README_MARKERS`) replaced by `table`."""
-    start, end = README_MARKERS
-    if readme.count(start) != 1 or readme.count(end) != 1 or readme.find(end) < readme.find(start):
-        raise ValueError(f"the README needs one {start!r} line and one {end!r} line after it")
-    head, rest = readme.split(start)
-    return f"{head}{start}\n{table}{end}{rest.split(end, 1)[1]}"
