@@ -42,6 +42,22 @@ def test_speedup(learned, verdict):
     assert claims.speedup(learned, HAND, 0.075).verdict == verdict
 
 
+def test_speedup_tests_the_size_the_paper_s_own_speeds_imply():
+    v = claims.speedup([0.35, 0.351, 0.349], [0.30, 0.301, 0.299], 0.075, 0.35 / 0.30 - 1)
+    assert v.verdict == f"faster: {YES}; 7.5%: excluded; 16.7%: consistent"
+    assert "imply 16.7%" in v.paper
+
+
+@pytest.mark.parametrize(
+    "ppo, verdict",
+    [([0.10, 0.11, 0.12], YES), ([0.30, 0.31, 0.29], NO), ([0.1, 0.4, 0.2], NOT_SHOWN)],
+)
+def test_more_efficient(ppo, verdict):
+    trpo = [0.20, 0.21, 0.19]
+    assert claims.more_efficient(ppo, trpo, (0.152, 0.201), "signed").verdict == verdict
+    assert claims.more_efficient([0.1], trpo, (0.152, 0.201), "signed").verdict == FEW
+
+
 @pytest.mark.parametrize(
     "learned, verdict",
     [([5.0, 5.2, 4.9], YES), ([14.0, 15.0, 14.5], NO), ([2.0, 14.0, 8.0], NOT_SHOWN), ([1], FEW)],
@@ -155,6 +171,18 @@ def test_below_at_every_count(learned, verdict):
     assert claims.below_at_every_count(learned, HAND_Q).verdict == verdict
 
 
+def test_below_at_every_count_corrects_for_the_many_counts():
+    # 14 counts where PPO sits on the hand-tuned gait but for one, marginally above it: a
+    # single Welch test would say "no"; after Holm over 14 counts it is not shown
+    hand = {n: [0.10, 0.11, 0.12, 0.10, 0.11, 0.12] for n in range(5, 19)}
+    learned = {n: list(hand[n]) for n in hand}
+    learned[7] = [v + 0.013 for v in hand[7]]
+    single = welch_diff(learned[7], hand[7])
+    assert single["low"] > 0 and single["p"] * 14 > 0.05  # significant alone, not after Holm
+    v = claims.below_at_every_count(learned, hand)
+    assert v.verdict == NOT_SHOWN and v.numbers["adjusted_p"][7] > 0.05
+
+
 @pytest.mark.parametrize(
     "values, verdict",
     [
@@ -170,10 +198,11 @@ def test_flat_is_an_equivalence_test(values, verdict):
 
 def test_most_efficient_count():
     counts = range(5, 16)
-    # a clear minimum at 10, and no trend
+    # a clear minimum at 10: every other count significantly above it
     valley = {n: [abs(n - 10) * 0.1 + 0.5 + e for e in (0.0, 0.01, -0.01)] for n in counts}
-    assert claims.most_efficient_count(valley).verdict == YES
-    # power rising with the joint count: the lowest is at 5, significantly
+    v = claims.most_efficient_count(valley)
+    assert v.verdict == YES and len(v.numbers["above"]) == 10
+    # power rising with the joint count: 5 to 9 are significantly below 10
     rising = {n: [0.03 * n + e for e in (0.0, 0.01, -0.01)] for n in counts}
     v = claims.most_efficient_count(rising)
     assert v.verdict == NO and v.numbers["best"] == 5 and 5 in v.numbers["beats"]
@@ -181,12 +210,20 @@ def test_most_efficient_count():
     noise = {n: [0.5 + 0.3 * ((n * 7 + k * 3) % 5 - 2) for k in range(3)] for n in counts}
     v = claims.most_efficient_count(noise)
     assert v.numbers["best"] != 10 and v.verdict == NOT_SHOWN
-    # a lopsided valley: lowest at 10, shallow below it and steep above, so power trends up
-    lopsided = {
-        n: [(0.01 if n < 10 else 0.2) * abs(n - 10) + 0.5 + e for e in (0.0, 0.01, -0.01)]
-        for n in counts
+    # the lowest mean at 10 but its neighbours not significantly above it: a point estimate
+    # is not enough
+    bottom = {
+        n: [0.5 + 0.1 * max(abs(n - 10) - 1, 0) + e for e in (0.0, 0.01, -0.01)] for n in counts
     }
-    v = claims.most_efficient_count(lopsided)
-    assert v.numbers["trend"]["p"] < 0.05 and v.numbers["best"] == 10 and v.verdict == YES
+    bottom[10] = [0.499, 0.509, 0.489]
+    v = claims.most_efficient_count(bottom)
+    assert v.numbers["best"] == 10 and v.verdict == NOT_SHOWN
     assert claims.most_efficient_count({5: [0.1], 10: [0.2]}).verdict == FEW
     assert claims.most_efficient_count({5: [0.1, 0.2], 6: [0.3, 0.4]}).verdict == FEW
+
+
+@pytest.mark.parametrize("slope, verdict", [(0.03, YES), (-0.03, NO), (0.0, NOT_SHOWN)])
+def test_count_trend(slope, verdict):
+    values = {n: [0.5 + slope * n + e for e in (0.0, 0.02, -0.02)] for n in range(5, 16)}
+    assert claims.count_trend(values).verdict == verdict
+    assert claims.count_trend({5: [0.1]}).verdict == FEW

@@ -68,26 +68,38 @@ def _pct(x: float) -> str:
     return f"{x:+.0%}"
 
 
-def speedup(learned_speed: Sequence[float], hand_speed: Sequence[float], paper: float) -> Verdict:
+def speedup(
+    learned_speed: Sequence[float],
+    hand_speed: Sequence[float],
+    paper: float,
+    implied: float | None = None,
+) -> Verdict:
     """PPO is `paper` (7.5%) faster than the equation controller: the learned gaits' speeds
-    (one per seed) against the hand-tuned gait's (one per perturbed start)."""
+    (one per seed) against the hand-tuned gait's (one per perturbed start). The paper's own
+    speeds imply another size (`implied`, 16.7% from 0.35 and 0.30 m/s); both are tested."""
     d = welch_diff(learned_speed, hand_speed)
     base = abs(mean_ci(hand_speed)["mean"])
     rel = {k: d[k] / base for k in ("diff", "low", "high")}
+    sizes = [paper] + ([implied] if implied is not None else [])
     if math.isnan(d["low"]):
         verdict = FEW
     else:
         faster = _signed(direction(d["low"], d["high"]), +1)
-        exact = "consistent" if rel["low"] <= paper <= rel["high"] else "excluded"
-        verdict = f"faster: {faster}; {paper:.1%}: {exact}"
+        held = ["consistent" if rel["low"] <= x <= rel["high"] else "excluded" for x in sizes]
+        verdict = f"faster: {faster}; " + "; ".join(
+            f"{x:.1%}: {h}" for x, h in zip(sizes, held, strict=True)
+        )
+    paper_cell = f"{paper:.1%}"
+    if implied is not None:
+        paper_cell += f" in the text; its speeds (0.35 vs 0.30 m/s) imply {implied:.1%}"
     return Verdict(
         "PPO is 7.5% faster than the equation controller",
-        f"{paper:.1%}",
+        paper_cell,
         f"{_pct(rel['diff'])} [{_pct(rel['low'])}, {_pct(rel['high'])}] (Welch p = {d['p']:.2g})",
         verdict,
         "mean speed per seed against the hand-tuned gait over its perturbed starts; the interval "
-        "is the difference's, over the hand-tuned mean; the paper's size is consistent when the "
-        "interval holds it, excluded when not",
+        "is the difference's, over the hand-tuned mean; a size is consistent when the interval "
+        "holds it, excluded when not",
         {"diff": d, "relative": rel},
     )
 
@@ -131,7 +143,7 @@ def matched_speed(ratios: Sequence[float], label: str) -> Verdict:
             f"backwards) and {outside} outside the frontier's speeds are left out of the interval"
         )
     return Verdict(
-        f"{label} saves energy at its speed (against the equation-gait frontier)",
+        f"(ours) {label} saves energy at its speed (against the equation-gait frontier)",
         "not tested in the paper (it compares gaits at different speeds)",
         f"CoT {fmt_ci(ci, 3)}x the frontier's at the same speed",
         verdict,
@@ -176,6 +188,26 @@ def sooner_but_more_power(
         verdict,
         "Welch 95% intervals of the differences over seeds",
         d,
+    )
+
+
+def more_efficient(
+    ppo: Sequence[float], trpo: Sequence[float], paper: tuple[float, float], quantity: str
+) -> Verdict:
+    """PPO is more energy-efficient than TRPO: its power per seed (`quantity`, signed or
+    absolute) significantly below TRPO's is "yes", significantly above is "no"."""
+    d = welch_diff(ppo, trpo)
+    verdict = FEW if math.isnan(d["low"]) else _signed(direction(d["low"], d["high"]), -1)
+    return Verdict(
+        f"PPO is more energy-efficient than TRPO ({quantity} power)",
+        f"{paper[0]:g} vs {paper[1]:g} W (signed power per joint)"
+        + ("" if quantity == "signed" else "; the paper gives no absolute power"),
+        f"PPO {fmt_ci(mean_ci(ppo))} W, TRPO {fmt_ci(mean_ci(trpo))} W; PPO minus TRPO "
+        f"{d['diff']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}] W",
+        verdict,
+        "per-seed means over the perturbed starts, Welch 95% interval of the difference; the "
+        "two gaits run at different speeds (the matched-speed rows compare them fairly)",
+        {"diff": d},
     )
 
 
@@ -235,8 +267,8 @@ def accelerates(changes: Sequence[float], label: str) -> Verdict:
     ci = mean_ci(changes)
     verdict = FEW if math.isnan(ci["low"]) else _signed(direction(ci["low"], ci["high"]), +1)
     return Verdict(
-        f"{label} accelerates its frequency during an episode",
-        "Figs. 4-5",
+        f"(ours) {label} accelerates its frequency during an episode",
+        "not a paper claim (read off Figs. 4-5)",
         f"omega, last third minus first third of the episode: {fmt_ci(ci, 2)} rad/s",
         verdict,
         "per seed, the deterministic episodes from the perturbed starts",
@@ -248,28 +280,27 @@ def below_at_every_count(
     learned: Mapping[int, Sequence[float]], hand: Mapping[int, Sequence[float]]
 ) -> Verdict:
     """PPO uses less power (q_average) than the hand-tuned controller at every joint count:
-    per count, PPO's seeds against the hand-tuned gait's starts."""
+    per count, PPO's seeds against the hand-tuned gait's starts (Welch), with Holm's correction
+    over the counts: "yes" when PPO is significantly below at every count, "no" when it is
+    significantly above at some count, else "not shown"."""
     counts = sorted(set(learned) & set(hand))
     d = {n: welch_diff(learned[n], hand[n]) for n in counts}
-    signs = {n: direction(v["low"], v["high"]) for n, v in d.items()}
     if not counts or any(math.isnan(v["low"]) for v in d.values()):
-        verdict = FEW
-    elif all(s == -1 for s in signs.values()):
-        verdict = YES
-    elif any(s == 1 for s in signs.values()):
-        verdict = NO
+        verdict, adjusted, above, below = FEW, {}, [], []
     else:
-        verdict = NOT_SHOWN
-    above = [n for n, s in signs.items() if s == 1]
-    below = [n for n, s in signs.items() if s == -1]
+        adjusted = dict(zip(counts, holm([d[n]["p"] for n in counts]), strict=True))
+        above = [n for n in counts if d[n]["diff"] > 0 and adjusted[n] < LEVEL]
+        below = [n for n in counts if d[n]["diff"] < 0 and adjusted[n] < LEVEL]
+        verdict = NO if above else YES if len(below) == len(counts) else NOT_SHOWN
     return Verdict(
         "PPO uses less power than the hand-tuned controller at every joint count",
         "Fig. 8",
         f"PPO significantly below at {len(below)}, above at {len(above)} of {len(counts)} "
         f"counts" + (f" (above: {', '.join(map(str, above))})" if above else ""),
         verdict,
-        "q_average (signed power per joint), Welch 95% interval per count",
-        {"diff": d},
+        f"q_average (signed power per joint), Welch tests per count, Holm-adjusted over the "
+        f"{len(counts)} counts",
+        {"diff": d, "adjusted_p": adjusted},
     )
 
 
@@ -298,13 +329,10 @@ def flat(values: Mapping[int, Sequence[float]], margin_fraction: float, label: s
 def most_efficient_count(values: Mapping[int, Sequence[float]], claimed: int = 10) -> Verdict:
     """`claimed` (10) joints is the most efficient: lowest q_average over joint counts.
 
-    Picking the lowest of 14 means and testing it alone against `claimed` would overstate the
-    evidence, so every other count is tested against it (Welch) with Holm's correction for that
-    family, and the linear trend of q_average in the joint count over every run is tested
-    beside it: "no" if a count beats it after correction, or if a significant trend leads to
-    the end of the range away from `claimed` and that end has the lowest mean; "yes" if
-    `claimed` has the lowest mean; else "not shown".
-    """
+    Every other count is tested against `claimed` (Welch), with Holm's correction over that
+    family: "yes" when every other count is significantly above `claimed`, "no" when some count
+    is significantly below it, else "not shown". The linear trend is its own row
+    (`count_trend`)."""
     claim = f"{claimed} joints is the most efficient"
     means = {n: mean_ci(v)["mean"] for n, v in values.items()}
     if claimed not in values or min((len(v) for v in values.values()), default=0) < 2:
@@ -314,33 +342,41 @@ def most_efficient_count(values: Mapping[int, Sequence[float]], claimed: int = 1
     tests = {n: welch_diff(values[n], values[claimed]) for n in others}
     adjusted = dict(zip(others, holm([tests[n]["p"] for n in others]), strict=True))
     beats = [n for n in others if means[n] < means[claimed] and adjusted[n] < LEVEL]
-    x = [n for n, vs in values.items() for _ in vs]
-    trend = linear_trend(x, [v for vs in values.values() for v in vs])
-    end = min(values) if trend["slope"] > 0 else max(values)
-    # a significant trend counts against the claim only where it leads: to an end of the range
-    # that has the lowest mean (a lopsided valley around `claimed` has a trend too)
-    trend_away = trend["p"] < LEVEL and end != claimed and best == end
-    if beats or trend_away:
-        verdict = NO
-    elif best == claimed:
-        verdict = YES
-    else:
-        verdict = NOT_SHOWN
+    above = [n for n in others if means[n] > means[claimed] and adjusted[n] < LEVEL]
+    verdict = NO if beats else YES if others and len(above) == len(others) else NOT_SHOWN
     lower = [n for n in others if means[n] < means[claimed]]
-    note = f"{len(lower)} of {len(others)} other counts have a lower mean than {claimed}"
+    note = (
+        f"Holm-adjusted Welch tests of each of the {len(others)} other counts against "
+        f"{claimed}: {len(above)} significantly above, {len(beats)} significantly below; "
+        f"{len(lower)} have a lower mean"
+    )
     if lower:
         strongest = min(lower, key=adjusted.get)
-        note += (
-            f"; the strongest, {strongest} joints, has Holm-adjusted Welch p = "
-            f"{adjusted[strongest]:.2g} ({len(others)} tests)"
-        )
+        note += f" (the strongest, {strongest} joints, adjusted p = {adjusted[strongest]:.2g})"
     return Verdict(
         claim,
         "Fig. 8",
         f"lowest mean q_average at {best} joints ({fmt_ci(mean_ci(values[best]), 3)} W); "
-        f"q_average changes by {trend['slope']:+.3f} [{trend['low']:+.3f}, {trend['high']:+.3f}] "
-        f"W per added joint (p = {trend['p']:.1g}, {trend['n']} runs)",
+        f"{claimed} joints {fmt_ci(mean_ci(values[claimed]), 3)} W",
         verdict,
         note,
-        {"best": best, "beats": beats, "trend": trend, "adjusted_p": adjusted},
+        {"best": best, "beats": beats, "above": above, "adjusted_p": adjusted},
+    )
+
+
+def count_trend(values: Mapping[int, Sequence[float]]) -> Verdict:
+    """(Ours.) q_average rises with the joint count: the linear trend over every run, "yes"
+    if its slope's interval lies above 0, "no" if below, else "not shown"."""
+    x = [n for n, vs in values.items() for _ in vs]
+    trend = linear_trend(x, [v for vs in values.values() for v in vs])
+    sign = direction(trend["low"], trend["high"])
+    verdict = FEW if math.isnan(trend["low"]) else _signed(sign, +1)
+    return Verdict(
+        "(ours) PPO's q_average rises with the joint count",
+        "not a paper claim (Fig. 8 shows a minimum at 10)",
+        f"{trend['slope']:+.3f} [{trend['low']:+.3f}, {trend['high']:+.3f}] W per added joint "
+        f"(p = {trend['p']:.1g}, {trend['n']} runs)",
+        verdict,
+        "linear trend of each run's q_average in its joint count, 95% interval of the slope",
+        {"trend": trend},
     )

@@ -36,8 +36,11 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
     ppo, trpo = study.records.get("PPO", []), study.records.get("TRPO", [])
     saving = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"] - 1
     if ppo:
+        implied = PAPER_RESULTS["PPO"]["speed_mps"] / PAPER_RESULTS["serpenoid"]["speed_mps"] - 1
         out.append(
-            claims.speedup(values(ppo, "speed_mps"), values(hand, "speed_mps"), PAPER_SPEEDUP)
+            claims.speedup(
+                values(ppo, "speed_mps"), values(hand, "speed_mps"), PAPER_SPEEDUP, implied
+            )
         )
         for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
             out.append(claims.power_saving(values(ppo, key), values(hand, key), saving, quantity))
@@ -55,6 +58,9 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
                 )
             )
         )
+        paper = (PAPER_RESULTS["PPO"]["mean_power_w"], PAPER_RESULTS["TRPO"]["mean_power_w"])
+        for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
+            out.append(claims.more_efficient(values(ppo, key), values(trpo, key), paper, quantity))
         drops = [[return_drops(d) for d in study.runs[a]] for a in ("PPO", "TRPO")]
         out.append(claims.consistency(*drops, "mean fall of the binned training return"))
     for label in study.runs:
@@ -76,4 +82,5 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
         out.append(claims.below_at_every_count(learned, hand_q))
         out.append(claims.flat(hand_q, FLAT_MARGIN, "hand-tuned"))
         out.append(claims.most_efficient_count(learned))
+        out.append(claims.count_trend(learned))
     return out
