@@ -189,14 +189,15 @@ def test_report_is_rendered_from_run_directories(tmp_path):
         if row.startswith("| ") and len(row.split(" | ")) == 5
     }
     assert (
-        verdicts["PPO is 7.5% faster than the equation controller"] == "faster: yes; 7.5%: excluded"
+        verdicts["PPO is 7.5% faster than the equation controller"]
+        == "faster: yes; 7.5%: excluded; 16.7%: excluded"
     )
     assert verdicts["PPO uses less power than the equation controller (absolute)"] == "no"
     # TRPO 3.5 s sooner (interval [-5.6, -1.4]) at 6 W more: the paper's direction, significantly
     assert verdicts["TRPO arrives sooner but uses more power than PPO"] == "yes"
     # TRPO's omega falls from 1.8 to 1.5, 1.45, 1.4 over an episode: it decelerates
-    assert verdicts["TRPO accelerates its frequency during an episode"] == "no"
-    assert verdicts["PPO accelerates its frequency during an episode"] == "not shown"
+    assert verdicts["(ours) TRPO accelerates its frequency during an episode"] == "no"
+    assert verdicts["(ours) PPO accelerates its frequency during an episode"] == "not shown"
     # the fake curves rise by about 1.9 over the last fifth, inside a 5% margin of the curve's
     # range (about 4.3): converged
     assert verdicts["PPO converges within 100k frames"] == "yes"
