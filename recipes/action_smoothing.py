@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl.cli import run_recipe
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic
 from snake_trl.sim.batch import SnakeBatch
 from snake_trl.sim.config import SnakeConfig
@@ -76,7 +76,7 @@ def main(argv):
     parser.add_argument("--taus", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 4.0])
     parser.add_argument("--snakes", type=int, default=4)
     parser.add_argument("--steps", type=int, default=600)
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if args.noise < 0 or min(args.taus) <= 0 or args.snakes < 1 or args.steps < 1:
         parser.error(
             f"--noise {args.noise} --taus {args.taus} --snakes {args.snakes} --steps {args.steps}"

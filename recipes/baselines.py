@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl import SnakeConfig
-from snake_trl.cli import run_recipe
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic
 from snake_trl.infra.sweep import parse_ints
 from snake_trl.sim.checks import ConfigError
@@ -92,7 +92,7 @@ def main(argv):
     parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("artifacts/baselines"))
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     joints = parse_ints(args.joints, 2, 64)
     if not 2 <= args.starts <= 1000 or args.jobs < 1:
         parser.error(

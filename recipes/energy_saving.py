@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from snake_trl.cli import run_recipe
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.studies.energy import run_study
 
 
@@ -36,7 +36,7 @@ def main(argv):
     parser.add_argument(
         "--best-out", type=Path, help="copy the best seed within the bounds (and its scores) here"
     )
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if not 1 <= args.starts <= 1000:
         parser.error(f"--starts {args.starts} is out of range; accepted: 1 to 1000")
     for sweep in args.sweeps:

@@ -29,6 +29,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.cli import parse_args
 from snake_trl.train import evolution
 
 OUT = Path("artifacts/wave_learning/es_feedback")
@@ -117,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="seeds at once")
     parser.add_argument("--generations", type=int, default=evolution.GENERATIONS)
     parser.add_argument("--popsize", type=int, default=evolution.POPSIZE)
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     try:
         seeds = parse_ints(args.seeds, 0, 2**31 - 1)
     except ValueError as err:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import imageio.v2 as imageio
 
-from snake_trl.cli import run_recipe
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_atomic, write_json_atomic
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import ConfigError
@@ -93,7 +93,7 @@ def main(argv):
         "--video", choices=VIDEO_FORMATS, default="gif", help="each gait's first episode as"
     )
     parser.add_argument("--no-gif", action="store_true", help="the same as --video none")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
     if args.frame_every < 1:

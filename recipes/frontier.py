@@ -26,6 +26,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.cli import parse_args
 from snake_trl.studies.frontier import SPACE, hand_tuned_gait
 
 OUT = Path("artifacts/serpenoid/frontier")
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="joint counts at once")
     parser.add_argument("--out", type=Path, default=OUT, help="journals, trials, figure")
     parser.add_argument("--data", type=Path, default=DATA, help="the frontier file to write")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     try:
         joints = parse_ints(args.joints, 2, 64)
     except ValueError as err:

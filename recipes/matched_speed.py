@@ -24,7 +24,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.cli import run_recipe
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import copy_run
 from snake_trl.sim.config import SnakeConfig
@@ -47,7 +47,7 @@ def main(argv):
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--best-out", type=Path, help="copy the chosen seed here")
     parser.add_argument("--jobs", type=int, default=2, help="runs scored at once")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if args.jobs < 1:
         parser.error(f"--jobs={args.jobs}; accepted: an integer >= 1")
     for sweep in args.sweeps:

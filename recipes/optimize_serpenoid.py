@@ -26,6 +26,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.cli import parse_args
 from snake_trl.infra.files import write_csv_atomic, write_text_atomic
 from snake_trl.studies.frontier import SPACE
 
@@ -124,7 +125,7 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--jobs", type=int, default=os.cpu_count(), help="joint counts at once")
     parser.add_argument("--out", type=Path, default=ROOT / "artifacts/serpenoid/optimized")
     parser.add_argument("--data", type=Path, default=ROOT / "envs/optimized_serpenoid.json")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if args.trials < 0 or args.jobs < 1:
         parser.error(f"--trials={args.trials} --jobs={args.jobs}; accepted: trials >= 0, jobs >= 1")
     args.out.mkdir(parents=True, exist_ok=True)

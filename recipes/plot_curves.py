@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from snake_trl.cli import parse_args
 from snake_trl.studies.plots import plot_curves
 
 
@@ -23,7 +24,7 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--out", type=Path, help="default: <first run>/<metric>.png")
     parser.add_argument("--bins", type=int, default=30)
     parser.add_argument("--title")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if args.out is None:
         args.out = args.runs[0] / f"{args.metric.replace('/', '_')}.png"
     try:

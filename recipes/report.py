@@ -21,7 +21,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from snake_trl.cli import run_recipe
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_text_atomic
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.sim.metrics import summarize_starts
@@ -58,7 +58,7 @@ def main(argv):
     parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
     parser.add_argument("--readme", type=Path, default=Path("README.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip Figs. 4-5")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if not 2 <= args.starts <= 1000:
         parser.error(f"--starts {args.starts} is out of range; accepted: 2 to 1000")
     try:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl import SnakeConfig, preset_names
+from snake_trl.cli import parse_args
 from snake_trl.infra.files import write_text_atomic
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
@@ -61,7 +62,7 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--table", type=int, nargs="+", metavar="JOINTS")
     parser.add_argument("--omega-sweep", type=float, nargs=3, metavar=("LOW", "HIGH", "STEP"))
     parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid"))
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     args.out.mkdir(parents=True, exist_ok=True)
     bad = [n for n in [args.joints, *(args.table or [])] if n is not None]
     bad = [n for n in bad if not MIN_JOINTS <= n <= MAX_JOINTS]

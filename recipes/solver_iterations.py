@@ -23,6 +23,8 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.cli import parse_args
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "artifacts" / "physics" / "solver_iterations.csv"
 GRID = list(itertools.product([0.1, 0.2, 0.3, 0.5], [0.4, 0.8, 1.2, 1.6], [0.4, 0.8]))
@@ -45,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="episodes at once")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if args.jobs < 1:
         parser.error(f"--jobs={args.jobs} is out of range; accepted: >= 1")
     calls = [(gait, n) for gait in GRID for n in COUNTS]

@@ -15,6 +15,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.cli import parse_args
 from snake_trl.infra.files import write_csv_atomic
 
 PAPER_TIME_S = 33.0
@@ -50,7 +51,7 @@ def run(params):
 def main(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid/tuning.csv"))
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     grid = list(itertools.product([0.2, 0.3, 0.4], [0.4, 0.45, 0.5, 0.55, 0.6], [0.4, 0.5, 0.6]))
     with ProcessPoolExecutor(os.cpu_count()) as pool:
         rows = list(pool.map(run, grid))

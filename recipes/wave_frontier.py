@@ -25,6 +25,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from snake_trl.cli import parse_args
 from snake_trl.studies.matched import HELD_OUT_STARTS
 from snake_trl.studies.matched import SELECTION_STARTS as REPORT_STARTS
 
@@ -157,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="searches at once")
     parser.add_argument("--out", type=Path, default=OUT, help="journals, results, figure")
     parser.add_argument("--data", type=Path, default=DATA, help="the frontier file to write")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     try:
         joints = parse_ints(args.joints, 5, 64)
     except ValueError as err:

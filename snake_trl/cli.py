@@ -117,3 +117,41 @@ def run_recipe(main, argv: list[str]) -> int:
         where = f": {err.filename}" if err.filename else ""
         print(f"error: {err.strerror or err}{where}", file=sys.stderr)
         raise SystemExit(1) from None
+
+
+def parse_args(parser, argv: list[str]):
+    """``parser.parse_args(argv)``, where a ``config=<file>`` argument (YAML or JSON) gives the
+    command's flags as a mapping: ``out: artifacts/x`` is ``--out artifacts/x``, a list is
+    several values, ``true`` a bare switch (``false`` leaves it off), and a positional is named
+    by its own name (``sweeps: [a, b]``). Flags on the command line after it win; an unknown
+    key is an error that lists the accepted ones."""
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.config import read_config_file
+
+    files = [a for a in argv if a.startswith("config=")]
+    if not files:
+        return parser.parse_args(argv)
+    if len(files) > 1:
+        parser.error(f"config= is given {len(files)} times; accepted: once")
+    from omegaconf import OmegaConf
+
+    try:
+        given = OmegaConf.to_container(read_config_file(files[0].split("=", 1)[1]))
+    except ConfigError as err:
+        parser.error(str(err))
+    actions = {a.dest: a for a in parser._actions if a.dest != "help"}
+    flags, positionals = [], []
+    for key, value in given.items():
+        action = actions.get(str(key).replace("-", "_"))
+        if action is None:
+            accepted = ", ".join(sorted(actions))
+            parser.error(f"{files[0]}: {key!r} is not a setting; accepted: {accepted}")
+        values = [str(v) for v in value] if isinstance(value, list) else [str(value)]
+        if not action.option_strings:
+            positionals += values
+        elif action.nargs == 0:  # a switch
+            flags += [action.option_strings[-1]] if value is True else []
+        else:
+            flags += [action.option_strings[-1], *values]
+    rest = [a for a in argv if a not in files]
+    return parser.parse_args([*positionals, *flags, *rest])

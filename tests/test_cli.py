@@ -90,3 +90,40 @@ def test_recipes_that_do_not_train_refuse_bad_input_without_loading_torch():
     assert len(light) > 10
     out = subprocess.run([sys.executable, "-c", PROBE, *light], capture_output=True, text=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr[-2000:]
+
+
+def test_a_config_file_gives_an_argparse_command_its_flags(tmp_path, capsys):
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="x")
+    parser.add_argument("runs", nargs="+")
+    parser.add_argument("--out")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--best-out")
+    parser.add_argument("--no-gif", action="store_true")
+    config = tmp_path / "run.yaml"
+    config.write_text("runs: [a, b]\nout: o\njobs: 3\nbest_out: best\nno_gif: true\n")
+    args = cli.parse_args(parser, [f"config={config}", "--jobs", "4"])
+    assert (args.runs, args.out, args.jobs, args.best_out, args.no_gif) == (
+        ["a", "b"],
+        "o",
+        4,
+        "best",
+        True,
+    )
+    assert cli.parse_args(parser, ["a", "--out", "p"]).out == "p"  # no file: argparse alone
+    config.write_text("outt: o\n")
+    with pytest.raises(SystemExit) as exit_:
+        cli.parse_args(parser, ["a", f"config={config}"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "'outt' is not a setting; accepted: best_out, jobs, no_gif, out, runs" in err
+
+
+def test_a_recipe_reads_its_flags_from_a_config_file(tmp_path):
+    from conftest import run_in_process
+
+    config = tmp_path / "frontier.yaml"
+    config.write_text("joints: '17'\ntrials: 0\n")
+    proc = run_in_process("frontier.py", f"config={config}")
+    assert proc.returncode == 2 and "--trials=0" in proc.stderr.strip().splitlines()[-1]
