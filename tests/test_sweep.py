@@ -12,7 +12,14 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, run_in_process, run_script
 
-from snake_trl.infra.sweep import RunSpec, expand_grid, parse_ints, read_status, run_sweep
+from snake_trl.infra.sweep import (
+    STARTED,
+    RunSpec,
+    expand_grid,
+    parse_ints,
+    read_status,
+    run_sweep,
+)
 
 # A stand-in recipe: seed 1 crashes, seed 2 dies part-way once (leaving last.pt), the rest
 # finish; every call is appended to calls.txt next to the run directories.
@@ -216,6 +223,37 @@ def test_a_corrupt_status_on_a_finished_run_never_retrains_it(tmp_path, fake_com
     assert results["fake__paper__s0"]["status"] == "ok"
     assert "status.json was unreadable" in read_status(run)["recovered"]
     assert {p.name: p.read_bytes() for p in run.iterdir() if p.name != "status.json"} == finished
+
+
+def test_a_run_an_orphan_finished_is_timed_from_its_files_not_as_0_s(tmp_path, fake_command):
+    """A sweep killed with -9 leaves its recipe running (it holds the lock) and never records
+    how that attempt ended; the next sweep finds the run finished and records the attempt with
+    the time from the log's start line to eval.json, not as an attempt of 0 s."""
+    root = tmp_path / "sweep"
+    specs = expand_grid(["fake"], ["paper"], [0])
+    run_sweep(specs, root, fake_command, progress=False)
+    run = root / "fake__paper__s0"
+    log = (run / "log.txt").read_text()
+    assert log.startswith(STARTED)
+    # the killed sweep recorded an earlier stopped attempt only; its orphan started at t0 and
+    # wrote eval.json 42 s later
+    stopped = {"status": "stopped", "seconds": 5.0, "host": "h"}
+    (run / "status.json").write_text(json.dumps({"status": "stopped", "attempts": [stopped]}))
+    t0 = (run / "eval.json").stat().st_mtime - 42.0
+    (run / "log.txt").write_text(log + f"{STARTED}{t0:.1f} on orphan-host\n$ recipe\n")
+    (root / "calls.txt").unlink()
+    run_sweep(specs, root, fake_command, progress=False)
+    assert not (root / "calls.txt").exists(), "the finished run was not started again"
+    status = read_status(run)
+    *_, unseen = status["attempts"]
+    assert status["attempts"][0] == stopped and len(status["attempts"]) == 2
+    assert unseen["status"] == "ok" and unseen["host"] == "orphan-host"
+    assert abs(unseen["seconds"] - 42.0) < 0.2 and "orphan" in unseen["note"]
+    assert abs(status["total_seconds"] - 47.0) < 0.2
+    # a run that its last attempt already finished gets no new attempt on a re-check
+    (run / "status.json").write_text(json.dumps({"status": "stopped", "attempts": [unseen]}))
+    run_sweep(specs, root, fake_command, progress=False)
+    assert read_status(run)["attempts"] == [unseen]
 
 
 def test_a_run_killed_before_its_first_checkpoint_is_restarted_and_its_files_kept(

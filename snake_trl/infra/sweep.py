@@ -165,15 +165,18 @@ def run_one(
     try:
         earlier = read_status(run_dir)
         status = _run_locked(lock, command, run_dir, cwd, expected)
-        seconds = round(time.time() - start, 1)
-        attempt = {"status": status["status"], "seconds": seconds, "host": os.uname().nodename}
-        attempts = [*_attempts(earlier), attempt]
+        if status.pop("launched"):
+            seconds = round(time.time() - start, 1)
+            attempt = {"status": status["status"], "seconds": seconds, "host": os.uname().nodename}
+        else:  # its files say it finished: an attempt this sweep did not see end, or none
+            attempt = _unseen_attempt(run_dir, earlier)
+        attempts = [*_attempts(earlier), *([attempt] if attempt else [])]
         status.update(
             spec=spec,
-            seconds=seconds,
-            host=attempt["host"],
+            seconds=attempts[-1]["seconds"] if attempts else None,
+            host=attempts[-1]["host"] if attempts else None,
             attempts=attempts,
-            total_seconds=round(sum(a["seconds"] for a in attempts), 1),
+            total_seconds=round(sum(a["seconds"] or 0 for a in attempts), 1),
         )
         write_json_atomic(status, run_dir / STATUS)
     except Exception:  # recording failed (a full disk, a vanished directory): say so
@@ -181,6 +184,37 @@ def run_one(
     finally:
         lock.release()
     return status
+
+
+STARTED = "# attempt started at "
+"""The line `run_one` writes to a run's ``log.txt`` as it starts a recipe: the epoch seconds and
+the host, so an attempt that ends unseen (a killed sweep's orphan) can be timed after the fact."""
+
+
+def _unseen_attempt(run_dir: Path, earlier: dict | None) -> dict | None:
+    """The attempt that finished a run without this sweep seeing it end, timed from its files:
+    from its ``log.txt`` start line to its ``eval.json``. None if the last recorded attempt
+    already finished it (nothing new ran)."""
+    recorded = _attempts(earlier)
+    if recorded and recorded[-1]["status"] == "ok":
+        return None
+    started, host = None, None
+    with contextlib.suppress(OSError):
+        lines = (run_dir / "log.txt").read_text(errors="replace").splitlines()
+        last = [line for line in lines if line.startswith(STARTED)]
+        if last:
+            stamp, _, host = last[-1][len(STARTED) :].partition(" on ")
+            with contextlib.suppress(ValueError):
+                started = float(stamp)
+    ended = (run_dir / "eval.json").stat().st_mtime
+    seconds = round(ended - started, 1) if started is not None and ended >= started else None
+    return {
+        "status": "ok",
+        "seconds": seconds,
+        "host": host or None,
+        "note": "finished by a process this sweep did not see end (a killed sweep's orphan); "
+        + ("timed from its log and eval.json" if seconds is not None else "its time is unknown"),
+    }
 
 
 def _attempts(status: dict | None) -> list[dict]:
@@ -212,7 +246,7 @@ def _run_locked(
     if (run_dir / STATUS).exists() and read_status(run_dir) is None:
         note["recovered"] = f"{STATUS} was unreadable; the run's own files decided"
     if done(run_dir, expected):
-        return {"status": "ok", "returncode": None, **note}
+        return {"status": "ok", "returncode": None, "launched": False, **note}
     args = list(command)
     if (run_dir / "last.pt").is_file():
         args.append(f"resume={run_dir / 'last.pt'}")
@@ -224,6 +258,7 @@ def _run_locked(
         note["abandoned"] = f"the files of an attempt without a checkpoint moved to {aside}"
     try:
         with (run_dir / "log.txt").open("a") as log:
+            log.write(f"{STARTED}{time.time():.1f} on {os.uname().nodename}\n")
             log.write(f"$ {' '.join(args)}\n")
             log.flush()
             proc = subprocess.Popen(
@@ -240,7 +275,8 @@ def _run_locked(
                     _CHILDREN.discard(proc)
             log.write(stderr)
     except Exception:  # the run could not even start: record that, like any failure
-        return {"status": "failed", "error": traceback.format_exc(limit=3), "returncode": None}
+        error = traceback.format_exc(limit=3)
+        return {"status": "failed", "error": error, "returncode": None, "launched": True}
     tail = "\n".join(stderr.strip().splitlines()[-ERROR_LINES:])
     if proc.returncode == 0 and done(run_dir, expected):
         status = {"status": "ok"}
@@ -248,7 +284,7 @@ def _run_locked(
         status = {"status": "stopped", "error": f"stopped (exit code {proc.returncode}): {tail}"}
     else:
         status = {"status": "failed", "error": f"exit code {proc.returncode}: {tail}"}
-    return {**status, "returncode": proc.returncode, **note}
+    return {**status, "returncode": proc.returncode, "launched": True, **note}
 
 
 def run_sweep(

@@ -68,7 +68,7 @@ def run_record(run: Path, cache: Path, starts: int) -> dict:
         "q_average_w": means["mean_power_w"] / n,  # the paper's Eq. 7
         "abs_power_per_joint_w": means["mean_abs_power_w"] / n,
         "attempts": len(attempts),
-        "compute_s": float(sum(a["seconds"] for a in attempts)),
+        "compute_s": float(sum(a["seconds"] or 0 for a in attempts)),  # None: not timed
         "train_s": float(
             sum(read_scalar(run, f"charts/{k}")[:, 1].sum() for k in ("collect_s", "update_s"))
         ),
