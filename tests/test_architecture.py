@@ -59,3 +59,14 @@ def test_every_module_and_recipe_stays_small():
         if (n := len(path.read_text().splitlines())) > limit
     ]
     assert not long, long
+
+
+def test_every_layer_is_a_package_the_wheel_carries():
+    import tomllib
+
+    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"
+    ]
+    folders = {f"snake_trl.{p.parent.name}" for p in PACKAGE.glob("*/__init__.py")}
+    assert folders == {f"snake_trl.{layer}" for layer in ALLOWED}
+    assert folders <= set(packages), sorted(folders - set(packages))
