@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import os
 import signal
 import subprocess
@@ -46,8 +45,8 @@ import tqdm
 from snake_trl.infra.files import write_json_atomic
 from snake_trl.infra.lock import LockHeld, RunLock
 from snake_trl.infra.rundir import config_differences, finished_run, recorded_config, run_files
+from snake_trl.infra.status import STARTED, STATUS, attempts_of, read_status, unseen_attempt
 
-STATUS = "status.json"
 ERROR_LINES = 20
 _CHILDREN: set[subprocess.Popen] = set()
 """The recipe processes the local pool's threads are waiting on, for a stop to reach."""
@@ -128,14 +127,6 @@ def parse_ints(text: str, low: int = 0, high: int = 2**32 - 1) -> list[int]:
     return out
 
 
-def read_status(run_dir: Path) -> dict | None:
-    try:
-        status = json.loads((Path(run_dir) / STATUS).read_text())
-    except (OSError, ValueError):
-        return None
-    return status if isinstance(status, dict) and "status" in status else None
-
-
 def run_one(
     spec: dict, command: list[str], run_dir: str, cwd: str, expected: dict | None = None
 ) -> dict:
@@ -169,8 +160,8 @@ def run_one(
             seconds = round(time.time() - start, 1)
             attempt = {"status": status["status"], "seconds": seconds, "host": os.uname().nodename}
         else:  # its files say it finished: an attempt this sweep did not see end, or none
-            attempt = _unseen_attempt(run_dir, earlier)
-        attempts = [*_attempts(earlier), *([attempt] if attempt else [])]
+            attempt = unseen_attempt(run_dir, earlier)
+        attempts = [*attempts_of(earlier), *([attempt] if attempt else [])]
         status.update(
             spec=spec,
             seconds=attempts[-1]["seconds"] if attempts else None,
@@ -184,47 +175,6 @@ def run_one(
     finally:
         lock.release()
     return status
-
-
-STARTED = "# attempt started at "
-"""The line `run_one` writes to a run's ``log.txt`` as it starts a recipe: the epoch seconds and
-the host, so an attempt that ends unseen (a killed sweep's orphan) can be timed after the fact."""
-
-
-def _unseen_attempt(run_dir: Path, earlier: dict | None) -> dict | None:
-    """The attempt that finished a run without this sweep seeing it end, timed from its files:
-    from its ``log.txt`` start line to its ``eval.json``. None if the last recorded attempt
-    already finished it (nothing new ran)."""
-    recorded = _attempts(earlier)
-    if recorded and recorded[-1]["status"] == "ok":
-        return None
-    started, host = None, None
-    with contextlib.suppress(OSError):
-        lines = (run_dir / "log.txt").read_text(errors="replace").splitlines()
-        last = [line for line in lines if line.startswith(STARTED)]
-        if last:
-            stamp, _, host = last[-1][len(STARTED) :].partition(" on ")
-            with contextlib.suppress(ValueError):
-                started = float(stamp)
-    ended = (run_dir / "eval.json").stat().st_mtime
-    seconds = round(ended - started, 1) if started is not None and ended >= started else None
-    return {
-        "status": "ok",
-        "seconds": seconds,
-        "host": host or None,
-        "note": "finished by a process this sweep did not see end (a killed sweep's orphan); "
-        + ("timed from its log and eval.json" if seconds is not None else "its time is unknown"),
-    }
-
-
-def _attempts(status: dict | None) -> list[dict]:
-    """The attempts an earlier ``status.json`` recorded (one, for a file from before attempts
-    were listed)."""
-    if not status:
-        return []
-    if isinstance(status.get("attempts"), list):
-        return status["attempts"]
-    return [{k: status.get(k) for k in ("status", "seconds", "host")}]
 
 
 SWEEP_MAY_CHANGE = ("resume", "logger.run_dir", "logger.progress_bar")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import copy_run, read_eval
-from snake_trl.infra.sweep import read_status
+from snake_trl.infra.status import read_status
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig

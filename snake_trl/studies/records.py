@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl.infra.rundir import finished_run, read_eval, read_scalar
-from snake_trl.infra.sweep import read_status
+from snake_trl.infra.status import read_status
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import summarize_starts
 from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
