@@ -119,7 +119,7 @@ def run_recipe(main, argv: list[str]) -> int:
         raise SystemExit(1) from None
 
 
-def parse_args(parser, argv: list[str]):
+def parse_args(parser, argv: list[str] | None = None):
     """``parser.parse_args(argv)``, where a ``config=<file>`` argument (YAML or JSON) gives the
     command's flags as a mapping: ``out: artifacts/x`` is ``--out artifacts/x``, a list is
     several values, ``true`` a bare switch (``false`` leaves it off), and a positional is named
@@ -128,6 +128,7 @@ def parse_args(parser, argv: list[str]):
     from snake_trl.sim.checks import ConfigError
     from snake_trl.train.config import read_config_file
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     files = [a for a in argv if a.startswith("config=")]
     if not files:
         return parser.parse_args(argv)

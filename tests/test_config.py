@@ -140,6 +140,23 @@ def test_a_config_file_sets_fields_under_the_command_line(tmp_path):
         parse_config(PPO, ["config=nowhere.yaml"])
 
 
+@pytest.mark.parametrize("path", ["runs/a #1", "runs/two\nlines", "runs/\udcff", "runs/{x}: [y]"])
+def test_a_path_from_the_command_line_is_taken_literally(path):
+    """A text value is never YAML: `#` starts no comment, a newline or a byte that is not
+    UTF-8 is kept, so a run writes into exactly the directory named."""
+    cfg = parse_config(PPO, [f"logger.run_dir={path}", f"resume={path}/last.pt"])
+    assert cfg.logger.run_dir == path and cfg.resume == f"{path}/last.pt"
+    assert parse_config(PPO, [f"env.preset={path}"]).env.preset == path
+
+
+def test_null_and_numbers_keep_their_meaning_beside_literal_text():
+    cfg = parse_config(PPO, ["logger.run_dir=null", "seed=3", "env.overrides.reset_noise=0.05"])
+    assert cfg.logger.run_dir is None and cfg.seed == 3
+    assert dict(cfg.env.overrides) == {"reset_noise": 0.05}
+    with pytest.raises(ConfigError, match="run_dirr"):
+        parse_config(PPO, ["logger.run_dirr=x"])
+
+
 def test_help_lists_every_group_with_defaults_and_docs():
     text = config_help(PPO, "PPO learns the gait.")
     assert text.startswith("PPO learns the gait.")

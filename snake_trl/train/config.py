@@ -15,6 +15,7 @@ import importlib.util
 import inspect
 import sys
 import textwrap
+import typing
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -207,12 +208,34 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
     files = [read_config_file(a.split("=", 1)[1]) for a in argv if a.startswith("config=")]
     argv = [a for a in argv if not a.startswith("config=")]
     try:
-        merged = OmegaConf.merge(
-            OmegaConf.structured(schema), base or {}, *files, OmegaConf.from_dotlist(argv)
-        )
+        args = [_override(schema, a) for a in argv]
+        merged = OmegaConf.merge(OmegaConf.structured(schema), base or {}, *files, *args)
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ConfigError(str(err).splitlines()[0] + _where(err)) from None
+
+
+def _override(schema: type, arg: str):
+    """One ``key=value`` argument as a config tree. A value for a text field (a path, a name)
+    is taken literally: ``logger.run_dir=runs/a #1`` is that whole path, never YAML with a
+    comment; ``null`` is None where the field admits it. Other values are parsed as YAML."""
+    key, value = arg.split("=", 1)
+    cls, hint = schema, None
+    for part in key.split("."):
+        fields = (
+            {f.name: f for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else {}
+        )
+        if part not in fields:
+            return OmegaConf.from_dotlist([arg])  # not a field: OmegaConf names the key
+        hint = typing.get_type_hints(cls)[part]
+        cls = hint
+    if hint not in (str, str | None):
+        return OmegaConf.from_dotlist([arg])
+    literal = None if value == "null" and hint is not str else value
+    tree = literal
+    for part in reversed(key.split(".")):
+        tree = {part: tree}
+    return OmegaConf.create(tree)
 
 
 def read_config_file(path: str):
