@@ -227,3 +227,18 @@ def test_count_trend(slope, verdict):
     values = {n: [0.5 + slope * n + e for e in (0.0, 0.02, -0.02)] for n in range(5, 16)}
     assert claims.count_trend(values).verdict == verdict
     assert claims.count_trend({5: [0.1]}).verdict == FEW
+
+
+@pytest.mark.parametrize(
+    "trpo, verdict",
+    [
+        ([500.0, 510.0, 490.0], YES),
+        ([900.0, 910.0, 890.0], NO),
+        ([400.0, 1000.0, 700.0], NOT_SHOWN),
+    ],
+)
+def test_trains_sooner(trpo, verdict):
+    ppo = [700.0, 710.0, 690.0]
+    v = claims.trains_sooner(trpo, ppo, (100_000, 100_000))
+    assert v.verdict == verdict and "100k and 100k frames" in v.ours
+    assert claims.trains_sooner([500.0], ppo, (1, 1)).verdict == FEW

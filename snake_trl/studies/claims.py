@@ -211,6 +211,24 @@ def more_efficient(
     )
 
 
+def trains_sooner(trpo: Sequence[float], ppo: Sequence[float], frames: tuple[int, int]) -> Verdict:
+    """TRPO takes less time to train than PPO: each run's wall-clock seconds (TRPO's, PPO's),
+    at the budgets `frames` (TRPO's, PPO's); "yes" if TRPO's are significantly fewer."""
+    d = welch_diff(trpo, ppo)
+    verdict = FEW if math.isnan(d["low"]) else _signed(direction(d["low"], d["high"]), -1)
+    minutes = {k: d[k] / 60 for k in ("diff", "low", "high")}
+    return Verdict(
+        "TRPO takes less time to train than PPO",
+        '"the TRPO agent takes less time" (Sec. IV; 100k against PPO\'s 145k timesteps)',
+        f"TRPO minus PPO: {minutes['diff']:+.1f} [{minutes['low']:+.1f}, {minutes['high']:+.1f}] "
+        f"min per run, at {frames[0] // 1000}k and {frames[1] // 1000}k frames",
+        verdict,
+        "each run's wall-clock over its attempts (`status.json`), Welch 95% interval; the "
+        "paper's sentence may mean time to target, which the sooner-but-more-power row tests",
+        {"diff": d},
+    )
+
+
 def consistency(ppo: Sequence[float], trpo: Sequence[float], what: str) -> Verdict:
     """PPO is more consistent during training than TRPO ("TRPO can get results worse than the
     previous episode"): `what` per seed (e.g. the mean drop of the training return between

@@ -61,6 +61,10 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
         paper = (PAPER_RESULTS["PPO"]["mean_power_w"], PAPER_RESULTS["TRPO"]["mean_power_w"])
         for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
             out.append(claims.more_efficient(values(ppo, key), values(trpo, key), paper, quantity))
+        frames = (max(r["frames"] for r in trpo), max(r["frames"] for r in ppo))
+        out.append(
+            claims.trains_sooner(values(trpo, "compute_s"), values(ppo, "compute_s"), frames)
+        )
         drops = [[return_drops(d) for d in study.runs[a]] for a in ("PPO", "TRPO")]
         out.append(claims.consistency(*drops, "mean fall of the binned training return"))
     for label in study.runs:
