@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from snake_trl.studies import claims
+from snake_trl.studies import claims, joint_claims
 from snake_trl.studies.claims import FEW, NO, NOT_SHOWN, YES
 from snake_trl.studies.stats import fmt_ci, mean_ci, welch_diff
 
@@ -168,7 +168,7 @@ HAND_Q = {5: [0.12, 0.121, 0.119], 10: [0.17, 0.171, 0.169]}
     ],
 )
 def test_below_at_every_count(learned, verdict):
-    assert claims.below_at_every_count(learned, HAND_Q).verdict == verdict
+    assert joint_claims.below_at_every_count(learned, HAND_Q).verdict == verdict
 
 
 def test_below_at_every_count_corrects_for_the_many_counts():
@@ -179,7 +179,7 @@ def test_below_at_every_count_corrects_for_the_many_counts():
     learned[7] = [v + 0.013 for v in hand[7]]
     single = welch_diff(learned[7], hand[7])
     assert single["low"] > 0 and single["p"] * 14 > 0.05  # significant alone, not after Holm
-    v = claims.below_at_every_count(learned, hand)
+    v = joint_claims.below_at_every_count(learned, hand)
     assert v.verdict == NOT_SHOWN and v.numbers["adjusted_p"][7] > 0.05
 
 
@@ -192,23 +192,23 @@ def test_below_at_every_count_corrects_for_the_many_counts():
     ],
 )
 def test_flat_is_an_equivalence_test(values, verdict):
-    assert claims.flat(values, 0.1, "hand-tuned").verdict == verdict
-    assert claims.flat({5: [0.1]}, 0.1, "hand-tuned").verdict == FEW
+    assert joint_claims.flat(values, 0.1, "hand-tuned").verdict == verdict
+    assert joint_claims.flat({5: [0.1]}, 0.1, "hand-tuned").verdict == FEW
 
 
 def test_most_efficient_count():
     counts = range(5, 16)
     # a clear minimum at 10: every other count significantly above it
     valley = {n: [abs(n - 10) * 0.1 + 0.5 + e for e in (0.0, 0.01, -0.01)] for n in counts}
-    v = claims.most_efficient_count(valley)
+    v = joint_claims.most_efficient_count(valley)
     assert v.verdict == YES and len(v.numbers["above"]) == 10
     # power rising with the joint count: 5 to 9 are significantly below 10
     rising = {n: [0.03 * n + e for e in (0.0, 0.01, -0.01)] for n in counts}
-    v = claims.most_efficient_count(rising)
+    v = joint_claims.most_efficient_count(rising)
     assert v.verdict == NO and v.numbers["best"] == 5 and 5 in v.numbers["beats"]
     # noise only: another count has the lowest mean, but nothing is significant
     noise = {n: [0.5 + 0.3 * ((n * 7 + k * 3) % 5 - 2) for k in range(3)] for n in counts}
-    v = claims.most_efficient_count(noise)
+    v = joint_claims.most_efficient_count(noise)
     assert v.numbers["best"] != 10 and v.verdict == NOT_SHOWN
     # the lowest mean at 10 but its neighbours not significantly above it: a point estimate
     # is not enough
@@ -216,17 +216,17 @@ def test_most_efficient_count():
         n: [0.5 + 0.1 * max(abs(n - 10) - 1, 0) + e for e in (0.0, 0.01, -0.01)] for n in counts
     }
     bottom[10] = [0.499, 0.509, 0.489]
-    v = claims.most_efficient_count(bottom)
+    v = joint_claims.most_efficient_count(bottom)
     assert v.numbers["best"] == 10 and v.verdict == NOT_SHOWN
-    assert claims.most_efficient_count({5: [0.1], 10: [0.2]}).verdict == FEW
-    assert claims.most_efficient_count({5: [0.1, 0.2], 6: [0.3, 0.4]}).verdict == FEW
+    assert joint_claims.most_efficient_count({5: [0.1], 10: [0.2]}).verdict == FEW
+    assert joint_claims.most_efficient_count({5: [0.1, 0.2], 6: [0.3, 0.4]}).verdict == FEW
 
 
 @pytest.mark.parametrize("slope, verdict", [(0.03, YES), (-0.03, NO), (0.0, NOT_SHOWN)])
 def test_count_trend(slope, verdict):
     values = {n: [0.5 + slope * n + e for e in (0.0, 0.02, -0.02)] for n in range(5, 16)}
-    assert claims.count_trend(values).verdict == verdict
-    assert claims.count_trend({5: [0.1]}).verdict == FEW
+    assert joint_claims.count_trend(values).verdict == verdict
+    assert joint_claims.count_trend({5: [0.1]}).verdict == FEW
 
 
 @pytest.mark.parametrize(
@@ -242,3 +242,13 @@ def test_trains_sooner(trpo, verdict):
     v = claims.trains_sooner(trpo, ppo, (100_000, 100_000))
     assert v.verdict == verdict and "100k and 100k frames" in v.ours
     assert claims.trains_sooner([500.0], ppo, (1, 1)).verdict == FEW
+
+
+@pytest.mark.parametrize(
+    "r2, verdict",
+    [([0.95, 0.96, 0.97], YES), ([0.6, 0.61, 0.59], NO), ([0.5, 0.99, 0.9], NOT_SHOWN)],
+)
+def test_sinusoid(r2, verdict):
+    v = claims.sinusoid(r2, "PPO", 0.9, 0.95)
+    assert v.verdict == verdict and "the hand-tuned gait's is 0.95" in v.ours
+    assert claims.sinusoid([0.9], "PPO", 0.9, None).verdict == FEW

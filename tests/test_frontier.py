@@ -99,3 +99,19 @@ def test_a_summary_over_starts_skips_misses_and_gives_a_retreat_no_spread():
     assert out["time_to_target_s_std"] == pytest.approx(math.sqrt(2))
     assert out["cost_of_transport"] == pytest.approx(0.2)
     assert retreat["cost_of_transport"] == math.inf and math.isnan(retreat["cost_of_transport_std"])
+
+
+def test_the_serpenoid_fit_finds_a_wave_and_explains_none_of_noise():
+    import numpy as np
+
+    from snake_trl.studies.gaitfit import serpenoid_fit
+
+    t = np.arange(600) / 30
+    wave = 0.2 * np.sin(0.55 * t[:, None] - 0.4 * np.arange(17)[None, :])
+    fit = serpenoid_fit(t, wave)
+    assert (
+        abs(fit["omega"] - 0.55) < 1e-9 and fit["r2"] > 0.999 and abs(fit["amplitude"] - 0.2) < 1e-6
+    )
+    noise = np.random.default_rng(0).normal(size=wave.shape)
+    assert serpenoid_fit(t, noise)["r2"] < 0.05
+    assert 0.5 < serpenoid_fit(t, wave + 0.1 * noise)["r2"] < 0.9

@@ -124,6 +124,9 @@ def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, prese
     scores["episodes"] = _episodes(time_s, power_w, **kw)
     cache.mkdir(parents=True, exist_ok=True)
     (cache / f"{root.name}__{run.name}.json").write_text(json.dumps(scores))
+    fit = {"omega": 1.0, "r2": 0.6 + seed / 100, "amplitude": 0.2}  # its gait's serpenoid fit
+    key = {"sha256": scores["sha256"], "reset_noise": RESET_NOISE}
+    (cache / f"{root.name}__{run.name}__fit.json").write_text(json.dumps({"key": key, "fit": fit}))
 
 
 def _gait(folder, kind, n, omega, time_s, power_w, reached=True):
@@ -193,6 +196,8 @@ def test_report_is_rendered_from_run_directories(tmp_path):
         == "faster: yes; 7.5%: excluded; 16.7%: excluded"
     )
     assert verdicts["PPO uses less power than the equation controller (absolute)"] == "no"
+    # the fits' 0.60, 0.61, 0.62 of the variance: significantly short of a serpenoid's 90%
+    assert verdicts["PPO's gait is a serpenoid (a travelling sinusoid)"] == "no"
     # TRPO 3.5 s sooner (interval [-5.6, -1.4]) at 6 W more: the paper's direction, significantly
     assert verdicts["TRPO arrives sooner but uses more power than PPO"] == "yes"
     # TRPO's omega falls from 1.8 to 1.5, 1.45, 1.4 over an episode: it decelerates
@@ -308,6 +313,7 @@ def test_a_label_the_paper_does_not_name_appears_in_the_report(tmp_path, monkeyp
         (tmp_path / "seeds" / name).mkdir(parents=True)
     monkeypatch.setattr(records, "finished_runs", lambda sweep: sorted(Path(sweep).iterdir()))
     monkeypatch.setattr(records, "run_record", record)
+    monkeypatch.setattr(records, "run_fit", lambda run, cache: {"r2": 0.5})
     monkeypatch.setattr(records, "baseline_episodes", lambda folder, starts: {})
     monkeypatch.setattr(records, "load_frontier", lambda n: [])
     study = records.load_study(tmp_path / "seeds", tmp_path, tmp_path, 20)

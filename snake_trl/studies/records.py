@@ -18,9 +18,11 @@ import numpy as np
 
 from snake_trl.infra.rundir import finished_run, read_eval, read_scalar
 from snake_trl.infra.status import read_status
+from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import summarize_starts
 from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
+from snake_trl.studies.gaitfit import gait_fit, run_fit
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import mean_ci, proportion_ci
@@ -170,6 +172,10 @@ class Study:
     """`baseline_episodes`: {(kind, joints): [gait with its episodes]}."""
     front: list[dict] = field(default_factory=list)
     """The serpenoid frontier (17 joints), re-scored over the report's starts where it was."""
+    fits: dict[str, list[dict]] = field(default_factory=dict)
+    """Per label, each seed's `snake_trl.studies.gaitfit.run_fit`."""
+    hand_fit: dict | None = None
+    """The hand-tuned gait's `gait_fit` on the paper's body."""
     wave_front: list[dict] = field(default_factory=list)
     """The wave frontier's points (`snake_trl.studies.wave.load_wave_frontier`), each scored
     over the search, report and held-out starts."""
@@ -205,8 +211,12 @@ def load_study(
         runs.setdefault(record["label"], []).append(run)
         records.setdefault(record["label"], []).append(record)
     study = Study(runs, records, starts=starts)
+    study.fits = {label: [run_fit(r, cache) for r in group] for label, group in runs.items()}
     study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
     study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
+    if ("hand", PAPER_JOINTS) in study.baselines:
+        hand = {k: study.hand[k] for k in GAIT_PARAMETERS}
+        study.hand_fit = gait_fit(SnakeConfig.from_preset("paper"), hand, cache)
     with contextlib.suppress(ValueError):  # a body with no wave frontier shows none
         study.wave_front = load_wave_frontier(PAPER_JOINTS)
     if joints is not None:

@@ -4,7 +4,7 @@ verdicts. The claims are pure functions of numbers; this module picks the number
 from __future__ import annotations
 
 from snake_trl.sim.config import SnakeConfig
-from snake_trl.studies import claims
+from snake_trl.studies import claims, joint_claims
 from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
 from snake_trl.studies.records import (
     Study,
@@ -26,6 +26,9 @@ APPROACH = 0.9
 """Returns "approach 100" when their late mean reaches 90% of the goal reward."""
 
 
+SINUSOID_R2 = 0.9
+"""A gait is a serpenoid when one travelling sinusoid explains at least 90% of its joint angles'
+variance."""
 FLAT_MARGIN = 0.10
 """A flat curve changes by less than 10% of its mean over the joint counts."""
 
@@ -75,6 +78,10 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
             out.append(claims.converges([late_rise(d) for d in runs], margin, label, budget))
             goal = SnakeConfig().goal_reward
             out.append(claims.approaches([late_mean(d) for d in runs], goal, APPROACH, label))
+    for label, fits in study.fits.items():
+        if fits:
+            hand_r2 = study.hand_fit["r2"] if study.hand_fit else None
+            out.append(claims.sinusoid([f["r2"] for f in fits], label, SINUSOID_R2, hand_r2))
     for label in study.runs:
         changes = action_change(study.records[label])
         if changes:
@@ -83,8 +90,8 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
     if len(counts) > 1:
         learned = {n: values(study.joints[n], "q_average_w") for n in counts}
         hand_q = {n: per_joint(study.gait("hand", n)["episodes"], n) for n in counts}
-        out.append(claims.below_at_every_count(learned, hand_q))
-        out.append(claims.flat(hand_q, FLAT_MARGIN, "hand-tuned"))
-        out.append(claims.most_efficient_count(learned))
-        out.append(claims.count_trend(learned))
+        out.append(joint_claims.below_at_every_count(learned, hand_q))
+        out.append(joint_claims.flat(hand_q, FLAT_MARGIN, "hand-tuned"))
+        out.append(joint_claims.most_efficient_count(learned))
+        out.append(joint_claims.count_trend(learned))
     return out

@@ -1,0 +1,99 @@
+"""How well a serpenoid describes a gait: each joint's angle over an episode fitted by one
+travelling sinusoid, ``theta_i(t) ~ a_i sin(omega t) + b_i cos(omega t) + c_i`` with one omega
+for every joint (the paper's Fig. 4 reads the learned gait as a lateral undulation).
+
+`serpenoid_fit` grids omega and solves the rest by least squares; its ``r2`` is the share of the
+joint angles' variance the fit explains, over all joints. `run_fit` plays a run's deterministic
+policy from start 0 (reset noise 0.05 rad) and caches the fit beside the checkpoint's hash.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from snake_trl.infra.files import write_json_atomic
+from snake_trl.sim.metrics import RESET_NOISE
+from snake_trl.studies.scores import sha256
+
+OMEGAS = np.arange(0.05, 4.0, 0.01)
+"""The frequencies tried, in rad/s: the omega mode's range and the learned gaits' span."""
+
+
+def serpenoid_fit(time_s: np.ndarray, angles: np.ndarray) -> dict:
+    """The best single-omega sinusoid per joint of `angles` (steps, joints) at `time_s`:
+    ``{"omega", "r2", "amplitude"}`` (amplitude: the joints' mean fitted amplitude, rad)."""
+    time_s, angles = np.asarray(time_s, float), np.asarray(angles, float)
+    centred = angles - angles.mean(axis=0)
+    total = float((centred**2).sum())
+    best = {"omega": float("nan"), "r2": float("nan"), "amplitude": float("nan")}
+    if total == 0:
+        return best
+    for omega in OMEGAS:
+        basis = np.stack([np.sin(omega * time_s), np.cos(omega * time_s), np.ones_like(time_s)], 1)
+        coef, *_ = np.linalg.lstsq(basis, angles, rcond=None)
+        r2 = 1.0 - float(((angles - basis @ coef) ** 2).sum()) / total
+        if not r2 <= best["r2"]:  # the first, or better
+            amplitude = float(np.hypot(coef[0], coef[1]).mean())
+            best = {"omega": float(omega), "r2": r2, "amplitude": amplitude}
+    return best
+
+
+def _episode_fit(env, policy) -> dict:
+    from snake_trl.sim.metrics import rollouts
+
+    try:
+        (td,) = rollouts(env, policy, 1)
+    finally:
+        env.close()
+    step = td["next"]
+    return serpenoid_fit(step["sim_time_s"].double().numpy().ravel(), step["joint_angle"].numpy())
+
+
+def _cached(path: Path, key: dict, compute) -> dict:
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):  # absent, or torn: a cache is recomputed
+        old = {}
+    if isinstance(old, dict) and old.get("key") == key:
+        return old["fit"]
+    fit = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic({"key": key, "fit": fit}, path)
+    return fit
+
+
+def gait_fit(config, gait: dict, cache: Path) -> dict:
+    """`serpenoid_fit` of the equation gait `gait` (A, omega, phi) on the body of `config` (a
+    `SnakeConfig`) from start 0, cached by the gait and the body."""
+    import dataclasses
+
+    from snake_trl.sim.env import SnakeEnv
+    from snake_trl.sim.serpenoid import serpenoid_policy
+
+    played = dataclasses.replace(config, reset_noise=RESET_NOISE, **gait)
+    key = {"gait": gait, "config": json.loads(json.dumps(played.to_dict()))}
+    name = "_".join(f"{gait[k]:.4f}" for k in sorted(gait))
+
+    def compute():
+        env = SnakeEnv.from_config(played, seed=0)
+        return _episode_fit(env, serpenoid_policy(env))
+
+    return _cached(Path(cache) / f"gait_n{config.num_joints:02d}_{name}__fit.json", key, compute)
+
+
+def run_fit(run: Path, cache: Path) -> dict:
+    """`serpenoid_fit` of the run's deterministic episode from start 0, cached in
+    ``cache/<sweep>__<run>__fit.json`` while the checkpoint's SHA-256 matches."""
+    run = Path(run)
+    key = {"sha256": sha256(run / "last.pt"), "reset_noise": RESET_NOISE}
+
+    def compute():
+        from snake_trl.train.checkpoints import load_env, load_policy
+
+        env = load_env(run / "last.pt", reset_noise=RESET_NOISE, seed=0)
+        return _episode_fit(env, load_policy(run / "last.pt"))
+
+    return _cached(Path(cache) / f"{run.parent.name}__{run.name}__fit.json", key, compute)
