@@ -123,8 +123,8 @@ def parse_args(parser, argv: list[str] | None = None):
     """``parser.parse_args(argv)``, where a ``config=<file>`` argument (YAML or JSON) gives the
     command's flags as a mapping: ``out: artifacts/x`` is ``--out artifacts/x``, a list is
     several values, ``true`` a bare switch (``false`` leaves it off), and a positional is named
-    by its own name (``sweeps: [a, b]``). Flags on the command line after it win; an unknown
-    key is an error that lists the accepted ones."""
+    by its own name (``sweeps: [a, b]``); ``null`` leaves a flag at its default. Flags on the
+    command line after it win; an unknown key is an error that lists the accepted ones."""
     from snake_trl.sim.checks import ConfigError
     from snake_trl.train.config import read_config_file
 
@@ -148,10 +148,14 @@ def parse_args(parser, argv: list[str] | None = None):
             accepted = ", ".join(sorted(actions))
             parser.error(f"{files[0]}: {key!r} is not a setting; accepted: {accepted}")
         values = [str(v) for v in value] if isinstance(value, list) else [str(value)]
+        if value is None:  # null: the flag's default
+            continue
         if not action.option_strings:
             positionals += values
         elif action.nargs == 0:  # a switch
-            flags += [action.option_strings[-1]] if value is True else []
+            if not isinstance(value, bool):
+                parser.error(f"{files[0]}: {key}={value!r}; accepted: true or false")
+            flags += [action.option_strings[-1]] if value else []
         else:
             flags += [action.option_strings[-1], *values]
     rest = [a for a in argv if a not in files]

@@ -112,6 +112,13 @@ def test_a_config_file_gives_an_argparse_command_its_flags(tmp_path, capsys):
         True,
     )
     assert cli.parse_args(parser, ["a", "--out", "p"]).out == "p"  # no file: argparse alone
+    config.write_text("runs: [a]\nout: null\nno_gif: false\n")  # null and false: the defaults
+    args = cli.parse_args(parser, [f"config={config}"])
+    assert (args.out, args.no_gif) == (None, False)
+    config.write_text("runs: [a]\nno_gif: 1\n")
+    with pytest.raises(SystemExit):
+        cli.parse_args(parser, [f"config={config}"])
+    assert "no_gif=1; accepted: true or false" in capsys.readouterr().err
     config.write_text("outt: o\n")
     with pytest.raises(SystemExit) as exit_:
         cli.parse_args(parser, ["a", f"config={config}"])

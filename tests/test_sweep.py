@@ -254,6 +254,15 @@ def test_a_run_an_orphan_finished_is_timed_from_its_files_not_as_0_s(tmp_path, f
     (run / "status.json").write_text(json.dumps({"status": "stopped", "attempts": [unseen]}))
     run_sweep(specs, root, fake_command, progress=False)
     assert read_status(run)["attempts"] == [unseen]
+    # an extension whose sweep was killed: the recorded ok attempt started earlier than the
+    # orphan that finished the larger budget, which is recorded too
+    later = t0 + 20.0
+    log = (run / "log.txt").read_text()
+    (run / "log.txt").write_text(log + f"{STARTED}{later:.1f} on orphan-host\n$ recipe\n")
+    (run / "status.json").write_text(json.dumps({"status": "stopped", "attempts": [unseen]}))
+    run_sweep(specs, root, fake_command, progress=False)
+    *_, extension = read_status(run)["attempts"]
+    assert extension["started"] == round(later, 1) and abs(extension["seconds"] - 22.0) < 0.2
 
 
 def test_a_run_killed_before_its_first_checkpoint_is_restarted_and_its_files_kept(

@@ -23,27 +23,36 @@ STARTED = "# attempt started at "
 the host, so an attempt that ends unseen (a killed sweep's orphan) can be timed after the fact."""
 
 
-def unseen_attempt(run_dir: Path, earlier: dict | None) -> dict | None:
-    """The attempt that finished a run without this sweep seeing it end, timed from its files:
-    from its ``log.txt`` start line to its ``eval.json``. None if the last recorded attempt
-    already finished it (nothing new ran)."""
-    recorded = attempts_of(earlier)
-    if recorded and recorded[-1]["status"] == "ok":
-        return None
-    started, host = None, None
-    with contextlib.suppress(OSError):
+def last_start(run_dir: Path) -> tuple[float | None, str | None]:
+    """The epoch seconds and host of the last attempt ``log.txt`` says started, or Nones."""
+    with contextlib.suppress(OSError, ValueError):
         lines = (run_dir / "log.txt").read_text(errors="replace").splitlines()
         last = [line for line in lines if line.startswith(STARTED)]
         if last:
             stamp, _, host = last[-1][len(STARTED) :].partition(" on ")
-            with contextlib.suppress(ValueError):
-                started = float(stamp)
+            return round(float(stamp), 1), host or None
+    return None, None
+
+
+def unseen_attempt(run_dir: Path, earlier: dict | None) -> dict | None:
+    """The attempt that finished a run without this sweep seeing it end, timed from its files:
+    from its ``log.txt`` start line to its ``eval.json``. None if that attempt is recorded
+    already (each recorded attempt keeps its start), or, for attempts recorded without their
+    start, if the last of them finished the run."""
+    recorded = attempts_of(earlier)
+    started, host = last_start(run_dir)
+    if any("started" in a for a in recorded):
+        if started is None or any(a.get("started") == started for a in recorded):
+            return None
+    elif recorded and recorded[-1]["status"] == "ok":
+        return None
     ended = (run_dir / "eval.json").stat().st_mtime
     seconds = round(ended - started, 1) if started is not None and ended >= started else None
     return {
         "status": "ok",
         "seconds": seconds,
-        "host": host or None,
+        "host": host,
+        "started": started,
         "note": "finished by a process this sweep did not see end (a killed sweep's orphan); "
         + ("timed from its log and eval.json" if seconds is not None else "its time is unknown"),
     }

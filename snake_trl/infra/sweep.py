@@ -45,7 +45,14 @@ import tqdm
 from snake_trl.infra.files import write_json_atomic
 from snake_trl.infra.lock import LockHeld, RunLock
 from snake_trl.infra.rundir import config_differences, finished_run, recorded_config, run_files
-from snake_trl.infra.status import STARTED, STATUS, attempts_of, read_status, unseen_attempt
+from snake_trl.infra.status import (
+    STARTED,
+    STATUS,
+    attempts_of,
+    last_start,
+    read_status,
+    unseen_attempt,
+)
 
 ERROR_LINES = 20
 _CHILDREN: set[subprocess.Popen] = set()
@@ -159,6 +166,7 @@ def run_one(
         if status.pop("launched"):
             seconds = round(time.time() - start, 1)
             attempt = {"status": status["status"], "seconds": seconds, "host": os.uname().nodename}
+            attempt["started"] = last_start(run_dir)[0]
         else:  # its files say it finished: an attempt this sweep did not see end, or none
             attempt = unseen_attempt(run_dir, earlier)
         attempts = [*attempts_of(earlier), *([attempt] if attempt else [])]

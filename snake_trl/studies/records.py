@@ -70,7 +70,10 @@ def run_record(run: Path, cache: Path, starts: int) -> dict:
         "q_average_w": means["mean_power_w"] / n,  # the paper's Eq. 7
         "abs_power_per_joint_w": means["mean_abs_power_w"] / n,
         "attempts": len(attempts),
-        "compute_s": float(sum(a["seconds"] or 0 for a in attempts)),  # None: not timed
+        # NaN when an attempt was not timed: its compute is unknown, not 0
+        "compute_s": float(
+            sum(math.nan if a["seconds"] is None else a["seconds"] for a in attempts)
+        ),
         "train_s": float(
             sum(read_scalar(run, f"charts/{k}")[:, 1].sum() for k in ("collect_s", "update_s"))
         ),
@@ -160,7 +163,8 @@ class Study:
     """Everything the report is computed from."""
 
     runs: dict[str, list[Path]]
-    """The seed study's run directories by label (PPO, TRPO)."""
+    """The seed study's run directories by label: PPO and TRPO first, then any label a run
+    carries."""
     records: dict[str, list[dict]]
     """Their `run_record`s, in the same order."""
     joints: dict[int, list[dict]] = field(default_factory=dict)

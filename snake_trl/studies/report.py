@@ -9,6 +9,8 @@ is over seeds; an equation gait's interval is over the starts.
 
 from __future__ import annotations
 
+import math
+
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.sim.metrics import RESET_NOISE
 from snake_trl.studies import claims
@@ -284,7 +286,7 @@ def compute_section(study: Study) -> list[str]:
     every = {r["run"] + str(r["num_joints"]) + r["action_mode"]: r for r in all_records(study)}
     runs = list(every.values())
     attempts = sum(r["attempts"] for r in runs)
-    total = sum(r["compute_s"] for r in runs) / 3600
+    total = sum(r["compute_s"] for r in runs if math.isfinite(r["compute_s"])) / 3600
     train = sum(r["train_s"] for r in runs) / 3600
     return [
         "## Compute",

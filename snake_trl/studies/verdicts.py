@@ -3,6 +3,8 @@ verdicts. The claims are pure functions of numbers; this module picks the number
 
 from __future__ import annotations
 
+import math
+
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.studies import claims, joint_claims
 from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
@@ -65,9 +67,8 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
         for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
             out.append(claims.more_efficient(values(ppo, key), values(trpo, key), paper, quantity))
         frames = (max(r["frames"] for r in trpo), max(r["frames"] for r in ppo))
-        out.append(
-            claims.trains_sooner(values(trpo, "compute_s"), values(ppo, "compute_s"), frames)
-        )
+        timed = [[v for v in values(r, "compute_s") if math.isfinite(v)] for r in (trpo, ppo)]
+        out.append(claims.trains_sooner(*timed, frames))
         drops = [[return_drops(d) for d in study.runs[a]] for a in ("PPO", "TRPO")]
         out.append(claims.consistency(*drops, "mean fall of the binned training return"))
     for label in study.runs:

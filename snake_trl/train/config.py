@@ -218,7 +218,8 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
 def _override(schema: type, arg: str):
     """One ``key=value`` argument as a config tree. A value for a text field (a path, a name)
     is taken literally: ``logger.run_dir=runs/a #1`` is that whole path, never YAML with a
-    comment; ``null`` is None where the field admits it. Other values are parsed as YAML."""
+    comment; ``null`` or nothing is None where the field admits it. Other values are parsed as
+    YAML."""
     key, value = arg.split("=", 1)
     cls, hint = schema, None
     for part in key.split("."):
@@ -231,7 +232,7 @@ def _override(schema: type, arg: str):
         cls = hint
     if hint not in (str, str | None):
         return OmegaConf.from_dotlist([arg])
-    literal = None if value == "null" and hint is not str else value
+    literal = None if value in ("null", "") and hint is not str else value
     tree = literal
     for part in reversed(key.split(".")):
         tree = {part: tree}
