@@ -72,3 +72,20 @@ def append_journal(path: Path, record: dict) -> None:
         f.write(json.dumps(record) + "\n")
         f.flush()
         os.fsync(f.fileno())
+
+
+def cached_json(path, key: dict, compute, field: str):
+    """``field`` of the JSON file `path` if it was written for `key`, else ``compute()``,
+    written there as ``{"key": key, field: value}``. A cache that does not parse is
+    recomputed: it is a cache."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        if data.get("key") == key:
+            return data[field]
+    except (OSError, ValueError, AttributeError, KeyError):
+        pass
+    value = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic({"key": key, field: value}, path)
+    return value

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl.infra.files import write_json_atomic
+from snake_trl.infra.files import cached_json
 from snake_trl.sim.metrics import RESET_NOISE
 from snake_trl.studies.scores import sha256
 
@@ -52,19 +52,6 @@ def _episode_fit(env, policy) -> dict:
     return serpenoid_fit(step["sim_time_s"].double().numpy().ravel(), step["joint_angle"].numpy())
 
 
-def _cached(path: Path, key: dict, compute) -> dict:
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError):  # absent, or torn: a cache is recomputed
-        old = {}
-    if isinstance(old, dict) and old.get("key") == key:
-        return old["fit"]
-    fit = compute()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic({"key": key, "fit": fit}, path)
-    return fit
-
-
 def gait_fit(config, gait: dict, cache: Path) -> dict:
     """`serpenoid_fit` of the equation gait `gait` (A, omega, phi) on the body of `config` (a
     `SnakeConfig`) from start 0, cached by the gait and the body."""
@@ -81,7 +68,8 @@ def gait_fit(config, gait: dict, cache: Path) -> dict:
         env = SnakeEnv.from_config(played, seed=0)
         return _episode_fit(env, serpenoid_policy(env))
 
-    return _cached(Path(cache) / f"gait_n{config.num_joints:02d}_{name}__fit.json", key, compute)
+    path = Path(cache) / f"gait_n{config.num_joints:02d}_{name}__fit.json"
+    return cached_json(path, key, compute, "fit")
 
 
 def run_fit(run: Path, cache: Path) -> dict:
@@ -96,4 +84,6 @@ def run_fit(run: Path, cache: Path) -> dict:
         env = load_env(run / "last.pt", reset_noise=RESET_NOISE, seed=0)
         return _episode_fit(env, load_policy(run / "last.pt"))
 
-    return _cached(Path(cache) / f"{run.parent.name}__{run.name}__fit.json", key, compute)
+    return cached_json(
+        Path(cache) / f"{run.parent.name}__{run.name}__fit.json", key, compute, "fit"
+    )

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl.infra.files import write_json_atomic
+from snake_trl.infra.files import cached_json
 from snake_trl.infra.rundir import finished_run
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS, SHAPE_PARAMETERS
@@ -71,29 +71,23 @@ def _settings(run: Path) -> dict:
 
 
 def _cached(path: Path, key: dict, compute: Callable[[], list[dict]]) -> list[dict]:
-    """The episodes in `path` if it was written for `key`, else `compute()`'s, written there.
-    A cache that does not parse is recomputed."""
-    try:
-        data = json.loads(path.read_text())
-        if data.get("key") == key:
-            return data["episodes"]
-    except (OSError, ValueError, AttributeError):
-        pass
-    episodes = [{k: e[k] for k in KEYS} for e in compute()]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic({"key": key, "episodes": episodes}, path)
-    return episodes
+    """The episodes (their `KEYS`) cached in `path` for `key` (`cached_json`)."""
+    return cached_json(path, key, lambda: [{k: e[k] for k in KEYS} for e in compute()], "episodes")
 
 
 def policy_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]:
     """The run's final deterministic policy (``last.pt``) from each start in `seeds`, cached
     by the checkpoint's SHA-256, the env id, the reset noise and the starts."""
     from snake_trl.sim.gym_env import GYM_ID
-    from snake_trl.studies.scores import policy_episodes
+    from snake_trl.studies.scores import policy_episodes, sha256
 
     checkpoint = Path(run) / "last.pt"
-    digest = hashlib.sha256(checkpoint.read_bytes()).hexdigest()
-    key = {"sha256": digest, "env": GYM_ID, "reset_noise": RESET_NOISE, "starts": list(seeds)}
+    key = {
+        "sha256": sha256(checkpoint),
+        "env": GYM_ID,
+        "reset_noise": RESET_NOISE,
+        "starts": list(seeds),
+    }
     name = f"{Path(run).parent.name}__{Path(run).name}__{seeds[0]}-{seeds[-1]}.json"
     return _cached(Path(cache) / name, key, lambda: policy_episodes(checkpoint, seeds))
 
