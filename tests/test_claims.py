@@ -138,13 +138,25 @@ def test_converges_is_an_equivalence_test(rises, verdict):
     assert "100k" in v.claim
 
 
+CONSTANT = [
+    {"omega": w, "episode_return": r, "episode_steps": 400, "speed_mps": 0.7, "reached": True}
+    for w, r in ((0.5, -300.0), (1.6, 15.0), (2.0, 10.0))
+]
+
+
 @pytest.mark.parametrize(
     "values, verdict",
-    [([95.0, 96.0, 97.0], YES), ([10.0, 12.0, 9.0], NO), ([50.0, 100.0, 120.0], NOT_SHOWN)],
+    [
+        ([14.0, 15.0, 16.0], YES),  # lower end 12.5, within the margin 3 of the best, 15
+        ([2.0, 3.0, 4.0], NO),  # upper end 5.5, below 15 - 3
+        ([0.0, 15.0, 30.0], NOT_SHOWN),
+        ([15.0], FEW),
+    ],
 )
-def test_approaches(values, verdict):
-    assert claims.approaches(values, 100.0, 0.9, "PPO").verdict == verdict
-    assert claims.approaches([95.0], 100.0, 0.9, "PPO").verdict == FEW
+def test_approaches_holds_the_return_against_the_best_constant_gait(values, verdict):
+    v = claims.approaches(values, CONSTANT, 3.0, "PPO", 100.0)
+    assert v.verdict == verdict
+    assert "1.6 rad/s, returns 15.0 in 400 steps" in v.ours and "100" in v.claim
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 from conftest import run_script
 
-from snake_trl.studies.stats import holm, linear_trend, mean_ci, proportion_ci, spread_p, welch_p
+from snake_trl.studies.stats import (
+    holm,
+    linear_trend,
+    mean_ci,
+    proportion_ci,
+    ratio_ci,
+    spread_p,
+    welch_diff,
+    welch_p,
+)
 
 
 def test_mean_ci_matches_a_hand_computed_example():
@@ -47,6 +56,30 @@ def test_welch_p():
     assert welch_p([1, 2, 3], [1, 2, 3]) == pytest.approx(1.0)
     assert welch_p([1, 2, 3], [11, 12, 13]) < 1e-3
     assert math.isnan(welch_p([1], [2, 3]))
+
+
+def test_ratio_ci_carries_the_denominators_uncertainty():
+    rng = np.random.default_rng(3)
+    learned, hand = rng.normal(0.68, 0.03, 10), rng.normal(0.30, 0.02, 20)
+    r = ratio_ci(learned, hand)
+    assert r["ratio"] == pytest.approx(learned.mean() / hand.mean())
+    assert r["low"] < r["ratio"] < r["high"]
+
+    def welch_width(a, b):  # the difference's interval over the denominator's mean
+        d = welch_diff(a, b)
+        return (d["high"] - d["low"]) / np.mean(b)
+
+    # at a ratio above 1 the denominator's spread counts R^2 times: wider than Welch over it
+    assert r["high"] - r["low"] > welch_width(learned, hand)
+    # at a ratio of 1 the two agree
+    other = rng.permutation(hand)[:12]
+    other += hand.mean() - other.mean()  # the same mean
+    same = ratio_ci(other, hand)
+    assert same["high"] - same["low"] == pytest.approx(welch_width(other, hand), rel=1e-6)
+    # a denominator with no spread leaves only the numerator's: narrower
+    narrow = ratio_ci(learned, np.full(20, hand.mean()))
+    assert narrow["high"] - narrow["low"] < r["high"] - r["low"]
+    assert math.isnan(ratio_ci([1.0], [1.0, 2.0])["low"])
 
 
 def test_holm():
@@ -124,6 +157,9 @@ def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, prese
     scores["episodes"] = _episodes(time_s, power_w, **kw)
     cache.mkdir(parents=True, exist_ok=True)
     (cache / f"{root.name}__{run.name}.json").write_text(json.dumps(scores))
+    # from the straight start it trained on: one episode, a second sooner
+    straight = {**scores, "reset_noise": 0.0, "episodes": _episodes(time_s - 1, power_w, **kw)[:1]}
+    (cache / f"{root.name}__{run.name}_noise0.json").write_text(json.dumps(straight))
     fit = {"omega": 1.0, "r2": 0.6 + seed / 100, "amplitude": 0.2}  # its gait's serpenoid fit
     key = {"sha256": scores["sha256"], "reset_noise": RESET_NOISE}
     (cache / f"{root.name}__{run.name}__fit.json").write_text(json.dumps({"key": key, "fit": fit}))
@@ -160,6 +196,18 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     _gait(baselines / "gaits", "fastest", 17, 2.0, 10.6, 55.0)
     for omega, t, w in ((1.0, 16.0, 30.0), (1.7, 11.0, 35.0)):
         _gait(baselines / "gaits", "omega", 17, omega, t, w)
+    from snake_trl import SnakeConfig
+    from snake_trl.studies.gaitfit import constant_returns_key
+
+    # the constant omegas on the training env, best 1.6 rad/s at 90 (the runs' late returns
+    # are about 99 to 101): PPO's returns approach it
+    config = SnakeConfig(action_mode="omega")
+    constant = [
+        {"omega": w, "episode_return": r, "episode_steps": 400, "speed_mps": 0.7, "reached": True}
+        for w, r in ((0.5, 50.0), (1.6, 90.0))
+    ]
+    cached = {"key": constant_returns_key(config), "episodes": constant}
+    (cache / "constant_n17_omega.json").write_text(json.dumps(cached))
     readme = tmp_path / "README.md"
     readme.write_text(
         "# x\n\n<!-- results: made by python recipes/report.py -->\nold\n<!-- /results -->\nend\n"
@@ -180,6 +228,8 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     assert "| hand-tuned serpenoid (omega 0.48) | 4 | 33.00 [" in results
     text = report.read_text()
     assert "Seed study: PPO 3, TRPO 3 finished runs." in text
+    # each seed from its straight training start: 12, 13 and 14 s
+    assert "| PPO, from the straight start | 3 | 100% [44%, 100%] | 13.00 [10.52, 15.48] |" in text
     # PPO's per-seed times 13, 14, 15: mean 14, half width t(0.975, 2) * 1 / sqrt(3) = 2.484
     assert "| PPO | 3 | 100% [44%, 100%] | 14.00 [11.52, 16.48] |" in text
     # the hand-tuned gait over its starts: 32.7, 32.9, 33.1, 33.3 s
@@ -206,7 +256,9 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     # the fake curves rise by about 1.9 over the last fifth, inside a 5% margin of the curve's
     # range (about 4.3): converged
     assert verdicts["PPO converges within 100k frames"] == "yes"
-    assert verdicts["PPO's returns approach 100"] == "yes"
+    assert (
+        verdicts["PPO's returns approach the best a constant gait gets (the paper: 100)"] == "yes"
+    )
     assert "## At matched speed" in text and "| PPO | 3 | 0.717 [" in text
     # constant omega 1.7: 11 s at 35 W against PPO's 14 s at 40 W, both intervals clear of PPO's
     assert "| 1.70 | 100% [51%, 100%] |" in text and "on all three: 1.70 rad/s" in text
@@ -305,7 +357,7 @@ def test_a_label_the_paper_does_not_name_appears_in_the_report(tmp_path, monkeyp
     from snake_trl.studies import records
     from snake_trl.studies.report import final_metrics_section
 
-    def record(run, cache, starts):  # a run's record, without playing its policy
+    def record(run, cache, starts, reset_noise=0.05):  # a record, without playing its policy
         metrics = {key: 0.5 for key in GAIT_METRICS}
         return {"label": run.name.split("__")[0], "reach_rate": 1.0, "frames": 10, **metrics}
 
@@ -314,6 +366,7 @@ def test_a_label_the_paper_does_not_name_appears_in_the_report(tmp_path, monkeyp
     monkeypatch.setattr(records, "finished_runs", lambda sweep: sorted(Path(sweep).iterdir()))
     monkeypatch.setattr(records, "run_record", record)
     monkeypatch.setattr(records, "run_fit", lambda run, cache: {"r2": 0.5})
+    monkeypatch.setattr(records, "training_env", lambda run: {"action_mode": "joints"})
     monkeypatch.setattr(records, "baseline_episodes", lambda folder, starts: {})
     monkeypatch.setattr(records, "load_frontier", lambda n: [])
     study = records.load_study(tmp_path / "seeds", tmp_path, tmp_path, 20)

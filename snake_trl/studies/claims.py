@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from snake_trl.studies.stats import fmt_ci, mean_ci, welch_diff
+from snake_trl.studies.stats import fmt_ci, mean_ci, ratio_ci, welch_diff
 
 YES, NO, NOT_SHOWN, FEW = "yes", "no", "not shown", "n too small"
 LEVEL = 0.05
@@ -68,6 +68,19 @@ def _pct(x: float) -> str:
     return f"{x:+.0%}"
 
 
+RATIO_INTERVAL = (
+    "the ratio of means' interval (`stats.ratio_ci`, delta method), which carries the "
+    "hand-tuned gait's own uncertainty"
+)
+
+
+def _relative(learned: Sequence[float], hand: Sequence[float]) -> dict:
+    """``mean(learned) / mean(hand) - 1`` with `ratio_ci`'s interval: ``diff``, ``low``,
+    ``high``."""
+    r = ratio_ci(learned, hand)
+    return {"diff": r["ratio"] - 1, "low": r["low"] - 1, "high": r["high"] - 1}
+
+
 def speedup(
     learned_speed: Sequence[float],
     hand_speed: Sequence[float],
@@ -78,13 +91,12 @@ def speedup(
     (one per seed) against the hand-tuned gait's (one per perturbed start). The paper's own
     speeds imply another size (`implied`, 16.7% from 0.35 and 0.30 m/s); both are tested."""
     d = welch_diff(learned_speed, hand_speed)
-    base = abs(mean_ci(hand_speed)["mean"])
-    rel = {k: d[k] / base for k in ("diff", "low", "high")}
+    rel = _relative(learned_speed, hand_speed)
     sizes = [paper] + ([implied] if implied is not None else [])
     if math.isnan(d["low"]):
         verdict = FEW
     else:
-        faster = _signed(direction(d["low"], d["high"]), +1)
+        faster = _signed(direction(rel["low"], rel["high"]), +1)
         held = ["consistent" if rel["low"] <= x <= rel["high"] else "excluded" for x in sizes]
         verdict = f"faster: {faster}; " + "; ".join(
             f"{x:.1%}: {h}" for x, h in zip(sizes, held, strict=True)
@@ -98,8 +110,8 @@ def speedup(
         f"{_pct(rel['diff'])} [{_pct(rel['low'])}, {_pct(rel['high'])}] (Welch p = {d['p']:.2g})",
         verdict,
         "mean speed per seed against the hand-tuned gait over its perturbed starts; the interval "
-        "is the difference's, over the hand-tuned mean; a size is consistent when the interval "
-        "holds it, excluded when not",
+        f"is {RATIO_INTERVAL}; a size is consistent when the interval holds it, excluded when "
+        "not",
         {"diff": d, "relative": rel},
     )
 
@@ -110,17 +122,16 @@ def power_saving(
     """PPO uses `paper` (-38%) less power than the equation controller, in `quantity` (signed
     or absolute power): "less" is the verdict, the size is reported beside it."""
     d = welch_diff(learned, hand)
-    base = abs(mean_ci(hand)["mean"])
-    rel = {k: d[k] / base for k in ("diff", "low", "high")}
-    verdict = FEW if math.isnan(d["low"]) else _signed(direction(d["low"], d["high"]), -1)
+    rel = _relative(learned, hand)
+    verdict = FEW if math.isnan(rel["low"]) else _signed(direction(rel["low"], rel["high"]), -1)
     return Verdict(
         f"PPO uses less power than the equation controller ({quantity})",
         f"{paper:+.0%} (signed power per joint, 0.152 vs 0.247 W)"
         + ("" if quantity == "signed" else "; the paper gives no absolute power"),
         f"{_pct(rel['diff'])} [{_pct(rel['low'])}, {_pct(rel['high'])}]",
         verdict,
-        "per-seed means against the hand-tuned gait's perturbed starts; the paper's reward has "
-        "no energy term",
+        f"per-seed means against the hand-tuned gait's perturbed starts, {RATIO_INTERVAL}; the "
+        "paper's reward has no energy term",
         {"diff": d, "relative": rel},
     )
 
@@ -282,21 +293,35 @@ def converges(rises: Sequence[float], margin: float, label: str, budget: int) ->
     )
 
 
-def approaches(values: Sequence[float], target: float, fraction: float, label: str) -> Verdict:
-    """The late training return of `label` approaches `target` (the goal reward): its interval
-    over seeds reaches `fraction` of it ("yes" if the whole interval is above, "no" if below)."""
-    ci, bar = mean_ci(values), fraction * target
+def approaches(
+    values: Sequence[float], constant: Sequence[dict], margin: float, label: str, goal: float
+) -> Verdict:
+    """The late training return of `label` (one per seed) approaches the best return any
+    constant action gets on its training env (`constant`: one episode per constant omega,
+    `snake_trl.studies.gaitfit.constant_returns`): "yes" when the interval's lower end is at
+    least that return minus `margin`, "no" when its upper end is below that.
+
+    The paper's figure shows returns near the goal reward `goal`; that cannot be tested as
+    such, since the goal is paid once and each step of the episode costs about 1 net, so
+    the return is far below `goal` for every gait of the action space."""
+    ci = mean_ci(values)
+    best = max(constant, key=lambda e: e["episode_return"])
+    bar = best["episode_return"] - margin
     if math.isnan(ci["low"]):
         verdict = FEW
     else:
         verdict = YES if ci["low"] >= bar else NO if ci["high"] < bar else NOT_SHOWN
     return Verdict(
-        f"{label}'s returns approach {target:g}",
+        f"{label}'s returns approach the best a constant gait gets (the paper: {goal:g})",
         "Figs. 6-7",
-        f"late training return {fmt_ci(ci, 1)}",
+        f"late training return {fmt_ci(ci, 1)}; the best constant omega, {best['omega']:g} "
+        f"rad/s, returns {best['episode_return']:.1f} in {best['episode_steps']} steps "
+        f"({best['speed_mps']:.2f} m/s); margin ±{margin:.1f}",
         verdict,
-        f"approach: at least {fraction:.0%} of {target:g}",
-        {"return": ci, "bar": bar},
+        f"approach: the interval's lower end within the margin of the best constant gait's "
+        f"return or above; {goal:g} is out of reach (paid once at the goal, while each step "
+        "costs about 1 net)",
+        {"return": ci, "best": best, "margin": margin},
     )
 
 

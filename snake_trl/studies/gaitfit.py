@@ -87,3 +87,32 @@ def run_fit(run: Path, cache: Path) -> dict:
     return cached_json(
         Path(cache) / f"{run.parent.name}__{run.name}__fit.json", key, compute, "fit"
     )
+
+
+CONSTANT_OMEGAS = tuple(round(0.1 * k, 1) for k in range(1, 21))
+"""The constant actions `constant_returns` plays: omega 0.1 to 2.0 rad/s, the paper's range."""
+
+
+def constant_returns(config, cache: Path, omegas=CONSTANT_OMEGAS) -> list[dict]:
+    """The episode of each constant omega in `omegas` (the config's A and phi) on the env of
+    `config` from its first reset, the start its training episodes begin from: what a policy
+    of the omega mode gets without ever changing its action, ``{"omega", "episode_return",
+    "episode_steps", "speed_mps", "reached"}`` each. Cached by the config and the omegas."""
+    from snake_trl.sim.serpenoid import play_gait
+
+    key = constant_returns_key(config, omegas)
+
+    def compute():
+        kept = ("episode_return", "episode_steps", "speed_mps", "reached")
+        played = [play_gait(config, omega=w) for w in omegas]
+        return [
+            {"omega": w, **{k: e[k] for k in kept}} for w, e in zip(omegas, played, strict=True)
+        ]
+
+    path = Path(cache) / f"constant_n{config.num_joints:02d}_{config.action_mode}.json"
+    return cached_json(path, key, compute, "episodes")
+
+
+def constant_returns_key(config, omegas=CONSTANT_OMEGAS) -> dict:
+    """`constant_returns`' cache key."""
+    return {"config": json.loads(json.dumps(config.to_dict())), "omegas": list(omegas)}

@@ -219,12 +219,6 @@ def fmt(ci: dict, digits: int = 3) -> str:
     return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
 
 
-GAIT_PARAMETERS = ("amplitude", "omega", "phase_offset")
-
-
-SHAPE_PARAMETERS = ("amplitude_shape", "phase_shape")
-
-
 TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
 
 

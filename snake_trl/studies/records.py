@@ -20,9 +20,9 @@ from snake_trl.infra.rundir import finished_run, read_eval, read_scalar
 from snake_trl.infra.status import read_status
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
-from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
 from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
-from snake_trl.studies.gaitfit import gait_fit, run_fit
+from snake_trl.studies.gaitfit import constant_returns, gait_fit, run_fit
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import mean_ci, proportion_ci
@@ -48,13 +48,21 @@ def finished_runs(sweep: Path) -> list[Path]:
     return sorted(runs, key=lambda d: (seed_of(d), d.name))
 
 
-def run_record(run: Path, cache: Path, starts: int) -> dict:
-    """One run: its means over `starts` perturbed starts and its training facts."""
+def training_env(run: Path) -> dict:
+    """The arguments of the env the run trained on (its checkpoint's)."""
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    return load_checkpoint(Path(run) / "last.pt")["env_kwargs"]
+
+
+def run_record(run: Path, cache: Path, starts: int, reset_noise: float = RESET_NOISE) -> dict:
+    """One run: its means over `starts` perturbed starts (at `reset_noise`) and its training
+    facts."""
     from snake_trl.train.checkpoints import load_checkpoint, run_label
 
     checkpoint = load_checkpoint(run / "last.pt")
     env, status = checkpoint["env_kwargs"], read_status(run)
-    means = summarize_starts(run_scores(run, cache, starts)["episodes"])
+    means = summarize_starts(run_scores(run, cache, starts, reset_noise)["episodes"])
     n = int(env.get("num_joints", 17))
     attempts = status.get("attempts") or [{"seconds": status["seconds"]}]
     record = {
@@ -139,7 +147,6 @@ def baseline_episodes(folder: Path, starts: int) -> dict[tuple[str, int], list[d
     noise): {(kind, joints): [gait dict with its episodes]}, each kind's gaits by omega. Files of
     another start count or noise are left out; two hand-tuned gaits for one body (a pick that
     changed) are an error naming them."""
-    from snake_trl.sim.metrics import RESET_NOISE
 
     out: dict[tuple[str, int], list[dict]] = {}
     for path in sorted(Path(folder).glob("*.json")):
@@ -180,6 +187,12 @@ class Study:
     """Per label, each seed's `snake_trl.studies.gaitfit.run_fit`."""
     hand_fit: dict | None = None
     """The hand-tuned gait's `gait_fit` on the paper's body."""
+    straight: dict[str, list[dict]] = field(default_factory=dict)
+    """Per label whose runs trained from the straight start (no reset noise), each run's
+    record from that start alone: the start it trained on, beside the perturbed ones."""
+    constant: dict[str, list[dict]] = field(default_factory=dict)
+    """Per label whose runs act in the omega mode, `constant_returns` on their training env:
+    the reference the training return is held against."""
     wave_front: list[dict] = field(default_factory=list)
     """The wave frontier's points (`snake_trl.studies.wave.load_wave_frontier`), each scored
     over the search, report and held-out starts."""
@@ -216,6 +229,12 @@ def load_study(
         records.setdefault(record["label"], []).append(record)
     study = Study(runs, records, starts=starts)
     study.fits = {label: [run_fit(r, cache) for r in group] for label, group in runs.items()}
+    for label, group in runs.items():
+        if group and all(training_env(r).get("reset_noise", 0.0) == 0.0 for r in group):
+            study.straight[label] = [run_record(r, cache, 1, reset_noise=0.0) for r in group]
+        bodies = {json.dumps(training_env(r), sort_keys=True) for r in group}
+        if len(bodies) == 1 and training_env(group[0]).get("action_mode") == "omega":
+            study.constant[label] = constant_returns(SnakeConfig(**training_env(group[0])), cache)
     study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
     study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
     if ("hand", PAPER_JOINTS) in study.baselines:

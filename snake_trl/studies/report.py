@@ -48,11 +48,25 @@ def final_metrics_section(study: Study) -> list[str]:
         "perturbed starts; the reach rate is the share of seeds that reached the target from "
         f"every start. Equation gaits: mean [95% interval] over the same {study.starts} starts; "
         "the reach rate is the share of starts. Time to target counts the starts that reached.",
+        *(
+            [
+                "",
+                f"{' and '.join(study.straight)} trained from the straight start (the paper's "
+                "preset has no reset noise); the rows *from the straight start* score each "
+                "seed's policy from that start alone, the one it trained on.",
+            ]
+            if study.straight
+            else []
+        ),
         "",
         "| gait | n | reach rate | " + " | ".join(GAIT_METRICS.values()) + " |",
         "|---|---|---|" + "---|" * len(GAIT_METRICS),
     ]
     rows = [(label, seed_intervals(recs)) for label, recs in study.records.items() if recs]
+    rows += [
+        (f"{label}, from the straight start", seed_intervals(recs))
+        for label, recs in study.straight.items()
+    ]
     for kind, name in (
         ("hand", "hand-tuned serpenoid"),
         ("efficient", "optimized serpenoid, efficient"),

@@ -15,10 +15,6 @@ from pathlib import Path
 from snake_trl.infra.files import write_json_atomic
 from snake_trl.sim.metrics import RESET_NOISE, play_policy
 
-"""What a scored episode keeps: its metrics, its control steps, and its mean action over the
-first and the last third of the episode (how a policy's frequency drifts, Figs. 4-5; caches
-written before these were kept lack them)."""
-
 
 def sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -37,14 +33,17 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     """The run's final policy (``last.pt``) over the starts ``0..starts-1``: ``{"run",
     "sha256", "env", "reset_noise", "episodes"}``.
 
-    Kept in ``cache/<sweep>__<run>.json`` and reused while the checkpoint's SHA-256 (it holds
-    the env's arguments), the env version and the reset noise match; a cache of more starts
-    serves fewer, and a cache of fewer is extended by the missing starts only."""
+    Kept in ``cache/<sweep>__<run>.json`` (``..._noise<r>.json`` at another reset noise) and
+    reused while the checkpoint's SHA-256 (it holds the env's arguments), the env version and
+    the reset noise match; a cache of more starts serves fewer, and a cache of fewer is
+    extended by the missing starts only."""
     from snake_trl.sim.gym_env import GYM_ID
 
     run = Path(run)
     checkpoint = run / "last.pt"
-    digest, cached = sha256(checkpoint), Path(cache) / f"{run.parent.name}__{run.name}.json"
+    noise = "" if reset_noise == RESET_NOISE else f"_noise{reset_noise:g}"
+    digest = sha256(checkpoint)
+    cached = Path(cache) / f"{run.parent.name}__{run.name}{noise}.json"
     data = {"run": str(run), "sha256": digest, "env": GYM_ID, "reset_noise": reset_noise}
     episodes = []
     if cached.is_file():

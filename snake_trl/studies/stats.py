@@ -101,6 +101,27 @@ def welch_diff(a, b, confidence: float = 0.95) -> dict:
     return {**out, "diff": diff, "low": diff - half, "high": diff + half, "p": p}
 
 
+def ratio_ci(a, b, confidence: float = 0.95) -> dict:
+    """The ratio of means ``mean(a) / mean(b)`` of two independent samples with its interval
+    by the delta method, ``var(R) = (var(mean a) + R^2 var(mean b)) / mean(b)^2``, on Welch's
+    degrees of freedom: it carries the denominator's uncertainty, which the difference's
+    interval divided by ``mean(b)`` treats as exact (the two agree at a ratio of 1). Returns
+    ``ratio``, ``low``, ``high`` (finite values only; NaN with fewer than 2 on a side)."""
+    _check_confidence(confidence)
+    a, b = (np.asarray(v, dtype=np.float64) for v in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    out = {"ratio": math.nan, "low": math.nan, "high": math.nan}
+    if len(a) < 2 or len(b) < 2:
+        return out
+    ratio = float(a.mean() / b.mean())
+    va, vb = a.var(ddof=1) / len(a), ratio**2 * b.var(ddof=1) / len(b)
+    if va + vb == 0:
+        return {"ratio": ratio, "low": ratio, "high": ratio}
+    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    half = float(stats.t.ppf((1 + confidence) / 2, dof) * math.sqrt(va + vb) / abs(b.mean()))
+    return {"ratio": ratio, "low": ratio - half, "high": ratio + half}
+
+
 def spread_p(a, b) -> float:
     """Two-sided p-value for a difference in spread: the Brown-Forsythe test (Levene's test on
     deviations from the median), robust to non-normal values (finite values only)."""

@@ -24,10 +24,6 @@ CONVERGENCE_MARGIN = 0.05
 """A converged run's late rise lies within 5% of the range its mean training curve spans."""
 
 
-APPROACH = 0.9
-"""Returns "approach 100" when their late mean reaches 90% of the goal reward."""
-
-
 SINUSOID_R2 = 0.9
 """A gait is a serpenoid when one travelling sinusoid explains at least 90% of its joint angles'
 variance."""
@@ -77,8 +73,11 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
             margin = CONVERGENCE_MARGIN * return_range(runs)
             budget = max(r["frames"] for r in study.records[label])
             out.append(claims.converges([late_rise(d) for d in runs], margin, label, budget))
-            goal = SnakeConfig().goal_reward
-            out.append(claims.approaches([late_mean(d) for d in runs], goal, APPROACH, label))
+            if study.constant.get(label):
+                late = [late_mean(d) for d in runs]
+                goal = SnakeConfig().goal_reward
+                constant = study.constant[label]
+                out.append(claims.approaches(late, constant, margin, label, goal))
     for label, fits in study.fits.items():
         if fits:
             hand_r2 = study.hand_fit["r2"] if study.hand_fit else None
