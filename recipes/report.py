@@ -85,7 +85,8 @@ def main(argv):
     records = [r for recs in study.records.values() for r in recs]
     records += [r for n, recs in study.joints.items() if n != 17 for r in recs]
     records += [r for m, recs in study.modes.items() if m != "omega" for r in recs]
-    write_csv_atomic(records, args.out / "runs.csv")
+    means = [{k: v for k, v in r.items() if k != "episodes"} for r in records]  # not per start
+    write_csv_atomic(means, args.out / "runs.csv")
     write_csv_atomic(
         [
             {k: g[k] for k in ("kind", "num_joints", "amplitude", "omega", "phase_offset")}

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from snake_trl.studies.matched import _cached, compare
+from snake_trl.studies.matched import _cached, compare, front_ratio
 
 
 def episodes(speed, cot, time=None, power=5.0, starts=10, spread=0.02, seed=0, reached=True):
@@ -65,6 +65,33 @@ def test_a_seed_within_the_tolerance_of_an_end_point_is_set_against_it():
     ratio = compare(near, HAND, {"wave": point}, 100)["cot_ratio_wave"]
     assert ratio["per_seed"][0] == pytest.approx(0.9) and math.isnan(ratio["per_seed"][1])
     assert ratio["at_end"] == 1 and ratio["outside"] == 1
+
+
+def test_the_reports_ratio_cells_redraw_the_frontier_where_its_points_have_episodes():
+    from snake_trl.studies.tables import ratio_cell
+
+    def point(eps):
+        return {
+            "speed_mps": float(np.mean([e["speed_mps"] for e in eps])),
+            "cost_of_transport": float(np.mean([e["cost_of_transport"] for e in eps])),
+            "episodes": eps,
+        }
+
+    records = [
+        {**point(e), "episodes": e}
+        for e in (episodes(0.35, 0.080, spread=0.001, seed=s) for s in range(5))
+    ]
+    loose = [point(episodes(0.30, 0.070, spread=0.1, seed=1)), point(episodes(0.40, 0.09))]
+    boot = front_ratio(records, loose)
+    bare = [{k: v for k, v in p.items() if k != "episodes"} for p in loose]
+    assert front_ratio(records, bare) is None  # no episodes: the interval over seeds alone
+    over_seeds = [float(x) for x in ratio_cell(records, bare).split("[")[1][:-2].split(", ")]
+    assert boot["high"] - boot["low"] > 3 * (over_seeds[1] - over_seeds[0])
+    assert (
+        ratio_cell(records, loose) == f"{boot['mean']:.2f} [{boot['low']:.2f}, {boot['high']:.2f}]x"
+    )
+    # an equation gait's episodes are one gait over the starts
+    assert front_ratio(episodes(0.35, 0.08, spread=0.05), loose)["per_seed"][0] > 0
 
 
 def test_starts_must_match():

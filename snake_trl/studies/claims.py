@@ -136,18 +136,22 @@ def power_saving(
     )
 
 
-def matched_speed(ratios: Sequence[float], label: str) -> Verdict:
+def matched_speed(ratios: Sequence[float], label: str, boot: dict | None = None) -> Verdict:
     """A learned gait's cost of transport over the frontier's at its own speed, one ratio per
-    seed: is the learned gait cheaper than the best equation gait as fast as it?"""
-    ci = mean_ci(ratios)
+    seed: is the learned gait cheaper than the best equation gait as fast as it? With `boot`
+    (`snake_trl.studies.matched.front_ratio`) the interval is that paired bootstrap's, which
+    carries the frontier's own sampling error; else the interval over the seeds."""
+    ci = mean_ci(ratios) if boot is None else {**boot, "n": len(ratios) - boot["outside"]}
     costly = sum(r == math.inf for r in ratios)  # a seed that went backwards from some start
-    outside = sum(math.isnan(r) for r in ratios)  # a speed the frontier does not span
+    outside = sum(math.isnan(r) for r in ratios) if boot is None else boot["outside"]
     verdict = (
         FEW if math.isnan(ci["low"]) else _signed(direction(ci["low"] - 1, ci["high"] - 1), -1)
     )
     if verdict == YES and costly:
         verdict = NOT_SHOWN  # the seeds left out are the costliest: they cannot count for it
     note = "yes means a ratio significantly below 1"
+    if boot is not None:
+        note += "; the interval is a bootstrap over seeds and starts, the frontier's re-drawn too"
     if costly or outside:
         note += (
             f"; of {len(ratios)} seeds, {costly} with an infinite CoT (a start that went "

@@ -152,7 +152,7 @@ def _interp(
 
 def compare(
     learned: list[list[dict]],
-    hand: list[dict],
+    hand: list[dict] | None,
     fronts: dict[str, list[list[dict]]],
     replicates: int = BOOTSTRAP,
     seed: int = 0,
@@ -164,9 +164,10 @@ def compare(
     ratios to the hand-tuned gait, and the CoT ratio to each frontier at each seed's speed, each
     with its paired-bootstrap 95% interval (``mean``, ``low``, ``high``), ``outside``, the
     seeds whose speed lies outside that frontier's (beyond `tolerance`), and ``at_end``, those
-    set against an end point within `tolerance` of their speed."""
-    starts = len(hand)
-    if any(len(e) != starts for e in learned) or any(
+    set against an end point within `tolerance` of their speed. Without `hand` there are no
+    ratios to it."""
+    starts = len(learned[0])
+    if any(len(e) != starts for e in [*learned, *([hand] if hand else [])]) or any(
         len(e) != starts for f in fronts.values() for e in f
     ):
         raise ValueError("every gait must be scored over the same starts")
@@ -187,10 +188,11 @@ def compare(
     means = {key: seed_mean(key) for key in (*GAIT_METRICS, "reached")}
     for key, values in means.items():
         out[key] = _interval(_mean(values[rows, seed_draws]))
-    hand_mean = {k: _mean(per_start([hand], k))[:, 0] for k in GAIT_METRICS}
-    for name, key in (("time_ratio", "time_to_target_s"), ("power_ratio", "mean_abs_power_w")):
-        out[name] = _interval(_mean(means[key][rows, seed_draws]) / hand_mean[key])
-    out["hand"] = {k: float(v[0]) for k, v in hand_mean.items()}
+    if hand:
+        hand_mean = {k: _mean(per_start([hand], k))[:, 0] for k in GAIT_METRICS}
+        for name, key in (("time_ratio", "time_to_target_s"), ("power_ratio", "mean_abs_power_w")):
+            out[name] = _interval(_mean(means[key][rows, seed_draws]) / hand_mean[key])
+        out["hand"] = {k: float(v[0]) for k, v in hand_mean.items()}
     for name, front in fronts.items():
         front_speed = _mean(per_start(front, "speed_mps"))
         front_cot = _mean(per_start(front, "cost_of_transport"))
@@ -204,6 +206,22 @@ def compare(
             "per_seed": [float(v) for v in ratio[0]],
         }
     return out
+
+
+def front_ratio(items: list[dict], front: list[dict]) -> dict | None:
+    """The cost of transport of `items` over the frontier's at the same speed, with `compare`'s
+    paired-bootstrap interval, which carries the frontier's own sampling error: `items` are a
+    learned gait's seed records (each with its ``episodes``) or an equation gait's episodes
+    (one gait, its starts), `front` the frontier's points, each with its ``episodes`` over the
+    same starts. None when either lacks its episodes or the starts differ (the caller falls
+    back to the interval over seeds alone)."""
+    learned = [r["episodes"] for r in items] if all("episodes" in r for r in items) else [items]
+    episodes = [p.get("episodes") for p in front]
+    if not items or not front or any(e is None for e in episodes):
+        return None
+    if any(len(e) != len(learned[0]) for e in [*learned, *episodes]):
+        return None
+    return compare(learned, None, {"front": episodes})["cot_ratio_front"]
 
 
 def _interval(values: np.ndarray) -> dict:

@@ -56,13 +56,14 @@ def training_env(run: Path) -> dict:
 
 
 def run_record(run: Path, cache: Path, starts: int, reset_noise: float = RESET_NOISE) -> dict:
-    """One run: its means over `starts` perturbed starts (at `reset_noise`) and its training
-    facts."""
+    """One run: its means over `starts` perturbed starts (at `reset_noise`), those starts'
+    ``episodes``, and its training facts."""
     from snake_trl.train.checkpoints import load_checkpoint, run_label
 
     checkpoint = load_checkpoint(run / "last.pt")
     env, status = checkpoint["env_kwargs"], read_status(run)
-    means = summarize_starts(run_scores(run, cache, starts, reset_noise)["episodes"])
+    episodes = run_scores(run, cache, starts, reset_noise)["episodes"]
+    means = summarize_starts(episodes)
     n = int(env.get("num_joints", 17))
     attempts = status.get("attempts") or [{"seconds": status["seconds"]}]
     record = {
@@ -88,6 +89,7 @@ def run_record(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     }
     if "action_early" in means:
         record["action_early"], record["action_late"] = means["action_early"], means["action_late"]
+    record["episodes"] = episodes  # per start: what a bootstrap over the starts draws from
     return record
 
 
@@ -268,7 +270,7 @@ def rescored_front(baselines: dict) -> list[dict]:
     for g in gaits:
         s = summarize_starts(g["episodes"])
         if s["reach_rate"] == 1.0:
-            points.append({k: g[k] for k in GAIT_PARAMETERS} | s)
+            points.append({k: g[k] for k in GAIT_PARAMETERS} | s | {"episodes": g["episodes"]})
     return pareto_front(points)
 
 

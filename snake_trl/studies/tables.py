@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.studies.matched import front_ratio
 from snake_trl.studies.records import Study, frontier_ratios, values
 from snake_trl.studies.stats import fmt_ci, mean_ci
 
@@ -17,14 +20,23 @@ def cell(ci: dict, key: str) -> str:
 
 
 def ratio_cell(records: list[dict], front: list[dict]) -> str:
-    """The cost of transport over the frontier's at the same speed, over the seeds (or starts)
-    whose speed the frontier spans, saying how many those are when not all."""
-    ratio = mean_ci(frontier_ratios(records, front))
-    if not ratio["n"]:
+    """The cost of transport over the frontier's at the same speed: with the paired bootstrap
+    of `snake_trl.studies.matched.front_ratio` (it carries the frontier's sampling error) where
+    the frontier's points have their episodes, else over the seeds (or starts) alone; saying
+    how many lie inside the frontier's speeds when not all."""
+    boot = front_ratio(records, front)
+    if boot is None:
+        ratio = mean_ci(frontier_ratios(records, front))
+        inside, total = ratio["n"], len(records)
+    else:
+        total = len(boot["per_seed"])
+        inside = total - boot["outside"]
+        ratio = {**boot, "n": inside}
+    if not inside or not math.isfinite(ratio["mean"]):
         return "outside the frontier's speeds"
     cell = f"{fmt_ci(ratio, 2, positive=True)}x"
-    if ratio["n"] < len(records):
-        cell += f" ({ratio['n']} of {len(records)} inside the frontier's speeds)"
+    if inside < total:
+        cell += f" ({inside} of {total} inside the frontier's speeds)"
     return cell
 
 

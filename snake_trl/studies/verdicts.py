@@ -7,6 +7,7 @@ import math
 
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.studies import claims, joint_claims
+from snake_trl.studies.matched import front_ratio
 from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
 from snake_trl.studies.records import (
     Study,
@@ -46,10 +47,10 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
         for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
             out.append(claims.power_saving(values(ppo, key), values(hand, key), saving, quantity))
     for label in study.runs:
-        if study.records[label]:
-            out.append(
-                claims.matched_speed(frontier_ratios(study.records[label], study.front), label)
-            )
+        recs = study.records[label]
+        if recs:
+            ratios = frontier_ratios(recs, study.front)
+            out.append(claims.matched_speed(ratios, label, front_ratio(recs, study.front)))
     if ppo and trpo:
         out.append(
             claims.sooner_but_more_power(
