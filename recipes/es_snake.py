@@ -37,7 +37,7 @@ RECIPE, LABEL = "es_snake", "ES"
 
 
 def settings(args: argparse.Namespace, seed: int) -> dict:
-    return {
+    out = {
         "recipe": RECIPE,
         "preset": args.preset,
         "seed": seed,
@@ -45,7 +45,27 @@ def settings(args: argparse.Namespace, seed: int) -> dict:
         "popsize": args.popsize,
         "sigma0": evolution.SIGMA0,
         "train_starts": list(evolution.TRAIN_STARTS),
+        "feedback": {"terms": args.terms, "quadrature": args.quadrature},
     }
+    if args.init is not None:
+        out["init"] = init_from(args, seed)
+    return out
+
+
+def init_from(args: argparse.Namespace, seed: int) -> dict:
+    """The same seed's run under ``--init``: its checkpoint, hash and best parameters, which
+    start the search (embedded in this policy's larger shape)."""
+    from snake_trl.studies.scores import sha256
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    path = args.init / f"es_feedback__{Path(args.preset).stem}__s{seed}" / "last.pt"
+    ckpt = load_checkpoint(path)
+    shape = ckpt.get("feedback", {"terms": 2, "quadrature": False})
+    into = (args.terms, args.quadrature)
+    start = evolution.embed(
+        ckpt["search"]["parameters"], (shape["terms"], shape["quadrature"]), into
+    )
+    return {"checkpoint": str(path), "sha256": sha256(path), "parameters": start.tolist()}
 
 
 def run_seed(config: dict, run_dir: Path) -> dict:
@@ -62,7 +82,9 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     saved = run_dir / "config.json"
     if saved.is_file():
         # the generations are the budget: the journal replays, so they may change
-        changed = config_differences(json.loads(saved.read_text()), config, ("generations",))
+        before = json.loads(saved.read_text())
+        before.setdefault("feedback", {"terms": 2, "quadrature": False})  # runs made before it
+        changed = config_differences(before, config, ("generations",))
         if changed:
             raise ConfigError(
                 f"{run_dir} was searched with other settings ({', '.join(changed)}); "
@@ -70,16 +92,18 @@ def run_seed(config: dict, run_dir: Path) -> dict:
             )
     write_json_atomic(config, saved)
     env_kwargs = SnakeConfig.from_preset(config["preset"]).to_dict()
-    starts = config["train_starts"]
+    starts, shape = config["train_starts"], config["feedback"]
     result = evolution.evolve(
-        evolution.policy_score(env_kwargs, starts),
+        evolution.policy_score(env_kwargs, starts, **shape),
         run_dir / "search.jsonl",
         seed=config["seed"],
         generations=config["generations"],
         popsize=config["popsize"],
         log=lambda line: print(f"[{run_dir.name}] {line}", flush=True),
+        units=evolution.scale(**shape),
+        start=config.get("init", {}).get("parameters"),
     )
-    policy = make_feedback_policy(SnakeConfig(**env_kwargs), result["parameters"])
+    policy = make_feedback_policy(SnakeConfig(**env_kwargs), result["parameters"], **shape)
     episodes = play_policy(policy, env_kwargs, starts, RESET_NOISE)
     frames = result["frames"]
     checkpoint = {
@@ -87,6 +111,7 @@ def run_seed(config: dict, run_dir: Path) -> dict:
         "recipe": RECIPE,
         "label": LABEL,
         "policy": "joint_feedback",
+        "feedback": shape,
         "actor": policy.module.state_dict(),
         "env_kwargs": env_kwargs,
         "search": {k: v for k, v in result.items() if k != "score"},
@@ -118,11 +143,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="seeds at once")
     parser.add_argument("--generations", type=int, default=evolution.GENERATIONS)
     parser.add_argument("--popsize", type=int, default=evolution.POPSIZE)
+    parser.add_argument(
+        "--terms", type=int, default=2, help="each gain's polynomial terms along the body: 1-3"
+    )
+    parser.add_argument(
+        "--quadrature", action="store_true", help="also feed back the wave's quadrature"
+    )
+    parser.add_argument(
+        "--init", type=Path, help="a directory of es_snake runs: each seed starts from its own"
+    )
     args = parse_args(parser, argv)
     try:
         seeds = parse_ints(args.seeds, 0, 2**31 - 1)
     except ValueError as err:
         parser.error(f"--seeds: {err}")
+    if args.terms not in (1, 2, 3):
+        parser.error(f"--terms={args.terms}; accepted: 1, 2 or 3")
     for name, low in (("jobs", 1), ("generations", 1), ("popsize", 2)):
         if getattr(args, name) < low:
             parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")
@@ -130,15 +166,24 @@ def main(argv: list[str] | None = None) -> int:
         load_preset(args.preset)
     except Exception as err:
         parser.error(f"--preset: {err}")
+    if args.init is not None and not args.init.is_dir():
+        parser.error(f"--init {str(args.init)!r} is not a directory of es_snake runs")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
     stem = Path(args.preset).stem
     runs = {s: args.out / f"es_feedback__{stem}__s{s}" for s in seeds}
     failed = []
     with ProcessPoolExecutor(args.jobs) as pool:
-        futures = {s: pool.submit(run_seed, settings(args, s), runs[s]) for s in seeds}
+        futures = {}
+        for s in seeds:
+            try:
+                futures[s] = pool.submit(run_seed, settings(args, s), runs[s])
+            except Exception as err:  # a seed whose --init run is missing
+                futures[s] = err
         for s, future in futures.items():
             try:
+                if isinstance(future, Exception):
+                    raise future
                 r = future.result()
                 print(
                     f"{runs[s].name}: {r['evaluations']} evaluations; CoT "

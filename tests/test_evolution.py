@@ -126,8 +126,19 @@ def test_a_rerun_with_other_settings_is_refused_but_may_change_the_generations(
     run = tmp_path / "es_feedback__wave_residual_v035__s0"
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"recipe": "es_snake", "popsize": 6, "seed": 0}))
+    shape = {"feedback": {"terms": 2, "quadrature": False}}
     with pytest.raises(ConfigError, match="searched with other settings \\(popsize"):
-        es_snake.run_seed({"recipe": "es_snake", "popsize": 8, "seed": 0}, run)
+        es_snake.run_seed({"recipe": "es_snake", "popsize": 8, "seed": 0, **shape}, run)
+    with pytest.raises(ConfigError, match="other settings \\(feedback.terms\\)"):
+        es_snake.run_seed(
+            {
+                "recipe": "es_snake",
+                "popsize": 6,
+                "seed": 0,
+                "feedback": {"terms": 3, "quadrature": False},
+            },
+            run,
+        )
 
     class Searched(Exception):
         pass
@@ -138,7 +149,54 @@ def test_a_rerun_with_other_settings_is_refused_but_may_change_the_generations(
     monkeypatch.setattr(evolution, "evolve", search)  # more generations: the journal replays
     more = {"recipe": "es_snake", "popsize": 6, "seed": 0, "generations": 9}
     more.update(preset="wave_residual_v035", train_starts=[0])
+    # a run made before the policy had a shape resumes as the eight-gain one it is
     (run / "config.json").write_text(json.dumps({**more, "generations": 6}))
+    more.update(shape)
     with pytest.raises(Searched):
         es_snake.run_seed(more, run)
     assert json.loads((run / "config.json").read_text())["generations"] == 9
+
+
+def test_a_richer_feedback_adds_a_phase_shift_and_a_curvature_along_the_body():
+    obs = observation()
+    psi = torch.tensor([0.3, 1.1, 2.0, -0.7])
+    obs[:, -2], obs[:, -1] = torch.sin(psi), torch.cos(psi)
+    s = torch.linspace(-1, 1, 5)
+    envelope, lag = 1 + 0.4 * s, 0.5 * torch.arange(5.0)
+    # the quadrature gain: the wave a quarter period ahead, A e_i cos(psi - phi L_i)
+    shifted = make_feedback_policy(CFG, [0, 0, 0, 0.3, 0, 0], terms=1, quadrature=True)
+    action = shifted(TensorDict({"observation": obs}, [4]))["action"]
+    torch.testing.assert_close(
+        action, (0.3 * 0.2 * envelope * torch.cos(psi[:, None] - lag)).clamp(-0.1, 0.1)
+    )
+    # the third term: an angle gain of s^2, zero mid-body and largest at the ends
+    curved = make_feedback_policy(CFG, [0, 0, 0, 0, 0, -0.05, 0, 0, 0, 0, 0], terms=3)
+    action = curved(TensorDict({"observation": obs}, [4]))["action"]
+    torch.testing.assert_close(action, (-0.05 * s**2 * obs[:, 9:14]).clamp(-0.1, 0.1))
+    assert len(evolution.scale(3, True)) == 4 * 3 + 2 and evolution.scale().tolist() == [
+        0.5,
+        0.5,
+        0.5,
+        0.5,
+        0.02,
+        0.02,
+        0.1,
+        0.1,
+    ]
+
+
+def test_an_embedded_feedback_acts_as_the_smaller_one_and_starts_the_search(tmp_path):
+    small = np.array([0.1, -0.2, -0.05, 0.03, 0.004, -0.002, 0.3, -0.1])
+    big = evolution.embed(small, (2, False), (3, True))
+    obs = TensorDict({"observation": observation()}, [4])
+    before = make_feedback_policy(CFG, small)(obs.clone())["action"]
+    after = make_feedback_policy(CFG, big, terms=3, quadrature=True)(obs.clone())["action"]
+    torch.testing.assert_close(after, before)
+    with pytest.raises(ValueError, match="cannot embed"):
+        evolution.embed(big, (3, True), (2, False))
+
+    # a warm start is itself a candidate: with no generation, the search returns it
+    calls, start = [], np.zeros(8)
+    start[:2] = np.array([0.1, -0.2]) * evolution.SCALE[:2]  # fake_evaluate's optimum
+    out = evolution.evolve(fake_evaluate(calls), tmp_path / "j.jsonl", 0, 0, start=start)
+    assert out["parameters"] == pytest.approx(start.tolist()) and out["evaluations"] == 2

@@ -94,7 +94,7 @@ def load_policy(path) -> ProbabilisticActor:
     ckpt = load_checkpoint(path)
     cfg = SnakeConfig(**ckpt["env_kwargs"])
     if ckpt.get("policy") == "joint_feedback":
-        policy = make_feedback_policy(cfg)
+        policy = make_feedback_policy(cfg, **ckpt.get("feedback", {}))
         load_weights(policy.module, ckpt["actor"], path)
         return policy.eval()
     actor, _ = make_models(cfg, InteractionType.DETERMINISTIC)

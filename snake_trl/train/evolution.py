@@ -30,12 +30,37 @@ from snake_trl.infra.files import append_journal, read_journal
 from snake_trl.sim.metrics import SPEED_TOLERANCE
 
 TRAIN_STARTS = range(4)
-SCALE = np.array([0.5, 0.5, 0.5, 0.5, 0.02, 0.02, 0.1, 0.1])
-"""The unit of each parameter in CMA-ES's space: the six joint gains (wave, angle, velocity;
-each its mean over the body and its slope along it), then the two path gains (lateral offset
-in m, sine of the heading). The velocity gains' unit is small: the observed joint velocity
-carries the motors' chatter, and gains of about 0.1 s fed back through the 1/30 s control
-step raised the gait's cost of transport 28- to 75-fold in a first search."""
+
+
+def scale(terms: int = 2, quadrature: bool = False) -> np.ndarray:
+    """The unit of each parameter in CMA-ES's space, in `JointFeedback`'s order: the joint
+    gains (wave, angle, velocity, then the quadrature if used; each its `terms` polynomial
+    terms along the body), then the two path gains (lateral offset in m, sine of the heading).
+    The velocity gains' unit is small: the observed joint velocity carries the motors' chatter,
+    and gains of about 0.1 s fed back through the 1/30 s control step raised the gait's cost of
+    transport 28- to 75-fold in a first search."""
+    rows = [0.5, 0.5, 0.02] + ([0.5] if quadrature else [])
+    return np.array([unit for unit in rows for _ in range(terms)] + [0.1, 0.1])
+
+
+SCALE = scale()
+"""The eight-gain policy's units."""
+
+
+def embed(parameters, shape: tuple[int, bool], into: tuple[int, bool]) -> np.ndarray:
+    """A `JointFeedback`'s `parameters` of `shape` (terms, quadrature) as the same policy in
+    the larger `into`: the added terms and signals zero."""
+    (terms, quadrature), (terms2, quadrature2) = shape, into
+    if terms2 < terms or (quadrature and not quadrature2):
+        raise ValueError(f"cannot embed a feedback of {shape} into a smaller {into}")
+    parameters = np.asarray(parameters, dtype=float)
+    signals = 4 if quadrature else 3
+    gains = parameters[: signals * terms].reshape(signals, terms)
+    out = np.zeros((4 if quadrature2 else 3, terms2))
+    out[:signals, :terms] = gains
+    return np.concatenate([out.ravel(), parameters[signals * terms :]])
+
+
 SIGMA0 = 0.1
 POPSIZE = 6
 GENERATIONS = 10
@@ -61,10 +86,15 @@ def evolve(
     popsize: int = POPSIZE,
     sigma0: float = SIGMA0,
     log=print,
+    units: np.ndarray = SCALE,
+    start: np.ndarray | None = None,
 ) -> dict:
-    """CMA-ES from zero over the parameters (in units of `SCALE`), `evaluate(parameters)`
-    giving a candidate's score over the training starts; journaled to `journal` and resumed
-    from it. Returns the reference (zero) score, the best feasible candidate's parameters and
+    """CMA-ES over the parameters (in `units`, `SCALE` by default) from `start` (parameters;
+    zero, the wave gait, by default), `evaluate(parameters)` giving a candidate's score over
+    the training starts; journaled to `journal` and resumed from it. The reference is always
+    the wave gait (zero), whose speed a feasible candidate keeps.
+
+    Returns the reference (zero) score, the best feasible candidate's parameters and
     score (the reference's if none beat it), the best value per generation, the evaluations
     and the control steps they played."""
     import cma
@@ -77,17 +107,24 @@ def evolve(
         rec = done.get((generation, index))
         if rec is None or not np.allclose(rec["u"], u, rtol=0, atol=1e-9):
             rec = {"generation": generation, "index": index, "u": [float(v) for v in u]}
-            rec["parameters"] = (np.asarray(u) * SCALE).tolist()
+            rec["parameters"] = (np.asarray(u) * units).tolist()
             rec["score"] = evaluate(np.asarray(rec["parameters"]))
             append_journal(journal, rec)
         return rec
 
-    reference = scored(-1, 0, np.zeros(len(SCALE)))
+    reference = scored(-1, 0, np.zeros(len(units)))
     speed = reference["score"]["speed_mps"]
     best = {**reference, "value": objective(reference["score"], speed)[0]}
     options = {"popsize": popsize, "seed": seed + 1, "verbose": -9}
-    es = cma.CMAEvolutionStrategy(np.zeros(len(SCALE)), sigma0, options)
+    x0 = np.zeros(len(units)) if start is None else np.asarray(start, dtype=float) / units
+    es = cma.CMAEvolutionStrategy(x0, sigma0, options)
     history, evaluations, frames = [], 1, reference["score"]["frames"]
+    if start is not None:  # the start is a candidate too: the search keeps it if none beats it
+        rec = scored(-1, 1, x0)
+        value, feasible = objective(rec["score"], speed)
+        evaluations, frames = 2, frames + rec["score"]["frames"]
+        if feasible and value < best["value"]:
+            best = {**rec, "value": value}
     for generation in range(generations):
         candidates, values = es.ask(), []
         for index, u in enumerate(candidates):
@@ -116,9 +153,12 @@ def evolve(
     }
 
 
-def policy_score(env_kwargs: dict, starts: Sequence[int]) -> Callable[[np.ndarray], dict]:
-    """`evolve`'s `evaluate`: a `JointFeedback` policy of the given parameters on
-    ``SnakeEnv(**env_kwargs)`` from each of `starts`, summarized over them."""
+def policy_score(
+    env_kwargs: dict, starts: Sequence[int], terms: int = 2, quadrature: bool = False
+) -> Callable[[np.ndarray], dict]:
+    """`evolve`'s `evaluate`: a `JointFeedback` policy (of `terms` and `quadrature`) of the
+    given parameters on ``SnakeEnv(**env_kwargs)`` from each of `starts`, summarized over
+    them."""
     from snake_trl.sim.config import SnakeConfig
     from snake_trl.sim.metrics import RESET_NOISE, play_policy, summarize_starts
     from snake_trl.train.models import make_feedback_policy
@@ -126,7 +166,7 @@ def policy_score(env_kwargs: dict, starts: Sequence[int]) -> Callable[[np.ndarra
     cfg = SnakeConfig(**env_kwargs)
 
     def evaluate(parameters: np.ndarray) -> dict:
-        policy = make_feedback_policy(cfg, parameters)
+        policy = make_feedback_policy(cfg, parameters, terms, quadrature)
         episodes = play_policy(policy, env_kwargs, starts, RESET_NOISE)
         frames = int(sum(e["episode_steps"] for e in episodes))
         return {**summarize_starts(episodes), "frames": frames}

@@ -63,18 +63,20 @@ FEEDBACK_MODES = ("residual", "smooth_residual")
 
 class JointFeedback(nn.Module):
     """A residual policy of few parameters: each joint's correction is a linear feedback of its
-    own state and of the path, ``c_i = g_w(s_i) w_i + g_a(s_i) theta_i + g_v(s_i) thetadot_i +
-    k_y y + k_h sin(yaw)``, clipped to the residual limit.
+    own state and of the path, ``c_i = g_w(s_i) w_i + g_a(s_i) theta_i + g_v(s_i) thetadot_i
+    [+ g_q(s_i) q_i] + k_y y + k_h sin(yaw)``, clipped to the residual limit.
 
     ``w_i`` is the wave's own target this step (the config's wave at the observed phase),
-    ``theta_i`` and ``thetadot_i`` the observed joint angle and velocity, ``y`` and ``yaw`` the
-    centroid's lateral offset and heading. Each gain varies linearly along the body,
-    ``g(s) = g_0 + g_1 s`` over ``s in [-1, 1]`` head to tail: `gains` is (3, 2) and `steering`
-    (2,), eight numbers in all, zero playing the wave gait. ``g_w = -g_a = k`` is a tracking
-    gain (``k (w_i - theta_i)``); ``g_a < 0`` alone softens the joints toward straight.
+    ``q_i`` its quadrature (the same wave a quarter period ahead: ``g_q`` shifts each joint's
+    phase), ``theta_i`` and ``thetadot_i`` the observed joint angle and velocity, ``y`` and
+    ``yaw`` the centroid's lateral offset and heading. Each gain is a polynomial of `terms`
+    terms along the body, ``g(s) = g_0 + g_1 s [+ g_2 s^2]`` over ``s in [-1, 1]`` head to
+    tail: `gains` is (signals, terms) and `steering` (2,); the default, 3 signals of 2 terms,
+    is eight numbers in all. Zero plays the wave gait. ``g_w = -g_a = k`` is a tracking gain
+    (``k (w_i - theta_i)``); ``g_a < 0`` alone softens the joints toward straight.
     """
 
-    def __init__(self, cfg: SnakeConfig):
+    def __init__(self, cfg: SnakeConfig, terms: int = 2, quadrature: bool = False):
         super().__init__()
         if cfg.action_mode not in FEEDBACK_MODES or not cfg.include_joint_state:
             raise ConfigError(
@@ -82,18 +84,20 @@ class JointFeedback(nn.Module):
                 f"action_mode={cfg.action_mode!r}, include_joint_state={cfg.include_joint_state!r}"
                 f" (accepted: action_mode in {FEEDBACK_MODES} with include_joint_state=true)"
             )
+        if terms not in (1, 2, 3):
+            raise ConfigError(f"JointFeedback terms={terms!r}; accepted: 1, 2 or 3")
         n = cfg.num_joints
         envelope, lag = wave_shape(n, cfg.amplitude_shape, cfg.phase_shape)
         envelope = torch.ones(n) if envelope is None else torch.as_tensor(envelope)
         lag = torch.as_tensor(cfg.phase_offset * lag)
         s = torch.as_tensor(body_coordinates(n)[0])
-        self.num_joints = n
+        self.num_joints, self.terms, self.quadrature = n, terms, bool(quadrature)
         self.register_buffer("amplitude", (cfg.amplitude * envelope).float())
         self.register_buffer("cos_lag", torch.cos(lag).float())
         self.register_buffer("sin_lag", torch.sin(lag).float())
-        self.register_buffer("basis", torch.stack([torch.ones(n), s]).float())
+        self.register_buffer("basis", torch.stack([s**k for k in range(terms)]).float())
         self.register_buffer("limit", torch.tensor(float(cfg.residual_limit)))
-        self.gains = nn.Parameter(torch.zeros(3, 2))
+        self.gains = nn.Parameter(torch.zeros(4 if quadrature else 3, terms))
         self.steering = nn.Parameter(torch.zeros(2))
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
@@ -101,16 +105,22 @@ class JointFeedback(nn.Module):
         angle, velocity = observation[..., b : b + n], observation[..., b + n : b + 2 * n]
         sin_psi, cos_psi = observation[..., -2:-1], observation[..., -1:]
         wave = self.amplitude * (sin_psi * self.cos_lag - cos_psi * self.sin_lag)
-        g = self.gains @ self.basis  # (3, joints)
+        g = self.gains @ self.basis  # (signals, joints)
         path = observation[..., 5:7] @ self.steering  # centroid y, sin(centroid yaw)
         correction = g[0] * wave + g[1] * angle + g[2] * velocity + path.unsqueeze(-1)
+        if self.quadrature:  # sin(psi - lag + pi/2)
+            correction = correction + g[3] * self.amplitude * (
+                cos_psi * self.cos_lag + sin_psi * self.sin_lag
+            )
         return correction.clamp(-self.limit, self.limit)
 
 
-def make_feedback_policy(cfg: SnakeConfig, parameters=None) -> TensorDictModule:
-    """A `JointFeedback` policy for the env `cfg` (``observation`` -> ``action``), its eight
-    parameters (`gains` then `steering`) set from `parameters` if given."""
-    module = JointFeedback(cfg)
+def make_feedback_policy(
+    cfg: SnakeConfig, parameters=None, terms: int = 2, quadrature: bool = False
+) -> TensorDictModule:
+    """A `JointFeedback` policy for the env `cfg` (``observation`` -> ``action``), its
+    parameters (`gains` row by row, then `steering`) set from `parameters` if given."""
+    module = JointFeedback(cfg, terms, quadrature)
     if parameters is not None:
         nn.utils.vector_to_parameters(
             torch.as_tensor(parameters, dtype=torch.float32), module.parameters()
