@@ -32,6 +32,7 @@ COMMANDS = {
     "matched-speed": "matched_speed",
     "energy-saving": "energy_saving",
     "report": "report",
+    "replay-check": "replay_check",
     "serpenoid": "serpenoid",
 }
 """Subcommand -> recipe module."""

@@ -9,7 +9,7 @@ import pytest
 from conftest import ROOT
 
 from snake_trl.sim.checks import ConfigError
-from snake_trl.train.config import config_help, parse_config
+from snake_trl.train.config import config_help, parse_config, to_dict
 from snake_trl.train.loop import env_config
 
 
@@ -140,13 +140,24 @@ def test_a_config_file_sets_fields_under_the_command_line(tmp_path):
         parse_config(PPO, ["config=nowhere.yaml"])
 
 
-@pytest.mark.parametrize("path", ["runs/a #1", "runs/two\nlines", "runs/\udcff", "runs/{x}: [y]"])
+@pytest.mark.parametrize(
+    "path", ["runs/a #1", "runs/two\nlines", "runs/\udcff", "runs/{x}: [y]", "runs/${x}_${env:H}"]
+)
 def test_a_path_from_the_command_line_is_taken_literally(path):
-    """A text value is never YAML: `#` starts no comment, a newline or a byte that is not
-    UTF-8 is kept, so a run writes into exactly the directory named."""
+    """A text value is never YAML nor an OmegaConf interpolation: `#` starts no comment, a
+    newline or a byte that is not UTF-8 is kept, ``${x}`` is text, so a run writes into
+    exactly the directory named, and its saved config reads back as the same."""
     cfg = parse_config(PPO, [f"logger.run_dir={path}", f"resume={path}/last.pt"])
     assert cfg.logger.run_dir == path and cfg.resume == f"{path}/last.pt"
     assert parse_config(PPO, [f"env.preset={path}"]).env.preset == path
+    saved = to_dict(cfg)
+    assert saved["logger"]["run_dir"] == path
+    assert parse_config(PPO, [], base=saved).logger.run_dir == path
+
+
+def test_the_missing_value_marker_is_refused_as_text():
+    with pytest.raises(ConfigError, match="logger.run_dir='\\?\\?\\?' is not accepted"):
+        parse_config(PPO, ["logger.run_dir=???"])
 
 
 def test_null_and_numbers_keep_their_meaning_beside_literal_text():

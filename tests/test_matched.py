@@ -111,3 +111,15 @@ def test_a_cache_that_does_not_parse_is_recomputed(tmp_path):
     path.write_text('{"key": ')
     assert _cached(path, {"k": 1}, compute) == first and len(calls) == 2
     assert _cached(path, {"k": 2}, compute) == first and len(calls) == 3
+
+
+def test_with_few_seeds_the_interval_is_at_least_the_t_interval_over_them():
+    from snake_trl.studies.stats import mean_ci
+
+    learned = [
+        episodes(0.35, cot, spread=0.001, seed=s) for s, cot in enumerate((0.07, 0.08, 0.09))
+    ]
+    ratio = compare(learned, HAND, {"f": FRONT}, 400)["cot_ratio_f"]
+    t = mean_ci(ratio["per_seed"])  # three seeds: t(0.975, 2) = 4.3 standard errors
+    assert ratio["low"] <= t["low"] and ratio["high"] >= t["high"]
+    assert ratio["high"] - ratio["low"] == pytest.approx(t["high"] - t["low"], rel=0.05)

@@ -392,3 +392,20 @@ def test_the_report_sets_each_wave_frontier_point_against_the_serpenoid_frontier
     lines = wave_frontier_section(Study({}, {}, front=front, wave_front=[point]))
     row = next(line for line in lines if line.startswith("| 0.40 |"))
     assert "| 0.0900 | 0.800 |" in row  # the serpenoid frontier at 0.4 m/s, and 0.072 / 0.09
+
+
+def test_a_replay_check_sees_a_moved_episode_and_its_effect_on_the_mean():
+    from snake_trl.recipes.replay_check import compare_run
+
+    cached = {"episodes": _episodes(14.0, 40.0, spread=0.2)}
+    same = compare_run(cached, [dict(e) for e in cached["episodes"]])
+    assert all(
+        c == {"identical": 1.0, "largest_episode_change": 0.0, "mean_change": 0.0}
+        for c in same.values()
+    )
+    moved = [dict(e) for e in cached["episodes"]]
+    moved[0]["time_to_target_s"] *= 1.1  # one episode of the four 10% slower
+    change = compare_run(cached, moved)["time_to_target_s"]
+    assert change["identical"] == 0.75
+    assert change["largest_episode_change"] == pytest.approx(0.1)
+    assert change["mean_change"] == pytest.approx(0.1 * moved[0]["time_to_target_s"] / 1.1 / 56)

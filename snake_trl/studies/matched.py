@@ -13,7 +13,8 @@ to, is set against the end point (and counted).
 Intervals are a paired bootstrap (`compare`): each replicate draws the seeds and the starts
 with replacement, the same starts for the learned gaits and for the references, and recomputes
 every mean and every frontier point. So an interval carries the spread over seeds, over starts
-and the references' own sampling error.
+and the references' own sampling error. Each end is widened to the Student-t interval over the
+seeds where that is wider, since a bootstrap over 3 to 5 seeds understates their spread.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from snake_trl.sim.metrics import (
 from snake_trl.studies.frontier import load_frontier, serpenoid_starts
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import baseline_episodes
+from snake_trl.studies.stats import mean_ci
 from snake_trl.studies.wave import load_wave_frontier
 
 SELECTION_STARTS = range(20)
@@ -187,11 +189,12 @@ def compare(
     rows = np.arange(replicates + 1)[:, None]
     means = {key: seed_mean(key) for key in (*GAIT_METRICS, "reached")}
     for key, values in means.items():
-        out[key] = _interval(_mean(values[rows, seed_draws]))
+        out[key] = _interval(_mean(values[rows, seed_draws]), values[0])
     if hand:
         hand_mean = {k: _mean(per_start([hand], k))[:, 0] for k in GAIT_METRICS}
         for name, key in (("time_ratio", "time_to_target_s"), ("power_ratio", "mean_abs_power_w")):
-            out[name] = _interval(_mean(means[key][rows, seed_draws]) / hand_mean[key])
+            drawn = _mean(means[key][rows, seed_draws]) / hand_mean[key]
+            out[name] = _interval(drawn, means[key][0] / hand_mean[key][0])
         out["hand"] = {k: float(v[0]) for k, v in hand_mean.items()}
     for name, front in fronts.items():
         front_speed = _mean(per_start(front, "speed_mps"))
@@ -200,7 +203,7 @@ def compare(
         ratio = means["cost_of_transport"] / reference
         drawn = ratio[rows, seed_draws]
         out[f"cot_ratio_{name}"] = {
-            **_interval(_mean(drawn)),
+            **_interval(_mean(drawn), ratio[0]),
             "outside": int(np.isnan(ratio[0]).sum()),
             "at_end": int(ends[0].sum()),
             "per_seed": [float(v) for v in ratio[0]],
@@ -224,10 +227,18 @@ def front_ratio(items: list[dict], front: list[dict]) -> dict | None:
     return compare(learned, None, {"front": episodes})["cot_ratio_front"]
 
 
-def _interval(values: np.ndarray) -> dict:
-    """The first value (the data's own) and the 2.5 and 97.5 percentiles of the replicates."""
+def _interval(values: np.ndarray, per_seed: np.ndarray | None = None) -> dict:
+    """The first value (the data's own) and the 2.5 and 97.5 percentiles of the replicates,
+    widened to the Student-t interval over the seeds' own values (`per_seed`) where that is
+    wider: with few seeds a bootstrap understates the spread between them (it draws only the
+    seeds there are), while the t-interval treats the references as exact, so the report
+    takes whichever is wider at each end."""
     rest = values[1:][np.isfinite(values[1:])]
     low, high = np.percentile(rest, [2.5, 97.5]) if len(rest) else (math.nan, math.nan)
+    if per_seed is not None:
+        t = mean_ci(per_seed)
+        if math.isfinite(t["low"]):
+            low, high = min(low, t["low"]), max(high, t["high"])
     return {"mean": float(values[0]), "low": float(low), "high": float(high)}
 
 

@@ -13,6 +13,7 @@ import ast
 import dataclasses
 import importlib.util
 import inspect
+import json
 import sys
 import textwrap
 import typing
@@ -209,7 +210,7 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
     argv = [a for a in argv if not a.startswith("config=")]
     try:
         args = [_override(schema, a) for a in argv]
-        merged = OmegaConf.merge(OmegaConf.structured(schema), base or {}, *files, *args)
+        merged = OmegaConf.merge(OmegaConf.structured(schema), _literal(base or {}), *files, *args)
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ConfigError(str(err).splitlines()[0] + _where(err)) from None
@@ -218,8 +219,8 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
 def _override(schema: type, arg: str):
     """One ``key=value`` argument as a config tree. A value for a text field (a path, a name)
     is taken literally: ``logger.run_dir=runs/a #1`` is that whole path, never YAML with a
-    comment; ``null`` or nothing is None where the field admits it. Other values are parsed as
-    YAML."""
+    comment, and ``${x}`` is those characters, not an interpolation; ``null`` or nothing is None
+    where the field admits it. Other values are parsed as YAML."""
     key, value = arg.split("=", 1)
     cls, hint = schema, None
     for part in key.split("."):
@@ -233,6 +234,10 @@ def _override(schema: type, arg: str):
     if hint not in (str, str | None):
         return OmegaConf.from_dotlist([arg])
     literal = None if value in ("null", "") and hint is not str else value
+    if literal == "???":  # OmegaConf's missing-value marker has no escape
+        raise ConfigError(f"{key}='???' is not accepted (it marks a missing value); accepted: text")
+    if literal is not None:  # taken literally, never as an OmegaConf interpolation
+        literal = literal.replace("${", "\\${")
     tree = literal
     for part in reversed(key.split(".")):
         tree = {part: tree}
@@ -262,7 +267,17 @@ def _where(err) -> str:
 
 
 def to_dict(config) -> dict:
-    return OmegaConf.to_container(OmegaConf.structured(config), resolve=True)
+    """A config as plain data, its text as it is (``${x}`` in a path is no interpolation)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def _literal(tree):
+    """A saved config's text escaped for OmegaConf, so it merges back as the same text."""
+    if isinstance(tree, dict):
+        return {k: _literal(v) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [_literal(v) for v in tree]
+    return tree.replace("${", "\\${") if isinstance(tree, str) else tree
 
 
 # -- --help -----------------------------------------------------------------------------------

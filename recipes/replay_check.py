@@ -1,0 +1,133 @@
+"""Replay cached scores on this machine and measure how far they move.
+
+    python recipes/replay_check.py artifacts/report/scores --runs 4 --starts 20 \\
+        --out artifacts/report/replay_check.json
+
+A learned policy's episode is a chaotic contact rollout: a float32 rounding that differs between
+two CPUs (another SIMD kernel in the policy's matrix products) moves one episode's time by up
+to a second, so a committed score is bit-reproducible on the machine that made it, not on every
+machine. This measures the difference instead of assuming none: it replays the first
+``--starts`` starts of ``--runs`` cached runs (the cache files of `snake_trl.studies.scores`,
+taken evenly from the sorted list, each checked against its checkpoint's SHA-256) and reports,
+per metric, the share of episodes that replay bit for bit, the largest change of one episode
+and the change of the mean over the starts, which is what every claim rests on. ``--out``
+records it with this machine's CPU, torch and thread count; the exit code is 1 if a mean moved
+by more than ``--tolerance``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from snake_trl.cli import parse_args, run_recipe
+
+METRICS = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
+
+
+def machine() -> dict:
+    """Where a replay ran: CPU model, cores, torch and its threads."""
+    import os
+    import platform
+
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+    }
+
+
+def compare_run(cached: dict, replayed: list[dict]) -> dict:
+    """Per metric: episodes identical, the largest relative change of one, and the relative
+    change of the mean over the starts (NaN times, a miss, count as a change if either
+    differs)."""
+    import numpy as np
+
+    out = {}
+    old_eps = cached["episodes"][: len(replayed)]
+    for key in METRICS:
+        old = np.array([np.nan if e[key] is None else e[key] for e in old_eps], dtype=float)
+        new = np.array([np.nan if e[key] is None else e[key] for e in replayed], dtype=float)
+        same = (old == new) | (np.isnan(old) & np.isnan(new))
+        both = np.isfinite(old) & np.isfinite(new)
+        largest = float(np.max(np.abs(new[both] / old[both] - 1))) if both.any() else math.nan
+        mean_old, mean_new = np.nanmean(old), np.nanmean(new)
+        out[key] = {
+            "identical": float(same.mean()),
+            "largest_episode_change": largest,
+            "mean_change": float(mean_new / mean_old - 1),
+        }
+    return out
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("cache", type=Path, help="a scores cache directory")
+    parser.add_argument("--runs", type=int, default=4, help="cached runs to replay")
+    parser.add_argument("--starts", type=int, default=20, help="starts of each run")
+    parser.add_argument("--tolerance", type=float, default=0.01, help="allowed mean change")
+    parser.add_argument("--out", type=Path, help="write the measurement here (JSON)")
+    args = parse_args(parser, argv)
+    for name, low in (("runs", 1), ("starts", 1)):
+        if getattr(args, name) < low:
+            parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")
+    if not 0 < args.tolerance < 1:
+        parser.error(f"--tolerance={args.tolerance}; accepted: a number in (0, 1)")
+    if not args.cache.is_dir():
+        parser.error(f"cache {str(args.cache)!r} is not a directory")
+    files = []
+    for path in sorted(args.cache.glob("*.json")):
+        data = json.loads(path.read_text())
+        if "sha256" in data and len(data.get("episodes", [])) >= args.starts:
+            files.append((path, data))
+    if not files:
+        parser.error(f"{args.cache} holds no run's scores over {args.starts} starts")
+
+    from snake_trl.infra.files import write_json_atomic
+    from snake_trl.studies.scores import policy_episodes, sha256
+
+    step = max(1, len(files) // args.runs)
+    results, worst = [], 0.0
+    for path, data in files[::step][: args.runs]:
+        checkpoint = Path(data["run"]) / "last.pt"
+        if not checkpoint.is_file() or sha256(checkpoint) != data["sha256"]:
+            print(f"{path.name}: its checkpoint is gone or changed; skipped", file=sys.stderr)
+            continue
+        replayed = policy_episodes(checkpoint, range(args.starts), data["reset_noise"])
+        change = compare_run(data, replayed)
+        results.append({"cache": path.name, **change})
+        worst = max([worst, *(abs(c["mean_change"]) for c in change.values())])
+        cells = ", ".join(
+            f"{k}: {c['identical']:.0%} identical, mean {c['mean_change']:+.2%}"
+            for k, c in change.items()
+        )
+        print(f"{path.name}: {cells}", flush=True)
+    summary = {
+        "command": "python recipes/replay_check.py " + " ".join(argv or sys.argv[1:]),
+        "machine": machine(),
+        "starts": args.starts,
+        "largest_mean_change": worst,
+        "runs": results,
+    }
+    if args.out is not None:
+        write_json_atomic(summary, args.out)
+    print(f"largest change of a mean over {args.starts} starts: {worst:.2%}")
+    return 1 if worst > args.tolerance else 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_recipe(main, sys.argv[1:]))
