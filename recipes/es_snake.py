@@ -146,9 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--terms", type=int, default=2, help="each gain's polynomial terms along the body: 1-3"
     )
-    parser.add_argument(
-        "--quadrature", action="store_true", help="also feed back the wave's quadrature"
-    )
+    parser.add_argument("--quadrature", action="store_true", help="feed back its quadrature too")
     parser.add_argument(
         "--init", type=Path, help="a directory of es_snake runs: each seed starts from its own"
     )
