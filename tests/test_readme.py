@@ -34,32 +34,28 @@ def test_the_readme_quotes_the_committed_results():
     import json
 
     from snake_trl.studies.frontier import frontier_cot, load_frontier
+    from snake_trl.studies.matched import fmt
     from snake_trl.studies.records import baseline_episodes, rescored_front
-    from snake_trl.studies.stats import fmt_ci
 
     text = README.read_text()
     results = text[text.index("## Results") : text.index("## Use it")]
-    art = README.parent / "artifacts" / "energy_saving"
-    summary = json.loads((art / "summary.json").read_text())
+    summary = json.loads((README.parent / "artifacts/energy_saving/summary.json").read_text())
     hand = summary["hand_tuned"]
-    best = json.loads((art / "best" / "scores.json").read_text())
-    config = summary["configurations"][best["configuration"]]
+    matched = json.loads((README.parent / "artifacts/wave_learning/summary.json").read_text())
+    held_out = matched["configurations"]["residual_v035/ppo_snake__energy_residual_v035"]
+    held_out = held_out["held_out"]
     searched = load_frontier(17)
     front = rescored_front(baseline_episodes(README.parent / "artifacts/baselines/gaits", 20))
     quoted = [
         f"{hand['time_to_target_s']:.2f} s",
-        f"{hand['mean_abs_power_w']:.2f} W",
-        f"{config['seeds_meeting_bounds']} of {config['seeds']} seeds",
-        fmt_ci(config["time_to_target_s"], 2),
-        fmt_ci(config["mean_abs_power_w"], 2),
-        fmt_ci(config["cot_ratio"], 3),
-        f"{best['time_to_target_s']:.2f} s",
-        f"{best['mean_abs_power_w']:.2f} W",
+        *(fmt(held_out[k], 2) for k in ("time_to_target_s", "mean_abs_power_w")),
+        *(fmt(held_out[k], 3) for k in ("time_ratio", "power_ratio", "cot_ratio_serpenoid")),
         *(f"{frontier_cot(v, front):.3f}" for v in (0.30, 0.35, 0.50)),
         f"keeps {len(front)} of its {len(searched)} gaits",
     ]
+    flowed = " ".join(results.split())  # a number may wrap at the line's end
     for number in quoted:
-        assert number in results, number
+        assert number in flowed, number
 
 
 def test_the_readme_quotes_the_committed_report():
