@@ -103,4 +103,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    run_recipe(main, sys.argv[1:])
+    sys.exit(run_recipe(main, sys.argv[1:]))

@@ -26,15 +26,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-
-import numpy as np
 
 from snake_trl import SnakeConfig
 from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic
-from snake_trl.infra.sweep import parse_ints
+from snake_trl.infra.pool import process_pool
+from snake_trl.infra.sweep import parse_grid, parse_ints
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
@@ -93,7 +91,10 @@ def main(argv):
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("artifacts/baselines"))
     args = parse_args(parser, argv)
-    joints = parse_ints(args.joints, 2, 64)
+    try:
+        joints = parse_ints(args.joints, 2, 64)
+    except ValueError as err:
+        parser.error(f"--joints: {err}")
     if not 2 <= args.starts <= 1000 or args.jobs < 1:
         parser.error(
             f"--starts {args.starts} --jobs {args.jobs} are out of range; accepted: starts 2 to "
@@ -101,16 +102,19 @@ def main(argv):
         )
     grids = {}
     for name in ("pick_omegas", "omega_sweep"):
+        flag = f"--{name.replace('_', '-')}"
         try:
             low, high, step = (float(v) for v in getattr(args, name).split(":"))
-            if not (step > 0 and 0 < low <= high):
-                raise ValueError
-        except ValueError:
-            parser.error(
-                f"--{name.replace('_', '-')} {getattr(args, name)!r} is not accepted; accepted: "
-                "LOW:HIGH:STEP with 0 < LOW <= HIGH and STEP > 0"
+            if not low > 0:
+                raise ValueError(f"{flag} LOW={low:g}; accepted: LOW > 0")
+            grids[name] = parse_grid(low, high, step, flag)
+        except ValueError as err:
+            reason = (
+                str(err)
+                if "accepted" in str(err)
+                else (f"{flag} {getattr(args, name)!r} is not accepted; accepted: LOW:HIGH:STEP")
             )
-        grids[name] = [float(w) for w in np.round(np.arange(low, high + step / 2, step), 6)]
+            parser.error(reason)
     folder = args.out / "gaits"
     folder.mkdir(parents=True, exist_ok=True)
     paper = load_preset("paper")
@@ -130,7 +134,7 @@ def main(argv):
         return [(kind, n, g, args.starts, folder) for n, g in gaits]
 
     results = []
-    with ProcessPoolExecutor(args.jobs) as pool:
+    with process_pool(args.jobs) as pool:
         for kind in ("pick", *[k for k in args.kinds if k != "pick"]):
             if kind == "hand":
                 hand = hand_tuned_pick(results)
@@ -158,4 +162,4 @@ def _gait(point: dict) -> dict:
 
 
 if __name__ == "__main__":
-    run_recipe(main, sys.argv[1:])
+    sys.exit(run_recipe(main, sys.argv[1:]))

@@ -26,10 +26,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.train import evolution
 
 OUT = Path("artifacts/wave_learning/es_feedback")
@@ -133,6 +132,7 @@ def run_seed(config: dict, run_dir: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from snake_trl.infra.pool import process_pool
     from snake_trl.infra.sweep import parse_ints
     from snake_trl.sim.presets import load_preset
 
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     stem = Path(args.preset).stem
     runs = {s: args.out / f"es_feedback__{stem}__s{s}" for s in seeds}
     failed = []
-    with ProcessPoolExecutor(args.jobs) as pool:
+    with process_pool(args.jobs) as pool:
         futures = {}
         for s in seeds:
             try:
@@ -196,4 +196,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_recipe(main, sys.argv[1:]))

@@ -23,10 +23,9 @@ import argparse
 import csv
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.studies.frontier import SPACE, hand_tuned_gait
 
 OUT = Path("artifacts/serpenoid/frontier")
@@ -118,6 +117,7 @@ def write_outputs(rows_by_count: dict[int, list[dict]], command: str, out: Path,
 
 
 def main(argv: list[str] | None = None) -> int:
+    from snake_trl.infra.pool import process_pool
     from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--trials={args.trials} --jobs={args.jobs}; accepted: both >= 1")
     args.out.mkdir(parents=True, exist_ok=True)
     rows, failed = {}, []
-    with ProcessPoolExecutor(args.jobs) as pool:
+    with process_pool(args.jobs) as pool:
         futures = {n: pool.submit(search, n, args.trials, args.seed, args.out) for n in joints}
         for n, future in futures.items():
             try:
@@ -155,4 +155,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_recipe(main, sys.argv[1:]))

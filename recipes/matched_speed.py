@@ -21,11 +21,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
+from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import copy_run
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.presets import load_preset
@@ -61,7 +61,7 @@ def main(argv):
         parser.error(f"no finished runs in {', '.join(map(str, args.sweeps))}")
     config = SnakeConfig(**load_preset("paper"))
     tasks = [(run, starts) for runs in configs.values() for run in runs for starts in START_SETS]
-    with ProcessPoolExecutor(args.jobs) as pool:  # fill the score cache, one run at a time each
+    with process_pool(args.jobs) as pool:  # fill the score cache, one run at a time each
         list(pool.map(policy_starts, *zip(*tasks, strict=True), [cache] * len(tasks)))
     learned = {
         name: {
@@ -117,4 +117,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    run_recipe(main, sys.argv[1:])
+    sys.exit(run_recipe(main, sys.argv[1:]))

@@ -23,10 +23,10 @@ import itertools
 import json
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
+import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_text_atomic
 from snake_trl.studies.frontier import SPACE
 
@@ -116,6 +116,7 @@ def read_trials(path: Path) -> list[dict]:
 
 
 def main(argv: list[str] | None = None):
+    from snake_trl.infra.pool import process_pool
     from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -131,7 +132,7 @@ def main(argv: list[str] | None = None):
     args.out.mkdir(parents=True, exist_ok=True)
     todo = [n for n in args.joints if not (args.out / f"trials_n{n:02d}.csv").is_file()]
     print(f"{len(args.joints) - len(todo)} joint counts already done; optimizing {todo}")
-    with ProcessPoolExecutor(args.jobs) as pool:
+    with process_pool(args.jobs) as pool:
         futures = {n: pool.submit(run_count, n, args.trials, args.seed, args.out) for n in todo}
         for n, future in futures.items():
             try:
@@ -158,4 +159,4 @@ def main(argv: list[str] | None = None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_recipe(main, sys.argv[1:]))

@@ -11,9 +11,10 @@ averaged in frame bins; with several runs the line is their mean and the band th
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.studies.plots import plot_curves
 
 
@@ -25,6 +26,8 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--bins", type=int, default=30)
     parser.add_argument("--title")
     args = parse_args(parser, argv)
+    if args.bins < 1:
+        parser.error(f"--bins {args.bins} is out of range; accepted: an integer >= 1")
     if args.out is None:
         args.out = args.runs[0] / f"{args.metric.replace('/', '_')}.png"
     try:
@@ -35,4 +38,4 @@ def main(argv: list[str] | None = None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_recipe(main, sys.argv[1:]))

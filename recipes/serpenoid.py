@@ -15,14 +15,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
+import sys
 from pathlib import Path
 
-import numpy as np
-
 from snake_trl import SnakeConfig, preset_names
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_text_atomic
+from snake_trl.infra.pool import process_pool
+from snake_trl.infra.sweep import parse_grid
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 
@@ -69,11 +69,11 @@ def main(argv: list[str] | None = None):
     if bad:
         parser.error(f"joint counts {bad} are out of range; accepted: {MIN_JOINTS}-{MAX_JOINTS}")
     if args.omega_sweep:
-        low, high, step = args.omega_sweep
-        if not (step > 0 and low <= high):
-            parser.error(f"--omega-sweep {args.omega_sweep}: accepted LOW <= HIGH, STEP > 0")
-        omegas = np.round(np.arange(low, high + step / 2, step), 6)
-        with ProcessPoolExecutor(os.cpu_count()) as pool:
+        try:
+            omegas = parse_grid(*args.omega_sweep, "--omega-sweep")
+        except ValueError as err:
+            parser.error(str(err))
+        with process_pool(os.cpu_count()) as pool:
             rows = list(
                 pool.map(
                     run,
@@ -100,4 +100,4 @@ def main(argv: list[str] | None = None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_recipe(main, sys.argv[1:]))

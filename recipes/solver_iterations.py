@@ -20,10 +20,10 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
+from snake_trl.infra.pool import process_pool
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "artifacts" / "physics" / "solver_iterations.csv"
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 1:
         parser.error(f"--jobs={args.jobs} is out of range; accepted: >= 1")
     calls = [(gait, n) for gait in GRID for n in COUNTS]
-    with ProcessPoolExecutor(args.jobs) as pool:
+    with process_pool(args.jobs) as pool:
         rows = list(pool.map(score, *zip(*calls, strict=True)))
     keys = list(rows[0])
     lines = [",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]
@@ -75,4 +75,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_recipe(main, sys.argv[1:]))

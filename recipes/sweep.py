@@ -24,6 +24,7 @@ import os
 import sys
 from pathlib import Path
 
+from snake_trl.cli import run_recipe
 from snake_trl.infra.rundir import config_differences, recorded_config
 from snake_trl.infra.sweep import (
     SWEEP_MAY_CHANGE,
@@ -97,6 +98,10 @@ def connect_ray(parser, address: str):
     import socket
 
     host, _, port = address.removeprefix("ray://").rpartition(":")
+    if address != "auto" and not (host and port.isdigit()):
+        parser.error(
+            f"--ray-address {address!r} is not accepted; accepted: auto, host:port or ray://host:port"
+        )
     if host and port.isdigit():  # host:port: fail fast where nothing listens (Ray retries long)
         try:
             socket.create_connection((host, int(port)), timeout=10).close()
@@ -185,4 +190,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_recipe(main, sys.argv[1:]))

@@ -158,4 +158,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    run_recipe(main, sys.argv[1:])
+    sys.exit(run_recipe(main, sys.argv[1:]))

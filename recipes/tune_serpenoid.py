@@ -12,11 +12,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import os
-from concurrent.futures import ProcessPoolExecutor
+import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic
+from snake_trl.infra.pool import process_pool
 
 PAPER_TIME_S = 33.0
 
@@ -53,7 +54,7 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid/tuning.csv"))
     args = parse_args(parser, argv)
     grid = list(itertools.product([0.2, 0.3, 0.4], [0.4, 0.45, 0.5, 0.55, 0.6], [0.4, 0.5, 0.6]))
-    with ProcessPoolExecutor(os.cpu_count()) as pool:
+    with process_pool(os.cpu_count()) as pool:
         rows = list(pool.map(run, grid))
     rows.sort(
         key=lambda r: abs(r["time_to_target_s"] - PAPER_TIME_S) if r["reached"] else float("inf")
@@ -65,4 +66,4 @@ def main(argv: list[str] | None = None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_recipe(main, sys.argv[1:]))

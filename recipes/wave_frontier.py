@@ -22,10 +22,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from snake_trl.cli import parse_args
+from snake_trl.cli import parse_args, run_recipe
 from snake_trl.studies.matched import HELD_OUT_STARTS
 from snake_trl.studies.matched import SELECTION_STARTS as REPORT_STARTS
 
@@ -149,6 +148,7 @@ def plot(data: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from snake_trl.infra.pool import process_pool
     from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     tasks = [(n, v) for n in joints for v in speeds]
     failed = []
-    with ProcessPoolExecutor(args.jobs) as pool:
+    with process_pool(args.jobs) as pool:
         futures = {t: pool.submit(run_task, *t, args.seed, args.out) for t in tasks}
         for (n, v), future in futures.items():
             try:
@@ -195,4 +195,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_recipe(main, sys.argv[1:]))

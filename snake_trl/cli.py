@@ -99,15 +99,27 @@ def _main(argv: list[str]) -> int:
 
 def run_recipe(main, argv: list[str]) -> int:
     """Run a recipe's ``main(argv)`` and return its exit code (0 if it returns None): a
-    `ConfigError` (any bad value the library checks: a config, an env argument) exits with 2,
-    and a `TrainingError` or a file that cannot be read or written (a full disk, a path that is
-    a file) with 1, each with a one-line message."""
-    from snake_trl.sim.checks import ConfigError, TrainingError
+    `ConfigError` (any bad value the library checks: a config, an env argument), or a
+    `ValueError` that names the accepted values (the library's own checks say "accepted"),
+    exits with 2, a `RunFinished` (nothing to do) with 0, and a `TrainingError` or a file that
+    cannot be read or written (a full disk, a path that is a file) with 1, each with a
+    one-line message. Ctrl-C (or SIGINT) that the
+    recipe did not handle itself stops its worker processes and exits with 130 at once, with
+    no traceback."""
+    from snake_trl.sim.checks import ConfigError, RunFinished, TrainingError
 
     try:
         return main(argv) or 0
+    except RunFinished as done:
+        print(done)
+        return 0
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except ValueError as err:
+        if "accepted" not in str(err):
+            raise
+        print(f"error: {str(err).splitlines()[0]}", file=sys.stderr)
         raise SystemExit(2) from None
     except TrainingError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -118,6 +130,14 @@ def run_recipe(main, argv: list[str]) -> int:
         where = f": {err.filename}" if err.filename else ""
         print(f"error: {err.strerror or err}{where}", file=sys.stderr)
         raise SystemExit(1) from None
+    except KeyboardInterrupt:
+        import multiprocessing
+
+        for child in multiprocessing.active_children():  # a pool's workers, which would
+            child.terminate()  # otherwise finish their tasks while the pool's exit waits
+        print("interrupted", file=sys.stderr)
+        sys.stderr.flush()
+        os._exit(130)  # not SystemExit: concurrent.futures' exit hook would join the workers
 
 
 def parse_args(parser, argv: list[str] | None = None):

@@ -73,6 +73,12 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
     assert (straight / "eval.json").read_text() == finished
     assert load_checkpoint(straight / "last.pt")["frames"] == 512
+    # a resume of the finished run at its own budget has nothing to do: it says so and leaves
+    # every file as it was (it used to repeat the final evaluation and append its log rows)
+    files = {p: p.read_bytes() for p in straight.rglob("*") if p.is_file()}
+    proc = run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
+    assert "is finished at its budget, 512 frames; nothing to do" in proc.stdout
+    assert {p: p.read_bytes() for p in straight.rglob("*") if p.is_file()} == files
 
 
 def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):

@@ -11,6 +11,7 @@ import csv
 import json
 import os
 import shutil
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -71,8 +72,17 @@ def read_scalar(directory, metric: str):
     logs = Path(directory) / "logs"
     path = logs / "scalars" / f"{metric}.csv"
     if path.is_file():
+        rows, bad = [], 0
         with path.open() as f:
-            return np.array([(float(s), float(v)) for s, v in csv.reader(f)]).reshape(-1, 2)
+            for row in csv.reader(f):
+                try:
+                    step, value = row
+                    rows.append((float(step), float(value)))
+                except ValueError:  # a header, a row cut off mid-write, a stray line
+                    bad += 1
+        if bad:
+            warnings.warn(f"{path}: {bad} row(s) that are not (step, value) left out", stacklevel=2)
+        return np.array(rows, dtype=float).reshape(-1, 2)
     if not (Path(directory) / "config.json").is_file():
         raise FileNotFoundError(f"{directory} is not a run directory (it has no config.json)")
     logged = sorted(

@@ -134,6 +134,22 @@ def parse_ints(text: str, low: int = 0, high: int = 2**32 - 1) -> list[int]:
     return out
 
 
+def parse_grid(low: float, high: float, step: float, name: str) -> list[float]:
+    """The values ``low, low + step, ..., high`` (rounded to 6 decimals) of the flag `name`,
+    at most `MAX_VALUES` of them; a bad or too-fine grid is a `ValueError` naming it."""
+    import math
+
+    if not (math.isfinite(low) and math.isfinite(high) and step > 0 and low <= high):
+        raise ValueError(
+            f"{name} {low:g} {high:g} {step:g} is not accepted; accepted: finite LOW <= HIGH "
+            "and STEP > 0"
+        )
+    count = math.floor((high - low) / step + 0.5) + 1
+    if count > MAX_VALUES:
+        raise ValueError(f"{name} makes {count} values; accepted: at most {MAX_VALUES}")
+    return [round(low + k * step, 6) for k in range(count)]
+
+
 def run_one(
     spec: dict, command: list[str], run_dir: str, cwd: str, expected: dict | None = None
 ) -> dict:

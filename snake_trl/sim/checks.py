@@ -16,6 +16,11 @@ class TrainingError(RuntimeError):
     why, and the last good ``last.pt`` is kept."""
 
 
+class RunFinished(Exception):
+    """Nothing to do: a resume of a run that already finished at the budget asked for. The
+    command says so and exits 0, leaving the run as it is."""
+
+
 def check(key: str, value, low=None, high=None, *, low_open=False, high_open=False, integer=False):
     """Raise `ConfigError` unless `value` is a finite number (an integer if `integer`) between
     `low` and `high` (None: unbounded; the ends are closed unless `low_open` / `high_open`)."""

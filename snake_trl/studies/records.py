@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -147,12 +148,21 @@ def return_range(runs: list[Path], bins: int = 20) -> float:
 def baseline_episodes(folder: Path, starts: int) -> dict[tuple[str, int], list[dict]]:
     """``recipes/baselines.py``'s gaits played from `starts` starts (at the report's reset
     noise): {(kind, joints): [gait dict with its episodes]}, each kind's gaits by omega. Files of
-    another start count or noise are left out; two hand-tuned gaits for one body (a pick that
-    changed) are an error naming them."""
+    another start count or noise are left out, and one that does not parse with a warning;
+    two hand-tuned gaits for one body (a pick that changed) are an error naming them."""
 
     out: dict[tuple[str, int], list[dict]] = {}
     for path in sorted(Path(folder).glob("*.json")):
-        data = json.loads(path.read_text())
+        try:
+            data = json.loads(path.read_text())
+            missing = {"kind", "num_joints", "omega", "starts", "reset_noise", "episodes"} - set(
+                data
+            )
+            if missing:
+                raise KeyError(", ".join(sorted(missing)))
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            warnings.warn(f"{path} is not a baseline gait ({err}); left out", stacklevel=2)
+            continue
         if data["starts"] == starts and data["reset_noise"] == RESET_NOISE:
             data["file"] = path.name
             out.setdefault((data["kind"], data["num_joints"]), []).append(data)

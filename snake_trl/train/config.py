@@ -206,7 +206,8 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
             f"arguments {bad} are not accepted; accepted: group.key=value, "
             "e.g. collector.total_frames=20000 (--help lists them)"
         )
-    files = [read_config_file(a.split("=", 1)[1]) for a in argv if a.startswith("config=")]
+    config_files = [a.split("=", 1)[1] for a in argv if a.startswith("config=")]
+    files = [read_config_file(path) for path in config_files]
     argv = [a for a in argv if not a.startswith("config=")]
     try:
         args = [_override(schema, a) for a in argv]
@@ -214,6 +215,26 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ConfigError(str(err).splitlines()[0] + _where(err)) from None
+    except TypeError:  # OmegaConf's merge of a list into a mapping (or back)
+        named = [*(f"config={f}" for f in config_files), *argv]
+        culprit = next(
+            (n for n, t in zip(named, [*files, *args], strict=True) if not _merges(schema, t)),
+            "the saved config",
+        )
+        raise ConfigError(
+            f"{culprit}: a value of the wrong shape (a list where a mapping belongs, or "
+            "back); accepted: the shape --help shows"
+        ) from None
+
+
+def _merges(schema: type, tree) -> bool:
+    try:
+        OmegaConf.merge(OmegaConf.structured(schema), tree)
+    except TypeError:
+        return False
+    except OmegaConfBaseException:
+        pass
+    return True
 
 
 def _override(schema: type, arg: str):

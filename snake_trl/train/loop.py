@@ -17,7 +17,8 @@ import torch
 import tqdm
 
 from snake_trl.infra.files import write_json_atomic
-from snake_trl.sim.checks import ConfigError, TrainingError
+from snake_trl.infra.rundir import finished_run
+from snake_trl.sim.checks import ConfigError, RunFinished, TrainingError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.keys import EPISODE_KEYS
@@ -134,6 +135,13 @@ class Trainer:
                 f"collector.total_frames={cfg.collector.total_frames} is below "
                 f"the {self.frames} frames the checkpoint already has"
             )
+        if checkpoint is not None and self.frames == cfg.collector.total_frames:
+            directory, in_place = Run._directory(recipe.name, cfg)
+            if in_place and finished_run(directory):
+                raise RunFinished(
+                    f"{directory} is finished at its budget, {self.frames} frames; nothing to do "
+                    "(a larger collector.total_frames trains it further)"
+                )
         # only a run that will go ahead touches its directory
         self.run = Run(recipe.name, cfg, self.frames)
         if getattr(cfg.collector, "note", None):
