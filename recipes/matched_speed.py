@@ -9,7 +9,8 @@ deterministic policy, the hand-tuned gait (``recipes/baselines.py``'s pick, chos
 and the wave frontier's (``envs/wave_frontier.json``) are played from the selection starts
 0-19 and the held-out starts 1000-1019 (`snake_trl.studies.matched`). The best configuration and its
 best seed are chosen on the selection starts (lowest CoT ratio to the wave frontier); every
-number claimed is from the held-out starts, with paired-bootstrap 95% intervals.
+number claimed is from the held-out starts, with paired-bootstrap 95% intervals (widened to
+the Student-t interval over the seeds where that is wider).
 
 Writes to --out: ``summary.json`` (both start sets, every configuration), ``table.md`` and
 ``matched_speed.png``; episodes are cached in ``--out/scores/``. --best-out gets the chosen

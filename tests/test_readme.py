@@ -61,9 +61,9 @@ def test_the_readme_quotes_the_committed_results():
 def test_the_readme_quotes_the_committed_report():
     """The README's seed-study numbers are the report's, recomputed from the committed runs."""
     from snake_trl.studies.paper import PAPER_JOINTS
-    from snake_trl.studies.records import frontier_ratios, load_study, seed_intervals, values
+    from snake_trl.studies.records import load_study, seed_intervals, values
     from snake_trl.studies.stats import fmt_ci, mean_ci
-    from snake_trl.studies.tables import results_table
+    from snake_trl.studies.tables import ratio_cell, results_table
 
     art = README.parent / "artifacts"
     modes = art / "studies" / "action_modes"
@@ -86,7 +86,7 @@ def test_the_readme_quotes_the_committed_report():
         f"{s['mean_abs_power_w']['mean']:.1f} W",
         f"{hand['mean']:.2f} s",
         f"omega {study.hand['omega']:.2f}",
-        fmt_ci(mean_ci(frontier_ratios(ppo, study.front)), 2) + "x",
+        ratio_cell(ppo, study.front),  # the interval that re-draws the frontier too
         f"{PAPER_JOINTS} joints",
     ]
     for number in quoted:

@@ -305,8 +305,9 @@ def meets(s: dict) -> bool:
 
 def table(summary: dict) -> str:
     lines = [
-        "Held-out starts 1000-1019 (no choice saw them); mean [95% paired-bootstrap interval] "
-        f"over seeds and starts. Bounds: time <= {TIME_BOUND:.3f}x and absolute power <= "
+        "Held-out starts 1000-1019 (no choice saw them); mean [95% interval: a paired bootstrap "
+        "over seeds and starts, widened to the Student-t interval over the seeds where that is "
+        f"wider]. Bounds: time <= {TIME_BOUND:.3f}x and absolute power <= "
         f"{POWER_BOUND:.3f}x the hand-tuned gait's, met when the interval's upper end is within.",
         "",
         "| configuration | seeds | speed (m/s) | CoT | CoT / serpenoid frontier "
