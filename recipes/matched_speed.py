@@ -8,7 +8,8 @@ deterministic policy, the hand-tuned gait (``recipes/baselines.py``'s pick, chos
 0-19), the serpenoid frontier's gaits near the learned speeds (``envs/serpenoid_frontier.json``)
 and the wave frontier's (``envs/wave_frontier.json``) are played from the selection starts
 0-19 and the held-out starts 1000-1019 (`snake_trl.studies.matched`). The best configuration and its
-best seed are chosen on the selection starts (lowest CoT ratio to the wave frontier); every
+best seed are chosen on the selection starts (lowest CoT ratio to the wave frontier, among the
+configurations of at least `MIN_SEEDS` seeds); every
 number claimed is from the held-out starts, with paired-bootstrap 95% intervals (widened to
 the Student-t interval over the seeds where that is wider).
 
@@ -31,6 +32,7 @@ from snake_trl.infra.rundir import copy_run
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.presets import load_preset
 from snake_trl.studies.matched import (
+    MIN_SEEDS,
     START_SETS,
     compare,
     configurations,
@@ -93,8 +95,11 @@ def main(argv):
             )
             for which in ("selection", "held_out")
         }
+    # a configuration of fewer seeds than a claim needs is shown, never chosen: its mean over
+    # a lucky few would win the choice by having fewer seeds
+    eligible = [k for k in configs if len(configs[k]) >= MIN_SEEDS] or list(configs)
     chosen = min(
-        configs,
+        eligible,
         key=lambda k: summary["configurations"][k]["selection"]["cot_ratio_wave"]["mean"],
     )
     per_seed = summary["configurations"][chosen]["selection"]["cot_ratio_wave"]["per_seed"]

@@ -1,3 +1,4 @@
+import json
 import math
 
 import numpy as np
@@ -123,3 +124,19 @@ def test_with_few_seeds_the_interval_is_at_least_the_t_interval_over_them():
     t = mean_ci(ratio["per_seed"])  # three seeds: t(0.975, 2) = 4.3 standard errors
     assert ratio["low"] <= t["low"] and ratio["high"] >= t["high"]
     assert ratio["high"] - ratio["low"] == pytest.approx(t["high"] - t["low"], rel=0.05)
+
+
+def test_seeds_warm_started_from_their_own_runs_are_one_configuration(tmp_path):
+    from snake_trl.studies.matched import _settings
+
+    for seed in (0, 1):
+        run = tmp_path / f"es__s{seed}"
+        run.mkdir()
+        init = {
+            "checkpoint": f"earlier/es__s{seed}/last.pt",
+            "sha256": str(seed),
+            "parameters": [seed],
+        }
+        (run / "config.json").write_text(json.dumps({"seed": seed, "popsize": 6, "init": init}))
+    a, b = (_settings(tmp_path / f"es__s{s}") for s in (0, 1))
+    assert a == b == {"popsize": 6, "init": "earlier"}

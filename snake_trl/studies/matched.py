@@ -45,6 +45,8 @@ SELECTION_STARTS = range(20)
 HELD_OUT_STARTS = range(1000, 1020)
 KEYS = ("reached", *GAIT_METRICS)
 BOOTSTRAP = 2000
+MIN_SEEDS = 5
+"""A claim rests on at least 5 seeds; a configuration of fewer is shown but never chosen."""
 GAIT_KEYS = (*GAIT_PARAMETERS, *SHAPE_PARAMETERS)
 
 
@@ -67,8 +69,11 @@ def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
 
 
 def _settings(run: Path) -> dict:
-    """A run's config without what may differ between seeds of one configuration."""
+    """A run's config without what may differ between seeds of one configuration: its seed,
+    and of a warm start (``init``) the seed's own run, of which the sweep it lies in stays."""
     config = json.loads((run / "config.json").read_text())
+    if isinstance(config.get("init"), dict) and "checkpoint" in config["init"]:
+        config["init"] = str(Path(config["init"]["checkpoint"]).parent.parent)
     return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}
 
 
