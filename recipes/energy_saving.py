@@ -37,8 +37,10 @@ def main(argv):
         "--best-out", type=Path, help="copy the best seed within the bounds (and its scores) here"
     )
     args = parse_args(parser, argv)
-    if not 1 <= args.starts <= 1000:
-        parser.error(f"--starts {args.starts} is out of range; accepted: 1 to 1000")
+    if not 2 <= args.starts <= 1000:
+        parser.error(
+            f"--starts {args.starts} is out of range; accepted: 2 to 1000 (an interval needs two)"
+        )
     for sweep in args.sweeps:
         if not sweep.is_dir():
             parser.error(f"sweep {str(sweep)!r} is not a directory")

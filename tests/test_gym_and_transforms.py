@@ -43,6 +43,9 @@ def test_gym_preset_and_bad_render_mode():
     env = gym.make(snake_trl.GYM_ID, preset="paper", num_joints=5)
     try:
         assert env.observation_space.shape == (9,) and env.unwrapped.config.num_joints == 5
+        env.reset(seed=0)
+        with pytest.raises(ValueError, match=r"shape \(3,\) does not fit .*accepted: shape \(1,\)"):
+            env.unwrapped.step(np.zeros(3))  # the omega mode takes one action
     finally:
         env.close()
     with pytest.raises(ValueError, match="render_mode='human'"):

@@ -51,7 +51,13 @@ class SnakeGymEnv(gym.Env):
         return out["observation"].astype(np.float32), self._info(out)
 
     def step(self, action):
-        action = np.asarray(action, dtype=np.float64).reshape(self.action_space.shape)
+        action = np.asarray(action, dtype=np.float64)
+        if action.size != int(np.prod(self.action_space.shape)):
+            raise ValueError(
+                f"action of shape {action.shape} does not fit the action space; accepted: "
+                f"shape {self.action_space.shape}"
+            )
+        action = action.reshape(self.action_space.shape)
         if not np.isfinite(action).all():
             raise ValueError(
                 f"action {action.tolist()} is not finite; accepted: finite values "
