@@ -133,11 +133,10 @@ def run_recipe(main, argv: list[str]) -> int:
     except KeyboardInterrupt:
         import multiprocessing
 
-        for child in multiprocessing.active_children():  # a pool's workers, which would
-            child.terminate()  # otherwise finish their tasks while the pool's exit waits
+        for child in multiprocessing.active_children():  # workers that would otherwise finish
+            child.terminate()  # their tasks while the interpreter's exit waits on them
         print("interrupted", file=sys.stderr)
-        sys.stderr.flush()
-        os._exit(130)  # not SystemExit: concurrent.futures' exit hook would join the workers
+        raise SystemExit(130) from None  # exit hooks run: a run's lock is released
 
 
 def parse_args(parser, argv: list[str] | None = None):

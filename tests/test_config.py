@@ -141,7 +141,15 @@ def test_a_config_file_sets_fields_under_the_command_line(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "path", ["runs/a #1", "runs/two\nlines", "runs/\udcff", "runs/{x}: [y]", "runs/${x}_${env:H}"]
+    "path",
+    [
+        "runs/a #1",
+        "runs/two\nlines",
+        "runs/\udcff",
+        "runs/{x}: [y]",
+        "runs/${x}_${env:H}",
+        "a\\${x}",
+    ],
 )
 def test_a_path_from_the_command_line_is_taken_literally(path):
     """A text value is never YAML nor an OmegaConf interpolation: `#` starts no comment, a

@@ -140,3 +140,18 @@ def test_seeds_warm_started_from_their_own_runs_are_one_configuration(tmp_path):
         (run / "config.json").write_text(json.dumps({"seed": seed, "popsize": 6, "init": init}))
     a, b = (_settings(tmp_path / f"es__s{s}") for s in (0, 1))
     assert a == b == {"popsize": 6, "init": "earlier"}
+
+
+def test_a_seed_that_went_backwards_from_a_start_is_left_out_not_flattered():
+    from snake_trl.studies.claims import matched_speed
+
+    backwards = episodes(0.35, 0.080, seed=7)
+    backwards[0]["cost_of_transport"] = math.inf
+    learned = [backwards, episodes(0.35, 0.080, seed=8), episodes(0.35, 0.082, seed=9)]
+    ratio = compare(learned, HAND, {"f": FRONT}, 200)["cot_ratio_f"]
+    assert ratio["per_seed"][0] == math.inf and all(math.isfinite(r) for r in ratio["per_seed"][1:])
+    v = matched_speed([math.inf, *ratio["per_seed"][1:]], "PPO", ratio)
+    assert v.numbers["ratio"]["n"] == 2 and v.numbers["infinite"] == 1
+    # one seed is no interval, whatever its starts say
+    one = compare(learned[1:2], HAND, {"f": FRONT}, 200)["cot_ratio_f"]
+    assert matched_speed(one["per_seed"], "PPO", one).verdict == "n too small"

@@ -9,7 +9,9 @@ import contextlib
 def process_pool(jobs: int):
     """A `ProcessPoolExecutor` of `jobs` workers that a Ctrl-C (or any error) leaves at once:
     the workers are terminated and queued tasks cancelled, instead of the executor's exit
-    waiting for the tasks in flight, which may take minutes."""
+    waiting for the tasks in flight, which may take minutes. On an error every
+    multiprocessing child of this process is terminated: the recipes that use it start no
+    others."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 

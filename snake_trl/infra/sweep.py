@@ -144,7 +144,10 @@ def parse_grid(low: float, high: float, step: float, name: str) -> list[float]:
             f"{name} {low:g} {high:g} {step:g} is not accepted; accepted: finite LOW <= HIGH "
             "and STEP > 0"
         )
-    count = math.floor((high - low) / step + 0.5) + 1
+    span = (high - low) / step
+    if not math.isfinite(span) or span + 1 > MAX_VALUES:
+        raise ValueError(f"{name} makes over {MAX_VALUES} values; accepted: at most {MAX_VALUES}")
+    count = math.floor(span + 0.5) + 1
     if count > MAX_VALUES:
         raise ValueError(f"{name} makes {count} values; accepted: at most {MAX_VALUES}")
     return [round(low + k * step, 6) for k in range(count)]

@@ -141,7 +141,12 @@ def matched_speed(ratios: Sequence[float], label: str, boot: dict | None = None)
     seed: is the learned gait cheaper than the best equation gait as fast as it? With `boot`
     (`snake_trl.studies.matched.front_ratio`) the interval is that paired bootstrap's, which
     carries the frontier's own sampling error; else the interval over the seeds."""
-    ci = mean_ci(ratios) if boot is None else {**boot, "n": len(ratios) - boot["outside"]}
+    if boot is None:
+        ci = mean_ci(ratios)
+    else:  # the seeds it rests on: finite ratios (not outside the frontier, not backwards)
+        n = sum(math.isfinite(v) for v in boot["per_seed"])
+        nan = {"low": math.nan, "high": math.nan} if n < 2 else {}  # one seed: no interval
+        ci = {**boot, "n": n, **nan}
     costly = sum(r == math.inf for r in ratios)  # a seed that went backwards from some start
     outside = sum(math.isnan(r) for r in ratios) if boot is None else boot["outside"]
     verdict = (

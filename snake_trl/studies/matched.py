@@ -72,6 +72,8 @@ def _settings(run: Path) -> dict:
     """A run's config without what may differ between seeds of one configuration: its seed,
     and of a warm start (``init``) the seed's own run, of which the sweep it lies in stays."""
     config = json.loads((run / "config.json").read_text())
+    if config.get("recipe") == "es_snake":  # runs made before the policy had a shape
+        config.setdefault("feedback", {"terms": 2, "quadrature": False})
     if isinstance(config.get("init"), dict) and "checkpoint" in config["init"]:
         config["init"] = str(Path(config["init"]["checkpoint"]).parent.parent)
     return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}
@@ -193,6 +195,10 @@ def compare(
     out = {"seeds": seeds, "starts": starts}
     rows = np.arange(replicates + 1)[:, None]
     means = {key: seed_mean(key) for key in (*GAIT_METRICS, "reached")}
+    # a start that went backwards has an infinite CoT, and so has its seed (as `frontier_ratios`
+    # and `summarize_starts` say): the mean over its other starts would flatter it
+    backwards = np.isinf(per_start(learned, "cost_of_transport")).any(-1)
+    means["cost_of_transport"] = np.where(backwards, np.inf, means["cost_of_transport"])
     for key, values in means.items():
         out[key] = _interval(_mean(values[rows, seed_draws]), values[0])
     if hand:
@@ -223,9 +229,16 @@ def front_ratio(items: list[dict], front: list[dict]) -> dict | None:
     (one gait, its starts), `front` the frontier's points, each with its ``episodes`` over the
     same starts. None when either lacks its episodes or the starts differ (the caller falls
     back to the interval over seeds alone)."""
-    learned = [r["episodes"] for r in items] if all("episodes" in r for r in items) else [items]
+    if not items or not front:
+        return None
+    if all("episodes" in r for r in items):  # seed records
+        learned = [r["episodes"] for r in items]
+    elif all("reached" in e for e in items):  # one gait's episodes
+        learned = [items]
+    else:
+        return None
     episodes = [p.get("episodes") for p in front]
-    if not items or not front or any(e is None for e in episodes):
+    if any(e is None for e in episodes):
         return None
     if any(len(e) != len(learned[0]) for e in [*learned, *episodes]):
         return None

@@ -14,6 +14,7 @@ import dataclasses
 import importlib.util
 import inspect
 import json
+import re
 import sys
 import textwrap
 import typing
@@ -258,7 +259,7 @@ def _override(schema: type, arg: str):
     if literal == "???":  # OmegaConf's missing-value marker has no escape
         raise ConfigError(f"{key}='???' is not accepted (it marks a missing value); accepted: text")
     if literal is not None:  # taken literally, never as an OmegaConf interpolation
-        literal = literal.replace("${", "\\${")
+        literal = _escape(literal)
     tree = literal
     for part in reversed(key.split(".")):
         tree = {part: tree}
@@ -298,7 +299,13 @@ def _literal(tree):
         return {k: _literal(v) for k, v in tree.items()}
     if isinstance(tree, list):
         return [_literal(v) for v in tree]
-    return tree.replace("${", "\\${") if isinstance(tree, str) else tree
+    return _escape(tree) if isinstance(tree, str) else tree
+
+
+def _escape(text: str) -> str:
+    """`text` as OmegaConf reads it back: each ``${`` escaped, and the backslashes before it
+    doubled, so that ``a\\${x}`` stays a backslash and ``${x}``."""
+    return re.sub(r"(\\*)\$\{", lambda m: m[1] * 2 + "\\${", text)
 
 
 # -- --help -----------------------------------------------------------------------------------
