@@ -193,7 +193,7 @@ def test_the_omega_sweep_refuses_low_above_high():
     from conftest import run_script
 
     proc = run_script("serpenoid.py", "--omega-sweep", "2.0", "1.0", "0.1", check=False)
-    assert proc.returncode == 2 and "accepted LOW <= HIGH, STEP > 0" in proc.stderr
+    assert proc.returncode == 2 and "accepted: finite LOW <= HIGH and STEP > 0" in proc.stderr
 
 
 class FakeLogger:
