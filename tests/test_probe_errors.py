@@ -71,6 +71,9 @@ def test_malformed_csv_rows_are_left_out_with_a_warning(tmp_path):
     with pytest.warns(UserWarning, match="3 row"):
         rows = read_scalar(tmp_path, "eval/reach_rate")
     assert rows.tolist() == [[1.0, 0.5]]
+    (tmp_path / "logs/scalars/eval/reach_rate.csv").write_text("step,val\n1,\n")
+    with pytest.warns(UserWarning), pytest.raises(FileNotFoundError, match="holds no"):
+        read_scalar(tmp_path, "eval/reach_rate")  # the plot command says it in one line
 
 
 SLOW_POOL = """

@@ -82,6 +82,8 @@ def read_scalar(directory, metric: str):
                     bad += 1
         if bad:
             warnings.warn(f"{path}: {bad} row(s) that are not (step, value) left out", stacklevel=2)
+        if not rows:
+            raise FileNotFoundError(f"{path} holds no (step, value) row of {metric!r}")
         return np.array(rows, dtype=float).reshape(-1, 2)
     if not (Path(directory) / "config.json").is_file():
         raise FileNotFoundError(f"{directory} is not a run directory (it has no config.json)")
