@@ -59,7 +59,7 @@ def init_from(args: argparse.Namespace, seed: int) -> dict:
 
     path = args.init / f"es_feedback__{Path(args.preset).stem}__s{seed}" / "last.pt"
     ckpt = load_checkpoint(path)
-    shape = ckpt.get("feedback", {"terms": 2, "quadrature": False})
+    shape = ckpt.get("feedback", evolution.EIGHT_GAINS)
     into = (args.terms, args.quadrature)
     start = evolution.embed(
         ckpt["search"]["parameters"], (shape["terms"], shape["quadrature"]), into
@@ -82,7 +82,7 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     if saved.is_file():
         # the generations are the budget: the journal replays, so they may change
         before = json.loads(saved.read_text())
-        before.setdefault("feedback", {"terms": 2, "quadrature": False})  # runs made before it
+        before.setdefault("feedback", evolution.EIGHT_GAINS)  # runs made before it
         changed = config_differences(before, config, ("generations",))
         if changed:
             raise ConfigError(

@@ -40,6 +40,7 @@ from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import baseline_episodes
 from snake_trl.studies.stats import mean_ci
 from snake_trl.studies.wave import load_wave_frontier
+from snake_trl.train.evolution import EIGHT_GAINS
 
 SELECTION_STARTS = range(20)
 HELD_OUT_STARTS = range(1000, 1020)
@@ -73,7 +74,7 @@ def _settings(run: Path) -> dict:
     and of a warm start (``init``) the seed's own run, of which the sweep it lies in stays."""
     config = json.loads((run / "config.json").read_text())
     if config.get("recipe") == "es_snake":  # runs made before the policy had a shape
-        config.setdefault("feedback", {"terms": 2, "quadrature": False})
+        config.setdefault("feedback", EIGHT_GAINS)
     if isinstance(config.get("init"), dict) and "checkpoint" in config["init"]:
         config["init"] = str(Path(config["init"]["checkpoint"]).parent.parent)
     return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}

@@ -242,11 +242,12 @@ def load_study(
     study = Study(runs, records, starts=starts)
     study.fits = {label: [run_fit(r, cache) for r in group] for label, group in runs.items()}
     for label, group in runs.items():
-        if group and all(training_env(r).get("reset_noise", 0.0) == 0.0 for r in group):
+        envs = [training_env(r) for r in group]
+        if envs and all(env.get("reset_noise", 0.0) == 0.0 for env in envs):
             study.straight[label] = [run_record(r, cache, 1, reset_noise=0.0) for r in group]
-        bodies = {json.dumps(training_env(r), sort_keys=True) for r in group}
-        if len(bodies) == 1 and training_env(group[0]).get("action_mode") == "omega":
-            study.constant[label] = constant_returns(SnakeConfig(**training_env(group[0])), cache)
+        bodies = {json.dumps(env, sort_keys=True) for env in envs}
+        if len(bodies) == 1 and envs[0].get("action_mode") == "omega":
+            study.constant[label] = constant_returns(SnakeConfig(**envs[0]), cache)
     study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
     study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
     if ("hand", PAPER_JOINTS) in study.baselines:

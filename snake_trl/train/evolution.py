@@ -43,7 +43,9 @@ def scale(terms: int = 2, quadrature: bool = False) -> np.ndarray:
     return np.array([unit for unit in rows for _ in range(terms)] + [0.1, 0.1])
 
 
-SCALE = scale()
+EIGHT_GAINS = {"terms": 2, "quadrature": False}
+"""The eight-gain policy's shape: runs made before the shape was recorded have it."""
+SCALE = scale(**EIGHT_GAINS)
 """The eight-gain policy's units."""
 
 
