@@ -6,7 +6,9 @@ Writes to --out: ``comparison.json`` (per-episode metrics and summaries of both 
 the paper's numbers), ``trajectories.png`` (joint angles over time, learned vs equation, as in
 the paper's Figs. 4-5, plus the action) and one video of each gait's first episode: a GIF by
 default, an mp4 with ``--video mp4`` (through imageio's ffmpeg plugin, the ``[video]`` extra:
-``pip install "snake-trl[video]"``), none with ``--video none``.
+``pip install "snake-trl[video]"``), none with ``--video none``. ``--log-video`` also logs
+each video to the logger of the run the checkpoint belongs to, at the checkpoint's frame count
+(the same W&B run, the run's TensorBoard log, or torchrl's CSV video file under ``logs/videos``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import sys
 from pathlib import Path
 
 import imageio.v2 as imageio
+import numpy as np
 
 from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_atomic, write_json_atomic
@@ -51,8 +54,8 @@ def check_mp4_writer() -> None:
 def run_gait(env, policy, episodes: int, seed: int, video: Path | None, frame_every: int):
     """Deterministic episodes of `policy` from the starts ``seed, seed + 1, ...`` (episode k
     meets ``SnakeEnv(seed=seed + k)``'s first reset, whatever gait played before): (per-episode
-    metrics, the first episode's rollout). The first episode is rendered to `video` (a GIF or
-    an mp4), one frame every `frame_every` steps."""
+    metrics, the first episode's rollout, its frames). The first episode is rendered to `video`
+    (a GIF or an mp4), one frame every `frame_every` steps."""
     frames = []
 
     def grab(env_, _td):
@@ -68,7 +71,15 @@ def run_gait(env, policy, episodes: int, seed: int, video: Path | None, frame_ev
         first = td if first is None else first
     if video is not None:
         write_video(video, frames, frame_every * env.control_dt)
-    return results, first
+    return results, first, frames
+
+
+def log_video(logger, name: str, frames: list, step: int, fps: float) -> None:
+    """`frames` (H x W x 3 images) as one video in a torchrl logger."""
+    import torch
+
+    video = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).unsqueeze(0)  # N T C H W
+    logger.log_video(f"eval/{name}", video, step=step, fps=round(fps))
 
 
 def main(argv):
@@ -93,6 +104,11 @@ def main(argv):
         "--video", choices=VIDEO_FORMATS, default="gif", help="each gait's first episode as"
     )
     parser.add_argument("--no-gif", action="store_true", help="the same as --video none")
+    parser.add_argument(
+        "--log-video",
+        action="store_true",
+        help="also log each video to the logger of the checkpoint's training run",
+    )
     args = parse_args(parser, argv)
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
@@ -101,14 +117,19 @@ def main(argv):
     video = "none" if args.no_gif else args.video
     if video == "mp4":
         check_mp4_writer()
+    if args.log_video and video == "none":
+        parser.error("--log-video needs a video; drop --video none (or --no-gif)")
 
     args.out = args.checkpoint.parent if args.out is None else args.out
     # torch and TorchRL load here, once the arguments are known to be good
     from snake_trl.sim.serpenoid import serpenoid_policy
     from snake_trl.train.checkpoints import load_checkpoint, load_env, load_policy, run_label
+    from snake_trl.train.run import run_logger
 
     policy = load_policy(args.checkpoint)
-    label = run_label(load_checkpoint(args.checkpoint))
+    ckpt = load_checkpoint(args.checkpoint)
+    label = run_label(ckpt)
+    logger = run_logger(args.checkpoint) if args.log_video else None
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
     gaits["serpenoid"] = serpenoid_policy(env)
@@ -117,13 +138,20 @@ def main(argv):
     result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}
     for name, gait in gaits.items():  # both gaits meet the same starts
         path = None if video == "none" else args.out / f"{name.lower()}.{video}"
-        episodes, runs[name] = run_gait(env, gait, args.episodes, args.seed, path, args.frame_every)
+        episodes, runs[name], frames = run_gait(
+            env, gait, args.episodes, args.seed, path, args.frame_every
+        )
+        if logger is not None:
+            fps = 1 / (args.frame_every * env.control_dt)
+            log_video(logger, name.lower(), frames, ckpt.get("frames", 0), fps)
         result[name] = {
             "summary": summarize(episodes),
             "episodes": episodes,
             "paper": PAPER_RESULTS.get(name, {}),
         }
     env.close()
+    if logger is not None:
+        logger.close()
 
     write_json_atomic(result, args.out / "comparison.json")
     action_label = ACTION_MODES[env.action_mode].label

@@ -213,13 +213,18 @@ def test_the_loggers_carry_the_run_name_project_and_config(monkeypatch, tmp_path
     cfg = PPO()
     run = tmp_path / "ppo_snake__paper__0__x"
     cfg.logger.backend = "wandb"  # set after the check that the package is installed
-    runs.make_logger(cfg, run)
+    runs.make_logger(to_dict(cfg), run)
     kind, kwargs = calls.pop()
     assert kind == "wandb" and kwargs["experiment_name"] == run.name
     assert kwargs["wandb_kwargs"]["project"] == "snake_trl"
     assert kwargs["wandb_kwargs"]["config"]["loss"]["gamma"] == cfg.loss.gamma
+    assert "id" not in kwargs["wandb_kwargs"], "a new run gets a new W&B run"
+    # a resume in place (its checkpoint's logger state) logs on to the same W&B run
+    runs.make_logger(to_dict(cfg), run, {"exp_name": run.name, "local": {"id": "r1"}})
+    kind, kwargs = calls.pop()
+    assert kwargs["wandb_kwargs"]["id"] == "r1" and kwargs["wandb_kwargs"]["resume"] == "must"
     cfg.logger.backend = "tensorboard"
-    runs.make_logger(cfg, run)
+    runs.make_logger(to_dict(cfg), run)
     (kind, hparams), (tb, kwargs) = calls.pop(), calls.pop()
     assert tb == "tensorboard" and kwargs["experiment_name"] == "logs"
     assert kind == "hparams" and hparams["loss.gamma"] == cfg.loss.gamma

@@ -4,7 +4,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import run_in_process, run_script
+from conftest import ROOT, run_in_process, run_script
 from tensordict import TensorDict
 from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
@@ -278,6 +278,51 @@ def test_evaluate_writes_an_mp4_of_each_gait(tiny_run, tmp_path):
         reader = imageio.get_reader(tmp_path / f"{gait}.mp4", format="FFMPEG")
         assert reader.count_frames() >= 4, "one frame every 6 steps of a 30-step episode"
     assert not list(tmp_path.glob("*.gif")) and not list(tmp_path.glob(".*.tmp*"))
+
+
+@pytest.mark.slow
+def test_evaluate_logs_each_video_to_the_runs_own_logger(tiny_run, tmp_path):
+    from snake_trl.recipes import evaluate
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ckpt = load_checkpoint(tiny_run / "last.pt")
+    assert "scalars" not in ckpt["logger"].get("local", {}), "the CSV files hold the scalars"
+    evaluate.main([str(tiny_run / "last.pt"), "--out", str(tmp_path / "csv"), "--log-video"])
+    for gait in ("ppo", "serpenoid"):  # torchrl's CSV logger: a uint8 (N, T, C, H, W) tensor
+        video = torch.load(tiny_run / "logs" / "videos" / "eval" / f"{gait}_256.pt")
+        assert video.dtype == torch.uint8 and video.shape[:3] == (1, 5, 3), video.shape
+    tb = tmp_path / "tb"
+    run_recipe(
+        *TINY, "collector.total_frames=128", "logger.backend=tensorboard", f"logger.run_dir={tb}"
+    )
+    evaluate.main([str(tb / "last.pt"), "--out", str(tmp_path / "tb_out"), "--log-video"])
+    images = {}
+    for events in (tb / "logs").glob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(events), size_guidance={"images": 0})
+        acc.Reload()
+        images.update({tag: acc.Images(tag) for tag in acc.Tags()["images"]})
+    assert sorted(images) == ["eval/ppo", "eval/serpenoid"]
+    assert [e.step for e in images["eval/ppo"]] == [128], "at the checkpoint's frame count"
+    assert images["eval/ppo"][0].encoded_image_string[:3] == b"GIF"
+
+
+def test_a_video_for_a_run_logger_that_cannot_take_one_is_one_line(monkeypatch, tmp_path):
+    from snake_trl.recipes import evaluate
+
+    from snake_trl.sim.checks import ConfigError
+
+    es = ROOT / "artifacts" / "wave_learning" / "best" / "last.pt"  # an ES run: no logger
+    with pytest.raises(ConfigError, match="carries no run logger"):
+        evaluate.main([str(es), "--out", str(tmp_path), "--log-video"])
+    ckpt = load_checkpoint(es)
+    ckpt["config"] = {"logger": {"backend": "tensorboard", "an old field": 1}}
+    torch.save(ckpt, tmp_path / "tb.pt")
+    monkeypatch.setitem(sys.modules, "moviepy", None)  # as if it were not installed
+    with pytest.raises(ConfigError, match='needs moviepy; install it with pip install "snake-trl'):
+        evaluate.main([str(tmp_path / "tb.pt"), "--out", str(tmp_path), "--log-video"])
+    proc = run_script("evaluate.py", str(es), "--log-video", "--video", "none", check=False)
+    assert proc.returncode == 2 and "--log-video needs a video" in proc.stderr
+    assert not list(tmp_path.glob("*.gif")), "refused before any episode"
 
 
 def test_mp4_without_the_video_extra_names_the_install(monkeypatch, tmp_path):

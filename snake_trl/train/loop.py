@@ -143,7 +143,8 @@ class Trainer:
                     "(a larger collector.total_frames trains it further)"
                 )
         # only a run that will go ahead touches its directory
-        self.run = Run(recipe.name, cfg, self.frames)
+        logger_state = None if checkpoint is None else checkpoint.get("logger")
+        self.run = Run(recipe.name, cfg, self.frames, logger_state)
         if getattr(cfg.collector, "note", None):
             print(cfg.collector.note, file=sys.stderr)
 

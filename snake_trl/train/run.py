@@ -4,11 +4,13 @@ and the config of a resumed run."""
 from __future__ import annotations
 
 import atexit
+import dataclasses
+import importlib.util
 import os
 import time
 from pathlib import Path
 
-from torchrl.record.loggers import get_logger
+from torchrl.record.loggers import CSVLogger, get_logger
 
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.lock import LockHeld, RunLock
@@ -29,7 +31,7 @@ class Run:
     branches into a new directory, leaving the original run as it was.
     """
 
-    def __init__(self, recipe: str, cfg, frames: int = 0):
+    def __init__(self, recipe: str, cfg, frames: int = 0, logger_state: dict | None = None):
         self.recipe, self.cfg = recipe, cfg
         self.dir, self.in_place = self._directory(recipe, cfg)
         self.lock = RunLock(self.dir)
@@ -44,12 +46,12 @@ class Run:
             ) from None
         atexit.register(self.lock.release)
         try:
-            self._open(cfg, frames)
+            self._open(cfg, frames, logger_state)
         except BaseException:
             self.lock.release()
             raise
 
-    def _open(self, cfg, frames: int):
+    def _open(self, cfg, frames: int, logger_state: dict | None):
         held = run_files(self.dir)
         if held and not self.in_place:
             raise ConfigError(
@@ -69,7 +71,9 @@ class Run:
         self._extends = finished if extends else None
         if self._extends is None:
             self._write_config()
-        self.logger = make_logger(cfg, self.dir)
+        # a resume in place logs on to the same logger run (W&B's run id); a branch starts anew
+        state = logger_state if self.in_place else None
+        self.logger = make_logger(to_dict(cfg), self.dir, state)
 
     def _write_config(self):
         try:
@@ -118,29 +122,78 @@ class Run:
             frames, self._extends = self._extends["frames"], None
             os.replace(self.dir / "eval.json", self.dir / f"eval_{frames}.json")
             self._write_config()
-        payload = {"format": FORMAT, "recipe": self.recipe, "config": to_dict(self.cfg), **state}
+        payload = {
+            "format": FORMAT,
+            "recipe": self.recipe,
+            "config": to_dict(self.cfg),
+            "logger": _logger_state(self.logger),
+            **state,
+        }
         save_atomic(payload, self.dir / f"{name}.pt")
 
     def close(self):
         self.lock.release()
 
 
-def make_logger(cfg, directory: Path):
-    """The torchrl logger of ``cfg.logger.backend`` for the run in `directory`. Its files go to
-    ``directory/logs``; a W&B run is named after the directory, in ``cfg.logger.project``, with
-    the whole config; TensorBoard gets the config as hparams."""
-    config = to_dict(cfg)
-    if cfg.logger.backend == "wandb":
+def make_logger(config: dict, directory: Path, state: dict | None = None, *, hparams=True):
+    """The torchrl logger of the run `config` (a recipe config as a dict) in `directory`: its
+    ``logger.backend``, with its files in ``directory/logs``. A W&B run is named after the
+    directory, in ``logger.project``, with the whole config, and with a saved logger `state` (a
+    checkpoint's ``"logger"``) it resumes that W&B run; TensorBoard gets the config as hparams
+    (unless not `hparams`)."""
+    backend = config["logger"]["backend"]
+    if backend == "wandb":
+        wandb_kwargs = {"project": config["logger"]["project"], "config": config}
+        run_id = (state or {}).get("local", {}).get("id")
+        if run_id:
+            wandb_kwargs.update(id=run_id, resume="must")
         return get_logger(
             "wandb",
             logger_name=str(directory / "logs"),
             experiment_name=directory.name,
-            wandb_kwargs={"project": cfg.logger.project, "config": config},
+            wandb_kwargs=wandb_kwargs,
         )
-    logger = get_logger(cfg.logger.backend, logger_name=str(directory), experiment_name="logs")
-    if cfg.logger.backend == "tensorboard":
+    logger = get_logger(backend, logger_name=str(directory), experiment_name="logs")
+    if backend == "tensorboard" and hparams:
         logger.log_hparams(_flat(config))
     return logger
+
+
+def run_logger(checkpoint):
+    """The logger of the training run `checkpoint` belongs to, reopened in the checkpoint's
+    directory to log more (an evaluation's videos): the same W&B run, the same TensorBoard and
+    CSV log directory. A one-line `ConfigError` before any work if the checkpoint carries no
+    logger (an evolution strategy's run logs no curves) or a package it needs is missing."""
+    from snake_trl.train.config import LoggerConfig
+
+    checkpoint = Path(checkpoint)
+    ckpt = load_checkpoint(checkpoint)
+    settings = ckpt.get("config", {}).get("logger")
+    if not isinstance(settings, dict):
+        raise ConfigError(
+            f"{str(checkpoint)!r} ({ckpt.get('recipe', 'no recipe')}) carries no run logger; "
+            "only the training recipes' checkpoints do"
+        )
+    known = {f.name for f in dataclasses.fields(LoggerConfig)}
+    settings = LoggerConfig(**{k: v for k, v in settings.items() if k in known})
+    backend = settings.backend  # LoggerConfig has checked that its package is here
+    if backend != "csv" and importlib.util.find_spec("moviepy") is None:
+        raise ConfigError(
+            f"a video in logger.backend={backend!r} needs moviepy; install it with "
+            'pip install "snake-trl[video]"'
+        )
+    if backend == "csv":  # torchrl's csv video file: a uint8 tensor (its mp4 needs torchcodec)
+        return CSVLogger(exp_name="logs", log_dir=str(checkpoint.parent), video_format="pt")
+    config = {**ckpt["config"], "logger": dataclasses.asdict(settings)}
+    return make_logger(config, checkpoint.parent, ckpt.get("logger"), hparams=False)
+
+
+def _logger_state(logger) -> dict:
+    """torchrl's logger state (the W&B run id, the counters), without the CSV logger's copy of
+    every scalar it logged (the CSV files hold them)."""
+    state = logger.state_dict()
+    state.get("local", {}).pop("scalars", None)
+    return state
 
 
 def _flat(tree: dict, prefix: str = "") -> dict:
