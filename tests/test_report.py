@@ -392,6 +392,18 @@ def test_the_report_sets_each_wave_frontier_point_against_the_serpenoid_frontier
     lines = wave_frontier_section(Study({}, {}, front=front, wave_front=[point]))
     row = next(line for line in lines if line.startswith("| 0.40 |"))
     assert "| 0.0900 | 0.800 |" in row  # the serpenoid frontier at 0.4 m/s, and 0.072 / 0.09
+    # another body's wave points are set against its serpenoid frontier on the search starts
+    searched = {**scores, "cost_of_transport": 0.081}
+    other = {**point, "search": searched}
+    fast = {**other, "target_speed": 0.6, "search": {**searched, "speed_mps": 0.6}}
+    study = Study(
+        {}, {}, front=front, wave_front=[point], other_wave_fronts={10: ([other, fast], front)}
+    )
+    lines = wave_frontier_section(study)
+    assert any(line.startswith("On 10 joints") for line in lines)
+    rows = [line for line in lines if line.startswith(("| 0.40 |", "| 0.60 |"))]
+    assert len(rows) == 3 and "| 0.0900 | 0.900 |" in rows[1]  # 0.081 / 0.09 on starts 0-4
+    assert "| outside its speeds | – |" in rows[2]
 
 
 def test_a_replay_check_sees_a_moved_episode_and_its_effect_on_the_mean():

@@ -27,7 +27,7 @@ from snake_trl.studies.gaitfit import constant_returns, gait_fit, run_fit
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import mean_ci, proportion_ci
-from snake_trl.studies.wave import load_wave_frontier
+from snake_trl.studies.wave import load_wave_frontier, wave_frontier_counts
 
 RETURN = "train/episode_return"
 LATE = 0.2
@@ -208,6 +208,9 @@ class Study:
     wave_front: list[dict] = field(default_factory=list)
     """The wave frontier's points (`snake_trl.studies.wave.load_wave_frontier`), each scored
     over the search, report and held-out starts."""
+    other_wave_fronts: dict[int, tuple[list[dict], list[dict]]] = field(default_factory=dict)
+    """Per other joint count: (its wave frontier's points, its serpenoid frontier as searched,
+    over the search starts 0-4)."""
     starts: int = 20
     commands: list[str] = field(default_factory=list)
     trajectories: bool = True
@@ -255,6 +258,9 @@ def load_study(
         study.hand_fit = gait_fit(SnakeConfig.from_preset("paper"), hand, cache)
     with contextlib.suppress(ValueError):  # a body with no wave frontier shows none
         study.wave_front = load_wave_frontier(PAPER_JOINTS)
+    for n in set(wave_frontier_counts()) - {PAPER_JOINTS}:
+        with contextlib.suppress(ValueError):  # nor one with no serpenoid frontier
+            study.other_wave_fronts[n] = (load_wave_frontier(n), load_frontier(n))
     if joints is not None:
         for run in finished_runs(joints):
             record = run_record(run, cache, starts)

@@ -164,6 +164,32 @@ def wave_frontier_section(study: Study) -> list[str]:
         "held-out starts: [`wave_learning/table.md`](wave_learning/table.md).",
         "",
     ]
+    for n, (wave, serpenoid_front) in sorted(study.other_wave_fronts.items()):
+        lines += [
+            f"On {n} joints the serpenoid frontier was scored over the search starts 0-4 only "
+            "(`envs/serpenoid_frontier.json`), so each wave point is set against it on those "
+            "starts, on which both were chosen (each optimistic by the same kind of selection); "
+            "the wave point's scores on the report's and the held-out starts follow:",
+            "",
+            "| target (m/s) | search | speed (m/s), starts 0-4 | CoT, starts 0-4 "
+            "| serpenoid frontier's CoT there | ratio | CoT, starts 0-19 | CoT, held out |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for p in wave:
+            search, report, held = p["search"], p["report"], p["held_out"]
+            serpenoid = frontier_cot(search["speed_mps"], serpenoid_front)
+            inside = not math.isnan(serpenoid)
+            ratio = f"{search['cost_of_transport'] / serpenoid:.3f}" if inside else "–"
+            serpenoid = f"{serpenoid:.4f}" if inside else "outside its speeds"
+            lines.append(
+                f"| {p['target_speed']:.2f} | {p['generations']} generations ({p['stopped']}) | "
+                f"{search['speed_mps']:.3f} ± {search['speed_mps_std']:.3f} | "
+                f"{search['cost_of_transport']:.4f} ± {search['cost_of_transport_std']:.4f} | "
+                f"{serpenoid} | {ratio} | "
+                f"{report['cost_of_transport']:.4f} ± {report['cost_of_transport_std']:.4f} | "
+                f"{held['cost_of_transport']:.4f} ± {held['cost_of_transport_std']:.4f} |"
+            )
+        lines.append("")
     return lines
 
 

@@ -184,13 +184,22 @@ def search_speed(
     }
 
 
-def load_wave_frontier(num_joints: int, path=None) -> list[dict]:
-    """The wave frontier of `num_joints` from ``envs/wave_frontier.json``: one point per target
-    speed with its gait and scores, sorted by speed."""
+def _wave_data(path=None) -> dict:
     from snake_trl.sim.presets import _preset_folder
 
     source = Path(path) if path else _preset_folder().joinpath("wave_frontier.json")
-    data = json.loads(source.read_text())
+    return json.loads(source.read_text())
+
+
+def wave_frontier_counts(path=None) -> list[int]:
+    """The joint counts ``envs/wave_frontier.json`` has a wave frontier for."""
+    return sorted(int(k) for k in _wave_data(path) if k.isdigit())
+
+
+def load_wave_frontier(num_joints: int, path=None) -> list[dict]:
+    """The wave frontier of `num_joints` from ``envs/wave_frontier.json``: one point per target
+    speed with its gait and scores, sorted by speed."""
+    data = _wave_data(path)
     counts = sorted(int(k) for k in data if k.isdigit())
     if num_joints not in counts:
         raise ValueError(
