@@ -23,8 +23,8 @@ from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
-from snake_trl.studies.frontier import frontier_cot, load_frontier, score_serpenoid
-from snake_trl.studies.matched import configurations
+from snake_trl.studies.frontier import frontier_cot, load_frontier
+from snake_trl.studies.matched import configurations, gait_starts
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.plots import energy_frontier_figure, learning_curves
 from snake_trl.studies.records import baseline_episodes, rescored_front
@@ -77,17 +77,20 @@ def training_cost(runs: list[Path]) -> dict:
     return {"frames_per_run": max(frames), "minutes_per_run": mean_ci(minutes)}
 
 
-def base_gait(run: Path, starts: int) -> dict | None:
+def base_gait(run: Path, starts: int, cache: Path) -> dict | None:
     """The equation gait alone (zero correction) of a run in a mode that plays its config's
-    whole gait (residual, smooth_residual), over the same starts: where its learning started."""
+    whole gait (residual, smooth_residual), over the same starts: where its learning started.
+    Its episodes are cached in `cache` (`studies.matched.gait_starts`)."""
     from snake_trl.train.checkpoints import load_checkpoint
 
     kwargs = load_checkpoint(run / "last.pt")["env_kwargs"]
     if set(ACTION_MODES[kwargs.get("action_mode", "omega")].config_gait) != set(GAIT_PARAMETERS):
         return None
-    config = SnakeConfig(**{**kwargs, "action_mode": "serpenoid"})
+    config = SnakeConfig(**kwargs)
     gait = {k: config.to_dict()[k] for k in GAIT_PARAMETERS}
-    return {**gait, **score_serpenoid(config, **gait, seeds=range(starts))}
+    shape = {k: list(getattr(config, k)) for k in ("amplitude_shape", "phase_shape")}
+    episodes = gait_starts(config, {**gait, **shape}, range(starts), cache)
+    return {**gait, **summarize_starts(episodes)}
 
 
 def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
@@ -222,7 +225,7 @@ def run_study(
         summaries[name] = config_summary(seeds)
         if all(read_status(run) for run in runs):
             summaries[name].update(training_cost(runs))
-        base = base_gait(runs[0], starts)
+        base = base_gait(runs[0], starts, out / "scores")
         if base is not None:
             summaries[name]["base_gait"] = base
 
