@@ -1,6 +1,9 @@
-"""Evaluate a trained checkpoint against the hand-tuned serpenoid on the same env.
+"""Evaluate a trained checkpoint against the env's own equation gait on the same starts.
 
     python recipes/evaluate.py artifacts/ppo_paper/best.pt --out artifacts/ppo_paper
+
+The equation gait is the env's config gait: the hand-tuned serpenoid of the paper's presets
+("serpenoid"), or the travelling wave a residual preset plays ("wave").
 
 Writes to --out: ``comparison.json`` (per-episode metrics and summaries of both gaits, beside
 the paper's numbers), ``trajectories.png`` (joint angles over time, learned vs equation, as in
@@ -132,7 +135,9 @@ def main(argv):
     logger = run_logger(args.checkpoint) if args.log_video else None
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
-    gaits["serpenoid"] = serpenoid_policy(env)
+    # the env's own equation gait: a travelling wave where its config gives the wave a shape
+    shaped = any(env.config.amplitude_shape) or any(env.config.phase_shape)
+    gaits["wave" if shaped else "serpenoid"] = serpenoid_policy(env)
     args.out.mkdir(parents=True, exist_ok=True)
 
     result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}

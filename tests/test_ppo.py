@@ -311,7 +311,7 @@ def test_a_video_for_a_run_logger_that_cannot_take_one_is_one_line(monkeypatch, 
 
     from snake_trl.sim.checks import ConfigError
 
-    es = ROOT / "artifacts" / "wave_learning" / "best" / "last.pt"  # an ES run: no logger
+    es = ROOT / "artifacts" / "energy_saving" / "best" / "last.pt"  # an ES run: no logger
     with pytest.raises(ConfigError, match="carries no run logger"):
         evaluate.main([str(es), "--out", str(tmp_path), "--log-video"])
     ckpt = load_checkpoint(es)

@@ -511,7 +511,7 @@ def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys
 
     afile = tmp_path / "afile"
     afile.write_text("")
-    ckpt = Path(__file__).parents[1] / "artifacts/wave_learning/best/last.pt"
+    ckpt = Path(__file__).parents[1] / "artifacts/energy_saving/best/last.pt"
     with pytest.raises(SystemExit) as exit_:
         run_recipe(evaluate.main, [str(ckpt), "--out", str(afile), "--video", "none"])
     assert exit_.value.code == 1
@@ -527,3 +527,21 @@ def test_every_env_argument_check_is_a_config_error_so_recipes_print_one_line():
             SnakeConfig(**bad)
     with pytest.raises(ConfigError, match="num_envs=0 is out of range"):
         SnakeEnv(num_envs=0)
+
+
+def test_the_committed_energy_saving_gait_replays_its_held_out_scores():
+    """`artifacts/energy_saving/best/` is replayable from any start: its first held-out start,
+    played through the public `load_policy` / `load_env`, gives the committed episode."""
+    import json
+
+    import snake_trl
+    from snake_trl.studies.matched import HELD_OUT_STARTS
+
+    best = Path(__file__).parents[1] / "artifacts/energy_saving/best"
+    (committed, *_) = json.loads((best / "scores.json").read_text())["held_out_episodes"]
+    env = snake_trl.load_env(best / "last.pt", reset_noise=0.05, seed=HELD_OUT_STARTS[0])
+    (episode,) = snake_trl.evaluate(env, snake_trl.load_policy(best / "last.pt"))
+    env.close()
+    assert episode["reached"] and committed["reached"]
+    for key in ("time_to_target_s", "mean_abs_power_w", "cost_of_transport"):
+        assert episode[key] == pytest.approx(committed[key], rel=1e-6), key
