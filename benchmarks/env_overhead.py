@@ -23,7 +23,7 @@ import torch
 from bare import bare_control_step
 
 from snake_trl import SnakeEnv
-from snake_trl.infra.sweep import parse_ints
+from snake_trl.infra.grid import parse_ints
 from snake_trl.sim.batch import SnakeBatch
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.single import SnakeCore

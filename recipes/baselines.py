@@ -31,8 +31,8 @@ from pathlib import Path
 from snake_trl import SnakeConfig
 from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic
+from snake_trl.infra.grid import parse_grid, parse_ints
 from snake_trl.infra.pool import process_pool
-from snake_trl.infra.sweep import parse_grid, parse_ints
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts

@@ -132,8 +132,8 @@ def run_seed(config: dict, run_dir: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
-    from snake_trl.infra.sweep import parse_ints
     from snake_trl.sim.presets import load_preset
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -23,7 +23,7 @@ from pathlib import Path
 import imageio.v2 as imageio
 import numpy as np
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import parse_args, path_arg, run_recipe
 from snake_trl.infra.files import write_atomic, write_json_atomic
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import ConfigError
@@ -32,6 +32,7 @@ from snake_trl.studies.paper import PAPER_RESULTS
 from snake_trl.studies.plots import trajectories
 
 VIDEO_FORMATS = ("gif", "mp4", "none")
+MAX_EPISODES = 10_000
 
 
 def write_video(path: Path, frames: list, seconds_per_frame: float) -> None:
@@ -87,7 +88,7 @@ def log_video(logger, name: str, frames: list, step: int, fps: float) -> None:
 
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("checkpoint", type=path_arg)
     parser.add_argument("--out", type=Path, help="default: the checkpoint's directory")
     parser.add_argument(
         "--episodes",
@@ -113,8 +114,8 @@ def main(argv):
         help="also log each video to the logger of the checkpoint's training run",
     )
     args = parse_args(parser, argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes {args.episodes} is out of range; accepted: >= 1")
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        parser.error(f"--episodes {args.episodes} is out of range; accepted: 1-{MAX_EPISODES}")
     if args.frame_every < 1:
         parser.error(f"--frame-every {args.frame_every} is out of range; accepted: >= 1")
     video = "none" if args.no_gif else args.video

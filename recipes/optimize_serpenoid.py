@@ -116,8 +116,8 @@ def read_trials(path: Path) -> list[dict]:
 
 
 def main(argv: list[str] | None = None):
+    from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
-    from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", type=parse_ints, default=[17], help="e.g. 5-18")

@@ -30,6 +30,14 @@ def main(argv: list[str] | None = None):
         parser.error(f"--bins {args.bins} is out of range; accepted: an integer >= 1")
     if args.out is None:
         args.out = args.runs[0] / f"{args.metric.replace('/', '_')}.png"
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if args.out.suffix.lstrip(".").lower() not in formats:
+        parser.error(
+            f"--out {str(args.out)!r} has no image suffix matplotlib writes; accepted: "
+            f"{', '.join('.' + f for f in sorted(formats))}"
+        )
     try:
         plot_curves(args.runs, args.metric, args.out, args.bins, args.title)
     except FileNotFoundError as err:

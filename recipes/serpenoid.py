@@ -21,8 +21,8 @@ from pathlib import Path
 from snake_trl import SnakeConfig, preset_names
 from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_text_atomic
+from snake_trl.infra.grid import parse_grid
 from snake_trl.infra.pool import process_pool
-from snake_trl.infra.sweep import parse_grid
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 

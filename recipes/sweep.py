@@ -24,15 +24,10 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.cli import run_recipe
+from snake_trl.cli import path_arg, run_recipe
+from snake_trl.infra.grid import check_sweep_args, expand_grid, parse_ints
 from snake_trl.infra.rundir import config_differences, recorded_config
-from snake_trl.infra.sweep import (
-    SWEEP_MAY_CHANGE,
-    expand_grid,
-    parse_ints,
-    run_sweep,
-    summarize_sweep,
-)
+from snake_trl.infra.sweep import SWEEP_MAY_CHANGE, run_sweep, summarize_sweep
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
 from snake_trl.train.config import parse_config, to_dict
@@ -122,7 +117,7 @@ def connect_ray(parser, address: str):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", required=True, type=Path, help="the sweep's directory")
+    parser.add_argument("--out", required=True, type=path_arg, help="the sweep's directory")
     parser.add_argument("--recipes", nargs="+", default=["ppo_snake"], help="recipes/ scripts")
     parser.add_argument("--presets", nargs="+", default=["paper"], help="envs/ presets")
     parser.add_argument(
@@ -146,9 +141,10 @@ def main(argv: list[str] | None = None) -> int:
             f"--recipes/--presets took {swallowed}; put group.field=value overrides before "
             "the options, or end the list with --"
         )
-    missing = [r for r in args.recipes if not (RECIPES / f"{r}.py").is_file()]
-    if missing:
-        parser.error(f"--recipes {missing} not found in {RECIPES}")
+    try:
+        check_sweep_args(RECIPES, args.recipes, args.overrides, bool(args.joints))
+    except ValueError as err:
+        parser.error(str(err))
     if args.jobs is not None and args.jobs < 1:
         parser.error(f"--jobs={args.jobs} is out of range; accepted: >= 1")
     try:

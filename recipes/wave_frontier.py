@@ -148,8 +148,8 @@ def plot(data: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
-    from snake_trl.infra.sweep import parse_ints
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", default="17", help="e.g. 10,17")

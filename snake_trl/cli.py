@@ -92,7 +92,11 @@ def _main(argv: list[str]) -> int:
             accepted = ", ".join(COMMANDS)
             print(f"error: command {command!r} is not known; accepted: {accepted}", file=sys.stderr)
             return 2
-    module = importlib.import_module(f"{PACKAGE}.{COMMANDS[command]}")
+    try:  # importing torch and TorchRL takes seconds: a Ctrl-C then is no traceback either
+        module = importlib.import_module(f"{PACKAGE}.{COMMANDS[command]}")
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
     sys.argv[0] = f"snake-trl {command}"  # argparse's prog and usage lines
     return run_recipe(module.main, rest)
 
@@ -180,3 +184,13 @@ def parse_args(parser, argv: list[str] | None = None):
             flags += [action.option_strings[-1], *values]
     rest = [a for a in argv if a not in files]
     return parser.parse_args([*positionals, *flags, *rest])
+
+
+def path_arg(text: str):
+    """An argparse type: a `Path`, refusing the empty text (which `Path` reads as ``.``)."""
+    import argparse
+    from pathlib import Path
+
+    if not text:
+        raise argparse.ArgumentTypeError("'' is not accepted; accepted: a path")
+    return Path(text)

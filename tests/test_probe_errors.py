@@ -112,3 +112,129 @@ def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130 and b"Traceback" not in err and b"interrupted" in err
+
+
+# -- the second probe: each case at its cause ----------------------------------------------
+@pytest.mark.parametrize("arg", ["loss.gamma=???", "seed=???", "env.overrides=???"])
+def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
+    from snake_trl.recipes.ppo_snake import Config
+
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.config import parse_config
+
+    with pytest.raises(ConfigError, match=r"='\?\?\?' is not accepted"):
+        parse_config(Config, [arg])  # it used to train with the default
+    (tmp_path / "c.yaml").write_text('loss:\n  gamma: "???"\n')
+    with pytest.raises(ConfigError, match=r"config=.*c\.yaml: loss\.gamma='\?\?\?'"):
+        parse_config(Config, [f"config={tmp_path / 'c.yaml'}"])
+    (tmp_path / "u.yaml").write_text("a: 1\n")
+    with pytest.raises(ConfigError, match=r"Key 'a' not in 'Config'.* in config=.*u\.yaml"):
+        parse_config(Config, [f"config={tmp_path / 'u.yaml'}"])
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "named"),
+    [
+        ("env_kwargs", "paper", "env_kwargs"),
+        ("actor", None, "actor"),
+        ("config", "notadict", "config"),
+        ("frames", -5, "frames"),
+        ("frames", float("nan"), "frames"),
+        ("rng", "zeros", "rng"),
+        ("bogus", None, "env_kwargs.bogus"),
+    ],
+)
+def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value, named):
+    import torch
+
+    from snake_trl.sim.checks import ConfigError
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    ckpt = load_checkpoint(ROOT / "artifacts/energy_saving/best/last.pt")
+    if field == "bogus":
+        ckpt["env_kwargs"]["bogus"] = 1
+    else:
+        ckpt[field] = torch.zeros(3) if value == "zeros" else value
+    torch.save(ckpt, tmp_path / "x.pt")
+    with pytest.raises(ConfigError, match=rf"wrong type or unknown: {named}"):
+        load_checkpoint(tmp_path / "x.pt")
+
+
+def test_a_run_directory_with_fields_of_the_wrong_type_is_not_finished(tmp_path):
+    from snake_trl.infra.rundir import finished_run, read_eval
+    from snake_trl.infra.status import attempts_of
+
+    (tmp_path / "last.pt").write_bytes(b"x")
+    (tmp_path / "eval.json").write_text(json.dumps({"frames": "128", "summary": {}}))
+    assert read_eval(tmp_path) is None, "frames as text is no evaluation"
+    (tmp_path / "eval.json").write_text(json.dumps({"frames": 128, "summary": {}}))
+    (tmp_path / "config.json").write_text(json.dumps({"collector": 5}))
+    assert finished_run(tmp_path), "a group that is not a mapping records no budget"
+    assert attempts_of({"status": "failed", "attempts": [{}, 3, {"status": "ok"}]}) == [
+        {"status": "ok"}
+    ]
+
+
+def test_a_folder_that_names_no_seed_is_left_out_with_a_warning(tmp_path):
+    from snake_trl.infra.rundir import finished_seeds, run_seed
+
+    assert run_seed(tmp_path / "ppo__paper__s12") == 12
+    assert run_seed(tmp_path / "ppo__paper__sX") is None and run_seed("__s3") is None
+    for name in ("ppo__paper__s1", "ppo__paper__sX"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "last.pt").write_bytes(b"x")
+        (tmp_path / name / "eval.json").write_text(json.dumps({"frames": 1, "summary": {}}))
+    with pytest.warns(UserWarning, match="sX is not a run of a seed"):
+        assert [d.name for d in finished_seeds(tmp_path)] == ["ppo__paper__s1"]
+
+
+def test_the_report_pools_only_runs_of_one_body(monkeypatch, tmp_path):
+    from snake_trl.studies import records
+
+    envs = {
+        "a__s0": {"num_joints": 17, "action_mode": "omega", "reset_noise": 0.05},
+        "a__s1": {"num_joints": 17, "action_mode": "omega", "reset_noise": 0.0},
+        "a__s2": {"num_joints": 5, "action_mode": "omega", "reset_noise": 0.05},
+        "a__s3": {"num_joints": 17, "action_mode": "residual", "reset_noise": 0.05},
+    }
+    monkeypatch.setattr(records, "training_env", lambda run: envs[run.name])
+    runs = [tmp_path / name for name in envs]
+    with pytest.warns(UserWarning, match="another body or task"):
+        kept = records.one_body(runs, 17)
+    assert [r.name for r in kept] == ["a__s0", "a__s1"], "the start's noise may differ"
+
+
+@pytest.mark.parametrize(
+    ("script", "args", "message"),
+    [
+        ("plot_curves.py", ["runs/x", "--out", "p.unknownext"], "has no image suffix"),
+        ("evaluate.py", ["x.pt", "--episodes", "99999999999"], "accepted: 1-10000"),
+        ("evaluate.py", ["", "--video", "none"], "'' is not accepted; accepted: a path"),
+        ("sweep.py", ["--out", "", "--dry-run"], "'' is not accepted; accepted: a path"),
+    ],
+)
+def test_second_probe_bad_input_is_one_line_with_exit_2(script, args, message):
+    test_bad_input_is_one_line_with_exit_2(script, args, message)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [("num_joints = \n", "is not valid TOML"), ("base = 5\n", "base = 5 is not a preset")],
+)
+def test_a_preset_file_that_does_not_parse_is_named(tmp_path, text, message):
+    from snake_trl.sim.presets import load_preset
+
+    (tmp_path / "p.toml").write_text(text)
+    with pytest.raises(ValueError, match=message):
+        load_preset(str(tmp_path / "p.toml"))
+    (tmp_path / "b.toml").write_bytes(b"\xff\xfe = 1\n")
+    with pytest.raises(ValueError, match="is not text"):
+        load_preset(str(tmp_path / "b.toml"))
+
+
+def test_a_device_this_torch_lacks_is_one_line():
+    from snake_trl import SnakeEnv
+    from snake_trl.sim.checks import ConfigError
+
+    with pytest.raises(ConfigError, match="device='nonsense' is not usable here"):
+        SnakeEnv(device="nonsense")  # torch raised its own RuntimeError or AssertionError

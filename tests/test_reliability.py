@@ -79,6 +79,13 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     proc = run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
     assert "is finished at its budget, 512 frames; nothing to do" in proc.stdout
     assert {p: p.read_bytes() for p in straight.rglob("*") if p.is_file()} == files
+    # ... and one that lost its config.json gets it back from its checkpoint, so a sweep
+    # that reads it sees the run finished (it used to fail that run on every re-run)
+    saved = json.loads((straight / "config.json").read_text())
+    (straight / "config.json").unlink()
+    run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
+    restored = json.loads((straight / "config.json").read_text())
+    assert {**restored, "resume": None} == {**saved, "resume": None}
 
 
 def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):

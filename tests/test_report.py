@@ -378,7 +378,7 @@ def test_a_label_the_paper_does_not_name_appears_in_the_report(tmp_path, monkeyp
 
 def test_the_report_sets_each_wave_frontier_point_against_the_serpenoid_frontier():
     from snake_trl.studies.records import Study
-    from snake_trl.studies.report import wave_frontier_section
+    from snake_trl.studies.tables import wave_frontier_section
 
     front = [
         {"speed_mps": 0.3, "cost_of_transport": 0.08},

@@ -125,7 +125,8 @@ def test_a_finished_run_is_told_by_its_files(tmp_path):
 
 def test_the_sweep_and_the_stats_import_without_torchrl():
     code = (
-        "import sys, snake_trl.infra.sweep, snake_trl.infra.rundir, snake_trl.studies.stats; "
+        "import sys, snake_trl.infra.sweep, snake_trl.infra.grid, snake_trl.infra.rundir, "
+        "snake_trl.studies.stats; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchrl')))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -12,14 +12,8 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, run_in_process, run_script
 
-from snake_trl.infra.sweep import (
-    STARTED,
-    RunSpec,
-    expand_grid,
-    parse_ints,
-    read_status,
-    run_sweep,
-)
+from snake_trl.infra.grid import RunSpec, expand_grid, parse_ints
+from snake_trl.infra.sweep import STARTED, read_status, run_sweep
 
 # A stand-in recipe: seed 1 crashes, seed 2 dies part-way once (leaving last.pt), the rest
 # finish; every call is appended to calls.txt next to the run directories.
@@ -176,7 +170,9 @@ def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--recipes", "nope"], "--recipes ['nope'] not found"),
+        (["--recipes", "nope"], "--recipes ['nope'] are not training recipes"),
+        (["--recipes", "evaluate"], "accepted: ppo_snake, trpo_snake"),
+        (["seed=5"], "overrides ['seed=5'] set what the sweep sets"),
         (["--seeds", "ten"], "argument --seeds: 'ten' is not accepted"),
         (["--seeds", "0-1000000000", "--dry-run"], "has over 10000 values"),
         (["--jobs", "0"], "--jobs=0 is out of range; accepted: >= 1"),
@@ -282,7 +278,8 @@ SLOW_SWEEP = textwrap.dedent(
     """
     import sys
     from pathlib import Path
-    from snake_trl.infra.sweep import expand_grid, run_sweep
+    from snake_trl.infra.grid import expand_grid
+    from snake_trl.infra.sweep import run_sweep
     script = Path({root!r}) / "slow_recipe.py"
     def command(spec, run_dir):
         return [sys.executable, str(script), *spec.recipe_args(run_dir)]

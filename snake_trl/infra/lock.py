@@ -102,7 +102,11 @@ class RunLock:
                 # corrupt, not half-written: it is broken like a stale one
                 corrupt = bool(text) and not holder
                 if not corrupt and not self.is_stale(holder):
-                    raise LockHeld(f"{self.path.parent} is in use by {self.describe(holder)}")
+                    raise LockHeld(
+                        f"{self.path.parent} is in use by {self.describe(holder)} (a lock "
+                        f"whose heartbeat stops is free {3 * self.HEARTBEAT_S:.0f} s later on "
+                        f"its own host, {self.STALE_S:.0f} s later from any other)"
+                    )
                 self._break(text)
                 continue
             token = secrets.token_hex(8)

@@ -52,13 +52,37 @@ def run_files(directory) -> list[str]:
     return [name for name in RUN_FILES if (directory / name).exists()]
 
 
+def run_seed(directory) -> int | None:
+    """The seed a run directory's name ends with (``<configuration>__s<seed>``), else None."""
+    head, sep, seed = Path(directory).name.rpartition("__s")
+    return int(seed) if sep and head and seed.isdigit() else None
+
+
+def finished_seeds(sweep) -> list[Path]:
+    """The finished runs (`finished_run`) among a sweep directory's ``*__s<seed>`` folders, in
+    seed order then name; a folder of that pattern whose name ends in no seed is left out with
+    a warning."""
+    runs = []
+    for d in Path(sweep).glob("*__s*"):
+        if not d.is_dir():
+            continue
+        if run_seed(d) is None:
+            warnings.warn(f"{d} is not a run of a seed (<name>__s<seed>); left out", stacklevel=2)
+        elif finished_run(d):
+            runs.append(d)
+    return sorted(runs, key=lambda d: (run_seed(d), d.name))
+
+
 def read_eval(directory) -> dict | None:
     """A run's ``eval.json`` if it is a valid final evaluation, else None."""
     try:
         data = json.loads((Path(directory) / "eval.json").read_text())
     except (OSError, ValueError):
         return None
-    ok = isinstance(data, dict) and isinstance(data.get("summary"), dict) and "frames" in data
+    if not isinstance(data, dict) or not isinstance(data.get("summary"), dict):
+        return None
+    frames = data.get("frames")
+    ok = isinstance(frames, int) and not isinstance(frames, bool) and frames >= 0
     return data if ok else None
 
 
@@ -125,7 +149,8 @@ def finished_run(directory) -> bool:
     evaluation = read_eval(directory)
     if evaluation is None or not last.is_file() or last.stat().st_size == 0:
         return False
-    budget = recorded_config(directory).get("collector", {}).get("total_frames")
+    collector = recorded_config(directory).get("collector")
+    budget = collector.get("total_frames") if isinstance(collector, dict) else None
     return budget is None or evaluation["frames"] == budget
 
 

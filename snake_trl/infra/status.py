@@ -63,6 +63,6 @@ def attempts_of(status: dict | None) -> list[dict]:
     were listed)."""
     if not status:
         return []
-    if isinstance(status.get("attempts"), list):
-        return status["attempts"]
+    if isinstance(status.get("attempts"), list):  # entries that are not attempts are dropped
+        return [a for a in status["attempts"] if isinstance(a, dict) and "status" in a]
     return [{k: status.get(k) for k in ("status", "seconds", "host")}]

@@ -1,8 +1,8 @@
 """Sweeps: a grid of recipe x preset x joint count x seed, each run its own process.
 
-`expand_grid` turns the axes into `RunSpec` s; `run_sweep` runs the ones not yet finished, on a
-local pool (one thread per slot, each waiting on its run's subprocess) or as Ray tasks, and
-records how each run ended in its directory's ``status.json``:
+`snake_trl.infra.grid.expand_grid` turns the axes into `RunSpec` s; `run_sweep` runs the ones
+not yet finished, on a local pool (one thread per slot, each waiting on its run's subprocess)
+or as Ray tasks, and records how each run ended in its directory's ``status.json``:
 
 - ``{"status": "ok", ...}``: the recipe exited 0, and its files show a finished run (`done`: a
   valid ``eval.json`` at its budget beside ``last.pt``, and the settings the sweep asks for);
@@ -27,7 +27,6 @@ torch nor torchrl.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import os
 import signal
 import subprocess
@@ -35,14 +34,15 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import tqdm
 
 from snake_trl.infra.files import write_json_atomic
+from snake_trl.infra.grid import RunSpec
 from snake_trl.infra.lock import LockHeld, RunLock
 from snake_trl.infra.rundir import config_differences, finished_run, recorded_config, run_files
 from snake_trl.infra.status import (
@@ -59,98 +59,6 @@ _CHILDREN: set[subprocess.Popen] = set()
 """The recipe processes the local pool's threads are waiting on, for a stop to reach."""
 _CHILDREN_LOCK = threading.Lock()
 _STOPPING = threading.Event()
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of a sweep: ``recipes/{recipe}.py`` on `preset`, optionally with `num_joints`."""
-
-    recipe: str
-    preset: str
-    seed: int
-    num_joints: int | None = None
-    args: tuple[str, ...] = ()
-    """Extra ``group.field=value`` arguments, the same for every run of the sweep."""
-
-    @property
-    def name(self) -> str:
-        joints = "" if self.num_joints is None else f"__n{self.num_joints:02d}"
-        return f"{self.recipe}__{Path(self.preset).stem}{joints}__s{self.seed}"
-
-    def recipe_args(self, run_dir: Path) -> list[str]:
-        args = [f"seed={self.seed}", f"env.preset={self.preset}"]
-        if self.num_joints is not None:
-            args.append(f"env.overrides.num_joints={self.num_joints}")
-        return [*args, *self.args, f"logger.run_dir={run_dir}", "logger.progress_bar=false"]
-
-
-def expand_grid(
-    recipes: Sequence[str],
-    presets: Sequence[str],
-    seeds: Sequence[int],
-    joints: Sequence[int] = (),
-    args: Sequence[str] = (),
-) -> list[RunSpec]:
-    """Every combination, recipe slowest and seed fastest; empty `joints` keeps each preset's."""
-    for name, axis in (("recipes", recipes), ("presets", presets), ("seeds", seeds)):
-        if not axis:
-            raise ValueError(f"{name}=[] is empty; accepted: at least one value")
-    bad = [n for n in joints if isinstance(n, bool) or not isinstance(n, int) or n < 2]
-    if bad:
-        raise ValueError(f"joints={bad} are out of range; accepted: integers >= 2")
-    specs = [
-        RunSpec(recipe, preset, int(seed), n, tuple(args))
-        for recipe, preset, n, seed in itertools.product(recipes, presets, joints or [None], seeds)
-    ]
-    names = [s.name for s in specs]
-    if len(set(names)) != len(names):
-        raise ValueError("the grid repeats a run (a recipe, preset, joint count or seed twice)")
-    return specs
-
-
-MAX_VALUES = 10_000
-"""`parse_ints` refuses lists longer than this: no sweep has that many runs on one axis."""
-
-
-def parse_ints(text: str, low: int = 0, high: int = 2**32 - 1) -> list[int]:
-    """``"0-9"``, ``"5,10,17"`` or ``"5-8,12"`` -> a list of ints, each in [low, high]."""
-    out = []
-    try:
-        for part in text.split(","):
-            first, _, last = part.partition("-")
-            first, last = int(first), int(last or first)
-            if not low <= first <= last <= high:
-                raise ValueError(
-                    f"{part!r} is out of range; accepted: integers in [{low}, {high}], "
-                    "a range written low-high"
-                )
-            if len(out) + last - first + 1 > MAX_VALUES:
-                raise ValueError(f"{text!r} has over {MAX_VALUES} values; accepted: fewer")
-            out.extend(range(first, last + 1))
-    except ValueError as err:
-        if "accepted" in str(err):
-            raise
-        raise ValueError(f"{text!r} is not accepted; accepted: e.g. 0-9 or 5,10,17") from None
-    return out
-
-
-def parse_grid(low: float, high: float, step: float, name: str) -> list[float]:
-    """The values ``low, low + step, ..., high`` (rounded to 6 decimals) of the flag `name`,
-    at most `MAX_VALUES` of them; a bad or too-fine grid is a `ValueError` naming it."""
-    import math
-
-    if not (math.isfinite(low) and math.isfinite(high) and step > 0 and low <= high):
-        raise ValueError(
-            f"{name} {low:g} {high:g} {step:g} is not accepted; accepted: finite LOW <= HIGH "
-            "and STEP > 0"
-        )
-    span = (high - low) / step
-    if not math.isfinite(span) or span + 1 > MAX_VALUES:
-        raise ValueError(f"{name} makes over {MAX_VALUES} values; accepted: at most {MAX_VALUES}")
-    count = math.floor(span + 0.5) + 1
-    if count > MAX_VALUES:
-        raise ValueError(f"{name} makes {count} values; accepted: at most {MAX_VALUES}")
-    return [round(low + k * step, 6) for k in range(count)]
 
 
 def run_one(
@@ -260,8 +168,19 @@ def _run_locked(
     elif _STOPPING.is_set():
         status = {"status": "stopped", "error": f"stopped (exit code {proc.returncode}): {tail}"}
     else:
+        if proc.returncode == 0:  # the recipe ended well, yet its files do not say done
+            tail = tail or "the run's files do not say it finished " + _unfinished(
+                run_dir, expected
+            )
         status = {"status": "failed", "error": f"exit code {proc.returncode}: {tail}"}
     return {**status, "returncode": proc.returncode, "launched": True, **note}
+
+
+def _unfinished(run_dir: Path, expected: dict | None) -> str:
+    if not finished_run(run_dir):
+        return "(no valid eval.json at the budget beside last.pt)"
+    changed = config_differences(recorded_config(run_dir), expected or {}, SWEEP_MAY_CHANGE)
+    return f"with these settings (config.json differs in {', '.join(changed[:5])})"
 
 
 def run_sweep(

@@ -189,6 +189,13 @@ class SnakeEnv(EnvBase):
             )
         self.num_envs = num_envs
         batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
+        try:
+            torch.empty(0, device=device)
+        except (RuntimeError, AssertionError, TypeError):  # torch's "not compiled with CUDA"
+            raise ConfigError(
+                f"device={device!r} is not usable here; accepted: None, 'cpu' or a device this "
+                "torch build has (the physics runs on the CPU either way)"
+            ) from None
         super().__init__(device=device, batch_size=batch)
         self.batch = SnakeBatch(self.config, num_envs or 1)
         self.preset = None

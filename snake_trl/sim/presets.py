@@ -31,9 +31,14 @@ def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
     if name in _chain:
         loop = " -> ".join([*_chain, name])
         raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
+    if not isinstance(name, str):
+        raise ValueError(f"preset {_chain[-1]!r}: base = {name!r} is not a preset name or path")
     path = Path(name)
     if path.suffix == ".toml" and path.is_file():
-        text = path.read_text()
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError as err:
+            raise ValueError(f"preset {name!r} is not text ({err.reason})") from None
     else:
         names = preset_names()
         if name not in names:
@@ -42,7 +47,10 @@ def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
                 "or a path to a .toml file"
             )
         text = _preset_folder().joinpath(f"{name}.toml").read_text()
-    data = tomllib.loads(text)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"preset {name!r} is not valid TOML ({err})") from None
     base = data.pop("base", None)
     data.pop("description", None)
     unknown = set(data) - _FIELDS

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl.infra.files import cached_json
-from snake_trl.infra.rundir import finished_run
+from snake_trl.infra.rundir import finished_seeds
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS, SHAPE_PARAMETERS
 from snake_trl.sim.metrics import (
@@ -56,8 +56,7 @@ def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
     a `ConfigError` if the seeds of one configuration were trained with different settings."""
     out: dict[str, list[Path]] = {}
     for sweep in sweeps:
-        runs = [d for d in Path(sweep).glob("*__s*") if d.is_dir() and finished_run(d)]
-        for run in sorted(runs, key=lambda d: int(d.name.rsplit("__s", 1)[1])):
+        for run in finished_seeds(sweep):
             out.setdefault(f"{Path(sweep).name}/{run.name.rsplit('__s', 1)[0]}", []).append(run)
     for name, runs in out.items():
         settings = {json.dumps(_settings(run), sort_keys=True) for run in runs}

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl.infra.rundir import finished_run, read_eval, read_scalar
+from snake_trl.infra.rundir import finished_seeds, read_eval, read_scalar, run_seed
 from snake_trl.infra.status import read_status
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
@@ -34,19 +34,10 @@ LATE = 0.2
 """The last fifth of training is "late": the convergence and approach claims read it."""
 
 
-def seed_of(run: Path) -> int:
-    return int(Path(run).name.rsplit("__s", 1)[1])
-
-
 def finished_runs(sweep: Path) -> list[Path]:
     """The finished runs under a sweep directory (status ok, evaluation and checkpoint), in
     seed order then name."""
-    runs = []
-    for d in Path(sweep).glob("*__s*"):
-        status = read_status(d)
-        if status and status["status"] == "ok" and finished_run(d):
-            runs.append(d)
-    return sorted(runs, key=lambda d: (seed_of(d), d.name))
+    return [d for d in finished_seeds(sweep) if (read_status(d) or {}).get("status") == "ok"]
 
 
 def training_env(run: Path) -> dict:
@@ -66,11 +57,11 @@ def run_record(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     episodes = run_scores(run, cache, starts, reset_noise)["episodes"]
     means = summarize_starts(episodes)
     n = int(env.get("num_joints", 17))
-    attempts = status.get("attempts") or [{"seconds": status["seconds"]}]
+    attempts = status.get("attempts") or [{"seconds": status.get("seconds")}]
     record = {
         "run": run.name,
         "label": run_label(checkpoint),
-        "seed": seed_of(run),
+        "seed": run_seed(run),
         "num_joints": n,
         "action_mode": env.get("action_mode", "omega"),
         "frames": read_eval(run)["frames"],
@@ -242,6 +233,10 @@ def load_study(
         record = run_record(run, cache, starts)
         runs.setdefault(record["label"], []).append(run)
         records.setdefault(record["label"], []).append(record)
+    for label, group in runs.items():  # each label's statistics pool one body and task
+        kept = one_body(group, PAPER_JOINTS)
+        records[label] = [r for run, r in zip(group, records[label], strict=True) if run in kept]
+        runs[label] = kept
     study = Study(runs, records, starts=starts)
     study.fits = {label: [run_fit(r, cache) for r in group] for label, group in runs.items()}
     for label, group in runs.items():
@@ -262,7 +257,7 @@ def load_study(
         with contextlib.suppress(ValueError):  # nor one with no serpenoid frontier
             study.other_wave_fronts[n] = (load_wave_frontier(n), load_frontier(n))
     if joints is not None:
-        for run in finished_runs(joints):
+        for run in one_body(finished_runs(joints)):
             record = run_record(run, cache, starts)
             study.joints.setdefault(record["num_joints"], []).append(record)
     if records["PPO"]:
@@ -276,6 +271,29 @@ def load_study(
                 study.mode_runs.setdefault(record["action_mode"], []).append(run)
     study.joints = dict(sorted(study.joints.items()))
     return study
+
+
+def one_body(runs: list[Path], num_joints: int | None = None) -> list[Path]:
+    """The runs that share one body and task, read from each run's checkpoint: `num_joints`
+    if given (else any count), and otherwise the settings most of them share (the start's
+    reset noise may differ). The others are left out with a warning: pooled, they would mix
+    bodies in one statistic."""
+    envs = {run: training_env(run) for run in runs}
+
+    def body(run: Path) -> str:
+        drop = ("reset_noise",) if num_joints is not None else ("reset_noise", "num_joints")
+        env = {k: v for k, v in envs[run].items() if k not in drop}
+        return json.dumps(env, sort_keys=True, default=str)
+
+    fits = [r for r in runs if num_joints in (None, envs[r].get("num_joints", PAPER_JOINTS))]
+    bodies = [body(r) for r in fits]
+    common = max(bodies, key=bodies.count) if bodies else None
+    kept = [r for r, b in zip(fits, bodies, strict=True) if b == common]
+    for run in sorted(set(runs) - set(kept)):
+        warnings.warn(
+            f"{run} trained another body or task than its sweep's; left out", stacklevel=2
+        )
+    return kept
 
 
 def rescored_front(baselines: dict) -> list[dict]:

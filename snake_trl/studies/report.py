@@ -31,7 +31,7 @@ from snake_trl.studies.records import (
     values,
 )
 from snake_trl.studies.stats import fmt_ci, mean_ci
-from snake_trl.studies.tables import cell, rate, ratio_cell
+from snake_trl.studies.tables import cell, rate, ratio_cell, wave_frontier_section
 from snake_trl.studies.verdicts import claim_verdicts
 
 # -- numbers ----------------------------------------------------------------------------------
@@ -123,73 +123,6 @@ def matched_speed_section(study: Study) -> list[str]:
             f"{cell(mean_ci(front), 'cost_of_transport')} | {ratio_cell(recs, study.front)} |"
         )
     lines += ["", "![speed against cost of transport](report/speed_cot.png)", ""]
-    return lines
-
-
-def wave_frontier_section(study: Study) -> list[str]:
-    """The travelling-wave frontier beside the serpenoid's, point by point."""
-    if not study.wave_front:
-        return []
-    lines = [
-        "## The travelling-wave frontier",
-        "",
-        "The serpenoid is not the best equation gait on this body. A travelling wave whose "
-        "amplitude grows and whose lag changes linearly along the body "
-        "(`snake_trl.studies.wave`, `envs/wave_frontier.json`, made by "
-        "`python recipes/wave_frontier.py`) is searched by CMA-ES at each target speed for the "
-        "least cost of transport over the search starts 0-4, its mean speed within 3% of the "
-        "target and every start reached, until the search stops by its rule; each point is then "
-        "scored over the report's starts 0-19 and over the held-out starts 1000-1019, which no "
-        "search saw. Mean ± standard deviation over the starts; the serpenoid frontier is "
-        "interpolated at the wave gait's own speed on the report's starts.",
-        "",
-        "| target (m/s) | search | speed (m/s), starts 0-19 | CoT, starts 0-19 "
-        "| serpenoid frontier's CoT there | ratio | speed (m/s), held out | CoT, held out |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for p in study.wave_front:
-        report, held = p["report"], p["held_out"]
-        serpenoid = frontier_cot(report["speed_mps"], study.front)
-        lines.append(
-            f"| {p['target_speed']:.2f} | {p['generations']} generations ({p['stopped']}) | "
-            f"{report['speed_mps']:.3f} ± {report['speed_mps_std']:.3f} | "
-            f"{report['cost_of_transport']:.4f} ± {report['cost_of_transport_std']:.4f} | "
-            f"{serpenoid:.4f} | {report['cost_of_transport'] / serpenoid:.3f} | "
-            f"{held['speed_mps']:.3f} ± {held['speed_mps_std']:.3f} | "
-            f"{held['cost_of_transport']:.4f} ± {held['cost_of_transport_std']:.4f} |"
-        )
-    lines += [
-        "",
-        "Learned gaits against both frontiers at their own speed, with intervals, on the "
-        "held-out starts: [`wave_learning/table.md`](wave_learning/table.md).",
-        "",
-    ]
-    for n, (wave, serpenoid_front) in sorted(study.other_wave_fronts.items()):
-        lines += [
-            f"On {n} joints the serpenoid frontier was scored over the search starts 0-4 only "
-            "(`envs/serpenoid_frontier.json`), so each wave point is set against it on those "
-            "starts, on which both were chosen (each optimistic by the same kind of selection); "
-            "the wave point's scores on the report's and the held-out starts follow:",
-            "",
-            "| target (m/s) | search | speed (m/s), starts 0-4 | CoT, starts 0-4 "
-            "| serpenoid frontier's CoT there | ratio | CoT, starts 0-19 | CoT, held out |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for p in wave:
-            search, report, held = p["search"], p["report"], p["held_out"]
-            serpenoid = frontier_cot(search["speed_mps"], serpenoid_front)
-            inside = not math.isnan(serpenoid)
-            ratio = f"{search['cost_of_transport'] / serpenoid:.3f}" if inside else "–"
-            serpenoid = f"{serpenoid:.4f}" if inside else "outside its speeds"
-            lines.append(
-                f"| {p['target_speed']:.2f} | {p['generations']} generations ({p['stopped']}) | "
-                f"{search['speed_mps']:.3f} ± {search['speed_mps_std']:.3f} | "
-                f"{search['cost_of_transport']:.4f} ± {search['cost_of_transport_std']:.4f} | "
-                f"{serpenoid} | {ratio} | "
-                f"{report['cost_of_transport']:.4f} ± {report['cost_of_transport_std']:.4f} | "
-                f"{held['cost_of_transport']:.4f} ± {held['cost_of_transport_std']:.4f} |"
-            )
-        lines.append("")
     return lines
 
 

@@ -3,6 +3,7 @@ and env a checkpoint holds."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import torch
@@ -28,6 +29,8 @@ def save_atomic(obj, path: Path):
 def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     """A recipe checkpoint, with a one-line error if it is missing, unreadable or not one of
     ours; `for_resume` also asks for the training state a resume needs."""
+    if not str(path):
+        raise ConfigError("checkpoint '' is empty; accepted: the path of a .pt file")
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"checkpoint {str(path)!r} does not exist or is not a file")
@@ -54,7 +57,33 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
             f"checkpoint {str(path)!r} is format {ckpt['format']!r}; this snake_trl reads "
             f"format {FORMAT}"
         )
+    bad = [key for key, fits in _FIELDS.items() if key in ckpt and not fits(ckpt[key])]
+    if isinstance(ckpt["env_kwargs"], dict):
+        known = {f.name for f in dataclasses.fields(SnakeConfig)}
+        bad += [f"env_kwargs.{k}" for k in sorted(set(ckpt["env_kwargs"]) - known)]
+    if bad:
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
+            f"(fields of the wrong type or unknown: {', '.join(bad)})"
+        )
     return ckpt
+
+
+def _count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+_FIELDS = {
+    "env_kwargs": lambda v: isinstance(v, dict),
+    "actor": lambda v: isinstance(v, dict),
+    "critic": lambda v: isinstance(v, dict),
+    "config": lambda v: isinstance(v, dict),
+    "state": lambda v: isinstance(v, dict),
+    "frames": _count,
+    "rng": lambda v: isinstance(v, torch.Tensor) and v.dtype == torch.uint8,
+}
+"""What each checkpoint field must be, where it is present (`load_checkpoint` checks them:
+a resume or a replay of a field of the wrong type would fail deep inside torch)."""
 
 
 def load_weights(module, state: dict, path, name: str = "actor") -> None:

@@ -47,6 +47,10 @@ class EnvConfig:
         check("env.num_envs", self.num_envs, 1, 4096, integer=True)
 
 
+MAX_FRAMES = 10**12
+"""The largest budget or batch a config accepts."""
+
+
 @dataclass
 class CollectorConfig:
     total_frames: int = 100_000
@@ -56,6 +60,9 @@ class CollectorConfig:
 
     def __post_init__(self):
         counts("collector", total_frames=self.total_frames, frames_per_batch=self.frames_per_batch)
+        # torch counts frames in int64; 1e12 frames would take decades on any machine
+        check("collector.total_frames", self.total_frames, 1, MAX_FRAMES, integer=True)
+        check("collector.frames_per_batch", self.frames_per_batch, 1, MAX_FRAMES, integer=True)
 
     def round_up(self):
         """Round ``total_frames`` up to whole batches, as TorchRL's collector would: the saved
@@ -210,32 +217,42 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
     config_files = [a.split("=", 1)[1] for a in argv if a.startswith("config=")]
     files = [read_config_file(path) for path in config_files]
     argv = [a for a in argv if not a.startswith("config=")]
+    args = []
+    named = [*(f"config={f}" for f in config_files), *argv]
     try:
         args = [_override(schema, a) for a in argv]
+        for name, tree in zip(named, [*files, *args], strict=True):
+            missing = sorted(OmegaConf.missing_keys(tree))
+            if missing:  # merged, OmegaConf's missing-value marker would keep the default
+                source = f"{name}: " if name.startswith("config=") else ""
+                raise ConfigError(
+                    f"{source}{missing[0]}='???' is not accepted (it marks a missing value); "
+                    "accepted: a value (--help lists them)"
+                )
         merged = OmegaConf.merge(OmegaConf.structured(schema), _literal(base or {}), *files, *args)
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
-        raise ConfigError(str(err).splitlines()[0] + _where(err)) from None
+        culprit = _culprit(schema, named, [*files, *args], OmegaConfBaseException)
+        where = f" in {culprit}" if culprit.startswith("config=") else ""
+        raise ConfigError(str(err).splitlines()[0] + _where(err) + where) from None
     except TypeError:  # OmegaConf's merge of a list into a mapping (or back)
-        named = [*(f"config={f}" for f in config_files), *argv]
-        culprit = next(
-            (n for n, t in zip(named, [*files, *args], strict=True) if not _merges(schema, t)),
-            "the saved config",
-        )
+        culprit = _culprit(schema, named, [*files, *args], TypeError)
         raise ConfigError(
             f"{culprit}: a value of the wrong shape (a list where a mapping belongs, or "
             "back); accepted: the shape --help shows"
         ) from None
 
 
-def _merges(schema: type, tree) -> bool:
-    try:
-        OmegaConf.merge(OmegaConf.structured(schema), tree)
-    except TypeError:
-        return False
-    except OmegaConfBaseException:
-        pass
-    return True
+def _culprit(schema: type, names: list[str], trees: list, error: type) -> str:
+    """The name of the first of `trees` that alone fails to merge into `schema` with `error`."""
+    for name, tree in zip(names, trees, strict=False):
+        try:
+            OmegaConf.merge(OmegaConf.structured(schema), tree)
+        except error:
+            return name
+        except (TypeError, OmegaConfBaseException):
+            pass
+    return "the saved config"
 
 
 def _override(schema: type, arg: str):

@@ -17,7 +17,7 @@ import torch
 import tqdm
 
 from snake_trl.infra.files import write_json_atomic
-from snake_trl.infra.rundir import finished_run
+from snake_trl.infra.rundir import finished_run, recorded_config
 from snake_trl.sim.checks import ConfigError, RunFinished, TrainingError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
@@ -38,6 +38,7 @@ from snake_trl.train.collection import (
     make_env,
     make_minibatch_buffer,
 )
+from snake_trl.train.config import to_dict
 from snake_trl.train.models import HIDDEN, make_models
 from snake_trl.train.run import Run, load_recipe_config
 
@@ -138,6 +139,8 @@ class Trainer:
         if checkpoint is not None and self.frames == cfg.collector.total_frames:
             directory, in_place = Run._directory(recipe.name, cfg)
             if in_place and finished_run(directory):
+                if not recorded_config(directory):  # lost or torn: the checkpoint's holds
+                    write_json_atomic(to_dict(cfg), directory / "config.json")
                 raise RunFinished(
                     f"{directory} is finished at its budget, {self.frames} frames; nothing to do "
                     "(a larger collector.total_frames trains it further)"
