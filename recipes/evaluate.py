@@ -83,7 +83,7 @@ def log_video(logger, name: str, frames: list, step: int, fps: float) -> None:
     import torch
 
     video = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).unsqueeze(0)  # N T C H W
-    logger.log_video(f"eval/{name}", video, step=step, fps=round(fps))
+    logger.log_video(f"eval/{name}", video, step=step, fps=max(1, round(fps)))
 
 
 def main(argv):

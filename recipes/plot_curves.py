@@ -15,19 +15,39 @@ import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
+from snake_trl.infra.rundir import read_scalar
 from snake_trl.studies.plots import plot_curves
+
+DEFAULT_METRIC, FALLBACK_METRIC = "train/episode_return", "eval/episode_return"
+
+
+def logged(run: Path, metric: str) -> bool:
+    try:
+        read_scalar(run, metric)
+    except FileNotFoundError:
+        return False
+    return True
 
 
 def main(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
-    parser.add_argument("--metric", default="train/episode_return")
+    parser.add_argument(
+        "--metric",
+        help=f"default: {DEFAULT_METRIC}, or {FALLBACK_METRIC} for runs too short to end a "
+        "training episode",
+    )
     parser.add_argument("--out", type=Path, help="default: <first run>/<metric>.png")
     parser.add_argument("--bins", type=int, default=30)
     parser.add_argument("--title")
     args = parse_args(parser, argv)
     if args.bins < 1:
         parser.error(f"--bins {args.bins} is out of range; accepted: an integer >= 1")
+    if args.metric is None:
+        args.metric = DEFAULT_METRIC
+        if not all(logged(run, DEFAULT_METRIC) for run in args.runs):
+            args.metric = FALLBACK_METRIC  # each evaluation is logged, short runs included
+            print(f"note: a run has no finished training episode; plotting {FALLBACK_METRIC}")
     if args.out is None:
         args.out = args.runs[0] / f"{args.metric.replace('/', '_')}.png"
     from matplotlib.backend_bases import FigureCanvasBase

@@ -204,6 +204,9 @@ class FakeLogger:
     def log_hparams(self, hparams):
         self.calls.append(("hparams", hparams))
 
+    def load_state_dict(self, state):
+        self.calls.append(("state", state))
+
 
 def test_the_loggers_carry_the_run_name_project_and_config(monkeypatch, tmp_path):
     import snake_trl.train.run as runs
@@ -220,9 +223,11 @@ def test_the_loggers_carry_the_run_name_project_and_config(monkeypatch, tmp_path
     assert kwargs["wandb_kwargs"]["config"]["loss"]["gamma"] == cfg.loss.gamma
     assert "id" not in kwargs["wandb_kwargs"], "a new run gets a new W&B run"
     # a resume in place (its checkpoint's logger state) logs on to the same W&B run
-    runs.make_logger(to_dict(cfg), run, {"exp_name": run.name, "local": {"id": "r1"}})
+    state = {"exp_name": run.name, "local": {"id": "r1"}}
+    runs.make_logger(to_dict(cfg), run, state)
+    assert calls.pop() == ("state", state), "torchrl restores its own counters"
     kind, kwargs = calls.pop()
-    assert kwargs["wandb_kwargs"]["id"] == "r1" and kwargs["wandb_kwargs"]["resume"] == "must"
+    assert kwargs["wandb_kwargs"]["id"] == "r1" and kwargs["wandb_kwargs"]["resume"] == "allow"
     cfg.logger.backend = "tensorboard"
     runs.make_logger(to_dict(cfg), run)
     (kind, hparams), (tb, kwargs) = calls.pop(), calls.pop()

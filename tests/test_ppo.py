@@ -318,9 +318,20 @@ def test_a_video_for_a_run_logger_that_cannot_take_one_is_one_line(monkeypatch, 
     ckpt["config"] = {"logger": {"backend": "tensorboard", "an old field": 1}}
     torch.save(ckpt, tmp_path / "tb.pt")
     monkeypatch.setitem(sys.modules, "moviepy", None)  # as if it were not installed
-    with pytest.raises(ConfigError, match='needs moviepy; install it with pip install "snake-trl'):
+    with pytest.raises(
+        ConfigError, match='needs moviepy.editor; install it with pip install "snake'
+    ):
         evaluate.main([str(tmp_path / "tb.pt"), "--out", str(tmp_path), "--log-video"])
-    proc = run_script("evaluate.py", str(es), "--log-video", "--video", "none", check=False)
+    proc = run_script(
+        "evaluate.py",
+        str(es),
+        "--out",
+        str(tmp_path),
+        "--log-video",
+        "--video",
+        "none",
+        check=False,
+    )
     assert proc.returncode == 2 and "--log-video needs a video" in proc.stderr
     assert not list(tmp_path.glob("*.gif")), "refused before any episode"
 

@@ -170,9 +170,11 @@ def test_a_run_directory_with_fields_of_the_wrong_type_is_not_finished(tmp_path)
     (tmp_path / "eval.json").write_text(json.dumps({"frames": 128, "summary": {}}))
     (tmp_path / "config.json").write_text(json.dumps({"collector": 5}))
     assert finished_run(tmp_path), "a group that is not a mapping records no budget"
-    assert attempts_of({"status": "failed", "attempts": [{}, 3, {"status": "ok"}]}) == [
-        {"status": "ok"}
-    ]
+    attempts = [{}, 3, {"status": "ok"}, {"status": "ok", "seconds": "x", "host": "h"}]
+    assert attempts_of({"status": "failed", "attempts": attempts}) == [
+        {"status": "ok", "seconds": None, "host": None},
+        {"status": "ok", "seconds": None, "host": "h"},
+    ], "each kept attempt has its seconds (a number or None) and host"
 
 
 def test_a_folder_that_names_no_seed_is_left_out_with_a_warning(tmp_path):
@@ -227,6 +229,8 @@ def test_a_preset_file_that_does_not_parse_is_named(tmp_path, text, message):
     (tmp_path / "p.toml").write_text(text)
     with pytest.raises(ValueError, match=message):
         load_preset(str(tmp_path / "p.toml"))
+    (tmp_path / "ok.toml").write_text('base = "paper"\nnum_joints = 9\n')
+    assert load_preset(tmp_path / "ok.toml")["num_joints"] == 9, "a Path names a file too"
     (tmp_path / "b.toml").write_bytes(b"\xff\xfe = 1\n")
     with pytest.raises(ValueError, match="is not text"):
         load_preset(str(tmp_path / "b.toml"))

@@ -64,5 +64,13 @@ def attempts_of(status: dict | None) -> list[dict]:
     if not status:
         return []
     if isinstance(status.get("attempts"), list):  # entries that are not attempts are dropped
-        return [a for a in status["attempts"] if isinstance(a, dict) and "status" in a]
-    return [{k: status.get(k) for k in ("status", "seconds", "host")}]
+        return [_attempt(a) for a in status["attempts"] if isinstance(a, dict) and "status" in a]
+    return [_attempt(status)]
+
+
+def _attempt(entry: dict) -> dict:
+    """An attempt with its ``status``, ``seconds`` (a number, or None where unknown) and
+    ``host``, and whatever else it recorded."""
+    seconds = entry.get("seconds")
+    number = isinstance(seconds, (int, float)) and not isinstance(seconds, bool)
+    return {**entry, "seconds": seconds if number else None, "host": entry.get("host")}

@@ -169,9 +169,8 @@ def _run_locked(
         status = {"status": "stopped", "error": f"stopped (exit code {proc.returncode}): {tail}"}
     else:
         if proc.returncode == 0:  # the recipe ended well, yet its files do not say done
-            tail = tail or "the run's files do not say it finished " + _unfinished(
-                run_dir, expected
-            )
+            why = "the run's files do not say it finished " + _unfinished(run_dir, expected)
+            tail = f"{why}\n{tail}".strip()
         status = {"status": "failed", "error": f"exit code {proc.returncode}: {tail}"}
     return {**status, "returncode": proc.returncode, "launched": True, **note}
 

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import os
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -31,8 +32,11 @@ def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
     if name in _chain:
         loop = " -> ".join([*_chain, name])
         raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
+    if isinstance(name, os.PathLike):
+        name = os.fspath(name)
     if not isinstance(name, str):
-        raise ValueError(f"preset {_chain[-1]!r}: base = {name!r} is not a preset name or path")
+        where = f"preset {_chain[-1]!r}: base = " if _chain else "preset "
+        raise ValueError(f"{where}{name!r} is not a preset name or path")
     path = Path(name)
     if path.suffix == ".toml" and path.is_file():
         try:

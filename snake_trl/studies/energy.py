@@ -72,7 +72,10 @@ def config_summary(rows: list[dict]) -> dict:
 def training_cost(runs: list[Path]) -> dict:
     """Frames per run and wall-clock minutes per run (from the sweep's ``status.json``)."""
     frames = [read_eval(run)["frames"] for run in runs]
-    seconds = [read_status(run)["seconds"] for run in runs]  # every run has one
+    seconds = [(read_status(run) or {}).get("seconds") for run in runs]
+    seconds = [
+        s if isinstance(s, (int, float)) and not isinstance(s, bool) else None for s in seconds
+    ]
     minutes = [s / 60 for s in seconds if s is not None]  # None: an attempt not timed
     return {"frames_per_run": max(frames), "minutes_per_run": mean_ci(minutes)}
 

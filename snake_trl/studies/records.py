@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl.infra.rundir import finished_seeds, read_eval, read_scalar, run_seed
-from snake_trl.infra.status import read_status
+from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
@@ -57,7 +57,7 @@ def run_record(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     episodes = run_scores(run, cache, starts, reset_noise)["episodes"]
     means = summarize_starts(episodes)
     n = int(env.get("num_joints", 17))
-    attempts = status.get("attempts") or [{"seconds": status.get("seconds")}]
+    attempts = attempts_of(status) or [{"seconds": None}]
     record = {
         "run": run.name,
         "label": run_label(checkpoint),
@@ -278,7 +278,7 @@ def one_body(runs: list[Path], num_joints: int | None = None) -> list[Path]:
     if given (else any count), and otherwise the settings most of them share (the start's
     reset noise may differ). The others are left out with a warning: pooled, they would mix
     bodies in one statistic."""
-    envs = {run: training_env(run) for run in runs}
+    envs = {run: SnakeConfig(**training_env(run)).to_dict() for run in runs}  # defaults spelt
 
     def body(run: Path) -> str:
         drop = ("reset_noise",) if num_joints is not None else ("reset_noise", "num_joints")

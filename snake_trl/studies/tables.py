@@ -91,8 +91,9 @@ def with_results(readme: str, table: str) -> str:
 
 
 def wave_frontier_section(study: Study) -> list[str]:
-    """The travelling-wave frontier beside the serpenoid's, point by point."""
-    if not study.wave_front:
+    """The travelling-wave frontier beside the serpenoid's, point by point: the paper's body
+    on the report's starts, any other body on the search starts."""
+    if not study.wave_front and not study.other_wave_fronts:
         return []
     lines = [
         "## The travelling-wave frontier",
@@ -107,27 +108,25 @@ def wave_frontier_section(study: Study) -> list[str]:
         "search saw. Mean ± standard deviation over the starts; the serpenoid frontier is "
         "interpolated at the wave gait's own speed on the report's starts.",
         "",
-        "| target (m/s) | search | speed (m/s), starts 0-19 | CoT, starts 0-19 "
-        "| serpenoid frontier's CoT there | ratio | speed (m/s), held out | CoT, held out |",
-        "|---|---|---|---|---|---|---|---|",
     ]
-    for p in study.wave_front:
-        report, held = p["report"], p["held_out"]
-        serpenoid = frontier_cot(report["speed_mps"], study.front)
-        lines.append(
-            f"| {p['target_speed']:.2f} | {p['generations']} generations ({p['stopped']}) | "
-            f"{report['speed_mps']:.3f} ± {report['speed_mps_std']:.3f} | "
-            f"{report['cost_of_transport']:.4f} ± {report['cost_of_transport_std']:.4f} | "
-            f"{serpenoid:.4f} | {report['cost_of_transport'] / serpenoid:.3f} | "
-            f"{held['speed_mps']:.3f} ± {held['speed_mps_std']:.3f} | "
-            f"{held['cost_of_transport']:.4f} ± {held['cost_of_transport_std']:.4f} |"
-        )
-    lines += [
-        "",
-        "Learned gaits against both frontiers at their own speed, with intervals, on the "
-        "held-out starts: [`wave_learning/table.md`](wave_learning/table.md).",
-        "",
-    ]
+    if study.wave_front:
+        lines += [
+            "| target (m/s) | search | speed (m/s), starts 0-19 | CoT, starts 0-19 "
+            "| serpenoid frontier's CoT there | ratio | speed (m/s), held out | CoT, held out |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for p in study.wave_front:
+            report, held = p["report"], p["held_out"]
+            lines.append(
+                f"| {p['target_speed']:.2f} | {_search(p)} | {_speed(report)} | {_cot(report)} | "
+                f"{_against(report, study.front)} | {_speed(held)} | {_cot(held)} |"
+            )
+        lines += [
+            "",
+            "Learned gaits against both frontiers at their own speed, with intervals, on the "
+            "held-out starts: [`wave_learning/table.md`](wave_learning/table.md).",
+            "",
+        ]
     for n, (wave, serpenoid_front) in sorted(study.other_wave_fronts.items()):
         lines += [
             f"On {n} joints the serpenoid frontier was scored over the search starts 0-4 only "
@@ -140,18 +139,31 @@ def wave_frontier_section(study: Study) -> list[str]:
             "|---|---|---|---|---|---|---|---|",
         ]
         for p in wave:
-            search, report, held = p["search"], p["report"], p["held_out"]
-            serpenoid = frontier_cot(search["speed_mps"], serpenoid_front)
-            inside = not math.isnan(serpenoid)
-            ratio = f"{search['cost_of_transport'] / serpenoid:.3f}" if inside else "–"
-            serpenoid = f"{serpenoid:.4f}" if inside else "outside its speeds"
+            search = p["search"]
             lines.append(
-                f"| {p['target_speed']:.2f} | {p['generations']} generations ({p['stopped']}) | "
-                f"{search['speed_mps']:.3f} ± {search['speed_mps_std']:.3f} | "
-                f"{search['cost_of_transport']:.4f} ± {search['cost_of_transport_std']:.4f} | "
-                f"{serpenoid} | {ratio} | "
-                f"{report['cost_of_transport']:.4f} ± {report['cost_of_transport_std']:.4f} | "
-                f"{held['cost_of_transport']:.4f} ± {held['cost_of_transport_std']:.4f} |"
+                f"| {p['target_speed']:.2f} | {_search(p)} | {_speed(search)} | {_cot(search)} | "
+                f"{_against(search, serpenoid_front)} | {_cot(p['report'])} | "
+                f"{_cot(p['held_out'])} |"
             )
         lines.append("")
     return lines
+
+
+def _search(point: dict) -> str:
+    return f"{point['generations']} generations ({point['stopped']})"
+
+
+def _speed(scores: dict) -> str:
+    return f"{scores['speed_mps']:.3f} ± {scores['speed_mps_std']:.3f}"
+
+
+def _cot(scores: dict) -> str:
+    return f"{scores['cost_of_transport']:.4f} ± {scores['cost_of_transport_std']:.4f}"
+
+
+def _against(scores: dict, front: list[dict]) -> str:
+    """Two cells: the serpenoid `front`'s CoT at the speed of `scores`, and their ratio."""
+    serpenoid = frontier_cot(scores["speed_mps"], front)
+    if math.isnan(serpenoid):
+        return "outside its speeds | –"
+    return f"{serpenoid:.4f} | {scores['cost_of_transport'] / serpenoid:.3f}"

@@ -80,6 +80,8 @@ _FIELDS = {
     "config": lambda v: isinstance(v, dict),
     "state": lambda v: isinstance(v, dict),
     "frames": _count,
+    "best_score": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    "logger": lambda v: isinstance(v, dict) and isinstance(v.get("local", {}), dict),
     "rng": lambda v: isinstance(v, torch.Tensor) and v.dtype == torch.uint8,
 }
 """What each checkpoint field must be, where it is present (`load_checkpoint` checks them:

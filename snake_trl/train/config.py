@@ -21,6 +21,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -59,7 +60,6 @@ class CollectorConfig:
     """Steps per collector batch (split evenly across workers)."""
 
     def __post_init__(self):
-        counts("collector", total_frames=self.total_frames, frames_per_batch=self.frames_per_batch)
         # torch counts frames in int64; 1e12 frames would take decades on any machine
         check("collector.total_frames", self.total_frames, 1, MAX_FRAMES, integer=True)
         check("collector.frames_per_batch", self.frames_per_batch, 1, MAX_FRAMES, integer=True)
@@ -218,25 +218,31 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
     files = [read_config_file(path) for path in config_files]
     argv = [a for a in argv if not a.startswith("config=")]
     args = []
-    named = [*(f"config={f}" for f in config_files), *argv]
+    named = ["the saved config", *(f"config={f}" for f in config_files), *argv]
     try:
-        args = [_override(schema, a) for a in argv]
-        for name, tree in zip(named, [*files, *args], strict=True):
+        for arg in argv:
+            try:
+                args.append(_override(schema, arg))
+            except yaml.YAMLError as err:  # a value that is not YAML: seed=[1
+                reason = str(err).splitlines()[0]
+                raise ConfigError(f"{arg}: the value is not YAML ({reason})") from None
+        saved = OmegaConf.create(_literal(base or {}))
+        for name, tree in zip(named, [saved, *files, *args], strict=True):
             missing = sorted(OmegaConf.missing_keys(tree))
             if missing:  # merged, OmegaConf's missing-value marker would keep the default
-                source = f"{name}: " if name.startswith("config=") else ""
+                source = "" if name in argv else f"{name}: "
                 raise ConfigError(
                     f"{source}{missing[0]}='???' is not accepted (it marks a missing value); "
                     "accepted: a value (--help lists them)"
                 )
-        merged = OmegaConf.merge(OmegaConf.structured(schema), _literal(base or {}), *files, *args)
+        merged = OmegaConf.merge(OmegaConf.structured(schema), saved, *files, *args)
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
-        culprit = _culprit(schema, named, [*files, *args], OmegaConfBaseException)
+        culprit = _culprit(schema, named[1:], [*files, *args], OmegaConfBaseException)
         where = f" in {culprit}" if culprit.startswith("config=") else ""
         raise ConfigError(str(err).splitlines()[0] + _where(err) + where) from None
     except TypeError:  # OmegaConf's merge of a list into a mapping (or back)
-        culprit = _culprit(schema, named, [*files, *args], TypeError)
+        culprit = _culprit(schema, named[1:], [*files, *args], TypeError)
         raise ConfigError(
             f"{culprit}: a value of the wrong shape (a list where a mapping belongs, or "
             "back); accepted: the shape --help shows"
@@ -273,8 +279,6 @@ def _override(schema: type, arg: str):
     if hint not in (str, str | None):
         return OmegaConf.from_dotlist([arg])
     literal = None if value in ("null", "") and hint is not str else value
-    if literal == "???":  # OmegaConf's missing-value marker has no escape
-        raise ConfigError(f"{key}='???' is not accepted (it marks a missing value); accepted: text")
     if literal is not None:  # taken literally, never as an OmegaConf interpolation
         literal = _escape(literal)
     tree = literal

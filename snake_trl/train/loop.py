@@ -38,7 +38,6 @@ from snake_trl.train.collection import (
     make_env,
     make_minibatch_buffer,
 )
-from snake_trl.train.config import to_dict
 from snake_trl.train.models import HIDDEN, make_models
 from snake_trl.train.run import Run, load_recipe_config
 
@@ -140,7 +139,7 @@ class Trainer:
             directory, in_place = Run._directory(recipe.name, cfg)
             if in_place and finished_run(directory):
                 if not recorded_config(directory):  # lost or torn: the checkpoint's holds
-                    write_json_atomic(to_dict(cfg), directory / "config.json")
+                    write_json_atomic(checkpoint["config"], directory / "config.json")
                 raise RunFinished(
                     f"{directory} is finished at its budget, {self.frames} frames; nothing to do "
                     "(a larger collector.total_frames trains it further)"

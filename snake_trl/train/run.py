@@ -145,14 +145,17 @@ def make_logger(config: dict, directory: Path, state: dict | None = None, *, hpa
     if backend == "wandb":
         wandb_kwargs = {"project": config["logger"]["project"], "config": config}
         run_id = (state or {}).get("local", {}).get("id")
-        if run_id:
-            wandb_kwargs.update(id=run_id, resume="must")
-        return get_logger(
+        if run_id:  # "allow": a run trained offline and never synced goes on under this id
+            wandb_kwargs.update(id=run_id, resume="allow")
+        logger = get_logger(
             "wandb",
             logger_name=str(directory / "logs"),
             experiment_name=directory.name,
             wandb_kwargs=wandb_kwargs,
         )
+        if state:
+            logger.load_state_dict(state)  # torchrl's own restore: its step registry
+        return logger
     logger = get_logger(backend, logger_name=str(directory), experiment_name="logs")
     if backend == "tensorboard" and hparams:
         logger.log_hparams(_flat(config))
@@ -177,15 +180,24 @@ def run_logger(checkpoint):
     known = {f.name for f in dataclasses.fields(LoggerConfig)}
     settings = LoggerConfig(**{k: v for k, v in settings.items() if k in known})
     backend = settings.backend  # LoggerConfig has checked that its package is here
-    if backend != "csv" and importlib.util.find_spec("moviepy") is None:
+    # TensorBoard's add_video imports moviepy.editor (moviepy < 2), or logs nothing, silently
+    needs = {"tensorboard": "moviepy.editor", "wandb": "moviepy"}.get(backend)
+    if needs and not _importable(needs):
         raise ConfigError(
-            f"a video in logger.backend={backend!r} needs moviepy; install it with "
+            f"a video in logger.backend={backend!r} needs {needs}; install it with "
             'pip install "snake-trl[video]"'
         )
     if backend == "csv":  # torchrl's csv video file: a uint8 tensor (its mp4 needs torchcodec)
         return CSVLogger(exp_name="logs", log_dir=str(checkpoint.parent), video_format="pt")
     config = {**ckpt["config"], "logger": dataclasses.asdict(settings)}
     return make_logger(config, checkpoint.parent, ckpt.get("logger"), hparams=False)
+
+
+def _importable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ImportError:  # a parent package that is missing or fails to import
+        return False
 
 
 def _logger_state(logger) -> dict:
