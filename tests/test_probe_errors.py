@@ -242,3 +242,18 @@ def test_a_device_this_torch_lacks_is_one_line():
 
     with pytest.raises(ConfigError, match="device='nonsense' is not usable here"):
         SnakeEnv(device="nonsense")  # torch raised its own RuntimeError or AssertionError
+
+
+def test_plot_of_a_run_with_no_finished_training_episode_plots_its_evaluations(tmp_path):
+    """The README's 2000-frame run ends no training episode: `plot <run>` says so and plots
+    the evaluation return instead of failing; a metric asked for by name is not replaced."""
+    run = tmp_path / "run"
+    (run / "logs" / "scalars" / "eval").mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    (run / "logs" / "scalars" / "eval" / "episode_return.csv").write_text("1000,-5.0\n2000,-3.0\n")
+    proc = run_in_process("plot_curves.py", str(run))
+    assert proc.returncode == 0, proc.stderr
+    assert "plotting eval/episode_return" in proc.stdout
+    assert (run / "eval_episode_return.png").stat().st_size > 1000
+    proc = run_in_process("plot_curves.py", str(run), "--metric", "train/episode_return")
+    assert proc.returncode == 2 and "has logged no 'train/episode_return'" in proc.stderr
