@@ -18,6 +18,8 @@ nothing in the report is typed in by hand.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import sys
 from pathlib import Path
 
@@ -58,6 +60,12 @@ def main(argv):
     parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
     parser.add_argument("--readme", type=Path, default=Path("README.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip Figs. 4-5")
+    parser.add_argument(
+        "--matched",
+        type=Path,
+        default=Path("artifacts/wave_learning/summary.json"),
+        help="recipes/matched_speed.py's summary: the learned gait against the wave frontier",
+    )
     args = parse_args(parser, argv)
     if not 2 <= args.starts <= 1000:
         parser.error(f"--starts {args.starts} is out of range; accepted: 2 to 1000")
@@ -80,6 +88,8 @@ def main(argv):
     if ("hand", 17) not in study.baselines:
         parser.error(f"--baselines {args.baselines} has no 17-joint hand-tuned gait")
     study.commands, study.trajectories = commands(args), not args.no_trajectories
+    with contextlib.suppress(OSError, ValueError):  # no matched-speed study: no paragraph
+        study.matched = json.loads(args.matched.read_text())
 
     args.out.mkdir(parents=True, exist_ok=True)
     records = [r for recs in study.records.values() for r in recs]

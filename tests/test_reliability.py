@@ -85,7 +85,10 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     (straight / "config.json").unlink()
     run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
     restored = json.loads((straight / "config.json").read_text())
-    assert {**restored, "resume": None} == {**saved, "resume": None}
+    from snake_trl.infra.rundir import config_differences
+
+    # the same run: it may differ only in where it was resumed from and how the run was named
+    assert config_differences(saved, restored, ("resume", "logger.run_dir")) == []
 
 
 def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):

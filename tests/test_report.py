@@ -421,3 +421,33 @@ def test_a_replay_check_sees_a_moved_episode_and_its_effect_on_the_mean():
     assert change["identical"] == 0.75
     assert change["largest_episode_change"] == pytest.approx(0.1)
     assert change["mean_change"] == pytest.approx(0.1 * moved[0]["time_to_target_s"] / 1.1 / 56)
+
+
+def test_the_learned_gait_against_the_wave_frontier_has_verdicts_that_can_go_either_way():
+    from snake_trl.studies.tables import learned_below_wave
+
+    def ratio(mean, low, high):
+        return {"mean": mean, "low": low, "high": high, "per_seed": [mean] * 5}
+
+    held = {
+        "cot_ratio_wave": ratio(0.96, 0.93, 0.997),
+        "cot_ratio_serpenoid": ratio(0.80, 0.75, 0.83),
+        "time_ratio": ratio(0.83, 0.81, 0.85),
+        "power_ratio": ratio(0.47, 0.45, 0.48),
+    }
+    summary = {"chosen": {"configuration": "es"}, "configurations": {"es": {"held_out": held}}}
+    (text,) = learned_below_wave(summary)
+    assert "0.960 [0.930, 0.997]x the wave frontier's" in text and "(5 seeds)" in text
+    assert "(upper end below 0.90x): **yes**" in text and "(upper end below 0.95x): **no**" in text
+    assert "the power): **yes**" in text
+    held["cot_ratio_wave"] = ratio(0.88, 0.85, 0.92)
+    held["cot_ratio_serpenoid"] = ratio(0.80, 0.75, 0.91)
+    (text,) = learned_below_wave(summary)
+    held["time_ratio"] = ratio(0.85, 0.83, 0.87)
+    (text,) = learned_below_wave(summary)
+    assert "(upper end below 0.90x): **no**" in text and "(upper end below 0.95x): **yes**" in text
+    assert "the power): **no**" in text, "0.87 is above the 0.855 time bound"
+    assert learned_below_wave(None) == [
+        "Learned gaits against both frontiers on the held-out starts: "
+        "[`wave_learning/table.md`](wave_learning/table.md)."
+    ]

@@ -202,6 +202,9 @@ class Study:
     other_wave_fronts: dict[int, tuple[list[dict], list[dict]]] = field(default_factory=dict)
     """Per other joint count: (its wave frontier's points, its serpenoid frontier as searched,
     over the search starts 0-4)."""
+    matched: dict | None = None
+    """``recipes/matched_speed.py``'s ``summary.json``: the chosen learned gait against both
+    frontiers on the held-out starts."""
     starts: int = 20
     commands: list[str] = field(default_factory=list)
     trajectories: bool = True

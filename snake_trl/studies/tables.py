@@ -8,6 +8,7 @@ import math
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.studies.frontier import frontier_cot
 from snake_trl.studies.matched import front_ratio
+from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import Study, frontier_ratios, values
 from snake_trl.studies.stats import fmt_ci, mean_ci
 
@@ -121,12 +122,7 @@ def wave_frontier_section(study: Study) -> list[str]:
                 f"| {p['target_speed']:.2f} | {_search(p)} | {_speed(report)} | {_cot(report)} | "
                 f"{_against(report, study.front)} | {_speed(held)} | {_cot(held)} |"
             )
-        lines += [
-            "",
-            "Learned gaits against both frontiers at their own speed, with intervals, on the "
-            "held-out starts: [`wave_learning/table.md`](wave_learning/table.md).",
-            "",
-        ]
+        lines += ["", *learned_below_wave(study.matched), ""]
     for n, (wave, serpenoid_front) in sorted(study.other_wave_fronts.items()):
         lines += [
             f"On {n} joints the serpenoid frontier was scored over the search starts 0-4 only "
@@ -147,6 +143,38 @@ def wave_frontier_section(study: Study) -> list[str]:
             )
         lines.append("")
     return lines
+
+
+def learned_below_wave(summary: dict | None) -> list[str]:
+    """The chosen learned gait against both frontiers on the held-out starts, from
+    ``recipes/matched_speed.py``'s summary, with the verdicts of issue 30's bars."""
+    link = "[`wave_learning/table.md`](wave_learning/table.md)"
+    try:
+        name = summary["chosen"]["configuration"]
+        held = summary["configurations"][name]["held_out"]
+        wave, serpenoid = held["cot_ratio_wave"], held["cot_ratio_serpenoid"]
+        time, power = held["time_ratio"], held["power_ratio"]
+    except (KeyError, TypeError):
+        return [f"Learned gaits against both frontiers on the held-out starts: {link}."]
+
+    def ci(r: dict) -> str:
+        return f"{r['mean']:.3f} [{r['low']:.3f}, {r['high']:.3f}]x"
+
+    required = wave["mean"] <= 1.0 and serpenoid["high"] < 0.90
+    headline = time["high"] <= HEADLINE_TIME and power["high"] <= HEADLINE_POWER
+    return [
+        f"**Learning below the wave frontier** ({link}, `python recipes/matched_speed.py`): "
+        f"the configuration chosen on the selection starts 0-19, `{name}` "
+        f"({len(wave['per_seed'])} seeds), has {ci(wave)} the wave frontier's cost of transport "
+        f"at its own speed on the held-out starts 1000-1019, {ci(serpenoid)} the serpenoid "
+        f"frontier's, {ci(time)} the hand-tuned gait's time and {ci(power)} its absolute "
+        "power. Not above the wave frontier (mean at most 1.0x) and at most 0.85x the "
+        f"serpenoid frontier (upper end below 0.90x): **{'yes' if required else 'no'}**. "
+        f"The paper's headline (upper ends within {HEADLINE_TIME:.3f}x the time and "
+        f"{HEADLINE_POWER:.3f}x the power): **{'yes' if headline else 'no'}**. "
+        "At least 10% below the wave frontier (upper end below 0.95x): "
+        f"**{'yes' if wave['high'] < 0.95 else 'no'}**."
+    ]
 
 
 def _search(point: dict) -> str:
