@@ -317,7 +317,8 @@ def test_a_video_for_a_run_logger_that_cannot_take_one_is_one_line(monkeypatch, 
     ckpt = load_checkpoint(es)
     ckpt["config"] = {"logger": {"backend": "tensorboard", "an old field": 1}}
     torch.save(ckpt, tmp_path / "tb.pt")
-    monkeypatch.setitem(sys.modules, "moviepy", None)  # as if it were not installed
+    for module in ("moviepy", "moviepy.editor"):  # as if it were not installed (or imported)
+        monkeypatch.setitem(sys.modules, module, None)
     with pytest.raises(
         ConfigError, match='needs moviepy.editor; install it with pip install "snake'
     ):
