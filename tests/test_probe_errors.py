@@ -99,7 +99,13 @@ def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path):
     script = tmp_path / "slow.py"
     script.write_text(SLOW_POOL)
     proc = subprocess.Popen(
-        [sys.executable, str(script)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        [sys.executable, str(script)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        # as a shell starts it: an earlier test may have left this process ignoring SIGINT
+        # (an env worker's setting, `collection.py`), which a child would inherit
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         assert proc.stdout.readline().strip() == b"started"
