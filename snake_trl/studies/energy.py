@@ -17,7 +17,7 @@ from pathlib import Path
 
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import copy_run, read_eval
-from snake_trl.infra.status import read_status
+from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
@@ -72,9 +72,9 @@ def config_summary(rows: list[dict]) -> dict:
 def training_cost(runs: list[Path]) -> dict:
     """Frames per run and wall-clock minutes per run (from the sweep's ``status.json``)."""
     frames = [read_eval(run)["frames"] for run in runs]
-    seconds = [(read_status(run) or {}).get("seconds") for run in runs]
+    # the last attempt's seconds, as status.json's own "seconds" records them (None: not timed)
     seconds = [
-        s if isinstance(s, (int, float)) and not isinstance(s, bool) else None for s in seconds
+        (attempts_of(read_status(run)) or [{"seconds": None}])[-1]["seconds"] for run in runs
     ]
     minutes = [s / 60 for s in seconds if s is not None]  # None: an attempt not timed
     return {"frames_per_run": max(frames), "minutes_per_run": mean_ci(minutes)}
