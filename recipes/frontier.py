@@ -1,14 +1,21 @@
 """The speed-cost-of-transport frontier of serpenoid gaits, over perturbed starts.
 
-    python recipes/frontier.py --joints 10,17 --trials 300 --jobs 2
+    python recipes/frontier.py --joints 10,17 --trials 600 --jobs 2
 
 For each joint count, a multi-objective search (optuna's TPE, multivariate, with the
-constraint that the gait reaches the target from every start) over A, omega and phi on the
-paper's body: maximize the mean speed and minimize the mean cost of transport (absolute work
-per weight and distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
+constraint that the gait reaches the target from every start) over A, omega and phi
+(`snake_trl.studies.frontier.FRONTIER_SPACE`: omega up to 3 rad/s) on the paper's body:
+maximize the mean speed and minimize the mean cost of transport (absolute work per weight and
+distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
 `snake_trl.studies.frontier.score_serpenoid`). The first trials are the earlier search's 48-point
 grid (``artifacts/serpenoid/optimized/``), the hand-tuned gait and the efficient gaits that search
-found; TPE goes on from them.
+found; TPE goes on from them. The search runs in rounds of 25 trials until the stopping rule
+of `snake_trl.studies.frontier` holds (the front stopped moving) or ``--trials`` have finished;
+``--trials`` at or below the finished count writes the outputs of what is there.
+
+The first search (study ``frontier_nXX``, 300 trials) ranged omega up to 2 rad/s, where its
+fastest gaits sat; the widened study (``frontier_nXX_wide``) starts from its trials, copied into
+the wider space and not replayed.
 
 Every trial is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a
 killed search resumes where it stopped (its remaining trials are drawn afresh). Writes
@@ -26,7 +33,7 @@ import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
-from snake_trl.studies.frontier import SPACE, hand_tuned_gait
+from snake_trl.studies.frontier import FRONTIER_SPACE, ROUND, SPACE, hand_tuned_gait
 
 OUT = Path("artifacts/serpenoid/frontier")
 DATA = Path("envs/serpenoid_frontier.json")
@@ -51,14 +58,40 @@ def first_trials(num_joints: int) -> list[dict]:
     return [*grid, hand_tuned_gait(), *NAMED]
 
 
-def search(num_joints: int, trials: int, seed: int, out: Path) -> list[dict]:
-    """Run (or resume) the study of one joint count to `trials` finished trials."""
+def earlier_trials(storage, num_joints: int) -> list:
+    """The first search's trials (study ``frontier_nXX``, omega up to 2 rad/s) under
+    `FRONTIER_SPACE`, failed ones included so that every trial keeps its number: they lie inside
+    it, so the widened search goes on from them and replays none."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+
+    name = f"frontier_n{num_joints:02d}"
+    if name not in {s.study_name for s in storage.get_all_studies()}:
+        return []
+    space = {k: FloatDistribution(*FRONTIER_SPACE[k]) for k in FRONTIER_SPACE}
+    return [
+        optuna.trial.create_trial(
+            params=t.params,
+            distributions=space,
+            state=t.state,
+            values=t.values,
+            user_attrs=t.user_attrs,
+            constraints=t.constraints,
+        )
+        for t in optuna.load_study(study_name=name, storage=storage).trials
+        if t.state.is_finished()
+    ]
+
+
+def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
+    """Run (or resume) the search of one joint count in rounds of `ROUND` trials until the
+    stopping rule holds or `max_trials` trials have finished."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.studies.frontier import score_serpenoid
+    from snake_trl.studies.frontier import round_moves, score_serpenoid, search_converged
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = SnakeConfig.from_preset("paper", num_joints=num_joints)
@@ -69,49 +102,74 @@ def search(num_joints: int, trials: int, seed: int, out: Path) -> list[dict]:
         n_startup_trials=len(first_trials(num_joints)),
     )
     study = optuna.create_study(
-        study_name=f"frontier_n{num_joints:02d}",
+        study_name=f"frontier_n{num_joints:02d}_wide",
         storage=storage,
         directions=["maximize", "minimize"],
         sampler=sampler,
         load_if_exists=True,
     )
     if not study.trials:
+        earlier = earlier_trials(storage, num_joints)
+        study.add_trials(earlier)
+        # the stopping rule counts only the rounds searched in this space
+        study.set_user_attr("first", sum(t.state.name == "COMPLETE" for t in earlier))
+    if not study.trials:
         for params in first_trials(num_joints):
             study.enqueue_trial(params)
 
     def objective(trial):
-        params = {k: trial.suggest_float(k, *SPACE[k]) for k in SPACE}
+        params = {k: trial.suggest_float(k, *FRONTIER_SPACE[k]) for k in FRONTIER_SPACE}
         score = score_serpenoid(config, **params, seeds=STARTS)
         for key, value in score.items():
             trial.set_user_attr(key, value)
         trial.set_constraint("missed_starts", 1.0 - score["reach_rate"])  # feasible: <= 0
         return score["speed_mps"], score["cost_of_transport"]
 
-    done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
-    if done < trials:
-        study.optimize(objective, n_trials=trials - done)
-    return [
-        {"num_joints": num_joints, "trial": t.number, **t.params, **t.user_attrs}
-        for t in study.trials
-        if t.state == optuna.trial.TrialState.COMPLETE
-    ]
+    def finished() -> list[dict]:
+        return [
+            {"num_joints": num_joints, "trial": t.number, **t.params, **t.user_attrs}
+            for t in study.trials
+            if t.state == optuna.trial.TrialState.COMPLETE
+        ]
+
+    while True:
+        rows = finished()
+        moves = round_moves(rows, study.user_attrs.get("first", 0))
+        if search_converged(moves) or len(rows) >= max_trials:
+            break
+        study.optimize(objective, n_trials=min(ROUND - len(rows) % ROUND, max_trials - len(rows)))
+        print(f"n={num_joints}: {len(finished())} trials", flush=True)
+    return {"rows": rows, "moves": moves, "converged": search_converged(moves)}
 
 
-def write_outputs(rows_by_count: dict[int, list[dict]], command: str, out: Path, path: Path):
+def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path):
     from snake_trl.infra.files import write_json_atomic, write_text_atomic
     from snake_trl.sim.metrics import RESET_NOISE
-    from snake_trl.studies.frontier import pareto_front
+    from snake_trl.studies.frontier import PATIENCE, TOLERANCE, pareto_front
     from snake_trl.studies.plots import serpenoid_frontier_figure
 
     data = json.loads(path.read_text()) if path.is_file() else {}
     data["_made_by"] = command
     data["_scored_over"] = f"{len(STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
-    for n, rows in sorted(rows_by_count.items()):
+    data["_space"] = FRONTIER_SPACE
+    data["_stopping_rule"] = (
+        f"rounds of {ROUND} trials; stop once {PATIENCE} rounds in a row each lowered the "
+        f"least cost of transport of a gait at least v fast by under {TOLERANCE:.0%} at every "
+        f"v = 0.05, 0.10, ... m/s and raised the fastest speed by under {TOLERANCE:.0%}"
+    )
+    for n, result in sorted(searches.items()):
+        rows = result["rows"]
         lines = [",".join(rows[0])] + [",".join(str(r[k]) for k in rows[0]) for r in rows]
         write_text_atomic("\n".join(lines) + "\n", out / f"trials_n{n:02d}.csv")
         feasible = [r for r in rows if r["reach_rate"] == 1.0]
         front = pareto_front(feasible)
-        data[str(n)] = {"trials": len(rows), "feasible": len(feasible), "front": front}
+        data[str(n)] = {
+            "trials": len(rows),
+            "feasible": len(feasible),
+            "converged": result["converged"],
+            "round_moves": [round(m, 4) for m in result["moves"]],
+            "front": front,
+        }
     write_json_atomic(data, path)
     serpenoid_frontier_figure(data, out, out / "frontier.png")
 
@@ -122,7 +180,9 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", default="10,17", help="e.g. 10,17")
-    parser.add_argument("--trials", type=int, default=300, help="finished trials per count")
+    parser.add_argument(
+        "--trials", type=int, default=600, help="at most this many finished trials per count"
+    )
     parser.add_argument("--seed", type=int, default=0, help="TPE's seed")
     parser.add_argument("--jobs", type=int, default=2, help="joint counts at once")
     parser.add_argument("--out", type=Path, default=OUT, help="journals, trials, figure")
@@ -135,22 +195,26 @@ def main(argv: list[str] | None = None) -> int:
     if args.trials < 1 or args.jobs < 1:
         parser.error(f"--trials={args.trials} --jobs={args.jobs}; accepted: both >= 1")
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, failed = {}, []
+    searches, failed = {}, []
     with process_pool(args.jobs) as pool:
         futures = {n: pool.submit(search, n, args.trials, args.seed, args.out) for n in joints}
         for n, future in futures.items():
             try:
-                rows[n] = future.result()
+                searches[n] = future.result()
             except Exception as err:  # one joint count failing costs only that count
                 failed.append(n)
                 print(f"n={n}: failed: {err!r}", file=sys.stderr)
-    if rows:
+    if searches:
         command = f"python recipes/frontier.py --joints {args.joints} --trials {args.trials}"
-        write_outputs(rows, command + f" --seed {args.seed}", args.out, args.data)
-        for n, r in sorted(rows.items()):
+        write_outputs(searches, command + f" --seed {args.seed}", args.out, args.data)
+        for n, result in sorted(searches.items()):
             front = json.loads(args.data.read_text())[str(n)]["front"]
-            speeds = ", ".join(f"{p['speed_mps']:.2f}" for p in front)
-            print(f"n={n}: {len(r)} trials, {len(front)} on the front (speeds {speeds} m/s)")
+            speeds = f"{front[0]['speed_mps']:.2f}-{front[-1]['speed_mps']:.2f}"
+            rule = "the stopping rule holds" if result["converged"] else "NOT converged"
+            print(
+                f"n={n}: {len(result['rows'])} trials, {len(front)} on the front "
+                f"({speeds} m/s); {rule}"
+            )
     return 1 if failed else 0
 
 

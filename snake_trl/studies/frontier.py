@@ -9,6 +9,11 @@ The frontier is the Pareto front of the gaits that reached the target from every
 faster, or cheaper per metre, than any other. `frontier_cot` interpolates its cost of transport
 at a given speed, the matched-speed baseline for a learned gait. ``recipes/frontier.py`` finds
 it and writes ``envs/serpenoid_frontier.json``.
+
+Stopping rule (`round_moves`, `search_converged`): the search runs in rounds of `ROUND` trials
+and stops once `PATIENCE` rounds in a row have each moved the front by less than `TOLERANCE`:
+at every multiple of `RULE_STEP` m/s, the least cost of transport of a gait at least that fast
+fell by less than that (relative), and the fastest speed rose by less than that.
 """
 
 from __future__ import annotations
@@ -27,8 +32,13 @@ from snake_trl.sim.metrics import RESET_NOISE, perturbed_start, summarize_starts
 from snake_trl.sim.single import SnakeCore
 
 SPACE = {"amplitude": (0.05, 1.0), "omega": (0.1, 2.0), "phase_offset": (0.05, 1.5)}
-"""The serpenoid gaits the searches range over (``recipes/frontier.py``,
-``recipes/optimize_serpenoid.py``): A, omega and phi in rad, rad/s and rad."""
+"""The serpenoid gaits the baseline search ranges over (``recipes/optimize_serpenoid.py``): A,
+omega and phi in rad, rad/s and rad; omega within the agent's own [0, 2] rad/s."""
+FRONTIER_SPACE = {**SPACE, "omega": (0.1, 3.0)}
+"""The frontier's search space: `SPACE` with omega widened to 3 rad/s. The frontier is the
+best the equation can do, whatever the agent's action bounds; the first 300 trials, searched
+with omega up to 2 rad/s, put the fastest gaits at that edge."""
+ROUND, PATIENCE, TOLERANCE, RULE_STEP = 25, 2, 0.02, 0.05
 
 
 def hand_tuned_gait() -> dict:
@@ -110,6 +120,38 @@ def pareto_front(points: Sequence[dict], x: str = "speed_mps", y: str = "cost_of
             front.append(p)
             best = p[y]
     return front[::-1]
+
+
+def round_moves(rows: Sequence[dict], first: int = 0, size: int = ROUND) -> list[float]:
+    """How far each round of `size` trials after the first `first` moved the front of the
+    feasible trials before it (`rows` in trial order, each with its ``reach_rate``, speed and
+    cost of transport): the largest relative fall, at the multiples of `RULE_STEP` m/s up to the
+    earlier front's fastest speed, of the least cost of transport of a feasible gait at least
+    that fast, or the relative rise of the fastest speed, whichever is larger."""
+
+    def least(front, speeds):  # the front's staircase: the cheapest gait at least that fast
+        return np.array(
+            [min(p["cost_of_transport"] for p in front if p["speed_mps"] >= v) for v in speeds]
+        )
+
+    moves = []
+    for end in range(first + size, len(rows) + 1, size):
+        before = pareto_front([r for r in rows[: end - size] if r["reach_rate"] == 1.0])
+        after = pareto_front([r for r in rows[:end] if r["reach_rate"] == 1.0])
+        if not before:
+            moves.append(math.inf if after else 0.0)
+            continue
+        fastest = before[-1]["speed_mps"]
+        speeds = np.arange(1, math.floor(fastest / RULE_STEP) + 1) * RULE_STEP
+        old, new = least(before, speeds), least(after, speeds)
+        fall = float(np.max((old - new) / old, initial=0.0))
+        moves.append(max(fall, after[-1]["speed_mps"] / fastest - 1.0))
+    return moves
+
+
+def search_converged(moves: Sequence[float]) -> bool:
+    """The stopping rule: the last `PATIENCE` rounds each moved the front by under `TOLERANCE`."""
+    return len(moves) >= PATIENCE and all(m < TOLERANCE for m in moves[-PATIENCE:])
 
 
 def load_frontier(num_joints: int) -> list[dict]:
