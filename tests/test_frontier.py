@@ -52,6 +52,29 @@ def test_the_pareto_front_keeps_what_nothing_beats_on_both():
     assert np.isnan(frontier_cot(0.3, []))
 
 
+def _trial(speed, cot, reach=1.0):
+    return {"speed_mps": speed, "cost_of_transport": cot, "reach_rate": reach}
+
+
+def test_the_stopping_rule_waits_for_rounds_that_leave_the_front_in_place():
+    from snake_trl.studies.frontier import round_moves, search_converged
+
+    first = [_trial(0.3, 0.10), _trial(0.5, 0.20)]
+    # a round that adds a gait 0.35 fast at 0.05 (at 0.35 m/s the least cost was the 0.5 m/s
+    # gait's 0.20: a fall of 75%), one that only adds a dearer gait, one a miss, and one a
+    # 3% faster gait
+    rounds = [[_trial(0.35, 0.05)], [_trial(0.4, 0.5), _trial(0.2, 0.01, reach=0.8)]]
+    rows = first + rounds[0] + rounds[1][:1] + rounds[1][1:] + [_trial(0.515, 0.3)]
+    moves = round_moves(rows[:5], first=2, size=1)
+    assert moves == pytest.approx([0.75, 0.0, 0.0])  # the miss moves nothing
+    assert not search_converged(moves[:2]) and search_converged(moves)
+    assert round_moves(rows, first=2, size=1)[-1] == pytest.approx(0.03)
+    assert not search_converged(round_moves(rows, first=2, size=1))
+    # only whole rounds after the first trials count, so a copied history alone has none
+    assert round_moves(rows, first=6, size=1) == [] and not search_converged([])
+    assert round_moves(rows, first=2, size=3) == pytest.approx([0.75])
+
+
 def test_the_committed_frontier_is_a_front():
     from snake_trl.studies.frontier import load_frontier
 
