@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import signal
 from functools import partial
 
@@ -40,9 +41,11 @@ def make_env(config: SnakeConfig, seed: int, num_envs: int | None = None) -> Tra
 
 def _worker_env(config: SnakeConfig, num_envs: int | None = None) -> TransformedEnv:
     """A collector worker's env; `Collector.set_seed` seeds it. A terminal's Ctrl-C reaches
-    every process of the group; the workers ignore it so that the parent can finish its batch,
-    checkpoint and shut them down."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    every process of the group; a worker process ignores it so that the parent can finish its
+    batch, checkpoint and shut it down. Built in a main process (as a library user or torchrl
+    may do, for its specs), it leaves that process's Ctrl-C alone."""
+    if multiprocessing.parent_process() is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     return make_env(config, seed=0, num_envs=num_envs)
 
 
