@@ -14,7 +14,9 @@ perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad; start ``k`` is the f
 - ``efficient`` and ``fastest``: the optimized serpenoid of each joint count
   (``envs/optimized_serpenoid.json``);
 - ``omega``: the omega sweep (A 0.2, phi 0.4, constant omega) on the paper's body;
-- ``frontier``: every gait of the 17-joint speed-CoT frontier (``envs/serpenoid_frontier.json``).
+- ``frontier``: every gait of the 17-joint speed-CoT frontier and every feasible trial near it
+  (``envs/serpenoid_frontier.json``'s ``near``), so that the report's front is found again on
+  these starts (`snake_trl.studies.records.rescored_front`).
 
 Writes ``--out/starts.csv`` (one row per gait and start) and ``--out/gaits.csv`` (per gait: the
 mean, std and count over starts of each metric, and the reach rate). Each gait's episodes are kept
@@ -37,7 +39,7 @@ from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
 from snake_trl.sim.presets import load_preset, optimized_gait
-from snake_trl.studies.frontier import load_frontier, serpenoid_starts
+from snake_trl.studies.frontier import load_near_frontier, serpenoid_starts
 from snake_trl.studies.paper import PAPER_RESULTS
 
 PAPER_JOINTS = 17
@@ -126,7 +128,7 @@ def main(argv):
         elif kind == "omega":
             gaits = [(PAPER_JOINTS, {**base, "omega": w}) for w in grids["omega_sweep"]]
         elif kind == "frontier":
-            gaits = [(PAPER_JOINTS, _gait(p)) for p in load_frontier(PAPER_JOINTS)]
+            gaits = [(PAPER_JOINTS, _gait(p)) for p in load_near_frontier(PAPER_JOINTS)]
         elif kind == "hand":
             gaits = [(n, hand) for n in joints]
         else:

@@ -145,13 +145,14 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
 def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path):
     from snake_trl.infra.files import write_json_atomic, write_text_atomic
     from snake_trl.sim.metrics import RESET_NOISE
-    from snake_trl.studies.frontier import PATIENCE, TOLERANCE, pareto_front
+    from snake_trl.studies.frontier import NEAR, PATIENCE, TOLERANCE, near_front, pareto_front
     from snake_trl.studies.plots import serpenoid_frontier_figure
 
     data = json.loads(path.read_text()) if path.is_file() else {}
     data["_made_by"] = command
     data["_scored_over"] = f"{len(STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
     data["_space"] = FRONTIER_SPACE
+    data["_near"] = f"feasible trials within {NEAR:.0%} of the front's least cost at their speed"
     data["_stopping_rule"] = (
         f"rounds of {ROUND} trials; stop once {PATIENCE} rounds in a row each lowered the "
         f"least cost of transport of a gait at least v fast by under {TOLERANCE:.0%} at every "
@@ -169,6 +170,7 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
             "converged": result["converged"],
             "round_moves": [round(m, 4) for m in result["moves"]],
             "front": front,
+            "near": near_front(feasible),
         }
     write_json_atomic(data, path)
     serpenoid_frontier_figure(data, out, out / "frontier.png")

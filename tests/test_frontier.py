@@ -75,8 +75,28 @@ def test_the_stopping_rule_waits_for_rounds_that_leave_the_front_in_place():
     assert round_moves(rows, first=2, size=3) == pytest.approx([0.75])
 
 
+def test_the_trials_near_the_front_are_the_ones_more_starts_could_put_on_it():
+    from snake_trl.studies.frontier import near_front
+
+    points = [
+        _trial(0.3, 0.100),
+        _trial(0.3, 0.104),  # 4% above the front at its speed: near
+        _trial(0.25, 0.104),  # slower, and 4% above the cheapest gait at least as fast: near
+        _trial(0.4, 0.150),
+        _trial(0.35, 0.160),  # 6.7% above the 0.4 m/s gait, which is faster: not near
+    ]
+    near = near_front(points)
+    assert [(p["speed_mps"], p["cost_of_transport"]) for p in near] == [
+        (0.25, 0.104),
+        (0.3, 0.100),
+        (0.3, 0.104),
+        (0.4, 0.150),
+    ]
+    assert len(near_front(points, within=0.1)) == 5 and len(near_front(points, within=0.0)) == 2
+
+
 def test_the_committed_frontier_is_a_front():
-    from snake_trl.studies.frontier import load_frontier
+    from snake_trl.studies.frontier import load_frontier, load_near_frontier
 
     front = load_frontier(17)
     speeds = [p["speed_mps"] for p in front]
@@ -85,6 +105,8 @@ def test_the_committed_frontier_is_a_front():
     assert all(a < b for a, b in zip(costs, costs[1:], strict=False)), "dearer as it gets faster"
     assert all(p["reach_rate"] == 1.0 and p["starts"] >= 5 for p in front)
     assert 0 < frontier_cot(0.5, front) < 1
+    near = load_near_frontier(17)
+    assert all(p in near for p in front), "the front is near itself"
     with pytest.raises(ValueError, match=r"num_joints=3 has no frontier; accepted: \[10, 17\]"):
         load_frontier(3)
 

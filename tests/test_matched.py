@@ -155,3 +155,39 @@ def test_a_seed_that_went_backwards_from_a_start_is_left_out_not_flattered():
     # one seed is no interval, whatever its starts say
     one = compare(learned[1:2], HAND, {"f": FRONT}, 200)["cot_ratio_f"]
     assert matched_speed(one["per_seed"], "PPO", one).verdict == "n too small"
+
+
+def test_the_serpenoid_references_come_from_the_front_re_scored_on_the_selection_starts(
+    monkeypatch,
+):
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.studies import matched
+
+    def gait(omega, speed, cot, seed):
+        return {"amplitude": 0.2, "omega": omega, "phase_offset": 0.4, "kind": "frontier"} | {
+            "episodes": episodes(speed, cot, starts=20, seed=seed)
+        }
+
+    # on its 5 search starts omega 0.5 was on the front; on 20 starts omega 0.6 beats it
+    played = {
+        ("hand", 17): [gait(0.55, 0.3, 0.16, 0)],
+        ("frontier", 17): [gait(0.5, 0.30, 0.090, 1), gait(0.6, 0.31, 0.080, 2)],
+    }
+    searched = [{"amplitude": 0.2, "omega": 0.5, "phase_offset": 0.4, "speed_mps": 0.3}]
+    held_out = []
+    monkeypatch.setattr(matched, "baseline_episodes", lambda *a: played)
+    monkeypatch.setattr(matched, "load_frontier", lambda n: searched)
+    monkeypatch.setattr(matched, "load_wave_frontier", lambda n: [])
+    monkeypatch.setattr(
+        matched,
+        "gait_starts",
+        lambda config, g, starts, cache: held_out.append(g["omega"]) or episodes(0.3, 0.1),
+    )
+    refs = matched.references(SnakeConfig(num_joints=17), [0.31], cache=None)
+    assert refs["selection"]["serpenoid"] == [played[("frontier", 17)][1]["episodes"]]
+    assert held_out == [0.55, 0.6], "the held-out starts play the hand-tuned gait and omega 0.6"
+    played.pop(("frontier", 17))  # not re-scored: the searched front serves
+    held_out.clear()
+    refs = matched.references(SnakeConfig(num_joints=17), [0.31], cache=None)
+    assert held_out == [0.5, 0.55, 0.5], "omega 0.5 on both start sets, and the hand-tuned gait"
+    assert len(refs["held_out"]["serpenoid"]) == 1

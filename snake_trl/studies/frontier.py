@@ -39,6 +39,9 @@ FRONTIER_SPACE = {**SPACE, "omega": (0.1, 3.0)}
 best the equation can do, whatever the agent's action bounds; the first 300 trials, searched
 with omega up to 2 rad/s, put the fastest gaits at that edge."""
 ROUND, PATIENCE, TOLERANCE, RULE_STEP = 25, 2, 0.02, 0.05
+NEAR = 0.05
+"""A feasible trial is near the front when its cost of transport is within this fraction of
+the least of the front's gaits at least as fast: on 5 starts it could be on the front of more."""
 
 
 def hand_tuned_gait() -> dict:
@@ -122,6 +125,23 @@ def pareto_front(points: Sequence[dict], x: str = "speed_mps", y: str = "cost_of
     return front[::-1]
 
 
+def _least_cost(front: Sequence[dict], speed: float) -> float:
+    """The front's staircase: the least cost of transport of its gaits at least `speed` fast."""
+    return min((p["cost_of_transport"] for p in front if p["speed_mps"] >= speed), default=math.inf)
+
+
+def near_front(points: Sequence[dict], within: float = NEAR) -> list[dict]:
+    """The `points` whose cost of transport is within `within` (relative) of the front of
+    `points` at their speed, the front's own points included; sorted by speed."""
+    front = pareto_front(points)
+    near = [
+        p
+        for p in points
+        if p["cost_of_transport"] <= (1 + within) * _least_cost(front, p["speed_mps"])
+    ]
+    return sorted(near, key=lambda p: p["speed_mps"])
+
+
 def round_moves(rows: Sequence[dict], first: int = 0, size: int = ROUND) -> list[float]:
     """How far each round of `size` trials after the first `first` moved the front of the
     feasible trials before it (`rows` in trial order, each with its ``reach_rate``, speed and
@@ -143,7 +163,8 @@ def round_moves(rows: Sequence[dict], first: int = 0, size: int = ROUND) -> list
             continue
         fastest = before[-1]["speed_mps"]
         speeds = np.arange(1, math.floor(fastest / RULE_STEP) + 1) * RULE_STEP
-        old, new = least(before, speeds), least(after, speeds)
+        old = np.array([_least_cost(before, v) for v in speeds])
+        new = np.array([_least_cost(after, v) for v in speeds])
         fall = float(np.max((old - new) / old, initial=0.0))
         moves.append(max(fall, after[-1]["speed_mps"] / fastest - 1.0))
     return moves
@@ -154,8 +175,8 @@ def search_converged(moves: Sequence[float]) -> bool:
     return len(moves) >= PATIENCE and all(m < TOLERANCE for m in moves[-PATIENCE:])
 
 
-def load_frontier(num_joints: int) -> list[dict]:
-    """The frontier of `num_joints` from ``envs/serpenoid_frontier.json``, sorted by speed."""
+def _count(num_joints: int) -> dict:
+    """The entry of `num_joints` in ``envs/serpenoid_frontier.json``."""
     from snake_trl.sim.presets import _preset_folder
 
     data = json.loads(_preset_folder().joinpath("serpenoid_frontier.json").read_text())
@@ -165,7 +186,20 @@ def load_frontier(num_joints: int) -> list[dict]:
             f"num_joints={num_joints!r} has no frontier; accepted: {counts} "
             "(python recipes/frontier.py --joints N adds one)"
         )
-    return data[str(num_joints)]["front"]
+    return data[str(num_joints)]
+
+
+def load_frontier(num_joints: int) -> list[dict]:
+    """The frontier of `num_joints` from ``envs/serpenoid_frontier.json``, sorted by speed."""
+    return _count(num_joints)["front"]
+
+
+def load_near_frontier(num_joints: int) -> list[dict]:
+    """The frontier's gaits and the feasible trials near it (`near_front`), from
+    ``envs/serpenoid_frontier.json``: the gaits to re-score on more starts. The front alone
+    where the file has no such list."""
+    entry = _count(num_joints)
+    return entry.get("near", entry["front"])
 
 
 def frontier_cot(speed: float, front: Sequence[dict]) -> float:

@@ -37,7 +37,7 @@ from snake_trl.sim.metrics import (
 )
 from snake_trl.studies.frontier import load_frontier, serpenoid_starts
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
-from snake_trl.studies.records import baseline_episodes
+from snake_trl.studies.records import baseline_episodes, rescored_front
 from snake_trl.studies.stats import mean_ci
 from snake_trl.studies.wave import load_wave_frontier
 from snake_trl.train.evolution import EIGHT_GAINS
@@ -284,14 +284,17 @@ def bracket(front: list[dict], speeds: list[float], margin: float = 0.05) -> lis
 
 def references(config, speeds, cache):
     """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets.
-    On the selection starts, ``recipes/baselines.py``'s episodes serve where it played a gait."""
+    On the selection starts, ``recipes/baselines.py``'s episodes serve where it played a gait;
+    where it re-scored the serpenoid frontier and the trials near it, the front is found again
+    on those starts (`rescored_front`), so that no 5-start luck chooses a reference."""
     played = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))
     hand = played[("hand", config.num_joints)][0]
     known = {
         tuple(g[k] for k in GAIT_PARAMETERS): g["episodes"]
         for g in [hand, *played.get(("frontier", config.num_joints), [])]
     }
-    serpenoid = bracket(load_frontier(config.num_joints), speeds)
+    front = rescored_front(played, config.num_joints) or load_frontier(config.num_joints)
+    serpenoid = bracket(front, speeds)
     wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
     gaits = {"hand": [{k: hand[k] for k in GAIT_PARAMETERS}], "serpenoid": serpenoid, "wave": wave}
 

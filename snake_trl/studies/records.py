@@ -299,11 +299,11 @@ def one_body(runs: list[Path], num_joints: int | None = None) -> list[Path]:
     return kept
 
 
-def rescored_front(baselines: dict) -> list[dict]:
-    """The frontier's gaits re-scored over the report's starts (``baselines.py --kinds
-    frontier``), as a Pareto front again: the gaits that reached from every start, faster or
-    cheaper than any other. Empty without them."""
-    gaits = baselines.get(("frontier", PAPER_JOINTS), [])
+def rescored_front(baselines: dict, num_joints: int = PAPER_JOINTS) -> list[dict]:
+    """The frontier's gaits and the trials near it re-scored over the report's starts
+    (``baselines.py --kinds frontier``), as a Pareto front again: the gaits that reached from
+    every start, faster or cheaper than any other. Empty without them."""
+    gaits = baselines.get(("frontier", num_joints), [])
     points = []
     for g in gaits:
         s = summarize_starts(g["episodes"])
