@@ -5,14 +5,18 @@ each joint count this searches A, omega and phi (omega within the agent's own [0
 the gait that uses the least absolute energy per metre while still reaching the target within the
 time limit, and also records the fastest gait it met. A coarse grid runs first, then TPE starts
 from it, with a gait that misses the target marked infeasible (``trial.set_constraint``).
-Each gait is one deterministic episode in omega mode, as the paper preset plays it.
+Each trial is one deterministic episode in omega mode from a straight start, as the paper
+preset plays it. One lucky episode does not choose a gait: the ``--top`` best trials of each
+kind are played from the perturbed starts 0-4 (reset noise 0.05 rad; their episodes cached in
+``artifacts/serpenoid/optimized/starts/``), and the pick is the one that reached from the most
+of them, then the cheapest (or fastest) on their mean (`choose`).
 
-    python recipes/optimize_serpenoid.py --joints 5-18
+    python recipes/optimize_serpenoid.py --joints 5-18 --top 4
 
 Writes ``artifacts/serpenoid/optimized/trials_nXX.csv`` (every trial of a joint count) and
-updates ``envs/optimized_serpenoid.json`` (the two chosen gaits per joint count, which
-`snake_trl.sim.serpenoid.optimized_gait` reads). A joint count whose trials file exists is skipped,
-so an interrupted run resumes where it stopped.
+updates ``envs/optimized_serpenoid.json`` (the two chosen gaits per joint count with their means
+over the choice starts, which `snake_trl.optimized_gait` reads). A joint count whose trials file
+exists is not searched again, so an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ GRID = {
     "phase_offset": [0.3, 0.7, 1.2],
 }
 KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_power_w")
+CHOICE_STARTS = range(5)
+"""The perturbed starts the gaits are chosen on (the frontier's search starts); the report plays
+the chosen ones from its starts 0-19."""
 
 
 def play(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
@@ -84,17 +91,33 @@ def optimize(num_joints: int, trials: int, seed: int) -> list[dict]:
     return rows
 
 
-def choose(rows: list[dict]) -> dict:
+def choose(num_joints: int, rows: list[dict], top: int, cache: Path) -> dict:
+    """The two gaits of a joint count, chosen by their mean over the perturbed starts
+    `CHOICE_STARTS`, not by one episode from a straight start: of the `top` trials that reached
+    with the least energy per metre, the one that reached from the most starts, then with the
+    least mean cost of transport (``efficient``); of the `top` fastest, the one that reached from
+    the most starts, then in the least mean time (``fastest``)."""
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.sim.keys import GAIT_PARAMETERS
+    from snake_trl.sim.metrics import summarize_starts
+    from snake_trl.studies.matched import gait_starts
+
+    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
     reached = [r for r in rows if r["reached"]]
-    if not reached:
-        return {}
-    pick = {
-        "efficient": min(reached, key=lambda r: r["energy_per_m_j"]),
-        "fastest": min(reached, key=lambda r: r["time_to_target_s"]),
-    }
-    return {
-        name: {k: r[k] for k in r if k not in ("num_joints", "phase")} for name, r in pick.items()
-    }
+    out = {}
+    for name, rank, metric in (
+        ("efficient", "energy_per_m_j", "cost_of_transport"),
+        ("fastest", "time_to_target_s", "time_to_target_s"),
+    ):
+        scored = []
+        for r in sorted(reached, key=lambda r: r[rank])[:top]:
+            gait = {k: r[k] for k in GAIT_PARAMETERS}
+            score = summarize_starts(gait_starts(config, gait, CHOICE_STARTS, cache))
+            scored.append({**gait, **score, "trial": r["trial"]})
+        if scored:
+            best = min(scored, key=lambda g: (-g["reach_rate"], g[metric]))
+            out[name] = best | {"candidates": len(scored)}
+    return out
 
 
 def run_count(num_joints: int, trials: int, seed: int, out: Path) -> Path:
@@ -122,13 +145,17 @@ def main(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", type=parse_ints, default=[17], help="e.g. 5-18")
     parser.add_argument("--trials", type=int, default=32, help="TPE trials after the grid")
+    parser.add_argument("--top", type=int, default=4, help="candidates per pick, re-scored")
     parser.add_argument("--seed", type=int, default=0, help="TPE's seed")
     parser.add_argument("--jobs", type=int, default=os.cpu_count(), help="joint counts at once")
     parser.add_argument("--out", type=Path, default=ROOT / "artifacts/serpenoid/optimized")
     parser.add_argument("--data", type=Path, default=ROOT / "envs/optimized_serpenoid.json")
     args = parse_args(parser, argv)
-    if args.trials < 0 or args.jobs < 1:
-        parser.error(f"--trials={args.trials} --jobs={args.jobs}; accepted: trials >= 0, jobs >= 1")
+    if args.trials < 0 or args.jobs < 1 or not 1 <= args.top <= 100:
+        parser.error(
+            f"--trials={args.trials} --jobs={args.jobs} --top={args.top}; accepted: trials >= 0, "
+            "jobs >= 1, top 1 to 100"
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     todo = [n for n in args.joints if not (args.out / f"trials_n{n:02d}.csv").is_file()]
     print(f"{len(args.joints) - len(todo)} joint counts already done; optimizing {todo}")
@@ -142,19 +169,32 @@ def main(argv: list[str] | None = None):
 
     data = json.loads(args.data.read_text()) if args.data.is_file() else {}
     data["_made_by"] = "python recipes/optimize_serpenoid.py " + " ".join(
-        f"--{k} {v}" for k, v in (("trials", args.trials), ("seed", args.seed))
+        f"--{k} {v}" for k, v in (("trials", args.trials), ("top", args.top), ("seed", args.seed))
     )
-    for path in sorted(args.out.glob("trials_n*.csv")):
-        rows = read_trials(path)
-        data[str(rows[0]["num_joints"])] = choose(rows)
+    data["_chosen_over"] = (
+        f"the mean over perturbed starts {CHOICE_STARTS[0]}-{CHOICE_STARTS[-1]} (reset noise "
+        f"0.05 rad) of the {args.top} best trials by one straight-start episode"
+    )
+    paths = sorted(args.out.glob("trials_n*.csv"))
+    counts = [read_trials(path) for path in paths]
+    with process_pool(args.jobs) as pool:
+        cache = args.out / "starts"
+        futures = [pool.submit(choose, r[0]["num_joints"], r, args.top, cache) for r in counts]
+        for rows, future in zip(counts, futures, strict=True):
+            n = rows[0]["num_joints"]
+            try:
+                data[str(n)] = future.result()
+            except Exception as err:  # one joint count failing costs only that count
+                print(f"n={n}: choosing failed, its earlier choice kept: {err!r}")
     write_text_atomic(json.dumps(data, indent=2, sort_keys=True) + "\n", args.data)
     for n in args.joints:
         best = data.get(str(n), {}).get("efficient")
         if best:
             print(
                 f"n={n:2d} efficient: A={best['amplitude']:.3f} omega={best['omega']:.3f} "
-                f"phi={best['phase_offset']:.3f} -> {best['time_to_target_s']:.2f} s, "
-                f"{best['mean_abs_power_w']:.2f} W abs, {best['energy_per_m_j']:.2f} J/m"
+                f"phi={best['phase_offset']:.3f} -> reached {best['reach_rate']:.0%}, "
+                f"{best['time_to_target_s']:.2f} s, {best['mean_abs_power_w']:.2f} W abs, "
+                f"CoT {best['cost_of_transport']:.3f}"
             )
 
 

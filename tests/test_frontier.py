@@ -160,3 +160,41 @@ def test_the_serpenoid_fit_finds_a_wave_and_explains_none_of_noise():
     noise = np.random.default_rng(0).normal(size=wave.shape)
     assert serpenoid_fit(t, noise)["r2"] < 0.05
     assert 0.5 < serpenoid_fit(t, wave + 0.1 * noise)["r2"] < 0.9
+
+
+def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monkeypatch):
+    from snake_trl.recipes import optimize_serpenoid
+
+    from snake_trl.studies import matched
+
+    def trial(number, omega, energy, time, reached=True):
+        gait = {"amplitude": 0.2, "omega": omega, "phase_offset": 0.4}
+        return (
+            gait
+            | {"trial": number, "reached": reached, "energy_per_m_j": energy}
+            | {"time_to_target_s": time}
+        )
+
+    # over the starts: omega 0.3 (cheapest in its one episode) misses from one start, 0.4
+    # always reaches; 2.0 is fastest over the starts although 1.8 was in its one episode
+    over_starts = {0.3: (0.8, 0.05, 40.0), 0.4: (1.0, 0.07, 30.0), 1.8: (1.0, 0.3, 12.0)}
+    over_starts |= {2.0: (1.0, 0.35, 11.0), 0.35: (1.0, 0.06, 35.0)}
+
+    def gait_starts(config, gait, starts, cache):
+        reach, cot, time = over_starts[gait["omega"]]
+        hits = round(reach * len(starts))
+        return [
+            {"reached": k < hits, "speed_mps": 0.3, "cost_of_transport": cot}
+            | {"time_to_target_s": time if k < hits else math.nan}
+            | {"mean_power_w": 1.0, "mean_abs_power_w": 2.0}
+            for k in range(len(starts))
+        ]
+
+    monkeypatch.setattr(matched, "gait_starts", gait_starts)
+    rows = [trial(0, 0.3, 10.0, 40.0), trial(1, 0.4, 12.0, 30.0), trial(2, 1.8, 50.0, 10.0)]
+    rows += [trial(3, 2.0, 55.0, 11.0), trial(4, 0.35, 5.0, 20.0, reached=False)]
+    picks = optimize_serpenoid.choose(17, rows, top=2, cache=None)
+    assert picks["efficient"]["omega"] == 0.4 and picks["efficient"]["reach_rate"] == 1.0
+    assert picks["efficient"]["trial"] == 1 and picks["efficient"]["candidates"] == 2
+    assert picks["fastest"]["omega"] == 2.0
+    assert optimize_serpenoid.choose(17, rows, top=1, cache=None)["efficient"]["omega"] == 0.3

@@ -72,10 +72,11 @@ GAIT_KINDS = ("efficient", "fastest")
 def optimized_gait(num_joints: int, kind: str = "efficient") -> dict:
     """The optimized serpenoid for `num_joints`, from ``envs/optimized_serpenoid.json``.
 
-    ``kind="efficient"``: the least absolute energy per metre among gaits that reach the
-    target in time; ``"fastest"``: the shortest time to target. Returns the gait's
-    ``amplitude``, ``omega`` and ``phase_offset`` (keyword arguments for `SnakeEnv`) and the
-    metrics measured for it. ``recipes/optimize_serpenoid.py`` writes the file.
+    ``kind="efficient"``: the least cost of transport, ``"fastest"``: the shortest time to
+    target, each among the gaits that reached from the most perturbed starts of its choice.
+    Returns the gait's ``amplitude``, ``omega`` and ``phase_offset`` (keyword arguments for
+    `SnakeEnv`) and its means over those starts. ``recipes/optimize_serpenoid.py`` writes the
+    file.
     """
     if kind not in GAIT_KINDS:
         raise ValueError(f"kind={kind!r} is not known; accepted: {', '.join(GAIT_KINDS)}")
