@@ -101,13 +101,13 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
         multivariate=True,
         n_startup_trials=len(first_trials(num_joints)),
     )
-    study = optuna.create_study(
-        study_name=f"frontier_n{num_joints:02d}_wide",
-        storage=storage,
-        directions=["maximize", "minimize"],
-        sampler=sampler,
-        load_if_exists=True,
-    )
+    name = f"frontier_n{num_joints:02d}_wide"
+    if name in {s.study_name for s in storage.get_all_studies()}:  # adds nothing to the journal
+        study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+    else:
+        study = optuna.create_study(
+            study_name=name, storage=storage, directions=["maximize", "minimize"], sampler=sampler
+        )
     if not study.trials:
         earlier = earlier_trials(storage, num_joints)
         study.add_trials(earlier)
@@ -132,12 +132,14 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
             if t.state == optuna.trial.TrialState.COMPLETE
         ]
 
+    first = study.user_attrs.get("first", 0)
     while True:
         rows = finished()
-        moves = round_moves(rows, study.user_attrs.get("first", 0))
+        moves = round_moves(rows, first, ROUND)
         if search_converged(moves) or len(rows) >= max_trials:
             break
-        study.optimize(objective, n_trials=min(ROUND - len(rows) % ROUND, max_trials - len(rows)))
+        left = ROUND - (len(rows) - first) % ROUND  # to the end of this round
+        study.optimize(objective, n_trials=min(left, max_trials - len(rows)))
         print(f"n={num_joints}: {len(finished())} trials", flush=True)
     return {"rows": rows, "moves": moves, "converged": search_converged(moves)}
 
@@ -174,6 +176,39 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
         }
     write_json_atomic(data, path)
     serpenoid_frontier_figure(data, out, out / "frontier.png")
+    write_text_atomic(readme(data, command), out / "README.md")
+
+
+def readme(data: dict, command: str) -> str:
+    """The folder's README: how it was made, and each joint count's search and front."""
+    from snake_trl.studies.frontier import frontier_cot
+
+    lines = [
+        "# The serpenoid speed-CoT frontier",
+        "",
+        f"Made by `{command} --jobs 2` (recipes/frontier.py says how; the optuna journals "
+        "`study_nXX.log` let it resume, and re-running it on a finished search only rewrites "
+        f"these outputs). Every gait is the mean over {data['_scored_over']}. Search space: "
+        + ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in data["_space"].items())
+        + f". Stopping rule: {data['_stopping_rule']}. The front is in "
+        "`envs/serpenoid_frontier.json` (`snake_trl.studies.frontier.load_frontier`), with the "
+        f"{data['_near']} (`near`, re-scored on the report's starts by `recipes/baselines.py`); "
+        "every trial is in `trials_nXX.csv`, the plot in `frontier.png`.",
+        "",
+        "| joints | trials | reached from every start | rule met | last rounds' moves "
+        "| on the front | near it | CoT at 0.30 / 0.35 / 0.50 m/s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for n in sorted(k for k in data if k.isdigit()):
+        e = data[n]
+        moves = ", ".join(f"{m:.1%}" for m in e.get("round_moves", [])[-3:]) or "-"
+        cots = " / ".join(f"{frontier_cot(v, e['front']):.3f}" for v in (0.30, 0.35, 0.50))
+        met = {True: "yes", False: "no"}.get(e.get("converged"), "-")
+        lines.append(
+            f"| {n} | {e['trials']} | {e['feasible']} | {met} | {moves} | {len(e['front'])} "
+            f"| {len(e.get('near', []))} | {cots} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -198,3 +198,55 @@ def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monk
     assert picks["efficient"]["trial"] == 1 and picks["efficient"]["candidates"] == 2
     assert picks["fastest"]["omega"] == 2.0
     assert optimize_serpenoid.choose(17, rows, top=1, cache=None)["efficient"]["omega"] == 0.3
+
+
+def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp_path, monkeypatch):
+    import json
+
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+    from snake_trl.recipes import frontier
+
+    from snake_trl.studies import frontier as library
+
+    def score(config, amplitude, omega, phase_offset, seeds):  # a front that cannot move
+        return {"reach_rate": 1.0, "speed_mps": 0.3, "cost_of_transport": 0.1} | STDS
+
+    STDS = {"speed_mps_std": 0.01, "cost_of_transport_std": 0.01, "starts": 5}
+    monkeypatch.setattr(library, "score_serpenoid", score)
+    monkeypatch.setattr(frontier, "ROUND", 2)
+    log = tmp_path / "study_n05.log"
+    storage = JournalStorage(JournalFileBackend(str(log)))
+    first = optuna.create_study(
+        study_name="frontier_n05", storage=storage, directions=["maximize", "minimize"]
+    )
+    for k in range(3):
+        first.add_trial(
+            optuna.trial.create_trial(
+                params={"amplitude": 0.2, "omega": 0.5 + 0.1 * k, "phase_offset": 0.4},
+                distributions={
+                    name: optuna.distributions.FloatDistribution(*bounds)
+                    for name, bounds in library.SPACE.items()
+                },
+                values=[0.3 + 0.01 * k, 0.1],
+                user_attrs={"reach_rate": 1.0, "speed_mps": 0.3 + 0.01 * k}
+                | {"cost_of_transport": 0.1}
+                | STDS,
+            )
+        )
+    result = frontier.search(5, 50, seed=0, out=tmp_path)
+    # the 3 copied trials keep their numbers; then two rounds of 2 that move nothing meet the rule
+    assert [r["trial"] for r in result["rows"]][:3] == [0, 1, 2]
+    assert [r["omega"] for r in result["rows"][:3]] == pytest.approx([0.5, 0.6, 0.7])
+    assert len(result["rows"]) == 7 and result["converged"] and result["moves"] == [0.0, 0.0]
+    size = log.stat().st_size
+    again = frontier.search(5, 50, seed=0, out=tmp_path)
+    assert len(again["rows"]) == 7 and log.stat().st_size == size, "a finished search adds nothing"
+    (tmp_path / "fresh").mkdir()
+    capped = frontier.search(5, 3, seed=0, out=tmp_path / "fresh")  # no earlier study: the grid
+    assert len(capped["rows"]) == 3 and not capped["converged"]
+    frontier.write_outputs({5: result}, "cmd", tmp_path, tmp_path / "front.json")
+    data = json.loads((tmp_path / "front.json").read_text())
+    assert data["5"]["converged"] and data["5"]["trials"] == 7 and data["5"]["near"]
+    assert "| 5 | 7 | 7 | yes |" in (tmp_path / "README.md").read_text()
