@@ -175,11 +175,17 @@ def search_converged(moves: Sequence[float]) -> bool:
     return len(moves) >= PATIENCE and all(m < TOLERANCE for m in moves[-PATIENCE:])
 
 
-def _count(num_joints: int) -> dict:
-    """The entry of `num_joints` in ``envs/serpenoid_frontier.json``."""
+def frontier_data() -> dict:
+    """``envs/serpenoid_frontier.json``: per joint count its search (trials, whether the stopping
+    rule held, each round's move), front and near trials; the space and the rule."""
     from snake_trl.sim.presets import _preset_folder
 
-    data = json.loads(_preset_folder().joinpath("serpenoid_frontier.json").read_text())
+    return json.loads(_preset_folder().joinpath("serpenoid_frontier.json").read_text())
+
+
+def _count(num_joints: int) -> dict:
+    """The entry of `num_joints` in ``envs/serpenoid_frontier.json``."""
+    data = frontier_data()
     counts = sorted(int(k) for k in data if k.isdigit())
     if num_joints not in counts:
         raise ValueError(

@@ -127,13 +127,23 @@ def matched_speed_section(study: Study) -> list[str]:
 
 
 def frontier_source(study: Study) -> str:
+    from snake_trl.studies.frontier import frontier_data
+
+    data = frontier_data()
+    entry = data.get(str(PAPER_JOINTS), {})
+    rule = data.get("_stopping_rule")
+    search = (
+        f"`python recipes/frontier.py` searched {entry.get('trials')} gaits over 5 perturbed "
+        + (f"starts until its stopping rule held ({rule})" if entry.get("converged") else "starts")
+    )
     if study.baselines.get(("frontier", PAPER_JOINTS)):
         n = len(study.baselines[("frontier", PAPER_JOINTS)])
         return (
-            f"the {n} gaits of `envs/serpenoid_frontier.json` re-scored over the same "
-            f"{study.starts} starts, {len(study.front)} of them on the front again"
+            f"{search}; its front and the trials near it, {n} gaits of "
+            f"`envs/serpenoid_frontier.json`, re-scored over the same {study.starts} starts, "
+            f"{len(study.front)} of them on the front again"
         )
-    return "`envs/serpenoid_frontier.json`, searched over 5 perturbed starts"
+    return f"{search}; `envs/serpenoid_frontier.json`"
 
 
 def omega_section(study: Study) -> list[str]:
