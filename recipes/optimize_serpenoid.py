@@ -96,7 +96,8 @@ def choose(num_joints: int, rows: list[dict], top: int, cache: Path) -> dict:
     `CHOICE_STARTS`, not by one episode from a straight start: of the `top` trials that reached
     with the least energy per metre, the one that reached from the most starts, then with the
     least mean cost of transport (``efficient``); of the `top` fastest, the one that reached from
-    the most starts, then in the least mean time (``fastest``)."""
+    the most starts, then in the least mean time (``fastest``). Where the joint count has a
+    speed-CoT frontier, its cheapest and its fastest gait inside `SPACE` are candidates too."""
     from snake_trl.sim.config import SnakeConfig
     from snake_trl.sim.keys import GAIT_PARAMETERS
     from snake_trl.sim.metrics import summarize_starts
@@ -104,20 +105,37 @@ def choose(num_joints: int, rows: list[dict], top: int, cache: Path) -> dict:
 
     config = SnakeConfig.from_preset("paper", num_joints=num_joints)
     reached = [r for r in rows if r["reached"]]
+    front = frontier_gaits(num_joints)
     out = {}
-    for name, rank, metric in (
-        ("efficient", "energy_per_m_j", "cost_of_transport"),
-        ("fastest", "time_to_target_s", "time_to_target_s"),
+    for name, rank, metric, extra in (
+        ("efficient", "energy_per_m_j", "cost_of_transport", front[:1]),
+        ("fastest", "time_to_target_s", "time_to_target_s", front[-1:]),
     ):
         scored = []
-        for r in sorted(reached, key=lambda r: r[rank])[:top]:
+        for r in [*sorted(reached, key=lambda r: r[rank])[:top], *extra]:
             gait = {k: r[k] for k in GAIT_PARAMETERS}
             score = summarize_starts(gait_starts(config, gait, CHOICE_STARTS, cache))
-            scored.append({**gait, **score, "trial": r["trial"]})
+            scored.append(
+                {**gait, **score, "trial": r["trial"], "source": r.get("source", "search")}
+            )
         if scored:
             best = min(scored, key=lambda g: (-g["reach_rate"], g[metric]))
             out[name] = best | {"candidates": len(scored)}
     return out
+
+
+def frontier_gaits(num_joints: int) -> list[dict]:
+    """The speed-CoT frontier's gaits of `num_joints` inside `SPACE` (omega within the agent's
+    2 rad/s), sorted by speed; none where it has no frontier. Its cheapest and its fastest are
+    candidates beside the search's own trials."""
+    from snake_trl.studies.frontier import load_frontier
+
+    try:
+        front = load_frontier(num_joints)
+    except ValueError:
+        return []
+    inside = [p for p in front if all(lo <= p[k] <= hi for k, (lo, hi) in SPACE.items())]
+    return [p | {"source": "frontier"} for p in inside]
 
 
 def run_count(num_joints: int, trials: int, seed: int, out: Path) -> Path:

@@ -193,11 +193,18 @@ def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monk
     monkeypatch.setattr(matched, "gait_starts", gait_starts)
     rows = [trial(0, 0.3, 10.0, 40.0), trial(1, 0.4, 12.0, 30.0), trial(2, 1.8, 50.0, 10.0)]
     rows += [trial(3, 2.0, 55.0, 11.0), trial(4, 0.35, 5.0, 20.0, reached=False)]
-    picks = optimize_serpenoid.choose(17, rows, top=2, cache=None)
+    picks = optimize_serpenoid.choose(5, rows, top=2, cache=None)  # 5 joints: no frontier
     assert picks["efficient"]["omega"] == 0.4 and picks["efficient"]["reach_rate"] == 1.0
     assert picks["efficient"]["trial"] == 1 and picks["efficient"]["candidates"] == 2
     assert picks["fastest"]["omega"] == 2.0
-    assert optimize_serpenoid.choose(17, rows, top=1, cache=None)["efficient"]["omega"] == 0.3
+    assert optimize_serpenoid.choose(5, rows, top=1, cache=None)["efficient"]["omega"] == 0.3
+    # where a frontier exists, its cheapest gait is a candidate too, and here the best
+    over_starts[0.45] = (1.0, 0.065, 33.0)
+    front = [trial(7, 0.45, math.nan, math.nan) | {"source": "frontier"}]
+    monkeypatch.setattr(optimize_serpenoid, "frontier_gaits", lambda n: front)
+    picks = optimize_serpenoid.choose(17, rows, top=2, cache=None)
+    assert picks["efficient"]["omega"] == 0.45 and picks["efficient"]["source"] == "frontier"
+    assert picks["efficient"]["candidates"] == 3 and picks["fastest"]["omega"] == 2.0
 
 
 def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp_path, monkeypatch):
