@@ -191,7 +191,8 @@ def main(argv: list[str] | None = None):
     )
     data["_chosen_over"] = (
         f"the mean over perturbed starts {CHOICE_STARTS[0]}-{CHOICE_STARTS[-1]} (reset noise "
-        f"0.05 rad) of the {args.top} best trials by one straight-start episode"
+        f"0.05 rad) of the {args.top} best trials by one straight-start episode, and of the "
+        "speed-CoT frontier's cheapest and fastest gaits where the count has one"
     )
     paths = sorted(args.out.glob("trials_n*.csv"))
     counts = [read_trials(path) for path in paths]

@@ -205,6 +205,13 @@ def power_scale_section(study: Study) -> list[str]:
     ]
 
 
+def optimized_choice() -> str:
+    """How ``envs/optimized_serpenoid.json`` chose its gaits, as the file says."""
+    from snake_trl.sim.presets import _optimized_data
+
+    return _optimized_data().get("_chosen_over", "one episode from a straight start")
+
+
 def joint_section(study: Study) -> list[str]:
     counts = [n for n in study.joints if study.gait("hand", n)]
     if len(counts) < 2:
@@ -213,9 +220,10 @@ def joint_section(study: Study) -> list[str]:
         f"## Joint count, {counts[0]} to {counts[-1]} (Fig. 8)",
         "",
         f"Every gait over the same {study.starts} starts. The optimized gait is each count's "
-        "efficient pick in `envs/optimized_serpenoid.json`, which was chosen from single "
-        "episodes; its reach rate over the starts says how robust that pick is. The hand-tuned "
-        "gait is the 17-joint pick at every count.",
+        "efficient pick in `envs/optimized_serpenoid.json` (`python "
+        f"recipes/optimize_serpenoid.py`), chosen by {optimized_choice()}; its reach rate over "
+        "the starts says how robust that pick is. The hand-tuned gait is the 17-joint pick at "
+        "every count.",
         "",
         "| joints | PPO seeds | PPO q_average (W) | PPO cost of transport | hand-tuned q_average "
         "| hand-tuned CoT | optimized reach rate | optimized q_average | optimized CoT |",
