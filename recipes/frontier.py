@@ -19,8 +19,10 @@ the wider space and not replayed.
 
 Every trial is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a
 killed search resumes where it stopped (its remaining trials are drawn afresh). Writes
-``artifacts/serpenoid/frontier/trials_nXX.csv`` (every trial), ``frontier.png`` and the front
-of each joint count into ``envs/serpenoid_frontier.json``
+``artifacts/serpenoid/frontier/trials_nXX.csv`` (every trial), ``frontier.png``, ``README.md``
+(each count's search and front) and, per joint count, the front, the trials near it
+(`snake_trl.studies.frontier.near_front`) and the search's rounds into
+``envs/serpenoid_frontier.json``
 (`snake_trl.studies.frontier.load_frontier`).
 """
 
@@ -29,6 +31,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -60,10 +63,11 @@ def first_trials(num_joints: int) -> list[dict]:
 
 def earlier_trials(storage, num_joints: int) -> list:
     """The first search's trials (study ``frontier_nXX``, omega up to 2 rad/s) under
-    `FRONTIER_SPACE`, failed ones included so that every trial keeps its number: they lie inside
-    it, so the widened search goes on from them and replays none."""
+    `FRONTIER_SPACE`, so that every trial keeps its number (one a kill left unfinished as a
+    failed one): they lie inside it, so the widened search goes on from them and replays none."""
     import optuna
     from optuna.distributions import FloatDistribution
+    from optuna.trial import TrialState
 
     name = f"frontier_n{num_joints:02d}"
     if name not in {s.study_name for s in storage.get_all_studies()}:
@@ -72,20 +76,19 @@ def earlier_trials(storage, num_joints: int) -> list:
     return [
         optuna.trial.create_trial(
             params=t.params,
-            distributions=space,
-            state=t.state,
-            values=t.values,
+            distributions={k: space[k] for k in t.params},
+            state=t.state if t.state.is_finished() else TrialState.FAIL,
+            values=t.values if t.state == TrialState.COMPLETE else None,
             user_attrs=t.user_attrs,
             constraints=t.constraints,
         )
         for t in optuna.load_study(study_name=name, storage=storage).trials
-        if t.state.is_finished()
     ]
 
 
 def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
     """Run (or resume) the search of one joint count in rounds of `ROUND` trials until the
-    stopping rule holds or `max_trials` trials have finished."""
+    stopping rule holds or `max_trials` trials (failed ones included) have run."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
@@ -108,14 +111,19 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
         study = optuna.create_study(
             study_name=name, storage=storage, directions=["maximize", "minimize"], sampler=sampler
         )
-    if not study.trials:
-        earlier = earlier_trials(storage, num_joints)
-        study.add_trials(earlier)
-        # the stopping rule counts only the rounds searched in this space
-        study.set_user_attr("first", sum(t.state.name == "COMPLETE" for t in earlier))
-    if not study.trials:
-        for params in first_trials(num_joints):
-            study.enqueue_trial(params)
+    # The study starts from the first search's trials, or else from the earlier grid and the
+    # named gaits; the stopping rule counts only the rounds after them. Each is one journal
+    # entry, so a kill while they are written is finished on the next start.
+    earlier = earlier_trials(storage, num_joints)
+    start = earlier or first_trials(num_joints)
+    if "first" not in study.user_attrs:
+        complete = sum(t.state.name == "COMPLETE" for t in earlier) if earlier else len(start)
+        study.set_user_attr("first", complete)
+    for trial in start[len(study.trials) :]:
+        if earlier:
+            study.add_trial(trial)
+        else:
+            study.enqueue_trial(trial)
 
     def objective(trial):
         params = {k: trial.suggest_float(k, *FRONTIER_SPACE[k]) for k in FRONTIER_SPACE}
@@ -132,14 +140,15 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
             if t.state == optuna.trial.TrialState.COMPLETE
         ]
 
-    first = study.user_attrs.get("first", 0)
+    first = study.user_attrs["first"]
     while True:
         rows = finished()
         moves = round_moves(rows, first, ROUND)
-        if search_converged(moves) or len(rows) >= max_trials:
+        ran = sum(t.state.is_finished() for t in study.trials)  # failed ones too
+        if search_converged(moves) or ran >= max_trials:
             break
         left = ROUND - (len(rows) - first) % ROUND  # to the end of this round
-        study.optimize(objective, n_trials=min(left, max_trials - len(rows)))
+        study.optimize(objective, n_trials=min(left, max_trials - ran))
         print(f"n={num_joints}: {len(finished())} trials", flush=True)
     return {"rows": rows, "moves": moves, "converged": search_converged(moves)}
 
@@ -152,13 +161,14 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
 
     data = json.loads(path.read_text()) if path.is_file() else {}
     data["_made_by"] = command
+    for old in ("_space", "_near", "_stopping_rule"):  # now each joint count's own
+        data.pop(old, None)
     data["_scored_over"] = f"{len(STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
-    data["_space"] = FRONTIER_SPACE
-    data["_near"] = f"feasible trials within {NEAR:.0%} of the front's least cost at their speed"
-    data["_stopping_rule"] = (
+    rule = (
         f"rounds of {ROUND} trials; stop once {PATIENCE} rounds in a row each lowered the "
-        f"least cost of transport of a gait at least v fast by under {TOLERANCE:.0%} at every "
-        f"v = 0.05, 0.10, ... m/s and raised the fastest speed by under {TOLERANCE:.0%}"
+        f"front's cost of transport nowhere by {TOLERANCE:.0%} or more (the least cost of a gait "
+        "at least v fast at every v = 0.05, 0.10, ... m/s, and the interpolated front at every "
+        f"speed of its gaits) and raised its fastest speed by under {TOLERANCE:.0%}"
     )
     for n, result in sorted(searches.items()):
         rows = result["rows"]
@@ -169,10 +179,14 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
         data[str(n)] = {
             "trials": len(rows),
             "feasible": len(feasible),
+            "space": FRONTIER_SPACE,
+            "stopping_rule": rule,
             "converged": result["converged"],
-            "round_moves": [round(m, 4) for m in result["moves"]],
+            "round_moves": [round(m, 4) if math.isfinite(m) else None for m in result["moves"]],
             "front": front,
             "near": near_front(feasible),
+            "near_rule": f"feasible trials within {NEAR:.0%} of the front's least cost at "
+            "their speed",
         }
     write_json_atomic(data, path)
     serpenoid_frontier_figure(data, out, out / "frontier.png")
@@ -186,14 +200,23 @@ def readme(data: dict, command: str) -> str:
     lines = [
         "# The serpenoid speed-CoT frontier",
         "",
-        f"Made by `{command} --jobs 2` (recipes/frontier.py says how; the optuna journals "
+        f"Made by `{command}` (recipes/frontier.py says how; the optuna journals "
         "`study_nXX.log` let it resume, and re-running it on a finished search only rewrites "
-        f"these outputs). Every gait is the mean over {data['_scored_over']}. Search space: "
-        + ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in data["_space"].items())
-        + f". Stopping rule: {data['_stopping_rule']}. The front is in "
-        "`envs/serpenoid_frontier.json` (`snake_trl.studies.frontier.load_frontier`), with the "
-        f"{data['_near']} (`near`, re-scored on the report's starts by `recipes/baselines.py`); "
+        f"these outputs). Every gait is the mean over {data['_scored_over']}. The fronts are in "
+        "`envs/serpenoid_frontier.json` (`snake_trl.studies.frontier.load_frontier`) with the "
+        "trials near them (`near`, re-scored on the report's starts by `recipes/baselines.py`); "
         "every trial is in `trials_nXX.csv`, the plot in `frontier.png`.",
+        "",
+    ]
+    for n in sorted(k for k in data if k.isdigit()):
+        e = data[n]
+        if "stopping_rule" in e:
+            space = ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in e["space"].items())
+            lines.append(
+                f"- {n} joints: searched over {space}; stopping rule: {e['stopping_rule']}; "
+                f"near: {e['near_rule']}."
+            )
+    lines += [
         "",
         "| joints | trials | reached from every start | rule met | last rounds' moves "
         "| on the front | near it | CoT at 0.30 / 0.35 / 0.50 m/s |",
@@ -201,7 +224,8 @@ def readme(data: dict, command: str) -> str:
     ]
     for n in sorted(k for k in data if k.isdigit()):
         e = data[n]
-        moves = ", ".join(f"{m:.1%}" for m in e.get("round_moves", [])[-3:]) or "-"
+        moves = e.get("round_moves", [])[-3:]
+        moves = ", ".join("inf" if m is None else f"{m:.1%}" for m in moves) or "-"
         cots = " / ".join(f"{frontier_cot(v, e['front']):.3f}" for v in (0.30, 0.35, 0.50))
         met = {True: "yes", False: "no"}.get(e.get("converged"), "-")
         lines.append(
@@ -246,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         write_outputs(searches, command + f" --seed {args.seed}", args.out, args.data)
         for n, result in sorted(searches.items()):
             front = json.loads(args.data.read_text())[str(n)]["front"]
-            speeds = f"{front[0]['speed_mps']:.2f}-{front[-1]['speed_mps']:.2f}"
+            speeds = f"{front[0]['speed_mps']:.2f}-{front[-1]['speed_mps']:.2f}" if front else "-"
             rule = "the stopping rule holds" if result["converged"] else "NOT converged"
             print(
                 f"n={n}: {len(result['rows'])} trials, {len(front)} on the front "

@@ -7,7 +7,8 @@ time limit, and also records the fastest gait it met. A coarse grid runs first, 
 from it, with a gait that misses the target marked infeasible (``trial.set_constraint``).
 Each trial is one deterministic episode in omega mode from a straight start, as the paper
 preset plays it. One lucky episode does not choose a gait: the ``--top`` best trials of each
-kind are played from the perturbed starts 0-4 (reset noise 0.05 rad; their episodes cached in
+kind, and the speed-CoT frontier's cheapest and fastest gaits where the count has a frontier,
+are played from the perturbed starts 20-24 (reset noise 0.05 rad; their episodes cached in
 ``artifacts/serpenoid/optimized/starts/``), and the pick is the one that reached from the most
 of them, then the cheapest (or fastest) on their mean (`choose`).
 
@@ -40,10 +41,16 @@ GRID = {
     "omega": [0.3, 0.7, 1.2, 2.0],
     "phase_offset": [0.3, 0.7, 1.2],
 }
+CHOSEN_OVER = (
+    "the mean over the perturbed starts 20-24 (reset noise 0.05 rad) of the best trials by one "
+    "straight-start episode, and of the speed-CoT frontier's cheapest and fastest gaits where "
+    "the count has one"
+)
 KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_power_w")
-CHOICE_STARTS = range(5)
-"""The perturbed starts the gaits are chosen on (the frontier's search starts); the report plays
-the chosen ones from its starts 0-19."""
+CHOICE_STARTS = range(20, 25)
+"""The perturbed starts the gaits are chosen on: none of the frontier search's (0-4), so that
+the frontier's gaits are not judged on the starts they were found on, and none of the report's
+(0-19), on which the report plays the chosen ones."""
 
 
 def play(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
@@ -120,7 +127,13 @@ def choose(num_joints: int, rows: list[dict], top: int, cache: Path) -> dict:
             )
         if scored:
             best = min(scored, key=lambda g: (-g["reach_rate"], g[metric]))
-            out[name] = best | {"candidates": len(scored)}
+            out[name] = best | {"candidates": len(scored), "chosen_over": CHOSEN_OVER}
+            if best["reach_rate"] < 1.0:
+                print(
+                    f"n={num_joints} {name}: no candidate reached from every choice start; "
+                    f"the pick reached from {best['reach_rate']:.0%}",
+                    flush=True,
+                )
     return out
 
 
@@ -189,11 +202,6 @@ def main(argv: list[str] | None = None):
     data["_made_by"] = "python recipes/optimize_serpenoid.py " + " ".join(
         f"--{k} {v}" for k, v in (("trials", args.trials), ("top", args.top), ("seed", args.seed))
     )
-    data["_chosen_over"] = (
-        f"the mean over perturbed starts {CHOICE_STARTS[0]}-{CHOICE_STARTS[-1]} (reset noise "
-        f"0.05 rad) of the {args.top} best trials by one straight-start episode, and of the "
-        "speed-CoT frontier's cheapest and fastest gaits where the count has one"
-    )
     paths = sorted(args.out.glob("trials_n*.csv"))
     counts = [read_trials(path) for path in paths]
     with process_pool(args.jobs) as pool:
@@ -204,7 +212,10 @@ def main(argv: list[str] | None = None):
             try:
                 data[str(n)] = future.result()
             except Exception as err:  # one joint count failing costs only that count
-                print(f"n={n}: choosing failed, its earlier choice kept: {err!r}")
+                print(
+                    f"n={n}: choosing failed; its earlier choice, which says how it was made, "
+                    f"is kept: {err!r}"
+                )
     write_text_atomic(json.dumps(data, indent=2, sort_keys=True) + "\n", args.data)
     for n in args.joints:
         best = data.get(str(n), {}).get("efficient")

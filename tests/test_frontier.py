@@ -207,12 +207,39 @@ def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monk
     assert picks["efficient"]["candidates"] == 3 and picks["fastest"]["omega"] == 2.0
 
 
-def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp_path, monkeypatch):
-    import json
-
+def _earlier_study(path):
+    """A first search of 5 joints in the journal `path`: trials 0, 2 and 3 finished, 1 failed,
+    4 left running by a kill."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
+
+    from snake_trl.studies.frontier import SPACE
+
+    storage = JournalStorage(JournalFileBackend(str(path)))
+    study = optuna.create_study(
+        study_name="frontier_n05", storage=storage, directions=["maximize", "minimize"]
+    )
+    space = {k: optuna.distributions.FloatDistribution(*bounds) for k, bounds in SPACE.items()}
+    for k in range(4):
+        scores = {"reach_rate": 1.0, "speed_mps": 0.3 + 0.01 * k, "cost_of_transport": 0.1}
+        study.add_trial(
+            optuna.trial.create_trial(
+                params={"amplitude": 0.2, "omega": 0.5 + 0.1 * k, "phase_offset": 0.4},
+                distributions=space,
+                state=optuna.trial.TrialState.FAIL if k == 1 else optuna.trial.TrialState.COMPLETE,
+                values=None if k == 1 else [0.3 + 0.01 * k, 0.1],
+                user_attrs=scores | STDS,
+            )
+        )
+    study.ask()  # trial 4, running when the search was killed
+    return storage
+
+
+STDS = {"speed_mps_std": 0.01, "cost_of_transport_std": 0.01, "starts": 5}
+
+
+def _flat_scores(monkeypatch):
     from snake_trl.recipes import frontier
 
     from snake_trl.studies import frontier as library
@@ -220,40 +247,56 @@ def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp
     def score(config, amplitude, omega, phase_offset, seeds):  # a front that cannot move
         return {"reach_rate": 1.0, "speed_mps": 0.3, "cost_of_transport": 0.1} | STDS
 
-    STDS = {"speed_mps_std": 0.01, "cost_of_transport_std": 0.01, "starts": 5}
     monkeypatch.setattr(library, "score_serpenoid", score)
     monkeypatch.setattr(frontier, "ROUND", 2)
+    return frontier
+
+
+def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp_path, monkeypatch):
+    import json
+
+    frontier = _flat_scores(monkeypatch)
     log = tmp_path / "study_n05.log"
-    storage = JournalStorage(JournalFileBackend(str(log)))
-    first = optuna.create_study(
-        study_name="frontier_n05", storage=storage, directions=["maximize", "minimize"]
-    )
-    for k in range(3):
-        first.add_trial(
-            optuna.trial.create_trial(
-                params={"amplitude": 0.2, "omega": 0.5 + 0.1 * k, "phase_offset": 0.4},
-                distributions={
-                    name: optuna.distributions.FloatDistribution(*bounds)
-                    for name, bounds in library.SPACE.items()
-                },
-                values=[0.3 + 0.01 * k, 0.1],
-                user_attrs={"reach_rate": 1.0, "speed_mps": 0.3 + 0.01 * k}
-                | {"cost_of_transport": 0.1}
-                | STDS,
-            )
-        )
+    _earlier_study(log)
     result = frontier.search(5, 50, seed=0, out=tmp_path)
-    # the 3 copied trials keep their numbers; then two rounds of 2 that move nothing meet the rule
-    assert [r["trial"] for r in result["rows"]][:3] == [0, 1, 2]
-    assert [r["omega"] for r in result["rows"][:3]] == pytest.approx([0.5, 0.6, 0.7])
-    assert len(result["rows"]) == 7 and result["converged"] and result["moves"] == [0.0, 0.0]
+    # every copied trial keeps its number (the failed and the killed one too); after the 3 that
+    # finished, two rounds of 2 that move nothing meet the rule
+    rows = result["rows"]
+    assert [r["trial"] for r in rows] == [0, 2, 3, 5, 6, 7, 8]
+    assert [r["omega"] for r in rows[:3]] == pytest.approx([0.5, 0.7, 0.8])
+    assert result["converged"] and result["moves"] == [0.0, 0.0]
     size = log.stat().st_size
     again = frontier.search(5, 50, seed=0, out=tmp_path)
     assert len(again["rows"]) == 7 and log.stat().st_size == size, "a finished search adds nothing"
     (tmp_path / "fresh").mkdir()
     capped = frontier.search(5, 3, seed=0, out=tmp_path / "fresh")  # no earlier study: the grid
-    assert len(capped["rows"]) == 3 and not capped["converged"]
+    assert len(capped["rows"]) == 3 and not capped["converged"] and capped["moves"] == []
     frontier.write_outputs({5: result}, "cmd", tmp_path, tmp_path / "front.json")
     data = json.loads((tmp_path / "front.json").read_text())
     assert data["5"]["converged"] and data["5"]["trials"] == 7 and data["5"]["near"]
     assert "| 5 | 7 | 7 | yes |" in (tmp_path / "README.md").read_text()
+
+
+def test_a_search_killed_while_copying_the_first_one_finishes_the_copy(tmp_path, monkeypatch):
+    import optuna
+
+    frontier = _flat_scores(monkeypatch)
+    storage = _earlier_study(tmp_path / "study_n05.log")
+    wide = optuna.create_study(
+        study_name="frontier_n05_wide", storage=storage, directions=["maximize", "minimize"]
+    )
+    wide.add_trials(frontier.earlier_trials(storage, 5)[:2])  # killed after two of five
+    result = frontier.search(5, 50, seed=0, out=tmp_path)
+    assert [r["trial"] for r in result["rows"]] == [0, 2, 3, 5, 6, 7, 8]
+    assert result["moves"] == [0.0, 0.0], "the rounds count from the copy's 3 finished trials"
+
+
+def test_rounds_without_a_feasible_gait_or_with_a_move_that_is_no_number_have_moved():
+    from snake_trl.studies.frontier import round_moves, search_converged
+
+    missed = [_trial(0.3, 0.1, reach=0.4)] * 6
+    assert round_moves(missed, size=2) == [math.inf] * 3 and not search_converged([math.inf] * 3)
+    # a front whose fastest gait is at a multiple of the rule's step (1.7 m/s, which 34 steps
+    # of 0.05 overshoot in floating point) still moves 0
+    rows = [_trial(0.3, 0.1), _trial(1.7, 0.3), _trial(0.3, 0.2)]
+    assert round_moves(rows, first=2, size=1) == [0.0]

@@ -175,6 +175,12 @@ def test_the_serpenoid_references_come_from_the_front_re_scored_on_the_selection
     }
     searched = [{"amplitude": 0.2, "omega": 0.5, "phase_offset": 0.4, "speed_mps": 0.3}]
     held_out = []
+    from snake_trl.studies import records
+
+    near = [
+        {k: g[k] for k in ("amplitude", "omega", "phase_offset")} for g in played[("frontier", 17)]
+    ]
+    monkeypatch.setattr(records, "load_near_frontier", lambda n: near)
     monkeypatch.setattr(matched, "baseline_episodes", lambda *a: played)
     monkeypatch.setattr(matched, "load_frontier", lambda n: searched)
     monkeypatch.setattr(matched, "load_wave_frontier", lambda n: [])

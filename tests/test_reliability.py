@@ -130,10 +130,10 @@ def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
     assert not list(run_dir.glob(".*.tmp*")), "no half-written file is left behind"
 
 
-def _worker_sigint(queue):
+def _worker_sigint(queue, creator):
     from snake_trl.train.collection import _worker_env
 
-    _worker_env(SnakeConfig(num_joints=5)).close()
+    _worker_env(SnakeConfig(num_joints=5), None, creator).close()
     queue.put(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)
 
 
@@ -143,11 +143,11 @@ def test_a_collector_worker_ignores_ctrl_c_but_the_process_that_builds_its_env_d
     from snake_trl.train.collection import _worker_env
 
     before = signal.getsignal(signal.SIGINT)
-    _worker_env(SnakeConfig(num_joints=5)).close()  # built in this (a main) process
+    _worker_env(SnakeConfig(num_joints=5), None, os.getpid()).close()  # in the creating process
     assert signal.getsignal(signal.SIGINT) is before, "the caller's Ctrl-C is left alone"
     context = multiprocessing.get_context("spawn")
     queue = context.Queue()
-    worker = context.Process(target=_worker_sigint, args=(queue,))
+    worker = context.Process(target=_worker_sigint, args=(queue, os.getpid()))
     worker.start()
     try:
         assert queue.get(timeout=120) is True, "a worker process ignores the terminal's Ctrl-C"

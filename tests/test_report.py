@@ -299,9 +299,17 @@ def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach(
     # 1.0 is slower and cheaper per metre than 1.5; 1.2 is beaten by 1.0 on both; 2.0 misses
     gaits = [gait(1.0, 20.0, 10.0), gait(1.2, 21.0, 12.0), gait(1.5, 12.0, 30.0)]
     gaits.append(gait(2.0, 10.0, 5.0, reached=False))
-    front = rescored_front({("frontier", 17): gaits})
+    near = [{k: g[k] for k in ("amplitude", "omega", "phase_offset")} for g in gaits]
+    front = rescored_front({("frontier", 17): gaits}, near=near)
     assert [p["omega"] for p in front] == [1.0, 1.5]
     assert rescored_front({}) == []
+    # a gait the frontier file lists as near that was not re-scored: no front, and a warning
+    with pytest.warns(UserWarning, match="1 of the 5 gaits near the 17-joint frontier"):
+        partial = [*near, {"amplitude": 0.3, "omega": 1.1, "phase_offset": 0.4}]
+        assert rescored_front({("frontier", 17): gaits}, near=partial) == []
+    # a re-scored gait the file no longer lists (a stale file) is left out
+    front = rescored_front({("frontier", 17): gaits}, near=near[1:])
+    assert [p["omega"] for p in front] == [1.2, 1.5]
 
 
 def test_the_readme_results_table_is_replaced_between_its_markers():

@@ -12,8 +12,9 @@ it and writes ``envs/serpenoid_frontier.json``.
 
 Stopping rule (`round_moves`, `search_converged`): the search runs in rounds of `ROUND` trials
 and stops once `PATIENCE` rounds in a row have each moved the front by less than `TOLERANCE`:
-at every multiple of `RULE_STEP` m/s, the least cost of transport of a gait at least that fast
-fell by less than that (relative), and the fastest speed rose by less than that.
+its cost of transport fell nowhere by that much (relative), neither the least cost of a gait
+at least as fast at every multiple of `RULE_STEP` m/s nor the interpolated front at the speed
+of any of its gaits, and its fastest speed rose by less than that.
 """
 
 from __future__ import annotations
@@ -145,28 +146,31 @@ def near_front(points: Sequence[dict], within: float = NEAR) -> list[dict]:
 def round_moves(rows: Sequence[dict], first: int = 0, size: int = ROUND) -> list[float]:
     """How far each round of `size` trials after the first `first` moved the front of the
     feasible trials before it (`rows` in trial order, each with its ``reach_rate``, speed and
-    cost of transport): the largest relative fall, at the multiples of `RULE_STEP` m/s up to the
-    earlier front's fastest speed, of the least cost of transport of a feasible gait at least
-    that fast, or the relative rise of the fastest speed, whichever is larger."""
-
-    def least(front, speeds):  # the front's staircase: the cheapest gait at least that fast
-        return np.array(
-            [min(p["cost_of_transport"] for p in front if p["speed_mps"] >= v) for v in speeds]
-        )
-
+    cost of transport): the largest relative fall of the front's cost of transport, read two
+    ways (the cheapest gait at least as fast, at every multiple of `RULE_STEP` m/s up to the
+    earlier front's fastest speed; and `frontier_cot`'s interpolation, the matched-speed
+    baseline, at every speed of either front's gaits that both span), or the relative rise of
+    the fastest speed, whichever is largest. A round before any feasible trial, or one whose
+    move is not a number, moved it infinitely far."""
     moves = []
     for end in range(first + size, len(rows) + 1, size):
         before = pareto_front([r for r in rows[: end - size] if r["reach_rate"] == 1.0])
         after = pareto_front([r for r in rows[:end] if r["reach_rate"] == 1.0])
         if not before:
-            moves.append(math.inf if after else 0.0)
+            moves.append(math.inf)
             continue
         fastest = before[-1]["speed_mps"]
-        speeds = np.arange(1, math.floor(fastest / RULE_STEP) + 1) * RULE_STEP
-        old = np.array([_least_cost(before, v) for v in speeds])
-        new = np.array([_least_cost(after, v) for v in speeds])
-        fall = float(np.max((old - new) / old, initial=0.0))
-        moves.append(max(fall, after[-1]["speed_mps"] / fastest - 1.0))
+        steps = np.arange(1, math.floor(fastest / RULE_STEP) + 1) * RULE_STEP
+        falls = [
+            (_least_cost(before, v) - _least_cost(after, v)) / _least_cost(before, v)
+            for v in steps[steps <= fastest]
+        ]
+        for v in {p["speed_mps"] for p in [*before, *after]}:
+            old, new = frontier_cot(v, before), frontier_cot(v, after)
+            if math.isfinite(old) and math.isfinite(new):
+                falls.append((old - new) / old)
+        move = max([*falls, after[-1]["speed_mps"] / fastest - 1.0])
+        moves.append(move if math.isfinite(move) else math.inf)
     return moves
 
 

@@ -22,7 +22,12 @@ from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
-from snake_trl.studies.frontier import frontier_cot, load_frontier, pareto_front
+from snake_trl.studies.frontier import (
+    frontier_cot,
+    load_frontier,
+    load_near_frontier,
+    pareto_front,
+)
 from snake_trl.studies.gaitfit import constant_returns, gait_fit, run_fit
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
@@ -186,6 +191,8 @@ class Study:
     """`baseline_episodes`: {(kind, joints): [gait with its episodes]}."""
     front: list[dict] = field(default_factory=list)
     """The serpenoid frontier (17 joints), re-scored over the report's starts where it was."""
+    rescored: bool = False
+    """Whether `front` is the re-scored one (`rescored_front`), not the searched one."""
     fits: dict[str, list[dict]] = field(default_factory=dict)
     """Per label, each seed's `snake_trl.studies.gaitfit.run_fit`."""
     hand_fit: dict | None = None
@@ -250,7 +257,9 @@ def load_study(
         if len(bodies) == 1 and envs[0].get("action_mode") == "omega":
             study.constant[label] = constant_returns(SnakeConfig(**envs[0]), cache)
     study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
-    study.front = rescored_front(study.baselines) or load_frontier(PAPER_JOINTS)
+    study.front = rescored_front(study.baselines)
+    study.rescored = bool(study.front)
+    study.front = study.front or load_frontier(PAPER_JOINTS)
     if ("hand", PAPER_JOINTS) in study.baselines:
         hand = {k: study.hand[k] for k in GAIT_PARAMETERS}
         study.hand_fit = gait_fit(SnakeConfig.from_preset("paper"), hand, cache)
@@ -299,13 +308,34 @@ def one_body(runs: list[Path], num_joints: int | None = None) -> list[Path]:
     return kept
 
 
-def rescored_front(baselines: dict, num_joints: int = PAPER_JOINTS) -> list[dict]:
+def rescored_front(
+    baselines: dict, num_joints: int = PAPER_JOINTS, near: list[dict] | None = None
+) -> list[dict]:
     """The frontier's gaits and the trials near it re-scored over the report's starts
     (``baselines.py --kinds frontier``), as a Pareto front again: the gaits that reached from
-    every start, faster or cheaper than any other. Empty without them."""
+    every start, faster or cheaper than any other. `near` (default: the frontier file's list,
+    `load_near_frontier`) says which gaits count; only when every one of them was re-scored is
+    there a front, else (a stale or partial set) it is empty, with a warning."""
     gaits = baselines.get(("frontier", num_joints), [])
+    if not gaits:
+        return []
+    near = load_near_frontier(num_joints) if near is None else near
+
+    def key(g):
+        return tuple(float(g[k]) for k in GAIT_PARAMETERS)
+
+    played = {key(g): g for g in gaits}
+    missing = [p for p in near if key(p) not in played]
+    if missing:
+        warnings.warn(
+            f"{len(missing)} of the {len(near)} gaits near the {num_joints}-joint frontier are "
+            "not re-scored (python recipes/baselines.py --kinds frontier plays them); the "
+            "searched front serves",
+            stacklevel=2,
+        )
+        return []
     points = []
-    for g in gaits:
+    for g in (played[key(p)] for p in near):
         s = summarize_starts(g["episodes"])
         if s["reach_rate"] == 1.0:
             points.append({k: g[k] for k in GAIT_PARAMETERS} | s | {"episodes": g["episodes"]})

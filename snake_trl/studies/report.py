@@ -129,17 +129,19 @@ def matched_speed_section(study: Study) -> list[str]:
 def frontier_source(study: Study) -> str:
     from snake_trl.studies.frontier import frontier_data
 
-    data = frontier_data()
-    entry = data.get(str(PAPER_JOINTS), {})
-    rule = data.get("_stopping_rule")
-    search = (
-        f"`python recipes/frontier.py` searched {entry.get('trials')} gaits over 5 perturbed "
-        + (f"starts until its stopping rule held ({rule})" if entry.get("converged") else "starts")
+    entry = frontier_data().get(str(PAPER_JOINTS), {})
+    held = (
+        f"until its stopping rule held ({entry.get('stopping_rule')})"
+        if entry.get("converged")
+        else "and its stopping rule has not held"
     )
-    if study.baselines.get(("frontier", PAPER_JOINTS)):
-        n = len(study.baselines[("frontier", PAPER_JOINTS)])
+    search = (
+        f"`python recipes/frontier.py` searched {entry.get('trials', 'its')} gaits over 5 "
+        f"perturbed starts {held}"
+    )
+    if study.rescored:
         return (
-            f"{search}; its front and the trials near it, {n} gaits of "
+            f"{search}; its front and the trials near it, {len(entry.get('near', []))} gaits of "
             f"`envs/serpenoid_frontier.json`, re-scored over the same {study.starts} starts, "
             f"{len(study.front)} of them on the front again"
         )
@@ -209,7 +211,8 @@ def optimized_choice() -> str:
     """How ``envs/optimized_serpenoid.json`` chose its gaits, as the file says."""
     from snake_trl.sim.presets import _optimized_data
 
-    return _optimized_data().get("_chosen_over", "one episode from a straight start")
+    pick = _optimized_data().get(str(PAPER_JOINTS), {}).get("efficient", {})
+    return pick.get("chosen_over", "one episode from a straight start")
 
 
 def joint_section(study: Study) -> list[str]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import multiprocessing
+import os
 import signal
 from functools import partial
 
@@ -39,12 +39,15 @@ def make_env(config: SnakeConfig, seed: int, num_envs: int | None = None) -> Tra
     )
 
 
-def _worker_env(config: SnakeConfig, num_envs: int | None = None) -> TransformedEnv:
+def _worker_env(
+    config: SnakeConfig, num_envs: int | None = None, creator: int | None = None
+) -> TransformedEnv:
     """A collector worker's env; `Collector.set_seed` seeds it. A terminal's Ctrl-C reaches
     every process of the group; a worker process ignores it so that the parent can finish its
-    batch, checkpoint and shut it down. Built in a main process (as a library user or torchrl
-    may do, for its specs), it leaves that process's Ctrl-C alone."""
-    if multiprocessing.parent_process() is not None:
+    batch, checkpoint and shut it down. Built in the process `creator` (the pid that made the
+    collector: a library user's own process, or torchrl probing its specs), it leaves that
+    process's Ctrl-C alone."""
+    if creator is not None and os.getpid() != creator:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     return make_env(config, seed=0, num_envs=num_envs)
 
@@ -98,7 +101,7 @@ def make_collector(
             auto_register_policy_transforms=False,
         )
     collector = Collector(
-        [partial(_worker_env, config, num_envs)] * num_workers,
+        [partial(_worker_env, config, num_envs, os.getpid())] * num_workers,
         actor,
         num_collectors=num_workers,
         sync=True,
