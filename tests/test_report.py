@@ -459,3 +459,20 @@ def test_the_learned_gait_against_the_wave_frontier_has_verdicts_that_can_go_eit
         "Learned gaits against both frontiers on the held-out starts: "
         "[`wave_learning/table.md`](wave_learning/table.md)."
     ]
+
+
+def test_two_picks_of_one_kind_for_one_body_are_an_error_naming_them(tmp_path):
+    from snake_trl.studies.records import baseline_episodes
+
+    for kind, omega in (("efficient", 0.3), ("efficient", 0.46), ("omega", 0.5), ("omega", 0.6)):
+        data = {"kind": kind, "num_joints": 17, "omega": omega, "starts": 20}
+        data |= {"reset_noise": 0.05, "episodes": []}
+        (tmp_path / f"{kind}_{omega}.json").write_text(json.dumps(data))
+    with pytest.raises(
+        ValueError, match=r"2 optimized efficient gaits for 17 joints \(efficient_0.3"
+    ):
+        baseline_episodes(tmp_path, 20)
+    for path in tmp_path.glob("efficient_0.3.json"):
+        path.unlink()
+    out = baseline_episodes(tmp_path, 20)  # a sweep kind holds many gaits per body
+    assert len(out[("efficient", 17)]) == 1 and len(out[("omega", 17)]) == 2

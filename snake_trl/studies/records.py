@@ -141,11 +141,15 @@ def return_range(runs: list[Path], bins: int = 20) -> float:
     return float(mean.max() - mean.min())
 
 
+PICKED = {"hand": "hand-tuned", "efficient": "optimized efficient", "fastest": "optimized fastest"}
+"""The baseline kinds that are one chosen gait per body."""
+
+
 def baseline_episodes(folder: Path, starts: int) -> dict[tuple[str, int], list[dict]]:
     """``recipes/baselines.py``'s gaits played from `starts` starts (at the report's reset
     noise): {(kind, joints): [gait dict with its episodes]}, each kind's gaits by omega. Files of
     another start count or noise are left out, and one that does not parse with a warning;
-    two hand-tuned gaits for one body (a pick that changed) are an error naming them."""
+    two gaits of a `PICKED` kind for one body (a pick that changed) are an error naming them."""
 
     out: dict[tuple[str, int], list[dict]] = {}
     for path in sorted(Path(folder).glob("*.json")):
@@ -164,10 +168,10 @@ def baseline_episodes(folder: Path, starts: int) -> dict[tuple[str, int], list[d
             out.setdefault((data["kind"], data["num_joints"]), []).append(data)
     for (kind, n), gaits in out.items():
         gaits.sort(key=lambda g: g["omega"])
-        if kind == "hand" and len(gaits) > 1:
+        if kind in PICKED and len(gaits) > 1:
             names = ", ".join(g["file"] for g in gaits)
             raise ValueError(
-                f"{folder} holds {len(gaits)} hand-tuned gaits for {n} joints ({names}); "
+                f"{folder} holds {len(gaits)} {PICKED[kind]} gaits for {n} joints ({names}); "
                 "accepted: one (remove the files of the earlier pick)"
             )
     return out
