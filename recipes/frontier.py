@@ -31,12 +31,18 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
-from snake_trl.studies.frontier import FRONTIER_SPACE, ROUND, SPACE, hand_tuned_gait
+from snake_trl.studies.frontier import (
+    FRONTIER_SPACE,
+    ROUND,
+    SPACE,
+    earlier_trials,
+    frontier_readme,
+    hand_tuned_gait,
+)
 
 OUT = Path("artifacts/serpenoid/frontier")
 DATA = Path("envs/serpenoid_frontier.json")
@@ -59,31 +65,6 @@ def first_trials(num_joints: int) -> list[dict]:
                 {k: float(r[k]) for k in SPACE} for r in csv.DictReader(f) if r["phase"] == "grid"
             ]
     return [*grid, hand_tuned_gait(), *NAMED]
-
-
-def earlier_trials(storage, num_joints: int) -> list:
-    """The first search's trials (study ``frontier_nXX``, omega up to 2 rad/s) under
-    `FRONTIER_SPACE`, so that every trial keeps its number (one a kill left unfinished as a
-    failed one): they lie inside it, so the widened search goes on from them and replays none."""
-    import optuna
-    from optuna.distributions import FloatDistribution
-    from optuna.trial import TrialState
-
-    name = f"frontier_n{num_joints:02d}"
-    if name not in {s.study_name for s in storage.get_all_studies()}:
-        return []
-    space = {k: FloatDistribution(*FRONTIER_SPACE[k]) for k in FRONTIER_SPACE}
-    return [
-        optuna.trial.create_trial(
-            params=t.params,
-            distributions={k: space[k] for k in t.params},
-            state=t.state if t.state.is_finished() else TrialState.FAIL,
-            values=t.values if t.state == TrialState.COMPLETE else None,
-            user_attrs=t.user_attrs,
-            constraints=t.constraints,
-        )
-        for t in optuna.load_study(study_name=name, storage=storage).trials
-    ]
 
 
 def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
@@ -114,7 +95,7 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
     # The study starts from the first search's trials, or else from the earlier grid and the
     # named gaits; the stopping rule counts only the rounds after them. Each is one journal
     # entry, so a kill while they are written is finished on the next start.
-    earlier = earlier_trials(storage, num_joints)
+    earlier = earlier_trials(storage, f"frontier_n{num_joints:02d}")
     start = earlier or first_trials(num_joints)
     if "first" not in study.user_attrs:
         complete = sum(t.state.name == "COMPLETE" for t in earlier) if earlier else len(start)
@@ -156,7 +137,7 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
 def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path):
     from snake_trl.infra.files import write_json_atomic, write_text_atomic
     from snake_trl.sim.metrics import RESET_NOISE
-    from snake_trl.studies.frontier import NEAR, PATIENCE, TOLERANCE, near_front, pareto_front
+    from snake_trl.studies.frontier import frontier_entry
     from snake_trl.studies.plots import serpenoid_frontier_figure
 
     data = json.loads(path.read_text()) if path.is_file() else {}
@@ -164,75 +145,14 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
     for old in ("_space", "_near", "_stopping_rule"):  # now each joint count's own
         data.pop(old, None)
     data["_scored_over"] = f"{len(STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
-    rule = (
-        f"rounds of {ROUND} trials; stop once {PATIENCE} rounds in a row each lowered the "
-        f"front's cost of transport nowhere by {TOLERANCE:.0%} or more (the least cost of a gait "
-        "at least v fast at every v = 0.05, 0.10, ... m/s, and the interpolated front at every "
-        f"speed of its gaits) and raised its fastest speed by under {TOLERANCE:.0%}"
-    )
     for n, result in sorted(searches.items()):
         rows = result["rows"]
         lines = [",".join(rows[0])] + [",".join(str(r[k]) for k in rows[0]) for r in rows]
         write_text_atomic("\n".join(lines) + "\n", out / f"trials_n{n:02d}.csv")
-        feasible = [r for r in rows if r["reach_rate"] == 1.0]
-        front = pareto_front(feasible)
-        data[str(n)] = {
-            "trials": len(rows),
-            "feasible": len(feasible),
-            "space": FRONTIER_SPACE,
-            "stopping_rule": rule,
-            "converged": result["converged"],
-            "round_moves": [round(m, 4) if math.isfinite(m) else None for m in result["moves"]],
-            "front": front,
-            "near": near_front(feasible),
-            "near_rule": f"feasible trials within {NEAR:.0%} of the front's least cost at "
-            "their speed",
-        }
+        data[str(n)] = frontier_entry(rows, result["moves"])
     write_json_atomic(data, path)
     serpenoid_frontier_figure(data, out, out / "frontier.png")
-    write_text_atomic(readme(data, command), out / "README.md")
-
-
-def readme(data: dict, command: str) -> str:
-    """The folder's README: how it was made, and each joint count's search and front."""
-    from snake_trl.studies.frontier import frontier_cot
-
-    lines = [
-        "# The serpenoid speed-CoT frontier",
-        "",
-        f"Made by `{command}` (recipes/frontier.py says how; the optuna journals "
-        "`study_nXX.log` let it resume, and re-running it on a finished search only rewrites "
-        f"these outputs). Every gait is the mean over {data['_scored_over']}. The fronts are in "
-        "`envs/serpenoid_frontier.json` (`snake_trl.studies.frontier.load_frontier`) with the "
-        "trials near them (`near`, re-scored on the report's starts by `recipes/baselines.py`); "
-        "every trial is in `trials_nXX.csv`, the plot in `frontier.png`.",
-        "",
-    ]
-    for n in sorted(k for k in data if k.isdigit()):
-        e = data[n]
-        if "stopping_rule" in e:
-            space = ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in e["space"].items())
-            lines.append(
-                f"- {n} joints: searched over {space}; stopping rule: {e['stopping_rule']}; "
-                f"near: {e['near_rule']}."
-            )
-    lines += [
-        "",
-        "| joints | trials | reached from every start | rule met | last rounds' moves "
-        "| on the front | near it | CoT at 0.30 / 0.35 / 0.50 m/s |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for n in sorted(k for k in data if k.isdigit()):
-        e = data[n]
-        moves = e.get("round_moves", [])[-3:]
-        moves = ", ".join("inf" if m is None else f"{m:.1%}" for m in moves) or "-"
-        cots = " / ".join(f"{frontier_cot(v, e['front']):.3f}" for v in (0.30, 0.35, 0.50))
-        met = {True: "yes", False: "no"}.get(e.get("converged"), "-")
-        lines.append(
-            f"| {n} | {e['trials']} | {e['feasible']} | {met} | {moves} | {len(e['front'])} "
-            f"| {len(e.get('near', []))} | {cots} |"
-        )
-    return "\n".join(lines) + "\n"
+    write_text_atomic(frontier_readme(data, command), out / "README.md")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -242,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--joints", default="10,17", help="e.g. 10,17")
     parser.add_argument(
-        "--trials", type=int, default=600, help="at most this many finished trials per count"
+        "--trials", type=int, default=600, help="at most this many trials per count"
     )
     parser.add_argument("--seed", type=int, default=0, help="TPE's seed")
     parser.add_argument("--jobs", type=int, default=2, help="joint counts at once")
@@ -268,14 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     if searches:
         command = f"python recipes/frontier.py --joints {args.joints} --trials {args.trials}"
         write_outputs(searches, command + f" --seed {args.seed}", args.out, args.data)
-        for n, result in sorted(searches.items()):
-            front = json.loads(args.data.read_text())[str(n)]["front"]
-            speeds = f"{front[0]['speed_mps']:.2f}-{front[-1]['speed_mps']:.2f}" if front else "-"
-            rule = "the stopping rule holds" if result["converged"] else "NOT converged"
-            print(
-                f"n={n}: {len(result['rows'])} trials, {len(front)} on the front "
-                f"({speeds} m/s); {rule}"
-            )
+        data = json.loads(args.data.read_text())
+        for n in sorted(searches):
+            e = data[str(n)]
+            rule = "the stopping rule holds" if e["converged"] else "the stopping rule has not held"
+            print(f"n={n}: {e['trials']} trials, {len(e['front'])} on the front; {rule}")
     return 1 if failed else 0
 
 

@@ -10,7 +10,8 @@ preset plays it. One lucky episode does not choose a gait: the ``--top`` best tr
 kind, and the speed-CoT frontier's cheapest and fastest gaits where the count has a frontier,
 are played from the perturbed starts 20-24 (reset noise 0.05 rad; their episodes cached in
 ``artifacts/serpenoid/optimized/starts/``), and the pick is the one that reached from the most
-of them, then the cheapest (or fastest) on their mean (`choose`).
+of them, then the cheapest (or fastest) on their mean
+(`snake_trl.studies.frontier.choose_optimized`).
 
     python recipes/optimize_serpenoid.py --joints 5-18 --top 4
 
@@ -33,7 +34,7 @@ from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_text_atomic
-from snake_trl.studies.frontier import SPACE
+from snake_trl.studies.frontier import SPACE, choose_optimized
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = {
@@ -41,16 +42,7 @@ GRID = {
     "omega": [0.3, 0.7, 1.2, 2.0],
     "phase_offset": [0.3, 0.7, 1.2],
 }
-CHOSEN_OVER = (
-    "the mean over the perturbed starts 20-24 (reset noise 0.05 rad) of the best trials by one "
-    "straight-start episode, and of the speed-CoT frontier's cheapest and fastest gaits where "
-    "the count has one"
-)
 KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_power_w")
-CHOICE_STARTS = range(20, 25)
-"""The perturbed starts the gaits are chosen on: none of the frontier search's (0-4), so that
-the frontier's gaits are not judged on the starts they were found on, and none of the report's
-(0-19), on which the report plays the chosen ones."""
 
 
 def play(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
@@ -96,59 +88,6 @@ def optimize(num_joints: int, trials: int, seed: int) -> list[dict]:
 
     study.optimize(objective, n_trials=len(grid) + trials)
     return rows
-
-
-def choose(num_joints: int, rows: list[dict], top: int, cache: Path) -> dict:
-    """The two gaits of a joint count, chosen by their mean over the perturbed starts
-    `CHOICE_STARTS`, not by one episode from a straight start: of the `top` trials that reached
-    with the least energy per metre, the one that reached from the most starts, then with the
-    least mean cost of transport (``efficient``); of the `top` fastest, the one that reached from
-    the most starts, then in the least mean time (``fastest``). Where the joint count has a
-    speed-CoT frontier, its cheapest and its fastest gait inside `SPACE` are candidates too."""
-    from snake_trl.sim.config import SnakeConfig
-    from snake_trl.sim.keys import GAIT_PARAMETERS
-    from snake_trl.sim.metrics import summarize_starts
-    from snake_trl.studies.matched import gait_starts
-
-    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
-    reached = [r for r in rows if r["reached"]]
-    front = frontier_gaits(num_joints)
-    out = {}
-    for name, rank, metric, extra in (
-        ("efficient", "energy_per_m_j", "cost_of_transport", front[:1]),
-        ("fastest", "time_to_target_s", "time_to_target_s", front[-1:]),
-    ):
-        scored = []
-        for r in [*sorted(reached, key=lambda r: r[rank])[:top], *extra]:
-            gait = {k: r[k] for k in GAIT_PARAMETERS}
-            score = summarize_starts(gait_starts(config, gait, CHOICE_STARTS, cache))
-            scored.append(
-                {**gait, **score, "trial": r["trial"], "source": r.get("source", "search")}
-            )
-        if scored:
-            best = min(scored, key=lambda g: (-g["reach_rate"], g[metric]))
-            out[name] = best | {"candidates": len(scored), "chosen_over": CHOSEN_OVER}
-            if best["reach_rate"] < 1.0:
-                print(
-                    f"n={num_joints} {name}: no candidate reached from every choice start; "
-                    f"the pick reached from {best['reach_rate']:.0%}",
-                    flush=True,
-                )
-    return out
-
-
-def frontier_gaits(num_joints: int) -> list[dict]:
-    """The speed-CoT frontier's gaits of `num_joints` inside `SPACE` (omega within the agent's
-    2 rad/s), sorted by speed; none where it has no frontier. Its cheapest and its fastest are
-    candidates beside the search's own trials."""
-    from snake_trl.studies.frontier import load_frontier
-
-    try:
-        front = load_frontier(num_joints)
-    except ValueError:
-        return []
-    inside = [p for p in front if all(lo <= p[k] <= hi for k, (lo, hi) in SPACE.items())]
-    return [p | {"source": "frontier"} for p in inside]
 
 
 def run_count(num_joints: int, trials: int, seed: int, out: Path) -> Path:
@@ -206,7 +145,9 @@ def main(argv: list[str] | None = None):
     counts = [read_trials(path) for path in paths]
     with process_pool(args.jobs) as pool:
         cache = args.out / "starts"
-        futures = [pool.submit(choose, r[0]["num_joints"], r, args.top, cache) for r in counts]
+        futures = [
+            pool.submit(choose_optimized, r[0]["num_joints"], r, args.top, cache) for r in counts
+        ]
         for rows, future in zip(counts, futures, strict=True):
             n = rows[0]["num_joints"]
             try:

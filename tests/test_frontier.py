@@ -163,9 +163,7 @@ def test_the_serpenoid_fit_finds_a_wave_and_explains_none_of_noise():
 
 
 def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monkeypatch):
-    from snake_trl.recipes import optimize_serpenoid
-
-    from snake_trl.studies import matched
+    from snake_trl.studies import frontier, matched
 
     def trial(number, omega, energy, time, reached=True):
         gait = {"amplitude": 0.2, "omega": omega, "phase_offset": 0.4}
@@ -193,16 +191,16 @@ def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monk
     monkeypatch.setattr(matched, "gait_starts", gait_starts)
     rows = [trial(0, 0.3, 10.0, 40.0), trial(1, 0.4, 12.0, 30.0), trial(2, 1.8, 50.0, 10.0)]
     rows += [trial(3, 2.0, 55.0, 11.0), trial(4, 0.35, 5.0, 20.0, reached=False)]
-    picks = optimize_serpenoid.choose(5, rows, top=2, cache=None)  # 5 joints: no frontier
+    picks = frontier.choose_optimized(5, rows, top=2, cache=None)  # 5 joints: no frontier
     assert picks["efficient"]["omega"] == 0.4 and picks["efficient"]["reach_rate"] == 1.0
     assert picks["efficient"]["trial"] == 1 and picks["efficient"]["candidates"] == 2
     assert picks["fastest"]["omega"] == 2.0
-    assert optimize_serpenoid.choose(5, rows, top=1, cache=None)["efficient"]["omega"] == 0.3
+    assert frontier.choose_optimized(5, rows, top=1, cache=None)["efficient"]["omega"] == 0.3
     # where a frontier exists, its cheapest gait is a candidate too, and here the best
     over_starts[0.45] = (1.0, 0.065, 33.0)
     front = [trial(7, 0.45, math.nan, math.nan) | {"source": "frontier"}]
-    monkeypatch.setattr(optimize_serpenoid, "frontier_gaits", lambda n: front)
-    picks = optimize_serpenoid.choose(17, rows, top=2, cache=None)
+    monkeypatch.setattr(frontier, "frontier_gaits", lambda n: front)
+    picks = frontier.choose_optimized(17, rows, top=2, cache=None)
     assert picks["efficient"]["omega"] == 0.45 and picks["efficient"]["source"] == "frontier"
     assert picks["efficient"]["candidates"] == 3 and picks["fastest"]["omega"] == 2.0
 
@@ -280,12 +278,14 @@ def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp
 def test_a_search_killed_while_copying_the_first_one_finishes_the_copy(tmp_path, monkeypatch):
     import optuna
 
+    from snake_trl.studies.frontier import earlier_trials
+
     frontier = _flat_scores(monkeypatch)
     storage = _earlier_study(tmp_path / "study_n05.log")
     wide = optuna.create_study(
         study_name="frontier_n05_wide", storage=storage, directions=["maximize", "minimize"]
     )
-    wide.add_trials(frontier.earlier_trials(storage, 5)[:2])  # killed after two of five
+    wide.add_trials(earlier_trials(storage, "frontier_n05")[:2])  # killed after two of five
     result = frontier.search(5, 50, seed=0, out=tmp_path)
     assert [r["trial"] for r in result["rows"]] == [0, 2, 3, 5, 6, 7, 8]
     assert result["moves"] == [0.0, 0.0], "the rounds count from the copy's 3 finished trials"

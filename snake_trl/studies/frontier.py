@@ -40,6 +40,12 @@ FRONTIER_SPACE = {**SPACE, "omega": (0.1, 3.0)}
 best the equation can do, whatever the agent's action bounds; the first 300 trials, searched
 with omega up to 2 rad/s, put the fastest gaits at that edge."""
 ROUND, PATIENCE, TOLERANCE, RULE_STEP = 25, 2, 0.02, 0.05
+STOPPING_RULE = (
+    f"rounds of {ROUND} trials; stop once {PATIENCE} rounds in a row each lowered the front's "
+    f"cost of transport nowhere by {TOLERANCE:.0%} or more (the least cost of a gait at least v "
+    f"fast at every v = {RULE_STEP}, {2 * RULE_STEP:.2f}, ... m/s, and the interpolated front at "
+    f"every speed of its gaits) and raised its fastest speed by under {TOLERANCE:.0%}"
+)
 NEAR = 0.05
 """A feasible trial is near the front when its cost of transport is within this fraction of
 the least of the front's gaits at least as fast: on 5 starts it could be on the front of more."""
@@ -126,6 +132,67 @@ def pareto_front(points: Sequence[dict], x: str = "speed_mps", y: str = "cost_of
     return front[::-1]
 
 
+CHOICE_STARTS = range(20, 25)
+"""The perturbed starts the gaits are chosen on: none of the frontier search's (0-4), so that
+the frontier's gaits are not judged on the starts they were found on, and none of the report's
+(0-19), on which the report plays the chosen ones."""
+CHOSEN_OVER = (
+    "the mean over the perturbed starts 20-24 (reset noise 0.05 rad) of the best trials by one "
+    "straight-start episode, and of the speed-CoT frontier's cheapest and fastest gaits where "
+    "the count has one"
+)
+
+
+def choose_optimized(num_joints: int, rows: list[dict], top: int, cache) -> dict:
+    """``recipes/optimize_serpenoid.py``'s two gaits of a joint count, from its trials `rows`
+    (one straight-start episode each, with ``reached``, ``energy_per_m_j`` and the time), chosen
+    by their mean over the perturbed starts `CHOICE_STARTS`, not by that one episode: of the
+    `top` trials that reached with the least energy per metre, the one that reached from the
+    most starts, then with the least mean cost of transport (``efficient``); of the `top`
+    fastest, the one that reached from the most starts, then in the least mean time
+    (``fastest``). Where the joint count has a speed-CoT frontier, its cheapest and its fastest
+    gait inside `SPACE` are candidates too. Episodes are cached in `cache`."""
+    from snake_trl.studies.matched import gait_starts
+
+    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
+    reached = [r for r in rows if r["reached"]]
+    front = frontier_gaits(num_joints)
+    out = {}
+    for name, rank, metric, extra in (
+        ("efficient", "energy_per_m_j", "cost_of_transport", front[:1]),
+        ("fastest", "time_to_target_s", "time_to_target_s", front[-1:]),
+    ):
+        scored = []
+        for r in [*sorted(reached, key=lambda r: r[rank])[:top], *extra]:
+            gait = {k: r[k] for k in GAIT_PARAMETERS}
+            score = summarize_starts(gait_starts(config, gait, CHOICE_STARTS, cache))
+            scored.append(
+                {**gait, **score, "trial": r["trial"], "source": r.get("source", "search")}
+            )
+        if scored:
+            best = min(scored, key=lambda g: (-g["reach_rate"], g[metric]))
+            out[name] = best | {"candidates": len(scored), "chosen_over": CHOSEN_OVER}
+            if best["reach_rate"] < 1.0:
+                print(
+                    f"n={num_joints} {name}: no candidate reached from every choice start; "
+                    f"the pick reached from {best['reach_rate']:.0%}",
+                    flush=True,
+                )
+    return out
+
+
+def frontier_gaits(num_joints: int) -> list[dict]:
+    """The speed-CoT frontier's gaits of `num_joints` inside `SPACE` (omega within the agent's
+    2 rad/s), sorted by speed; none where it has no frontier. Its cheapest and its fastest are
+    candidates beside the search's own trials."""
+    try:
+        front = load_frontier(num_joints)
+    except ValueError:
+        return []
+    inside = [p for p in front if all(lo <= p[k] <= hi for k, (lo, hi) in SPACE.items())]
+    return [p | {"source": "frontier"} for p in inside]
+
+
 def _least_cost(front: Sequence[dict], speed: float) -> float:
     """The front's staircase: the least cost of transport of its gaits at least `speed` fast."""
     return min((p["cost_of_transport"] for p in front if p["speed_mps"] >= speed), default=math.inf)
@@ -174,6 +241,24 @@ def round_moves(rows: Sequence[dict], first: int = 0, size: int = ROUND) -> list
     return moves
 
 
+def frontier_entry(rows: Sequence[dict], moves: Sequence[float]) -> dict:
+    """A joint count's entry in ``envs/serpenoid_frontier.json`` from its finished trials
+    `rows` and its rounds' `moves`: the search (space, rule, whether it held), the front of the
+    feasible trials and the trials near it."""
+    feasible = [r for r in rows if r["reach_rate"] == 1.0]
+    return {
+        "trials": len(rows),
+        "feasible": len(feasible),
+        "space": FRONTIER_SPACE,
+        "stopping_rule": STOPPING_RULE,
+        "converged": search_converged(moves),
+        "round_moves": [round(m, 4) if math.isfinite(m) else None for m in moves],
+        "front": pareto_front(feasible),
+        "near": near_front(feasible),
+        "near_rule": f"feasible trials within {NEAR:.0%} of the front's least cost at their speed",
+    }
+
+
 def search_converged(moves: Sequence[float]) -> bool:
     """The stopping rule: the last `PATIENCE` rounds each moved the front by under `TOLERANCE`."""
     return len(moves) >= PATIENCE and all(m < TOLERANCE for m in moves[-PATIENCE:])
@@ -219,3 +304,69 @@ def frontier_cot(speed: float, front: Sequence[dict]) -> float:
     if not speeds or not speeds[0] <= speed <= speeds[-1]:
         return math.nan
     return float(np.interp(speed, speeds, [p["cost_of_transport"] for p in front]))
+
+
+def earlier_trials(storage, name: str) -> list:
+    """The trials of the optuna study `name` in `storage` (``recipes/frontier.py``'s first
+    search, ``frontier_nXX``, omega up to 2 rad/s) under `FRONTIER_SPACE`, each keeping its
+    number (one a kill left unfinished becomes a failed one): they lie inside it, so the
+    widened search goes on from them and replays none. Empty if there is no such study."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import TrialState
+
+    if name not in {s.study_name for s in storage.get_all_studies()}:
+        return []
+    space = {k: FloatDistribution(*FRONTIER_SPACE[k]) for k in FRONTIER_SPACE}
+    return [
+        optuna.trial.create_trial(
+            params=t.params,
+            distributions={k: space[k] for k in t.params},
+            state=t.state if t.state.is_finished() else TrialState.FAIL,
+            values=t.values if t.state == TrialState.COMPLETE else None,
+            user_attrs=t.user_attrs,
+            constraints=t.constraints,
+        )
+        for t in optuna.load_study(study_name=name, storage=storage).trials
+    ]
+
+
+def frontier_readme(data: dict, command: str) -> str:
+    """``artifacts/serpenoid/frontier/README.md`` from the frontier file `data`: how it was
+    made, and each joint count's search and front."""
+    lines = [
+        "# The serpenoid speed-CoT frontier",
+        "",
+        f"Made by `{command}` (recipes/frontier.py says how; the optuna journals "
+        "`study_nXX.log` let it resume, and re-running it on a finished search only rewrites "
+        f"these outputs). Every gait is the mean over {data['_scored_over']}. The fronts are in "
+        "`envs/serpenoid_frontier.json` (`snake_trl.studies.frontier.load_frontier`) with the "
+        "trials near them (`near`, re-scored on the report's starts by `recipes/baselines.py`); "
+        "every trial is in `trials_nXX.csv`, the plot in `frontier.png`.",
+        "",
+    ]
+    for n in sorted(k for k in data if k.isdigit()):
+        e = data[n]
+        if "stopping_rule" in e:
+            space = ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in e["space"].items())
+            lines.append(
+                f"- {n} joints: searched over {space}; stopping rule: {e['stopping_rule']}; "
+                f"near: {e['near_rule']}."
+            )
+    lines += [
+        "",
+        "| joints | trials | reached from every start | rule met | last rounds' moves "
+        "| on the front | near it | CoT at 0.30 / 0.35 / 0.50 m/s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for n in sorted(k for k in data if k.isdigit()):
+        e = data[n]
+        moves = e.get("round_moves", [])[-3:]
+        moves = ", ".join("inf" if m is None else f"{m:.1%}" for m in moves) or "-"
+        cots = " / ".join(f"{frontier_cot(v, e['front']):.3f}" for v in (0.30, 0.35, 0.50))
+        met = {True: "yes", False: "no"}.get(e.get("converged"), "-")
+        lines.append(
+            f"| {n} | {e['trials']} | {e['feasible']} | {met} | {moves} | {len(e['front'])} "
+            f"| {len(e.get('near', []))} | {cots} |"
+        )
+    return "\n".join(lines) + "\n"
