@@ -33,7 +33,7 @@ def test_the_readme_quotes_the_committed_results():
     """Every number of the README's results section is read from the artifacts here."""
     import json
 
-    from snake_trl.studies.frontier import frontier_cot, load_frontier
+    from snake_trl.studies.frontier import frontier_cot, load_near_frontier
     from snake_trl.studies.matched import fmt
     from snake_trl.studies.records import baseline_episodes, rescored_front
 
@@ -44,14 +44,14 @@ def test_the_readme_quotes_the_committed_results():
     matched = json.loads((README.parent / "artifacts/wave_learning/summary.json").read_text())
     held_out = matched["configurations"]["residual_v035/ppo_snake__energy_residual_v035"]
     held_out = held_out["held_out"]
-    searched = load_frontier(17)
+    searched = load_near_frontier(17)
     front = rescored_front(baseline_episodes(README.parent / "artifacts/baselines/gaits", 20))
     quoted = [
         f"{hand['time_to_target_s']:.2f} s",
         *(fmt(held_out[k], 2) for k in ("time_to_target_s", "mean_abs_power_w")),
         *(fmt(held_out[k], 3) for k in ("time_ratio", "power_ratio", "cot_ratio_serpenoid")),
         *(f"{frontier_cot(v, front):.3f}" for v in (0.30, 0.35, 0.50)),
-        f"keeps {len(front)} of its {len(searched)} gaits",
+        f"keep {len(front)} of its {len(searched)} gaits",
     ]
     flowed = " ".join(results.split())  # a number may wrap at the line's end
     for number in quoted:
