@@ -414,6 +414,20 @@ def test_the_report_sets_each_wave_frontier_point_against_the_serpenoid_frontier
     assert "| outside its speeds | – |" in rows[2]
 
 
+def test_the_report_says_whether_another_body_s_serpenoid_search_met_its_rule(monkeypatch):
+    from snake_trl.studies import tables
+    from snake_trl.studies.records import Study
+
+    front = [{"speed_mps": 0.3, "cost_of_transport": 0.08}]
+    study = Study({}, {}, front=front, other_wave_fronts={10: ([], front)})
+    for converged, said in ((True, "its search met its stopping rule"), (False, "stopped at 600")):
+        monkeypatch.setattr(
+            tables, "frontier_data", lambda c=converged: {"10": {"converged": c, "trials": 600}}
+        )
+        (note,) = [line for line in tables.wave_frontier_section(study) if "On 10" in line]
+        assert said in note
+
+
 def test_a_replay_check_sees_a_moved_episode_and_its_effect_on_the_mean():
     from snake_trl.recipes.replay_check import compare_run
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.studies.frontier import frontier_cot
+from snake_trl.studies.frontier import frontier_cot, frontier_data
 from snake_trl.studies.matched import front_ratio
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import Study, frontier_ratios, values
@@ -124,11 +124,18 @@ def wave_frontier_section(study: Study) -> list[str]:
             )
         lines += ["", *learned_below_wave(study.matched), ""]
     for n, (wave, serpenoid_front) in sorted(study.other_wave_fronts.items()):
+        searched = frontier_data().get(str(n), {})
+        rule = (
+            "its search met its stopping rule"
+            if searched.get("converged")
+            else f"its search stopped at {searched.get('trials')} trials before its stopping "
+            "rule held, so it may still lie above the best serpenoid"
+        )
         lines += [
             f"On {n} joints the serpenoid frontier was scored over the search starts 0-4 only "
-            "(`envs/serpenoid_frontier.json`), so each wave point is set against it on those "
-            "starts, on which both were chosen (each optimistic by the same kind of selection); "
-            "the wave point's scores on the report's and the held-out starts follow:",
+            f"(`envs/serpenoid_frontier.json`; {rule}), so each wave point is set against it "
+            "on those starts, on which both were chosen (each optimistic by the same kind of "
+            "selection); the wave point's scores on the report's and the held-out starts follow:",
             "",
             "| target (m/s) | search | speed (m/s), starts 0-4 | CoT, starts 0-4 "
             "| serpenoid frontier's CoT there | ratio | CoT, starts 0-19 | CoT, held out |",
