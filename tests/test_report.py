@@ -420,10 +420,13 @@ def test_the_report_says_whether_another_body_s_serpenoid_search_met_its_rule(mo
 
     front = [{"speed_mps": 0.3, "cost_of_transport": 0.08}]
     study = Study({}, {}, front=front, other_wave_fronts={10: ([], front)})
-    for converged, said in ((True, "its search met its stopping rule"), (False, "stopped at 600")):
-        monkeypatch.setattr(
-            tables, "frontier_data", lambda c=converged: {"10": {"converged": c, "trials": 600}}
-        )
+    for converged, said in (
+        (True, "its search met its stopping rule"),
+        (False, "stopped at its trial cap (600 finished trials)"),
+        (None, "searched without a stopping rule"),  # a frontier file from before the rule
+    ):
+        entry = {"trials": 600} if converged is None else {"converged": converged, "trials": 600}
+        monkeypatch.setattr(tables, "frontier_data", lambda e=entry: {"10": e})
         (note,) = [line for line in tables.wave_frontier_section(study) if "On 10" in line]
         assert said in note
 

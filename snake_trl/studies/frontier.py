@@ -10,6 +10,9 @@ faster, or cheaper per metre, than any other. `frontier_cot` interpolates its co
 at a given speed, the matched-speed baseline for a learned gait. ``recipes/frontier.py`` finds
 it and writes ``envs/serpenoid_frontier.json``.
 
+The optimized serpenoid of each joint count (``recipes/optimize_serpenoid.py``) is chosen here
+too, by its mean over perturbed starts no other choice uses (`choose_optimized`).
+
 Stopping rule (`round_moves`, `search_converged`): the search runs in rounds of `ROUND` trials
 and stops once `PATIENCE` rounds in a row have each moved the front by less than `TOLERANCE`:
 its cost of transport fell nowhere by that much (relative), neither the least cost of a gait
@@ -137,9 +140,9 @@ CHOICE_STARTS = range(20, 25)
 the frontier's gaits are not judged on the starts they were found on, and none of the report's
 (0-19), on which the report plays the chosen ones."""
 CHOSEN_OVER = (
-    "the mean over the perturbed starts 20-24 (reset noise 0.05 rad) of the best trials by one "
-    "straight-start episode, and of the speed-CoT frontier's cheapest and fastest gaits where "
-    "the count has one"
+    f"the mean over the perturbed starts {CHOICE_STARTS[0]}-{CHOICE_STARTS[-1]} (reset noise "
+    f"{RESET_NOISE} rad) of the best trials by one straight-start episode, and of the "
+    "speed-CoT frontier's cheapest and fastest gaits where the count has one"
 )
 
 
@@ -265,8 +268,8 @@ def search_converged(moves: Sequence[float]) -> bool:
 
 
 def frontier_data() -> dict:
-    """``envs/serpenoid_frontier.json``: per joint count its search (trials, whether the stopping
-    rule held, each round's move), front and near trials; the space and the rule."""
+    """``envs/serpenoid_frontier.json``: per joint count its search (space, rule, trials,
+    whether the rule held, each round's move), its front and the trials near it."""
     from snake_trl.sim.presets import _preset_folder
 
     return json.loads(_preset_folder().joinpath("serpenoid_frontier.json").read_text())
@@ -341,7 +344,8 @@ def frontier_readme(data: dict, command: str) -> str:
         "`study_nXX.log` let it resume, and re-running it on a finished search only rewrites "
         f"these outputs). Every gait is the mean over {data['_scored_over']}. The fronts are in "
         "`envs/serpenoid_frontier.json` (`snake_trl.studies.frontier.load_frontier`) with the "
-        "trials near them (`near`, re-scored on the report's starts by `recipes/baselines.py`); "
+        "trials near them (`near`; `recipes/baselines.py` re-scores the 17-joint ones on the "
+        "report's starts); "
         "every trial is in `trials_nXX.csv`, the plot in `frontier.png`.",
         "",
     ]

@@ -125,12 +125,11 @@ def wave_frontier_section(study: Study) -> list[str]:
         lines += ["", *learned_below_wave(study.matched), ""]
     for n, (wave, serpenoid_front) in sorted(study.other_wave_fronts.items()):
         searched = frontier_data().get(str(n), {})
-        rule = (
-            "its search met its stopping rule"
-            if searched.get("converged")
-            else f"its search stopped at {searched.get('trials')} trials before its stopping "
-            "rule held, so it may still lie above the best serpenoid"
-        )
+        rule = {
+            True: "its search met its stopping rule",
+            False: f"its search stopped at its trial cap ({searched.get('trials')} finished "
+            "trials) before its stopping rule held, so it may still lie above the best serpenoid",
+        }.get(searched.get("converged"), "searched without a stopping rule")
         lines += [
             f"On {n} joints the serpenoid frontier was scored over the search starts 0-4 only "
             f"(`envs/serpenoid_frontier.json`; {rule}), so each wave point is set against it "
