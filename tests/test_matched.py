@@ -182,7 +182,7 @@ def test_the_serpenoid_references_come_from_the_front_re_scored_on_the_selection
     ]
     monkeypatch.setattr(records, "load_near_frontier", lambda n: near)
     monkeypatch.setattr(matched, "baseline_episodes", lambda *a: played)
-    monkeypatch.setattr(matched, "load_frontier", lambda n: searched)
+    monkeypatch.setattr(records, "load_frontier", lambda n: searched)
     monkeypatch.setattr(matched, "load_wave_frontier", lambda n: [])
     monkeypatch.setattr(
         matched,

@@ -23,11 +23,11 @@ from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
-from snake_trl.studies.frontier import frontier_cot, load_frontier
+from snake_trl.studies.frontier import frontier_cot
 from snake_trl.studies.matched import configurations, gait_starts
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.plots import energy_frontier_figure, learning_curves
-from snake_trl.studies.records import baseline_episodes, rescored_front
+from snake_trl.studies.records import baseline_episodes, reference_front
 from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import fmt_ci, mean_ci
 
@@ -207,7 +207,7 @@ def run_study(
         )
     hand_gait = gaits[("hand", 17)][0]
     hand = {k: hand_gait[k] for k in GAIT_PARAMETERS} | summarize_starts(hand_gait["episodes"])
-    front = rescored_front(gaits) or load_frontier(17)
+    front, _ = reference_front(gaits, 17)
     rows, scores, summaries, played = [], [], {}, {}
     configs = configurations(sweeps)
     for name, runs in configs.items():

@@ -35,9 +35,9 @@ from snake_trl.sim.metrics import (
     RESET_NOISE,
     SPEED_TOLERANCE,  # a seed this near a frontier's end takes that end
 )
-from snake_trl.studies.frontier import load_frontier, serpenoid_starts
+from snake_trl.studies.frontier import serpenoid_starts
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
-from snake_trl.studies.records import baseline_episodes, rescored_front
+from snake_trl.studies.records import baseline_episodes, reference_front
 from snake_trl.studies.stats import mean_ci
 from snake_trl.studies.wave import load_wave_frontier
 from snake_trl.train.evolution import EIGHT_GAINS
@@ -293,8 +293,7 @@ def references(config, speeds, cache):
         tuple(g[k] for k in GAIT_PARAMETERS): g["episodes"]
         for g in [hand, *played.get(("frontier", config.num_joints), [])]
     }
-    front = rescored_front(played, config.num_joints) or load_frontier(config.num_joints)
-    serpenoid = bracket(front, speeds)
+    serpenoid = bracket(reference_front(played, config.num_joints)[0], speeds)
     wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
     gaits = {"hand": [{k: hand[k] for k in GAIT_PARAMETERS}], "serpenoid": serpenoid, "wave": wave}
 

@@ -22,12 +22,7 @@ from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
-from snake_trl.studies.frontier import (
-    frontier_cot,
-    load_frontier,
-    load_near_frontier,
-    pareto_front,
-)
+from snake_trl.studies.frontier import frontier_cot, load_frontier, load_near_frontier, pareto_front
 from snake_trl.studies.gaitfit import constant_returns, gait_fit, run_fit
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
@@ -261,9 +256,7 @@ def load_study(
         if len(bodies) == 1 and envs[0].get("action_mode") == "omega":
             study.constant[label] = constant_returns(SnakeConfig(**envs[0]), cache)
     study.baselines = baseline_episodes(Path(baselines) / "gaits", starts)
-    study.front = rescored_front(study.baselines)
-    study.rescored = bool(study.front)
-    study.front = study.front or load_frontier(PAPER_JOINTS)
+    study.front, study.rescored = reference_front(study.baselines)
     if ("hand", PAPER_JOINTS) in study.baselines:
         hand = {k: study.hand[k] for k in GAIT_PARAMETERS}
         study.hand_fit = gait_fit(SnakeConfig.from_preset("paper"), hand, cache)
@@ -344,6 +337,14 @@ def rescored_front(
         if s["reach_rate"] == 1.0:
             points.append({k: g[k] for k in GAIT_PARAMETERS} | s | {"episodes": g["episodes"]})
     return pareto_front(points)
+
+
+def reference_front(baselines: dict, num_joints: int = PAPER_JOINTS) -> tuple[list[dict], bool]:
+    """The serpenoid frontier a learned gait is set against, and whether it is the re-scored
+    one: the front found again over the report's starts (`rescored_front`) where every gait
+    near it was re-scored, else the searched one (`load_frontier`)."""
+    front = rescored_front(baselines, num_joints)
+    return (front, True) if front else (load_frontier(num_joints), False)
 
 
 def values(episodes_or_records: list[dict], key: str) -> list[float]:
