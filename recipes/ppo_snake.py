@@ -127,6 +127,7 @@ def main(argv: list[str]) -> None:
         cfg.env.num_workers,
         start_frames=trainer.frames,
         num_envs=cfg.env.num_envs,
+        policy_lag=cfg.collector.policy_lag,
     )
 
     # The PPO update: epochs of clipped-surrogate minibatch steps, advantages recomputed

@@ -131,6 +131,7 @@ def main(argv: list[str]) -> None:
         cfg.env.num_workers,
         start_frames=trainer.frames,
         num_envs=cfg.env.num_envs,
+        policy_lag=cfg.collector.policy_lag,
     )
 
     # The TRPO update: one trust-region policy step, then the critic fitted on the batch

@@ -52,6 +52,13 @@ PPO, TRPO = recipe("ppo_snake"), recipe("trpo_snake")
         (PPO, "env.num_workers=abc", "could not be converted to Integer"),
         (PPO, "eval.episodes=0", "eval.episodes=0"),
         (PPO, "collector.frames_per_batch=-1", "collector.frames_per_batch=-1"),
+        (PPO, "collector.policy_lag=2", "collector.policy_lag=2 is out of range; accepted: an "),
+        (
+            TRPO,
+            ["collector.policy_lag=1", "env.num_workers=1"],
+            "collector.policy_lag=1 needs collector worker processes to collect during the "
+            "update; env.num_workers=1, accepted: >= 2",
+        ),
         (PPO, "logger.backend=nope", "logger.backend='nope' is not known"),
         (TRPO, "loss.gamma=1.5", "loss.gamma=1.5 is out of range"),
         (
@@ -67,7 +74,7 @@ PPO, TRPO = recipe("ppo_snake"), recipe("trpo_snake")
 )
 def test_every_numeric_field_has_its_range(schema, arg, message):
     with pytest.raises(ConfigError, match=re.escape(message)):
-        parse_config(schema, [arg])
+        parse_config(schema, arg if isinstance(arg, list) else [arg])
 
 
 @pytest.mark.parametrize(

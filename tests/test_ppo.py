@@ -429,3 +429,52 @@ def test_the_speed_constrained_objective_trains_logs_and_resumes_its_multiplier(
     branch = f"logger.run_dir={tmp_path / 'branch'}"
     proc = run_recipe(f"resume={tiny_run / 'last.pt'}", *args, branch, check=False)
     assert proc.returncode == 2 and "holds no objective state" in proc.stderr
+
+
+class _Recorder:
+    """A stand-in collector: each batch is a rollout of the weights last sent to it."""
+
+    def __init__(self, actor, batches: int):
+        from snake_trl import SnakeEnv
+
+        self.actor, self.batches, self.sent, self.used = actor, batches, [], []
+        self.env = SnakeEnv(num_joints=5, num_envs=2, seed=0)
+        self.policy = make_models(self.env.config)[0]
+
+    def update_policy_weights_(self, weights=None):
+        weights = TensorDict.from_module(self.actor) if weights is None else weights
+        self.sent.append(weights.clone())
+        weights.to_module(self.policy)
+
+    def __iter__(self):
+        for _ in range(self.batches):
+            self.used.append(TensorDict.from_module(self.policy).clone())
+            yield self.env.rollout(4, self.policy)
+
+
+@pytest.mark.parametrize("lag", [0, 1])
+def test_a_lag_of_one_collects_each_batch_with_the_weights_from_before_the_last_update(lag):
+    from snake_trl.train.collection import Batches
+
+    actor = make_models(SnakeConfig(num_joints=5))[0]
+    collector = _Recorder(actor, batches=4)
+    collector.update_policy_weights_()  # what the collector's workers start from
+    batches, after = Batches(collector, actor, policy_lag=lag), []
+    for data in batches:
+        if lag:  # the batch's log-probs are the actor's about to learn from it
+            with torch.no_grad():
+                mine = actor.get_dist(data).log_prob(data["action"])
+            torch.testing.assert_close(data["action_log_prob"], mine, rtol=0, atol=0)
+        with torch.no_grad():  # "the update"
+            for p in actor.parameters():
+                p.add_(1.0)
+        after.append(TensorDict.from_module(actor).clone())
+    batches.close()
+    start = TensorDict.from_module(make_models(SnakeConfig(num_joints=5))[0])
+    # batch k is collected by the weights after update k - 1 - lag (the start before any)
+    for k, used in enumerate(collector.used):
+        expected = after[k - 1 - lag] if k - 1 - lag >= 0 else collector.sent[0]
+        assert (used == expected).all(), k
+    assert not (collector.used[-1] == start).all()
+    with pytest.raises(ValueError, match="policy_lag=2; accepted: 0 or 1"):
+        Batches(collector, actor, policy_lag=2)

@@ -91,6 +91,27 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     assert config_differences(saved, restored, ("resume", "logger.run_dir")) == []
 
 
+@pytest.mark.slow
+def test_a_run_that_collects_during_its_update_resumes_bit_identical(tmp_path):
+    """With collector.policy_lag=1 the batch in flight at a checkpoint is collected again, on
+    resume, by the weights it was collected with (the checkpoint's ``lagged_actor``)."""
+    lag = ["collector.policy_lag=1", *ALIGNED]
+    straight, split, synced = tmp_path / "straight", tmp_path / "split", tmp_path / "synced"
+    run_script("ppo_snake.py", *lag, "collector.total_frames=512", f"logger.run_dir={straight}")
+    run_script("ppo_snake.py", *lag, "collector.total_frames=256", f"logger.run_dir={split}")
+    assert "lagged_actor" in load_checkpoint(split / "last.pt")
+    run_script("ppo_snake.py", f"resume={split / 'last.pt'}", "collector.total_frames=512")
+    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=512", f"logger.run_dir={synced}")
+    a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
+    for key, value in a["actor"].items():
+        assert torch.equal(value, b["actor"][key]), key
+    loss = [read_scalar(d, "losses/loss_critic") for d in (straight, split, synced)]
+    np.testing.assert_array_equal(loss[0], loss[1])
+    # the lag is real: from the second batch on, the updates see other data than without it
+    np.testing.assert_array_equal(loss[0][:1], loss[2][:1])
+    assert not np.array_equal(loss[0][1:], loss[2][1:])
+
+
 def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):
     """Start ppo_snake.py into `run_dir`, send `sig` `delay` seconds after its first
     ``last.pt``; (the process, its stdout, its stderr, seconds from the signal to its end)."""

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import signal
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
@@ -80,6 +83,7 @@ def make_collector(
     num_workers: int = 1,
     start_frames: int = 0,
     num_envs: int | None = None,
+    policy_lag: int = 0,
 ) -> Collector:
     """A TorchRL `Collector` that runs `actor` on `make_env(config)` for `total_frames` frames.
 
@@ -90,7 +94,9 @@ def make_collector(
     num_envs, T)`` batch, so no env step waits on a message between processes. TorchRL seeds
     each worker's env and torch RNG from `seed`; on top of that `_BatchSeed` reseeds every
     worker's RNG before each batch, so a run resumed at `start_frames` samples the same
-    exploration noise as one that never stopped.
+    exploration noise as one that never stopped. With ``policy_lag=1`` (see `Batches`), the
+    workers keep a private copy of the actor's weights that changes only when the trainer sends
+    it, between two batches.
     """
     if num_workers == 1:
         return Collector(
@@ -110,12 +116,71 @@ def make_collector(
         cat_results="stack",
         pre_collect_hook=_BatchSeed(seed, start_frames // frames_per_batch),
         auto_register_policy_transforms=False,
-        # The workers wait while the policy updates (sync), so reading its weights in place is
-        # safe; said explicitly, it is also TorchRL 0.15's behaviour without its FutureWarning.
-        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=False)},
+        # Without a lag the workers wait while the policy updates, so reading its weights in
+        # place is safe (TorchRL 0.15's behaviour, said without its FutureWarning); with one
+        # they collect during the update, from a private copy.
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=policy_lag > 0)},
     )
     collector.set_seed(seed)
     return collector
+
+
+class Batches:
+    """The collector's batches, with the actor's weights sent to its workers between two of them.
+
+    ``policy_lag=0``: the workers wait while the update runs; each batch is collected by the
+    weights of the update before it (TorchRL's synchronous collector, as it is).
+
+    ``policy_lag=1``: batch k+1 is collected, in a thread of this process driving the worker
+    processes, while the update runs on batch k, so no core waits for the update. Batch k+1 is
+    then collected by the weights from before the update on batch k: one update behind, as in
+    APPO and IMPALA. The weights are sent only while the workers wait for their next batch, so
+    the lag is exactly one update and a run stays deterministic. Before its update each lagged
+    batch gets the action log-probabilities of the actor about to learn from it (the update's
+    starting, "proximal" policy: PPO's ratio and clip are taken around it, as TRPO's trust
+    region already is); the lagged policy's own log-probabilities are not used as an importance
+    weight. `lagged` is the actor that collects the batch in flight: a checkpoint keeps its
+    weights (``lagged_actor``), so a resumed run collects that batch again with them.
+    """
+
+    def __init__(self, collector, actor, policy_lag: int = 0, lagged: dict | None = None):
+        if policy_lag not in (0, 1):
+            raise ValueError(f"policy_lag={policy_lag!r}; accepted: 0 or 1")
+        self.collector, self.actor, self.policy_lag = collector, actor, policy_lag
+        self.lagged = copy.deepcopy(actor)
+        if lagged is not None:
+            self.lagged.load_state_dict(lagged)
+        self._pool, self._pending = None, None
+
+    def _collect(self, batches):
+        """Send the lagged actor's weights, then collect the next batch in the thread."""
+        self.collector.update_policy_weights_(TensorDict.from_module(self.lagged))
+        self._pending = self._pool.submit(next, batches, None)
+
+    def __iter__(self):
+        batches = iter(self.collector)
+        if self.policy_lag == 0:
+            for data in batches:
+                yield data
+                self.collector.update_policy_weights_()
+            return
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="collect")
+        self._collect(batches)
+        while (data := self._pending.result()) is not None:
+            # The update on the batch before is done: the next batch is collected by its result
+            self.lagged.load_state_dict(self.actor.state_dict())
+            self._collect(batches)
+            with torch.no_grad():
+                dist = self.actor.get_dist(data)
+                data[self.actor.log_prob_key] = dist.log_prob(data["action"])
+            yield data
+
+    def close(self):
+        """Wait for the batch in flight (its frames are collected again on resume)."""
+        if self._pool is not None:
+            if self._pending is not None:
+                self._pending.exception()  # a failed batch was already raised, or is moot
+            self._pool.shutdown()
 
 
 class _BatchSeed:

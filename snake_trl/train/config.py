@@ -58,11 +58,16 @@ class CollectorConfig:
     """Environment steps to train for, summed over workers; rounded up to whole batches."""
     frames_per_batch: int = 2000
     """Steps per collector batch (split evenly across workers)."""
+    policy_lag: int = 0
+    """Updates the collecting policy is behind: 0 (the workers wait for each update) or 1 (the
+    next batch is collected during the update, `snake_trl.train.collection.Batches`; needs
+    env.num_workers >= 2)."""
 
     def __post_init__(self):
         # torch counts frames in int64; 1e12 frames would take decades on any machine
         check("collector.total_frames", self.total_frames, 1, MAX_FRAMES, integer=True)
         check("collector.frames_per_batch", self.frames_per_batch, 1, MAX_FRAMES, integer=True)
+        check("collector.policy_lag", self.policy_lag, 0, 1, integer=True)
 
     def round_up(self):
         """Round ``total_frames`` up to whole batches, as TorchRL's collector would: the saved
@@ -174,6 +179,12 @@ class RecipeConfig:
             self.env.num_workers,
             self.env.num_envs,
         )
+        if self.collector.policy_lag and workers < 2:
+            raise ConfigError(
+                f"collector.policy_lag={self.collector.policy_lag} needs collector worker "
+                f"processes to collect during the update; env.num_workers={workers}, accepted: "
+                ">= 2 (or collector.policy_lag=0)"
+            )
         if batch % (workers * envs):
             raise ConfigError(
                 f"collector.frames_per_batch={batch} does not split evenly over "

@@ -32,6 +32,7 @@ from snake_trl.train.checkpoints import (
     save_atomic,
 )
 from snake_trl.train.collection import (
+    Batches,
     env_config,
     episode_records,
     make_collector,
@@ -111,6 +112,7 @@ class Trainer:
         self.recipe, self.cfg, self.snake = recipe, cfg, snake
         self.models, self.actor, self.state = models, models["actor"], state
         self.frames, self.best_score, self._rng_state = 0, -float("inf"), None
+        self._lagged, self._batches = None, None
         if checkpoint is not None:
             if "state" not in checkpoint:
                 raise ConfigError(
@@ -129,6 +131,7 @@ class Trainer:
             for name, obj in state.items():
                 obj.load_state_dict(checkpoint["state"][name])
             self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
+            self._lagged = checkpoint.get("lagged_actor")  # the weights of the batch in flight
             self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
         if self.frames > cfg.collector.total_frames:  # equal: stopped in its final evaluation
             raise ConfigError(
@@ -155,6 +158,7 @@ class Trainer:
         return self.cfg.collector.total_frames - self.frames
 
     def checkpoint(self, name: str):
+        lagged = self._batches.lagged if self._batches and self._batches.policy_lag else None
         self.run.save(
             name,
             {
@@ -165,6 +169,7 @@ class Trainer:
                 **{name: model.state_dict() for name, model in self.models.items()},
                 "state": {k: obj.state_dict() for k, obj in self.state.items()},
                 "rng": torch.get_rng_state(),
+                **({} if lagged is None else {"lagged_actor": lagged.state_dict()}),
             },
         )
 
@@ -189,8 +194,10 @@ class Trainer:
             torch.set_rng_state(self._rng_state)
         stop = _StopRequest()
         start = time.perf_counter()
+        lag = getattr(cfg.collector, "policy_lag", 0)
+        self._batches = batches = Batches(collector, self.actor, lag, self._lagged)
         try:
-            for data in collector:
+            for data in batches:
                 collected = time.perf_counter()
                 before, self.frames = self.frames, self.frames + data.numel()
                 episodes = episode_records(data, self.snake)
@@ -204,7 +211,6 @@ class Trainer:
                 metrics = update(data)
                 _check_finite(metrics, self.models, before)
                 run.log({f"losses/{k}": v for k, v in metrics.items()}, self.frames)
-                collector.update_policy_weights_()
                 now = time.perf_counter()
                 run.log(
                     {
@@ -232,6 +238,7 @@ class Trainer:
             raise
         finally:
             pbar.close()
+            batches.close()
             collector.shutdown()
 
         try:
@@ -266,6 +273,7 @@ class Trainer:
 
 RESERVED = frozenset(
     {"recipe", "label", "config", "frames", "best_score", "env_kwargs", "state", "rng"}
+    | {"lagged_actor"}
 )
 """Checkpoint keys that are not models."""
 
