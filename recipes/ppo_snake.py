@@ -133,6 +133,20 @@ def main(argv: list[str]) -> None:
     # The PPO update: epochs of clipped-surrogate minibatch steps, advantages recomputed
     epochs, max_grad_norm = cfg.loss.epochs, cfg.optim.max_grad_norm
 
+    def step(batch):
+        loss = loss_module(batch)
+        total = loss["loss_objective"] + loss["loss_critic"]
+        if "loss_entropy" in loss:
+            total = total + loss["loss_entropy"]
+        optim.zero_grad()
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
+        optim.step()
+        return loss.detach()
+
+    if cfg.optim.compile:
+        step = torch.compile(step)
+
     def update(data):
         if objective is not None:
             objective.relabel(data)
@@ -142,15 +156,7 @@ def main(argv: list[str]) -> None:
                 advantage(data)
             buffer.extend(data.reshape(-1))
             for batch in buffer:
-                loss = loss_module(batch)
-                total = loss["loss_objective"] + loss["loss_critic"]
-                if "loss_entropy" in loss:
-                    total = total + loss["loss_entropy"]
-                optim.zero_grad()
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
-                optim.step()
-                losses.append(loss.detach())
+                losses.append(step(batch))
         stats = torch.stack(losses).apply(lambda x: x.float().mean(), batch_size=[])
         metrics = {k: v.item() for k, v in stats.items()}
         if objective is not None:

@@ -137,6 +137,17 @@ def main(argv: list[str]) -> None:
     # The TRPO update: one trust-region policy step, then the critic fitted on the batch
     value_epochs, max_grad_norm = cfg.loss.value_epochs, cfg.optim.max_grad_norm
 
+    def critic_step(batch):
+        loss = (critic(batch)["state_value"] - batch["value_target"]).pow(2).mean()
+        critic_optim.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(critic.parameters(), max_grad_norm)
+        critic_optim.step()
+        return loss.detach()
+
+    if cfg.optim.compile:
+        critic_step = torch.compile(critic_step)
+
     def update(data):
         with torch.no_grad():
             advantage(data)
@@ -145,13 +156,7 @@ def main(argv: list[str]) -> None:
         buffer.extend(flat)
         critic_losses = []
         for _ in range(value_epochs):
-            for batch in buffer:
-                loss = (critic(batch)["state_value"] - batch["value_target"]).pow(2).mean()
-                critic_optim.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(critic.parameters(), max_grad_norm)
-                critic_optim.step()
-                critic_losses.append(loss.item())
+            critic_losses += [critic_step(batch).item() for batch in buffer]
         return {**info, "loss_critic": sum(critic_losses) / len(critic_losses)}
 
     # Train, evaluating as we go

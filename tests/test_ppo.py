@@ -478,3 +478,35 @@ def test_a_lag_of_one_collects_each_batch_with_the_weights_from_before_the_last_
     assert not (collector.used[-1] == start).all()
     with pytest.raises(ValueError, match="policy_lag=2; accepted: 0 or 1"):
         Batches(collector, actor, policy_lag=2)
+
+
+@pytest.mark.parametrize(
+    ("script", "compiled", "epochs"),
+    [
+        ("ppo_snake.py", "step", "loss.epochs=2"),
+        ("trpo_snake.py", "critic_step", "loss.value_epochs=2"),
+    ],
+)
+def test_optim_compile_compiles_the_minibatch_step_that_every_minibatch_runs(
+    script, compiled, epochs, monkeypatch, tmp_path
+):
+    calls = {}
+
+    def fake_compile(fn):
+        calls[fn.__name__] = 0
+
+        def counted(*args):
+            calls[fn.__name__] += 1
+            return fn(*args)
+
+        return counted
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    tiny = [a for a in TINY if not a.startswith("loss.epochs")]
+    args = [*tiny, epochs, "env.num_workers=1", "collector.total_frames=128"]
+    for compiles in ("false", "true"):
+        run = f"logger.run_dir={tmp_path / compiles}"
+        proc = run_in_process(script, *args, f"optim.compile={compiles}", run)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    # one batch of 128 frames in minibatches of 64, two epochs: 4 steps, all compiled
+    assert calls == {compiled: 4}

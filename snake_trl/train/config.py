@@ -89,6 +89,9 @@ class OptimConfig:
     """Adam learning rate."""
     max_grad_norm: float = 0.5
     """Gradient norm clip."""
+    compile: bool = False
+    """`torch.compile` each minibatch step (loss, backward, clip, Adam): the first batch pays
+    the compile; inductor caches it on disk for later runs (benchmarks/update_cost.py)."""
 
     def __post_init__(self):
         check("optim.lr", self.lr, 0, 1, low_open=True)
