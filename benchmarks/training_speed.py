@@ -2,6 +2,8 @@
 
     python benchmarks/training_speed.py                       # the default config, 20k frames
     python benchmarks/training_speed.py --layouts 2x1 2x4 2x10 --frames 20000
+    python benchmarks/training_speed.py --variants "" collector.policy_lag=1 optim.compile=true \
+        "collector.policy_lag=1 optim.compile=true" --frames 40000
 
 The physics limit is two bare PyBullet loops of the paper's body run side by side in two
 processes (the same motor commands and 8 substeps per control step, nothing read back), summed:
@@ -10,7 +12,9 @@ the recipe runs and averaged, so a slow spell of the machine lands on both sides
 run's rate is its frames over its logged collection plus update time (``charts/collect_s`` and
 ``charts/update_s``), the first batch (worker start-up) left out. A layout ``WxN`` is
 ``env.num_workers=W env.num_envs=N``; the rest is the recipe's default config, with
-``--frames`` frames and no evaluation inside the timed loop.
+``--frames`` frames and no evaluation inside the timed loop. Each ``--variants`` entry (a
+space-separated list of overrides, "" for none) runs on every layout; the first batch's update
+(where ``optim.compile`` compiles) is printed on its own.
 """
 
 from __future__ import annotations
@@ -82,7 +86,8 @@ def recipe_rate(workers: int, envs: int, frames: int, extra: list[str]) -> float
     )
     batch = collect[1, 0] - collect[0, 0]
     seconds = collect[1:, 1].sum() + update[1:, 1].sum()
-    return batch * (len(collect) - 1) / seconds, update[1:, 1].mean(), collect[1:, 1].mean()
+    rates = (batch * (len(collect) - 1) / seconds, update[1:, 1].mean(), collect[1:, 1].mean())
+    return (*rates, update[0, 1])
 
 
 def main():
@@ -91,6 +96,7 @@ def main():
         "--layouts", nargs="+", default=[None], help="WxN, e.g. 2x4 (default: the recipe's)"
     )
     parser.add_argument("--frames", type=int, default=20_000)
+    parser.add_argument("--variants", nargs="+", default=[""], help='e.g. "" optim.compile=true')
     parser.add_argument("overrides", nargs="*", help="group.field=value for the recipe")
     args = parser.parse_args()
     before = physics_limit()
@@ -103,17 +109,22 @@ def main():
             workers, envs = Config().env.num_workers, Config().env.num_envs
         else:
             workers, envs = (int(v) for v in layout.split("x"))
-        rows.append((workers, envs, *recipe_rate(workers, envs, args.frames, args.overrides)))
+        for variant in args.variants:
+            extra = [*args.overrides, *variant.split()]
+            rate = recipe_rate(workers, envs, args.frames, extra)
+            rows.append((workers, envs, variant or "(default)", *rate))
     after = physics_limit()
     limit = (before + after) / 2
     print(f"physics limit (2 bare loops side by side): {before:.0f} before, {after:.0f} after")
     print(
-        "| workers x snakes | frames/s | / physics limit | update (s/batch) | collect (s/batch) |"
+        "| workers x snakes | overrides | frames/s | / physics limit | update (s/batch) "
+        "| waiting for the batch (s/batch) | first update (s) |"
     )
-    print("|---|---|---|---|---|")
-    for workers, envs, rate, update, collect in rows:
-        cells = [f"{workers} x {envs}", f"{rate:.0f}", f"{rate / limit:.3f}"]
-        print("| " + " | ".join([*cells, f"{update:.2f}", f"{collect:.2f}"]) + " |")
+    print("|---|---|---|---|---|---|---|")
+    for workers, envs, variant, rate, update, collect, first in rows:
+        cells = [f"{workers} x {envs}", variant, f"{rate:.0f}", f"{rate / limit:.3f}"]
+        times = [f"{update:.2f}", f"{collect:.2f}", f"{first:.1f}"]
+        print("| " + " | ".join([*cells, *times]) + " |")
 
 
 if __name__ == "__main__":

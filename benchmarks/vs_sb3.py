@@ -3,6 +3,7 @@
     pip install -c constraints.txt -e ".[bench]"
     python benchmarks/vs_sb3.py                          # PPO and TRPO, 20k frames a side
     python benchmarks/vs_sb3.py --algos ppo --sb3-envs 2 4 --frames 40000
+    python benchmarks/vs_sb3.py collector.policy_lag=1     # ours with these overrides
 
 Ours: the recipe's default config (``env.num_workers`` processes of ``env.num_envs`` snakes,
 ``collector.frames_per_batch`` frames a batch), no evaluation inside the timed loop. SB3 (PPO)
@@ -51,7 +52,7 @@ def run_tree(args: list[str]) -> tuple[str, float]:
     return out, peak / 2**20
 
 
-def run_ours(algo: str, frames: int, seed: int) -> tuple[float, float]:
+def run_ours(algo: str, frames: int, seed: int, overrides: list[str]) -> tuple[float, float]:
     run_dir = Path(tempfile.mkdtemp()) / algo
     _, peak = run_tree(
         [
@@ -62,6 +63,7 @@ def run_ours(algo: str, frames: int, seed: int) -> tuple[float, float]:
             f"eval.interval_frames={frames + 1}",  # no evaluation inside the timed loop
             f"logger.run_dir={run_dir}",
             "logger.progress_bar=false",
+            *overrides,
         ]
     )
     seconds = sum(
@@ -133,6 +135,7 @@ def main():
     parser.add_argument(
         "--sb3-steps", type=int, help="SB3's n_steps (default: ours, frames per batch / snakes)"
     )
+    parser.add_argument("overrides", nargs="*", help="group.field=value for our recipes")
     args = parser.parse_args()
     defaults = RecipeConfig()
     batch = defaults.collector.frames_per_batch
@@ -150,10 +153,11 @@ def main():
         f"{args.frames} frames a side; ours: {defaults.env.num_workers} workers x "
         f"{defaults.env.num_envs} snakes, {steps} steps per snake and batch; SB3: {sb3_steps} "
         "steps per env and batch"
+        + (f"; ours with {' '.join(args.overrides)}" * bool(args.overrides))
     )
     print("| algorithm | side | frames/s | peak memory, all processes (MiB) |\n|---|---|---|---|")
     for algo in args.algos:
-        ours, ours_mib = run_ours(algo, args.frames, args.seed)
+        ours, ours_mib = run_ours(algo, args.frames, args.seed, args.overrides)
         print(f"| {algo} | snake_trl recipe | {ours:.1f} | {ours_mib:.0f} |", flush=True)
         theirs = {}
         for envs in args.sb3_envs:

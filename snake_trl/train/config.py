@@ -91,7 +91,7 @@ class OptimConfig:
     """Gradient norm clip."""
     compile: bool = False
     """`torch.compile` each minibatch step (loss, backward, clip, Adam): the first batch pays
-    the compile; inductor caches it on disk for later runs (benchmarks/update_cost.py)."""
+    the compile; inductor caches it on disk for later runs (benchmarks/training_speed.py)."""
 
     def __post_init__(self):
         check("optim.lr", self.lr, 0, 1, low_open=True)
