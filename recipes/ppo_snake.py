@@ -21,7 +21,7 @@ import sys
 from dataclasses import dataclass, field
 
 import torch
-from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives import ClipPPOLoss, HardUpdate
 from torchrl.objectives.value import GAE
 
 from snake_trl.cli import run_recipe
@@ -92,6 +92,7 @@ def main(argv: list[str]) -> None:
     advantage = GAE(
         gamma=cfg.loss.gamma, lmbda=cfg.loss.gae_lambda, value_network=critic, average_gae=False
     )
+    lagged = cfg.collector.policy_lag > 0
     loss_module = ClipPPOLoss(
         actor,
         critic,
@@ -101,7 +102,11 @@ def main(argv: list[str]) -> None:
         critic_coeff=cfg.loss.critic_coeff,
         loss_critic_type="l2",
         normalize_advantage=True,
+        # A batch collected one update behind (collector.policy_lag=1): decoupled PPO, the clip
+        # around the policy the update starts from, the surrogate weighted by pi / pi_behaviour
+        delay_actor=lagged,
     )
+    proximal = HardUpdate(loss_module, value_network_update_interval=1) if lagged else None
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
 
     # Create the replay buffer for the minibatch epochs
@@ -150,6 +155,8 @@ def main(argv: list[str]) -> None:
     def update(data):
         if objective is not None:
             objective.relabel(data)
+        if lagged:
+            proximal.step()  # the proximal policy: the actor as this update starts
         losses = []
         for _ in range(epochs):
             with torch.no_grad():

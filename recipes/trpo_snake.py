@@ -105,6 +105,7 @@ def main(argv: list[str]) -> None:
         cg_iters=cfg.loss.cg_iters,
         backtrack=cfg.loss.backtrack,
         max_backtracks=cfg.loss.max_backtracks,
+        behaviour_ratio=cfg.collector.policy_lag > 0,  # a batch collected one update behind
     )
     critic_optim = torch.optim.Adam(critic.parameters(), lr=cfg.optim.lr)
 

@@ -135,12 +135,11 @@ class Batches:
     processes, while the update runs on batch k, so no core waits for the update. Batch k+1 is
     then collected by the weights from before the update on batch k: one update behind, as in
     APPO and IMPALA. The weights are sent only while the workers wait for their next batch, so
-    the lag is exactly one update and a run stays deterministic. Before its update each lagged
-    batch gets the action log-probabilities of the actor about to learn from it (the update's
-    starting, "proximal" policy: PPO's ratio and clip are taken around it, as TRPO's trust
-    region already is); the lagged policy's own log-probabilities are not used as an importance
-    weight. `lagged` is the actor that collects the batch in flight: a checkpoint keeps its
-    weights (``lagged_actor``), so a resumed run collects that batch again with them.
+    the lag is exactly one update and a run stays deterministic. Each batch keeps the
+    log-probabilities of the policy that collected it (the behaviour policy); the update corrects
+    for the lag (PPO: `ClipPPOLoss(delay_actor=True)`, TRPO: `TRPOStep(behaviour_ratio=True)`).
+    `lagged` is the actor that collects the batch in flight: a checkpoint keeps its weights
+    (``lagged_actor``), so a resumed run collects that batch again with them.
     """
 
     def __init__(self, collector, actor, policy_lag: int = 0, lagged: dict | None = None):
@@ -170,9 +169,6 @@ class Batches:
             # The update on the batch before is done: the next batch is collected by its result
             self.lagged.load_state_dict(self.actor.state_dict())
             self._collect(batches)
-            with torch.no_grad():
-                dist = self.actor.get_dist(data)
-                data[self.actor.log_prob_key] = dist.log_prob(data["action"])
             yield data
 
     def close(self):

@@ -134,7 +134,10 @@ class TRPOStep:
 
     ``step(batch)`` needs ``batch["advantage"]`` (from TorchRL's `GAE`) and the batch's actions;
     it maximizes the surrogate ``mean(exp(log pi - log pi_old) * A)`` subject to
-    ``mean KL(pi_old || pi) <= max_kl`` and returns the step's diagnostics.
+    ``mean KL(pi_old || pi) <= max_kl`` and returns the step's diagnostics. With
+    `behaviour_ratio`, for a batch collected by an older policy than the actor's (a policy lag),
+    the surrogate's ratio is taken against the log-probs the batch was collected with,
+    ``pi / pi_behaviour``, while the trust region stays around the actor's own pi_old.
     """
 
     def __init__(
@@ -146,10 +149,11 @@ class TRPOStep:
         backtrack: float = 0.5,
         max_backtracks: int = 10,
         normalize_advantage: bool = True,
+        behaviour_ratio: bool = False,
     ):
         self.actor, self.max_kl, self.damping = actor, max_kl, damping
         self.cg_iters, self.backtrack, self.max_backtracks = cg_iters, backtrack, max_backtracks
-        self.normalize_advantage = normalize_advantage
+        self.normalize_advantage, self.behaviour_ratio = normalize_advantage, behaviour_ratio
         self.params = [p for p in actor.parameters() if p.requires_grad]
 
     def _dist(self, batch: TensorDictBase) -> Distribution:
@@ -163,6 +167,8 @@ class TRPOStep:
         with torch.no_grad():
             old = self._dist(batch)
             old_log_prob = old.log_prob(action)
+        if self.behaviour_ratio:
+            old_log_prob = batch.get(self.actor.log_prob_key).reshape(old_log_prob.shape)
 
         def surrogate():
             ratio = torch.exp(self._dist(batch).log_prob(action) - old_log_prob)
