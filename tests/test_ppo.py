@@ -506,3 +506,30 @@ def test_optim_compile_compiles_the_minibatch_step_that_every_minibatch_runs(
         assert proc.returncode == 0, proc.stderr[-2000:]
     # one batch of 128 frames in minibatches of 64, two epochs: 4 steps, all compiled
     assert calls == {compiled: 4}
+
+
+def test_the_policy_lag_study_compares_seeds_and_refuses_too_few_runs(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_lag", ROOT / "recipes" / "policy_lag.py")
+    lag = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(lag)
+    keys = lag.METRICS
+
+    def arm(values):
+        return [{k: v for k in keys} for v in values]
+
+    # the lagged mean 10.5 lies within 10 +- 1 (std of 9, 10, 11); 13 does not
+    near = lag.compare({"lag0": arm([9, 10, 11]), "lag1": arm([10, 10.5, 11])})
+    far = lag.compare({"lag0": arm([9, 10, 11]), "lag1": arm([12.5, 13, 13.5])})
+    assert near["speed_mps"]["within_spread"] and not far["speed_mps"]["within_spread"]
+    assert far["speed_mps"]["difference"]["diff"] == pytest.approx(3.0)
+    assert far["speed_mps"]["difference"]["low"] > 0
+    text = lag.readme(
+        {"starts": 20, "runs": {"lag0": [1] * 3, "lag1": [1] * 3}, "metrics": far}, "x"
+    )
+    assert "| speed (m/s) | 10.000 [7.516, 12.484] | 13.000 [" in text and "| False |" in text
+    (tmp_path / "lag0").mkdir()
+    proc = run_in_process("policy_lag.py", "--out", str(tmp_path))
+    assert proc.returncode == 2
+    assert "finished runs lag0: 0, lag1: 0; accepted: at least 2 of each lag" in proc.stderr
