@@ -4,6 +4,7 @@
     python benchmarks/vs_sb3.py                          # PPO and TRPO, 20k frames a side
     python benchmarks/vs_sb3.py --algos ppo --sb3-envs 2 4 --frames 40000
     python benchmarks/vs_sb3.py collector.policy_lag=1     # ours with these overrides
+    python benchmarks/vs_sb3.py --algos trpo --matched-batch  # SB3 updates every 2000 frames too
 
 Ours: the recipe's default config (``env.num_workers`` processes of ``env.num_envs`` snakes,
 ``collector.frames_per_batch`` frames a batch), no evaluation inside the timed loop. SB3 (PPO)
@@ -135,6 +136,11 @@ def main():
     parser.add_argument(
         "--sb3-steps", type=int, help="SB3's n_steps (default: ours, frames per batch / snakes)"
     )
+    parser.add_argument(
+        "--matched-batch",
+        action="store_true",
+        help="SB3's n_steps = our frames per batch / its envs: the same frames per update",
+    )
     parser.add_argument("overrides", nargs="*", help="group.field=value for our recipes")
     args = parser.parse_args()
     defaults = RecipeConfig()
@@ -151,8 +157,8 @@ def main():
     start = time.perf_counter()
     print(
         f"{args.frames} frames a side; ours: {defaults.env.num_workers} workers x "
-        f"{defaults.env.num_envs} snakes, {steps} steps per snake and batch; SB3: {sb3_steps} "
-        "steps per env and batch"
+        f"{defaults.env.num_envs} snakes, {steps} steps per snake and batch; SB3: "
+        + (f"{batch} frames per batch" if args.matched_batch else f"{sb3_steps} steps per env")
         + (f"; ours with {' '.join(args.overrides)}" * bool(args.overrides))
     )
     print("| algorithm | side | frames/s | peak memory, all processes (MiB) |\n|---|---|---|---|")
@@ -161,7 +167,8 @@ def main():
         print(f"| {algo} | snake_trl recipe | {ours:.1f} | {ours_mib:.0f} |", flush=True)
         theirs = {}
         for envs in args.sb3_envs:
-            theirs[envs], mib = run_sb3(algo, args.frames, envs, sb3_steps, args.seed)
+            n_steps = batch // envs if args.matched_batch else sb3_steps
+            theirs[envs], mib = run_sb3(algo, args.frames, envs, n_steps, args.seed)
             print(f"| {algo} | SB3, SubprocVecEnv x {envs} | {theirs[envs]:.1f} | {mib:.0f} |")
         best = max(theirs, key=theirs.get)
         print(f"| {algo} | ratio, ours / fastest SB3 (x {best}) | {ours / theirs[best]:.2f} | |")
