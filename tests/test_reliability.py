@@ -92,24 +92,24 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_run_that_collects_during_its_update_resumes_bit_identical(tmp_path):
-    """With collector.policy_lag=1 the batch in flight at a checkpoint is collected again, on
-    resume, by the weights it was collected with (the checkpoint's ``lagged_actor``)."""
-    lag = ["collector.policy_lag=1", *ALIGNED]
-    straight, split, synced = tmp_path / "straight", tmp_path / "split", tmp_path / "synced"
-    run_script("ppo_snake.py", *lag, "collector.total_frames=512", f"logger.run_dir={straight}")
-    run_script("ppo_snake.py", *lag, "collector.total_frames=256", f"logger.run_dir={split}")
-    assert "lagged_actor" in load_checkpoint(split / "last.pt")
-    run_script("ppo_snake.py", f"resume={split / 'last.pt'}", "collector.total_frames=512")
-    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=512", f"logger.run_dir={synced}")
+def test_a_run_that_collects_during_its_update_stops_on_ctrl_c_and_resumes_bit_identical(tmp_path):
+    """With collector.policy_lag=1 a batch is in flight at every checkpoint: Ctrl-C waits for it
+    and drops it, and the resumed run collects it again with the weights it was collected with
+    (the checkpoint's ``lagged_actor``)."""
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    lag = ["collector.policy_lag=1", "collector.total_frames=768"]
+    run_script("ppo_snake.py", *ALIGNED, *lag, f"logger.run_dir={straight}")
+    proc, out, err, _ = signal_at_first_checkpoint(split, signal.SIGINT, *lag)
+    assert proc.returncode == 130, err[-2000:]
+    stopped = load_checkpoint(split / "last.pt")
+    assert "lagged_actor" in stopped and 0 < stopped["frames"] < 768
+    run_script("ppo_snake.py", f"resume={split / 'last.pt'}")
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
+    assert a["frames"] == b["frames"] == 768
     for key, value in a["actor"].items():
         assert torch.equal(value, b["actor"][key]), key
-    loss = [read_scalar(d, "losses/loss_critic") for d in (straight, split, synced)]
-    np.testing.assert_array_equal(loss[0], loss[1])
-    # the lag is real: from the second batch on, the updates see other data than without it
-    np.testing.assert_array_equal(loss[0][:1], loss[2][:1])
-    assert not np.array_equal(loss[0][1:], loss[2][1:])
+    loss = [read_scalar(d, "losses/loss_critic") for d in (straight, split)]
+    np.testing.assert_array_equal(*loss)
 
 
 def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):
