@@ -8,7 +8,8 @@
 The physics limit is two bare PyBullet loops of the paper's body run side by side in two
 processes (the same motor commands and 8 substeps per control step, nothing read back), summed:
 what 2 cores can step with no metering, no policy, no learning. It is measured before and after
-the recipe runs and averaged, so a slow spell of the machine lands on both sides. Each recipe
+each recipe run, and each run is set against the mean of the two, so a slow spell of the machine
+lands on both sides; ``--repeats`` runs every setting that many times, round-robin. Each recipe
 run's rate is its frames over its logged collection plus update time (``charts/collect_s`` and
 ``charts/update_s``), the first batch (worker start-up) left out. A layout ``WxN`` is
 ``env.num_workers=W env.num_envs=N``; the rest is the recipe's default config, with
@@ -49,7 +50,7 @@ def bare_loop(seconds: float, queue):
     queue.put(steps / (time.perf_counter() - start))
 
 
-def physics_limit(seconds: float = 15.0) -> float:
+def physics_limit(seconds: float = 10.0) -> float:
     """Control steps/s of two bare loops side by side, summed."""
     queue = mp.get_context("spawn").Queue()
     procs = [mp.get_context("spawn").Process(target=bare_loop, args=(seconds, queue)) for _ in "ab"]
@@ -97,10 +98,10 @@ def main():
     )
     parser.add_argument("--frames", type=int, default=20_000)
     parser.add_argument("--variants", nargs="+", default=[""], help='e.g. "" optim.compile=true')
+    parser.add_argument("--repeats", type=int, default=1, help="rounds over every setting")
     parser.add_argument("overrides", nargs="*", help="group.field=value for the recipe")
     args = parser.parse_args()
-    before = physics_limit()
-    rows = []
+    settings = []
     for layout in args.layouts:
         if layout is None:
             sys.path.insert(0, str(ROOT / "recipes"))
@@ -109,20 +110,33 @@ def main():
             workers, envs = Config().env.num_workers, Config().env.num_envs
         else:
             workers, envs = (int(v) for v in layout.split("x"))
-        for variant in args.variants:
+        settings += [(workers, envs, variant) for variant in args.variants]
+    runs = {setting: [] for setting in settings}
+    limit = physics_limit()
+    limits = [limit]
+    for _ in range(args.repeats):  # round-robin, so a slow spell lands on every setting
+        for workers, envs, variant in settings:
             extra = [*args.overrides, *variant.split()]
             rate = recipe_rate(workers, envs, args.frames, extra)
-            rows.append((workers, envs, variant or "(default)", *rate))
-    after = physics_limit()
-    limit = (before + after) / 2
-    print(f"physics limit (2 bare loops side by side): {before:.0f} before, {after:.0f} after")
+            after = physics_limit()
+            runs[workers, envs, variant].append((rate, (limit + after) / 2))
+            limit = after
+            limits.append(after)
     print(
-        "| workers x snakes | overrides | frames/s | / physics limit | update (s/batch) "
+        f"physics limit (2 bare loops side by side), before and after each run: "
+        f"{', '.join(f'{v:.0f}' for v in limits)}"
+    )
+    print(
+        "| workers x snakes | overrides | frames/s | / physics limit (each run) | update (s/batch) "
         "| waiting for the batch (s/batch) | first update (s) |"
     )
     print("|---|---|---|---|---|---|---|")
-    for workers, envs, variant, rate, update, collect, first in rows:
-        cells = [f"{workers} x {envs}", variant, f"{rate:.0f}", f"{rate / limit:.3f}"]
+    for (workers, envs, variant), measured in runs.items():
+        fractions = [rate[0] / limit for rate, limit in measured]
+        rate, update, collect, first = np.mean([r for r, _ in measured], axis=0)
+        each = ", ".join(f"{f:.3f}" for f in fractions)
+        cells = [f"{workers} x {envs}", variant or "(default)", f"{rate:.0f}"]
+        cells.append(f"{np.mean(fractions):.3f} ({each})")
         times = [f"{update:.2f}", f"{collect:.2f}", f"{first:.1f}"]
         print("| " + " | ".join([*cells, *times]) + " |")
 
