@@ -143,6 +143,8 @@ def main():
     )
     parser.add_argument("overrides", nargs="*", help="group.field=value for our recipes")
     args = parser.parse_args()
+    if args.matched_batch and args.sb3_steps:
+        parser.error("--matched-batch sets SB3's n_steps; accepted: it or --sb3-steps, not both")
     defaults = RecipeConfig()
     batch = defaults.collector.frames_per_batch
     snakes = defaults.env.num_workers * defaults.env.num_envs

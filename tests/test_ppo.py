@@ -1,5 +1,6 @@
 import json
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -438,6 +439,7 @@ class _Recorder:
         from snake_trl import SnakeEnv
 
         self.actor, self.batches, self.sent, self.used = actor, batches, [], []
+        self._weight_sync_schemes = {"policy": SimpleNamespace(atomic=True)}  # private copies
         self.env = SnakeEnv(num_joints=5, num_envs=2, seed=0)
         self.policy = make_models(self.env.config)[0]
 
@@ -466,14 +468,42 @@ def test_a_lag_of_one_collects_each_batch_with_the_weights_from_before_the_last_
                 p.add_(1.0)
         after.append(TensorDict.from_module(actor).clone())
     batches.close()
-    start = TensorDict.from_module(make_models(SnakeConfig(num_joints=5))[0])
     # batch k is collected by the weights after update k - 1 - lag (the start before any)
     for k, used in enumerate(collector.used):
         expected = after[k - 1 - lag] if k - 1 - lag >= 0 else collector.sent[0]
         assert (used == expected).all(), k
-    assert not (collector.used[-1] == start).all()
     with pytest.raises(ValueError, match="policy_lag=2; accepted: 0 or 1"):
         Batches(collector, actor, policy_lag=2)
+    collector._weight_sync_schemes = None  # workers reading the trainer's weights in place
+    with pytest.raises(ValueError, match="policy_lag=1 needs a multi-process collector"):
+        Batches(collector, actor, policy_lag=1)
+
+
+def test_a_lagged_trpo_step_takes_its_ratio_against_the_batch_s_own_log_probs():
+    from snake_trl.sim.env import SnakeEnv
+    from snake_trl.train.trpo import TRPOStep
+
+    torch.manual_seed(0)
+    env = SnakeEnv(num_joints=5, num_envs=4, seed=0)
+    actor = make_models(env.config)[0]
+    with torch.no_grad():
+        batch = env.rollout(8, actor).reshape(-1)
+    batch["advantage"] = torch.randn(batch.shape + (1,))
+    start = {k: v.clone() for k, v in actor.state_dict().items()}
+
+    def step(behaviour_ratio, log_prob=None):
+        actor.load_state_dict(start)
+        data = batch.clone()
+        if log_prob is not None:
+            data["action_log_prob"] = log_prob
+        return TRPOStep(actor, behaviour_ratio=behaviour_ratio).step(data)["expected_improvement"]
+
+    # collected by the actor itself, the batch's log-probs are the actor's: the same step
+    assert step(True) == pytest.approx(step(False), rel=1e-4)
+    # collected by another policy, the ratio pi / pi_behaviour weights the surrogate
+    assert step(True, batch["action_log_prob"] + 0.5 * torch.randn(batch.shape)) != pytest.approx(
+        step(False), rel=1e-2
+    )
 
 
 @pytest.mark.parametrize(

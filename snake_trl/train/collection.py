@@ -145,6 +145,12 @@ class Batches:
     def __init__(self, collector, actor, policy_lag: int = 0, lagged: dict | None = None):
         if policy_lag not in (0, 1):
             raise ValueError(f"policy_lag={policy_lag!r}; accepted: 0 or 1")
+        scheme = (getattr(collector, "_weight_sync_schemes", None) or {}).get("policy")
+        if policy_lag and not getattr(scheme, "atomic", False):
+            raise ValueError(
+                "policy_lag=1 needs a multi-process collector whose workers keep their own copy "
+                "of the weights: make_collector(..., num_workers >= 2, policy_lag=1)"
+            )
         self.collector, self.actor, self.policy_lag = collector, actor, policy_lag
         self.lagged = copy.deepcopy(actor)
         if lagged is not None:

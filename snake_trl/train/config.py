@@ -90,8 +90,9 @@ class OptimConfig:
     max_grad_norm: float = 0.5
     """Gradient norm clip."""
     compile: bool = False
-    """`torch.compile` each minibatch step (loss, backward, clip, Adam): the first batch pays
-    the compile; inductor caches it on disk for later runs (benchmarks/training_speed.py)."""
+    """`torch.compile` each minibatch step (PPO: loss, backward, clip, Adam; TRPO: its critic's
+    step): the first batch pays the compile; inductor caches it on disk for later runs
+    (benchmarks/training_speed.py)."""
 
     def __post_init__(self):
         check("optim.lr", self.lr, 0, 1, low_open=True)

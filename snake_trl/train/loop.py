@@ -194,9 +194,9 @@ class Trainer:
             torch.set_rng_state(self._rng_state)
         stop = _StopRequest()
         start = time.perf_counter()
-        lag = getattr(cfg.collector, "policy_lag", 0)
-        self._batches = batches = Batches(collector, self.actor, lag, self._lagged)
+        lag, batches, failed = getattr(cfg.collector, "policy_lag", 0), None, False
         try:
+            self._batches = batches = Batches(collector, self.actor, lag, self._lagged)
             for data in batches:
                 collected = time.perf_counter()
                 before, self.frames = self.frames, self.frames + data.numel()
@@ -233,13 +233,18 @@ class Trainer:
                     )
                     raise SystemExit(130)
         except BaseException:
-            stop.restore()
-            run.close()
+            failed = True
             raise
         finally:
             pbar.close()
-            batches.close()
-            collector.shutdown()
+            try:  # a second Ctrl-C while the batch in flight ends still stops the workers
+                if batches is not None:
+                    batches.close()
+            finally:
+                collector.shutdown()
+                if failed:
+                    stop.restore()
+                    run.close()
 
         try:
             summary, episodes = self.evaluation(cfg.eval.final_episodes, stop)
