@@ -1,9 +1,10 @@
-"""Training speed: the PPO recipe's frames/s against the 2-core physics limit, in one run.
+"""Training speed: the PPO or TRPO recipe's frames/s against the 2-core physics limit, in one run.
 
     python benchmarks/training_speed.py                       # the default config, 20k frames
     python benchmarks/training_speed.py --layouts 2x1 2x4 2x10 --frames 20000
     python benchmarks/training_speed.py --variants "" collector.policy_lag=1 optim.compile=true \
         "collector.policy_lag=1 optim.compile=true" --frames 40000
+    python benchmarks/training_speed.py --recipe trpo --variants "" collector.policy_lag=1
 
 The physics limit is two bare PyBullet loops of the paper's body run side by side in two
 processes (the same motor commands and 8 substeps per control step, nothing read back), summed:
@@ -62,12 +63,12 @@ def physics_limit(seconds: float = 10.0) -> float:
     return sum(rates)
 
 
-def recipe_rate(workers: int, envs: int, frames: int, extra: list[str]) -> float:
-    run_dir = Path(tempfile.mkdtemp()) / "ppo"
+def recipe_rate(recipe: str, workers: int, envs: int, frames: int, extra: list[str]) -> tuple:
+    run_dir = Path(tempfile.mkdtemp()) / recipe
     subprocess.run(
         [
             sys.executable,
-            str(ROOT / "recipes" / "ppo_snake.py"),
+            str(ROOT / "recipes" / f"{recipe}_snake.py"),
             f"collector.total_frames={frames}",
             f"env.num_workers={workers}",
             f"env.num_envs={envs}",
@@ -96,6 +97,7 @@ def main():
     parser.add_argument(
         "--layouts", nargs="+", default=[None], help="WxN, e.g. 2x4 (default: the recipe's)"
     )
+    parser.add_argument("--recipe", choices=("ppo", "trpo"), default="ppo")
     parser.add_argument("--frames", type=int, default=20_000)
     parser.add_argument("--variants", nargs="+", default=[""], help='e.g. "" optim.compile=true')
     parser.add_argument("--repeats", type=int, default=1, help="rounds over every setting")
@@ -105,9 +107,8 @@ def main():
     for layout in args.layouts:
         if layout is None:
             sys.path.insert(0, str(ROOT / "recipes"))
-            from ppo_snake import Config
-
-            workers, envs = Config().env.num_workers, Config().env.num_envs
+            config = __import__(f"{args.recipe}_snake").Config()
+            workers, envs = config.env.num_workers, config.env.num_envs
         else:
             workers, envs = (int(v) for v in layout.split("x"))
         settings += [(workers, envs, variant) for variant in args.variants]
@@ -117,7 +118,7 @@ def main():
     for _ in range(args.repeats):  # round-robin, so a slow spell lands on every setting
         for workers, envs, variant in settings:
             extra = [*args.overrides, *variant.split()]
-            rate = recipe_rate(workers, envs, args.frames, extra)
+            rate = recipe_rate(args.recipe, workers, envs, args.frames, extra)
             after = physics_limit()
             runs[workers, envs, variant].append((rate, (limit + after) / 2))
             limit = after

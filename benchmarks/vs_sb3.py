@@ -5,6 +5,7 @@
     python benchmarks/vs_sb3.py --algos ppo --sb3-envs 2 4 --frames 40000
     python benchmarks/vs_sb3.py collector.policy_lag=1     # ours with these overrides
     python benchmarks/vs_sb3.py --algos trpo --matched-batch  # SB3 updates every 2000 frames too
+    python benchmarks/vs_sb3.py collector.policy_lag=1 --repeats 2  # round-robin, twice
 
 Ours: the recipe's default config (``env.num_workers`` processes of ``env.num_envs`` snakes,
 ``collector.frames_per_batch`` frames a batch), no evaluation inside the timed loop. SB3 (PPO)
@@ -13,9 +14,12 @@ and sb3-contrib (TRPO): the `snake_trl/Snake-v1` gym env in ``SubprocVecEnv`` wi
 same networks (100-50-25 tanh actor and critic), epochs, minibatch size and the recipe's
 hyperparameters, one torch thread. Each side runs in its own process, one after the other; the
 rate counts the training loop only (collection plus updates, from the first batch to the last),
-not imports or start-up. Prints frames/s of every side, the ratio of ours to the fastest SB3
-layout, and each side's peak memory (the summed resident memory of its process tree, polled every
-0.5 s).
+not imports or start-up. Each run is set against the physics limit of
+``benchmarks/training_speed.py`` (two bare PyBullet loops side by side), measured before and
+after it, and ``--repeats`` runs every side that many times, round-robin, so a slow spell of the
+machine lands on every side. Prints frames/s of every side and its fraction of the limit, the
+ratio of ours to the fastest SB3 layout of each round (both per limit), and each side's peak
+memory (the summed resident memory of its process tree, polled every 0.5 s).
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import psutil
+from training_speed import physics_limit
 
 from snake_trl.infra.rundir import read_scalar
 from snake_trl.train.config import RecipeConfig
@@ -141,6 +147,7 @@ def main():
         action="store_true",
         help="SB3's n_steps = our frames per batch / its envs: the same frames per update",
     )
+    parser.add_argument("--repeats", type=int, default=1, help="rounds over every side")
     parser.add_argument("overrides", nargs="*", help="group.field=value for our recipes")
     args = parser.parse_args()
     if args.matched_batch and args.sb3_steps:
@@ -150,12 +157,14 @@ def main():
     snakes = defaults.env.num_workers * defaults.env.num_envs
     steps = batch // snakes  # each snake's rollout per batch, which SB3's n_steps matches
     sb3_steps = args.sb3_steps or steps
-    if args.frames < batch or args.frames % batch or min(args.sb3_envs) < 1 or sb3_steps < 1:
+    if args.frames < batch or args.frames % batch or min(*args.sb3_envs, args.repeats) < 1:
         parser.error(
-            f"--frames {args.frames} --sb3-envs {args.sb3_envs} --sb3-steps {sb3_steps} are out "
+            f"--frames {args.frames} --sb3-envs {args.sb3_envs} --repeats {args.repeats} are out "
             f"of range; accepted: frames a positive multiple of the recipes' batch ({batch}), "
-            "envs and steps >= 1"
+            "envs and repeats >= 1"
         )
+    if sb3_steps < 1:
+        parser.error(f"--sb3-steps {sb3_steps} is out of range; accepted: >= 1")
     start = time.perf_counter()
     print(
         f"{args.frames} frames a side; ours: {defaults.env.num_workers} workers x "
@@ -163,17 +172,42 @@ def main():
         + (f"{batch} frames per batch" if args.matched_batch else f"{sb3_steps} steps per env")
         + (f"; ours with {' '.join(args.overrides)}" * bool(args.overrides))
     )
-    print("| algorithm | side | frames/s | peak memory, all processes (MiB) |\n|---|---|---|---|")
+    sides = [(algo, envs) for algo in args.algos for envs in (None, *args.sb3_envs)]
+    runs = {side: [] for side in sides}
+    limit = physics_limit()
+    limits = [limit]
+    for _ in range(args.repeats):  # round-robin, so a slow spell lands on every side
+        for algo, envs in sides:
+            if envs is None:
+                rate, mib = run_ours(algo, args.frames, args.seed, args.overrides)
+            else:
+                n_steps = batch // envs if args.matched_batch else sb3_steps
+                rate, mib = run_sb3(algo, args.frames, envs, n_steps, args.seed)
+            after = physics_limit()
+            runs[algo, envs].append((rate, rate / ((limit + after) / 2), mib))
+            limit = after
+            limits.append(after)
+    print(f"physics limit before and after each run: {', '.join(f'{v:.0f}' for v in limits)}")
+    print(
+        "| algorithm | side | frames/s | / physics limit (each run) "
+        "| peak memory, all processes (MiB) |\n|---|---|---|---|---|"
+    )
     for algo in args.algos:
-        ours, ours_mib = run_ours(algo, args.frames, args.seed, args.overrides)
-        print(f"| {algo} | snake_trl recipe | {ours:.1f} | {ours_mib:.0f} |", flush=True)
-        theirs = {}
-        for envs in args.sb3_envs:
-            n_steps = batch // envs if args.matched_batch else sb3_steps
-            theirs[envs], mib = run_sb3(algo, args.frames, envs, n_steps, args.seed)
-            print(f"| {algo} | SB3, SubprocVecEnv x {envs} | {theirs[envs]:.1f} | {mib:.0f} |")
-        best = max(theirs, key=theirs.get)
-        print(f"| {algo} | ratio, ours / fastest SB3 (x {best}) | {ours / theirs[best]:.2f} | |")
+        for envs in (None, *args.sb3_envs):
+            rates, fractions, mibs = zip(*runs[algo, envs], strict=True)
+            side = "snake_trl recipe" if envs is None else f"SB3, SubprocVecEnv x {envs}"
+            each = ", ".join(f"{f:.3f}" for f in fractions)
+            print(
+                f"| {algo} | {side} | {np.mean(rates):.1f} | {np.mean(fractions):.3f} ({each}) "
+                f"| {max(mibs):.0f} |"
+            )
+        # each round's ratio: ours against that round's fastest SB3 layout, both per limit
+        ratios = [
+            ours[1] / max(runs[algo, envs][i][1] for envs in args.sb3_envs)
+            for i, ours in enumerate(runs[algo, None])
+        ]
+        each = ", ".join(f"{r:.2f}" for r in ratios)
+        print(f"| {algo} | ours / fastest SB3, per limit | {np.mean(ratios):.2f} ({each}) | | |")
     print(f"(took {time.perf_counter() - start:.0f} s)")
 
 

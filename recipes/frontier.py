@@ -75,7 +75,7 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
     from optuna.storages.journal import JournalFileBackend
 
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.studies.frontier import round_moves, score_serpenoid, search_converged
+    from snake_trl.studies.frontier import WINDOW, round_moves, score_serpenoid, search_converged
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = SnakeConfig.from_preset("paper", num_joints=num_joints)
@@ -124,7 +124,7 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
     first = study.user_attrs["first"]
     while True:
         rows = finished()
-        moves = round_moves(rows, first, ROUND)
+        moves = round_moves(rows, first, ROUND, WINDOW)
         ran = sum(t.state.is_finished() for t in study.trials)  # failed ones too
         if search_converged(moves) or ran >= max_trials:
             break

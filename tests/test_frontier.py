@@ -56,23 +56,41 @@ def _trial(speed, cot, reach=1.0):
     return {"speed_mps": speed, "cost_of_transport": cot, "reach_rate": reach}
 
 
-def test_the_stopping_rule_waits_for_rounds_that_leave_the_front_in_place():
+def test_the_front_moves_by_its_banded_fall_or_its_fastest_speed():
+    from snake_trl.studies.frontier import BAND, READ_STEP, front_move
+
+    before = [_trial(0.3, 0.10), _trial(0.5, 0.20)]
+    assert front_move(before, before) == 0.0 and front_move([], before) == math.inf
+    # a 10% cheaper front everywhere moves it 10%; a 3% faster gait, 3%
+    assert front_move(before, [_trial(0.3, 0.09), _trial(0.5, 0.18)]) == pytest.approx(0.1)
+    assert front_move(before, [*before, _trial(0.515, 0.3)]) == pytest.approx(0.03)
+    # a cheaper gait at one speed lowers the interpolation near it only: its fall, averaged over
+    # a band of BAND m/s, is well under its 40% fall at its own speed
+    dip = front_move(before, [_trial(0.3, 0.10), _trial(0.4, 0.09), _trial(0.5, 0.20)])
+    assert BAND / READ_STEP >= 5 and 0.1 < dip < 0.4
+    # a cheaper gait faster than the slowest reads as the front below its speed
+    assert front_move(before, [_trial(0.35, 0.05), _trial(0.5, 0.20)]) > 0.5
+
+
+def test_the_stopping_rule_waits_for_a_window_of_trials_that_leaves_the_front_in_place():
     from snake_trl.studies.frontier import round_moves, search_converged
 
-    first = [_trial(0.3, 0.10), _trial(0.5, 0.20)]
-    # a round that adds a gait 0.35 fast at 0.05 (at 0.35 m/s the least cost was the 0.5 m/s
-    # gait's 0.20: a fall of 75%), one that only adds a dearer gait, one a miss, and one a
-    # 3% faster gait
-    rounds = [[_trial(0.35, 0.05)], [_trial(0.4, 0.5), _trial(0.2, 0.01, reach=0.8)]]
-    rows = first + rounds[0] + rounds[1][:1] + rounds[1][1:] + [_trial(0.515, 0.3)]
-    moves = round_moves(rows[:5], first=2, size=1)
-    assert moves == pytest.approx([0.75, 0.0, 0.0])  # the miss moves nothing
-    assert not search_converged(moves[:2]) and search_converged(moves)
-    assert round_moves(rows, first=2, size=1)[-1] == pytest.approx(0.03)
-    assert not search_converged(round_moves(rows, first=2, size=1))
+    # after one first trial, a round that halves the front's cost, one that only adds a slower
+    # and dearer gait, one a miss, and one a 3% faster gait
+    rows = [_trial(0.3, 0.10), _trial(0.3, 0.05), _trial(0.25, 0.5), _trial(0.2, 0.01, reach=0.8)]
+    rows += [_trial(0.309, 0.3)]
+    moves = round_moves(rows[:4], first=1, size=1, window=1)
+    assert moves == pytest.approx([0.5, 0.0, 0.0])  # the miss moves nothing
+    assert not search_converged(moves[:1]) and search_converged(moves)
+    assert round_moves(rows, first=1, size=1, window=1)[-1] == pytest.approx(0.03)
+    assert not search_converged(round_moves(rows, first=1, size=1, window=1))
+    # the move is over the last `window` trials, counted from the first trials on: infinite
+    # until a window of them has run, then the halving is in every window that holds it
+    wide = round_moves(rows[:4], first=1, size=1, window=2)
+    assert wide == pytest.approx([math.inf, 0.5, 0.0]) and search_converged(wide)
     # only whole rounds after the first trials count, so a copied history alone has none
-    assert round_moves(rows, first=6, size=1) == [] and not search_converged([])
-    assert round_moves(rows, first=2, size=3) == pytest.approx([0.75])
+    assert round_moves(rows, first=5, size=1) == [] and not search_converged([])
+    assert round_moves(rows, first=1, size=3, window=3) == pytest.approx([0.5])
 
 
 def test_the_trials_near_the_front_are_the_ones_more_starts_could_put_on_it():
@@ -247,6 +265,7 @@ def _flat_scores(monkeypatch):
 
     monkeypatch.setattr(library, "score_serpenoid", score)
     monkeypatch.setattr(frontier, "ROUND", 2)
+    monkeypatch.setattr(library, "WINDOW", 4)
     return frontier
 
 
@@ -258,11 +277,12 @@ def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp
     _earlier_study(log)
     result = frontier.search(5, 50, seed=0, out=tmp_path)
     # every copied trial keeps its number (the failed and the killed one too); after the 3 that
-    # finished, two rounds of 2 that move nothing meet the rule
+    # finished, the rule waits for a window of 4 trials, and two rounds of 2 that move nothing
+    # meet it
     rows = result["rows"]
     assert [r["trial"] for r in rows] == [0, 2, 3, 5, 6, 7, 8]
     assert [r["omega"] for r in rows[:3]] == pytest.approx([0.5, 0.7, 0.8])
-    assert result["converged"] and result["moves"] == [0.0, 0.0]
+    assert result["converged"] and result["moves"] == [math.inf, 0.0]
     size = log.stat().st_size
     again = frontier.search(5, 50, seed=0, out=tmp_path)
     assert len(again["rows"]) == 7 and log.stat().st_size == size, "a finished search adds nothing"
@@ -288,15 +308,15 @@ def test_a_search_killed_while_copying_the_first_one_finishes_the_copy(tmp_path,
     wide.add_trials(earlier_trials(storage, "frontier_n05")[:2])  # killed after two of five
     result = frontier.search(5, 50, seed=0, out=tmp_path)
     assert [r["trial"] for r in result["rows"]] == [0, 2, 3, 5, 6, 7, 8]
-    assert result["moves"] == [0.0, 0.0], "the rounds count from the copy's 3 finished trials"
+    assert result["moves"] == [math.inf, 0.0], "the rounds count from the copy's 3 finished trials"
 
 
 def test_rounds_without_a_feasible_gait_or_with_a_move_that_is_no_number_have_moved():
     from snake_trl.studies.frontier import round_moves, search_converged
 
     missed = [_trial(0.3, 0.1, reach=0.4)] * 6
-    assert round_moves(missed, size=2) == [math.inf] * 3 and not search_converged([math.inf] * 3)
-    # a front whose fastest gait is at a multiple of the rule's step (1.7 m/s, which 34 steps
-    # of 0.05 overshoot in floating point) still moves 0
-    rows = [_trial(0.3, 0.1), _trial(1.7, 0.3), _trial(0.3, 0.2)]
-    assert round_moves(rows, first=2, size=1) == [0.0]
+    assert round_moves(missed, size=2, window=2) == [math.inf] * 3
+    assert not search_converged([math.inf] * 3)
+    # a front whose speeds are no whole number of reading steps apart still moves 0
+    rows = [_trial(0.3, 0.1), _trial(1.7013, 0.3), _trial(0.3, 0.2)]
+    assert round_moves(rows, first=2, size=1, window=1) == [0.0]

@@ -13,11 +13,16 @@ it and writes ``envs/serpenoid_frontier.json``.
 The optimized serpenoid of each joint count (``recipes/optimize_serpenoid.py``) is chosen here
 too, by its mean over perturbed starts no other choice uses (`choose_optimized`).
 
-Stopping rule (`round_moves`, `search_converged`): the search runs in rounds of `ROUND` trials
-and stops once `PATIENCE` rounds in a row have each moved the front by less than `TOLERANCE`:
-its cost of transport fell nowhere by that much (relative), neither the least cost of a gait
-at least as fast at every multiple of `RULE_STEP` m/s nor the interpolated front at the speed
-of any of its gaits, and its fastest speed rose by less than that.
+Stopping rule (`front_move`, `round_moves`, `search_converged`): the search runs in rounds of
+`ROUND` trials and stops once the last `WINDOW` trials together moved the front by less than
+`TOLERANCE`: averaged over every `BAND` m/s band of the speeds the earlier front spans (read every
+`READ_STEP` m/s), its interpolated cost of transport fell by less than that (relative), and its
+fastest speed rose by less than that. The band, because one new gait's fall at its own speed
+is of the order of its noise (a front gait's cost of transport has a 1-2% standard error over
+its 5 starts), and the earlier rule, which read single speeds, never held twice in a row in the
+10-joint search's 24 rounds. The window, because on 10 joints a 100-trial window would have
+stopped the search at 475 trials, and the front then still fell by 4.6% in a band (the
+200-trial window held at 875).
 """
 
 from __future__ import annotations
@@ -42,12 +47,12 @@ FRONTIER_SPACE = {**SPACE, "omega": (0.1, 3.0)}
 """The frontier's search space: `SPACE` with omega widened to 3 rad/s. The frontier is the
 best the equation can do, whatever the agent's action bounds; the first 300 trials, searched
 with omega up to 2 rad/s, put the fastest gaits at that edge."""
-ROUND, PATIENCE, TOLERANCE, RULE_STEP = 25, 2, 0.02, 0.05
+ROUND, WINDOW, TOLERANCE, BAND, READ_STEP = 25, 200, 0.02, 0.1, 0.01
 STOPPING_RULE = (
-    f"rounds of {ROUND} trials; stop once {PATIENCE} rounds in a row each lowered the front's "
-    f"cost of transport nowhere by {TOLERANCE:.0%} or more (the least cost of a gait at least v "
-    f"fast at every v = {RULE_STEP}, {2 * RULE_STEP:.2f}, ... m/s, and the interpolated front at "
-    f"every speed of its gaits) and raised its fastest speed by under {TOLERANCE:.0%}"
+    f"rounds of {ROUND} trials; stop once the last {WINDOW} trials lowered the front's "
+    f"interpolated cost of transport by under {TOLERANCE:.0%} on average over every {BAND} m/s "
+    f"band of the speeds it spans (read every {READ_STEP} m/s) and raised its fastest speed by "
+    f"under {TOLERANCE:.0%}"
 )
 NEAR = 0.05
 """A feasible trial is near the front when its cost of transport is within this fraction of
@@ -213,34 +218,41 @@ def near_front(points: Sequence[dict], within: float = NEAR) -> list[dict]:
     return sorted(near, key=lambda p: p["speed_mps"])
 
 
-def round_moves(rows: Sequence[dict], first: int = 0, size: int = ROUND) -> list[float]:
-    """How far each round of `size` trials after the first `first` moved the front of the
-    feasible trials before it (`rows` in trial order, each with its ``reach_rate``, speed and
-    cost of transport): the largest relative fall of the front's cost of transport, read two
-    ways (the cheapest gait at least as fast, at every multiple of `RULE_STEP` m/s up to the
-    earlier front's fastest speed; and `frontier_cot`'s interpolation, the matched-speed
-    baseline, at every speed of either front's gaits that both span), or the relative rise of
-    the fastest speed, whichever is largest. A round before any feasible trial, or one whose
-    move is not a number, moved it infinitely far."""
+def front_move(before: Sequence[dict], after: Sequence[dict]) -> float:
+    """How far the front `after` moved the front `before` (each sorted by speed): the largest
+    relative fall of the interpolated cost of transport averaged over a `BAND` m/s band of the
+    speeds `before` spans, read every `READ_STEP` m/s (below its slowest gait `after` reads
+    as its cheapest, which is at least as fast), or the relative rise of the fastest speed,
+    whichever is larger. Infinite when `before` is empty or the move is not a number."""
+    if not before:
+        return math.inf
+    slowest, fastest = before[0]["speed_mps"], before[-1]["speed_mps"]
+    speeds = np.linspace(slowest, fastest, max(2, round((fastest - slowest) / READ_STEP) + 1))
+    old = np.array([frontier_cot(v, before) for v in speeds])
+    new = np.array([frontier_cot(v, after) for v in speeds])
+    new = np.where(speeds < after[0]["speed_mps"], after[0]["cost_of_transport"], new)
+    falls = (old - new) / old
+    width = min(len(falls), max(1, round(BAND / READ_STEP)))
+    banded = np.convolve(falls, np.ones(width) / width, mode="valid")
+    move = max(float(banded.max()), after[-1]["speed_mps"] / fastest - 1.0)
+    return move if math.isfinite(move) else math.inf
+
+
+def round_moves(
+    rows: Sequence[dict], first: int = 0, size: int = ROUND, window: int = WINDOW
+) -> list[float]:
+    """At the end of each round of `size` trials after the first `first` (`rows` in trial
+    order, each with its ``reach_rate``, speed and cost of transport), how far the last
+    `window` trials moved the front of the feasible trials (`front_move`); infinite while
+    fewer than `window` trials follow the first `first`."""
     moves = []
     for end in range(first + size, len(rows) + 1, size):
-        before = pareto_front([r for r in rows[: end - size] if r["reach_rate"] == 1.0])
-        after = pareto_front([r for r in rows[:end] if r["reach_rate"] == 1.0])
-        if not before:
+        if end - window < first:
             moves.append(math.inf)
             continue
-        fastest = before[-1]["speed_mps"]
-        steps = np.arange(1, math.floor(fastest / RULE_STEP) + 1) * RULE_STEP
-        falls = [
-            (_least_cost(before, v) - _least_cost(after, v)) / _least_cost(before, v)
-            for v in steps[steps <= fastest]
-        ]
-        for v in {p["speed_mps"] for p in [*before, *after]}:
-            old, new = frontier_cot(v, before), frontier_cot(v, after)
-            if math.isfinite(old) and math.isfinite(new):
-                falls.append((old - new) / old)
-        move = max([*falls, after[-1]["speed_mps"] / fastest - 1.0])
-        moves.append(move if math.isfinite(move) else math.inf)
+        before = pareto_front([r for r in rows[: end - window] if r["reach_rate"] == 1.0])
+        after = pareto_front([r for r in rows[:end] if r["reach_rate"] == 1.0])
+        moves.append(front_move(before, after))
     return moves
 
 
@@ -263,8 +275,8 @@ def frontier_entry(rows: Sequence[dict], moves: Sequence[float]) -> dict:
 
 
 def search_converged(moves: Sequence[float]) -> bool:
-    """The stopping rule: the last `PATIENCE` rounds each moved the front by under `TOLERANCE`."""
-    return len(moves) >= PATIENCE and all(m < TOLERANCE for m in moves[-PATIENCE:])
+    """The stopping rule: the last `WINDOW` trials moved the front by under `TOLERANCE`."""
+    return bool(moves) and moves[-1] < TOLERANCE
 
 
 def frontier_data() -> dict:
@@ -359,7 +371,8 @@ def frontier_readme(data: dict, command: str) -> str:
             )
     lines += [
         "",
-        "| joints | trials | reached from every start | rule met | last rounds' moves "
+        f"| joints | trials | reached from every start | rule met | last rounds' moves (each over "
+        f"the {WINDOW} trials before it) "
         "| on the front | near it | CoT at 0.30 / 0.35 / 0.50 m/s |",
         "|---|---|---|---|---|---|---|---|",
     ]

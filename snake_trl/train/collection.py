@@ -138,8 +138,9 @@ class Batches:
     the lag is exactly one update and a run stays deterministic. Each batch keeps the
     log-probabilities of the policy that collected it (the behaviour policy); the update corrects
     for the lag (PPO: `ClipPPOLoss(delay_actor=True)`, TRPO: `TRPOStep(behaviour_ratio=True)`).
-    `lagged` is the actor that collects the batch in flight: a checkpoint keeps its weights
-    (``lagged_actor``), so a resumed run collects that batch again with them.
+    ``self.lagged`` is the actor that collects the batch in flight (None at lag 0): a checkpoint
+    keeps its weights (``lagged_actor``, passed back as `lagged`), so a resumed run collects that
+    batch again with them.
     """
 
     def __init__(self, collector, actor, policy_lag: int = 0, lagged: dict | None = None):
@@ -152,8 +153,8 @@ class Batches:
                 "of the weights: make_collector(..., num_workers >= 2, policy_lag=1)"
             )
         self.collector, self.actor, self.policy_lag = collector, actor, policy_lag
-        self.lagged = copy.deepcopy(actor)
-        if lagged is not None:
+        self.lagged = copy.deepcopy(actor) if policy_lag else None
+        if lagged is not None and self.lagged is not None:
             self.lagged.load_state_dict(lagged)
         self._pool, self._pending = None, None
 

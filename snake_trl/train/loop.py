@@ -158,7 +158,7 @@ class Trainer:
         return self.cfg.collector.total_frames - self.frames
 
     def checkpoint(self, name: str):
-        lagged = self._batches.lagged if self._batches and self._batches.policy_lag else None
+        lagged = self._batches.lagged if self._batches else None
         self.run.save(
             name,
             {
