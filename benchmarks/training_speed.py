@@ -104,14 +104,14 @@ def main():
     parser.add_argument("overrides", nargs="*", help="group.field=value for the recipe")
     args = parser.parse_args()
     settings = []
-    for layout in args.layouts:
+    for layout in dict.fromkeys(args.layouts):
         if layout is None:
             sys.path.insert(0, str(ROOT / "recipes"))
             config = __import__(f"{args.recipe}_snake").Config()
             workers, envs = config.env.num_workers, config.env.num_envs
         else:
             workers, envs = (int(v) for v in layout.split("x"))
-        settings += [(workers, envs, variant) for variant in args.variants]
+        settings += [(workers, envs, variant) for variant in dict.fromkeys(args.variants)]
     runs = {setting: [] for setting in settings}
     limit = physics_limit()
     limits = [limit]
@@ -124,7 +124,8 @@ def main():
             limit = after
             limits.append(after)
     print(
-        f"physics limit (2 bare loops side by side), before and after each run: "
+        f"{args.recipe} recipe, {args.frames} frames a run; physics limit (2 bare loops side by "
+        "side), before and after each run: "
         f"{', '.join(f'{v:.0f}' for v in limits)}"
     )
     print(

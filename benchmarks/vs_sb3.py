@@ -150,13 +150,13 @@ def main():
     parser.add_argument("--repeats", type=int, default=1, help="rounds over every side")
     parser.add_argument("overrides", nargs="*", help="group.field=value for our recipes")
     args = parser.parse_args()
-    if args.matched_batch and args.sb3_steps:
+    if args.matched_batch and args.sb3_steps is not None:
         parser.error("--matched-batch sets SB3's n_steps; accepted: it or --sb3-steps, not both")
     defaults = RecipeConfig()
     batch = defaults.collector.frames_per_batch
     snakes = defaults.env.num_workers * defaults.env.num_envs
     steps = batch // snakes  # each snake's rollout per batch, which SB3's n_steps matches
-    sb3_steps = args.sb3_steps or steps
+    sb3_steps = steps if args.sb3_steps is None else args.sb3_steps
     if args.frames < batch or args.frames % batch or min(*args.sb3_envs, args.repeats) < 1:
         parser.error(
             f"--frames {args.frames} --sb3-envs {args.sb3_envs} --repeats {args.repeats} are out "
@@ -172,6 +172,7 @@ def main():
         + (f"{batch} frames per batch" if args.matched_batch else f"{sb3_steps} steps per env")
         + (f"; ours with {' '.join(args.overrides)}" * bool(args.overrides))
     )
+    args.algos, args.sb3_envs = list(dict.fromkeys(args.algos)), list(dict.fromkeys(args.sb3_envs))
     sides = [(algo, envs) for algo in args.algos for envs in (None, *args.sb3_envs)]
     runs = {side: [] for side in sides}
     limit = physics_limit()
@@ -185,6 +186,7 @@ def main():
                 rate, mib = run_sb3(algo, args.frames, envs, n_steps, args.seed)
             after = physics_limit()
             runs[algo, envs].append((rate, rate / ((limit + after) / 2), mib))
+            print(f"{algo} {envs or 'ours'}: {rate:.1f} frames/s, limit {limit:.0f}, {after:.0f}")
             limit = after
             limits.append(after)
     print(f"physics limit before and after each run: {', '.join(f'{v:.0f}' for v in limits)}")

@@ -65,11 +65,21 @@ def test_the_front_moves_by_its_banded_fall_or_its_fastest_speed():
     assert front_move(before, [_trial(0.3, 0.09), _trial(0.5, 0.18)]) == pytest.approx(0.1)
     assert front_move(before, [*before, _trial(0.515, 0.3)]) == pytest.approx(0.03)
     # a cheaper gait at one speed lowers the interpolation near it only: its fall, averaged over
-    # a band of BAND m/s, is well under its 40% fall at its own speed
-    dip = front_move(before, [_trial(0.3, 0.10), _trial(0.4, 0.09), _trial(0.5, 0.20)])
-    assert BAND / READ_STEP >= 5 and 0.1 < dip < 0.4
+    # the 11 readings of a band of 0.1 m/s, is under its 40% fall at its own speed
+    assert (BAND, READ_STEP) == (0.1, 0.01)
+    dip = [_trial(0.3, 0.10), _trial(0.4, 0.09), _trial(0.5, 0.20)]
+    assert front_move(before, dip) == pytest.approx(0.2962, abs=1e-4)
+    # a gait above the line between two front gaits raises the interpolation beside it: that
+    # rise counts as no fall (read with its sign, it would cancel half the fall beside it: 2.8%)
+    raised = [_trial(0.3, 0.10), _trial(0.39, 0.13), _trial(0.5, 0.20)]
+    assert front_move(before, raised) == pytest.approx(0.0753, abs=1e-4)
+    assert front_move(before, [*raised[:2], _trial(0.395, 0.19), raised[2]]) == pytest.approx(
+        0.0522, abs=1e-4
+    )
     # a cheaper gait faster than the slowest reads as the front below its speed
-    assert front_move(before, [_trial(0.35, 0.05), _trial(0.5, 0.20)]) > 0.5
+    faster = [_trial(0.35, 0.05), _trial(0.5, 0.20)]
+    assert front_move(before, faster) == pytest.approx(0.4981, abs=1e-4)
+    assert front_move(before, []) == math.inf
 
 
 def test_the_stopping_rule_waits_for_a_window_of_trials_that_leaves_the_front_in_place():

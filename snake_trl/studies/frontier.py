@@ -21,7 +21,7 @@ fastest speed rose by less than that. The band, because one new gait's fall at i
 is of the order of its noise (a front gait's cost of transport has a 1-2% standard error over
 its 5 starts), and the earlier rule, which read single speeds, never held twice in a row in the
 10-joint search's 24 rounds. The window, because on 10 joints a 100-trial window would have
-stopped the search at 475 trials, and the front then still fell by 4.6% in a band (the
+stopped the search at 625 trials, and the front then still fell by 3.3% in a band (the
 200-trial window held at 875).
 """
 
@@ -221,18 +221,20 @@ def near_front(points: Sequence[dict], within: float = NEAR) -> list[dict]:
 def front_move(before: Sequence[dict], after: Sequence[dict]) -> float:
     """How far the front `after` moved the front `before` (each sorted by speed): the largest
     relative fall of the interpolated cost of transport averaged over a `BAND` m/s band of the
-    speeds `before` spans, read every `READ_STEP` m/s (below its slowest gait `after` reads
-    as its cheapest, which is at least as fast), or the relative rise of the fastest speed,
-    whichever is larger. Infinite when `before` is empty or the move is not a number."""
-    if not before:
+    speeds `before` spans (over all of them if they span less), read every `READ_STEP` m/s,
+    or the relative rise of the fastest speed, whichever is larger. Only falls count: a new gait
+    above the line between two front gaits raises the interpolation there, which must not hide a
+    fall beside it. Below its slowest gait `after` reads as its cheapest, which is at least as
+    fast. Infinite when either front is empty or the move is not a number."""
+    if not before or not after:
         return math.inf
     slowest, fastest = before[0]["speed_mps"], before[-1]["speed_mps"]
     speeds = np.linspace(slowest, fastest, max(2, round((fastest - slowest) / READ_STEP) + 1))
     old = np.array([frontier_cot(v, before) for v in speeds])
     new = np.array([frontier_cot(v, after) for v in speeds])
     new = np.where(speeds < after[0]["speed_mps"], after[0]["cost_of_transport"], new)
-    falls = (old - new) / old
-    width = min(len(falls), max(1, round(BAND / READ_STEP)))
+    falls = np.maximum((old - new) / old, 0.0)
+    width = min(len(falls), round(BAND / READ_STEP) + 1)  # readings spanning BAND m/s
     banded = np.convolve(falls, np.ones(width) / width, mode="valid")
     move = max(float(banded.max()), after[-1]["speed_mps"] / fastest - 1.0)
     return move if math.isfinite(move) else math.inf
