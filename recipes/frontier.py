@@ -40,9 +40,9 @@ from snake_trl.studies.frontier import (
     ROUND,
     SPACE,
     earlier_trials,
-    frontier_readme,
     hand_tuned_gait,
 )
+from snake_trl.studies.tables import frontier_readme
 
 OUT = Path("artifacts/serpenoid/frontier")
 DATA = Path("envs/serpenoid_frontier.json")

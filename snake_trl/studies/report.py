@@ -133,7 +133,7 @@ def frontier_source(study: Study) -> str:
     held = (
         f"until its stopping rule held ({entry.get('stopping_rule')})"
         if entry.get("converged")
-        else "and its stopping rule has not held"
+        else "and its stopping rule has not held, so it may still lie above the best serpenoid"
     )
     search = (
         f"`python recipes/frontier.py` searched {entry.get('trials', 'its')} gaits over 5 "

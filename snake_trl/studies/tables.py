@@ -201,3 +201,45 @@ def _against(scores: dict, front: list[dict]) -> str:
     if math.isnan(serpenoid):
         return "outside its speeds | –"
     return f"{serpenoid:.4f} | {scores['cost_of_transport'] / serpenoid:.3f}"
+
+
+def frontier_readme(data: dict, command: str) -> str:
+    """``artifacts/serpenoid/frontier/README.md`` from the frontier file `data`: how it was
+    made, and each joint count's search and front."""
+    lines = [
+        "# The serpenoid speed-CoT frontier",
+        "",
+        f"Made by `{command}` (recipes/frontier.py says how; the optuna journals "
+        "`study_nXX.log` let it resume, and re-running it on a finished search only rewrites "
+        f"these outputs). Every gait is the mean over {data['_scored_over']}. The fronts are in "
+        "`envs/serpenoid_frontier.json` (`snake_trl.studies.frontier.load_frontier`) with the "
+        "trials near them (`near`; `recipes/baselines.py` re-scores the 17-joint ones on the "
+        "report's starts); "
+        "every trial is in `trials_nXX.csv`, the plot in `frontier.png`.",
+        "",
+    ]
+    for n in sorted(k for k in data if k.isdigit()):
+        e = data[n]
+        if "stopping_rule" in e:
+            space = ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in e["space"].items())
+            lines.append(
+                f"- {n} joints: searched over {space}; stopping rule: {e['stopping_rule']}; "
+                f"near: {e['near_rule']}."
+            )
+    lines += [
+        "",
+        "| joints | trials | reached from every start | rule met | last rounds' moves "
+        "| on the front | near it | CoT at 0.30 / 0.35 / 0.50 m/s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for n in sorted(k for k in data if k.isdigit()):
+        e = data[n]
+        moves = e.get("round_moves", [])[-3:]
+        moves = ", ".join("inf" if m is None else f"{m:.1%}" for m in moves) or "-"
+        cots = " / ".join(f"{frontier_cot(v, e['front']):.3f}" for v in (0.30, 0.35, 0.50))
+        met = {True: "yes", False: "no"}.get(e.get("converged"), "-")
+        lines.append(
+            f"| {n} | {e['trials']} | {e['feasible']} | {met} | {moves} | {len(e['front'])} "
+            f"| {len(e.get('near', []))} | {cots} |"
+        )
+    return "\n".join(lines) + "\n"
