@@ -51,7 +51,7 @@ def main():
     print("|---|---|---|---|")
     before = physics_limit()
     for _ in range(args.repeats):  # round-robin, so a slow spell lands on every variant
-        for variant in args.variants:
+        for variant in dict.fromkeys(args.variants):
             seconds = wall_time(variant.split())
             after = physics_limit()
             cells = [variant or "(default)", f"{seconds:.0f}", f"{seconds / GOAL_S:.2f}"]

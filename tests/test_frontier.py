@@ -287,8 +287,8 @@ def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp
     _earlier_study(log)
     result = frontier.search(5, 50, seed=0, out=tmp_path)
     # every copied trial keeps its number (the failed and the killed one too); after the 3 that
-    # finished, the rule waits for a window of 4 trials, and two rounds of 2 that move nothing
-    # meet it
+    # finished, the rule waits for a full window of 4 trials (the first round's move is
+    # infinite), and the second round's window, which moved nothing, meets it
     rows = result["rows"]
     assert [r["trial"] for r in rows] == [0, 2, 3, 5, 6, 7, 8]
     assert [r["omega"] for r in rows[:3]] == pytest.approx([0.5, 0.7, 0.8])

@@ -18,11 +18,11 @@ Stopping rule (`front_move`, `round_moves`, `search_converged`): the search runs
 `TOLERANCE`: averaged over every `BAND` m/s band of the speeds the earlier front spans (read every
 `READ_STEP` m/s), its interpolated cost of transport fell by less than that (relative), and its
 fastest speed rose by less than that. The band, because one new gait's fall at its own speed
-is of the order of its noise (a front gait's cost of transport has a 1-2% standard error over
-its 5 starts), and the earlier rule, which read single speeds, never held twice in a row in the
-10-joint search's 24 rounds. The window, because on 10 joints a 100-trial window would have
-stopped the search at 625 trials, and the front then still fell by 3.3% in a band (the
-200-trial window held at 875).
+is of the order of its noise (a front gait's cost of transport has a median standard error of
+about 1% on 10 joints and 2% on 17 over its 5 starts), and the earlier rule, which read single
+speeds, never held in the 10-joint search's 24 rounds (3 were under 2%, never two in a row).
+The window, because on 10 joints a 100-trial window would have stopped the search at 625
+trials, and the front then still fell by 3.3% in a band (the 200-trial window held at 875).
 """
 
 from __future__ import annotations
@@ -236,8 +236,8 @@ def front_move(before: Sequence[dict], after: Sequence[dict]) -> float:
     falls = np.maximum((old - new) / old, 0.0)
     width = min(len(falls), round(BAND / READ_STEP) + 1)  # readings spanning BAND m/s
     banded = np.convolve(falls, np.ones(width) / width, mode="valid")
-    move = max(float(banded.max()), after[-1]["speed_mps"] / fastest - 1.0)
-    return move if math.isfinite(move) else math.inf
+    moves = [float(banded.max()), after[-1]["speed_mps"] / fastest - 1.0]
+    return max(moves) if all(math.isfinite(m) for m in moves) else math.inf
 
 
 def round_moves(
@@ -277,7 +277,8 @@ def frontier_entry(rows: Sequence[dict], moves: Sequence[float]) -> dict:
 
 
 def search_converged(moves: Sequence[float]) -> bool:
-    """The stopping rule: the last `WINDOW` trials moved the front by under `TOLERANCE`."""
+    """The stopping rule: the last `WINDOW` trials moved the front by under `TOLERANCE`, read at
+    the end of the last whole round (a search capped mid-round has that round's verdict)."""
     return bool(moves) and moves[-1] < TOLERANCE
 
 
