@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from training_speed import physics_limit
+from training_speed import bracketed_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_S = 240.0  # the README's "under 4 min on 2 idle cores"
@@ -49,14 +49,11 @@ def main():
         parser.error(f"--repeats {args.repeats} is out of range; accepted: >= 1")
     print("| overrides | wall time (s) | / 240 s | physics limit before, after (steps/s) |")
     print("|---|---|---|---|")
-    before = physics_limit()
-    for _ in range(args.repeats):  # round-robin, so a slow spell lands on every variant
-        for variant in dict.fromkeys(args.variants):
-            seconds = wall_time(variant.split())
-            after = physics_limit()
-            cells = [variant or "(default)", f"{seconds:.0f}", f"{seconds / GOAL_S:.2f}"]
-            print("| " + " | ".join([*cells, f"{before:.0f}, {after:.0f}"]) + " |", flush=True)
-            before = after
+    variants = list(dict.fromkeys(args.variants))
+    runs = bracketed_runs(variants, args.repeats, lambda variant: wall_time(variant.split()))
+    for variant, seconds, before, after in runs:
+        cells = [variant or "(default)", f"{seconds:.0f}", f"{seconds / GOAL_S:.2f}"]
+        print("| " + " | ".join([*cells, f"{before:.0f}, {after:.0f}"]) + " |", flush=True)
 
 
 if __name__ == "__main__":

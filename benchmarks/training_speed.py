@@ -63,6 +63,20 @@ def physics_limit(seconds: float = 10.0) -> float:
     return sum(rates)
 
 
+def bracketed_runs(settings, repeats: int, run):
+    """Yield ``(setting, run(setting), limit before, limit after)`` for every setting, round-robin
+    for `repeats` rounds (so a slow spell of the machine lands on every setting), each run
+    between two measurements of the physics limit: the one after a run is the one before the
+    next."""
+    before = physics_limit()
+    for _ in range(repeats):
+        for setting in settings:
+            result = run(setting)
+            after = physics_limit()
+            yield setting, result, before, after
+            before = after
+
+
 def recipe_rate(recipe: str, workers: int, envs: int, frames: int, extra: list[str]) -> tuple:
     run_dir = Path(tempfile.mkdtemp()) / recipe
     subprocess.run(
@@ -103,6 +117,8 @@ def main():
     parser.add_argument("--repeats", type=int, default=1, help="rounds over every setting")
     parser.add_argument("overrides", nargs="*", help="group.field=value for the recipe")
     args = parser.parse_args()
+    if args.repeats < 1 or args.frames < 1:
+        parser.error(f"--repeats {args.repeats} --frames {args.frames}; accepted: both >= 1")
     settings = []
     for layout in dict.fromkeys(args.layouts):
         if layout is None:
@@ -112,17 +128,16 @@ def main():
         else:
             workers, envs = (int(v) for v in layout.split("x"))
         settings += [(workers, envs, variant) for variant in dict.fromkeys(args.variants)]
-    runs = {setting: [] for setting in settings}
-    limit = physics_limit()
-    limits = [limit]
-    for _ in range(args.repeats):  # round-robin, so a slow spell lands on every setting
-        for workers, envs, variant in settings:
-            extra = [*args.overrides, *variant.split()]
-            rate = recipe_rate(args.recipe, workers, envs, args.frames, extra)
-            after = physics_limit()
-            runs[workers, envs, variant].append((rate, (limit + after) / 2))
-            limit = after
-            limits.append(after)
+    runs, limits = {setting: [] for setting in settings}, []
+
+    def run(setting):
+        workers, envs, variant = setting
+        extra = [*args.overrides, *variant.split()]
+        return recipe_rate(args.recipe, workers, envs, args.frames, extra)
+
+    for setting, rate, before, after in bracketed_runs(settings, args.repeats, run):
+        runs[setting].append((rate, (before + after) / 2))
+        limits += [before] * (not limits) + [after]
     print(
         f"{args.recipe} recipe, {args.frames} frames a run; physics limit (2 bare loops side by "
         "side), before and after each run: "

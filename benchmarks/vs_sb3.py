@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 import psutil
-from training_speed import physics_limit
+from training_speed import bracketed_runs
 
 from snake_trl.infra.rundir import read_scalar
 from snake_trl.train.config import RecipeConfig
@@ -174,21 +174,19 @@ def main():
     )
     args.algos, args.sb3_envs = list(dict.fromkeys(args.algos)), list(dict.fromkeys(args.sb3_envs))
     sides = [(algo, envs) for algo in args.algos for envs in (None, *args.sb3_envs)]
-    runs = {side: [] for side in sides}
-    limit = physics_limit()
-    limits = [limit]
-    for _ in range(args.repeats):  # round-robin, so a slow spell lands on every side
-        for algo, envs in sides:
-            if envs is None:
-                rate, mib = run_ours(algo, args.frames, args.seed, args.overrides)
-            else:
-                n_steps = batch // envs if args.matched_batch else sb3_steps
-                rate, mib = run_sb3(algo, args.frames, envs, n_steps, args.seed)
-            after = physics_limit()
-            runs[algo, envs].append((rate, rate / ((limit + after) / 2), mib))
-            print(f"{algo} {envs or 'ours'}: {rate:.1f} frames/s, limit {limit:.0f}, {after:.0f}")
-            limit = after
-            limits.append(after)
+    runs, limits = {side: [] for side in sides}, []
+
+    def run(side):
+        algo, envs = side
+        if envs is None:
+            return run_ours(algo, args.frames, args.seed, args.overrides)
+        n_steps = batch // envs if args.matched_batch else sb3_steps
+        return run_sb3(algo, args.frames, envs, n_steps, args.seed)
+
+    for (algo, envs), (rate, mib), before, after in bracketed_runs(sides, args.repeats, run):
+        runs[algo, envs].append((rate, rate / ((before + after) / 2), mib))
+        print(f"{algo} {envs or 'ours'}: {rate:.1f} frames/s, limit {before:.0f}, {after:.0f}")
+        limits += [before] * (not limits) + [after]
     print(f"physics limit before and after each run: {', '.join(f'{v:.0f}' for v in limits)}")
     print(
         "| algorithm | side | frames/s | / physics limit (each run) "
