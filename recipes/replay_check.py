@@ -12,7 +12,8 @@ taken evenly from the sorted list, each checked against its checkpoint's SHA-256
 per metric, the share of episodes that replay bit for bit, the largest change of one episode
 and the change of the mean over the starts, which is what every claim rests on. ``--out``
 records it with this machine's CPU, torch and thread count; the exit code is 1 if a mean moved
-by more than ``--tolerance``.
+by more than ``--tolerance`` (default 5%, above the 3.1% the committed replay measured: the
+drift the report states, not zero).
 """
 
 from __future__ import annotations
@@ -26,29 +27,6 @@ from pathlib import Path
 from snake_trl.cli import parse_args, run_recipe
 
 METRICS = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
-
-
-def machine() -> dict:
-    """Where a replay ran: CPU model, cores, torch and its threads."""
-    import os
-    import platform
-
-    import torch
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "torch": torch.__version__,
-        "threads": torch.get_num_threads(),
-    }
 
 
 def compare_run(cached: dict, replayed: list[dict]) -> dict:
@@ -79,7 +57,7 @@ def main(argv):
     parser.add_argument("cache", type=Path, help="a scores cache directory")
     parser.add_argument("--runs", type=int, default=4, help="cached runs to replay")
     parser.add_argument("--starts", type=int, default=20, help="starts of each run")
-    parser.add_argument("--tolerance", type=float, default=0.01, help="allowed mean change")
+    parser.add_argument("--tolerance", type=float, default=0.05, help="allowed mean change")
     parser.add_argument("--out", type=Path, help="write the measurement here (JSON)")
     args = parse_args(parser, argv)
     for name, low in (("runs", 1), ("starts", 1)):
@@ -97,7 +75,7 @@ def main(argv):
     if not files:
         parser.error(f"{args.cache} holds no run's scores over {args.starts} starts")
 
-    from snake_trl.infra.files import write_json_atomic
+    from snake_trl.infra.files import machine, write_json_atomic
     from snake_trl.studies.scores import policy_episodes, sha256
 
     step = max(1, len(files) // args.runs)

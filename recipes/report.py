@@ -9,10 +9,11 @@ from ``--starts`` perturbed starts (cached in ``--out/scores/`` beside the check
 reads the equation gaits' episodes from ``--baselines`` (``recipes/baselines.py``). Writes to
 ``--out``: ``runs.csv`` (every run's record: its means over the starts), ``baselines.csv`` (each
 equation gait over the starts), ``reward_curves.png`` (Figs. 6-7), ``trajectories_<algo>.png``
-(Figs. 4-5), ``speed_cot.png``, and with the sweeps ``joints.png`` (Fig. 8) and
-``action_modes.png``; then renders ``--report`` and rewrites the results table of ``--readme``
-(between its ``README_MARKERS``). The numbers, tests and text are `snake_trl.studies.report`'s;
-nothing in the report is typed in by hand.
+(Figs. 4-5), ``speed_cot.png``, ``held_out.json`` (the seed study on the held-out starts
+1000-1019, `snake_trl.studies.matched.held_out_check`), and with the sweeps ``joints.png``
+(Fig. 8) and ``action_modes.png``; then renders ``--report`` and rewrites the results table of
+``--readme`` (between its ``README_MARKERS``). The numbers, tests and text are
+`snake_trl.studies.report`'s; nothing in the report is typed in by hand.
 """
 
 from __future__ import annotations
@@ -24,13 +25,16 @@ import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
-from snake_trl.infra.files import write_csv_atomic, write_text_atomic
+from snake_trl.infra.files import write_csv_atomic, write_json_atomic, write_text_atomic
+from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.sim.metrics import summarize_starts
 from snake_trl.studies import plots
+from snake_trl.studies.matched import held_out_check
 from snake_trl.studies.plots import trajectory_figure
 from snake_trl.studies.records import joint_rows, load_study, seed_intervals
 from snake_trl.studies.report import render
+from snake_trl.studies.scores import provenance_section
 from snake_trl.studies.tables import results_table, with_results
 
 STUDIES = Path("artifacts/studies")
@@ -90,6 +94,8 @@ def main(argv):
     study.commands, study.trajectories = commands(args), not args.no_trajectories
     with contextlib.suppress(OSError, ValueError):  # no matched-speed study: no paragraph
         study.matched = json.loads(args.matched.read_text())
+    paper = SnakeConfig.from_preset("paper")  # the seed study's body
+    study.held_out = held_out_check(study.runs, study.hand, study.front, paper, args.out / "scores")
 
     args.out.mkdir(parents=True, exist_ok=True)
     records = [r for recs in study.records.values() for r in recs]
@@ -124,7 +130,9 @@ def main(argv):
         stats = {m: seed_intervals(recs) for m, recs in study.modes.items()}
         keys = {k: GAIT_METRICS[k] for k in ("speed_mps", "cost_of_transport")}
         plots.bar_figure(stats, keys, args.out / "action_modes.png")
-    write_text_atomic(render(study), args.report)
+    write_json_atomic(study.held_out, args.out / "held_out.json")
+    where = provenance_section(args.out / "scores", args.out / "replay_check.json")
+    write_text_atomic("\n".join([render(study), *where]), args.report)
     write_text_atomic(with_results(args.readme.read_text(), results_table(study)), args.readme)
     print(f"wrote {args.report}, {args.out}/ and the results table of {args.readme}")
 

@@ -46,6 +46,12 @@ def test_speedup_tests_the_size_the_paper_s_own_speeds_imply():
     v = claims.speedup([0.35, 0.351, 0.349], [0.30, 0.301, 0.299], 0.075, 0.35 / 0.30 - 1)
     assert v.verdict == f"faster: {YES}; 7.5%: excluded; 16.7%: consistent"
     assert "imply 16.7%" in v.paper
+    # twice as fast: both sizes lie below the interval
+    fast = claims.speedup([0.60, 0.61, 0.59], [0.30, 0.301, 0.299], 0.075, 0.35 / 0.30 - 1)
+    assert fast.verdict == f"faster: {YES}; 7.5%: excluded; 16.7%: excluded"
+    # 7.5% faster: the text's size consistent, the implied one excluded
+    text = claims.speedup([0.3225, 0.3226, 0.3224], [0.30, 0.301, 0.299], 0.075, 0.35 / 0.30 - 1)
+    assert text.verdict.endswith("7.5%: consistent; 16.7%: excluded")
 
 
 @pytest.mark.parametrize(

@@ -197,3 +197,46 @@ def test_the_serpenoid_references_come_from_the_front_re_scored_on_the_selection
     refs = matched.references(SnakeConfig(num_joints=17), [0.31], cache=None)
     assert held_out == [0.5, 0.55, 0.5], "omega 0.5 on both start sets, and the hand-tuned gait"
     assert len(refs["held_out"]["serpenoid"]) == 1
+
+
+def test_the_seed_studys_held_out_check_plays_every_gait_on_the_held_out_starts(monkeypatch):
+    from snake_trl.studies import matched
+    from snake_trl.studies.tables import held_out_table
+
+    front = [
+        {"amplitude": a, "omega": w, "phase_offset": 0.5, "speed_mps": v}
+        for a, w, v in ((0.1, 0.3, 0.2), (0.1, 0.5, 0.30), (0.1, 0.7, 0.40), (0.1, 0.9, 0.6))
+    ]
+    played = []
+
+    def policy(run, seeds, cache):
+        played.append(("policy", run, tuple(seeds)))
+        return episodes(0.35, 0.16 if str(run).startswith("ppo") else 0.08, seed=int(run[-1]))
+
+    def gait(config, g, seeds, cache):
+        played.append(("gait", g["omega"], tuple(seeds)))
+        speed = {0.3: 0.2, 0.5: 0.30, 0.7: 0.40, 0.9: 0.6, 0.48: 0.30}[g["omega"]]
+        return episodes(speed, {0.48: 0.16}.get(g["omega"], 0.2 * speed + 0.01), starts=10)
+
+    monkeypatch.setattr(matched, "policy_starts", policy)
+    monkeypatch.setattr(matched, "gait_starts", gait)
+    hand = {"amplitude": 0.2, "omega": 0.48, "phase_offset": 0.4}
+    runs = {"PPO": ["ppo0", "ppo1", "ppo2"], "TRPO": ["trpo0", "trpo1", "trpo2"], "X": []}
+    out = matched.held_out_check(runs, hand, front, None, "cache")
+    assert set(out) == {"PPO", "TRPO"}  # a label without runs has no row
+    assert {seeds for *_, seeds in played} == {tuple(matched.HELD_OUT_STARTS)}
+    # the front's gaits around the seeds' 0.35 m/s, not the one at 0.2 or 0.6 m/s
+    assert sorted(w for kind, w, _ in played if kind == "gait") == [0.48, 0.5, 0.7]
+    ppo, trpo = out["PPO"]["cot_ratio_serpenoid"], out["TRPO"]["cot_ratio_serpenoid"]
+    assert ppo["mean"] == pytest.approx(2.0, rel=0.02) and trpo["mean"] == pytest.approx(
+        1.0, rel=0.02
+    )
+    assert out["PPO"]["power_ratio"]["mean"] == pytest.approx(1.0, rel=0.03)
+
+    class Study:
+        held_out = out
+
+    table = "\n".join(held_out_table(Study))
+    assert "held-out starts 1000-1019" in table and "| PPO | 3 |" in table
+    assert "| TRPO | 3 |" in table and "outside its speeds" not in table
+    assert held_out_table(type("Empty", (), {"held_out": {}})) == []

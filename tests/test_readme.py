@@ -46,8 +46,13 @@ def test_the_readme_quotes_the_committed_results():
     held_out = held_out["held_out"]
     searched = load_near_frontier(17)
     front = rescored_front(baseline_episodes(README.parent / "artifacts/baselines/gaits", 20))
+    seeds = json.loads((README.parent / "artifacts/report/held_out.json").read_text())
     quoted = [
         f"{hand['time_to_target_s']:.2f} s",
+        fmt(seeds["PPO"]["time_to_target_s"], 2),
+        fmt(seeds["PPO"]["mean_abs_power_w"], 1),
+        *(fmt(seeds["PPO"][k], 3) for k in ("time_ratio", "power_ratio")),
+        *(fmt(seeds[a]["cot_ratio_serpenoid"], 2) for a in ("PPO", "TRPO")),
         *(fmt(held_out[k], 2) for k in ("time_to_target_s", "mean_abs_power_w")),
         *(fmt(held_out[k], 3) for k in ("time_ratio", "power_ratio", "cot_ratio_serpenoid")),
         *(f"{frontier_cot(v, front):.3f}" for v in (0.30, 0.35, 0.50)),
@@ -60,10 +65,14 @@ def test_the_readme_quotes_the_committed_results():
 
 def test_the_readme_quotes_the_committed_report():
     """The README's seed-study numbers are the report's, recomputed from the committed runs."""
+    import json
+
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.studies.matched import held_out_check
     from snake_trl.studies.paper import PAPER_JOINTS
-    from snake_trl.studies.records import load_study, seed_intervals, values
-    from snake_trl.studies.stats import fmt_ci, mean_ci
-    from snake_trl.studies.tables import ratio_cell, results_table
+    from snake_trl.studies.records import load_study, values
+    from snake_trl.studies.stats import mean_ci
+    from snake_trl.studies.tables import results_table
 
     art = README.parent / "artifacts"
     modes = art / "studies" / "action_modes"
@@ -78,16 +87,19 @@ def test_the_readme_quotes_the_committed_report():
     assert results_table(study) in text, "the results table is stale: python recipes/report.py"
     results = " ".join(text[text.index("## Results") : text.index("## Use it")].split())
     ppo = study.records["PPO"]
-    s = seed_intervals(ppo)
     hand = mean_ci(values(study.hand["episodes"], "time_to_target_s"))
     quoted = [
         f"Over {len(ppo)} seeds",
-        fmt_ci(s["time_to_target_s"], 2),
-        f"{s['mean_abs_power_w']['mean']:.1f} W",
         f"{hand['mean']:.2f} s",
         f"omega {study.hand['omega']:.2f}",
-        ratio_cell(ppo, study.front),  # the interval that re-draws the frontier too
         f"{PAPER_JOINTS} joints",
     ]
+    # the held-out numbers the README quotes (test_the_readme_quotes_the_committed_results)
+    # are those the committed episodes give
+    paper = SnakeConfig.from_preset("paper")
+    held_out = held_out_check(study.runs, study.hand, study.front, paper, art / "report/scores")
+    assert json.loads(json.dumps(held_out)) == json.loads(
+        (art / "report/held_out.json").read_text()
+    )
     for number in quoted:
         assert number in results, number

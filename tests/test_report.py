@@ -388,18 +388,19 @@ def test_the_report_sets_each_wave_frontier_point_against_the_serpenoid_frontier
     from snake_trl.studies.records import Study
     from snake_trl.studies.tables import wave_frontier_section
 
+    spread = {"cost_of_transport_std": 0.003, "starts": 5}
     front = [
-        {"speed_mps": 0.3, "cost_of_transport": 0.08},
-        {"speed_mps": 0.5, "cost_of_transport": 0.1},
+        {"speed_mps": 0.3, "cost_of_transport": 0.08, **spread},
+        {"speed_mps": 0.5, "cost_of_transport": 0.1, **spread},
     ]
-    scores = {"speed_mps": 0.4, "speed_mps_std": 0.01, "cost_of_transport": 0.072}
+    scores = {"speed_mps": 0.4, "speed_mps_std": 0.01, "cost_of_transport": 0.072, "starts": 20}
     scores["cost_of_transport_std"] = 0.002
     point = {"target_speed": 0.4, "generations": 7, "stopped": "its rule", "report": scores}
     point["held_out"] = scores
     assert wave_frontier_section(Study({}, {}, front=front)) == []
     lines = wave_frontier_section(Study({}, {}, front=front, wave_front=[point]))
     row = next(line for line in lines if line.startswith("| 0.40 |"))
-    assert "| 0.0900 | 0.800 |" in row  # the serpenoid frontier at 0.4 m/s, and 0.072 / 0.09
+    assert "| 0.0900 | 0.800 [0.7" in row  # the serpenoid frontier at 0.4 m/s, and 0.072 / 0.09
     # another body's wave points are set against its serpenoid frontier on the search starts
     searched = {**scores, "cost_of_transport": 0.081}
     other = {**point, "search": searched}
@@ -410,7 +411,7 @@ def test_the_report_sets_each_wave_frontier_point_against_the_serpenoid_frontier
     lines = wave_frontier_section(study)
     assert any(line.startswith("On 10 joints") for line in lines)
     rows = [line for line in lines if line.startswith(("| 0.40 |", "| 0.60 |"))]
-    assert len(rows) == 3 and "| 0.0900 | 0.900 |" in rows[1]  # 0.081 / 0.09 on starts 0-4
+    assert len(rows) == 3 and "| 0.0900 | 0.900 [0.8" in rows[1]  # 0.081 / 0.09 on starts 0-4
     assert "| outside its speeds | – |" in rows[2]
 
 
@@ -493,3 +494,69 @@ def test_two_picks_of_one_kind_for_one_body_are_an_error_naming_them(tmp_path):
         path.unlink()
     out = baseline_episodes(tmp_path, 20)  # a sweep kind holds many gaits per body
     assert len(out[("efficient", 17)]) == 1 and len(out[("omega", 17)]) == 2
+
+
+def test_the_ratio_interval_from_summaries_is_the_one_from_the_samples():
+    from snake_trl.studies.stats import summary_ratio_ci
+
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(0.07, 0.003, 20), rng.normal(0.08, 0.004, 5)
+    s = summary_ratio_ci(a.mean(), a.std(ddof=1), 20, b.mean(), b.std(ddof=1), 5)
+    assert s == pytest.approx(ratio_ci(a, b))
+    assert math.isnan(summary_ratio_ci(1.0, 0.1, 1, 1.0, 0.1, 5)["low"])
+    assert math.isnan(summary_ratio_ci(1.0, math.nan, 5, 1.0, 0.1, 5)["ratio"])
+
+
+def test_a_wave_point_against_the_serpenoid_front_carries_both_spreads():
+    from snake_trl.studies.stats import summary_ratio_ci
+    from snake_trl.studies.tables import _against
+
+    front = [
+        {"speed_mps": 0.3, "cost_of_transport": 0.07, "cost_of_transport_std": 0.002, "starts": 5},
+        {"speed_mps": 0.4, "cost_of_transport": 0.09, "cost_of_transport_std": 0.006, "starts": 5},
+    ]
+    wave = {"speed_mps": 0.35, "cost_of_transport": 0.064, "cost_of_transport_std": 0.001}
+    cot, ratio = _against({**wave, "starts": 20}, front).split(" | ")
+    assert cot == "0.0800" and ratio.startswith("0.800 [")
+    low, high = (float(v) for v in ratio[len("0.800 [") : -1].split(", "))
+    # the front's spread at 0.35 m/s is read as 0.004 over its 5 starts
+    expected = summary_ratio_ci(0.064, 0.001, 20, 0.08, 0.004, 5)
+    assert (low, high) == (round(expected["low"], 3), round(expected["high"], 3))
+    assert low < 0.76 and high > 0.84
+    tight = _against({**wave, "starts": 20}, [{**p, "cost_of_transport_std": 0.0} for p in front])
+    t_low, t_high = (float(v) for v in tight.split(" | ")[1][len("0.800 [") : -1].split(", "))
+    assert high - low > 3 * (t_high - t_low)
+    assert _against({**wave, "speed_mps": 0.5, "starts": 20}, front) == "outside its speeds | –"
+
+
+def test_a_score_cache_records_the_machines_that_played_it(tmp_path, monkeypatch):
+    """A cache extended or recomputed on another machine says so in the report: a replay
+    elsewhere is a new sample (replay_check), never silently the same result."""
+    from snake_trl.infra import files
+    from snake_trl.studies import scores
+
+    run = tmp_path / "sweep" / "run__s0"
+    run.mkdir(parents=True)
+    (run / "last.pt").write_bytes(b"weights")
+    here = {"cpu": "A", "cores": 2, "torch": "2.13.0", "threads": 2}
+    monkeypatch.setattr(scores, "machine", lambda: here)
+    monkeypatch.setattr(files, "machine", lambda: here)
+    monkeypatch.setattr(scores, "policy_episodes", lambda c, seeds, r: [{"k": k} for k in seeds])
+    cache = tmp_path / "scores"
+    assert scores.run_scores(run, cache, 2)["episodes"] == [{"k": 0}, {"k": 1}]
+    files.cached_json(cache / "gait.json", {"g": 1}, lambda: [1], "episodes")
+    (cache / "old.json").write_text(json.dumps({"episodes": []}))  # from before the field
+    elsewhere = {**here, "cpu": "B"}
+    monkeypatch.setattr(scores, "machine", lambda: elsewhere)
+    scores.run_scores(run, cache, 2)  # served from the cache: still machine A's alone
+    assert json.loads((cache / "sweep__run__s0.json").read_text())["made_on"] == [here]
+    assert scores.run_scores(run, cache, 3)["episodes"][2] == {"k": 2}  # extended on B
+    assert json.loads((cache / "sweep__run__s0.json").read_text())["made_on"] == [here, elsewhere]
+    (text,) = [line for line in scores.provenance_section(cache, tmp_path / "none") if "A," in line]
+    assert "The 3 cached score files" in text
+    assert "A, 2 cores, torch 2.13.0 on 2 threads: 2" in text
+    assert "B, 2 cores, torch 2.13.0 on 2 threads: 1" in text and f"{scores.UNRECORDED}: 1" in text
+    replay = tmp_path / "replay.json"
+    check = {"machine": elsewhere, "command": "python recipes/replay_check.py x", "starts": 20}
+    replay.write_text(json.dumps({**check, "largest_mean_change": 0.0307}))
+    assert "moved by up to 3.1%" in " ".join(scores.provenance_section(cache, replay))

@@ -74,10 +74,32 @@ def append_journal(path: Path, record: dict) -> None:
         os.fsync(f.fileno())
 
 
+def machine() -> dict:
+    """Where a result was computed: CPU model, cores, torch and its threads. A learned policy's
+    episode replays bit for bit on one machine, not across CPUs (``recipes/replay_check.py``
+    measures how far it moves), so every cache of episodes records it."""
+    import platform
+
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+    }
+
+
 def cached_json(path, key: dict, compute, field: str):
     """``field`` of the JSON file `path` if it was written for `key`, else ``compute()``,
-    written there as ``{"key": key, field: value}``. A cache that does not parse is
-    recomputed: it is a cache."""
+    written there as ``{"key": key, "made_on": [machine()], field: value}``. A cache that does
+    not parse is recomputed: it is a cache."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -87,5 +109,5 @@ def cached_json(path, key: dict, compute, field: str):
         pass
     value = compute()
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic({"key": key, field: value}, path)
+    write_json_atomic({"key": key, "made_on": [machine()], field: value}, path)
     return value

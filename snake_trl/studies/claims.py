@@ -244,10 +244,12 @@ def sinusoid(r2: Sequence[float], label: str, bar: float, hand_r2: float | None)
     return Verdict(
         f"{label}'s gait is a serpenoid (a travelling sinusoid)",
         'Fig. 4 ("the agent can follow the moving pattern")',
-        f"a sinusoid explains {fmt_ci(ci, 2)} of the joint angles' variance{reference}",
+        f"a sinusoid explains {fmt_ci(ci, 2)} of the joint angles' variance (per seed: "
+        f"{', '.join(f'{v:.2f}' for v in r2)}){reference}",
         verdict,
-        f"one omega for every joint, fitted to each seed's episode from start 0; a serpenoid: "
-        f"at least {bar:.0%} explained",
+        "one omega for every joint (each its own amplitude and phase, so a standing wave fits "
+        "too: a bar a serpenoid passes, not a test of its constant lag), fitted to each seed's "
+        f"episode from start 0; a serpenoid: at least {bar:.0%} explained",
         {"r2": ci, "bar": bar},
     )
 
@@ -329,7 +331,8 @@ def approaches(
         verdict,
         f"approach: the interval's lower end within the margin of the best constant gait's "
         f"return or above; {goal:g} is out of reach (paid once at the goal, while each step "
-        "costs about 1 net)",
+        "costs about 1 net); the training return is the exploring policy's (its actions "
+        "sampled), the constant gait's a deterministic episode",
         {"return": ci, "best": best, "margin": margin},
     )
 

@@ -211,6 +211,8 @@ class Study:
     matched: dict | None = None
     """``recipes/matched_speed.py``'s ``summary.json``: the chosen learned gait against both
     frontiers on the held-out starts."""
+    held_out: dict = field(default_factory=dict)
+    """Per label, the seed study on the held-out starts (`matched.held_out_check`)."""
     starts: int = 20
     commands: list[str] = field(default_factory=list)
     trajectories: bool = True

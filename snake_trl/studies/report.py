@@ -31,7 +31,13 @@ from snake_trl.studies.records import (
     values,
 )
 from snake_trl.studies.stats import fmt_ci, mean_ci
-from snake_trl.studies.tables import cell, rate, ratio_cell, wave_frontier_section
+from snake_trl.studies.tables import (
+    cell,
+    held_out_table,
+    rate,
+    ratio_cell,
+    wave_frontier_section,
+)
 from snake_trl.studies.verdicts import claim_verdicts
 
 # -- numbers ----------------------------------------------------------------------------------
@@ -122,7 +128,8 @@ def matched_speed_section(study: Study) -> list[str]:
             f"| {cell(mean_ci(values(recs, 'cost_of_transport')), 'cost_of_transport')} | "
             f"{cell(mean_ci(front), 'cost_of_transport')} | {ratio_cell(recs, study.front)} |"
         )
-    lines += ["", "![speed against cost of transport](report/speed_cot.png)", ""]
+    lines += ["", *held_out_table(study)]
+    lines += ["![speed against cost of transport](report/speed_cot.png)", ""]
     return lines
 
 
@@ -346,7 +353,9 @@ def render(study: Study) -> str:
         f"is scored over the same {study.starts} perturbed starts (start k is the first reset "
         f"of `SnakeEnv(seed=k, reset_noise={RESET_NOISE})`). The hand-tuned gait is the paper's "
         "A and phi at the omega whose mean time to target over the starts is closest to the "
-        "paper's 33 s (`recipes/baselines.py`).",
+        "paper's 33 s (`recipes/baselines.py`), and the serpenoid frontier's gaits are found "
+        "again on them: these are selection starts. The matched-speed section plays the seed "
+        "study again on the held-out starts 1000-1019, which no choice saw.",
         "",
         *pending_note(study),
         *final_metrics_section(study),

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import Counter
 from pathlib import Path
 
-from snake_trl.infra.files import write_json_atomic
+from snake_trl.infra.files import machine, write_json_atomic
 from snake_trl.sim.metrics import RESET_NOISE, play_policy
 
 
@@ -36,7 +37,8 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     Kept in ``cache/<sweep>__<run>.json`` (``..._noise<r>.json`` at another reset noise) and
     reused while the checkpoint's SHA-256 (it holds the env's arguments), the env version and
     the reset noise match; a cache of more starts serves fewer, and a cache of fewer is
-    extended by the missing starts only."""
+    extended by the missing starts only. ``made_on`` lists the machines (`machine`) that played
+    its episodes, so that one recomputed or extended elsewhere says so (`provenance_section`)."""
     from snake_trl.sim.gym_env import GYM_ID
 
     run = Path(run)
@@ -45,7 +47,7 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     digest = sha256(checkpoint)
     cached = Path(cache) / f"{run.parent.name}__{run.name}{noise}.json"
     data = {"run": str(run), "sha256": digest, "env": GYM_ID, "reset_noise": reset_noise}
-    episodes = []
+    episodes, made_on = [], []
     if cached.is_file():
         old = json.loads(cached.read_text())
         if (old.get("sha256"), old.get("env"), old.get("reset_noise")) == (
@@ -53,9 +55,46 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
             GYM_ID,
             reset_noise,
         ):
-            episodes = old["episodes"]
+            episodes, made_on = old["episodes"], old.get("made_on", [UNRECORDED])
     if len(episodes) < starts:
         episodes = episodes + policy_episodes(checkpoint, range(len(episodes), starts), reset_noise)
+        made_on = [m for m in made_on if m != machine()] + [machine()]
         cached.parent.mkdir(parents=True, exist_ok=True)
-        write_json_atomic({**data, "episodes": episodes}, cached)
+        write_json_atomic({**data, "made_on": made_on, "episodes": episodes}, cached)
     return {**data, "starts": starts, "episodes": episodes[:starts]}
+
+
+UNRECORDED = "not recorded (made before caches kept it)"
+
+
+def _machine_name(m) -> str:
+    if isinstance(m, str):
+        return m
+    return f"{m['cpu']}, {m['cores']} cores, torch {m['torch']} on {m['threads']} threads"
+
+
+def provenance_section(cache: Path, replay: Path) -> list[str]:
+    """Which machines played the episodes cached in `cache` (each JSON file's ``made_on``),
+    and how far a replay on another machine moved them (``recipes/replay_check.py``'s `replay`
+    file): so that a cache recomputed elsewhere does not pass silently as the same result."""
+    files = sorted(Path(cache).glob("*.json"))
+    counts = Counter(
+        _machine_name(m)
+        for path in files
+        for m in json.loads(path.read_text()).get("made_on", [UNRECORDED])
+    )
+    machines = "; ".join(f"{name}: {n}" for name, n in counts.most_common())
+    lines = [
+        "## Where the episodes were played",
+        "",
+        f"The {len(files)} cached score files of `{cache}` were played on: {machines} (a file "
+        "extended on a second machine counts for both).",
+    ]
+    if Path(replay).is_file():
+        check = json.loads(Path(replay).read_text())
+        lines[-1] += (
+            f" Replayed on {_machine_name(check['machine'])} (`{check['command']}`), a mean "
+            f"over {check['starts']} starts moved by up to {check['largest_mean_change']:.1%}: "
+            "a cache played elsewhere is a new sample of that size, not the same result."
+        )
+    return [*lines, ""]

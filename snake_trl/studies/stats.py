@@ -107,18 +107,28 @@ def ratio_ci(a, b, confidence: float = 0.95) -> dict:
     degrees of freedom: it carries the denominator's uncertainty, which the difference's
     interval divided by ``mean(b)`` treats as exact (the two agree at a ratio of 1). Returns
     ``ratio``, ``low``, ``high`` (finite values only; NaN with fewer than 2 on a side)."""
-    _check_confidence(confidence)
     a, b = (np.asarray(v, dtype=np.float64) for v in (a, b))
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-    out = {"ratio": math.nan, "low": math.nan, "high": math.nan}
     if len(a) < 2 or len(b) < 2:
-        return out
-    ratio = float(a.mean() / b.mean())
-    va, vb = a.var(ddof=1) / len(a), ratio**2 * b.var(ddof=1) / len(b)
+        _check_confidence(confidence)
+        return {"ratio": math.nan, "low": math.nan, "high": math.nan}
+    sides = [(v.mean(), v.std(ddof=1), len(v)) for v in (a, b)]
+    return summary_ratio_ci(*sides[0], *sides[1], confidence=confidence)
+
+
+def summary_ratio_ci(
+    mean_a: float, sd_a: float, n_a: int, mean_b: float, sd_b: float, n_b: int, confidence=0.95
+) -> dict:
+    """`ratio_ci` from each side's mean, standard deviation and count."""
+    _check_confidence(confidence)
+    if n_a < 2 or n_b < 2 or not all(map(math.isfinite, (mean_a, sd_a, mean_b, sd_b))):
+        return {"ratio": math.nan, "low": math.nan, "high": math.nan}
+    ratio = float(mean_a / mean_b)
+    va, vb = sd_a**2 / n_a, ratio**2 * sd_b**2 / n_b
     if va + vb == 0:
         return {"ratio": ratio, "low": ratio, "high": ratio}
-    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
-    half = float(stats.t.ppf((1 + confidence) / 2, dof) * math.sqrt(va + vb) / abs(b.mean()))
+    dof = (va + vb) ** 2 / (va**2 / (n_a - 1) + vb**2 / (n_b - 1))
+    half = float(stats.t.ppf((1 + confidence) / 2, dof) * math.sqrt(va + vb) / abs(mean_b))
     return {"ratio": ratio, "low": ratio - half, "high": ratio + half}
 
 

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.studies.frontier import frontier_cot, frontier_data
-from snake_trl.studies.matched import front_ratio
+from snake_trl.studies.matched import fmt, front_ratio
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import Study, frontier_ratios, values
-from snake_trl.studies.stats import fmt_ci, mean_ci
+from snake_trl.studies.stats import fmt_ci, mean_ci, summary_ratio_ci
 
 POSITIVE = {"time_to_target_s", "mean_abs_power_w", "cost_of_transport"}
 
@@ -77,9 +79,37 @@ def results_table(study: Study) -> str:
     lines += [
         "",
         "Mean [95% interval]: a learned gait's over its n seeds (each seed its mean over the "
-        "starts), an equation gait's over its n starts.",
+        "starts), an equation gait's over its n starts. The starts are 0-19, on which the "
+        "hand-tuned omega was picked and the frontier's gaits found again; the report's "
+        "held-out check plays the seed study on starts 1000-1019, which no choice saw.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def held_out_table(study: Study) -> list[str]:
+    """The seed study on the held-out starts (`Study.held_out`), against the hand-tuned gait and
+    the serpenoid frontier played there too."""
+    if not study.held_out:
+        return []
+    lines = [
+        "On the held-out starts 1000-1019, which no choice saw (on the starts above the "
+        "hand-tuned omega was picked and the front found again), each seed, the hand-tuned gait "
+        "and the front's gaits near the seeds' speeds are played again "
+        "(`snake_trl.studies.matched.held_out_check`; mean [95% interval: a paired bootstrap "
+        "over seeds and starts that re-draws the references, widened to the Student-t interval "
+        "over the seeds where that is wider]):",
+        "",
+        "| gait | seeds | speed (m/s) | time / hand-tuned | abs power / hand-tuned "
+        "| CoT / serpenoid frontier |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, s in study.held_out.items():
+        ratio = s["cot_ratio_serpenoid"]
+        outside = f" ({ratio['outside']} outside its speeds)" if ratio["outside"] else ""
+        cells = [fmt(s["speed_mps"]), fmt(s["time_ratio"]), fmt(s["power_ratio"])]
+        cells.append(fmt(ratio) + outside)
+        lines.append(f"| {label} | {s['seeds']} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def with_results(readme: str, table: str) -> str:
@@ -107,7 +137,8 @@ def wave_frontier_section(study: Study) -> list[str]:
         "target and every start reached, until the search stops by its rule; each point is then "
         "scored over the report's starts 0-19 and over the held-out starts 1000-1019, which no "
         "search saw. Mean ± standard deviation over the starts; the serpenoid frontier is "
-        "interpolated at the wave gait's own speed on the report's starts.",
+        "interpolated at the wave gait's own speed on the report's starts, and the ratio's 95% "
+        "interval (delta method) carries both sides' spread over their starts.",
         "",
     ]
     if study.wave_front:
@@ -196,11 +227,26 @@ def _cot(scores: dict) -> str:
 
 
 def _against(scores: dict, front: list[dict]) -> str:
-    """Two cells: the serpenoid `front`'s CoT at the speed of `scores`, and their ratio."""
-    serpenoid = frontier_cot(scores["speed_mps"], front)
+    """Two cells: the serpenoid `front`'s CoT at the speed of `scores`, and their ratio with its
+    delta-method 95% interval (`summary_ratio_ci`): the wave point's spread over its starts and
+    the front's, whose standard deviation is read between its two gaits around that speed as
+    its CoT is (as if the two were perfectly correlated, which can only widen the interval)."""
+    speed = scores["speed_mps"]
+    serpenoid = frontier_cot(speed, front)
     if math.isnan(serpenoid):
         return "outside its speeds | –"
-    return f"{serpenoid:.4f} | {scores['cost_of_transport'] / serpenoid:.3f}"
+    speeds = [p["speed_mps"] for p in front]
+    spread = float(np.interp(speed, speeds, [p["cost_of_transport_std"] for p in front]))
+    starts = min(int(p["starts"]) for p in front)
+    r = summary_ratio_ci(
+        scores["cost_of_transport"],
+        scores["cost_of_transport_std"],
+        int(scores["starts"]),
+        serpenoid,
+        spread,
+        starts,
+    )
+    return f"{serpenoid:.4f} | {r['ratio']:.3f} [{r['low']:.3f}, {r['high']:.3f}]"
 
 
 def frontier_readme(data: dict, command: str) -> str:
