@@ -12,8 +12,8 @@ taken evenly from the sorted list, each checked against its checkpoint's SHA-256
 per metric, the share of episodes that replay bit for bit, the largest change of one episode
 and the change of the mean over the starts, which is what every claim rests on. ``--out``
 records it with this machine's CPU, torch and thread count; the exit code is 1 if a mean moved
-by more than ``--tolerance`` (default 5%, above the 3.1% the committed replay measured: the
-drift the report states, not zero).
+by more than ``--tolerance`` (1%; the committed replay moved a mean by 3.1%, so it exits 1
+there: the drift is real, and the report states it).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def main(argv):
     parser.add_argument("cache", type=Path, help="a scores cache directory")
     parser.add_argument("--runs", type=int, default=4, help="cached runs to replay")
     parser.add_argument("--starts", type=int, default=20, help="starts of each run")
-    parser.add_argument("--tolerance", type=float, default=0.05, help="allowed mean change")
+    parser.add_argument("--tolerance", type=float, default=0.01, help="allowed mean change")
     parser.add_argument("--out", type=Path, help="write the measurement here (JSON)")
     args = parse_args(parser, argv)
     for name, low in (("runs", 1), ("starts", 1)):

@@ -10,10 +10,10 @@ reads the equation gaits' episodes from ``--baselines`` (``recipes/baselines.py`
 ``--out``: ``runs.csv`` (every run's record: its means over the starts), ``baselines.csv`` (each
 equation gait over the starts), ``reward_curves.png`` (Figs. 6-7), ``trajectories_<algo>.png``
 (Figs. 4-5), ``speed_cot.png``, ``held_out.json`` (the seed study on the held-out starts
-1000-1019, `snake_trl.studies.matched.held_out_check`), and with the sweeps ``joints.png``
-(Fig. 8) and ``action_modes.png``; then renders ``--report`` and rewrites the results table of
-``--readme`` (between its ``README_MARKERS``). The numbers, tests and text are
-`snake_trl.studies.report`'s; nothing in the report is typed in by hand.
+1000-1019, `snake_trl.studies.matched.held_out_check`; not with ``--no-held-out``), and with
+the sweeps ``joints.png`` (Fig. 8) and ``action_modes.png``; then renders ``--report`` and
+rewrites the results table of ``--readme`` (between its ``README_MARKERS``). The numbers,
+tests and text are `snake_trl.studies.report`'s; nothing in the report is typed in by hand.
 """
 
 from __future__ import annotations
@@ -65,6 +65,9 @@ def main(argv):
     parser.add_argument("--readme", type=Path, default=Path("README.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip Figs. 4-5")
     parser.add_argument(
+        "--no-held-out", action="store_true", help="skip the seed study on the held-out starts"
+    )
+    parser.add_argument(
         "--matched",
         type=Path,
         default=Path("artifacts/wave_learning/summary.json"),
@@ -94,8 +97,10 @@ def main(argv):
     study.commands, study.trajectories = commands(args), not args.no_trajectories
     with contextlib.suppress(OSError, ValueError):  # no matched-speed study: no paragraph
         study.matched = json.loads(args.matched.read_text())
-    paper = SnakeConfig.from_preset("paper")  # the seed study's body
-    study.held_out = held_out_check(study.runs, study.hand, study.front, paper, args.out / "scores")
+    if not args.no_held_out:
+        paper = SnakeConfig.from_preset("paper")  # the seed study's body
+        cache = args.out / "scores"
+        study.held_out = held_out_check(study.runs, study.hand, study.front, paper, cache)
 
     args.out.mkdir(parents=True, exist_ok=True)
     records = [r for recs in study.records.values() for r in recs]
@@ -130,9 +135,10 @@ def main(argv):
         stats = {m: seed_intervals(recs) for m, recs in study.modes.items()}
         keys = {k: GAIT_METRICS[k] for k in ("speed_mps", "cost_of_transport")}
         plots.bar_figure(stats, keys, args.out / "action_modes.png")
-    write_json_atomic(study.held_out, args.out / "held_out.json")
+    if study.held_out:
+        write_json_atomic(study.held_out, args.out / "held_out.json")
     where = provenance_section(args.out / "scores", args.out / "replay_check.json")
-    write_text_atomic("\n".join([render(study), *where]), args.report)
+    write_text_atomic(render(study).rstrip("\n") + "\n\n" + "\n".join(where), args.report)
     write_text_atomic(with_results(args.readme.read_text(), results_table(study)), args.readme)
     print(f"wrote {args.report}, {args.out}/ and the results table of {args.readme}")
 

@@ -238,5 +238,17 @@ def test_the_seed_studys_held_out_check_plays_every_gait_on_the_held_out_starts(
 
     table = "\n".join(held_out_table(Study))
     assert "held-out starts 1000-1019" in table and "| PPO | 3 |" in table
-    assert "| TRPO | 3 |" in table and "outside its speeds" not in table
+    assert "| 2.00 [" in table and "| 1.00 [" in table  # the CoT ratios, as the README quotes
     assert held_out_table(type("Empty", (), {"held_out": {}})) == []
+    # a seed beyond the front's speeds is counted in the cell; with no front there is no ratio
+    runs["PPO"].append("ppo9")
+    fast = episodes(0.9, 0.3, seed=9)
+    monkeypatch.setattr(
+        matched, "policy_starts", lambda r, s, c: fast if r == "ppo9" else policy(r, s, c)
+    )
+    Study.held_out = matched.held_out_check(runs, hand, front, None, "cache")
+    assert Study.held_out["PPO"]["cot_ratio_serpenoid"]["outside"] == 1
+    assert "x (1 outside its speeds) |" in "\n".join(held_out_table(Study))
+    Study.held_out = matched.held_out_check(runs, hand, [], None, "cache")
+    assert "cot_ratio_serpenoid" not in Study.held_out["PPO"]
+    assert "outside the frontier's speeds |" in "\n".join(held_out_table(Study))

@@ -63,12 +63,13 @@ def test_the_readme_quotes_the_committed_results():
         assert number in flowed, number
 
 
-def test_the_readme_quotes_the_committed_report():
+def test_the_readme_quotes_the_committed_report(monkeypatch):
     """The README's seed-study numbers are the report's, recomputed from the committed runs."""
     import json
 
+    from snake_trl.infra.files import cached_json
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.studies.matched import held_out_check
+    from snake_trl.studies import matched
     from snake_trl.studies.paper import PAPER_JOINTS
     from snake_trl.studies.records import load_study, values
     from snake_trl.studies.stats import mean_ci
@@ -94,10 +95,16 @@ def test_the_readme_quotes_the_committed_report():
         f"omega {study.hand['omega']:.2f}",
         f"{PAPER_JOINTS} joints",
     ]
+
     # the held-out numbers the README quotes (test_the_readme_quotes_the_committed_results)
     # are those the committed episodes give
+    def committed(path, key, compute):  # the committed caches, never a new episode
+        return cached_json(path, key, lambda: pytest.fail(f"{path} is not committed"), "episodes")
+
+    monkeypatch.setattr(matched, "_cached", committed)
     paper = SnakeConfig.from_preset("paper")
-    held_out = held_out_check(study.runs, study.hand, study.front, paper, art / "report/scores")
+    scores = art / "report/scores"
+    held_out = matched.held_out_check(study.runs, study.hand, study.front, paper, scores)
     assert json.loads(json.dumps(held_out)) == json.loads(
         (art / "report/held_out.json").read_text()
     )

@@ -217,8 +217,9 @@ def test_report_is_rendered_from_run_directories(tmp_path):
         *("--seeds-sweep", str(sweep), "--joints-sweep", str(joints)),
         *("--modes-sweep", str(modes), "--baselines", str(baselines)),
         *("--starts", str(STARTS), "--out", str(out), "--report", str(report)),
-        *("--readme", str(readme), "--no-trajectories"),
+        *("--readme", str(readme), "--no-trajectories", "--no-held-out"),
     )
+    assert not (out / "held_out.json").exists()
     results = readme.read_text()
     assert results.startswith("# x\n\n<!-- results") and results.endswith(
         "<!-- /results -->\nend\n"
@@ -497,12 +498,20 @@ def test_two_picks_of_one_kind_for_one_body_are_an_error_naming_them(tmp_path):
 
 
 def test_the_ratio_interval_from_summaries_is_the_one_from_the_samples():
+    from scipy import stats
+
     from snake_trl.studies.stats import summary_ratio_ci
 
     rng = np.random.default_rng(4)
     a, b = rng.normal(0.07, 0.003, 20), rng.normal(0.08, 0.004, 5)
     s = summary_ratio_ci(a.mean(), a.std(ddof=1), 20, b.mean(), b.std(ddof=1), 5)
     assert s == pytest.approx(ratio_ci(a, b))
+    # by hand: R = 2, var(R) = (0.5^2 / 10 + 2^2 0.2^2 / 10) / 1 = 0.041 on Welch's 17.17 dof
+    r = summary_ratio_ci(2.0, 0.5, 10, 1.0, 0.2, 10)
+    dof = 0.041**2 / ((0.025**2 + 0.016**2) / 9)
+    half = stats.t.ppf(0.975, dof) * math.sqrt(0.041)
+    assert r == pytest.approx({"ratio": 2.0, "low": 2.0 - half, "high": 2.0 + half})
+    assert 0.42 < half < 0.43
     assert math.isnan(summary_ratio_ci(1.0, 0.1, 1, 1.0, 0.1, 5)["low"])
     assert math.isnan(summary_ratio_ci(1.0, math.nan, 5, 1.0, 0.1, 5)["ratio"])
 
@@ -538,7 +547,8 @@ def test_a_score_cache_records_the_machines_that_played_it(tmp_path, monkeypatch
     run = tmp_path / "sweep" / "run__s0"
     run.mkdir(parents=True)
     (run / "last.pt").write_bytes(b"weights")
-    here = {"cpu": "A", "cores": 2, "torch": "2.13.0", "threads": 2}
+    here = {"cpu": "A", "cpu_flags": "f00d", "cores": 2, "torch": "2.13.0", "threads": 2}
+    here["pybullet"] = "3.2.7"
     monkeypatch.setattr(scores, "machine", lambda: here)
     monkeypatch.setattr(files, "machine", lambda: here)
     monkeypatch.setattr(scores, "policy_episodes", lambda c, seeds, r: [{"k": k} for k in seeds])
@@ -552,10 +562,14 @@ def test_a_score_cache_records_the_machines_that_played_it(tmp_path, monkeypatch
     assert json.loads((cache / "sweep__run__s0.json").read_text())["made_on"] == [here]
     assert scores.run_scores(run, cache, 3)["episodes"][2] == {"k": 2}  # extended on B
     assert json.loads((cache / "sweep__run__s0.json").read_text())["made_on"] == [here, elsewhere]
-    (text,) = [line for line in scores.provenance_section(cache, tmp_path / "none") if "A," in line]
+    (text,) = [
+        line for line in scores.provenance_section(cache, tmp_path / "none") if "A (" in line
+    ]
     assert "The 3 cached score files" in text
-    assert "A, 2 cores, torch 2.13.0 on 2 threads: 2" in text
-    assert "B, 2 cores, torch 2.13.0 on 2 threads: 1" in text and f"{scores.UNRECORDED}: 1" in text
+    assert "A (flags f00d), 2 cores, torch 2.13.0 on 2 threads, pybullet 3.2.7: 2" in text
+    assert "B (flags f00d), 2 cores" in text and f"{scores.UNRECORDED}: 1" in text
+    (cache / "torn.json").write_text('{"key": ')  # a cache that does not parse is counted
+    assert "unreadable: 1" in " ".join(scores.provenance_section(cache, tmp_path / "none"))
     replay = tmp_path / "replay.json"
     check = {"machine": elsewhere, "command": "python recipes/replay_check.py x", "starts": 20}
     replay.write_text(json.dumps({**check, "largest_mean_change": 0.0307}))

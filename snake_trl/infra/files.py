@@ -75,24 +75,31 @@ def append_journal(path: Path, record: dict) -> None:
 
 
 def machine() -> dict:
-    """Where a result was computed: CPU model, cores, torch and its threads. A learned policy's
-    episode replays bit for bit on one machine, not across CPUs (``recipes/replay_check.py``
-    measures how far it moves), so every cache of episodes records it."""
+    """Where a result was computed: CPU model and a digest of its instruction-set flags (a
+    virtual machine may show one model name over different hosts), cores, and the versions of
+    torch (with its threads), numpy and pybullet. A learned policy's episode replays bit for
+    bit on one machine, not across them (``recipes/replay_check.py`` measures how far it
+    moves), so every cache of episodes records it."""
+    import hashlib
     import platform
+    from importlib import metadata
 
+    import numpy
     import torch
 
-    cpu = platform.processor() or platform.machine()
+    info: dict[str, str] = {}  # the first CPU's lines of /proc/cpuinfo
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+            name, _, value = line.partition(":")
+            info.setdefault(name.strip(), value.strip())
     return {
-        "cpu": cpu,
+        "cpu": info.get("model name") or platform.processor() or platform.machine(),
+        "cpu_flags": hashlib.sha256(info.get("flags", "").encode()).hexdigest()[:8],
         "cores": os.cpu_count(),
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
+        "numpy": numpy.__version__,
+        "pybullet": metadata.version("pybullet"),
     }
 
 

@@ -316,9 +316,11 @@ def references(config, speeds, cache):
 
 def held_out_check(runs: dict[str, list[Path]], hand: dict, front: list[dict], config, cache):
     """The seed study on the held-out starts: per label, its runs' final policies, the
-    hand-tuned gait `hand` and the serpenoid frontier's gaits of `front` that span their speeds,
-    each played from `HELD_OUT_STARTS` (cached in `cache`), compared as `compare` does. The
-    report's own starts chose the hand-tuned omega and found the front again; these did not."""
+    hand-tuned gait `hand` and the serpenoid frontier's gaits of `front` that span their
+    episodes' speeds (`bracket`, as `references` takes them), each played from
+    `HELD_OUT_STARTS` (cached in `cache`), compared as `compare` does (no frontier ratio
+    without a front). The report's own starts chose the hand-tuned omega and found the front
+    again; these did not."""
     learned = {k: [policy_starts(r, HELD_OUT_STARTS, cache) for r in v] for k, v in runs.items()}
     learned = {k: v for k, v in learned.items() if v}
     speeds = [e["speed_mps"] for v in learned.values() for s in v for e in s]
@@ -328,10 +330,9 @@ def held_out_check(runs: dict[str, list[Path]], hand: dict, front: list[dict], c
     def play(gait: dict) -> list[dict]:
         return gait_starts(config, {k: gait[k] for k in GAIT_PARAMETERS}, HELD_OUT_STARTS, cache)
 
-    refs = {"hand": play(hand), "serpenoid": [play(g) for g in bracket(front, speeds)]}
-    return {
-        k: compare(v, refs["hand"], {"serpenoid": refs["serpenoid"]}) for k, v in learned.items()
-    }
+    reference = play(hand)
+    fronts = {"serpenoid": [play(g) for g in bracket(front, speeds)]} if front else {}
+    return {k: compare(v, reference, fronts) for k, v in learned.items()}
 
 
 def meets(s: dict) -> bool:

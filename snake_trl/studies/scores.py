@@ -68,9 +68,22 @@ UNRECORDED = "not recorded (made before caches kept it)"
 
 
 def _machine_name(m) -> str:
+    """`machine`'s record as words (a record from before a field was kept leaves it out)."""
     if isinstance(m, str):
         return m
-    return f"{m['cpu']}, {m['cores']} cores, torch {m['torch']} on {m['threads']} threads"
+    flags = f" (flags {m['cpu_flags']})" if m.get("cpu_flags") else ""
+    parts = [f"{m.get('cpu', '?')}{flags}", f"{m.get('cores', '?')} cores"]
+    parts.append(f"torch {m.get('torch', '?')} on {m.get('threads', '?')} threads")
+    parts += [f"pybullet {m['pybullet']}"] if m.get("pybullet") else []
+    return ", ".join(parts)
+
+
+def _made_on(path: Path) -> list:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return ["unreadable"]
+    return data.get("made_on", [UNRECORDED]) if isinstance(data, dict) else ["unreadable"]
 
 
 def provenance_section(cache: Path, replay: Path) -> list[str]:
@@ -78,11 +91,7 @@ def provenance_section(cache: Path, replay: Path) -> list[str]:
     and how far a replay on another machine moved them (``recipes/replay_check.py``'s `replay`
     file): so that a cache recomputed elsewhere does not pass silently as the same result."""
     files = sorted(Path(cache).glob("*.json"))
-    counts = Counter(
-        _machine_name(m)
-        for path in files
-        for m in json.loads(path.read_text()).get("made_on", [UNRECORDED])
-    )
+    counts = Counter(_machine_name(m) for path in files for m in _made_on(path))
     machines = "; ".join(f"{name}: {n}" for name, n in counts.most_common())
     lines = [
         "## Where the episodes were played",

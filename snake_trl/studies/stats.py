@@ -117,7 +117,13 @@ def ratio_ci(a, b, confidence: float = 0.95) -> dict:
 
 
 def summary_ratio_ci(
-    mean_a: float, sd_a: float, n_a: int, mean_b: float, sd_b: float, n_b: int, confidence=0.95
+    mean_a: float,
+    sd_a: float,
+    n_a: int,
+    mean_b: float,
+    sd_b: float,
+    n_b: int,
+    confidence: float = 0.95,
 ) -> dict:
     """`ratio_ci` from each side's mean, standard deviation and count."""
     _check_confidence(confidence)

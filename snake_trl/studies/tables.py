@@ -94,20 +94,24 @@ def held_out_table(study: Study) -> list[str]:
     lines = [
         "On the held-out starts 1000-1019, which no choice saw (on the starts above the "
         "hand-tuned omega was picked and the front found again), each seed, the hand-tuned gait "
-        "and the front's gaits near the seeds' speeds are played again "
+        "and the front's gaits that span the seeds' episode speeds are played again "
         "(`snake_trl.studies.matched.held_out_check`; mean [95% interval: a paired bootstrap "
         "over seeds and starts that re-draws the references, widened to the Student-t interval "
         "over the seeds where that is wider]):",
         "",
-        "| gait | seeds | speed (m/s) | time / hand-tuned | abs power / hand-tuned "
-        "| CoT / serpenoid frontier |",
-        "|---|---|---|---|---|---|",
+        "| gait | seeds | time to target (s) | absolute power (W) | speed (m/s) "
+        "| time / hand-tuned | abs power / hand-tuned | CoT / serpenoid frontier |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for label, s in study.held_out.items():
-        ratio = s["cot_ratio_serpenoid"]
-        outside = f" ({ratio['outside']} outside its speeds)" if ratio["outside"] else ""
-        cells = [fmt(s["speed_mps"]), fmt(s["time_ratio"]), fmt(s["power_ratio"])]
-        cells.append(fmt(ratio) + outside)
+        cells = [fmt(s["time_to_target_s"], 2), fmt(s["mean_abs_power_w"], 1)]
+        cells += [fmt(s["speed_mps"]), fmt(s["time_ratio"]), fmt(s["power_ratio"])]
+        ratio = s.get("cot_ratio_serpenoid")
+        if ratio is None or not math.isfinite(ratio["mean"]):
+            cells.append("outside the frontier's speeds")
+        else:
+            outside = f" ({ratio['outside']} outside its speeds)" if ratio["outside"] else ""
+            cells.append(f"{fmt(ratio, 2)}x{outside}")
         lines.append(f"| {label} | {s['seeds']} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
@@ -230,23 +234,27 @@ def _against(scores: dict, front: list[dict]) -> str:
     """Two cells: the serpenoid `front`'s CoT at the speed of `scores`, and their ratio with its
     delta-method 95% interval (`summary_ratio_ci`): the wave point's spread over its starts and
     the front's, whose standard deviation is read between its two gaits around that speed as
-    its CoT is (as if the two were perfectly correlated, which can only widen the interval)."""
+    its CoT is (as if the two were perfectly correlated, which can only widen the interval).
+    The spread of the wave point's own speed, where the front is read, is not in it. Without
+    both spreads the ratio stands alone."""
     speed = scores["speed_mps"]
     serpenoid = frontier_cot(speed, front)
     if math.isnan(serpenoid):
         return "outside its speeds | –"
+    ratio = scores["cost_of_transport"] / serpenoid
     speeds = [p["speed_mps"] for p in front]
-    spread = float(np.interp(speed, speeds, [p["cost_of_transport_std"] for p in front]))
-    starts = min(int(p["starts"]) for p in front)
+    spreads = [p.get("cost_of_transport_std", math.nan) for p in front]
     r = summary_ratio_ci(
         scores["cost_of_transport"],
-        scores["cost_of_transport_std"],
-        int(scores["starts"]),
+        scores.get("cost_of_transport_std", math.nan),
+        int(scores.get("starts", 0)),
         serpenoid,
-        spread,
-        starts,
+        float(np.interp(speed, speeds, spreads)),
+        min(int(p.get("starts", 0)) for p in front),
     )
-    return f"{serpenoid:.4f} | {r['ratio']:.3f} [{r['low']:.3f}, {r['high']:.3f}]"
+    if not math.isfinite(r["low"]):
+        return f"{serpenoid:.4f} | {ratio:.3f}"
+    return f"{serpenoid:.4f} | {ratio:.3f} [{r['low']:.3f}, {r['high']:.3f}]"
 
 
 def frontier_readme(data: dict, command: str) -> str:
