@@ -97,9 +97,9 @@ def main(argv):
     study.commands, study.trajectories = commands(args), not args.no_trajectories
     with contextlib.suppress(OSError, ValueError):  # no matched-speed study: no paragraph
         study.matched = json.loads(args.matched.read_text())
+    cache = args.out / "scores"
     if not args.no_held_out:
         paper = SnakeConfig.from_preset("paper")  # the seed study's body
-        cache = args.out / "scores"
         study.held_out = held_out_check(study.runs, study.hand, study.front, paper, cache)
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -137,7 +137,7 @@ def main(argv):
         plots.bar_figure(stats, keys, args.out / "action_modes.png")
     if study.held_out:
         write_json_atomic(study.held_out, args.out / "held_out.json")
-    where = provenance_section(args.out / "scores", args.out / "replay_check.json")
+    where = provenance_section(cache, args.out / "replay_check.json")
     write_text_atomic(render(study).rstrip("\n") + "\n\n" + "\n".join(where), args.report)
     write_text_atomic(with_results(args.readme.read_text(), results_table(study)), args.readme)
     print(f"wrote {args.report}, {args.out}/ and the results table of {args.readme}")

@@ -58,7 +58,8 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
             episodes, made_on = old["episodes"], old.get("made_on", [UNRECORDED])
     if len(episodes) < starts:
         episodes = episodes + policy_episodes(checkpoint, range(len(episodes), starts), reset_noise)
-        made_on = [m for m in made_on if m != machine()] + [machine()]
+        here = machine()
+        made_on = [m for m in made_on if m != here] + [here]
         cached.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic({**data, "made_on": made_on, "episodes": episodes}, cached)
     return {**data, "starts": starts, "episodes": episodes[:starts]}
