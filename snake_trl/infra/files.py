@@ -74,10 +74,39 @@ def append_journal(path: Path, record: dict) -> None:
         os.fsync(f.fileno())
 
 
+def machine() -> dict:
+    """Where a result was computed: CPU model and a digest of its instruction-set flags (a
+    virtual machine may show one model name over different hosts), cores, and the versions of
+    torch (with its threads), numpy and pybullet. A learned policy's episode replays bit for
+    bit on one machine, not across them (``recipes/replay_check.py`` measures how far it
+    moves), so every cache of episodes records it."""
+    import hashlib
+    import platform
+    from importlib import metadata
+
+    import numpy
+    import torch
+
+    info: dict[str, str] = {}  # the first CPU's lines of /proc/cpuinfo
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            name, _, value = line.partition(":")
+            info.setdefault(name.strip(), value.strip())
+    return {
+        "cpu": info.get("model name") or platform.processor() or platform.machine(),
+        "cpu_flags": hashlib.sha256(info.get("flags", "").encode()).hexdigest()[:8],
+        "cores": os.cpu_count(),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "numpy": numpy.__version__,
+        "pybullet": metadata.version("pybullet"),
+    }
+
+
 def cached_json(path, key: dict, compute, field: str):
     """``field`` of the JSON file `path` if it was written for `key`, else ``compute()``,
-    written there as ``{"key": key, field: value}``. A cache that does not parse is
-    recomputed: it is a cache."""
+    written there as ``{"key": key, "made_on": [machine()], field: value}``. A cache that does
+    not parse is recomputed: it is a cache."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -87,5 +116,5 @@ def cached_json(path, key: dict, compute, field: str):
         pass
     value = compute()
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic({"key": key, field: value}, path)
+    write_json_atomic({"key": key, "made_on": [machine()], field: value}, path)
     return value
