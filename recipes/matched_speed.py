@@ -49,7 +49,7 @@ def main(argv):
     parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--best-out", type=Path, help="copy the chosen seed here")
-    parser.add_argument("--jobs", type=int, default=2, help="runs scored at once")
+    parser.add_argument("--jobs", type=int, default=2, help="runs or gaits scored at once")
     args = parse_args(parser, argv)
     if args.jobs < 1:
         parser.error(f"--jobs={args.jobs}; accepted: an integer >= 1")
@@ -74,7 +74,7 @@ def main(argv):
         for name, runs in configs.items()
     }
     speeds = [e["speed_mps"] for c in learned.values() for s in c["selection"] for e in s]
-    refs = references(config, speeds, cache)
+    refs = references(config, speeds, cache, args.jobs)
     summary = {"command": "python recipes/matched_speed.py " + " ".join(argv), "configurations": {}}
     for name, sets in learned.items():
         summary["configurations"][name] = {

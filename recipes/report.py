@@ -67,6 +67,7 @@ def main(argv):
     parser.add_argument(
         "--no-held-out", action="store_true", help="skip the seed study on the held-out starts"
     )
+    parser.add_argument("--jobs", type=int, default=2, help="gaits played at once")
     parser.add_argument(
         "--matched",
         type=Path,
@@ -76,6 +77,8 @@ def main(argv):
     args = parse_args(parser, argv)
     if not 2 <= args.starts <= 1000:
         parser.error(f"--starts {args.starts} is out of range; accepted: 2 to 1000")
+    if args.jobs < 1:
+        parser.error(f"--jobs={args.jobs}; accepted: an integer >= 1")
     try:
         with_results(args.readme.read_text(), "")
     except (OSError, ValueError) as err:
@@ -100,7 +103,8 @@ def main(argv):
     cache = args.out / "scores"
     if not args.no_held_out:
         paper = SnakeConfig.from_preset("paper")  # the seed study's body
-        study.held_out = held_out_check(study.runs, study.hand, study.front, paper, cache)
+        runs, hand, front = study.runs, study.hand, study.front
+        study.held_out = held_out_check(runs, hand, front, paper, cache, args.jobs)
 
     args.out.mkdir(parents=True, exist_ok=True)
     records = [r for recs in study.records.values() for r in recs]

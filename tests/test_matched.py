@@ -252,3 +252,22 @@ def test_the_seed_studys_held_out_check_plays_every_gait_on_the_held_out_starts(
     Study.held_out = matched.held_out_check(runs, hand, [], None, "cache")
     assert "cot_ratio_serpenoid" not in Study.held_out["PPO"]
     assert "outside the frontier's speeds |" in "\n".join(held_out_table(Study))
+
+
+def test_gaits_played_in_parallel_come_back_in_order_and_cached(tmp_path, monkeypatch):
+    from snake_trl.sim.config import SnakeConfig
+    from snake_trl.studies import matched
+
+    config = SnakeConfig(num_joints=5, max_episode_steps=20)  # a short episode a start
+    tasks = [
+        ({"amplitude": 0.3, "omega": w, "phase_offset": 0.4}, range(k, k + 2))
+        for k, w in enumerate((0.5, 1.0, 1.5))
+    ]
+    parallel = matched.play_gaits(config, tasks, tmp_path / "a", jobs=2)
+    serial = matched.play_gaits(config, tasks, tmp_path / "b")
+    same = json.dumps(parallel) == json.dumps(serial)  # NaN times: no target in 20 steps
+    assert same, "each gait's episodes in the order of the tasks"
+    assert len({e["speed_mps"] for s in serial for e in s}) == 6, "every episode its own"
+    monkeypatch.setattr(matched, "serpenoid_starts", lambda *a: pytest.fail("played again"))
+    again = matched.play_gaits(config, tasks, tmp_path / "a")
+    assert json.dumps(again) == json.dumps(parallel), "read back"

@@ -282,11 +282,25 @@ def bracket(front: list[dict], speeds: list[float], margin: float = 0.05) -> lis
     return front[first : last + 1]
 
 
-def references(config, speeds, cache):
-    """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets.
-    On the selection starts, ``recipes/baselines.py``'s episodes serve where it played a gait;
-    where it re-scored the serpenoid frontier and the trials near it, the front is found again
-    on those starts (`rescored_front`), so that no 5-start luck chooses a reference."""
+def play_gaits(config, tasks: list[tuple[dict, Sequence[int]]], cache, jobs: int = 1):
+    """`gait_starts` of each (gait, starts) of `tasks`, `jobs` processes at a time; each is
+    cached where `gait_starts` caches it, so another call reads them back."""
+    from snake_trl.infra.pool import process_pool
+
+    if jobs > 1 and len(tasks) > 1:
+        gaits, starts = zip(*tasks, strict=True)
+        with process_pool(jobs) as pool:
+            configs, caches = [config] * len(tasks), [cache] * len(tasks)
+            return list(pool.map(gait_starts, configs, gaits, starts, caches))
+    return [gait_starts(config, gait, starts, cache) for gait, starts in tasks]
+
+
+def references(config, speeds, cache, jobs: int = 1):
+    """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets,
+    those not yet cached played `jobs` at a time. On the selection starts,
+    ``recipes/baselines.py``'s episodes serve where it played a gait; where it re-scored the
+    serpenoid frontier and the trials near it, the front is found again on those starts
+    (`rescored_front`), so that no 5-start luck chooses a reference."""
     played = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))
     hand = played[("hand", config.num_joints)][0]
     known = {
@@ -297,41 +311,43 @@ def references(config, speeds, cache):
     wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
     gaits = {"hand": [{k: hand[k] for k in GAIT_PARAMETERS}], "serpenoid": serpenoid, "wave": wave}
 
-    def episodes(gait, starts):
+    sets = {"selection": SELECTION_STARTS, "held_out": HELD_OUT_STARTS}
+    slots = [(which, name, g) for which in sets for name, group in gaits.items() for g in group]
+
+    def task(which, gait):  # what gait_starts plays; None where baselines.py's episodes serve
         key = tuple(gait[k] for k in GAIT_PARAMETERS)
-        if starts == SELECTION_STARTS and not gait.get("amplitude_shape") and key in known:
-            return known[key]
-        return gait_starts(
-            config,
-            {k: gait[k] for k in (*GAIT_PARAMETERS, *SHAPE_PARAMETERS) if k in gait},
-            starts,
-            cache,
-        )
+        if which == "selection" and not gait.get("amplitude_shape") and key in known:
+            return None
+        return {k: gait[k] for k in GAIT_KEYS if k in gait}, sets[which]
 
-    return {
-        which: {name: [episodes(g, starts) for g in group] for name, group in gaits.items()}
-        for which, starts in (("selection", SELECTION_STARTS), ("held_out", HELD_OUT_STARTS))
-    }
+    tasks = [task(which, g) for which, _, g in slots]
+    played = iter(play_gaits(config, [t for t in tasks if t is not None], cache, jobs))
+    out = {which: {name: [] for name in gaits} for which in sets}
+    for (which, name, g), t in zip(slots, tasks, strict=True):
+        key = tuple(g[k] for k in GAIT_PARAMETERS)
+        out[which][name].append(known[key] if t is None else next(played))
+    return out
 
 
-def held_out_check(runs: dict[str, list[Path]], hand: dict, front: list[dict], config, cache):
+def held_out_check(
+    runs: dict[str, list[Path]], hand: dict, front: list[dict], config, cache, jobs: int = 1
+):
     """The seed study on the held-out starts: per label, its runs' final policies, the
     hand-tuned gait `hand` and the serpenoid frontier's gaits of `front` that span their
     episodes' speeds (`bracket`, as `references` takes them), each played from
-    `HELD_OUT_STARTS` (cached in `cache`), compared as `compare` does (no frontier ratio
-    without a front). The report's own starts chose the hand-tuned omega and found the front
-    again; these did not."""
+    `HELD_OUT_STARTS` (cached in `cache`; the gaits `jobs` at a time), compared as `compare`
+    does (no frontier ratio without a front). The report's own starts chose the hand-tuned
+    omega and found the front again; these did not."""
     learned = {k: [policy_starts(r, HELD_OUT_STARTS, cache) for r in v] for k, v in runs.items()}
     learned = {k: v for k, v in learned.items() if v}
     speeds = [e["speed_mps"] for v in learned.values() for s in v for e in s]
     if not speeds:
         return {}
 
-    def play(gait: dict) -> list[dict]:
-        return gait_starts(config, {k: gait[k] for k in GAIT_PARAMETERS}, HELD_OUT_STARTS, cache)
-
-    reference = play(hand)
-    fronts = {"serpenoid": [play(g) for g in bracket(front, speeds)]} if front else {}
+    gaits = [hand, *bracket(front, speeds)] if front else [hand]
+    tasks = [({k: g[k] for k in GAIT_PARAMETERS}, HELD_OUT_STARTS) for g in gaits]
+    reference, *bracketed = play_gaits(config, tasks, cache, jobs)
+    fronts = {"serpenoid": bracketed} if front else {}
     return {k: compare(v, reference, fronts) for k, v in learned.items()}
 
 
