@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl.infra.files import cached_json
+from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import finished_seeds
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS, SHAPE_PARAMETERS
@@ -285,8 +286,6 @@ def bracket(front: list[dict], speeds: list[float], margin: float = 0.05) -> lis
 def play_gaits(config, tasks: list[tuple[dict, Sequence[int]]], cache, jobs: int = 1):
     """`gait_starts` of each (gait, starts) of `tasks`, `jobs` processes at a time; each is
     cached where `gait_starts` caches it, so another call reads them back."""
-    from snake_trl.infra.pool import process_pool
-
     if jobs > 1 and len(tasks) > 1:
         gaits, starts = zip(*tasks, strict=True)
         with process_pool(jobs) as pool:
@@ -321,11 +320,11 @@ def references(config, speeds, cache, jobs: int = 1):
         return {k: gait[k] for k in GAIT_KEYS if k in gait}, sets[which]
 
     tasks = [task(which, g) for which, _, g in slots]
-    played = iter(play_gaits(config, [t for t in tasks if t is not None], cache, jobs))
+    fresh = iter(play_gaits(config, [t for t in tasks if t is not None], cache, jobs))
     out = {which: {name: [] for name in gaits} for which in sets}
     for (which, name, g), t in zip(slots, tasks, strict=True):
         key = tuple(g[k] for k in GAIT_PARAMETERS)
-        out[which][name].append(known[key] if t is None else next(played))
+        out[which][name].append(known[key] if t is None else next(fresh))
     return out
 
 
