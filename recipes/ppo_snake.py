@@ -35,6 +35,7 @@ from snake_trl.train.loop import (
     make_collector,
     make_minibatch_buffer,
     make_models,
+    ppo_minibatch_keys,
 )
 from snake_trl.train.objectives import ObjectiveConfig, make_objective
 
@@ -109,8 +110,9 @@ def main(argv: list[str]) -> None:
     proximal = HardUpdate(loss_module, value_network_update_interval=1) if lagged else None
     optim = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
 
-    # Create the replay buffer for the minibatch epochs
+    # Create the replay buffer for the minibatch epochs, and the keys the loss reads from it
     buffer = make_minibatch_buffer(cfg.collector.frames_per_batch, cfg.loss.mini_batch_size)
+    minibatch_keys = ppo_minibatch_keys(loss_module)
 
     # The objective: the env's (paper) reward, or one that prices energy
     # (snake_trl.train.objectives)
@@ -161,7 +163,7 @@ def main(argv: list[str]) -> None:
         for _ in range(epochs):
             with torch.no_grad():
                 advantage(data)
-            buffer.extend(data.reshape(-1))
+            buffer.extend(data.select(*minibatch_keys).reshape(-1))
             for batch in buffer:
                 losses.append(step(batch))
         stats = torch.stack(losses).apply(lambda x: x.float().mean(), batch_size=[])

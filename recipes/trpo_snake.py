@@ -154,7 +154,7 @@ def main(argv: list[str]) -> None:
             advantage(data)
         flat = data.reshape(-1)
         info = trpo.step(flat)
-        buffer.extend(flat)
+        buffer.extend(flat.select(*critic.in_keys, "value_target"))
         critic_losses = []
         for _ in range(value_epochs):
             critic_losses += [critic_step(batch).item() for batch in buffer]

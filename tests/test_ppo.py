@@ -14,7 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ValueOperator
 from torchrl.objectives.value import GAE
 
-from snake_trl import SnakeConfig, evaluate
+from snake_trl import SnakeConfig, SnakeEnv, evaluate
 from snake_trl.infra.rundir import read_scalar
 from snake_trl.train.loop import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
 
@@ -236,6 +236,30 @@ def test_gae_bootstraps_through_time_limits():
     assert fitted_value(truncation_is_termination=False) == pytest.approx(20.0, rel=0.05)
     # had the time limit been treated as a failure, the value would fall well short
     assert fitted_value(truncation_is_termination=True) < 17.0
+
+
+def test_a_minibatch_of_the_loss_s_keys_gives_the_loss_and_gradients_of_the_whole_batch():
+    from torchrl.objectives import ClipPPOLoss
+
+    from snake_trl.train.loop import ppo_minibatch_keys
+
+    torch.manual_seed(0)
+    env = SnakeEnv(num_joints=5, seed=0)
+    actor, critic = make_models(env.config)
+    with torch.no_grad():
+        data = env.rollout(20, actor)
+        GAE(gamma=0.95, lmbda=0.95, value_network=critic)(data)
+    loss = ClipPPOLoss(actor, critic, entropy_bonus=False, normalize_advantage=True)
+    keys = ppo_minibatch_keys(loss)
+    assert len(keys) < len(list(data.keys(True, True))) / 4, "most of the batch is left out"
+    results = []
+    for batch in (data, data.select(*keys)):
+        loss.zero_grad()
+        out = loss(batch.clone())
+        (out["loss_objective"] + out["loss_critic"]).backward()
+        results.append([out["loss_objective"], *(p.grad.clone() for p in loss.parameters())])
+    for whole, selected in zip(*results, strict=True):
+        assert torch.equal(whole, selected)
 
 
 @pytest.mark.slow

@@ -288,6 +288,10 @@ def test_fmt_ci_says_when_there_is_no_interval():
     assert fmt_ci(mean_ci([1.0, 2.0, 3.0])) == "2.00 [-0.48, 4.48]"
     assert fmt_ci(mean_ci([1.5])) == "1.50 (n=1)"
     assert fmt_ci(mean_ci([math.nan])) == "–"
+    assert fmt_ci(mean_ci([1.0, 2.0, 3.0]), unit="x") == "2.00 [-0.48, 4.48]x"
+    too_few = "2.00x (n=3, too few for an interval)"
+    assert fmt_ci(mean_ci([1.0, 2.0, 3.0]), positive=True, unit="x") == too_few
+    assert fmt_ci(mean_ci([1.5]), unit="x") == "1.50x (n=1)"
 
 
 def test_the_rescored_frontier_is_a_pareto_front_of_the_gaits_that_always_reach():

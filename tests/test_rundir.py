@@ -143,6 +143,9 @@ def test_a_run_copy_is_whole_the_old_one_or_the_new_one(tmp_path):
     (first / "log.txt").write_text("only the first run has a log")
     copy_run(first, out, {"run": "s0"})
     (out / "ppo.gif").write_text("made later from the first run")
+    copy_run(first, out, {"run": "s0 again"})
+    assert (out / "ppo.gif").is_file(), "a copy of the same checkpoint keeps what was made from it"
+    assert json.loads((out / "scores.json").read_text()) == {"run": "s0 again"}
     copy_run(second, out, {"run": "s1"})
     assert sorted(p.name for p in out.iterdir()) == ["last.pt", "scores.json"]
     assert (out / "last.pt").read_text() == "s1", "no file of the first run is left"

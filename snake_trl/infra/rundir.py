@@ -27,16 +27,21 @@ def copy_run(run, out, scores: dict) -> None:
     """The `RUN_COPY` files `run` has, and `scores` as ``scores.json``, as the directory `out`,
     whole: they are written to a fresh directory beside it, which then takes its place. A kill
     or a failure leaves the old copy (or, between the two renames, none), never a mix of two
-    runs' files."""
-    out = Path(out)
+    runs' files. When `out` already holds the same checkpoint (``last.pt`` byte for byte), the
+    other files made from it there (an evaluation's GIFs and plots) are kept."""
+    out, run = Path(out), Path(run)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp, old = (out.with_name(f".{out.name}.{os.getpid()}.{end}") for end in ("tmp", "old"))
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
+        if _same_file(run / "last.pt", out / "last.pt"):
+            for path in out.iterdir():
+                if path.is_file() and path.name not in (*RUN_COPY, "scores.json"):
+                    shutil.copyfile(path, tmp / path.name)
         for name in RUN_COPY:
-            if (Path(run) / name).is_file():
-                shutil.copyfile(Path(run) / name, tmp / name)
+            if (run / name).is_file():
+                shutil.copyfile(run / name, tmp / name)
         (tmp / "scores.json").write_text(json.dumps(scores, indent=2, allow_nan=True) + "\n")
         if out.exists():
             os.replace(out, old)
@@ -44,6 +49,10 @@ def copy_run(run, out, scores: dict) -> None:
         shutil.rmtree(old, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    return a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes()
 
 
 def run_files(directory) -> list[str]:

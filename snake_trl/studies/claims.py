@@ -165,7 +165,7 @@ def matched_speed(ratios: Sequence[float], label: str, boot: dict | None = None)
     return Verdict(
         f"(ours) {label} saves energy at its speed (against the equation-gait frontier)",
         "not tested in the paper (it compares gaits at different speeds)",
-        f"CoT {fmt_ci(ci, 3)}x the frontier's at the same speed",
+        f"CoT {fmt_ci(ci, 3, unit='x')} the frontier's at the same speed",
         verdict,
         note,
         {"ratio": ci, "infinite": costly, "outside": outside},

@@ -45,18 +45,20 @@ def mean_ci(values, confidence: float = 0.95) -> dict:
     }
 
 
-def fmt_ci(ci: dict, digits: int = 2, positive: bool = False) -> str:
-    """`mean_ci`'s result as "mean [low, high]", "mean (n=1)" or "–" with no values.
+def fmt_ci(ci: dict, digits: int = 2, positive: bool = False, unit: str = "") -> str:
+    """`mean_ci`'s result as "mean [low, high]", "mean (n=1)" or "–" with no values; a `unit`
+    ends the interval, or the mean when there is none ("1.2 [1.1, 1.3]x", "1.2x (n=1)").
 
     With ``positive`` (a quantity that cannot be negative: a time, a power, a cost of transport),
     an interval reaching below 0 says only that n is too small, and is shown as such."""
     if ci["n"] == 0 or math.isnan(ci["mean"]):
         return "–"
+    mean = f"{ci['mean']:.{digits}f}"
     if math.isnan(ci["low"]):
-        return f"{ci['mean']:.{digits}f} (n={ci['n']})"
+        return f"{mean}{unit} (n={ci['n']})"
     if positive and ci["low"] < 0:
-        return f"{ci['mean']:.{digits}f} (n={ci['n']}, too few for an interval)"
-    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
+        return f"{mean}{unit} (n={ci['n']}, too few for an interval)"
+    return f"{mean} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]{unit}"
 
 
 def proportion_ci(successes: int, trials: int, confidence: float = 0.95) -> dict:

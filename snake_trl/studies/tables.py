@@ -39,7 +39,7 @@ def ratio_cell(records: list[dict], front: list[dict]) -> str:
         ratio = {**boot, "n": inside}
     if not inside or not math.isfinite(ratio["mean"]):
         return "outside the frontier's speeds"
-    cell = f"{fmt_ci(ratio, 2, positive=True)}x"
+    cell = fmt_ci(ratio, 2, positive=True, unit="x")
     if inside < total:
         cell += f" ({inside} of {total} inside the frontier's speeds)"
     return cell

@@ -209,3 +209,13 @@ def make_minibatch_buffer(frames_per_batch: int, mini_batch_size: int) -> Tensor
         sampler=SamplerWithoutReplacement(),
         batch_size=mini_batch_size,
     )
+
+
+def ppo_minibatch_keys(loss_module) -> list:
+    """The keys a `ClipPPOLoss` reads from a minibatch whose advantages are computed: the actor's
+    inputs, the action and its log-prob, the advantage and the value target. Copying only these
+    into the minibatch buffer, not the batch's every metric and ``next`` entry, changes no
+    number and spares each minibatch most of its copies (``benchmarks/update_cost.py``)."""
+    keys = loss_module.tensor_keys
+    actor_keys = loss_module.actor_network.in_keys
+    return [*actor_keys, keys.action, keys.sample_log_prob, keys.advantage, keys.value_target]

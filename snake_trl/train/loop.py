@@ -38,6 +38,7 @@ from snake_trl.train.collection import (
     make_collector,
     make_env,
     make_minibatch_buffer,
+    ppo_minibatch_keys,
 )
 from snake_trl.train.models import HIDDEN, make_models
 from snake_trl.train.run import Run, load_recipe_config
@@ -362,6 +363,7 @@ __all__ = [  # what the recipes import from here, wherever it lives
     "make_env",
     "make_minibatch_buffer",
     "make_models",
+    "ppo_minibatch_keys",
     "save_atomic",
     "write_json_atomic",
 ]
