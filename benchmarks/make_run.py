@@ -8,7 +8,7 @@ its evaluations included) into a temporary run directory and times it from the c
 its exit: imports, worker start-up, training, evaluations and the final checkpoint. The physics
 limit of ``benchmarks/training_speed.py`` (two bare PyBullet loops side by side) is measured
 before and after each run, so a slow spell of the machine shows; ``--repeats`` runs every variant
-that many times, round-robin. Prints each run's wall time, its ratio to the README's 4 minutes,
+that many times, round-robin. Prints each run's wall time, its ratio to the goal of 4 minutes,
 and the limits around it.
 """
 
@@ -24,7 +24,7 @@ from pathlib import Path
 from training_speed import bracketed_runs
 
 ROOT = Path(__file__).resolve().parents[1]
-GOAL_S = 240.0  # the README's "under 4 min on 2 idle cores"
+GOAL_S = 240.0  # issue 29's goal: make run under 4 min on 2 idle cores
 
 
 def wall_time(overrides: list[str]) -> float:

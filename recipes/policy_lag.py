@@ -6,6 +6,8 @@
         --seeds 0-2 env.num_workers=2 collector.policy_lag=1
     python recipes/policy_lag.py --out artifacts/studies/policy_lag
 
+The same with ``--recipes trpo_snake`` into ``artifacts/studies/policy_lag_trpo`` asks it of TRPO.
+
 ``collector.policy_lag=1`` collects each batch while the update runs on the one before
 (`snake_trl.train.collection.Batches`), so every batch comes from the policy one update behind.
 Each finished run of ``<out>/lag0`` and ``<out>/lag1`` is scored by its final policy over
@@ -62,7 +64,8 @@ def readme(summary: dict, command: str) -> str:
 
     seeds = {a: len(summary["runs"][a]) for a in ARMS}
     lines = [
-        "# Policy lag: PPO collecting during its update, against the synchronous recipe",
+        f"# Policy lag: {summary['algorithm']} collecting during its update, against the "
+        "synchronous recipe",
         "",
         f"Made by `{command}` from the sweeps in `lag0/` and `lag1/` (their commands are in "
         "`recipes/policy_lag.py`). Seeds: "
@@ -118,7 +121,9 @@ def main(argv: list[str] | None = None) -> int:
         for run in dirs:
             record = run_record(run, args.out / "scores", args.starts)
             arms[arm].append({**record, "late_return": late_mean(run)})
+    recipes = sorted({Path(r["run"]).name.split("__")[0] for rs in arms.values() for r in rs})
     summary = {
+        "algorithm": " and ".join(r.removesuffix("_snake").upper() for r in recipes),
         "starts": args.starts,
         "runs": {a: [r["run"] for r in rs] for a, rs in arms.items()},
         "per_run": {

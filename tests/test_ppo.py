@@ -580,8 +580,15 @@ def test_the_policy_lag_study_compares_seeds_and_refuses_too_few_runs(tmp_path):
     assert far["speed_mps"]["difference"]["diff"] == pytest.approx(3.0)
     assert far["speed_mps"]["difference"]["low"] > 0
     text = lag.readme(
-        {"starts": 20, "runs": {"lag0": [1] * 3, "lag1": [1] * 3}, "metrics": far}, "x"
+        {
+            "algorithm": "TRPO",
+            "starts": 20,
+            "runs": {"lag0": [1] * 3, "lag1": [1] * 3},
+            "metrics": far,
+        },
+        "x",
     )
+    assert text.startswith("# Policy lag: TRPO collecting during its update")
     assert "| speed (m/s) | 10.000 [7.516, 12.484] | 13.000 [" in text and "| False |" in text
     (tmp_path / "lag0").mkdir()
     proc = run_in_process("policy_lag.py", "--out", str(tmp_path))
