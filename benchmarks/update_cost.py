@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import copy
 import importlib.util
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -66,7 +67,7 @@ def update(data, actor, critic, cfg, select: bool) -> tuple[float, torch.Tensor]
     for _ in range(loss_cfg.epochs):
         with torch.no_grad():
             advantage(data)
-        buffer.extend((data.select(*minibatch_keys) if select else data).reshape(-1))
+        buffer.extend((data.select(*minibatch_keys, strict=False) if select else data).reshape(-1))
         for batch in buffer:
             loss = loss_module(batch)
             optim.zero_grad()
@@ -106,10 +107,11 @@ def main():
     for name, select in (("the whole batch", False), ("the loss's keys", True)):
         each = ", ".join(f"{s:.3f}" for s in seconds[select])
         print(f"| {name} | {min(seconds[select]):.3f} ({each}) |")
-    rounds = sorted(a / b for a, b in zip(seconds[False], seconds[True], strict=True))
+    rounds = [a / b for a, b in zip(seconds[False], seconds[True], strict=True)]
     print(
         f"ratio, whole / keys: {whole / keys:.2f} of the fastest runs, "
-        f"{rounds[len(rounds) // 2]:.2f} the median round ({rounds[0]:.2f}-{rounds[-1]:.2f}); "
+        f"{statistics.median(rounds):.2f} the median round "
+        f"({min(rounds):.2f}-{max(rounds):.2f}); "
         f"the same parameters at the end: {same}"
     )
     if not same:

@@ -163,7 +163,7 @@ def main(argv: list[str]) -> None:
         for _ in range(epochs):
             with torch.no_grad():
                 advantage(data)
-            buffer.extend(data.select(*minibatch_keys).reshape(-1))
+            buffer.extend(data.select(*minibatch_keys, strict=False).reshape(-1))
             for batch in buffer:
                 losses.append(step(batch))
         stats = torch.stack(losses).apply(lambda x: x.float().mean(), batch_size=[])

@@ -238,7 +238,10 @@ def test_gae_bootstraps_through_time_limits():
     assert fitted_value(truncation_is_termination=True) < 17.0
 
 
-def test_a_minibatch_of_the_loss_s_keys_gives_the_loss_and_gradients_of_the_whole_batch():
+@pytest.mark.parametrize("entropy, lagged", [(False, False), (True, False), (False, True)])
+def test_a_minibatch_of_the_loss_s_keys_gives_the_loss_and_gradients_of_the_whole_batch(
+    entropy, lagged
+):
     from torchrl.objectives import ClipPPOLoss
 
     from snake_trl.train.loop import ppo_minibatch_keys
@@ -249,15 +252,20 @@ def test_a_minibatch_of_the_loss_s_keys_gives_the_loss_and_gradients_of_the_whol
     with torch.no_grad():
         data = env.rollout(20, actor)
         GAE(gamma=0.95, lmbda=0.95, value_network=critic)(data)
-    loss = ClipPPOLoss(actor, critic, entropy_bonus=False, normalize_advantage=True)
+    loss = ClipPPOLoss(
+        actor, critic, entropy_bonus=entropy, normalize_advantage=True, delay_actor=lagged
+    )
     keys = ppo_minibatch_keys(loss)
     assert len(keys) < len(list(data.keys(True, True))) / 4, "most of the batch is left out"
     results = []
-    for batch in (data, data.select(*keys)):
+    for batch in (data, data.select(*keys, strict=False)):
         loss.zero_grad()
+        torch.manual_seed(1)  # the entropy is estimated from samples
         out = loss(batch.clone())
-        (out["loss_objective"] + out["loss_critic"]).backward()
-        results.append([out["loss_objective"], *(p.grad.clone() for p in loss.parameters())])
+        total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+        total.backward()
+        grads = [p.grad.clone() for p in loss.parameters() if p.grad is not None]
+        results.append([out["loss_objective"], out["loss_critic"], *grads])
     for whole, selected in zip(*results, strict=True):
         assert torch.equal(whole, selected)
 

@@ -212,10 +212,17 @@ def make_minibatch_buffer(frames_per_batch: int, mini_batch_size: int) -> Tensor
 
 
 def ppo_minibatch_keys(loss_module) -> list:
-    """The keys a `ClipPPOLoss` reads from a minibatch whose advantages are computed: the actor's
-    inputs, the action and its log-prob, the advantage and the value target. Copying only these
-    into the minibatch buffer, not the batch's every metric and ``next`` entry, changes no
-    number and spares each minibatch most of its copies (``benchmarks/update_cost.py``)."""
+    """The keys a `ClipPPOLoss` can read from a minibatch whose advantages are computed: the
+    actor's and critic's inputs, the action and its log-prob, the advantage and value target,
+    the old value when it clips the value loss, and the validity masks it honours. Select them
+    with ``strict=False`` (a mask is there only when the collector or the estimator wrote one);
+    a key the loss needs and the batch lacks still fails in the loss. Copying only these into
+    the minibatch buffer, not the batch's every metric and ``next`` entry, changes no number
+    and spares each minibatch most of its copies (``benchmarks/update_cost.py``)."""
     keys = loss_module.tensor_keys
-    actor_keys = loss_module.actor_network.in_keys
-    return [*actor_keys, keys.action, keys.sample_log_prob, keys.advantage, keys.value_target]
+    wanted = [*loss_module.actor_network.in_keys, *loss_module.critic_network.in_keys]
+    wanted += [keys.action, keys.sample_log_prob, keys.advantage, keys.value_target]
+    if loss_module.clip_value:
+        wanted.append(keys.value)
+    wanted += loss_module._loss_mask_keys()  # ("collector", "mask"), "shifted_valid" by default
+    return list(dict.fromkeys(wanted))
