@@ -1,4 +1,4 @@
-"""Does collecting during the update change what PPO learns? Seeds of each policy lag, compared.
+"""Does collecting during the update change what PPO or TRPO learns? Seeds of each lag, compared.
 
     python recipes/sweep.py --out artifacts/studies/policy_lag/lag0 --recipes ppo_snake \\
         --seeds 0-2 env.num_workers=2
