@@ -8,6 +8,7 @@ its logger wrote.
 from __future__ import annotations
 
 import csv
+import filecmp
 import json
 import os
 import shutil
@@ -35,7 +36,8 @@ def copy_run(run, out, scores: dict) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
-        if _same_file(run / "last.pt", out / "last.pt"):
+        last, kept = run / "last.pt", out / "last.pt"
+        if last.is_file() and kept.is_file() and filecmp.cmp(last, kept, shallow=False):
             for path in out.iterdir():
                 if path.is_file() and path.name not in (*RUN_COPY, "scores.json"):
                     shutil.copyfile(path, tmp / path.name)
@@ -49,10 +51,6 @@ def copy_run(run, out, scores: dict) -> None:
         shutil.rmtree(old, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    return a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes()
 
 
 def run_files(directory) -> list[str]:
