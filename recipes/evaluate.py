@@ -60,11 +60,12 @@ def run_gait(env, policy, episodes: int, seed: int, video: Path | None, frame_ev
     meets ``SnakeEnv(seed=seed + k)``'s first reset, whatever gait played before): (per-episode
     metrics, the first episode's rollout, its frames). The first episode is rendered to `video`
     (a GIF or an mp4), one frame every `frame_every` steps."""
-    frames = []
+    frames, steps = [], [0]
 
-    def grab(env_, _td):
-        if (int(env_.batch.steps[0]) - 1) % frame_every == 0:
+    def grab(env_, _td):  # every `frame_every` env steps (each action_repeat control steps)
+        if steps[0] % frame_every == 0:
             frames.append(env_.render())
+        steps[0] += 1
 
     results, first = [], None
     for k in range(episodes):
@@ -74,7 +75,7 @@ def run_gait(env, policy, episodes: int, seed: int, video: Path | None, frame_ev
         results.append(rollout_metrics(env, td))
         first = td if first is None else first
     if video is not None:
-        write_video(video, frames, frame_every * env.control_dt)
+        write_video(video, frames, frame_every * env.config.step_dt)
     return results, first, frames
 
 
@@ -148,7 +149,7 @@ def main(argv):
             env, gait, args.episodes, args.seed, path, args.frame_every
         )
         if logger is not None:
-            fps = 1 / (args.frame_every * env.control_dt)
+            fps = 1 / (args.frame_every * env.config.step_dt)
             log_video(logger, name.lower(), frames, ckpt.get("frames", 0), fps)
         result[name] = {
             "summary": summarize(episodes),

@@ -27,6 +27,7 @@ from torchrl.objectives.value import GAE
 from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.config import RecipeConfig, check_mini_batch
+from snake_trl.train.exploration import exploring_policy
 from snake_trl.train.loop import (
     Recipe,
     Trainer,
@@ -45,7 +46,8 @@ RECIPE = Recipe(name="ppo_snake", label="PPO")
 @dataclass
 class LossConfig:
     gamma: float = 0.95
-    """Discount factor (Table II)."""
+    """Discount factor (Table II): a horizon of 1/(1 - gamma) decisions, each
+    env.overrides.action_repeat/30 s (the run prints it; 0.95 is 20 decisions, 0.67 s)."""
     gae_lambda: float = 0.95
     """GAE lambda (Table II)."""
     clip_epsilon: float = 0.2
@@ -85,9 +87,12 @@ def main(argv: list[str]) -> None:
     torch.set_num_threads(1)
 
     # Create the models
+    noise = cfg.exploration.noise
     actor, critic = make_models(
-        snake, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init
+        snake, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init, noise=noise
     )
+    # The collector's policy: the actor, its draws correlated in time if exploration.noise says
+    policy = exploring_policy(actor, noise, snake)
 
     # Create the advantage module, the loss and the optimizer
     advantage = GAE(
@@ -128,13 +133,14 @@ def main(argv: list[str]) -> None:
     collector = make_collector(
         snake,
         cfg.seed,
-        actor,
+        policy,
         cfg.collector.frames_per_batch,
         trainer.remaining_frames,
         cfg.env.num_workers,
         start_frames=trainer.frames,
         num_envs=cfg.env.num_envs,
         policy_lag=cfg.collector.policy_lag,
+        exploration=cfg.exploration,
     )
 
     # The PPO update: epochs of clipped-surrogate minibatch steps, advantages recomputed
@@ -173,7 +179,7 @@ def main(argv: list[str]) -> None:
         return metrics
 
     # Train, evaluating as we go
-    trainer.train(collector, update)
+    trainer.train(collector, update, policy)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from torchrl.objectives.value import GAE
 from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.config import OptimConfig, RecipeConfig, check_mini_batch
+from snake_trl.train.exploration import exploring_policy
 from snake_trl.train.loop import (
     Recipe,
     Trainer,
@@ -39,7 +40,8 @@ RECIPE = Recipe(name="trpo_snake", label="TRPO")
 @dataclass
 class LossConfig:
     gamma: float = 0.99
-    """Discount factor (Table III)."""
+    """Discount factor (Table III): a horizon of 1/(1 - gamma) decisions, each
+    env.overrides.action_repeat/30 s (the run prints it; 0.99 is 100 decisions, 3.3 s)."""
     gae_lambda: float = 0.98
     """GAE lambda (Table III)."""
     max_kl: float = 0.01
@@ -90,9 +92,12 @@ def main(argv: list[str]) -> None:
     torch.set_num_threads(1)
 
     # Create the models
+    noise = cfg.exploration.noise
     actor, critic = make_models(
-        snake, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init
+        snake, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init, noise=noise
     )
+    # The collector's policy: the actor, its draws correlated in time if exploration.noise says
+    policy = exploring_policy(actor, noise, snake)
 
     # Create the advantage module, the trust-region step and the critic's optimizer
     advantage = GAE(
@@ -126,13 +131,14 @@ def main(argv: list[str]) -> None:
     collector = make_collector(
         snake,
         cfg.seed,
-        actor,
+        policy,
         cfg.collector.frames_per_batch,
         trainer.remaining_frames,
         cfg.env.num_workers,
         start_frames=trainer.frames,
         num_envs=cfg.env.num_envs,
         policy_lag=cfg.collector.policy_lag,
+        exploration=cfg.exploration,
     )
 
     # The TRPO update: one trust-region policy step, then the critic fitted on the batch
@@ -161,7 +167,7 @@ def main(argv: list[str]) -> None:
         return {**info, "loss_critic": sum(critic_losses) / len(critic_losses)}
 
     # Train, evaluating as we go
-    trainer.train(collector, update)
+    trainer.train(collector, update, policy)
 
 
 if __name__ == "__main__":

@@ -186,7 +186,7 @@ def test_null_and_numbers_keep_their_meaning_beside_literal_text():
 def test_help_lists_every_group_with_defaults_and_docs():
     text = config_help(PPO, "PPO learns the gait.")
     assert text.startswith("PPO learns the gait.")
-    assert "loss.gamma=0.95\n      Discount factor (Table II)." in text
+    assert "loss.gamma=0.95\n      Discount factor (Table II)" in text
     assert "collector.total_frames=100000" in text and "optim.lr=0.0002" in text
     for group in ("env:", "collector:", "optim:", "logger:", "eval:", "loss:"):
         assert f"\n{group}\n" in text, group

@@ -161,12 +161,49 @@ class SnakeBatch:
         targets = self.mode.targets(np.clip(actions, self.action_low, self.action_high))
         return np.clip(targets, -limit, limit)
 
+    SUMMED = ("reward", "progress_m", "joint_power", "joint_abs_power")
+    """What an env step of several control steps adds up (the powers then divided by the
+    count, so that power times ``step_dt`` is the step's work)."""
+
     def step(self, actions: np.ndarray) -> dict:
-        """One control step of every snake, `actions` (snakes, action) in float64: the physics,
-        the kinematics, the episode end, the reward and the observation."""
+        """One env step of every snake, `actions` (snakes, action) in float64: the config's
+        ``action_repeat`` control steps with the same action (the physics, the kinematics, the
+        episode end, the reward and the observation of each). A snake whose episode ends on
+        one of them keeps that control step's observation and end, and the sums up to it."""
+        actions = np.asarray(actions, dtype=np.float64)
+        repeat = self.config.action_repeat
+        out = self._control_step(actions)
+        if repeat == 1:
+            return out
+        running = ~(out["terminated"] | out["truncated"])
+        for _ in range(repeat - 1):
+            if not running.any():
+                break
+            more = self._control_step(actions)
+            for key in self.SUMMED:
+                out[key] = out[key] + np.where(
+                    running.reshape(-1, *[1] * (out[key].ndim - 1)), more[key], 0
+                )
+            for name, value in more["reward_terms"].items():
+                out["reward_terms"][name] = out["reward_terms"][name] + np.where(
+                    running, value, 0
+                ).astype(value.dtype)
+            for key, value in more.items():
+                if key not in self.SUMMED and key != "reward_terms":
+                    value = np.asarray(value)
+                    keep = running.reshape(-1, *[1] * (value.ndim - 1))
+                    out[key] = np.where(keep, value, out[key])
+            running &= ~(more["terminated"] | more["truncated"])
+        out["joint_power"] = out["joint_power"] / repeat
+        out["joint_abs_power"] = out["joint_abs_power"] / repeat
+        return out
+
+    def _control_step(self, actions: np.ndarray) -> dict:
+        """One control step of every snake: the physics, the kinematics, the episode end, the
+        reward and the observation."""
         self.require("step()")
         dt, index = self.config.control_dt, np.arange(self.num_snakes)
-        targets = self.joint_targets(np.asarray(actions, dtype=np.float64))
+        targets = self.joint_targets(actions)
         joint_power, joint_abs_power = self._physics(targets)
 
         positions, yaws = self._link_states(index)

@@ -94,6 +94,12 @@ class SnakeConfig:
     head must come within this radius (m) of the target point."""
     max_episode_steps: int = 1800
     """Episodes are truncated after this many control steps (1800 steps = 60 s)."""
+    action_repeat: int = 1
+    """Control steps each action is held for: the agent decides every ``action_repeat / 30`` s
+    while the mode's wave still advances every control step. An env step's reward, progress
+    and work are the sums over its control steps (its power their mean, so power times
+    `step_dt` is its work), its observation the last one's; an episode ends on the control step
+    that ends it. 1 is the paper's: a decision every control step."""
     goal_reward: float = 100.0
     """The reward on the step that reaches the goal."""
     energy_weight: float = 0.0
@@ -133,6 +139,7 @@ class SnakeConfig:
         check("substeps", self.substeps, 1, 10_000, integer=True)
         check("solver_iterations", self.solver_iterations, 1, 1000, integer=True)
         check("max_episode_steps", self.max_episode_steps, 1, 10**9, integer=True)
+        check("action_repeat", self.action_repeat, 1, 1000, integer=True)
         if self.goal_radius is not None:
             check("goal_radius", self.goal_radius, 0.0, low_open=True)
         for name in ("omega_range", "amplitude_range", "phase_offset_range", "wave_slope_range"):
@@ -187,7 +194,19 @@ class SnakeConfig:
 
     @property
     def control_dt(self) -> float:
+        """The control step in s: the joint targets are set this often."""
         return self.substeps / self.physics_hz
+
+    @property
+    def step_dt(self) -> float:
+        """One env step (one decision of the agent) in s: `action_repeat` control steps."""
+        return self.action_repeat * self.control_dt
+
+    def horizon(self, gamma: float) -> tuple[float, float]:
+        """The effective horizon of discount `gamma` on this env, ``1 / (1 - gamma)``: in
+        decisions, and in seconds of simulated time (decisions times `step_dt`)."""
+        decisions = 1.0 / (1.0 - gamma) if gamma < 1 else float("inf")
+        return decisions, decisions * self.step_dt
 
     @property
     def total_mass(self) -> float:
@@ -211,5 +230,14 @@ class SnakeConfig:
         joint_state = 2 * self.num_joints if self.include_joint_state else 0
         return BASE_OBSERVATION + joint_state + len(ACTION_MODES[self.action_mode].observed)
 
+    LATER_FIELDS = {"action_repeat": 1}
+    """Fields added after the v1 env, with their defaults: `to_dict` leaves one out at its
+    default, so a checkpoint's env or a cache key made from a config is what it was before."""
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The config as keyword arguments (`LATER_FIELDS` only where they are not default)."""
+        out = asdict(self)
+        for name, default in self.LATER_FIELDS.items():
+            if out[name] == default:
+                del out[name]
+        return out

@@ -263,6 +263,9 @@ class SnakeEnv(EnvBase):
             raise ValueError(
                 f"seed={seed!r} is out of range; accepted: None or an integer in [0, 2**64)"
             )
+        # the seed last set (None: fresh entropy); streams drawn beside the env, such as its
+        # exploration noise (snake_trl.train.exploration), are made from it too
+        self.seed_value = seed
         seeds = (
             [seed]
             if self.num_envs is None

@@ -54,6 +54,13 @@ def episode_metrics(
     }
 
 
+def control_steps(step, config) -> int:
+    """The control steps an episode took, from its last step (a TensorDict of one env step's
+    outputs): its ``sim_time_s`` over the control step. With ``action_repeat`` an env step is
+    several control steps, and the one that ends the episode may end it early."""
+    return round(step["sim_time_s"].item() / config.control_dt)
+
+
 def reached_target(step) -> bool:
     """Whether a step (a TensorDict of one env step's outputs) ended at the goal: terminated,
     and not by a physics fault."""
@@ -73,11 +80,11 @@ def _base_env(env):
 def rollout_metrics(env, td) -> dict:
     """`episode_metrics` of one episode rolled out on `env` (a TensorDict of shape (T,))."""
     base = _base_env(env)
-    dt, nxt = base.control_dt, td["next"]
+    dt, nxt = base.config.step_dt, td["next"]
     return episode_metrics(
         reached=reached_target(nxt[-1]),
-        steps=td.shape[0],
-        dt=dt,
+        steps=control_steps(nxt[-1], base.config),
+        dt=base.control_dt,
         progress_m=nxt["progress_m"].double().sum().item(),
         joint_energy_j=(nxt["joint_power"].double().sum(0) * dt).numpy(),
         abs_energy_j=nxt["joint_abs_power"].double().sum().item() * dt,

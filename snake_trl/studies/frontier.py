@@ -79,12 +79,11 @@ def play_serpenoid(
     action = np.array([amplitude, omega, phase_offset], dtype=np.float64)
     try:
         core.reset(start)
-        signed, absolute, progress, steps = np.zeros(cfg.num_joints), 0.0, 0.0, 0
+        signed, absolute, progress = np.zeros(cfg.num_joints), 0.0, 0.0
         while True:
             out = core.step(action)
-            steps += 1
-            signed += out["joint_power"] * cfg.control_dt
-            absolute += float(out["joint_abs_power"].sum()) * cfg.control_dt
+            signed += out["joint_power"] * cfg.step_dt
+            absolute += float(out["joint_abs_power"].sum()) * cfg.step_dt
             progress += out["progress_m"]
             if out["terminated"] or out["truncated"]:
                 break
@@ -92,7 +91,7 @@ def play_serpenoid(
         core.close()
     return episode_metrics(
         reached=bool(out["terminated"] and not out["physics_fault"]),
-        steps=steps,
+        steps=round(float(out["sim_time_s"]) / cfg.control_dt),
         dt=cfg.control_dt,
         progress_m=progress,
         joint_energy_j=signed,

@@ -128,9 +128,18 @@ def load_policy(path) -> ProbabilisticActor:
         policy = make_feedback_policy(cfg, **ckpt.get("feedback", {}))
         load_weights(policy.module, ckpt["actor"], path)
         return policy.eval()
-    actor, _ = make_models(cfg, InteractionType.DETERMINISTIC)
+    actor, _ = make_models(cfg, InteractionType.DETERMINISTIC, noise=actor_noise(ckpt))
     load_weights(actor, ckpt["actor"], path)
     return actor.eval()
+
+
+def actor_noise(ckpt: dict) -> str:
+    """The exploration a checkpoint's actor was built for: "gsde" (its network has the gSDE
+    scale) or "white" (the paper's network, which colored noise also uses)."""
+    config = ckpt.get("config") if isinstance(ckpt.get("config"), dict) else {}
+    exploration = config.get("exploration")
+    noise = exploration.get("noise") if isinstance(exploration, dict) else None
+    return "gsde" if noise == "gsde" else "white"
 
 
 def _check_same_shapes(saved: dict, now: dict, path: str):

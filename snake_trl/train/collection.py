@@ -20,8 +20,10 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
-from snake_trl.sim.metrics import episode_metrics, reached_target
+from snake_trl.sim.metrics import control_steps, episode_metrics, reached_target
 from snake_trl.sim.transforms import EpisodeEnergy
+from snake_trl.train.exploration import noise_transform
+from snake_trl.train.models import HIDDEN
 
 
 def env_config(env_cfg) -> SnakeConfig:
@@ -33,17 +35,32 @@ def env_config(env_cfg) -> SnakeConfig:
         raise ConfigError(f"env: {err}") from None
 
 
-def make_env(config: SnakeConfig, seed: int, num_envs: int | None = None) -> TransformedEnv:
+def make_env(
+    config: SnakeConfig,
+    seed: int,
+    num_envs: int | None = None,
+    exploration=None,
+    start_step: int = 0,
+) -> TransformedEnv:
     """`SnakeEnv` (of `num_envs` snakes, if given) with episode meters: every step carries
-    ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals."""
+    ``step_count``, ``episode_reward`` and the `EpisodeEnergy` totals; with an ``exploration``
+    config group of correlated noise, also each snake's `ExplorationNoise` (its clock at
+    `start_step`)."""
+    transforms = [StepCounter(), RewardSum(), EpisodeEnergy(dt=config.step_dt)]
+    noise = noise_transform(exploration, config, HIDDEN[-1], start_step)
+    if noise is not None:
+        transforms.append(noise)
     return TransformedEnv(
-        SnakeEnv.from_config(config, seed=seed, num_envs=num_envs),
-        Compose(StepCounter(), RewardSum(), EpisodeEnergy(dt=config.control_dt)),
+        SnakeEnv.from_config(config, seed=seed, num_envs=num_envs), Compose(*transforms)
     )
 
 
 def _worker_env(
-    config: SnakeConfig, num_envs: int | None = None, creator: int | None = None
+    config: SnakeConfig,
+    num_envs: int | None = None,
+    creator: int | None = None,
+    exploration=None,
+    start_step: int = 0,
 ) -> TransformedEnv:
     """A collector worker's env; `Collector.set_seed` seeds it. A terminal's Ctrl-C reaches
     every process of the group; a worker process ignores it so that the parent can finish its
@@ -52,7 +69,7 @@ def _worker_env(
     process's Ctrl-C alone."""
     if creator is not None and os.getpid() != creator:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return make_env(config, seed=0, num_envs=num_envs)
+    return make_env(config, 0, num_envs, exploration, start_step)
 
 
 def episode_records(data, cfg: SnakeConfig) -> list[dict]:
@@ -62,7 +79,7 @@ def episode_records(data, cfg: SnakeConfig) -> list[dict]:
         {"physics_fault": bool(ep["physics_fault"].item())}
         | episode_metrics(
             reached=reached_target(ep),
-            steps=int(ep["step_count"].item()),
+            steps=control_steps(ep, cfg),
             dt=cfg.control_dt,
             progress_m=ep["episode_progress_m"].item(),
             joint_energy_j=ep["episode_joint_energy_j"].double().numpy(),
@@ -84,6 +101,7 @@ def make_collector(
     start_frames: int = 0,
     num_envs: int | None = None,
     policy_lag: int = 0,
+    exploration=None,
 ) -> Collector:
     """A TorchRL `Collector` that runs `actor` on `make_env(config)` for `total_frames` frames.
 
@@ -96,18 +114,22 @@ def make_collector(
     worker's RNG before each batch, so a run resumed at `start_frames` samples the same
     exploration noise as one that never stopped. With ``policy_lag=1`` (see `Batches`), the
     workers keep a private copy of the actor's weights that changes only when the trainer sends
-    it, between two batches.
+    it, between two batches. `exploration` (the ``exploration`` config group, None: white
+    noise) adds each worker's `ExplorationNoise`, its clock at the steps each snake has taken in
+    `start_frames`; `actor` is then the collector's policy (`exploring_policy`).
     """
+    start_step = start_frames // (num_workers * (num_envs or 1))
     if num_workers == 1:
         return Collector(
-            make_env(config, seed, num_envs),
+            make_env(config, seed, num_envs, exploration, start_step),
             actor,
             frames_per_batch=frames_per_batch,
             total_frames=total_frames,
             auto_register_policy_transforms=False,
         )
     collector = Collector(
-        [partial(_worker_env, config, num_envs, os.getpid())] * num_workers,
+        [partial(_worker_env, config, num_envs, os.getpid(), exploration, start_step)]
+        * num_workers,
         actor,
         num_collectors=num_workers,
         sync=True,

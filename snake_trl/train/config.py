@@ -9,14 +9,11 @@ with `check`. ``--help`` prints every group with its fields, defaults and docstr
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 import importlib.util
-import inspect
 import json
 import re
 import sys
-import textwrap
 import typing
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,6 +23,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from snake_trl.sim.checks import ConfigError, check, counts, positive
+from snake_trl.train.help import config_help
 
 MAX_SEED = 2**32 - 1
 """Seeds are 32-bit, like the seeds TorchRL's collectors derive for their workers."""
@@ -112,6 +110,30 @@ class ModelConfig:
         check("model.init_scale", self.init_scale, 0, 100, low_open=True)
 
 
+EXPLORATION_NOISES = ("white", "colored", "gsde")
+
+
+@dataclass
+class ExplorationConfig:
+    noise: str = "white"
+    """How training actions are drawn from the actor's TanhNormal (snake_trl.train.exploration):
+    white (a fresh draw every step, the paper's), colored (1/f^beta noise over each episode) or
+    gsde (state-dependent noise, its matrix redrawn every gsde_interval steps)."""
+    beta: float = 1.0
+    """The colored noise's exponent: power spectrum 1/f^beta (0 white, 1 pink, 2 red)."""
+    gsde_interval: int = 1
+    """gSDE redraws its noise matrix at each reset and every this many env steps."""
+
+    def __post_init__(self):
+        if self.noise not in EXPLORATION_NOISES:
+            raise ConfigError(
+                f"exploration.noise={self.noise!r} is not known; accepted: "
+                f"{', '.join(EXPLORATION_NOISES)}"
+            )
+        check("exploration.beta", self.beta, 0, 4)
+        check("exploration.gsde_interval", self.gsde_interval, 1, 10**6, integer=True)
+
+
 LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}
 
 
@@ -173,6 +195,7 @@ class RecipeConfig:
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
 
@@ -342,55 +365,3 @@ def _escape(text: str) -> str:
     """`text` as OmegaConf reads it back: each ``${`` escaped, and the backslashes before it
     doubled, so that ``a\\${x}`` stays a backslash and ``${x}``."""
     return re.sub(r"(\\*)\$\{", lambda m: m[1] * 2 + "\\${", text)
-
-
-# -- --help -----------------------------------------------------------------------------------
-def field_docs(cls: type) -> dict[str, str]:
-    """The attribute docstrings (the string literal under each field) of a dataclass and its
-    bases."""
-    docs = {}
-    for klass in reversed(cls.__mro__):
-        if not dataclasses.is_dataclass(klass):
-            continue
-        try:
-            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
-        except (OSError, TypeError):
-            continue
-        body = tree.body[0].body
-        for node, after in zip(body, body[1:], strict=False):
-            if (
-                isinstance(node, ast.AnnAssign)
-                and isinstance(node.target, ast.Name)
-                and isinstance(after, ast.Expr)
-                and isinstance(after.value, ast.Constant)
-                and isinstance(after.value.value, str)
-            ):
-                docs[node.target.id] = " ".join(after.value.value.split())
-    return docs
-
-
-def config_help(schema: type, doc: str | None = None) -> str:
-    """Every field of a recipe config, by group, with its default and docstring."""
-    lines = [doc.strip(), ""] if doc else []
-    lines += [
-        "Arguments: group.field=value (for example collector.total_frames=20000), and",
-        "config=path: a YAML or JSON file of the same fields (a run's config.json re-runs its",
-        "settings), under the group.field=value arguments.",
-        "",
-    ]
-    defaults = schema()
-    docs = field_docs(schema)
-    top, groups = [], []
-    for f in dataclasses.fields(schema):
-        value = getattr(defaults, f.name)
-        (groups if dataclasses.is_dataclass(value) else top).append((f.name, value))
-    for name, value in top:
-        lines.append(f"  {name}={value!r}\n      {docs.get(name, '')}")
-    for group, value in groups:
-        lines.append(f"\n{group}:")
-        group_docs = field_docs(type(value))
-        for f in dataclasses.fields(value):
-            lines.append(
-                f"  {group}.{f.name}={getattr(value, f.name)!r}\n      {group_docs.get(f.name, '')}"
-            )
-    return "\n".join(lines)

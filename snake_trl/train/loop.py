@@ -174,6 +174,17 @@ class Trainer:
             },
         )
 
+    def horizon(self) -> dict | None:
+        """The effective horizon of the recipe's discount (``loss.gamma``), ``1 / (1 - gamma)``
+        decisions of `step_dt` each: what the run log and ``eval.json`` state. None for a
+        recipe without a discount."""
+        gamma = getattr(getattr(self.cfg, "loss", None), "gamma", None)
+        if gamma is None:
+            return None
+        decisions, seconds = self.snake.horizon(gamma)
+        step = self.snake.step_dt
+        return {"gamma": gamma, "step_s": step, "decisions": decisions, "seconds": seconds}
+
     def evaluation(self, episodes: int, stop=None) -> tuple[dict, list[dict]]:
         summary, results = evaluate_policy(self.actor, self.snake, episodes, self.cfg.seed, stop)
         self.run.log({f"eval/{k}": v for k, v in summary.items()}, self.frames)
@@ -182,7 +193,10 @@ class Trainer:
             self.checkpoint("best")
         return summary, results
 
-    def train(self, collector, update) -> dict:
+    def train(self, collector, update, policy=None) -> dict:
+        """Train on `collector`'s batches with the recipe's `update`; `policy` is the collector's
+        policy where it is not the actor itself (`snake_trl.train.exploration.exploring_policy`):
+        its weights are the actor's, sent to the workers between batches."""
         cfg, run = self.cfg, self.run
         total, interval = cfg.collector.total_frames, cfg.eval.interval_frames
         next_eval = (self.frames // interval + 1) * interval
@@ -193,11 +207,20 @@ class Trainer:
             # Building the collector and its workers draws from the RNG; a resumed run restores
             # the state here, where the uninterrupted run would draw its next batch.
             torch.set_rng_state(self._rng_state)
+        horizon = self.horizon()
+        if horizon:
+            print(
+                f"horizon: gamma={horizon['gamma']} with a decision every "
+                f"{horizon['step_s']:.4g} s (env action_repeat={self.snake.action_repeat}) is "
+                f"{horizon['decisions']:.4g} decisions, {horizon['seconds']:.4g} s"
+            )
+            run.log({f"charts/horizon_{k}": horizon[k] for k in ("decisions", "seconds")}, 0)
         stop = _StopRequest()
         start = time.perf_counter()
         lag, batches, failed = getattr(cfg.collector, "policy_lag", 0), None, False
         try:
-            self._batches = batches = Batches(collector, self.actor, lag, self._lagged)
+            policy = self.actor if policy is None else policy
+            self._batches = batches = Batches(collector, policy, lag, self._lagged)
             for data in batches:
                 collected = time.perf_counter()
                 before, self.frames = self.frames, self.frames + data.numel()
@@ -254,6 +277,7 @@ class Trainer:
                     "recipe": self.recipe.name,
                     "label": self.recipe.label,
                     "frames": self.frames,
+                    **({"horizon": horizon} if horizon else {}),
                     "summary": summary,
                     "episodes": episodes,
                 },

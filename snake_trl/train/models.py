@@ -12,6 +12,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from snake_trl.sim.actions import body_coordinates, wave_shape
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import BASE_OBSERVATION, SnakeConfig
+from snake_trl.train.exploration import FEATURES_KEY, GSDEActorNet
 
 HIDDEN = (100, 50, 25)
 """The paper's actor and critic: three tanh layers of 100, 50 and 25 units (Tables IV, V)."""
@@ -22,29 +23,37 @@ def make_models(
     interaction: InteractionType = InteractionType.RANDOM,
     init_scale: float = 1.0,
     zero_init: bool = False,
+    noise: str = "white",
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """The paper's actor (a TanhNormal over the action bounds) and critic, for the env `cfg`.
 
     `interaction` is the actor's behaviour outside any ``set_exploration_type`` context;
     `init_scale` the actor's initial standard deviation before the tanh. `zero_init` zeroes the
     actor's output layer, so its mean action starts at the middle of the bounds whatever it
-    observes: in a residual mode, a zero correction, the equation gait itself.
+    observes: in a residual mode, a zero correction, the equation gait itself. `noise` is the
+    exploration (`snake_trl.train.exploration`): "gsde" gives the actor a state-dependent scale
+    (`GSDEActorNet`), "white" and "colored" the paper's learned scale per action.
     """
     n_obs, n_act = cfg.observation_size, len(cfg.action_low)
     low = torch.as_tensor(cfg.action_low, dtype=torch.float32)
     high = torch.as_tensor(cfg.action_high, dtype=torch.float32)
-    mean = MLP(
-        in_features=n_obs, out_features=n_act, num_cells=list(HIDDEN), activation_class=nn.Tanh
-    )
-    if zero_init:
-        nn.init.zeros_(mean[-1].weight)
-        nn.init.zeros_(mean[-1].bias)
-    actor_net = nn.Sequential(
-        mean,
-        AddStateIndependentNormalScale(n_act, scale_lb=1e-4, init_value=math.log(init_scale)),
-    )
+    if noise == "gsde":
+        actor_net = GSDEActorNet(n_obs, n_act, HIDDEN, init_scale, zero_init)
+        out_keys = ["loc", "scale", FEATURES_KEY]
+    else:
+        mean = MLP(
+            in_features=n_obs, out_features=n_act, num_cells=list(HIDDEN), activation_class=nn.Tanh
+        )
+        if zero_init:
+            nn.init.zeros_(mean[-1].weight)
+            nn.init.zeros_(mean[-1].bias)
+        actor_net = nn.Sequential(
+            mean,
+            AddStateIndependentNormalScale(n_act, scale_lb=1e-4, init_value=math.log(init_scale)),
+        )
+        out_keys = ["loc", "scale"]
     actor = ProbabilisticActor(
-        TensorDictModule(actor_net, in_keys=["observation"], out_keys=["loc", "scale"]),
+        TensorDictModule(actor_net, in_keys=["observation"], out_keys=out_keys),
         in_keys=["loc", "scale"],
         distribution_class=TanhNormal,
         distribution_kwargs={"low": low, "high": high, "tanh_loc": False},

@@ -72,7 +72,7 @@ class SpeedConstrainedEnergy:
     def __init__(self, cfg: ObjectiveConfig, snake: SnakeConfig):
         self.target, self.lr, self.scale = cfg.target_speed, cfg.multiplier_lr, cfg.scale
         self.multiplier = float(cfg.multiplier)
-        self.dt, self.weight = snake.control_dt, snake.total_mass * GRAVITY
+        self.dt, self.weight = snake.step_dt, snake.total_mass * GRAVITY
 
     def relabel(self, data) -> None:
         """Replace the batch's rewards (``("next", "reward")``) by the objective's."""
