@@ -26,6 +26,7 @@ from torchrl.objectives.value import GAE
 
 from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
+from snake_trl.train.checkpoints import actor_feedback
 from snake_trl.train.config import RecipeConfig, check_mini_batch
 from snake_trl.train.exploration import exploring_policy
 from snake_trl.train.loop import (
@@ -87,9 +88,13 @@ def main(argv: list[str]) -> None:
     torch.set_num_threads(1)
 
     # Create the models
-    noise = cfg.exploration.noise
+    noise, feedback = cfg.exploration.noise, actor_feedback(cfg, snake, checkpoint)
     actor, critic = make_models(
-        snake, init_scale=cfg.model.init_scale, zero_init=cfg.model.zero_init, noise=noise
+        snake,
+        init_scale=cfg.model.init_scale,
+        zero_init=cfg.model.zero_init,
+        noise=noise,
+        feedback=feedback,
     )
     # The collector's policy: the actor, its draws correlated in time if exploration.noise says
     policy = exploring_policy(actor, noise, snake)

@@ -14,7 +14,12 @@ from snake_trl.infra.files import write_atomic
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
-from snake_trl.train.models import make_feedback_policy, make_models
+from snake_trl.train.models import (
+    JointFeedback,
+    feedback_shape,
+    make_feedback_policy,
+    make_models,
+)
 
 FORMAT = 1
 """The checkpoint format this version writes and reads (a checkpoint without one is format 1,
@@ -128,9 +133,39 @@ def load_policy(path) -> ProbabilisticActor:
         policy = make_feedback_policy(cfg, **ckpt.get("feedback", {}))
         load_weights(policy.module, ckpt["actor"], path)
         return policy.eval()
-    actor, _ = make_models(cfg, InteractionType.DETERMINISTIC, noise=actor_noise(ckpt))
+    shape = feedback_shape(ckpt["actor"])
+    feedback = None if shape is None else JointFeedback(cfg, **shape)
+    actor, _ = make_models(
+        cfg, InteractionType.DETERMINISTIC, noise=actor_noise(ckpt), feedback=feedback
+    )
     load_weights(actor, ckpt["actor"], path)
     return actor.eval()
+
+
+def actor_feedback(cfg, snake: SnakeConfig, checkpoint: dict | None) -> JointFeedback | None:
+    """The `JointFeedback` a recipe's actor adds its network to (``model.feedback_init``), or
+    None: a resumed run's has the shape its checkpoint holds (its weights come with the
+    actor's); a new run's is the evolution strategy's checkpoint, on the same env."""
+    if checkpoint is not None:
+        shape = feedback_shape(checkpoint["actor"])
+        return None if shape is None else JointFeedback(snake, **shape)
+    path = cfg.model.feedback_init
+    if path is None:
+        return None
+    ckpt = load_checkpoint(path)
+    if ckpt.get("policy") != "joint_feedback":
+        raise ConfigError(
+            f"model.feedback_init={path!r} is not an evolution strategy's checkpoint; accepted: "
+            "a last.pt of recipes/es_snake.py"
+        )
+    if SnakeConfig(**ckpt["env_kwargs"]) != snake:
+        raise ConfigError(
+            f"model.feedback_init={path!r} was trained on another env; accepted: a checkpoint "
+            "of the env this run trains on (its preset and overrides)"
+        )
+    feedback = JointFeedback(snake, **ckpt.get("feedback", {}))
+    load_weights(feedback, ckpt["actor"], path)
+    return feedback
 
 
 def actor_noise(ckpt: dict) -> str:

@@ -105,6 +105,10 @@ class ModelConfig:
     zero_init: bool = False
     """Zero the actor's output layer, so the policy starts at the middle of the action bounds
     from every observation (in a residual mode: the equation gait, with no correction)."""
+    feedback_init: str | None = None
+    """An evolution strategy's checkpoint (recipes/es_snake.py) on the same env: the actor's mean
+    is then its feedback policy plus the network, the gains trained with it (with zero_init, the
+    run starts at that policy)."""
 
     def __post_init__(self):
         check("model.init_scale", self.init_scale, 0, 100, low_open=True)

@@ -24,6 +24,7 @@ def make_models(
     init_scale: float = 1.0,
     zero_init: bool = False,
     noise: str = "white",
+    feedback: JointFeedback | None = None,
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """The paper's actor (a TanhNormal over the action bounds) and critic, for the env `cfg`.
 
@@ -32,11 +33,16 @@ def make_models(
     actor's output layer, so its mean action starts at the middle of the bounds whatever it
     observes: in a residual mode, a zero correction, the equation gait itself. `noise` is the
     exploration (`snake_trl.train.exploration`): "gsde" gives the actor a state-dependent scale
-    (`GSDEActorNet`), "white" and "colored" the paper's learned scale per action.
+    (`GSDEActorNet`), "white" and "colored" the paper's learned scale per action. With a
+    `feedback` policy (`JointFeedback`, an evolution strategy's), the actor's mean is that
+    policy plus the network (`FeedbackPlusNetwork`; with `zero_init`, the policy itself), its
+    gains trained with the network.
     """
     n_obs, n_act = cfg.observation_size, len(cfg.action_low)
     low = torch.as_tensor(cfg.action_low, dtype=torch.float32)
     high = torch.as_tensor(cfg.action_high, dtype=torch.float32)
+    if feedback is not None and noise == "gsde":
+        raise ConfigError("a feedback actor (model.feedback_init) takes white or colored noise")
     if noise == "gsde":
         actor_net = GSDEActorNet(n_obs, n_act, HIDDEN, init_scale, zero_init)
         out_keys = ["loc", "scale", FEATURES_KEY]
@@ -47,6 +53,8 @@ def make_models(
         if zero_init:
             nn.init.zeros_(mean[-1].weight)
             nn.init.zeros_(mean[-1].bias)
+        if feedback is not None:
+            mean = FeedbackPlusNetwork(feedback, mean)
         actor_net = nn.Sequential(
             mean,
             AddStateIndependentNormalScale(n_act, scale_lb=1e-4, init_value=math.log(init_scale)),
@@ -122,6 +130,31 @@ class JointFeedback(nn.Module):
                 cos_psi * self.cos_lag + sin_psi * self.sin_lag
             )
         return correction.clamp(-self.limit, self.limit)
+
+
+class FeedbackPlusNetwork(nn.Module):
+    """An actor mean of a `JointFeedback` policy plus a network: ``atanh(c / limit) + net(obs)``
+    before the actor's tanh, so a zero network plays the feedback's correction ``c`` exactly
+    (clipped within 0.999 of the residual limit, where atanh is finite)."""
+
+    EDGE = 0.999
+
+    def __init__(self, feedback: JointFeedback, network: nn.Module):
+        super().__init__()
+        self.feedback, self.network = feedback, network
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        unit = (self.feedback(observation) / self.feedback.limit).clamp(-self.EDGE, self.EDGE)
+        return torch.atanh(unit) + self.network(observation)
+
+
+def feedback_shape(state: dict) -> dict | None:
+    """The `JointFeedback` arguments (terms, quadrature) of an actor state dict that holds one
+    (a `FeedbackPlusNetwork` actor's), or None."""
+    gains = next((v for k, v in state.items() if k.endswith("feedback.gains")), None)
+    if gains is None:
+        return None
+    return {"terms": int(gains.shape[1]), "quadrature": int(gains.shape[0]) == 4}
 
 
 def make_feedback_policy(
