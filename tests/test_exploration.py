@@ -159,3 +159,83 @@ def test_action_repeat_sets_the_horizon_in_seconds():
     # a config at its defaults writes what it wrote before the field existed
     assert "action_repeat" not in SnakeConfig().to_dict()
     assert SnakeConfig(action_repeat=2).to_dict()["action_repeat"] == 2
+
+
+ES = "artifacts/energy_saving/best/last.pt"
+
+
+def test_a_feedback_actor_starts_at_the_evolution_strategy_s_policy_and_reloads(tmp_path):
+    from types import SimpleNamespace
+
+    from tensordict.nn import InteractionType
+
+    from snake_trl import load_policy
+    from snake_trl.train.checkpoints import actor_feedback, load_checkpoint, save_atomic
+
+    ckpt = load_checkpoint(ES)
+    snake = SnakeConfig(**ckpt["env_kwargs"])
+    cfg = SimpleNamespace(model=SimpleNamespace(feedback_init=ES))
+    feedback = actor_feedback(cfg, snake, None)
+    actor, _ = make_models(snake, InteractionType.DETERMINISTIC, zero_init=True, feedback=feedback)
+    env = SnakeEnv.from_config(snake, seed=0)
+    try:
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            td = env.rollout(60, load_policy(ES))
+            torch.testing.assert_close(actor(td.clone())["action"], td["action"], atol=1e-7, rtol=0)
+    finally:
+        env.close()
+    # a checkpoint of it rebuilds the same actor, feedback included
+    path = tmp_path / "last.pt"
+    save_atomic(
+        {"recipe": "ppo_snake", "actor": actor.state_dict(), "env_kwargs": snake.to_dict()}, path
+    )
+    assert torch.equal(load_policy(path)(td.clone())["action"], actor(td.clone())["action"])
+    # ... and a resumed run rebuilds the feedback's shape from its checkpoint alone
+    again = actor_feedback(
+        SimpleNamespace(model=SimpleNamespace(feedback_init=None)),
+        snake,
+        {"actor": actor.state_dict()},
+    )
+    assert again.gains.shape == feedback.gains.shape
+    with pytest.raises(ConfigError, match="is not an evolution strategy's checkpoint"):
+        actor_feedback(SimpleNamespace(model=SimpleNamespace(feedback_init=str(path))), snake, None)
+    other = SnakeConfig(**{**snake.to_dict(), "omega": 0.5})
+    with pytest.raises(ConfigError, match="was trained on another env"):
+        actor_feedback(cfg, other, None)
+    with pytest.raises(ConfigError, match="takes white or colored noise"):
+        make_models(snake, noise="gsde", feedback=feedback)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("noise", ["colored", "gsde"])
+def test_a_run_resumed_on_an_episode_boundary_is_bit_identical_with_correlated_noise(
+    noise, tmp_path
+):
+    from conftest import run_script
+
+    from snake_trl.infra.rundir import read_scalar
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    # episodes of 16 steps, batches of 8 snakes x 16 steps: every batch ends every episode
+    aligned = [
+        "env.overrides.num_joints=5",
+        "env.overrides.max_episode_steps=16",
+        "env.num_workers=1",
+        "env.num_envs=8",
+        "collector.frames_per_batch=128",
+        "loss.epochs=2",
+        "loss.mini_batch_size=64",
+        "eval.interval_frames=100000",
+        "logger.progress_bar=false",
+        f"exploration.noise={noise}",
+        "exploration.gsde_interval=5",
+    ]
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    run_script("ppo_snake.py", *aligned, "collector.total_frames=384", f"logger.run_dir={straight}")
+    run_script("ppo_snake.py", *aligned, "collector.total_frames=128", f"logger.run_dir={split}")
+    run_script("ppo_snake.py", f"resume={split / 'last.pt'}", "collector.total_frames=384")
+    a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
+    for key, value in a["actor"].items():
+        assert torch.equal(value, b["actor"][key]), key
+    loss = (read_scalar(d, "losses/loss_objective") for d in (straight, split))
+    np.testing.assert_array_equal(*loss)
