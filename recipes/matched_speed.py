@@ -40,8 +40,10 @@ from snake_trl.studies.matched import (
     references,
     table,
 )
+from snake_trl.studies.openloop import PHASE_MODES, closed_loop_gain, gain_table, open_loop_starts
 from snake_trl.studies.plots import matched_speed_figure
 from snake_trl.studies.wave import load_wave_frontier
+from snake_trl.train.checkpoints import load_checkpoint
 
 
 def main(argv):
@@ -50,6 +52,11 @@ def main(argv):
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--best-out", type=Path, help="copy the chosen seed here")
     parser.add_argument("--jobs", type=int, default=2, help="runs or gaits scored at once")
+    parser.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="each residual seed beside its open-loop equivalent (snake_trl.studies.openloop)",
+    )
     args = parse_args(parser, argv)
     if args.jobs < 1:
         parser.error(f"--jobs={args.jobs}; accepted: an integer >= 1")
@@ -86,6 +93,8 @@ def main(argv):
             for which in sets
         }
         print(name, json.dumps(summary["configurations"][name]["held_out"]["cot_ratio_wave"]))
+    if args.open_loop:
+        open_loop(configs, learned, refs, summary, cache, args.jobs)
     for k, point in enumerate(load_wave_frontier(config.num_joints)):  # the references alone
         summary["configurations"][f"wave gait at {point['target_speed']:.2f} m/s, no learning"] = {
             which: compare(
@@ -106,7 +115,7 @@ def main(argv):
     best_run = configs[chosen][min(range(len(per_seed)), key=per_seed.__getitem__)]
     summary["chosen"] = {"configuration": chosen, "run": str(best_run)}
     write_json_atomic(summary, args.out / "summary.json")
-    text = table(summary)
+    text = table(summary) + (gain_table(summary) if args.open_loop else "")
     write_text_atomic(text, args.out / "table.md")
     matched_speed_figure(summary, refs["held_out"], args.out / "matched_speed.png")
     if args.best_out is not None:
@@ -120,6 +129,26 @@ def main(argv):
         copy_run(best_run, args.best_out, scores)
         print(f"chosen on the selection starts: {chosen}, {best_run.name} -> {args.best_out}")
     print(text)
+
+
+def open_loop(configs, learned, refs, summary, cache, jobs):
+    """Each residual configuration's seeds beside their open-loop equivalents: the equivalents
+    against the references, and the policy over its equivalent, start by start."""
+    residual = {
+        name: runs
+        for name, runs in configs.items()
+        if load_checkpoint(runs[0] / "last.pt")["env_kwargs"]["action_mode"] in PHASE_MODES
+    }
+    tasks = [(run, starts) for runs in residual.values() for run in runs for starts in START_SETS]
+    with process_pool(jobs) as pool:
+        list(pool.map(open_loop_starts, *zip(*tasks, strict=True), [cache] * len(tasks)))
+    for name, runs in residual.items():
+        for which, starts in zip(("selection", "held_out"), START_SETS, strict=True):
+            equivalent = [open_loop_starts(run, starts, cache) for run in runs]
+            fronts = {k: refs[which][k] for k in ("serpenoid", "wave")}
+            entry = summary["configurations"][name][which]
+            entry["open_loop"] = compare(equivalent, refs[which]["hand"][0], fronts)
+            entry["closed_loop_gain"] = closed_loop_gain(learned[name][which], equivalent)
 
 
 if __name__ == "__main__":
