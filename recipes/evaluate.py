@@ -137,6 +137,12 @@ def main(argv):
     logger = run_logger(args.checkpoint) if args.log_video else None
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
+    steps = -(-env.max_episode_steps // env.config.action_repeat)  # an episode's env steps
+    if args.frame_every > steps:
+        parser.error(
+            f"--frame-every {args.frame_every} is out of range; accepted: 1-{steps}, the steps "
+            "of an episode"
+        )
     # the env's own equation gait: a travelling wave where its config gives the wave a shape
     shaped = any(env.config.amplitude_shape) or any(env.config.phase_shape)
     gaits["wave" if shaped else "serpenoid"] = serpenoid_policy(env)

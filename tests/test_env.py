@@ -479,3 +479,19 @@ def test_the_step_key_table_makes_the_specs_the_gym_info_and_the_docstring(make_
         assert td[key.name].shape == (2, size), key.name
         assert key.name == "observation" or np.shape(info[key.name]) in {(size,), ()}, key.name
         assert f"``{key.name}``" in SnakeEnv.__doc__, key.name
+
+
+def test_a_device_that_holds_no_values_a_closed_env_s_seed_and_a_bad_snake_seed_are_one_line():
+    from snake_trl.sim.checks import ConfigError
+
+    with pytest.raises(ConfigError, match=r"device='meta' is not usable here; accepted"):
+        SnakeEnv(num_joints=5, device="meta")
+    env = SnakeEnv(num_joints=5, seed=0)
+    env.close()
+    with pytest.raises(RuntimeError, match=r"set_seed\(\) on a closed env"):
+        env.set_seed(3)
+    with pytest.raises(ValueError, match=r"snake_seed seed=-1 is out of range; accepted"):
+        SnakeEnv.snake_seed(-1, 0)
+    with pytest.raises(ValueError, match=r"snake_seed index=1.5 is out of range"):
+        SnakeEnv.snake_seed(0, 1.5)
+    assert SnakeEnv.snake_seed(0, 1) == SnakeEnv.snake_seed(0, 1) != SnakeEnv.snake_seed(0, 2)

@@ -202,3 +202,21 @@ def test_torchrl_gym_env_batches_the_flat_info():
         assert td["next", "joint_abs_power"].shape == (2, 3, 5)
     finally:
         env.close()
+
+
+def test_make_s_max_episode_steps_is_the_limit_above_the_default_too():
+    env = gym.make(snake_trl.GYM_ID, num_joints=5, max_episode_steps=1803)
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated):
+        *_, terminated, truncated, _ = env.step(action)
+        steps += 1
+    env.close()
+    assert (steps, terminated, truncated) == (1803, False, True)
+    # built directly, the env keeps a limit it is given
+    direct = SnakeGymEnv(num_joints=5, max_episode_steps=4)
+    direct.reset(seed=0)
+    ends = [direct.step(np.zeros(direct.action_space.shape))[3] for _ in range(4)]
+    direct.close()
+    assert ends == [False, False, False, True]

@@ -189,9 +189,9 @@ class SnakeEnv(EnvBase):
             )
         self.num_envs = num_envs
         batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
-        try:
-            torch.empty(0, device=device)
-        except (RuntimeError, AssertionError, TypeError):  # torch's "not compiled with CUDA"
+        try:  # a tensor there must also come back: a "meta" device holds no values
+            torch.zeros(1, device=device).cpu().item()
+        except (RuntimeError, AssertionError, TypeError, NotImplementedError):
             raise ConfigError(
                 f"device={device!r} is not usable here; accepted: None, 'cpu' or a device this "
                 "torch build has (the physics runs on the CPU either way)"
@@ -220,6 +220,13 @@ class SnakeEnv(EnvBase):
     def snake_seed(seed: int, index: int) -> int:
         """The seed of snake `index` of a batched env seeded `seed`: a solo
         ``SnakeEnv(seed=snake_seed(seed, index))`` meets the same starts."""
+        for name, value, high in (("seed", seed, 2**64), ("index", index, None)):
+            integer = isinstance(value, Integral) and not isinstance(value, bool)
+            if not integer or value < 0 or (high is not None and value >= high):
+                accepted = "an integer >= 0" if high is None else "an integer in [0, 2**64)"
+                raise ValueError(
+                    f"snake_seed {name}={value!r} is out of range; accepted: {accepted}"
+                )
         return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1, np.uint64)[0])
 
     num_joints = property(lambda self: self.config.num_joints)
@@ -257,6 +264,9 @@ class SnakeEnv(EnvBase):
         )
 
     def _set_seed(self, seed: int | None) -> None:
+        batch = self.__dict__.get("batch")
+        if batch is not None and batch.bodies[0].client is None:
+            raise RuntimeError("set_seed() on a closed env; build a new env to go on")
         if seed is not None and (
             isinstance(seed, bool) or not isinstance(seed, Integral) or not 0 <= seed < 2**64
         ):

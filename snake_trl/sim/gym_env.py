@@ -13,14 +13,20 @@ GYM_ID = "snake_trl/Snake-v1"
 """The id ``import snake_trl`` registers this env under."""
 
 
+NO_LIMIT = 10**9
+"""The env's own step limit where Gymnasium's ``TimeLimit`` sets the real one."""
+
+
 class SnakeGymEnv(gym.Env):
     """`snake_trl.SnakeEnv`'s robot and task as a `gymnasium.Env`.
 
     Keyword arguments are `SnakeConfig` fields; ``preset`` starts from an ``envs/`` preset.
     ``info`` is flat (numbers and arrays only, so vector envs and TorchRL's ``GymEnv`` batch
     it): the power and positions under the names the TorchRL env uses, each reward term as
-    ``reward_<term>`` and ``physics_fault``. The registered id truncates after the config's
-    ``max_episode_steps`` (1800); ``gymnasium.make(..., max_episode_steps=N)`` sets both limits.
+    ``reward_<term>`` and ``physics_fault``. The time limit is Gymnasium's ``TimeLimit``, as
+    for Gymnasium's own envs: the registered id's 1800 steps, or ``gymnasium.make(...,
+    max_episode_steps=N)``'s N; the env itself truncates only where it is given a
+    ``max_episode_steps`` of its own (``SnakeGymEnv(max_episode_steps=N)``).
     Reset noise, if any, comes from Gymnasium's ``np_random``.
     """
 
@@ -31,6 +37,8 @@ class SnakeGymEnv(gym.Env):
             raise ValueError(
                 f"render_mode={render_mode!r} is not accepted; accepted: None, 'rgb_array'"
             )
+        # no limit of its own unless given one: TimeLimit's is the limit (see above)
+        kwargs.setdefault("max_episode_steps", NO_LIMIT)
         self.config = SnakeConfig.from_preset(preset, **kwargs) if preset else SnakeConfig(**kwargs)
         self.snake = SnakeCore(self.config)
         self.render_mode = render_mode
