@@ -602,3 +602,26 @@ def test_the_policy_lag_study_compares_seeds_and_refuses_too_few_runs(tmp_path):
     proc = run_in_process("policy_lag.py", "--out", str(tmp_path))
     assert proc.returncode == 2
     assert "finished runs lag0: 0, lag1: 0; accepted: at least 2 of each lag" in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "value"), [("adam", "notastate"), ("sampler", {}), ("rng", "short")]
+)
+def test_a_resume_from_a_checkpoint_whose_state_does_not_fit_is_one_line(tiny_run, name, value):
+    ckpt = load_checkpoint(tiny_run / "last.pt")
+    if name == "rng":
+        ckpt["rng"] = torch.zeros(10, dtype=torch.uint8)
+    else:
+        ckpt["state"][name] = value
+    bad = tiny_run.parent / f"bad_{name}.pt"
+    torch.save(ckpt, bad)
+    branch = tiny_run.parent / f"branch_{name}"
+    proc = run_recipe(
+        f"resume={bad}", f"logger.run_dir={branch}", "collector.total_frames=512", check=False
+    )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert (
+        f"state.{name} does not fit" if name != "rng" else "wrong type or unknown: rng"
+    ) in proc.stderr
+    assert not branch.exists(), "nothing is written before the checkpoint is known to fit"

@@ -147,6 +147,8 @@ def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
         ("frames", -5, "frames"),
         ("frames", float("nan"), "frames"),
         ("rng", "zeros", "rng"),
+        ("rng", "short", "rng"),
+        ("feedback", "notamap", "feedback"),
         ("bogus", None, "env_kwargs.bogus"),
     ],
 )
@@ -160,7 +162,8 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
     if field == "bogus":
         ckpt["env_kwargs"]["bogus"] = 1
     else:
-        ckpt[field] = torch.zeros(3) if value == "zeros" else value
+        special = {"zeros": torch.zeros(3), "short": torch.zeros(10, dtype=torch.uint8)}
+        ckpt[field] = special.get(value, value) if isinstance(value, str) else value
     torch.save(ckpt, tmp_path / "x.pt")
     with pytest.raises(ConfigError, match=rf"wrong type or unknown: {named}"):
         load_checkpoint(tmp_path / "x.pt")

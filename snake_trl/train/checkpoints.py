@@ -87,7 +87,16 @@ _FIELDS = {
     "frames": _count,
     "best_score": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
     "logger": lambda v: isinstance(v, dict) and isinstance(v.get("local", {}), dict),
-    "rng": lambda v: isinstance(v, torch.Tensor) and v.dtype == torch.uint8,
+    "rng": lambda v: (
+        isinstance(v, torch.Tensor)
+        and v.dtype == torch.uint8
+        and v.shape == torch.get_rng_state().shape
+    ),
+    "feedback": lambda v: (
+        isinstance(v, dict)
+        and set(v) <= {"terms", "quadrature"}
+        and all(isinstance(x, (int, bool)) for x in v.values())
+    ),
 }
 """What each checkpoint field must be, where it is present (`load_checkpoint` checks them:
 a resume or a replay of a field of the wrong type would fail deep inside torch)."""

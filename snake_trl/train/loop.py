@@ -130,7 +130,14 @@ class Trainer:
                     "with another setting (objective.name?); start a new run instead"
                 )
             for name, obj in state.items():
-                obj.load_state_dict(checkpoint["state"][name])
+                try:
+                    obj.load_state_dict(checkpoint["state"][name])
+                except (AttributeError, KeyError, RuntimeError, TypeError, ValueError) as err:
+                    reason = f"{type(err).__name__}: {err}".splitlines()[0]
+                    raise ConfigError(
+                        f"resume={cfg.resume!r}: its state.{name} does not fit this run's "
+                        f"({reason}); start a new run instead"
+                    ) from None
             self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
             self._lagged = checkpoint.get("lagged_actor")  # the weights of the batch in flight
             self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
