@@ -24,7 +24,7 @@ import imageio.v2 as imageio
 import numpy as np
 
 from snake_trl.cli import parse_args, path_arg, run_recipe
-from snake_trl.infra.files import write_atomic, write_json_atomic
+from snake_trl.infra.files import file_name, write_atomic, write_bytes_atomic, write_json_atomic
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.metrics import rollout_metrics, rollouts, summarize
@@ -37,10 +37,11 @@ MAX_EPISODES = 10_000
 
 def write_video(path: Path, frames: list, seconds_per_frame: float) -> None:
     """`frames` as a GIF or an mp4 (by `path`'s suffix), written atomically."""
-    if path.suffix == ".gif":
-        kwargs = {"format": "GIF", "duration": seconds_per_frame * 1000, "loop": 0}
-    else:
-        kwargs = {"format": "FFMPEG", "fps": 1 / seconds_per_frame, "macro_block_size": 8}
+    if path.suffix == ".gif":  # made in memory: a full disk is then an OSError naming path
+        gif = {"format": "GIF", "duration": seconds_per_frame * 1000, "loop": 0}
+        write_bytes_atomic(imageio.mimwrite("<bytes>", frames, **gif), path)
+        return
+    kwargs = {"format": "FFMPEG", "fps": 1 / seconds_per_frame, "macro_block_size": 8}
     write_atomic(path, lambda tmp: imageio.mimsave(tmp, frames, **kwargs))
 
 
@@ -150,7 +151,7 @@ def main(argv):
 
     result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}
     for name, gait in gaits.items():  # both gaits meet the same starts
-        path = None if video == "none" else args.out / f"{name.lower()}.{video}"
+        path = None if video == "none" else args.out / f"{file_name(name.lower())}.{video}"
         episodes, runs[name], frames = run_gait(
             env, gait, args.episodes, args.seed, path, args.frame_every
         )

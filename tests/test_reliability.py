@@ -42,16 +42,35 @@ def test_save_atomic_survives_a_kill_mid_write(tmp_path, monkeypatch):
     path = tmp_path / "last.pt"
     save_atomic({"frames": 1}, path)
 
-    def dying_save(obj, f):
-        with open(f, "wb") as handle:
-            handle.write(b"half a checkpo")
+    def dying_write(self, data):
+        with open(self, "wb") as handle:
+            handle.write(data[: len(data) // 2])
         raise KeyboardInterrupt("killed mid-write")
 
-    monkeypatch.setattr(torch, "save", dying_save)
+    monkeypatch.setattr(Path, "write_bytes", dying_write)
     with pytest.raises(KeyboardInterrupt):
         save_atomic({"frames": 2}, path)
     monkeypatch.undo()
     assert torch.load(path, weights_only=True) == {"frames": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["last.pt"], "no temporary file is left"
+
+
+def test_a_full_disk_during_a_save_is_an_os_error_naming_the_file(tmp_path, monkeypatch):
+    """torch's serializer fails with its own RuntimeError once part of a file is written; a
+    checkpoint made in memory first fails only as the disk does, named by the file meant."""
+    import errno
+
+    path = tmp_path / "last.pt"
+
+    def full(self, data):
+        with open(self, "wb") as handle:
+            handle.write(data[:10])
+        raise OSError(errno.ENOSPC, "No space left on device", str(self))
+
+    monkeypatch.setattr(Path, "write_bytes", full)
+    with pytest.raises(OSError, match="No space left on device") as caught:
+        save_atomic({"frames": 2}, path)
+    assert caught.value.filename == str(path) and not path.exists()
 
 
 @pytest.mark.slow
@@ -603,3 +622,13 @@ def test_the_committed_energy_saving_gait_replays_its_held_out_scores():
     # measures for learned episodes (up to about 3% on a mean, more on one episode)
     for key in ("time_to_target_s", "mean_abs_power_w", "cost_of_transport"):
         assert episode[key] == pytest.approx(committed[key], rel=0.05), key
+
+
+@pytest.mark.parametrize("label", ["../../escape", "/tmp/abs", "..", "", "a/b\\c"])
+def test_a_label_that_becomes_a_file_name_stays_in_its_folder(label, tmp_path):
+    from snake_trl.infra.files import file_name
+
+    name = file_name(label)
+    assert "/" not in name and "\\" not in name and not name.startswith(".") and name
+    assert (tmp_path / name).resolve().parent == tmp_path.resolve()
+    assert file_name("PPO") == "PPO" and file_name("es feedback") == "es_feedback"

@@ -8,6 +8,7 @@ import csv
 import io
 import json
 import os
+import re
 from pathlib import Path
 
 
@@ -20,9 +21,24 @@ def write_atomic(path, write) -> None:
     try:
         write(tmp)
         os.replace(tmp, path)
+    except OSError as err:  # a full disk, a read-only folder: named by the file meant
+        raise OSError(err.errno, err.strerror or str(err), str(path)) from None
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+
+
+def file_name(name: str) -> str:
+    """`name` (a checkpoint's label, say) as one file name that stays in its folder: every
+    character but letters, digits, ``.``, ``_`` and ``-`` becomes ``_``, and leading dots
+    go ("../../x" is "_.._x"; an empty result is "_")."""
+    return re.sub(r"[^\w.-]", "_", str(name), flags=re.ASCII).lstrip(".") or "_"
+
+
+def write_bytes_atomic(data: bytes, path) -> None:
+    """`data` written atomically: a writer that serializes to memory first (a checkpoint, a
+    GIF) then fails only as the file system does, with an `OSError` naming `path`."""
+    write_atomic(path, lambda tmp: Path(tmp).write_bytes(data))
 
 
 def write_text_atomic(text: str, path) -> None:

@@ -4,13 +4,14 @@ and env a checkpoint holds."""
 from __future__ import annotations
 
 import dataclasses
+import io
 from pathlib import Path
 
 import torch
 from tensordict.nn import InteractionType
 from torchrl.modules import ProbabilisticActor
 
-from snake_trl.infra.files import write_atomic
+from snake_trl.infra.files import write_bytes_atomic
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
@@ -27,8 +28,12 @@ the format before the field existed)."""
 
 
 def save_atomic(obj, path: Path):
-    """torch.save to a temporary file, then rename: a kill never leaves a half-written file."""
-    write_atomic(path, lambda tmp: torch.save(obj, tmp))
+    """torch.save to memory, then to a temporary file renamed onto `path`: a kill never leaves
+    a half-written file, and a failed write (a full disk) is an `OSError` naming `path`, not
+    torch's serializer error."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    write_bytes_atomic(buffer.getvalue(), path)
 
 
 def load_checkpoint(path, *, for_resume: bool = False) -> dict:
