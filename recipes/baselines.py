@@ -26,13 +26,12 @@ in ``--out/gaits/`` as it finishes, so a killed run resumes where it stopped.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from snake_trl import SnakeConfig
 from snake_trl.cli import parse_args, run_recipe
-from snake_trl.infra.files import write_csv_atomic, write_json_atomic
+from snake_trl.infra.files import read_json_object, write_csv_atomic, write_json_atomic
 from snake_trl.infra.grid import parse_grid, parse_ints
 from snake_trl.infra.pool import process_pool
 from snake_trl.sim.checks import ConfigError
@@ -55,10 +54,10 @@ def play(job: tuple[str, int, dict, int, Path]) -> dict:
     """One gait over the starts, from its file in ``gaits/`` if it has one."""
     kind, n, gait, starts, folder = job
     path = folder / f"{gait_name(kind, n, gait)}.json"
-    if path.is_file():
-        data = json.loads(path.read_text())
-        if data["starts"] == starts and data["reset_noise"] == RESET_NOISE:
-            return data
+    data = read_json_object(path) or {}  # a torn file is made again
+    same = (data.get("starts"), data.get("reset_noise")) == (starts, RESET_NOISE)
+    if same and isinstance(data.get("episodes"), list):
+        return data
     config = SnakeConfig.from_preset("paper", num_joints=n)
     episodes = serpenoid_starts(config, **gait, seeds=range(starts), reset_noise=RESET_NOISE)
     keys = ("reached", *GAIT_METRICS)

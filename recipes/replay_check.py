@@ -19,12 +19,12 @@ there: the drift is real, and the report states it).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
+from snake_trl.infra.files import read_json_object
 
 METRICS = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
 
@@ -69,7 +69,7 @@ def main(argv):
         parser.error(f"cache {str(args.cache)!r} is not a directory")
     files = []
     for path in sorted(args.cache.glob("*.json")):
-        data = json.loads(path.read_text())
+        data = read_json_object(path) or {}  # a torn cache is not a run's scores
         if "sha256" in data and len(data.get("episodes", [])) >= args.starts:
             files.append((path, data))
     if not files:

@@ -20,11 +20,11 @@ its result goes to ``result_nXX_vY.json``. All results are gathered into
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
+from snake_trl.infra.files import read_json_object
 from snake_trl.studies.matched import HELD_OUT_STARTS
 from snake_trl.studies.matched import SELECTION_STARTS as REPORT_STARTS
 
@@ -59,22 +59,13 @@ def run_task(num_joints: int, speed: float, seed: int, out: Path) -> dict:
     result["num_joints"] = num_joints
     result["x0"] = {"shape": x0, "omega": start["omega"]}
     path = out / f"result_{name}.json"
-    old = _read(path)
+    old = read_json_object(path) or {}
     if result["gait"] is not None:
         for key, starts in (("report", REPORT_STARTS), ("held_out", HELD_OUT_STARTS)):
             same = old.get("gait") == result["gait"] and key in old  # re-scored already
             result[key] = old[key] if same else score_wave(config, result["gait"], starts)
     write_json_atomic(result, path)
     return result
-
-
-def _read(path: Path) -> dict:
-    """A result file, or {} if it is missing or does not parse."""
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
 
 
 def gather(options: str, out: Path, path: Path) -> dict:
@@ -91,7 +82,7 @@ def gather(options: str, out: Path, path: Path) -> dict:
         "_held_out": f"starts {HELD_OUT_STARTS.start}-{HELD_OUT_STARTS.stop - 1}",
     }
     for result_path in sorted(out.glob("result_n*_v*.json")):
-        result = _read(result_path)
+        result = read_json_object(result_path) or {}
         if not result:
             print(f"warning: {result_path} does not parse; skipped", file=sys.stderr)
             continue

@@ -632,3 +632,27 @@ def test_a_label_that_becomes_a_file_name_stays_in_its_folder(label, tmp_path):
     assert "/" not in name and "\\" not in name and not name.startswith(".") and name
     assert (tmp_path / name).resolve().parent == tmp_path.resolve()
     assert file_name("PPO") == "PPO" and file_name("es feedback") == "es_feedback"
+
+
+def test_a_torn_cache_is_made_again_not_a_traceback(tmp_path, monkeypatch):
+    """Every cache is read by `read_json_object`: a torn one (a kill mid-write) is recomputed."""
+    from snake_trl.recipes import baselines
+
+    from snake_trl.infra.files import cached_json, read_json_object
+    from snake_trl.sim.keys import GAIT_METRICS
+
+    torn = tmp_path / "torn.json"
+    torn.write_text('{"key": {"a": 1}, "episodes": [')
+    assert read_json_object(torn) is None and read_json_object(tmp_path / "none.json") is None
+    (tmp_path / "list.json").write_text("[1, 2]")
+    assert read_json_object(tmp_path / "list.json") is None
+    assert cached_json(torn, {"a": 1}, lambda: [7], "episodes") == [7]
+    assert read_json_object(torn)["episodes"] == [7]
+    # the baselines' gait files: a torn one is played again
+    gait = {"amplitude": 0.2, "omega": 0.48, "phase_offset": 0.4}
+    path = tmp_path / f"{baselines.gait_name('pick', 5, gait)}.json"
+    path.write_text('{"starts": 2, "reset_noise": 0.0')
+    episode = {"reached": True, **dict.fromkeys(GAIT_METRICS, 1.0)}
+    monkeypatch.setattr(baselines, "serpenoid_starts", lambda *a, **k: [episode] * 2)
+    data = baselines.play(("pick", 5, gait, 2, tmp_path))
+    assert len(data["episodes"]) == 2 and read_json_object(path)["starts"] == 2

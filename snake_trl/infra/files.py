@@ -119,17 +119,25 @@ def machine() -> dict:
     }
 
 
+def read_json_object(path) -> dict | None:
+    """The JSON object in `path`, or None where the file is missing, torn (a kill or a full
+    disk mid-write) or not an object: what every cache and result file is read with, so that
+    one that does not parse is made again, never a traceback."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def cached_json(path, key: dict, compute, field: str):
     """``field`` of the JSON file `path` if it was written for `key`, else ``compute()``,
     written there as ``{"key": key, "made_on": [machine()], field: value}``. A cache that does
     not parse is recomputed: it is a cache."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-        if data.get("key") == key:
-            return data[field]
-    except (OSError, ValueError, AttributeError, KeyError):
-        pass
+    data = read_json_object(path)
+    if data is not None and data.get("key") == key and field in data:
+        return data[field]
     value = compute()
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic({"key": key, "made_on": [machine()], field: value}, path)

@@ -13,7 +13,7 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from snake_trl.infra.files import machine, write_json_atomic
+from snake_trl.infra.files import machine, read_json_object, write_json_atomic
 from snake_trl.sim.metrics import RESET_NOISE, play_policy
 
 
@@ -48,14 +48,13 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     cached = Path(cache) / f"{run.parent.name}__{run.name}{noise}.json"
     data = {"run": str(run), "sha256": digest, "env": GYM_ID, "reset_noise": reset_noise}
     episodes, made_on = [], []
-    if cached.is_file():
-        old = json.loads(cached.read_text())
-        if (old.get("sha256"), old.get("env"), old.get("reset_noise")) == (
-            digest,
-            GYM_ID,
-            reset_noise,
-        ):
-            episodes, made_on = old["episodes"], old.get("made_on", [UNRECORDED])
+    old = read_json_object(cached)  # a torn cache is made again
+    if old and (old.get("sha256"), old.get("env"), old.get("reset_noise")) == (
+        digest,
+        GYM_ID,
+        reset_noise,
+    ):
+        episodes, made_on = old.get("episodes", []), old.get("made_on", [UNRECORDED])
     if len(episodes) < starts:
         episodes = episodes + policy_episodes(checkpoint, range(len(episodes), starts), reset_noise)
         here = machine()
@@ -80,11 +79,8 @@ def _machine_name(m) -> str:
 
 
 def _made_on(path: Path) -> list:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return ["unreadable"]
-    return data.get("made_on", [UNRECORDED]) if isinstance(data, dict) else ["unreadable"]
+    data = read_json_object(path)
+    return ["unreadable"] if data is None else data.get("made_on", [UNRECORDED])
 
 
 def provenance_section(cache: Path, replay: Path) -> list[str]:
