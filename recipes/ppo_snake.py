@@ -27,7 +27,7 @@ from torchrl.objectives.value import GAE
 from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.checkpoints import actor_feedback
-from snake_trl.train.config import RecipeConfig, check_mini_batch
+from snake_trl.train.config import MAX_PASSES, RecipeConfig, check_mini_batch
 from snake_trl.train.exploration import exploring_policy
 from snake_trl.train.loop import (
     Recipe,
@@ -58,7 +58,7 @@ class LossConfig:
     entropy_coeff: float = 0.0
     """Entropy bonus; 0 skips the TanhNormal entropy estimate."""
     epochs: int = 20
-    """Passes over each batch (Table II)."""
+    """Passes over each batch (Table II), at most 1000."""
     mini_batch_size: int = 250
     """Frames per gradient step."""
 
@@ -68,7 +68,8 @@ class LossConfig:
         check("loss.clip_epsilon", self.clip_epsilon, 0, 1, low_open=True, high_open=True)
         check("loss.critic_coeff", self.critic_coeff, 0, low_open=True)
         check("loss.entropy_coeff", self.entropy_coeff, 0)
-        counts("loss", epochs=self.epochs, mini_batch_size=self.mini_batch_size)
+        check("loss.epochs", self.epochs, 1, MAX_PASSES, integer=True)
+        counts("loss", mini_batch_size=self.mini_batch_size)
 
 
 @dataclass
@@ -176,6 +177,7 @@ def main(argv: list[str]) -> None:
                 advantage(data)
             buffer.extend(data.select(*minibatch_keys, strict=False).reshape(-1))
             for batch in buffer:
+                trainer.check_stop()  # a signal stops the update between two minibatches
                 losses.append(step(batch))
         stats = torch.stack(losses).apply(lambda x: x.float().mean(), batch_size=[])
         metrics = {k: v.item() for k, v in stats.items()}

@@ -22,7 +22,7 @@ from torchrl.objectives.value import GAE
 from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.checkpoints import actor_feedback
-from snake_trl.train.config import OptimConfig, RecipeConfig, check_mini_batch
+from snake_trl.train.config import MAX_PASSES, OptimConfig, RecipeConfig, check_mini_batch
 from snake_trl.train.exploration import exploring_policy
 from snake_trl.train.loop import (
     Recipe,
@@ -66,13 +66,10 @@ class LossConfig:
         check("loss.max_kl", self.max_kl, 0, 1, low_open=True)
         check("loss.damping", self.damping, 0)
         check("loss.backtrack", self.backtrack, 0, 1, low_open=True, high_open=True)
-        counts(
-            "loss",
-            cg_iters=self.cg_iters,
-            max_backtracks=self.max_backtracks,
-            value_epochs=self.value_epochs,
-            mini_batch_size=self.mini_batch_size,
-        )
+        check("loss.cg_iters", self.cg_iters, 1, MAX_PASSES, integer=True)
+        check("loss.max_backtracks", self.max_backtracks, 1, MAX_PASSES, integer=True)
+        check("loss.value_epochs", self.value_epochs, 1, MAX_PASSES, integer=True)
+        counts("loss", mini_batch_size=self.mini_batch_size)
 
 
 @dataclass
@@ -168,7 +165,9 @@ def main(argv: list[str]) -> None:
         buffer.extend(flat.select(*critic.in_keys, "value_target"))
         critic_losses = []
         for _ in range(value_epochs):
-            critic_losses += [critic_step(batch).item() for batch in buffer]
+            for batch in buffer:
+                trainer.check_stop()  # a signal stops the update between two minibatches
+                critic_losses.append(critic_step(batch).item())
         return {**info, "loss_critic": sum(critic_losses) / len(critic_losses)}
 
     # Train, evaluating as we go

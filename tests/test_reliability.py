@@ -656,3 +656,78 @@ def test_a_torn_cache_is_made_again_not_a_traceback(tmp_path, monkeypatch):
     monkeypatch.setattr(baselines, "serpenoid_starts", lambda *a, **k: [episode] * 2)
     data = baselines.play(("pick", 5, gait, 2, tmp_path))
     assert len(data["episodes"]) == 2 and read_json_object(path)["starts"] == 2
+
+
+@pytest.mark.slow
+def test_a_signal_stops_a_long_update_between_minibatches(tmp_path):
+    """An update of 1000 epochs would hold a stop for minutes; the recipes check for a signal
+    between minibatches, drop the update and exit 130 (last.pt, if any, is the run before it)."""
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *ALIGNED, "loss.epochs=1000"]
+        + ["env.num_workers=1", "env.num_envs=8", f"logger.run_dir={run_dir}"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        while not proc.stdout.readline().startswith("horizon:"):  # its signal handler is set
+            assert proc.poll() is None, proc.stderr.read()[-2000:]
+        time.sleep(2)  # in its first batch's collection or update
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert "stopped by signal SIGTERM during the update after frame 0" in out
+    assert "nothing is saved" in out and not (run_dir / "last.pt").exists()
+
+
+@pytest.mark.slow
+def test_a_branch_of_another_batch_size_saves_the_budget_it_trains_to(tmp_path):
+    base = tmp_path / "base"
+    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=128", f"logger.run_dir={base}")
+    branch = tmp_path / "branch"
+    settings = ["collector.frames_per_batch=96", "loss.mini_batch_size=48"]
+    settings.append("collector.total_frames=300")
+    proc = run_script(
+        "ppo_snake.py", f"resume={base / 'last.pt'}", f"logger.run_dir={branch}", *settings
+    )
+    assert (
+        "rounded up to 320: 2 whole batch(es) of 96 from the checkpoint's 128 frames" in proc.stderr
+    )
+    assert json.loads((branch / "config.json").read_text())["collector"]["total_frames"] == 320
+    assert load_checkpoint(branch / "last.pt")["frames"] == 320
+    # ... so the branch resumes with its own settings: finished, nothing to do
+    again = run_script("ppo_snake.py", f"resume={branch / 'last.pt'}")
+    assert "is finished at its budget, 320 frames" in again.stdout
+
+
+@pytest.mark.slow
+def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path):
+    import shutil
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *ALIGNED]
+        + ["collector.total_frames=100000", f"logger.run_dir={run_dir}"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "last.pt").exists():
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        shutil.rmtree(run_dir)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err[-2000:]
+    assert "lost its run.lock and config.json while the run trained" in err
+    assert not (run_dir / "last.pt").exists()

@@ -48,6 +48,9 @@ class EnvConfig:
 
 MAX_FRAMES = 10**12
 """The largest budget or batch a config accepts."""
+MAX_PASSES = 1000
+"""The most passes over a batch (epochs) or iterations an update's loop accepts: any larger
+count would hold a run in one update for hours (a signal still stops it between minibatches)."""
 
 
 @dataclass
@@ -222,7 +225,8 @@ class RecipeConfig:
                 f"env.num_workers={workers} x env.num_envs={envs} snakes; accepted: a multiple "
                 f"of {workers * envs}"
             )
-        self.collector.round_up()
+        if not self.resume:  # a resumed run's budget is rounded from its checkpoint's frames
+            self.collector.round_up()
 
 
 def check_mini_batch(cfg) -> None:

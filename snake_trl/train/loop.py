@@ -55,7 +55,8 @@ class Recipe:
 
 
 class _Stopped(Exception):
-    """A signal arrived during the final evaluation; the message is the signal's name."""
+    """A signal arrived during the final evaluation, or during an update (`Trainer.check_stop`);
+    the message is the signal's name."""
 
 
 class _StopRequest:
@@ -113,7 +114,7 @@ class Trainer:
         self.recipe, self.cfg, self.snake = recipe, cfg, snake
         self.models, self.actor, self.state = models, models["actor"], state
         self.frames, self.best_score, self._rng_state = 0, -float("inf"), None
-        self._lagged, self._batches = None, None
+        self._lagged, self._batches, self._stop = None, None, None
         if checkpoint is not None:
             if "state" not in checkpoint:
                 raise ConfigError(
@@ -141,6 +142,7 @@ class Trainer:
             self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
             self._lagged = checkpoint.get("lagged_actor")  # the weights of the batch in flight
             self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
+        _round_from(cfg.collector, self.frames)
         if self.frames > cfg.collector.total_frames:  # equal: stopped in its final evaluation
             raise ConfigError(
                 f"collector.total_frames={cfg.collector.total_frames} is below "
@@ -181,6 +183,13 @@ class Trainer:
             },
         )
 
+    def check_stop(self) -> None:
+        """Called by a recipe's update between its gradient steps: a signal (SIGINT, SIGTERM)
+        that arrived during the update stops it there, its batch dropped, so a long update
+        never keeps a stop waiting; ``last.pt`` keeps the run as it was before the batch."""
+        if self._stop is not None and self._stop.requested:
+            raise _Stopped(self._stop.requested)
+
     def horizon(self) -> dict | None:
         """The effective horizon of the recipe's discount (``loss.gamma``), ``1 / (1 - gamma)``
         decisions of `step_dt` each: what the run log and ``eval.json`` state. None for a
@@ -214,15 +223,16 @@ class Trainer:
             # Building the collector and its workers draws from the RNG; a resumed run restores
             # the state here, where the uninterrupted run would draw its next batch.
             torch.set_rng_state(self._rng_state)
+        stop = self._stop = _StopRequest()
         horizon = self.horizon()
         if horizon:
             print(
                 f"horizon: gamma={horizon['gamma']} with a decision every "
                 f"{horizon['step_s']:.4g} s (env action_repeat={self.snake.action_repeat}) is "
-                f"{horizon['decisions']:.4g} decisions, {horizon['seconds']:.4g} s"
+                f"{horizon['decisions']:.4g} decisions, {horizon['seconds']:.4g} s",
+                flush=True,
             )
             run.log({f"charts/horizon_{k}": horizon[k] for k in ("decisions", "seconds")}, 0)
-        stop = _StopRequest()
         start = time.perf_counter()
         lag, batches, failed = getattr(cfg.collector, "policy_lag", 0), None, False
         try:
@@ -239,7 +249,18 @@ class Trainer:
                         power=f"{episode['mean_abs_power_w']:.1f}W",
                     )
                 _check_faults(episodes, before, self.frames, self.snake)
-                metrics = update(data)
+                try:
+                    metrics = update(data)
+                except _Stopped as err:  # between two minibatches: the update is dropped
+                    last = run.dir / "last.pt"
+                    then = (
+                        f"last.pt holds the run at {before} frames (the batch is collected "
+                        f"again); resume with resume={last}"
+                        if last.is_file()
+                        else "no batch had finished, so nothing is saved: start the run again"
+                    )
+                    print(f"stopped by signal {err} during the update after frame {before}; {then}")
+                    raise SystemExit(130) from None
                 _check_finite(metrics, self.models, before)
                 run.log({f"losses/{k}": v for k, v in metrics.items()}, self.frames)
                 now = time.perf_counter()
@@ -306,6 +327,22 @@ class Trainer:
         )
         print(f"run directory: {run.dir}")
         return summary
+
+
+def _round_from(collector, frames: int) -> None:
+    """Round ``collector.total_frames`` up so that whole batches take a run from `frames` (a
+    checkpoint's, perhaps of another batch size) to it, as the collector will: the saved config
+    then holds the frames the run really ends at, so it resumes with its own settings."""
+    left = collector.total_frames - frames
+    if left > 0 and left % collector.frames_per_batch:
+        batches = -(-left // collector.frames_per_batch)
+        rounded = frames + batches * collector.frames_per_batch
+        collector.note = (
+            f"note: collector.total_frames={collector.total_frames} is rounded up to {rounded}: "
+            f"{batches} whole batch(es) of {collector.frames_per_batch} from the checkpoint's "
+            f"{frames} frames"
+        )
+        collector.total_frames = rounded
 
 
 RESERVED = frozenset(

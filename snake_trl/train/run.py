@@ -15,7 +15,7 @@ from torchrl.record.loggers import CSVLogger, get_logger
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.lock import LockHeld, RunLock
 from snake_trl.infra.rundir import UNSET, config_differences, config_leaves, read_eval, run_files
-from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.checks import ConfigError, TrainingError
 from snake_trl.train.checkpoints import FORMAT, load_checkpoint, save_atomic
 from snake_trl.train.config import parse_config, to_dict
 
@@ -118,6 +118,14 @@ class Run:
             self.logger.log_scalar(name, float(value), step=step)
 
     def save(self, name: str, state: dict):
+        held = [self.lock.path] + [self.dir / "config.json"] * (self._extends is None)
+        lost = [f.name for f in held if not f.is_file()]
+        if lost:  # the directory was deleted or emptied under the run
+            raise TrainingError(
+                f"the run directory {self.dir} lost its {' and '.join(lost)} while the run "
+                "trained (deleted by hand?); the run stops without writing into it, since another "
+                "process may hold it now: start a new run, or resume from a checkpoint elsewhere"
+            )
         if self._extends is not None:  # the extension's first checkpoint: it now holds the run
             frames, self._extends = self._extends["frames"], None
             os.replace(self.dir / "eval.json", self.dir / f"eval_{frames}.json")
@@ -237,12 +245,15 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
     """A recipe's config from ``key=value`` args; with ``resume=path``, the checkpoint's config
     under the new args (its ``logger.run_dir`` only if the args name it again). Returns
     (config, checkpoint or None)."""
-    cfg = parse_config(schema, argv)
-    if not cfg.resume:
-        return cfg, None
-    ckpt = load_checkpoint(cfg.resume, for_resume=True)
+    resume = next((a.split("=", 1)[1] for a in reversed(argv) if a.startswith("resume=")), None)
+    if not resume:  # parsed alone only without a checkpoint: a branch's args may need its config
+        cfg = parse_config(schema, argv)
+        if not cfg.resume:
+            return cfg, None
+        resume = cfg.resume
+    ckpt = load_checkpoint(resume, for_resume=True)
     if ckpt["recipe"] != recipe:
-        raise ConfigError(f"resume={cfg.resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
+        raise ConfigError(f"resume={resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
     base = {**ckpt["config"], "logger": {**ckpt["config"].get("logger", {}), "run_dir": None}}
     cfg = parse_config(schema, argv, base=base)
     if Run._directory(recipe, cfg)[1]:  # the saved config as today's schema reads it
