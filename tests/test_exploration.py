@@ -174,7 +174,7 @@ def test_a_feedback_actor_starts_at_the_evolution_strategy_s_policy_and_reloads(
 
     ckpt = load_checkpoint(ES)
     snake = SnakeConfig(**ckpt["env_kwargs"])
-    cfg = SimpleNamespace(model=SimpleNamespace(feedback_init=ES))
+    cfg = SimpleNamespace(model=SimpleNamespace(feedback_init=ES, feedback_trainable=False))
     feedback = actor_feedback(cfg, snake, None)
     actor, _ = make_models(snake, InteractionType.DETERMINISTIC, zero_init=True, feedback=feedback)
     env = SnakeEnv.from_config(snake, seed=0)
@@ -192,13 +192,20 @@ def test_a_feedback_actor_starts_at_the_evolution_strategy_s_policy_and_reloads(
     assert torch.equal(load_policy(path)(td.clone())["action"], actor(td.clone())["action"])
     # ... and a resumed run rebuilds the feedback's shape from its checkpoint alone
     again = actor_feedback(
-        SimpleNamespace(model=SimpleNamespace(feedback_init=None)),
+        SimpleNamespace(model=SimpleNamespace(feedback_init=None, feedback_trainable=False)),
         snake,
         {"actor": actor.state_dict()},
     )
     assert again.gains.shape == feedback.gains.shape
+    assert not any(p.requires_grad for p in feedback.parameters()), "kept, by default"
     with pytest.raises(ConfigError, match="is not an evolution strategy's checkpoint"):
-        actor_feedback(SimpleNamespace(model=SimpleNamespace(feedback_init=str(path))), snake, None)
+        actor_feedback(
+            SimpleNamespace(
+                model=SimpleNamespace(feedback_init=str(path), feedback_trainable=False)
+            ),
+            snake,
+            None,
+        )
     other = SnakeConfig(**{**snake.to_dict(), "omega": 0.5})
     with pytest.raises(ConfigError, match="was trained on another env"):
         actor_feedback(cfg, other, None)

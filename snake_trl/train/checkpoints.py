@@ -162,7 +162,9 @@ def actor_feedback(cfg, snake: SnakeConfig, checkpoint: dict | None) -> JointFee
     actor's); a new run's is the evolution strategy's checkpoint, on the same env."""
     if checkpoint is not None:
         shape = feedback_shape(checkpoint["actor"])
-        return None if shape is None else JointFeedback(snake, **shape)
+        if shape is None:
+            return None
+        return JointFeedback(snake, **shape).requires_grad_(bool(cfg.model.feedback_trainable))
     path = cfg.model.feedback_init
     if path is None:
         return None
@@ -179,7 +181,7 @@ def actor_feedback(cfg, snake: SnakeConfig, checkpoint: dict | None) -> JointFee
         )
     feedback = JointFeedback(snake, **ckpt.get("feedback", {}))
     load_weights(feedback, ckpt["actor"], path)
-    return feedback
+    return feedback.requires_grad_(bool(cfg.model.feedback_trainable))
 
 
 def actor_noise(ckpt: dict) -> str:

@@ -110,8 +110,12 @@ class ModelConfig:
     from every observation (in a residual mode: the equation gait, with no correction)."""
     feedback_init: str | None = None
     """An evolution strategy's checkpoint (recipes/es_snake.py) on the same env: the actor's mean
-    is then its feedback policy plus the network, the gains trained with it (with zero_init, the
-    run starts at that policy)."""
+    is then its feedback policy plus the network (with zero_init, the run starts at that
+    policy)."""
+    feedback_trainable: bool = False
+    """Train the feedback's gains with the network (Adam moves each gain by about optim.lr a
+    step, which soon undoes the evolution strategy's optimum); false keeps them and learns the
+    network on top."""
 
     def __post_init__(self):
         check("model.init_scale", self.init_scale, 0, 100, low_open=True)
