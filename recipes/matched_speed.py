@@ -40,10 +40,8 @@ from snake_trl.studies.matched import (
     references,
     table,
 )
-from snake_trl.studies.openloop import PHASE_MODES, closed_loop_gain, gain_table, open_loop_starts
 from snake_trl.studies.plots import matched_speed_figure
 from snake_trl.studies.wave import load_wave_frontier
-from snake_trl.train.checkpoints import load_checkpoint
 
 
 def main(argv):
@@ -115,7 +113,11 @@ def main(argv):
     best_run = configs[chosen][min(range(len(per_seed)), key=per_seed.__getitem__)]
     summary["chosen"] = {"configuration": chosen, "run": str(best_run)}
     write_json_atomic(summary, args.out / "summary.json")
-    text = table(summary) + (gain_table(summary) if args.open_loop else "")
+    text = table(summary)
+    if args.open_loop:
+        from snake_trl.studies.openloop import gain_table
+
+        text += gain_table(summary)
     write_text_atomic(text, args.out / "table.md")
     matched_speed_figure(summary, refs["held_out"], args.out / "matched_speed.png")
     if args.best_out is not None:
@@ -134,6 +136,10 @@ def main(argv):
 def open_loop(configs, learned, refs, summary, cache, jobs):
     """Each residual configuration's seeds beside their open-loop equivalents: the equivalents
     against the references, and the policy over its equivalent, start by start."""
+    # torch loads here, once the arguments are known to be good
+    from snake_trl.studies.openloop import PHASE_MODES, closed_loop_gain, open_loop_starts
+    from snake_trl.train.checkpoints import load_checkpoint
+
     residual = {
         name: runs
         for name, runs in configs.items()

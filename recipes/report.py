@@ -25,10 +25,15 @@ import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
-from snake_trl.infra.files import write_csv_atomic, write_json_atomic, write_text_atomic
+from snake_trl.infra.files import (
+    read_json_object,
+    write_csv_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
 from snake_trl.studies import plots
 from snake_trl.studies.matched import held_out_check
 from snake_trl.studies.plots import trajectory_figure
@@ -85,6 +90,14 @@ def main(argv):
         parser.error(f"--readme {args.readme}: {err}")
     if not (args.baselines / "gaits").is_dir():
         parser.error(f"--baselines {args.baselines}: no gaits/ (python recipes/baselines.py)")
+    found = baseline_start_counts(args.baselines / "gaits", "hand", 17)
+    if args.starts not in found:  # before any run is scored on those starts
+        has = f"it has one for {', '.join(map(str, found))} starts" if found else "it has none"
+        parser.error(
+            f"--baselines {args.baselines} has no 17-joint hand-tuned gait played from "
+            f"--starts {args.starts} starts ({has}); make it with python recipes/baselines.py "
+            f"--starts {args.starts} --out {args.baselines}"
+        )
     study = load_study(
         args.seeds_sweep,
         args.baselines,
@@ -95,8 +108,6 @@ def main(argv):
     )
     if not any(study.records.values()):
         parser.error(f"no finished runs under {args.seeds_sweep}")
-    if ("hand", 17) not in study.baselines:
-        parser.error(f"--baselines {args.baselines} has no 17-joint hand-tuned gait")
     study.commands, study.trajectories = commands(args), not args.no_trajectories
     with contextlib.suppress(OSError, ValueError):  # no matched-speed study: no paragraph
         study.matched = json.loads(args.matched.read_text())
@@ -145,6 +156,18 @@ def main(argv):
     write_text_atomic(render(study).rstrip("\n") + "\n\n" + "\n".join(where), args.report)
     write_text_atomic(with_results(args.readme.read_text(), results_table(study)), args.readme)
     print(f"wrote {args.report}, {args.out}/ and the results table of {args.readme}")
+
+
+def baseline_start_counts(folder: Path, kind: str, num_joints: int) -> list[int]:
+    """The start counts the baselines folder has a `kind` gait of `num_joints` joints for (at
+    the report's reset noise): what a request for another count is told."""
+    counts = set()
+    for path in Path(folder).glob("*.json"):
+        data = read_json_object(path) or {}
+        same = (data.get("kind"), data.get("num_joints"), data.get("reset_noise"))
+        if same == (kind, num_joints, RESET_NOISE) and isinstance(data.get("starts"), int):
+            counts.add(data["starts"])
+    return sorted(counts)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.cli import path_arg, run_recipe
+from snake_trl.cli import parse_args, path_arg, run_recipe
 from snake_trl.infra.grid import check_sweep_args, expand_grid, parse_ints
 from snake_trl.infra.rundir import config_differences, recorded_config
 from snake_trl.infra.sweep import SWEEP_MAY_CHANGE, run_sweep, summarize_sweep
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ray-address", default=os.environ.get("RAY_ADDRESS"), help="run on Ray")
     parser.add_argument("--dry-run", action="store_true", help="list the runs and stop")
     parser.add_argument("overrides", nargs="*", help="group.field=value for every run")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
 
     # a sweep's runs collect in their own process; an env.num_workers= override, later, wins
     overrides = ["env.num_workers=1", *args.overrides]

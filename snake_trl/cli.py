@@ -148,7 +148,10 @@ def parse_args(parser, argv: list[str] | None = None):
     command's flags as a mapping: ``out: artifacts/x`` is ``--out artifacts/x``, a list is
     several values, ``true`` a bare switch (``false`` leaves it off), and a positional is named
     by its own name (``sweeps: [a, b]``); ``null`` leaves a flag at its default. Flags on the
-    command line after it win; an unknown key is an error that lists the accepted ones."""
+    command line after it win; an unknown key, or a list for a flag of one value, is an error
+    that names it. The file's text is literal, as the command line's (``${x}`` is no
+    interpolation). This is every command's rule: ``config=`` holds the command's own flags
+    (a sweep's runs get theirs in its ``overrides``)."""
     from snake_trl.sim.checks import ConfigError
     from snake_trl.train.config import read_config_file
 
@@ -161,7 +164,7 @@ def parse_args(parser, argv: list[str] | None = None):
     from omegaconf import OmegaConf
 
     try:
-        given = OmegaConf.to_container(read_config_file(files[0].split("=", 1)[1]))
+        given = OmegaConf.to_container(read_config_file(files[0].split("=", 1)[1]), resolve=True)
     except ConfigError as err:
         parser.error(str(err))
     actions = {a.dest: a for a in parser._actions if a.dest != "help"}
@@ -174,6 +177,8 @@ def parse_args(parser, argv: list[str] | None = None):
         values = [str(v) for v in value] if isinstance(value, list) else [str(value)]
         if value is None:  # null: the flag's default
             continue
+        if isinstance(value, list) and action.nargs in (None, "?"):
+            parser.error(f"{files[0]}: {key}={value!r} is a list; accepted: one value")
         if not action.option_strings:
             positionals += values
         elif action.nargs == 0:  # a switch

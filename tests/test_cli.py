@@ -3,6 +3,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import ROOT
 
 from snake_trl import cli
 
@@ -134,3 +135,56 @@ def test_a_recipe_reads_its_flags_from_a_config_file(tmp_path):
     config.write_text("joints: '17'\ntrials: 0\n")
     proc = run_in_process("frontier.py", f"config={config}")
     assert proc.returncode == 2 and "--trials=0" in proc.stderr.strip().splitlines()[-1]
+
+
+def test_config_files_follow_one_rule_for_every_command(tmp_path):
+    """``config=`` holds the command's own flags (a sweep's too: its runs get theirs in its
+    ``overrides``), a list for a flag of one value is named, and the text is literal."""
+    import argparse
+
+    from snake_trl.recipes.ppo_snake import Config
+
+    from snake_trl.cli import parse_args
+    from snake_trl.train.config import parse_config
+
+    parser = argparse.ArgumentParser(prog="x")
+    parser.add_argument("checkpoint")
+    parser.add_argument("--episodes", type=int, default=1)
+    bad = tmp_path / "ev.yaml"
+    bad.write_text("episodes: [1, 2]\n")
+    with pytest.raises(SystemExit):
+        parse_args(parser, ["ckpt.pt", f"config={bad}"])
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(
+        f"out: {tmp_path / 'sw'}\nseeds: 0-1\nrecipes: [ppo_snake]\npresets: [paper]\n"
+        "overrides: [collector.total_frames=200]\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "sweep.py"), f"config={sweep}", "--dry-run"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["ppo_snake__paper__s0", "ppo_snake__paper__s1"]
+    literal = tmp_path / "run.yaml"
+    literal.write_text('logger:\n  run_root: "${oc.env:HOME}/runs"\n')
+    assert parse_config(Config, [f"config={literal}"]).logger.run_root == "${oc.env:HOME}/runs"
+
+
+def test_report_asked_for_starts_its_baselines_lack_says_what_it_found():
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "report.py"),
+            "--starts",
+            "2",
+            "--out",
+            "/nonexistent/x",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2
+    assert "played from --starts 2 starts (it has one for 20 starts)" in proc.stderr

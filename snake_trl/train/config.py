@@ -339,7 +339,9 @@ def _override(schema: type, arg: str):
 
 def read_config_file(path: str):
     """A ``config=path`` file as an OmegaConf tree, with a one-line error if it is missing or
-    is not a YAML or JSON mapping."""
+    is not a YAML or JSON mapping. Its text is literal, as on the command line: ``${...}`` is
+    those characters, never an OmegaConf interpolation (so a file cannot place a run by
+    ``${oc.env:HOME}``, and what it says is what the run records)."""
     from pathlib import Path
 
     if not Path(path).is_file():
@@ -351,7 +353,7 @@ def read_config_file(path: str):
         raise ConfigError(f"config={path!r} is not readable as YAML or JSON ({reason})") from None
     if not OmegaConf.is_dict(tree):
         raise ConfigError(f"config={path!r} is not a mapping; accepted: group: {{field: value}}")
-    return tree
+    return OmegaConf.create(_literal(OmegaConf.to_container(tree, resolve=False)))
 
 
 def _where(err) -> str:
