@@ -25,7 +25,8 @@ from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.parallel import YieldingParallelEnv
 from snake_trl.sim.presets import load_preset
-from snake_trl.train.loop import make_collector, make_models
+from snake_trl.train.collection import make_collector
+from snake_trl.train.models import make_models
 
 
 def rate(make_collector_for, frames: int) -> float:

@@ -60,7 +60,7 @@ def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
     """Parse every run's config, env included, before any run starts: a typo or a bad value is
     one error now, not a failure in every run. Returns each run's collector worker count and
     its resolved config (a finished run with other settings is not done)."""
-    from snake_trl.train.loop import env_config  # imports torchrl: only the CLI needs it
+    from snake_trl.train.collection import env_config
 
     schemas, workers, configs = {}, {}, {}
     for spec in specs:

@@ -22,17 +22,12 @@ from torchrl.objectives.value import GAE
 from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.checkpoints import actor_feedback
+from snake_trl.train.collection import env_config, make_collector, make_minibatch_buffer
 from snake_trl.train.config import MAX_PASSES, OptimConfig, RecipeConfig, check_mini_batch
 from snake_trl.train.exploration import exploring_policy
-from snake_trl.train.loop import (
-    Recipe,
-    Trainer,
-    env_config,
-    load_recipe_config,
-    make_collector,
-    make_minibatch_buffer,
-    make_models,
-)
+from snake_trl.train.loop import Recipe, Trainer
+from snake_trl.train.models import make_models
+from snake_trl.train.run import load_recipe_config
 from snake_trl.train.trpo import TRPOStep
 
 RECIPE = Recipe(name="trpo_snake", label="TRPO")

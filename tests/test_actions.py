@@ -10,7 +10,8 @@ from torchrl.envs.utils import check_env_specs
 from snake_trl import SnakeConfig, SnakeEnv, serpenoid_policy
 from snake_trl.sim.actions import ACTION_MODES, ActionMode, register
 from snake_trl.sim.batch import SnakeBatch
-from snake_trl.train.loop import load_checkpoint, make_models
+from snake_trl.train.checkpoints import load_checkpoint
+from snake_trl.train.models import make_models
 
 GAIT = {"amplitude": 0.136, "omega": 0.589, "phase_offset": 0.517}
 

@@ -9,8 +9,8 @@ import pytest
 from conftest import ROOT
 
 from snake_trl.sim.checks import ConfigError
+from snake_trl.train.collection import env_config
 from snake_trl.train.config import config_help, parse_config, to_dict
-from snake_trl.train.loop import env_config
 
 
 def recipe(name):
@@ -41,7 +41,7 @@ PPO, TRPO = recipe("ppo_snake"), recipe("trpo_snake")
         ),
         (PPO, "loss.critic_coeff=inf", "loss.critic_coeff=inf"),
         (PPO, "loss.entropy_coeff=-1", "loss.entropy_coeff=-1.0"),
-        (PPO, "loss.epochs=0", "loss.epochs=0 is out of range; accepted: an integer in [1, inf)"),
+        (PPO, "loss.epochs=0", "loss.epochs=0 is out of range; accepted: an integer in [1, 1000]"),
         (PPO, "loss.mini_batch_size=4000", "loss.mini_batch_size=4000 is out of range"),
         (PPO, "optim.lr=inf", "optim.lr=inf is out of range; accepted: a finite number in (0, 1]"),
         (PPO, "optim.lr=-0.1", "optim.lr=-0.1"),

@@ -16,7 +16,9 @@ from torchrl.objectives.value import GAE
 
 from snake_trl import SnakeConfig, SnakeEnv, evaluate
 from snake_trl.infra.rundir import read_scalar
-from snake_trl.train.loop import EPISODE_KEYS, load_checkpoint, load_env, load_policy, make_models
+from snake_trl.sim.keys import EPISODE_KEYS
+from snake_trl.train.checkpoints import load_checkpoint, load_env, load_policy
+from snake_trl.train.models import make_models
 
 TINY = [
     "env.preset=paper",
@@ -244,7 +246,7 @@ def test_a_minibatch_of_the_loss_s_keys_gives_the_loss_and_gradients_of_the_whol
 ):
     from torchrl.objectives import ClipPPOLoss
 
-    from snake_trl.train.loop import ppo_minibatch_keys
+    from snake_trl.train.collection import ppo_minibatch_keys
 
     torch.manual_seed(0)
     env = SnakeEnv(num_joints=5, seed=0)

@@ -20,7 +20,9 @@ from snake_trl import SnakeConfig, SnakeEnv
 from snake_trl.infra.rundir import read_scalar
 from snake_trl.sim.parallel import YieldingParallelEnv
 from snake_trl.sim.presets import load_preset
-from snake_trl.train.loop import load_checkpoint, make_collector, make_models, save_atomic
+from snake_trl.train.checkpoints import load_checkpoint, save_atomic
+from snake_trl.train.collection import make_collector
+from snake_trl.train.models import make_models
 
 # Episodes of 16 steps and batches of 128 frames over 2 workers of 4 snakes each end every
 # batch on an episode boundary, which is what makes a resumed run bit-identical (see
@@ -304,7 +306,8 @@ def ppo_config(*args):
 
 def tiny_trainer(tmp_path, **kwargs_overrides):
     """A Trainer on a 5-joint env, and an in-process collector of 2 batches of 128 frames."""
-    from snake_trl.train.loop import Recipe, Trainer, env_config
+    from snake_trl.train.collection import env_config
+    from snake_trl.train.loop import Recipe, Trainer
 
     cfg = ppo_config(
         *ALIGNED,
@@ -320,7 +323,7 @@ def tiny_trainer(tmp_path, **kwargs_overrides):
 
 
 def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
-    from snake_trl.train.loop import TrainingError
+    from snake_trl.sim.checks import TrainingError
 
     trainer, collector = tiny_trainer(tmp_path)
     updates = []
@@ -348,7 +351,7 @@ def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_
 
 def test_a_run_whose_episodes_mostly_fault_stops_with_a_clear_error(tmp_path, monkeypatch):
     from snake_trl.sim.batch import SnakeBatch
-    from snake_trl.train.loop import TrainingError
+    from snake_trl.sim.checks import TrainingError
 
     monkeypatch.setattr(SnakeBatch, "_faulty", lambda self, positions, *_: positions[:, 0, 0] < 1e9)
     trainer, collector = tiny_trainer(tmp_path)
@@ -371,7 +374,7 @@ def fake_finished_run(directory):
 
 def test_a_new_run_refuses_a_directory_that_holds_a_run(tmp_path):
     from snake_trl.sim.checks import ConfigError
-    from snake_trl.train.loop import Run
+    from snake_trl.train.run import Run
 
     before = fake_finished_run(tmp_path / "done")
     cfg = ppo_config("seed=1", f"logger.run_dir={tmp_path / 'done'}")
@@ -385,7 +388,7 @@ def test_a_new_run_refuses_a_directory_that_holds_a_run(tmp_path):
 
 
 def test_a_resume_from_best_pt_branches_and_leaves_the_run_alone(tmp_path):
-    from snake_trl.train.loop import Run
+    from snake_trl.train.run import Run
 
     before = fake_finished_run(tmp_path / "done")
     cfg = ppo_config(f"resume={tmp_path / 'done' / 'best.pt'}", f"logger.run_root={tmp_path}")
@@ -404,7 +407,7 @@ def test_a_resume_from_best_pt_branches_and_leaves_the_run_alone(tmp_path):
 def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
     from snake_trl.infra.lock import RunLock
     from snake_trl.sim.checks import ConfigError
-    from snake_trl.train.loop import Run
+    from snake_trl.train.run import Run
 
     (tmp_path / "run").mkdir()
     held = RunLock(tmp_path / "run").acquire()  # another sweep or recipe holds it
@@ -416,7 +419,7 @@ def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
 @pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
 def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
     from snake_trl.sim.checks import ConfigError
-    from snake_trl.train.loop import Run
+    from snake_trl.train.run import Run
 
     (tmp_path / "file").write_text("x")
     run_dir = {
@@ -451,7 +454,7 @@ def test_a_bad_checkpoint_says_what_is_wrong(tmp_path, content, message):
 
 def test_a_resume_in_place_drops_the_log_rows_past_its_checkpoint(tmp_path):
     """Killed after logging a batch but before its last.pt: the resumed run logs it again."""
-    from snake_trl.train.loop import Run
+    from snake_trl.train.run import Run
 
     scalars = tmp_path / "run" / "logs" / "scalars"
     scalars.mkdir(parents=True)
@@ -467,7 +470,8 @@ def test_a_resume_in_place_drops_the_log_rows_past_its_checkpoint(tmp_path):
 
 
 def test_a_few_faults_among_long_healthy_episodes_do_not_stop_a_run():
-    from snake_trl.train.loop import TrainingError, _check_faults
+    from snake_trl.sim.checks import TrainingError
+    from snake_trl.train.loop import _check_faults
 
     few = [{"physics_fault": True}] * 3 + [{"physics_fault": False}]
     _check_faults(few, 0, 2000, SnakeConfig())  # 3 faults in 2000 frames: rare, the run goes on
@@ -522,7 +526,7 @@ def test_a_resume_in_place_with_other_settings_is_refused_with_the_differences(a
 
 def test_an_extension_leaves_the_finished_run_whole_until_its_first_checkpoint(tmp_path):
     from snake_trl.infra.rundir import finished_run
-    from snake_trl.train.loop import Run
+    from snake_trl.train.run import Run
 
     before = fake_finished_run(tmp_path / "done")  # 256 frames, evaluated
     cfg = ppo_config(f"resume={tmp_path / 'done' / 'last.pt'}", "collector.total_frames=4000")
@@ -696,7 +700,7 @@ def test_a_branch_of_another_batch_size_saves_the_budget_it_trains_to(tmp_path):
         "ppo_snake.py", f"resume={base / 'last.pt'}", f"logger.run_dir={branch}", *settings
     )
     assert (
-        "rounded up to 320: 2 whole batch(es) of 96 from the checkpoint's 128 frames" in proc.stderr
+        "rounded up to 320, 2 whole batches of 96 from the checkpoint's 128 frames" in proc.stderr
     )
     assert json.loads((branch / "config.json").read_text())["collector"]["total_frames"] == 320
     assert load_checkpoint(branch / "last.pt")["frames"] == 320

@@ -14,7 +14,8 @@ from torchrl.objectives.value import GAE
 
 from snake_trl import SnakeEnv, evaluate, load_env, load_policy
 from snake_trl.infra.rundir import read_scalar
-from snake_trl.train.loop import EPISODE_KEYS, make_models
+from snake_trl.sim.keys import EPISODE_KEYS
+from snake_trl.train.models import make_models
 from snake_trl.train.trpo import (
     TRPOStep,
     conjugate_gradient,

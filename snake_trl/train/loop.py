@@ -1,9 +1,9 @@
 """The training loop every recipe shares (`Trainer`) and its stop conditions.
 
-The pieces a recipe composes live beside it: `snake_trl.train.models` (the actor and critic),
-`snake_trl.train.collection` (env, collector, minibatch buffer, episode logs),
-`snake_trl.train.checkpoints` and `snake_trl.train.run` (run directories); their names are
-re-exported here."""
+The pieces a recipe composes live beside it, each imported from its own module:
+`snake_trl.train.models` (the actor and critic), `snake_trl.train.collection` (env, collector,
+minibatch buffer, episode logs), `snake_trl.train.checkpoints` and `snake_trl.train.run` (run
+directories)."""
 
 from __future__ import annotations
 
@@ -25,23 +25,13 @@ from snake_trl.sim.keys import EPISODE_KEYS
 from snake_trl.sim.metrics import evaluate, summarize
 from snake_trl.train.checkpoints import (
     _check_same_shapes,
-    load_checkpoint,
-    load_env,
-    load_policy,
     load_weights,
-    save_atomic,
 )
 from snake_trl.train.collection import (
     Batches,
-    env_config,
     episode_records,
-    make_collector,
-    make_env,
-    make_minibatch_buffer,
-    ppo_minibatch_keys,
 )
-from snake_trl.train.models import HIDDEN, make_models
-from snake_trl.train.run import Run, load_recipe_config
+from snake_trl.train.run import Run
 
 
 @dataclass(frozen=True)
@@ -142,7 +132,8 @@ class Trainer:
             self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
             self._lagged = checkpoint.get("lagged_actor")  # the weights of the batch in flight
             self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
-        _round_from(cfg.collector, self.frames)
+        if checkpoint is not None:  # a new run's budget was rounded with its config
+            cfg.collector.round_up(self.frames)
         if self.frames > cfg.collector.total_frames:  # equal: stopped in its final evaluation
             raise ConfigError(
                 f"collector.total_frames={cfg.collector.total_frames} is below "
@@ -329,22 +320,6 @@ class Trainer:
         return summary
 
 
-def _round_from(collector, frames: int) -> None:
-    """Round ``collector.total_frames`` up so that whole batches take a run from `frames` (a
-    checkpoint's, perhaps of another batch size) to it, as the collector will: the saved config
-    then holds the frames the run really ends at, so it resumes with its own settings."""
-    left = collector.total_frames - frames
-    if left > 0 and left % collector.frames_per_batch:
-        batches = -(-left // collector.frames_per_batch)
-        rounded = frames + batches * collector.frames_per_batch
-        collector.note = (
-            f"note: collector.total_frames={collector.total_frames} is rounded up to {rounded}: "
-            f"{batches} whole batch(es) of {collector.frames_per_batch} from the checkpoint's "
-            f"{frames} frames"
-        )
-        collector.total_frames = rounded
-
-
 RESERVED = frozenset(
     {"recipe", "label", "config", "frames", "best_score", "env_kwargs", "state", "rng"}
     | {"lagged_actor"}
@@ -411,27 +386,3 @@ def evaluate_policy(
     finally:
         env.close()
     return summarize(results), results
-
-
-__all__ = [  # what the recipes import from here, wherever it lives
-    "EPISODE_KEYS",
-    "HIDDEN",
-    "Recipe",
-    "Run",
-    "Trainer",
-    "TrainingError",
-    "env_config",
-    "episode_records",
-    "evaluate_policy",
-    "load_checkpoint",
-    "load_env",
-    "load_policy",
-    "load_recipe_config",
-    "make_collector",
-    "make_env",
-    "make_minibatch_buffer",
-    "make_models",
-    "ppo_minibatch_keys",
-    "save_atomic",
-    "write_json_atomic",
-]
