@@ -133,23 +133,34 @@ def test_a_run_that_collects_during_its_update_stops_on_ctrl_c_and_resumes_bit_i
     np.testing.assert_array_equal(*loss)
 
 
-def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):
-    """Start ppo_snake.py into `run_dir`, send `sig` `delay` seconds after its first
-    ``last.pt``; (the process, its stdout, its stderr, seconds from the signal to its end)."""
-    proc = subprocess.Popen(
+def start_ppo(run_dir, *args) -> subprocess.Popen:
+    """ppo_snake.py with the `ALIGNED` settings and `args` into `run_dir`, in the background
+    (stdout unbuffered, so its lines can be waited for)."""
+    return subprocess.Popen(
         [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *ALIGNED, *args]
         + [f"logger.run_dir={run_dir}"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+
+
+def wait_for_checkpoint(proc, run_dir, seconds=120) -> None:
+    deadline = time.monotonic() + seconds
+    while not (run_dir / "last.pt").exists():
+        assert proc.poll() is None, proc.stderr.read()[-2000:]
+        assert time.monotonic() < deadline, f"no checkpoint within {seconds} s"
+        time.sleep(0.2)
+
+
+def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):
+    """Start ppo_snake.py into `run_dir`, send `sig` `delay` seconds after its first
+    ``last.pt``; (the process, its stdout, its stderr, seconds from the signal to its end)."""
+    proc = start_ppo(run_dir, *args)
     try:
-        deadline = time.monotonic() + 120
-        while not (run_dir / "last.pt").exists():
-            assert proc.poll() is None, proc.stderr.read()[-2000:]
-            assert time.monotonic() < deadline, "no checkpoint within 120 s"
-            time.sleep(0.2)
+        wait_for_checkpoint(proc, run_dir)
         time.sleep(delay)
         proc.send_signal(sig)
         sent = time.monotonic()
@@ -667,14 +678,7 @@ def test_a_signal_stops_a_long_update_between_minibatches(tmp_path):
     """An update of 1000 epochs would hold a stop for minutes; the recipes check for a signal
     between minibatches, drop the update and exit 130 (last.pt, if any, is the run before it)."""
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *ALIGNED, "loss.epochs=1000"]
-        + ["env.num_workers=1", "env.num_envs=8", f"logger.run_dir={run_dir}"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = start_ppo(run_dir, "loss.epochs=1000", "env.num_workers=1", "env.num_envs=8")
     try:
         while not proc.stdout.readline().startswith("horizon:"):  # its signal handler is set
             assert proc.poll() is None, proc.stderr.read()[-2000:]
@@ -714,19 +718,9 @@ def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path):
     import shutil
 
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *ALIGNED]
-        + ["collector.total_frames=100000", f"logger.run_dir={run_dir}"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = start_ppo(run_dir, "collector.total_frames=100000")
     try:
-        deadline = time.monotonic() + 120
-        while not (run_dir / "last.pt").exists():
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.2)
+        wait_for_checkpoint(proc, run_dir)
         shutil.rmtree(run_dir)
         out, err = proc.communicate(timeout=120)
     finally:
