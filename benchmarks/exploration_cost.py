@@ -2,6 +2,7 @@
 
     python benchmarks/exploration_cost.py                       # the residual PPO seed 0
     python benchmarks/exploration_cost.py --checkpoint <run>/last.pt --starts 0-7
+    python benchmarks/exploration_cost.py --runs <sweep> [<sweep> ...]   # from training logs
 
 One checkpoint plays the perturbed starts (``reset_noise`` 0.05, start ``k`` the first reset of
 ``SnakeEnv(seed=k)``) once deterministically and once per exploration option, as the
@@ -13,6 +14,11 @@ deterministic episodes' states, is the actor's (the gSDE network carries the che
 weights). Prints, per option, the mean cost of transport, speed and absolute power over the
 starts and the CoT ratio to the deterministic episodes', paired by start, with a 95% interval
 over the starts (`snake_trl.studies.stats`).
+
+With ``--runs``, from the training logs instead (no episode is played): per run of each sweep,
+the mean CoT of its training episodes over its last `LATE` frames against its final
+deterministic evaluation's (``train/`` and ``eval/cost_of_transport``), so the exploration's
+share of a training episode's work is read off the runs themselves.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import numpy as np
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from snake_trl.infra.rundir import read_scalar
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.metrics import RESET_NOISE, rollout_metrics
 from snake_trl.studies.stats import fmt_ci, mean_ci
@@ -73,6 +80,25 @@ def set_sigma(actor, white, features_mean_sq: float) -> None:
         net.log_sigma.copy_(sigma.log()[:, None].expand_as(net.log_sigma))
 
 
+LATE = 50_000
+"""The training frames at a run's end whose episodes `--runs` averages."""
+
+
+def from_logs(sweeps: list[Path]) -> None:
+    row = "| {} | {} | {} | {} | {} |"
+    print(row.format("run", "frames", "late training CoT", "final evaluation CoT", "ratio"))
+    print(row.format(*["---"] * 5))
+    for sweep in sweeps:
+        for run in sorted(p for p in sweep.iterdir() if (p / "logs").is_dir()):
+            train = read_scalar(run, "train/cost_of_transport")
+            final = read_scalar(run, "eval/cost_of_transport")
+            if not len(train) or not len(final):
+                continue
+            late = train[train[:, 0] > train[:, 0].max() - LATE, 1].mean()
+            cells = [f"{sweep.name}/{run.name}", int(train[:, 0].max()), f"{late:.4f}"]
+            print(row.format(*cells, f"{final[-1, 1]:.4f}", f"{late / final[-1, 1]:.2f}x"))
+
+
 def parse_starts(text: str) -> list[int]:
     low, _, high = text.partition("-")
     return list(range(int(low), int(high or low) + 1))
@@ -84,7 +110,10 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--starts", default="0-3", help="perturbed starts, e.g. 0-3")
     parser.add_argument("--betas", default="0.5,1,2", help="colored-noise exponents")
     parser.add_argument("--intervals", default="1,8,30", help="gSDE redraw intervals (steps)")
+    parser.add_argument("--runs", type=Path, nargs="+", help="sweeps whose training logs to read")
     args = parser.parse_args(argv)
+    if args.runs:
+        return from_logs(args.runs)
     starts = parse_starts(args.starts)
     betas = [float(b) for b in args.betas.split(",")]
     every = [int(n) for n in args.intervals.split(",")]
