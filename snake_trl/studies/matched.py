@@ -69,12 +69,24 @@ def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
     return out
 
 
+TRAINING_RECIPES = ("ppo_snake", "trpo_snake")
+"""The recipes whose run configs are their ``Config`` dataclass, as `_settings` reads them."""
+
+
 def _settings(run: Path) -> dict:
     """A run's config without what may differ between seeds of one configuration: its seed,
     and of a warm start (``init``) the seed's own run, of which the sweep it lies in stays."""
     config = json.loads((run / "config.json").read_text())
     if config.get("recipe") == "es_snake":  # runs made before the policy had a shape
         config.setdefault("feedback", EIGHT_GAINS)
+    recipe = run.name.split("__")[0]
+    if recipe in TRAINING_RECIPES:  # read by today's schema: a field added since is its default
+        import importlib
+
+        from snake_trl.train.config import parse_config, to_dict
+
+        schema = importlib.import_module(f"snake_trl.recipes.{recipe}").Config
+        config = to_dict(parse_config(schema, [], base=config))
     if isinstance(config.get("init"), dict) and "checkpoint" in config["init"]:
         config["init"] = str(Path(config["init"]["checkpoint"]).parent.parent)
     return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}
