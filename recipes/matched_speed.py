@@ -36,6 +36,7 @@ from snake_trl.studies.matched import (
     START_SETS,
     compare,
     configurations,
+    fmt,
     policy_starts,
     references,
     table,
@@ -50,6 +51,11 @@ def main(argv):
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--best-out", type=Path, help="copy the chosen seed here")
     parser.add_argument("--jobs", type=int, default=2, help="runs or gaits scored at once")
+    parser.add_argument(
+        "--against",
+        type=Path,
+        help="a run (a policy a configuration started from): every seed's CoT over its, by start",
+    )
     parser.add_argument(
         "--open-loop",
         action="store_true",
@@ -93,6 +99,15 @@ def main(argv):
         print(name, json.dumps(summary["configurations"][name]["held_out"]["cot_ratio_wave"]))
     if args.open_loop:
         open_loop(configs, learned, refs, summary, cache, args.jobs)
+    if args.against is not None:
+        from snake_trl.studies.openloop import paired_cot_ratio
+
+        for which, starts in zip(("selection", "held_out"), START_SETS, strict=True):
+            reference = policy_starts(args.against, starts, cache)
+            for name, sets in learned.items():
+                ratio = paired_cot_ratio(sets[which], [reference] * len(sets[which]))
+                summary["configurations"][name][which]["over_start"] = ratio
+        summary["against"] = str(args.against)
     for k, point in enumerate(load_wave_frontier(config.num_joints)):  # the references alone
         summary["configurations"][f"wave gait at {point['target_speed']:.2f} m/s, no learning"] = {
             which: compare(
@@ -114,6 +129,17 @@ def main(argv):
     summary["chosen"] = {"configuration": chosen, "run": str(best_run)}
     write_json_atomic(summary, args.out / "summary.json")
     text = table(summary)
+    if args.against is not None:
+        rows = [
+            f"| {name} | {fmt(both['held_out']['over_start'])} |"
+            for name, both in summary["configurations"].items()
+            if "over_start" in both["held_out"]
+        ]
+        text += (
+            f"\nEach seed's CoT over the policy of {args.against} (--against), start by start, "
+            "held-out starts (below 1: cheaper per metre than that policy):\n\n"
+            "| configuration | CoT / --against's |\n|---|---|\n" + "\n".join(rows) + "\n"
+        )
     if args.open_loop:
         from snake_trl.studies.openloop import gain_table
 
@@ -137,7 +163,7 @@ def open_loop(configs, learned, refs, summary, cache, jobs):
     """Each residual configuration's seeds beside their open-loop equivalents: the equivalents
     against the references, and the policy over its equivalent, start by start."""
     # torch loads here, once the arguments are known to be good
-    from snake_trl.studies.openloop import PHASE_MODES, closed_loop_gain, open_loop_starts
+    from snake_trl.studies.openloop import PHASE_MODES, open_loop_starts, paired_cot_ratio
     from snake_trl.train.checkpoints import load_checkpoint
 
     residual = {
@@ -154,7 +180,7 @@ def open_loop(configs, learned, refs, summary, cache, jobs):
             fronts = {k: refs[which][k] for k in ("serpenoid", "wave")}
             entry = summary["configurations"][name][which]
             entry["open_loop"] = compare(equivalent, refs[which]["hand"][0], fronts)
-            entry["closed_loop_gain"] = closed_loop_gain(learned[name][which], equivalent)
+            entry["paired_cot_ratio"] = paired_cot_ratio(learned[name][which], equivalent)
 
 
 if __name__ == "__main__":

@@ -251,7 +251,7 @@ def test_a_run_resumed_on_an_episode_boundary_is_bit_identical_with_correlated_n
 def test_the_open_loop_equivalent_of_an_open_loop_correction_is_itself():
     from tensordict.nn import TensorDictModule
 
-    from snake_trl.studies.openloop import PhaseCorrection, closed_loop_gain, fit_open_loop
+    from snake_trl.studies.openloop import PhaseCorrection, fit_open_loop, paired_cot_ratio
 
     config = SnakeConfig(**{**BODY.to_dict(), "max_episode_steps": 90})
     torch.manual_seed(1)
@@ -265,7 +265,7 @@ def test_the_open_loop_equivalent_of_an_open_loop_correction_is_itself():
         fit_open_loop(policy, SnakeConfig(num_joints=5).to_dict(), [0])
     # the gain is the paired ratio: equal episodes give exactly 1, a policy at 0.9x gives 0.9
     episodes = [[{"cost_of_transport": c} for c in (0.1, 0.2, 0.3)] for _ in range(3)]
-    assert closed_loop_gain(episodes, episodes)["mean"] == pytest.approx(1.0)
+    assert paired_cot_ratio(episodes, episodes)["mean"] == pytest.approx(1.0)
     cheaper = [[{"cost_of_transport": 0.9 * e["cost_of_transport"]} for e in s] for s in episodes]
-    gain = closed_loop_gain(cheaper, episodes)
+    gain = paired_cot_ratio(cheaper, episodes)
     assert gain["mean"] == pytest.approx(0.9) and gain["low"] == pytest.approx(0.9)

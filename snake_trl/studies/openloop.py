@@ -7,7 +7,7 @@ average at each wave phase ``psi``: per joint, a Fourier series of `HARMONICS` h
 fitting starts. Played alone (`PhaseCorrection`), it keeps the gait's mean shape along the body
 and over the cycle and drops the feedback; the paired difference between the policy and it,
 over starts that neither the training nor the fit saw, is learning's own gain beyond an
-open-loop wave (`closed_loop_gain`).
+open-loop wave (`paired_cot_ratio`).
 """
 
 from __future__ import annotations
@@ -97,18 +97,18 @@ def open_loop_episodes(
     return play_policy(fit_open_loop(policy, env_kwargs, fit_seeds), env_kwargs, seeds)
 
 
-def closed_loop_gain(
+def paired_cot_ratio(
     learned: list[list[dict]], open_loop: list[list[dict]], replicates: int = 2000, seed: int = 0
 ) -> dict:
-    """Per seed (a list of episodes over the same starts for each), the policy's cost of
-    transport over its open-loop equivalent's, start by start: the mean over seeds and starts,
-    with a paired-bootstrap 95% interval over both, widened to the Student-t interval over the
-    seeds' own means where that is wider (`snake_trl.studies.matched`'s rule). Below 1: the
-    closed loop saves energy beyond what the same mean gait played open-loop does."""
+    """Per seed (a list of episodes over the same starts for each), the learned policy's cost
+    of transport over a reference's (its open-loop equivalent, or the policy it started from),
+    start by start: the mean over seeds and starts, with a paired-bootstrap 95% interval over
+    both, widened to the Student-t interval over the seeds' own means where that is wider
+    (`snake_trl.studies.matched`'s rule). Below 1: the learned policy is cheaper per metre."""
     policy = np.array([metric_array(e, "cost_of_transport") for e in learned])
     reference = np.array([metric_array(e, "cost_of_transport") for e in open_loop])
     if policy.shape != reference.shape:
-        raise ValueError("the policy and its open-loop equivalent must meet the same starts")
+        raise ValueError("the policy and its reference must meet the same starts")
     ratio = policy / reference  # (seeds, starts)
     rng = np.random.default_rng(seed)
     seeds, starts = ratio.shape
@@ -140,7 +140,7 @@ def open_loop_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]
 
 
 def gain_table(summary: dict) -> str:
-    """Each configuration's closed-loop gain (`closed_loop_gain`) on the held-out starts, as
+    """Each configuration's closed-loop gain (`paired_cot_ratio`) on the held-out starts, as
     Markdown rows under the matched-speed table."""
     lines = [
         "",
@@ -155,7 +155,7 @@ def gain_table(summary: dict) -> str:
     ]
     for name, both in summary["configurations"].items():
         s = both["held_out"]
-        if "closed_loop_gain" in s:
+        if "paired_cot_ratio" in s:
             ratio = fmt(s["open_loop"]["cot_ratio_wave"])
-            lines.append(f"| {name} | {ratio} | {fmt(s['closed_loop_gain'])} |")
+            lines.append(f"| {name} | {ratio} | {fmt(s['paired_cot_ratio'])} |")
     return "\n".join(lines) + "\n"
