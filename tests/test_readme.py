@@ -58,6 +58,11 @@ def test_the_readme_quotes_the_committed_results():
         *(f"{frontier_cot(v, front):.3f}" for v in (0.30, 0.35, 0.50)),
         f"keep {len(front)} of its {len(searched)} gaits",
     ]
+    deep = json.loads((README.parent / "artifacts/deep_rl/residual/summary.json").read_text())
+    for name in ("pink", "es_plus_net_kept"):
+        held = deep["configurations"][f"{name}/ppo_snake__wave_residual_v035"]["held_out"]
+        quoted.append(fmt(held["cot_ratio_wave"], 3))
+    quoted.append(fmt(held["over_start"], 3))
     flowed = " ".join(results.split())  # a number may wrap at the line's end
     for number in quoted:
         assert number in flowed, number
