@@ -27,7 +27,7 @@ from pathlib import Path
 from snake_trl.cli import parse_args, path_arg, run_recipe
 from snake_trl.infra.grid import check_sweep_args, expand_grid, parse_ints
 from snake_trl.infra.rundir import config_differences, recorded_config
-from snake_trl.infra.sweep import SWEEP_MAY_CHANGE, run_sweep, summarize_sweep
+from snake_trl.infra.sweep import SWEEP_MAY_CHANGE, run_sweep, speaks_grpc, summarize_sweep
 from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
 from snake_trl.train.config import parse_config, to_dict
@@ -97,11 +97,19 @@ def connect_ray(parser, address: str):
         parser.error(
             f"--ray-address {address!r} is not accepted; accepted: auto, host:port or ray://host:port"
         )
-    if host and port.isdigit():  # host:port: fail fast where nothing listens (Ray retries long)
+    if host and port.isdigit():  # host:port: fail fast where no Ray answers (Ray retries long)
         try:
-            socket.create_connection((host, int(port)), timeout=10).close()
+            connection = socket.create_connection((host, int(port)), timeout=10)
         except OSError as err:
             parser.error(f"cannot connect to the Ray cluster at {address}: nothing answers ({err})")
+        with connection:
+            if not speaks_grpc(connection):
+                parser.error(
+                    f"cannot connect to the Ray cluster at {address}: something listens there "
+                    "but does not answer as a Ray cluster's GCS (a gRPC server) does; accepted: "
+                    "the address `ray start --head` prints (its GCS port, 6379 by default, not "
+                    "the dashboard's 8265)"
+                )
     import ray
 
     try:

@@ -540,3 +540,28 @@ def test_a_rerun_trusts_the_runs_files_and_settings_not_its_status(tmp_path):
     assert sweep(100) == ["fake__paper__s0 100 resume"], "lost its evaluation: resumed"
     assert sweep(200) == ["fake__paper__s0 200 resume"], "a larger budget: resumed to extend it"
     assert sweep(200) == []
+
+
+def test_a_ray_address_where_another_service_listens_is_a_one_line_error_within_seconds(
+    tmp_path, capsys
+):
+    """An HTTP server (Ray's dashboard is one) is not a Ray cluster: Ray would retry it for
+    minutes; the sweep asks it the way a gRPC server must answer, and says so at once."""
+    import http.server
+    import threading
+    import time
+
+    from snake_trl.recipes import sweep as sweep_cli
+
+    server = http.server.HTTPServer(("127.0.0.1", 0), http.server.BaseHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        start = time.perf_counter()
+        with pytest.raises(SystemExit) as exit_:
+            address = f"127.0.0.1:{server.server_address[1]}"
+            sweep_cli.main(["--out", str(tmp_path / "s"), "--ray-address", address])
+        assert exit_.value.code == 2 and time.perf_counter() - start < 30
+    finally:
+        server.shutdown()
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "does not answer as a Ray cluster's GCS" in err

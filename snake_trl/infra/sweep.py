@@ -302,3 +302,24 @@ def summarize_sweep(results: dict[str, dict]) -> str:
         f"  {v['status']} {k}: {v['error'].splitlines()[-1]}" for k, v in sorted(other.items())
     ]
     return "\n".join(lines)
+
+
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+
+
+def speaks_grpc(connection, seconds: float = 5.0) -> bool:
+    """Whether the peer of `connection` answers an HTTP/2 client preface as a gRPC server (a
+    Ray GCS) must: with a SETTINGS frame first (RFC 9113, 3.4). An HTTP/1 server, a dashboard
+    or a silent port does not, and Ray would retry it for minutes."""
+    connection.settimeout(seconds)
+    try:
+        connection.sendall(HTTP2_PREFACE + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0]))  # our SETTINGS
+        header = b""
+        while len(header) < 9:
+            chunk = connection.recv(9 - len(header))
+            if not chunk:
+                return False
+            header += chunk
+    except OSError:
+        return False
+    return header[3] == 0x04  # the frame type of SETTINGS
