@@ -727,5 +727,7 @@ def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 1, err[-2000:]
-    assert "lost its run.lock and config.json while the run trained" in err
+    # at its next checkpoint it finds its files gone; deleted during a save, that save fails
+    said = ("lost its run.lock and config.json while the run trained", "No such file or directory")
+    assert any(s in err for s in said) and len(err.strip().splitlines()) <= 2, err[-2000:]
     assert not (run_dir / "last.pt").exists()
