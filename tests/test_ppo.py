@@ -431,6 +431,9 @@ def test_a_budget_off_the_batch_resumes_after_its_last_batch(tmp_path):
     (run_dir / "eval.json").unlink()  # killed during the final evaluation
     run_recipe(f"resume={run_dir / 'last.pt'}")
     assert json.loads((run_dir / "eval.json").read_text()) == finished
+    # resumed with its own arguments (as a sweep resumes it), the budget rounds the same way
+    again = run_recipe(f"resume={run_dir / 'last.pt'}", *TINY, "collector.total_frames=200")
+    assert "is finished at its budget, 256 frames" in again.stdout
     # training on past a finished run keeps its evaluation under its frame count
     run_recipe(f"resume={run_dir / 'last.pt'}", "collector.total_frames=384")
     assert json.loads((run_dir / "eval_256.json").read_text()) == finished

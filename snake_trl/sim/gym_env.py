@@ -37,8 +37,10 @@ class SnakeGymEnv(gym.Env):
             raise ValueError(
                 f"render_mode={render_mode!r} is not accepted; accepted: None, 'rgb_array'"
             )
-        # no limit of its own unless given one: TimeLimit's is the limit (see above)
-        kwargs.setdefault("max_episode_steps", NO_LIMIT)
+        # no limit of its own unless given one: TimeLimit's is the limit (see above). With
+        # action_repeat > 1 TimeLimit counts decisions, so the env keeps its control-step limit
+        if kwargs.get("action_repeat", 1) == 1:
+            kwargs.setdefault("max_episode_steps", NO_LIMIT)
         self.config = SnakeConfig.from_preset(preset, **kwargs) if preset else SnakeConfig(**kwargs)
         self.snake = SnakeCore(self.config)
         self.render_mode = render_mode

@@ -86,7 +86,8 @@ def _settings(run: Path) -> dict:
         from snake_trl.train.config import parse_config, to_dict
 
         schema = importlib.import_module(f"snake_trl.recipes.{recipe}").Config
-        config = to_dict(parse_config(schema, [], base=config))
+        base = {k: v for k, v in config.items() if k != "logger"}  # dropped below anyway
+        config = to_dict(parse_config(schema, [], base=base))
     if isinstance(config.get("init"), dict) and "checkpoint" in config["init"]:
         config["init"] = str(Path(config["init"]["checkpoint"]).parent.parent)
     return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}

@@ -71,20 +71,21 @@ class CollectorConfig:
         check("collector.policy_lag", self.policy_lag, 0, 1, integer=True)
 
     def round_up(self, start: int = 0):
-        """Round ``total_frames`` up to whole batches from `start` (a resumed run's checkpoint
-        frames, perhaps of another batch size), as TorchRL's collector will collect them: the
-        saved config then holds the frames the run really ends at, so it resumes with its own
-        settings. `note` says so, or is None."""
-        left = self.total_frames - start
-        batches = -(-left // self.frames_per_batch)
+        """Round ``total_frames`` up onto the run's grid of whole batches, ``start + k *
+        frames_per_batch`` (`start`: a resumed run's checkpoint frames, perhaps of another batch
+        size), as TorchRL's collector will collect them: the saved config then holds the frames
+        the run really ends at, so it resumes with its own settings. `note` says so, or is
+        None."""
+        batches = -(-(self.total_frames - start) // self.frames_per_batch)
         rounded = start + batches * self.frames_per_batch
         self.note = None
-        if left > 0 and rounded != self.total_frames:
-            origin = f" from the checkpoint's {start} frames" if start else ""
-            self.note = (
-                f"note: collector.total_frames={self.total_frames} is rounded up to {rounded}, "
-                f"{batches} whole batches of {self.frames_per_batch}{origin}"
-            )
+        if rounded != self.total_frames:
+            if batches > 0:
+                origin = f" from the checkpoint's {start} frames" if start else ""
+                self.note = (
+                    f"note: collector.total_frames={self.total_frames} is rounded up to "
+                    f"{rounded}, {batches} whole batches of {self.frames_per_batch}{origin}"
+                )
             self.total_frames = rounded
 
 

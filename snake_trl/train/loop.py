@@ -132,8 +132,6 @@ class Trainer:
             self._rng_state = checkpoint["rng"]  # restored when training starts, see train()
             self._lagged = checkpoint.get("lagged_actor")  # the weights of the batch in flight
             self.frames, self.best_score = checkpoint["frames"], checkpoint["best_score"]
-        if checkpoint is not None:  # a new run's budget was rounded with its config
-            cfg.collector.round_up(self.frames)
         if self.frames > cfg.collector.total_frames:  # equal: stopped in its final evaluation
             raise ConfigError(
                 f"collector.total_frames={cfg.collector.total_frames} is below "
@@ -223,7 +221,8 @@ class Trainer:
                 f"{horizon['decisions']:.4g} decisions, {horizon['seconds']:.4g} s",
                 flush=True,
             )
-            run.log({f"charts/horizon_{k}": horizon[k] for k in ("decisions", "seconds")}, 0)
+            if self.frames == 0:  # once per run: a resumed run has it in its logs
+                run.log({f"charts/horizon_{k}": horizon[k] for k in ("decisions", "seconds")}, 0)
         start = time.perf_counter()
         lag, batches, failed = getattr(cfg.collector, "policy_lag", 0), None, False
         try:

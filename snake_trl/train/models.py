@@ -35,8 +35,8 @@ def make_models(
     exploration (`snake_trl.train.exploration`): "gsde" gives the actor a state-dependent scale
     (`GSDEActorNet`), "white" and "colored" the paper's learned scale per action. With a
     `feedback` policy (`JointFeedback`, an evolution strategy's), the actor's mean is that
-    policy plus the network (`FeedbackPlusNetwork`; with `zero_init`, the policy itself), its
-    gains trained with the network.
+    policy plus the network (`FeedbackPlusNetwork`; with `zero_init`, the policy itself); its
+    gains train with the network only where they require grad (``model.feedback_trainable``).
     """
     n_obs, n_act = cfg.observation_size, len(cfg.action_low)
     low = torch.as_tensor(cfg.action_low, dtype=torch.float32)

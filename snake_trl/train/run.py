@@ -246,7 +246,9 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
     under the new args (its ``logger.run_dir`` only if the args name it again). Returns
     (config, checkpoint or None)."""
     resume = next((a.split("=", 1)[1] for a in reversed(argv) if a.startswith("resume=")), None)
-    if not resume:  # parsed alone only without a checkpoint: a branch's args may need its config
+    if resume in ("null", ""):  # resume=null: a new run, as the config field reads it
+        resume = None
+    if not resume:  # no resume= argument: a config= file may still name a checkpoint
         cfg = parse_config(schema, argv)
         if not cfg.resume:
             return cfg, None
@@ -256,6 +258,7 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
         raise ConfigError(f"resume={resume!r} is a {ckpt['recipe']} checkpoint, not {recipe}")
     base = {**ckpt["config"], "logger": {**ckpt["config"].get("logger", {}), "run_dir": None}}
     cfg = parse_config(schema, argv, base=base)
+    cfg.collector.round_up(ckpt["frames"])  # whole batches from where the checkpoint is
     if Run._directory(recipe, cfg)[1]:  # the saved config as today's schema reads it
         saved = to_dict(parse_config(schema, [], base=ckpt["config"]))
         check_same_run(saved, to_dict(cfg), cfg.resume)
