@@ -34,7 +34,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from snake_trl.infra.rundir import read_scalar
 from snake_trl.sim.config import SnakeConfig
-from snake_trl.sim.metrics import RESET_NOISE, rollout_metrics
+from snake_trl.sim.metrics import rollout_metrics
+from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.stats import fmt_ci, mean_ci
 from snake_trl.train.checkpoints import load_checkpoint
 from snake_trl.train.collection import make_env

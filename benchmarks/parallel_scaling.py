@@ -21,10 +21,9 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv
 
-from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.config import SnakeConfig, load_preset
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.parallel import YieldingParallelEnv
-from snake_trl.sim.presets import load_preset
 from snake_trl.train.collection import make_collector
 from snake_trl.train.models import make_models
 

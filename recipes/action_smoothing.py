@@ -30,9 +30,8 @@ import numpy as np
 from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic
 from snake_trl.sim.batch import SnakeBatch
-from snake_trl.sim.config import SnakeConfig
-from snake_trl.sim.metrics import RESET_NOISE, perturbed_start
-from snake_trl.sim.presets import load_preset
+from snake_trl.sim.config import SnakeConfig, load_preset
+from snake_trl.sim.starts import RESET_NOISE, perturbed_start
 
 MODES = {  # --mode: (preset, unsmoothed mode, smoothed mode)
     "serpenoid": ("energy_smooth", "serpenoid", "smooth_serpenoid"),

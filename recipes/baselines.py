@@ -3,7 +3,7 @@
     python recipes/baselines.py                          # 17 joints, 20 starts
     python recipes/baselines.py --joints 5-18 --starts 20 --jobs 2
 
-Every gait is played open-loop (`snake_trl.studies.frontier.serpenoid_starts`, float64) from the
+Every gait is played open-loop (`snake_trl.studies.scores.serpenoid_starts`, float64) from the
 perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad; start ``k`` is the first reset of
 ``SnakeEnv(seed=k)``, the starts the learned gaits are scored on). The gaits:
 
@@ -31,15 +31,18 @@ from pathlib import Path
 
 from snake_trl import SnakeConfig
 from snake_trl.cli import parse_args, run_recipe
+from snake_trl.errors import ConfigError
 from snake_trl.infra.files import read_json_object, write_csv_atomic, write_json_atomic
 from snake_trl.infra.grid import parse_grid, parse_ints
 from snake_trl.infra.pool import process_pool
-from snake_trl.sim.checks import ConfigError
+from snake_trl.sim.config import load_preset
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
-from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
-from snake_trl.sim.presets import load_preset, optimized_gait
-from snake_trl.studies.frontier import load_near_frontier, serpenoid_starts
+from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.presets import optimized_gait
+from snake_trl.sim.starts import RESET_NOISE
+from snake_trl.studies.frontier import load_near_frontier
 from snake_trl.studies.paper import PAPER_RESULTS
+from snake_trl.studies.scores import serpenoid_starts
 
 PAPER_JOINTS = 17
 KINDS = ("pick", "hand", "efficient", "fastest", "omega", "frontier")

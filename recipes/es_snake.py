@@ -69,11 +69,12 @@ def init_from(args: argparse.Namespace, seed: int) -> dict:
 
 def run_seed(config: dict, run_dir: Path) -> dict:
     """Search one seed (or resume it), then write its ``last.pt`` and ``eval.json``."""
+    from snake_trl.errors import ConfigError
     from snake_trl.infra.files import write_json_atomic
     from snake_trl.infra.rundir import config_differences
-    from snake_trl.sim.checks import ConfigError
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.sim.metrics import RESET_NOISE, play_policy
+    from snake_trl.sim.metrics import play_policy
+    from snake_trl.sim.starts import RESET_NOISE
     from snake_trl.train.checkpoints import FORMAT, save_atomic
     from snake_trl.train.models import make_feedback_policy
 
@@ -134,7 +135,7 @@ def run_seed(config: dict, run_dir: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
-    from snake_trl.sim.presets import load_preset
+    from snake_trl.sim.config import load_preset
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=OUT, help="the runs' parent directory")

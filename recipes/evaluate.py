@@ -24,9 +24,9 @@ import imageio.v2 as imageio
 import numpy as np
 
 from snake_trl.cli import parse_args, path_arg, run_recipe
+from snake_trl.errors import ConfigError
 from snake_trl.infra.files import file_name, write_atomic, write_bytes_atomic, write_json_atomic
 from snake_trl.sim.actions import ACTION_MODES
-from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.metrics import rollout_metrics, rollouts, summarize
 from snake_trl.studies.paper import PAPER_RESULTS
 from snake_trl.studies.plots import trajectories

@@ -7,7 +7,7 @@ constraint that the gait reaches the target from every start) over A, omega and 
 (`snake_trl.studies.frontier.FRONTIER_SPACE`: omega up to 3 rad/s) on the paper's body:
 maximize the mean speed and minimize the mean cost of transport (absolute work per weight and
 distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
-`snake_trl.studies.frontier.score_serpenoid`). The first trials are the earlier search's 48-point
+`snake_trl.studies.scores.score_serpenoid`). The first trials are the earlier search's 48-point
 grid (``artifacts/serpenoid/optimized/``), the hand-tuned gait and the efficient gaits that search
 found; TPE goes on from them. The search runs in rounds of 25 trials until the stopping rule
 of `snake_trl.studies.frontier` holds (the front stopped moving) or ``--trials`` have finished;
@@ -35,13 +35,8 @@ import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
-from snake_trl.studies.frontier import (
-    FRONTIER_SPACE,
-    ROUND,
-    SPACE,
-    earlier_trials,
-    hand_tuned_gait,
-)
+from snake_trl.sim.presets import hand_tuned_gait
+from snake_trl.studies.frontier import FRONTIER_SPACE, ROUND, SPACE, earlier_trials
 from snake_trl.studies.tables import frontier_readme
 
 OUT = Path("artifacts/serpenoid/frontier")
@@ -75,7 +70,8 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
     from optuna.storages.journal import JournalFileBackend
 
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.studies.frontier import WINDOW, round_moves, score_serpenoid, search_converged
+    from snake_trl.studies.frontier import WINDOW, round_moves, search_converged
+    from snake_trl.studies.scores import score_serpenoid
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = SnakeConfig.from_preset("paper", num_joints=num_joints)
@@ -136,7 +132,7 @@ def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
 
 def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path):
     from snake_trl.infra.files import write_json_atomic, write_text_atomic
-    from snake_trl.sim.metrics import RESET_NOISE
+    from snake_trl.sim.starts import RESET_NOISE
     from snake_trl.studies.frontier import frontier_entry
     from snake_trl.studies.plots import serpenoid_frontier_figure
 

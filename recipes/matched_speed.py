@@ -29,8 +29,7 @@ from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import copy_run
-from snake_trl.sim.config import SnakeConfig
-from snake_trl.sim.presets import load_preset
+from snake_trl.sim.config import SnakeConfig, load_preset
 from snake_trl.studies.matched import (
     MIN_SEEDS,
     START_SETS,

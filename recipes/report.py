@@ -33,7 +33,8 @@ from snake_trl.infra.files import (
 )
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
+from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies import plots
 from snake_trl.studies.matched import held_out_check
 from snake_trl.studies.plots import trajectory_figure

@@ -5,7 +5,7 @@
 PyBullet's constraint solver runs 50 iterations a physics step by default, and that is most of
 the cost of a step. This scores a grid of 32 serpenoid gaits (A in {0.1, 0.2, 0.3, 0.5} rad,
 omega in {0.4, 0.8, 1.2, 1.6} rad/s, phi in {0.4, 0.8} rad; 17 joints), each over 5 perturbed
-starts (reset noise 0.05 rad, `snake_trl.studies.frontier.score_serpenoid`), under each iteration
+starts (reset noise 0.05 rad, `snake_trl.studies.scores.score_serpenoid`), under each iteration
 count, and compares every gait's mean speed and mean absolute power with the default's. The
 yardstick is the spread between perturbed starts under the default physics (their standard
 deviation): an iteration count whose differences stay inside it for every gait changes the
@@ -33,7 +33,7 @@ COUNTS = (50, 20, 10)
 
 def score(gait: tuple[float, float, float], iterations: int) -> dict:
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.studies.frontier import score_serpenoid
+    from snake_trl.studies.scores import score_serpenoid
 
     amplitude, omega, phase_offset = gait
     config = SnakeConfig(solver_iterations=iterations)

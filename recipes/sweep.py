@@ -25,10 +25,10 @@ import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, path_arg, run_recipe
+from snake_trl.errors import ConfigError
 from snake_trl.infra.grid import check_sweep_args, expand_grid, parse_ints
 from snake_trl.infra.rundir import config_differences, recorded_config
 from snake_trl.infra.sweep import SWEEP_MAY_CHANGE, run_sweep, speaks_grpc, summarize_sweep
-from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
 from snake_trl.train.config import parse_config, to_dict
 

@@ -10,9 +10,8 @@ import importlib.metadata
 
 import gymnasium
 
-from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.config import SnakeConfig, load_preset, preset_names
 from snake_trl.sim.gym_env import GYM_ID
-from snake_trl.sim.presets import load_preset, preset_names
 from snake_trl.sim.single import SnakeCore
 
 try:

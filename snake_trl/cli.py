@@ -110,7 +110,7 @@ def run_recipe(main, argv: list[str]) -> int:
     one-line message. Ctrl-C (or SIGINT) that the
     recipe did not handle itself stops its worker processes and exits with 130 at once, with
     no traceback."""
-    from snake_trl.sim.checks import ConfigError, RunFinished, TrainingError
+    from snake_trl.errors import ConfigError, RunFinished, TrainingError
 
     try:
         return main(argv) or 0
@@ -148,11 +148,12 @@ def parse_args(parser, argv: list[str] | None = None):
     command's flags as a mapping: ``out: artifacts/x`` is ``--out artifacts/x``, a list is
     several values, ``true`` a bare switch (``false`` leaves it off), and a positional is named
     by its own name (``sweeps: [a, b]``); ``null`` leaves a flag at its default. Flags on the
-    command line after it win; an unknown key, or a list for a flag of one value, is an error
+    command line after it win, and its positionals follow the file's; an unknown key, or a list
+    for a flag of one value, is an error
     that names it. The file's text is literal, as the command line's (``${x}`` is no
     interpolation). This is every command's rule: ``config=`` holds the command's own flags
     (a sweep's runs get theirs in its ``overrides``)."""
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.config import read_config_file
 
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -188,7 +189,8 @@ def parse_args(parser, argv: list[str] | None = None):
         else:
             flags += [action.option_strings[-1], *values]
     rest = [a for a in argv if a not in files]
-    return parser.parse_args([*positionals, *flags, *rest])
+    # the command line's positionals follow the file's, whatever flags stand between them
+    return parser.parse_intermixed_args([*positionals, *flags, *rest])
 
 
 def path_arg(text: str):

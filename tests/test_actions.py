@@ -176,7 +176,7 @@ def test_a_residual_policy_replays_from_its_checkpoint(tmp_path):
         f"logger.run_dir={run}",
     )
     from snake_trl import load_env, load_policy
-    from snake_trl.sim.metrics import perturbed_start
+    from snake_trl.sim.starts import perturbed_start
 
     assert load_checkpoint(run / "last.pt")["config"]["model"]["init_scale"] == 0.1
     env = load_env(run / "last.pt", reset_noise=0.05, seed=3)

@@ -113,6 +113,8 @@ def test_a_config_file_gives_an_argparse_command_its_flags(tmp_path, capsys):
         True,
     )
     assert cli.parse_args(parser, ["a", "--out", "p"]).out == "p"  # no file: argparse alone
+    more = cli.parse_args(parser, [f"config={config}", "c", "--jobs", "5", "d"])
+    assert (more.runs, more.jobs) == (["a", "b", "c", "d"], 5), "the line's positionals follow"
     config.write_text("runs: [a]\nout: null\nno_gif: false\n")  # null and false: the defaults
     args = cli.parse_args(parser, [f"config={config}"])
     assert (args.out, args.no_gif) == (None, False)

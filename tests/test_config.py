@@ -8,7 +8,7 @@ import sys
 import pytest
 from conftest import ROOT
 
-from snake_trl.sim.checks import ConfigError
+from snake_trl.errors import ConfigError
 from snake_trl.train.collection import env_config
 from snake_trl.train.config import config_help, parse_config, to_dict
 

@@ -482,7 +482,7 @@ def test_the_step_key_table_makes_the_specs_the_gym_info_and_the_docstring(make_
 
 
 def test_a_device_that_holds_no_values_a_closed_env_s_seed_and_a_bad_snake_seed_are_one_line():
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"device='meta' is not usable here; accepted"):
         SnakeEnv(num_joints=5, device="meta")

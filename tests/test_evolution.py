@@ -6,7 +6,7 @@ import torch
 from tensordict import TensorDict
 
 from snake_trl import SnakeConfig
-from snake_trl.sim.checks import ConfigError
+from snake_trl.errors import ConfigError
 from snake_trl.train import evolution
 from snake_trl.train.models import JointFeedback, make_feedback_policy
 

@@ -11,7 +11,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from snake_trl import SnakeConfig, SnakeEnv, evaluate, serpenoid_policy
-from snake_trl.sim.checks import ConfigError
+from snake_trl.errors import ConfigError
 from snake_trl.train.collection import make_env
 from snake_trl.train.config import ExplorationConfig
 from snake_trl.train.exploration import NOISE_KEY, exploring_policy
@@ -129,6 +129,30 @@ def test_a_gsde_policy_needs_a_gsde_actor_and_bad_settings_are_one_line():
         ExplorationConfig(noise="gsde", gsde_interval=0)
     with pytest.raises(ConfigError, match=r"action_repeat=0 is out of range"):
         SnakeConfig(action_repeat=0)
+
+
+@pytest.mark.parametrize(
+    ("trained", "asked", "fits"),
+    [
+        ("white", "colored", True),
+        ("colored", "white", True),
+        ("white", "gsde", False),
+        ("gsde", "colored", False),
+        ("gsde", "gsde", True),
+    ],
+)
+def test_a_resume_changes_the_noise_only_where_the_actor_fits(trained, asked, fits):
+    from types import SimpleNamespace
+
+    from snake_trl.train.checkpoints import check_same_actor
+
+    checkpoint = {"config": {"exploration": {"noise": trained}}}
+    cfg = SimpleNamespace(resume="r/last.pt", exploration=ExplorationConfig(noise=asked))
+    if fits:
+        check_same_actor(checkpoint, cfg)
+    else:
+        with pytest.raises(ConfigError, match=rf"does not fit exploration.noise='{asked}'"):
+            check_same_actor(checkpoint, cfg)
 
 
 @pytest.mark.parametrize("repeat", [3, 4])

@@ -8,8 +8,9 @@ import torch
 
 from snake_trl import SnakeEnv, evaluate, serpenoid_policy
 from snake_trl.sim.config import SnakeConfig
-from snake_trl.sim.metrics import perturbed_start
-from snake_trl.studies.frontier import frontier_cot, pareto_front, play_serpenoid
+from snake_trl.sim.starts import perturbed_start
+from snake_trl.studies.frontier import frontier_cot, pareto_front
+from snake_trl.studies.scores import play_serpenoid
 
 
 def test_a_perturbed_start_is_the_first_reset_of_an_env_with_that_seed(make_env):
@@ -191,7 +192,7 @@ def test_the_serpenoid_fit_finds_a_wave_and_explains_none_of_noise():
 
 
 def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monkeypatch):
-    from snake_trl.studies import frontier, matched
+    from snake_trl.studies import frontier
 
     def trial(number, omega, energy, time, reached=True):
         gait = {"amplitude": 0.2, "omega": omega, "phase_offset": 0.4}
@@ -216,7 +217,7 @@ def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monk
             for k in range(len(starts))
         ]
 
-    monkeypatch.setattr(matched, "gait_starts", gait_starts)
+    monkeypatch.setattr(frontier, "gait_starts", gait_starts)
     rows = [trial(0, 0.3, 10.0, 40.0), trial(1, 0.4, 12.0, 30.0), trial(2, 1.8, 50.0, 10.0)]
     rows += [trial(3, 2.0, 55.0, 11.0), trial(4, 0.35, 5.0, 20.0, reached=False)]
     picks = frontier.choose_optimized(5, rows, top=2, cache=None)  # 5 joints: no frontier
@@ -273,7 +274,7 @@ def _flat_scores(monkeypatch):
     def score(config, amplitude, omega, phase_offset, seeds):  # a front that cannot move
         return {"reach_rate": 1.0, "speed_mps": 0.3, "cost_of_transport": 0.1} | STDS
 
-    monkeypatch.setattr(library, "score_serpenoid", score)
+    monkeypatch.setattr("snake_trl.studies.scores.score_serpenoid", score)
     monkeypatch.setattr(frontier, "ROUND", 2)
     monkeypatch.setattr(library, "WINDOW", 4)
     return frontier

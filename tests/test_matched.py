@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from snake_trl.studies.matched import _cached, compare, front_ratio
+from snake_trl.studies.matched import compare, front_ratio
+from snake_trl.studies.scores import cached_episodes
 
 
 def episodes(speed, cot, time=None, power=5.0, starts=10, spread=0.02, seed=0, reached=True):
@@ -107,11 +108,11 @@ def test_a_cache_that_does_not_parse_is_recomputed(tmp_path):
         calls.append(1)
         return episodes(0.3, 0.07, starts=2)
 
-    first = _cached(path, {"k": 1}, compute)
-    assert _cached(path, {"k": 1}, compute) == first and len(calls) == 1
+    first = cached_episodes(path, {"k": 1}, compute)
+    assert cached_episodes(path, {"k": 1}, compute) == first and len(calls) == 1
     path.write_text('{"key": ')
-    assert _cached(path, {"k": 1}, compute) == first and len(calls) == 2
-    assert _cached(path, {"k": 2}, compute) == first and len(calls) == 3
+    assert cached_episodes(path, {"k": 1}, compute) == first and len(calls) == 2
+    assert cached_episodes(path, {"k": 2}, compute) == first and len(calls) == 3
 
 
 def test_with_few_seeds_the_interval_is_at_least_the_t_interval_over_them():
@@ -256,7 +257,7 @@ def test_the_seed_studys_held_out_check_plays_every_gait_on_the_held_out_starts(
 
 def test_gaits_played_in_parallel_come_back_in_order_and_cached(tmp_path, monkeypatch):
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.studies import matched
+    from snake_trl.studies import matched, scores
 
     config = SnakeConfig(num_joints=5, max_episode_steps=20)  # a short episode a start
     tasks = [
@@ -268,6 +269,6 @@ def test_gaits_played_in_parallel_come_back_in_order_and_cached(tmp_path, monkey
     same = json.dumps(parallel) == json.dumps(serial)  # NaN times: no target in 20 steps
     assert same, "each gait's episodes in the order of the tasks"
     assert len({e["speed_mps"] for s in serial for e in s}) == 6, "every episode its own"
-    monkeypatch.setattr(matched, "serpenoid_starts", lambda *a: pytest.fail("played again"))
+    monkeypatch.setattr(scores, "serpenoid_starts", lambda *a: pytest.fail("played again"))
     again = matched.play_gaits(config, tasks, tmp_path / "a")
     assert json.dumps(again) == json.dumps(parallel), "read back"

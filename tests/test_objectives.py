@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from snake_trl.sim.checks import ConfigError
+from snake_trl.errors import ConfigError
 from snake_trl.sim.config import GRAVITY, SnakeConfig
 from snake_trl.train.objectives import ObjectiveConfig, SpeedConstrainedEnergy, make_objective
 

@@ -344,7 +344,7 @@ def test_evaluate_logs_each_video_to_the_runs_own_logger(tiny_run, tmp_path):
 def test_a_video_for_a_run_logger_that_cannot_take_one_is_one_line(monkeypatch, tmp_path):
     from snake_trl.recipes import evaluate
 
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
 
     es = ROOT / "artifacts" / "energy_saving" / "best" / "last.pt"  # an ES run: no logger
     with pytest.raises(ConfigError, match="carries no run logger"):
@@ -375,7 +375,7 @@ def test_a_video_for_a_run_logger_that_cannot_take_one_is_one_line(monkeypatch, 
 def test_mp4_without_the_video_extra_names_the_install(monkeypatch, tmp_path):
     from snake_trl.recipes import evaluate
 
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
 
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if it were not installed
     with pytest.raises(ConfigError, match='pip install "snake-trl\\[video\\]"'):

@@ -40,7 +40,7 @@ def test_an_out_that_is_a_file_is_one_line_with_exit_1(tmp_path):
 def test_a_config_value_of_the_wrong_shape_names_its_source(tmp_path):
     from snake_trl.recipes.ppo_snake import Config
 
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.config import parse_config
 
     with pytest.raises(ConfigError, match=r"^env.overrides=\[1,2\]: a value of the wrong shape"):
@@ -125,7 +125,7 @@ def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path):
 def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
     from snake_trl.recipes.ppo_snake import Config
 
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.config import parse_config
 
     with pytest.raises(ConfigError, match=r"='\?\?\?' is not accepted"):
@@ -155,7 +155,7 @@ def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
 def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value, named):
     import torch
 
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.checkpoints import load_checkpoint
 
     ckpt = load_checkpoint(ROOT / "artifacts/energy_saving/best/last.pt")
@@ -233,7 +233,7 @@ def test_second_probe_bad_input_is_one_line_with_exit_2(script, args, message):
     [("num_joints = \n", "is not valid TOML"), ("base = 5\n", "base = 5 is not a preset")],
 )
 def test_a_preset_file_that_does_not_parse_is_named(tmp_path, text, message):
-    from snake_trl.sim.presets import load_preset
+    from snake_trl.sim.config import load_preset
 
     (tmp_path / "p.toml").write_text(text)
     with pytest.raises(ValueError, match=message):
@@ -247,7 +247,7 @@ def test_a_preset_file_that_does_not_parse_is_named(tmp_path, text, message):
 
 def test_a_device_this_torch_lacks_is_one_line():
     from snake_trl import SnakeEnv
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="device='nonsense' is not usable here"):
         SnakeEnv(device="nonsense")  # torch raised its own RuntimeError or AssertionError

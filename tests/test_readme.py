@@ -106,7 +106,7 @@ def test_the_readme_quotes_the_committed_report(monkeypatch):
     def committed(path, key, compute):  # the committed caches, never a new episode
         return cached_json(path, key, lambda: pytest.fail(f"{path} is not committed"), "episodes")
 
-    monkeypatch.setattr(matched, "_cached", committed)
+    monkeypatch.setattr("snake_trl.studies.scores.cached_episodes", committed)
     paper = SnakeConfig.from_preset("paper")
     scores = art / "report/scores"
     held_out = matched.held_out_check(study.runs, study.hand, study.front, paper, scores)

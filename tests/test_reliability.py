@@ -18,8 +18,8 @@ from conftest import ROOT, run_script
 
 from snake_trl import SnakeConfig, SnakeEnv
 from snake_trl.infra.rundir import read_scalar
+from snake_trl.sim.config import load_preset
 from snake_trl.sim.parallel import YieldingParallelEnv
-from snake_trl.sim.presets import load_preset
 from snake_trl.train.checkpoints import load_checkpoint, save_atomic
 from snake_trl.train.collection import make_collector
 from snake_trl.train.models import make_models
@@ -334,7 +334,7 @@ def tiny_trainer(tmp_path, **kwargs_overrides):
 
 
 def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
-    from snake_trl.sim.checks import TrainingError
+    from snake_trl.errors import TrainingError
 
     trainer, collector = tiny_trainer(tmp_path)
     updates = []
@@ -361,8 +361,8 @@ def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_
 
 
 def test_a_run_whose_episodes_mostly_fault_stops_with_a_clear_error(tmp_path, monkeypatch):
+    from snake_trl.errors import TrainingError
     from snake_trl.sim.batch import SnakeBatch
-    from snake_trl.sim.checks import TrainingError
 
     monkeypatch.setattr(SnakeBatch, "_faulty", lambda self, positions, *_: positions[:, 0, 0] < 1e9)
     trainer, collector = tiny_trainer(tmp_path)
@@ -384,7 +384,7 @@ def fake_finished_run(directory):
 
 
 def test_a_new_run_refuses_a_directory_that_holds_a_run(tmp_path):
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.run import Run
 
     before = fake_finished_run(tmp_path / "done")
@@ -416,8 +416,8 @@ def test_a_resume_from_best_pt_branches_and_leaves_the_run_alone(tmp_path):
 
 
 def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
+    from snake_trl.errors import ConfigError
     from snake_trl.infra.lock import RunLock
-    from snake_trl.sim.checks import ConfigError
     from snake_trl.train.run import Run
 
     (tmp_path / "run").mkdir()
@@ -429,7 +429,7 @@ def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
 
 @pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
 def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.run import Run
 
     (tmp_path / "file").write_text("x")
@@ -452,7 +452,7 @@ def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
     ],
 )
 def test_a_bad_checkpoint_says_what_is_wrong(tmp_path, content, message):
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
 
     path = tmp_path / "last.pt"
     if content is None:
@@ -481,7 +481,7 @@ def test_a_resume_in_place_drops_the_log_rows_past_its_checkpoint(tmp_path):
 
 
 def test_a_few_faults_among_long_healthy_episodes_do_not_stop_a_run():
-    from snake_trl.sim.checks import TrainingError
+    from snake_trl.errors import TrainingError
     from snake_trl.train.loop import _check_faults
 
     few = [{"physics_fault": True}] * 3 + [{"physics_fault": False}]
@@ -522,7 +522,7 @@ def test_records_without_a_label_take_their_recipe_s():
     ],
 )
 def test_a_resume_in_place_with_other_settings_is_refused_with_the_differences(args, shown):
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.config import to_dict
     from snake_trl.train.run import check_same_run
 
@@ -561,7 +561,7 @@ def test_a_checkpoint_of_another_format_or_network_is_one_line_error(tmp_path):
     import torch
 
     from snake_trl import SnakeConfig
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
     from snake_trl.train.checkpoints import FORMAT, load_policy, save_atomic
     from snake_trl.train.models import make_models
 
@@ -610,7 +610,7 @@ def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys
 
 def test_every_env_argument_check_is_a_config_error_so_recipes_print_one_line():
     from snake_trl import SnakeConfig, SnakeEnv
-    from snake_trl.sim.checks import ConfigError
+    from snake_trl.errors import ConfigError
 
     for bad in ({"reset_noise": math.nan}, {"num_joints": 1}, {"action_mode": "fly"}):
         with pytest.raises(ConfigError):

@@ -131,7 +131,7 @@ def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, prese
     import torch
 
     from snake_trl import GYM_ID, SnakeConfig
-    from snake_trl.sim.metrics import RESET_NOISE
+    from snake_trl.sim.starts import RESET_NOISE
     from snake_trl.studies.scores import sha256
 
     joints = "" if num_joints is None else f"__n{num_joints:02d}"

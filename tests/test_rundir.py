@@ -9,8 +9,9 @@ import time
 
 import pytest
 
+from snake_trl.errors import LockHeld
 from snake_trl.infra.files import write_json_atomic
-from snake_trl.infra.lock import LOCK, TOKEN_ENV, LockHeld, RunLock
+from snake_trl.infra.lock import LOCK, TOKEN_ENV, RunLock
 from snake_trl.infra.rundir import finished_run, read_eval, run_files
 
 
@@ -27,6 +28,18 @@ def test_a_held_lock_is_refused_with_its_owner(tmp_path):
             RunLock(tmp_path).acquire()
     assert not (tmp_path / LOCK).exists(), "release removes the lock"
     RunLock(tmp_path).acquire().release()
+
+
+def test_a_lock_deleted_or_taken_by_another_is_no_longer_held(tmp_path):
+    lock = RunLock(tmp_path).acquire()
+    assert lock.held()
+    (tmp_path / LOCK).unlink()
+    assert not lock.held(), "deleted"
+    other = RunLock(tmp_path).acquire()  # another process takes the free directory
+    assert other.held() and not lock.held(), "taken: the token is another's"
+    lock.release()
+    assert (tmp_path / LOCK).exists(), "the first owner's release leaves the new owner's lock"
+    other.release()
 
 
 @pytest.mark.parametrize("text", ["garbage{", "[1, 2]", '{"pid": '])

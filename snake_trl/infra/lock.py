@@ -21,14 +21,12 @@ import threading
 import time
 from pathlib import Path
 
+from snake_trl.errors import LockHeld
+
 LOCK = "run.lock"
 
 
 TOKEN_ENV = "SNAKE_TRL_RUN_LOCK"
-
-
-class LockHeld(RuntimeError):
-    """The run directory is locked by a live owner; the message names it."""
 
 
 class RunLock:
@@ -81,6 +79,10 @@ class RunLock:
         pid = holder.get("pid")
         same_host = holder.get("host") == socket.gethostname() and isinstance(pid, int)
         return same_host and not _pid_alive(pid) and age > 3 * self.HEARTBEAT_S
+
+    def held(self) -> bool:
+        """Whether the lock file still carries this owner's token (not deleted, not taken)."""
+        return self.token is not None and (self.holder() or {}).get("token") == self.token
 
     @staticmethod
     def describe(holder: dict) -> str:
@@ -175,7 +177,7 @@ class RunLock:
         if self.token is None:
             return
         self._stop.set()
-        if not self.inherited and (self.holder() or {}).get("token") == self.token:
+        if not self.inherited and self.held():
             with contextlib.suppress(FileNotFoundError):
                 self.path.unlink()
         self.token = None

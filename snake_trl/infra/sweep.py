@@ -41,9 +41,10 @@ from pathlib import Path
 
 import tqdm
 
+from snake_trl.errors import LockHeld
 from snake_trl.infra.files import write_json_atomic
 from snake_trl.infra.grid import RunSpec
-from snake_trl.infra.lock import LockHeld, RunLock
+from snake_trl.infra.lock import RunLock
 from snake_trl.infra.rundir import config_differences, finished_run, recorded_config, run_files
 from snake_trl.infra.status import (
     STARTED,

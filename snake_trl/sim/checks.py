@@ -6,19 +6,7 @@ from __future__ import annotations
 import math
 from numbers import Integral, Real
 
-
-class ConfigError(ValueError):
-    """A bad config value; the message names the key, the value and what is accepted."""
-
-
-class TrainingError(RuntimeError):
-    """Training cannot go on (a diverged update, an env that only faults); the message says
-    why, and the last good ``last.pt`` is kept."""
-
-
-class RunFinished(Exception):
-    """Nothing to do: a resume of a run that already finished at the budget asked for. The
-    command says so and exits 0, leaving the run as it is."""
+from snake_trl.errors import ConfigError
 
 
 def check(key: str, value, low=None, high=None, *, low_open=False, high_open=False, integer=False):

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import tomllib
 from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
+from snake_trl.errors import ConfigError
 from snake_trl.sim.actions import ACTION_MODES
-from snake_trl.sim.checks import ConfigError, check, check_numbers, check_range, check_shape
+from snake_trl.sim.checks import check, check_numbers, check_range, check_shape
 from snake_trl.sim.rewards import TERMS
 
 REWARD_TERMS = tuple(TERMS)
@@ -188,8 +193,6 @@ class SnakeConfig:
     @classmethod
     def from_preset(cls, name: str, **overrides) -> SnakeConfig:
         """The config of preset `name` (a file in ``envs/`` or a path), with `overrides`."""
-        from snake_trl.sim.presets import load_preset
-
         return cls(**{**load_preset(name), **overrides})
 
     @property
@@ -241,3 +244,56 @@ class SnakeConfig:
             if out[name] == default:
                 del out[name]
         return out
+
+
+def preset_folder():
+    """The folder of the presets: ``envs/`` beside the package, or ``snake_trl._presets`` in a
+    wheel."""
+    source = Path(__file__).resolve().parents[1] / "envs"
+    if (source / "paper.toml").is_file():
+        return source
+    return resources.files("snake_trl._presets")
+
+
+def preset_names() -> list[str]:
+    """The names of the presets shipped in ``envs/``."""
+    return sorted(p.name[:-5] for p in preset_folder().iterdir() if p.name.endswith(".toml"))
+
+
+def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
+    """The `SnakeEnv` keyword arguments of preset `name`, or of the TOML file at path `name`."""
+    if name in _chain:
+        loop = " -> ".join([*_chain, name])
+        raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
+    if isinstance(name, os.PathLike):
+        name = os.fspath(name)
+    if not isinstance(name, str):
+        where = f"preset {_chain[-1]!r}: base = " if _chain else "preset "
+        raise ValueError(f"{where}{name!r} is not a preset name or path")
+    path = Path(name)
+    if path.suffix == ".toml" and path.is_file():
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError as err:
+            raise ValueError(f"preset {name!r} is not text ({err.reason})") from None
+    else:
+        names = preset_names()
+        if name not in names:
+            raise ValueError(
+                f"preset {name!r} is not known; accepted: {', '.join(names)} "
+                "or a path to a .toml file"
+            )
+        text = preset_folder().joinpath(f"{name}.toml").read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"preset {name!r} is not valid TOML ({err})") from None
+    base = data.pop("base", None)
+    data.pop("description", None)
+    unknown = set(data) - set(SnakeConfig.__dataclass_fields__)
+    if unknown:
+        raise ValueError(
+            f"preset {name!r} has unknown keys {sorted(unknown)}; accepted: "
+            f"{', '.join(sorted(SnakeConfig.__dataclass_fields__))}"
+        )
+    return {**load_preset(base, (*_chain, name)), **data} if base else data

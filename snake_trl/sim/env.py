@@ -11,13 +11,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from snake_trl.errors import ConfigError
 from snake_trl.sim.actions import mode_table
 from snake_trl.sim.batch import SnakeBatch
-from snake_trl.sim.checks import ConfigError
-from snake_trl.sim.config import REWARD_TERMS, SnakeConfig
+from snake_trl.sim.config import REWARD_TERMS, SnakeConfig, load_preset
 from snake_trl.sim.keys import STEP_KEYS, key_table
-from snake_trl.sim.metrics import start_angles
-from snake_trl.sim.presets import load_preset
+from snake_trl.sim.starts import start_angles
 
 
 class SnakeEnv(EnvBase):

@@ -17,6 +17,7 @@ import numpy as np
 
 from snake_trl.sim.config import GRAVITY
 from snake_trl.sim.keys import GAIT_METRICS, SCORE_KEYS
+from snake_trl.sim.starts import RESET_NOISE
 
 
 def episode_metrics(
@@ -126,28 +127,6 @@ def summarize(results: list[dict]) -> dict:
     out = {k: float(np.mean([r[k] for r in results])) for k in keys}
     out["reach_rate"] = out.pop("reached")
     return out
-
-
-RESET_NOISE = 0.05
-"""The perturbation of every scored start (rad), as the issues and the report use."""
-
-
-def start_angles(generator, num_joints: int, reset_noise: float) -> np.ndarray:
-    """A perturbed start: each joint's angle uniform in [-reset_noise, reset_noise], drawn
-    from the torch `generator` (what every `SnakeEnv` reset with noise draws)."""
-    import torch
-
-    u = torch.rand(num_joints, generator=generator, dtype=torch.float64)
-    return ((2 * u - 1) * reset_noise).numpy()
-
-
-def perturbed_start(num_joints: int, reset_noise: float, seed: int) -> np.ndarray | None:
-    """The joint angles of ``SnakeEnv(seed=seed, reset_noise=reset_noise)``'s first reset."""
-    if reset_noise == 0:
-        return None
-    import torch
-
-    return start_angles(torch.Generator().manual_seed(int(seed)), num_joints, reset_noise)
 
 
 def summarize_starts(episodes: Sequence[dict]) -> dict:

@@ -15,20 +15,21 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from snake_trl.errors import ConfigError
 from snake_trl.infra.files import write_csv_atomic, write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import copy_run, read_eval
 from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.actions import ACTION_MODES
-from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
-from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
+from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.frontier import frontier_cot
-from snake_trl.studies.matched import configurations, gait_starts
+from snake_trl.studies.matched import configurations
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.plots import energy_frontier_figure, learning_curves
 from snake_trl.studies.records import baseline_episodes, reference_front
-from snake_trl.studies.scores import run_scores
+from snake_trl.studies.scores import gait_starts, run_scores
 from snake_trl.studies.stats import fmt_ci, mean_ci
 
 TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
@@ -83,7 +84,7 @@ def training_cost(runs: list[Path]) -> dict:
 def base_gait(run: Path, starts: int, cache: Path) -> dict | None:
     """The equation gait alone (zero correction) of a run in a mode that plays its config's
     whole gait (residual, smooth_residual), over the same starts: where its learning started.
-    Its episodes are cached in `cache` (`studies.matched.gait_starts`)."""
+    Its episodes are cached in `cache` (`studies.scores.gait_starts`)."""
     from snake_trl.train.checkpoints import load_checkpoint
 
     kwargs = load_checkpoint(run / "last.pt")["env_kwargs"]

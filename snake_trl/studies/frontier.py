@@ -27,18 +27,17 @@ trials, and the front then still fell by 3.3% in a band (the 200-trial window he
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_PARAMETERS
-from snake_trl.sim.metrics import RESET_NOISE, perturbed_start, summarize_starts
-from snake_trl.sim.single import SnakeCore
+from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.starts import RESET_NOISE
+from snake_trl.studies.scores import gait_starts
 
 SPACE = {"amplitude": (0.05, 1.0), "omega": (0.1, 2.0), "phase_offset": (0.05, 1.5)}
 """The serpenoid gaits the baseline search ranges over (``recipes/optimize_serpenoid.py``): A,
@@ -57,75 +56,6 @@ STOPPING_RULE = (
 NEAR = 0.05
 """A feasible trial is near the front when its cost of transport is within this fraction of
 the least of the front's gaits at least as fast: on 5 starts it could be on the front of more."""
-
-
-def hand_tuned_gait() -> dict:
-    """The hand-tuned equation controller's A, omega and phi: the paper preset's."""
-    from snake_trl.sim.presets import load_preset
-
-    config = SnakeConfig(**load_preset("paper"))
-    return {k: getattr(config, k) for k in GAIT_PARAMETERS}
-
-
-def play_serpenoid(
-    config: SnakeConfig, amplitude: float, omega: float, phase_offset: float, start=None
-) -> dict:
-    """One episode of the serpenoid from joint angles `start` (None: straight): its metrics, as
-    `snake_trl.sim.metrics.episode_metrics` defines them."""
-    from snake_trl.sim.metrics import episode_metrics
-
-    cfg = dataclasses.replace(config, action_mode="serpenoid")
-    core = SnakeCore(cfg)
-    action = np.array([amplitude, omega, phase_offset], dtype=np.float64)
-    try:
-        core.reset(start)
-        signed, absolute, progress = np.zeros(cfg.num_joints), 0.0, 0.0
-        while True:
-            out = core.step(action)
-            signed += out["joint_power"] * cfg.step_dt
-            absolute += float(out["joint_abs_power"].sum()) * cfg.step_dt
-            progress += out["progress_m"]
-            if out["terminated"] or out["truncated"]:
-                break
-    finally:
-        core.close()
-    return episode_metrics(
-        reached=bool(out["terminated"] and not out["physics_fault"]),
-        steps=round(float(out["sim_time_s"]) / cfg.control_dt),
-        dt=cfg.control_dt,
-        progress_m=progress,
-        joint_energy_j=signed,
-        abs_energy_j=absolute,
-        total_mass_kg=cfg.total_mass,
-        episode_return=math.nan,
-    )
-
-
-def score_serpenoid(
-    config: SnakeConfig,
-    amplitude: float,
-    omega: float,
-    phase_offset: float,
-    seeds: Iterable[int] = range(5),
-    reset_noise: float = RESET_NOISE,
-) -> dict:
-    """The gait over the perturbed starts `seeds`: `summarize_starts` of its episodes."""
-    return summarize_starts(
-        serpenoid_starts(config, amplitude, omega, phase_offset, seeds, reset_noise)
-    )
-
-
-def serpenoid_starts(
-    config: SnakeConfig,
-    amplitude: float,
-    omega: float,
-    phase_offset: float,
-    seeds: Iterable[int] = range(5),
-    reset_noise: float = RESET_NOISE,
-) -> list[dict]:
-    """The gait's episode from each of the perturbed starts `seeds` (`play_serpenoid`)."""
-    start = functools.partial(perturbed_start, config.num_joints, reset_noise)
-    return [play_serpenoid(config, amplitude, omega, phase_offset, start(k)) for k in seeds]
 
 
 def pareto_front(points: Sequence[dict], x: str = "speed_mps", y: str = "cost_of_transport"):
@@ -159,8 +89,6 @@ def choose_optimized(num_joints: int, rows: list[dict], top: int, cache) -> dict
     fastest, the one that reached from the most starts, then in the least mean time
     (``fastest``). Where the joint count has a speed-CoT frontier, its cheapest and its fastest
     gait inside `SPACE` are candidates too. Episodes are cached in `cache`."""
-    from snake_trl.studies.matched import gait_starts
-
     config = SnakeConfig.from_preset("paper", num_joints=num_joints)
     reached = [r for r in rows if r["reached"]]
     front = frontier_gaits(num_joints)
@@ -284,9 +212,9 @@ def search_converged(moves: Sequence[float]) -> bool:
 def frontier_data() -> dict:
     """``envs/serpenoid_frontier.json``: per joint count its search (space, rule, trials,
     whether the rule held, each round's move), its front and the trials near it."""
-    from snake_trl.sim.presets import _preset_folder
+    from snake_trl.sim.config import preset_folder
 
-    return json.loads(_preset_folder().joinpath("serpenoid_frontier.json").read_text())
+    return json.loads(preset_folder().joinpath("serpenoid_frontier.json").read_text())
 
 
 def _count(num_joints: int) -> dict:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl.infra.files import cached_json
-from snake_trl.sim.metrics import RESET_NOISE
+from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.scores import sha256
 
 OMEGAS = np.arange(0.05, 4.0, 0.01)

@@ -19,37 +19,37 @@ seeds where that is wider, since a bootstrap over 3 to 5 seeds understates their
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from snake_trl.infra.files import cached_json
+from snake_trl.errors import ConfigError
 from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import finished_seeds
-from snake_trl.sim.checks import ConfigError
-from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS, SHAPE_PARAMETERS
+from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import (
-    RESET_NOISE,
     SPEED_TOLERANCE,  # a seed this near a frontier's end takes that end
 )
-from snake_trl.studies.frontier import serpenoid_starts
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import baseline_episodes, reference_front
+from snake_trl.studies.scores import (
+    GAIT_KEYS,
+    gait_starts,
+    metric_array,
+    policy_starts,
+)
 from snake_trl.studies.stats import mean_ci
 from snake_trl.studies.wave import load_wave_frontier
 from snake_trl.train.evolution import EIGHT_GAINS
 
 SELECTION_STARTS = range(20)
 HELD_OUT_STARTS = range(1000, 1020)
-KEYS = ("reached", *GAIT_METRICS)
 BOOTSTRAP = 2000
 MIN_SEEDS = 5
 """A claim rests on at least 5 seeds; a configuration of fewer is shown but never chosen."""
-GAIT_KEYS = (*GAIT_PARAMETERS, *SHAPE_PARAMETERS)
 
 
 def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
@@ -91,59 +91,6 @@ def _settings(run: Path) -> dict:
     if isinstance(config.get("init"), dict) and "checkpoint" in config["init"]:
         config["init"] = str(Path(config["init"]["checkpoint"]).parent.parent)
     return {k: v for k, v in config.items() if k not in ("seed", "resume", "logger")}
-
-
-def _cached(path: Path, key: dict, compute: Callable[[], list[dict]]) -> list[dict]:
-    """The episodes (their `KEYS`) cached in `path` for `key` (`cached_json`)."""
-    return cached_json(path, key, lambda: [{k: e[k] for k in KEYS} for e in compute()], "episodes")
-
-
-def policy_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]:
-    """The run's final deterministic policy (``last.pt``) from each start in `seeds`, cached
-    by the checkpoint's SHA-256, the env id, the reset noise and the starts."""
-    from snake_trl.sim.gym_env import GYM_ID
-    from snake_trl.studies.scores import policy_episodes, sha256
-
-    checkpoint = Path(run) / "last.pt"
-    key = {
-        "sha256": sha256(checkpoint),
-        "env": GYM_ID,
-        "reset_noise": RESET_NOISE,
-        "starts": list(seeds),
-    }
-    name = f"{Path(run).parent.name}__{Path(run).name}__{seeds[0]}-{seeds[-1]}.json"
-    return _cached(Path(cache) / name, key, lambda: policy_episodes(checkpoint, seeds))
-
-
-def gait_starts(config, gait: dict, seeds: Sequence[int], cache: Path) -> list[dict]:
-    """The equation gait `gait` (A, omega, phi and optionally a wave shape) on the body of
-    `config` from each start in `seeds`, cached by the gait, the body and the starts."""
-    import dataclasses
-
-    from snake_trl.sim.gym_env import GYM_ID
-
-    shape = {k: tuple(gait.get(k, ())) for k in ("amplitude_shape", "phase_shape")}
-    shaped = dataclasses.replace(config, **shape)
-    body = {k: v for k, v in shaped.to_dict().items() if k not in ("action_mode", *GAIT_KEYS)}
-    key = {
-        "gait": {k: list(v) if isinstance(v, tuple) else v for k, v in {**gait, **shape}.items()},
-        "body": json.loads(json.dumps(body)),
-        "env": GYM_ID,
-        "reset_noise": RESET_NOISE,
-        "starts": list(seeds),
-    }
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    params = (gait["amplitude"], gait["omega"], gait["phase_offset"])
-    return _cached(
-        Path(cache) / f"gait__{digest}.json",
-        key,
-        lambda: serpenoid_starts(shaped, *params, seeds, RESET_NOISE),
-    )
-
-
-def metric_array(episodes: list[dict], key: str) -> np.ndarray:
-    """One metric over the starts, float (a miss's NaN time stays NaN)."""
-    return np.array([np.nan if e[key] is None else e[key] for e in episodes], dtype=float)
 
 
 def _mean(values: np.ndarray, axis: int = -1) -> np.ndarray:

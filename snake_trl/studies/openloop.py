@@ -23,9 +23,10 @@ from torch import nn
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.gym_env import GYM_ID
-from snake_trl.sim.metrics import RESET_NOISE, play_policy, rollouts
-from snake_trl.studies.matched import _cached, _interval, fmt, metric_array
-from snake_trl.studies.scores import sha256
+from snake_trl.sim.metrics import play_policy, rollouts
+from snake_trl.sim.starts import RESET_NOISE
+from snake_trl.studies.matched import _interval, fmt
+from snake_trl.studies.scores import cached_episodes, metric_array, sha256
 from snake_trl.train.checkpoints import load_checkpoint, load_policy
 
 HARMONICS = 3
@@ -136,7 +137,7 @@ def open_loop_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]
         env_kwargs = load_checkpoint(checkpoint)["env_kwargs"]
         return open_loop_episodes(load_policy(checkpoint), env_kwargs, FIT_STARTS, seeds)
 
-    return _cached(Path(cache) / name, key, play)
+    return cached_episodes(Path(cache) / name, key, play)
 
 
 def gain_table(summary: dict) -> str:

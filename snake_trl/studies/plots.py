@@ -19,21 +19,11 @@ import numpy as np
 from snake_trl.infra.files import save_figure
 from snake_trl.infra.rundir import read_scalar
 from snake_trl.sim.keys import GAIT_PARAMETERS
-from snake_trl.sim.metrics import RESET_NOISE
+from snake_trl.sim.starts import RESET_NOISE
+from snake_trl.studies.stats import binned
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-
-def binned(rows: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Mean value of `rows` (frames, value) in each frame bin; NaN where a bin is empty."""
-    index = np.digitize(rows[:, 0], edges[1:-1], right=True)
-    return np.array(
-        [
-            rows[index == b, 1].mean() if (index == b).any() else np.nan
-            for b in range(len(edges) - 1)
-        ]
-    )
 
 
 def curve_band(ax, run_dirs: Sequence[Path], metric: str, bins: int, goal: float | None = None):
@@ -262,7 +252,7 @@ def learning_curves(configs: dict[str, list[Path]], path: Path, bins: int = 20):
 def matched_speed_figure(summary: dict, fronts: dict, path: Path) -> None:
     """`snake_trl.studies.matched`'s configurations on the held-out starts, against both
     frontiers there, in speed and cost of transport."""
-    from snake_trl.studies.matched import metric_array
+    from snake_trl.studies.scores import metric_array
 
     fig, ax = plt.subplots(figsize=(7.5, 5))
     for name, style in (("serpenoid", "k.-"), ("wave", "b.--")):
@@ -293,7 +283,7 @@ def matched_speed_figure(summary: dict, fronts: dict, path: Path) -> None:
 def serpenoid_frontier_figure(data: dict, trials: Path, path: Path):
     """Per joint count of `data` (``envs/serpenoid_frontier.json``), every trial that always
     reached (``trials/trials_nXX.csv``), the front and the hand-tuned gait."""
-    from snake_trl.studies.frontier import hand_tuned_gait
+    from snake_trl.sim.presets import hand_tuned_gait
 
     hand_gait = tuple(hand_tuned_gait().values())
     counts = sorted(int(k) for k in data if k.isdigit())

@@ -21,12 +21,13 @@ from snake_trl.infra.rundir import finished_seeds, read_eval, read_scalar, run_s
 from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
-from snake_trl.sim.metrics import RESET_NOISE, summarize_starts
+from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.frontier import frontier_cot, load_frontier, load_near_frontier, pareto_front
 from snake_trl.studies.gaitfit import constant_returns, gait_fit, run_fit
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
-from snake_trl.studies.stats import mean_ci, proportion_ci
+from snake_trl.studies.stats import binned, mean_ci, proportion_ci
 from snake_trl.studies.wave import load_wave_frontier, wave_frontier_counts
 
 RETURN = "train/episode_return"
@@ -113,8 +114,6 @@ def late_rise(run: Path, late: float = LATE) -> float:
 
 def binned_return(run: Path, bins: int) -> np.ndarray:
     """The run's training return averaged in `bins` equal frame bins (NaN where one is empty)."""
-    from snake_trl.studies.plots import binned
-
     rows = read_scalar(run, RETURN)
     return binned(rows, np.linspace(0, rows[:, 0].max(), bins + 1))
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.sim.metrics import RESET_NOISE
+from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies import claims
 from snake_trl.studies.frontier import frontier_cot
 from snake_trl.studies.paper import (

@@ -8,13 +8,24 @@ intervals are then over seeds.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import json
+import math
 from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
-from snake_trl.infra.files import machine, read_json_object, write_json_atomic
-from snake_trl.sim.metrics import RESET_NOISE, play_policy
+import numpy as np
+
+from snake_trl.infra.files import cached_json, machine, read_json_object, write_json_atomic
+from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.gym_env import GYM_ID
+from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS, SHAPE_PARAMETERS
+from snake_trl.sim.metrics import episode_metrics, play_policy, summarize_starts
+from snake_trl.sim.single import SnakeCore
+from snake_trl.sim.starts import RESET_NOISE, perturbed_start
 
 
 def sha256(path: Path) -> str:
@@ -39,8 +50,6 @@ def run_scores(run: Path, cache: Path, starts: int, reset_noise: float = RESET_N
     the reset noise match; a cache of more starts serves fewer, and a cache of fewer is
     extended by the missing starts only. ``made_on`` lists the machines (`machine`) that played
     its episodes, so that one recomputed or extended elsewhere says so (`provenance_section`)."""
-    from snake_trl.sim.gym_env import GYM_ID
-
     run = Path(run)
     checkpoint = run / "last.pt"
     noise = "" if reset_noise == RESET_NOISE else f"_noise{reset_noise:g}"
@@ -104,3 +113,116 @@ def provenance_section(cache: Path, replay: Path) -> list[str]:
             "a cache played elsewhere is a new sample of that size, not the same result."
         )
     return [*lines, ""]
+
+
+def play_serpenoid(
+    config: SnakeConfig, amplitude: float, omega: float, phase_offset: float, start=None
+) -> dict:
+    """One episode of the serpenoid from joint angles `start` (None: straight): its metrics, as
+    `snake_trl.sim.metrics.episode_metrics` defines them."""
+    cfg = dataclasses.replace(config, action_mode="serpenoid")
+    core = SnakeCore(cfg)
+    action = np.array([amplitude, omega, phase_offset], dtype=np.float64)
+    try:
+        core.reset(start)
+        signed, absolute, progress = np.zeros(cfg.num_joints), 0.0, 0.0
+        while True:
+            out = core.step(action)
+            signed += out["joint_power"] * cfg.step_dt
+            absolute += float(out["joint_abs_power"].sum()) * cfg.step_dt
+            progress += out["progress_m"]
+            if out["terminated"] or out["truncated"]:
+                break
+    finally:
+        core.close()
+    return episode_metrics(
+        reached=bool(out["terminated"] and not out["physics_fault"]),
+        steps=round(float(out["sim_time_s"]) / cfg.control_dt),
+        dt=cfg.control_dt,
+        progress_m=progress,
+        joint_energy_j=signed,
+        abs_energy_j=absolute,
+        total_mass_kg=cfg.total_mass,
+        episode_return=math.nan,
+    )
+
+
+def score_serpenoid(
+    config: SnakeConfig,
+    amplitude: float,
+    omega: float,
+    phase_offset: float,
+    seeds: Iterable[int] = range(5),
+    reset_noise: float = RESET_NOISE,
+) -> dict:
+    """The gait over the perturbed starts `seeds`: `summarize_starts` of its episodes."""
+    return summarize_starts(
+        serpenoid_starts(config, amplitude, omega, phase_offset, seeds, reset_noise)
+    )
+
+
+def serpenoid_starts(
+    config: SnakeConfig,
+    amplitude: float,
+    omega: float,
+    phase_offset: float,
+    seeds: Iterable[int] = range(5),
+    reset_noise: float = RESET_NOISE,
+) -> list[dict]:
+    """The gait's episode from each of the perturbed starts `seeds` (`play_serpenoid`)."""
+    start = functools.partial(perturbed_start, config.num_joints, reset_noise)
+    return [play_serpenoid(config, amplitude, omega, phase_offset, start(k)) for k in seeds]
+
+
+EPISODE_KEYS = ("reached", *GAIT_METRICS)
+"""What a cached episode keeps."""
+GAIT_KEYS = (*GAIT_PARAMETERS, *SHAPE_PARAMETERS)
+"""What names an equation gait: the serpenoid's parameters and the wave's shape."""
+
+
+def cached_episodes(path: Path, key: dict, compute: Callable[[], list[dict]]) -> list[dict]:
+    """The episodes (their `EPISODE_KEYS`) cached in `path` for `key` (`cached_json`)."""
+    return cached_json(
+        path, key, lambda: [{k: e[k] for k in EPISODE_KEYS} for e in compute()], "episodes"
+    )
+
+
+def policy_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]:
+    """The run's final deterministic policy (``last.pt``) from each start in `seeds`, cached
+    by the checkpoint's SHA-256, the env id, the reset noise and the starts."""
+    checkpoint = Path(run) / "last.pt"
+    key = {
+        "sha256": sha256(checkpoint),
+        "env": GYM_ID,
+        "reset_noise": RESET_NOISE,
+        "starts": list(seeds),
+    }
+    name = f"{Path(run).parent.name}__{Path(run).name}__{seeds[0]}-{seeds[-1]}.json"
+    return cached_episodes(Path(cache) / name, key, lambda: policy_episodes(checkpoint, seeds))
+
+
+def gait_starts(config, gait: dict, seeds: Sequence[int], cache: Path) -> list[dict]:
+    """The equation gait `gait` (A, omega, phi and optionally a wave shape) on the body of
+    `config` from each start in `seeds`, cached by the gait, the body and the starts."""
+    shape = {k: tuple(gait.get(k, ())) for k in ("amplitude_shape", "phase_shape")}
+    shaped = dataclasses.replace(config, **shape)
+    body = {k: v for k, v in shaped.to_dict().items() if k not in ("action_mode", *GAIT_KEYS)}
+    key = {
+        "gait": {k: list(v) if isinstance(v, tuple) else v for k, v in {**gait, **shape}.items()},
+        "body": json.loads(json.dumps(body)),
+        "env": GYM_ID,
+        "reset_noise": RESET_NOISE,
+        "starts": list(seeds),
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    params = (gait["amplitude"], gait["omega"], gait["phase_offset"])
+    return cached_episodes(
+        Path(cache) / f"gait__{digest}.json",
+        key,
+        lambda: serpenoid_starts(shaped, *params, seeds, RESET_NOISE),
+    )
+
+
+def metric_array(episodes: list[dict], key: str) -> np.ndarray:
+    """One metric over the starts, float (a miss's NaN time stays NaN)."""
+    return np.array([np.nan if e[key] is None else e[key] for e in episodes], dtype=float)

@@ -187,3 +187,14 @@ def linear_trend(x, y, confidence: float = 0.95) -> dict:
         "p": float(fit.pvalue),
         "n": n,
     }
+
+
+def binned(rows: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean value of `rows` (frames, value) in each frame bin; NaN where a bin is empty."""
+    index = np.digitize(rows[:, 0], edges[1:-1], right=True)
+    return np.array(
+        [
+            rows[index == b, 1].mean() if (index == b).any() else np.nan
+            for b in range(len(edges) - 1)
+        ]
+    )

@@ -31,8 +31,9 @@ import numpy as np
 
 from snake_trl.infra.files import append_journal, read_journal
 from snake_trl.sim.config import SnakeConfig
-from snake_trl.sim.metrics import RESET_NOISE, SPEED_TOLERANCE
-from snake_trl.studies.frontier import score_serpenoid
+from snake_trl.sim.metrics import SPEED_TOLERANCE
+from snake_trl.sim.starts import RESET_NOISE
+from snake_trl.studies.scores import score_serpenoid
 
 SPACE = {
     "amplitude": (0.05, 1.0),
@@ -69,7 +70,7 @@ def score_wave(
     config: SnakeConfig, gait: dict, seeds: Iterable[int], reset_noise: float = RESET_NOISE
 ) -> dict:
     """The wave gait `gait` (`wave_gait`'s keys) on the body of `config` over the perturbed
-    starts `seeds` (`snake_trl.studies.frontier.score_serpenoid`)."""
+    starts `seeds` (`snake_trl.studies.scores.score_serpenoid`)."""
     shaped = dataclasses.replace(
         config,
         amplitude_shape=tuple(gait["amplitude_shape"]),
@@ -185,9 +186,9 @@ def search_speed(
 
 
 def _wave_data(path=None) -> dict:
-    from snake_trl.sim.presets import _preset_folder
+    from snake_trl.sim.config import preset_folder
 
-    source = Path(path) if path else _preset_folder().joinpath("wave_frontier.json")
+    source = Path(path) if path else preset_folder().joinpath("wave_frontier.json")
     return json.loads(source.read_text())
 
 

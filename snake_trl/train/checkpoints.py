@@ -11,8 +11,8 @@ import torch
 from tensordict.nn import InteractionType
 from torchrl.modules import ProbabilisticActor
 
+from snake_trl.errors import ConfigError
 from snake_trl.infra.files import write_bytes_atomic
-from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.train.models import (
@@ -191,6 +191,20 @@ def actor_noise(ckpt: dict) -> str:
     exploration = config.get("exploration")
     noise = exploration.get("noise") if isinstance(exploration, dict) else None
     return "gsde" if noise == "gsde" else "white"
+
+
+ACTOR_NOISES = {"gsde": "gsde", "white": "white or colored"}
+"""The noises each actor `actor_noise` tells apart explores with: gSDE's has a scale network."""
+
+
+def check_same_actor(checkpoint: dict, cfg) -> None:
+    """A resumed run may change white noise for colored (one actor), not either for gSDE."""
+    built, asked = actor_noise(checkpoint), cfg.exploration.noise
+    if built != ("gsde" if asked == "gsde" else "white"):
+        raise ConfigError(
+            f"resume={cfg.resume!r} was trained with an actor for {ACTOR_NOISES[built]} noise, "
+            f"which does not fit exploration.noise={asked!r}; accepted: {ACTOR_NOISES[built]}"
+        )
 
 
 def _check_same_shapes(saved: dict, now: dict, path: str):

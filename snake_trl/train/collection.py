@@ -17,7 +17,7 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from snake_trl.sim.checks import ConfigError
+from snake_trl.errors import ConfigError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.metrics import control_steps, episode_metrics, reached_target

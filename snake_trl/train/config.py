@@ -22,7 +22,8 @@ import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from snake_trl.sim.checks import ConfigError, check, counts, positive
+from snake_trl.errors import ConfigError
+from snake_trl.sim.checks import check, counts, positive
 from snake_trl.train.help import config_help
 
 MAX_SEED = 2**32 - 1

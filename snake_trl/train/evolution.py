@@ -162,7 +162,8 @@ def policy_score(
     given parameters on ``SnakeEnv(**env_kwargs)`` from each of `starts`, summarized over
     them."""
     from snake_trl.sim.config import SnakeConfig
-    from snake_trl.sim.metrics import RESET_NOISE, play_policy, summarize_starts
+    from snake_trl.sim.metrics import play_policy, summarize_starts
+    from snake_trl.sim.starts import RESET_NOISE
     from snake_trl.train.models import make_feedback_policy
 
     cfg = SnakeConfig(**env_kwargs)

@@ -16,15 +16,16 @@ from dataclasses import dataclass
 import torch
 import tqdm
 
+from snake_trl.errors import ConfigError, RunFinished, TrainingError
 from snake_trl.infra.files import write_json_atomic
 from snake_trl.infra.rundir import finished_run, recorded_config
-from snake_trl.sim.checks import ConfigError, RunFinished, TrainingError
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.keys import EPISODE_KEYS
 from snake_trl.sim.metrics import evaluate, summarize
 from snake_trl.train.checkpoints import (
     _check_same_shapes,
+    check_same_actor,
     load_weights,
 )
 from snake_trl.train.collection import (
@@ -112,6 +113,7 @@ class Trainer:
                     "(an older checkpoint); load_policy still reads it"
                 )
             _check_same_shapes(checkpoint["env_kwargs"], snake.to_dict(), cfg.resume)
+            check_same_actor(checkpoint, cfg)
             for name, model in models.items():
                 load_weights(model, checkpoint[name], cfg.resume, name)
             missing = sorted(set(state) - set(checkpoint["state"]))

@@ -9,8 +9,8 @@ from tensordict.nn import AddStateIndependentNormalScale, InteractionType, Tenso
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from snake_trl.errors import ConfigError
 from snake_trl.sim.actions import body_coordinates, wave_shape
-from snake_trl.sim.checks import ConfigError
 from snake_trl.sim.config import BASE_OBSERVATION, SnakeConfig
 from snake_trl.train.exploration import FEATURES_KEY, GSDEActorNet
 

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import torch
 
-from snake_trl.sim.checks import ConfigError, check
+from snake_trl.errors import ConfigError
+from snake_trl.sim.checks import check
 from snake_trl.sim.config import GRAVITY, SnakeConfig
 
 OBJECTIVES: dict[str, type | None] = {"paper": None}

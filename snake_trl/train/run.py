@@ -12,10 +12,10 @@ from pathlib import Path
 
 from torchrl.record.loggers import CSVLogger, get_logger
 
+from snake_trl.errors import ConfigError, LockHeld, TrainingError
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
-from snake_trl.infra.lock import LockHeld, RunLock
+from snake_trl.infra.lock import RunLock
 from snake_trl.infra.rundir import UNSET, config_differences, config_leaves, read_eval, run_files
-from snake_trl.sim.checks import ConfigError, TrainingError
 from snake_trl.train.checkpoints import FORMAT, load_checkpoint, save_atomic
 from snake_trl.train.config import parse_config, to_dict
 
@@ -118,8 +118,16 @@ class Run:
             self.logger.log_scalar(name, float(value), step=step)
 
     def save(self, name: str, state: dict):
-        held = [self.lock.path] + [self.dir / "config.json"] * (self._extends is None)
+        held = [self.dir / "config.json"] * (self._extends is None)
         lost = [f.name for f in held if not f.is_file()]
+        if not self.lock.held():  # deleted, or taken by another process since
+            holder = self.lock.holder()
+            lost.insert(
+                0,
+                self.lock.path.name
+                if holder is None
+                else f"{self.lock.path.name} (now held by {self.lock.describe(holder)})",
+            )
         if lost:  # the directory was deleted or emptied under the run
             raise TrainingError(
                 f"the run directory {self.dir} lost its {' and '.join(lost)} while the run "
