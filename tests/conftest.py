@@ -46,10 +46,17 @@ def play(env, actions):
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def script_path(script) -> Path:
+    """``recipes/<script>``, or the repository's own path where `script` names a folder
+    (``experiments/policy_lag.py``)."""
+    return ROOT / script if "/" in str(script) else ROOT / "recipes" / script
+
+
 def run_script(script, *args, check=True):
-    """Run ``recipes/<script>`` in a subprocess from the repository root."""
+    """Run ``recipes/<script>`` (or `script_path`'s other scripts) in a subprocess from the
+    repository root."""
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / script), *args],
+        [sys.executable, str(script_path(script)), *args],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -76,7 +83,7 @@ def run_in_process(script, *args):
     name = f"_recipe_{Path(script).stem}"
     module = sys.modules.get(name)
     if module is None:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "recipes" / script)
+        spec = importlib.util.spec_from_file_location(name, script_path(script))
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module  # before it runs: its dataclasses look their module up
         spec.loader.exec_module(module)

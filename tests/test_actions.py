@@ -189,7 +189,7 @@ def test_a_residual_policy_replays_from_its_checkpoint(tmp_path):
 def test_action_smoothing_measures_filtered_noise_below_the_jerky_one(tmp_path):
     out = tmp_path / "smoothing.csv"
     run_script(
-        "action_smoothing.py",
+        "experiments/action_smoothing.py",
         *("--mode", "residual", "--noise", "0.05", "--taus", "1.0"),
         *("--snakes", "1", "--steps", "60", "--out", str(out)),
     )
@@ -205,6 +205,11 @@ def test_action_smoothing_measures_filtered_noise_below_the_jerky_one(tmp_path):
 
 def test_action_smoothing_refuses_a_negative_noise_by_name(tmp_path):
     proc = run_script(
-        "action_smoothing.py", "--noise", "-0.1", "--out", str(tmp_path / "x.csv"), check=False
+        "experiments/action_smoothing.py",
+        "--noise",
+        "-0.1",
+        "--out",
+        str(tmp_path / "x.csv"),
+        check=False,
     )
     assert proc.returncode == 2 and "--noise -0.1" in proc.stderr and "noise >= 0" in proc.stderr

@@ -123,7 +123,11 @@ def test_the_circle_check_sees_an_import_inside_a_function(tmp_path):
 def test_every_module_and_recipe_stays_small():
     long = [
         f"{path.relative_to(ROOT)}: {n} lines"
-        for folder, limit in ((PACKAGE, MAX_MODULE_LINES), (ROOT / "recipes", MAX_RECIPE_LINES))
+        for folder, limit in (
+            (PACKAGE, MAX_MODULE_LINES),
+            (ROOT / "recipes", MAX_RECIPE_LINES),
+            (ROOT / "experiments", MAX_RECIPE_LINES),
+        )
         for path in sorted(folder.rglob("*.py"))
         if (n := len(path.read_text().splitlines())) > limit
     ]

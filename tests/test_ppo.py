@@ -20,8 +20,9 @@ from snake_trl.sim.keys import EPISODE_KEYS
 from snake_trl.train.checkpoints import load_checkpoint, load_env, load_policy
 from snake_trl.train.models import make_models
 
-TINY = [
+TINY = [  # one worker: the collector in the test process, where workers are not the subject
     "env.preset=paper",
+    "env.num_workers=1",
     "env.overrides.num_joints=5",
     "env.overrides.max_episode_steps=30",
     "collector.frames_per_batch=128",
@@ -578,7 +579,7 @@ def test_optim_compile_compiles_the_minibatch_step_that_every_minibatch_runs(
 def test_the_policy_lag_study_compares_seeds_and_refuses_too_few_runs(tmp_path):
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("_lag", ROOT / "recipes" / "policy_lag.py")
+    spec = importlib.util.spec_from_file_location("_lag", ROOT / "experiments" / "policy_lag.py")
     lag = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(lag)
     keys = lag.METRICS
@@ -604,7 +605,7 @@ def test_the_policy_lag_study_compares_seeds_and_refuses_too_few_runs(tmp_path):
     assert text.startswith("# Policy lag: TRPO collecting during its update")
     assert "| speed (m/s) | 10.000 [7.516, 12.484] | 13.000 [" in text and "| False |" in text
     (tmp_path / "lag0").mkdir()
-    proc = run_in_process("policy_lag.py", "--out", str(tmp_path))
+    proc = run_in_process("experiments/policy_lag.py", "--out", str(tmp_path))
     assert proc.returncode == 2
     assert "finished runs lag0: 0, lag1: 0; accepted: at least 2 of each lag" in proc.stderr
 

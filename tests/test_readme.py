@@ -7,13 +7,18 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 @pytest.mark.slow
-def test_readme_python_snippet_runs():
-    (block,) = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+def test_readme_python_snippets_run(capsys):
+    example, replay = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     namespace = {}
-    exec(compile(block, str(README), "exec"), namespace)
+    exec(compile(example, str(README), "exec"), namespace)
     namespace["batched"].close(raise_if_closed=False)
     assert namespace["rollout"]["next", "joint_abs_power"].shape == (100, 17)
-    assert namespace["metrics"][0]["reached"], "the hand-tuned paper gait reaches the target"
+    assert namespace["metrics"]["reached"], "the hand-tuned paper gait reaches the target"
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0] == "torch.Size([100, 17])" and " s, CoT 0." in printed[1], printed
+    namespace = {}
+    exec(compile(replay, str(README), "exec"), namespace)
+    assert namespace["metrics"]["reached"], "the committed gait reaches from a held-out start"
 
 
 def test_every_guarantee_names_tests_that_exist():

@@ -147,8 +147,9 @@ def test_trpo_step_with_no_signal_fails_and_changes_nothing():
     assert math.isfinite(info["kl"])
 
 
-TINY = [
+TINY = [  # one worker: the collector in the test process, where workers are not the subject
     "env.preset=paper",
+    "env.num_workers=1",
     "env.overrides.num_joints=5",
     "env.overrides.max_episode_steps=30",
     "collector.frames_per_batch=128",

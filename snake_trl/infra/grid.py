@@ -34,14 +34,16 @@ class RunSpec:
         return [*args, *self.args, f"logger.run_dir={run_dir}", "logger.progress_bar=false"]
 
 
+TRAINING_RECIPES = ("ppo_snake", "trpo_snake")
+"""The recipes a sweep runs: those whose settings are config groups (a ``Config`` dataclass)."""
+
+
 def check_sweep_args(folder: Path, recipes: Sequence[str], overrides: Sequence[str], joints: bool):
-    """A `ValueError` for `recipes` that are not training recipes of `folder` (those that
-    define a ``Config``), or `overrides` of what the sweep sets for each run itself (its seed,
-    preset, directory and resume, and the joint count where `joints` are swept): such an
-    override would win over the sweep's own, so that a ``__s0`` run trained seed 5."""
-    training = sorted(
-        p.stem for p in Path(folder).glob("*.py") if "\nclass Config(" in p.read_text()
-    )
+    """A `ValueError` for `recipes` that are not `TRAINING_RECIPES` of `folder`, or
+    `overrides` of what the sweep sets for each run itself (its seed, preset, directory and
+    resume, and the joint count where `joints` are swept): such an override would win over
+    the sweep's own, so that a ``__s0`` run trained seed 5."""
+    training = [r for r in TRAINING_RECIPES if (Path(folder) / f"{r}.py").is_file()]
     missing = [r for r in recipes if r not in training]
     if missing:
         raise ValueError(

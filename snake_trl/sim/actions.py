@@ -255,7 +255,7 @@ class SmoothResidual(Residual):
     parameters (time constant ``parameter_smoothing_s``, starting each episode at zero): the
     action is the correction the joints move toward. A policy's exploration noise, new every
     control step, then reaches the joints as a slow wander, not a jerk
-    (``recipes/action_smoothing.py --mode residual`` measures what that saves). The correction
+    (``experiments/action_smoothing.py --mode residual`` measures what that saves). The correction
     is not observed: the observed joint angles less the wave give it."""
 
     name = "smooth_residual"

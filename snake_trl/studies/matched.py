@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from snake_trl.errors import ConfigError
+from snake_trl.infra.grid import TRAINING_RECIPES
 from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import finished_seeds
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
@@ -67,10 +68,6 @@ def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
                 "accepted: one configuration per sweep directory and preset"
             )
     return out
-
-
-TRAINING_RECIPES = ("ppo_snake", "trpo_snake")
-"""The recipes whose run configs are their ``Config`` dataclass, as `_settings` reads them."""
 
 
 def _settings(run: Path) -> dict:

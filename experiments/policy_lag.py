@@ -4,7 +4,7 @@
         --seeds 0-2 env.num_workers=2
     python recipes/sweep.py --out artifacts/studies/policy_lag/lag1 --recipes ppo_snake \\
         --seeds 0-2 env.num_workers=2 collector.policy_lag=1
-    python recipes/policy_lag.py --out artifacts/studies/policy_lag
+    python experiments/policy_lag.py --out artifacts/studies/policy_lag
 
 The same with ``--recipes trpo_snake`` into ``artifacts/studies/policy_lag_trpo`` asks it of TRPO.
 
@@ -68,7 +68,7 @@ def readme(summary: dict, command: str) -> str:
         "synchronous recipe",
         "",
         f"Made by `{command}` from the sweeps in `lag0/` and `lag1/` (their commands are in "
-        "`recipes/policy_lag.py`). Seeds: "
+        "`experiments/policy_lag.py`). Seeds: "
         + ", ".join(f"{ARMS[a]}: {seeds[a]}" for a in ARMS)
         + f". Gait metrics: each final policy's mean over {summary['starts']} perturbed starts.",
         "",
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "metrics": compare(arms),
     }
-    command = f"python recipes/policy_lag.py --out {args.out} --starts {args.starts}"
+    command = f"python experiments/policy_lag.py --out {args.out} --starts {args.starts}"
     write_json_atomic(summary, args.out / "summary.json")
     reward_curves({ARMS[a]: runs[a] for a in ARMS}, args.out / "curves.png", goal=None)
     write_text_atomic(readme(summary, command), args.out / "README.md")

@@ -1,7 +1,7 @@
 """What jumpy actions cost: random actions under each smoothing time constant.
 
-    python recipes/action_smoothing.py --out artifacts/energy_saving/smoothing.csv
-    python recipes/action_smoothing.py --mode residual --noise 0.03 \
+    python experiments/action_smoothing.py --out artifacts/energy_saving/smoothing.csv
+    python experiments/action_smoothing.py --mode residual --noise 0.03 \
         --out artifacts/energy_saving/smoothing_residual.csv
 
 An untrained policy's actions are close to random. Here every snake draws a new action every

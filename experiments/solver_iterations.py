@@ -1,6 +1,6 @@
 """Is fewer-iteration physics the same physics? Serpenoid gaits under 50, 20 and 10 iterations.
 
-    python recipes/solver_iterations.py --jobs 2
+    python experiments/solver_iterations.py --jobs 2
 
 PyBullet's constraint solver runs 50 iterations a physics step by default, and that is most of
 the cost of a step. This scores a grid of 32 serpenoid gaits (A in {0.1, 0.2, 0.3, 0.5} rad,

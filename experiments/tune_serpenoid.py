@@ -4,7 +4,7 @@ The paper's equation controller crawls 10 m in about 33 s (about 0.30 m/s). This
 serpenoid on the 17-joint body for every (A, omega, phi) and ranks them by how close their time
 to target comes to 33 s; `envs/paper.toml` holds the chosen values.
 
-    python recipes/tune_serpenoid.py            # writes artifacts/serpenoid/tuning.csv
+    python experiments/tune_serpenoid.py            # writes artifacts/serpenoid/tuning.csv
 """
 
 from __future__ import annotations
