@@ -65,7 +65,7 @@ def make_models(
         in_keys=["loc", "scale"],
         distribution_class=TanhNormal,
         distribution_kwargs={"low": low, "high": high, "tanh_loc": False},
-        return_log_prob=True,
+        return_log_prob=interaction != InteractionType.DETERMINISTIC,  # a replay needs none
         default_interaction_type=interaction,
     )
     critic = ValueOperator(
