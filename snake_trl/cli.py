@@ -109,9 +109,16 @@ def run_recipe(main, argv: list[str]) -> int:
     cannot be read or written (a full disk, a path that is a file) with 1, each with a
     one-line message. Ctrl-C (or SIGINT) that the
     recipe did not handle itself stops its worker processes and exits with 130 at once, with
-    no traceback."""
+    no traceback.
+
+    Every command computes on one thread a process (``OMP_NUM_THREADS``, unless set): its work
+    is parallel over processes (collector workers, scoring pools), and a small network's layer
+    on threads that wait for a busy core takes milliseconds."""
     from snake_trl.errors import ConfigError, RunFinished, TrainingError
 
+    threads = os.environ.setdefault("OMP_NUM_THREADS", "1")  # torch reads it as it loads
+    if "torch" in sys.modules and threads.isdigit() and int(threads) > 0:
+        sys.modules["torch"].set_num_threads(int(threads))
     try:
         return main(argv) or 0
     except RunFinished as done:

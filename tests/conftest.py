@@ -1,11 +1,19 @@
+import os
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-import torch
+# one thread per process, as the commands compute (`snake_trl.cli.run_recipe`): the tests' small
+# networks gain nothing from a second thread, and on a busy machine threads that wait for a core
+# make each call of a 64-unit layer take milliseconds; subprocesses inherit it
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from snake_trl import SnakeEnv
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from snake_trl import SnakeEnv  # noqa: E402
+
+torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 
 @pytest.fixture

@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -190,3 +191,18 @@ def test_report_asked_for_starts_its_baselines_lack_says_what_it_found():
     )
     assert proc.returncode == 2
     assert "played from --starts 2 starts (it has one for 20 starts)" in proc.stderr
+
+
+def test_every_command_computes_on_one_thread_unless_told(monkeypatch):
+    import torch
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    torch.set_num_threads(2)
+    try:
+        cli.run_recipe(lambda argv: None, [])
+        assert (os.environ["OMP_NUM_THREADS"], torch.get_num_threads()) == ("1", 1)
+        monkeypatch.setenv("OMP_NUM_THREADS", "2")
+        cli.run_recipe(lambda argv: None, [])
+        assert torch.get_num_threads() == 2, "a thread count the user set is kept"
+    finally:
+        torch.set_num_threads(1)
