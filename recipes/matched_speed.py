@@ -35,12 +35,12 @@ from snake_trl.studies.matched import (
     START_SETS,
     compare,
     configurations,
-    fmt,
-    policy_starts,
     references,
     table,
 )
 from snake_trl.studies.plots import matched_speed_figure
+from snake_trl.studies.scores import policy_starts
+from snake_trl.studies.stats import fmt_ci
 from snake_trl.studies.wave import load_wave_frontier
 
 
@@ -130,7 +130,7 @@ def main(argv):
     text = table(summary)
     if args.against is not None:
         rows = [
-            f"| {name} | {fmt(both['held_out']['over_start'])} |"
+            f"| {name} | {fmt_ci(both['held_out']['over_start'], 3)} |"
             for name, both in summary["configurations"].items()
             if "over_start" in both["held_out"]
         ]

@@ -39,8 +39,8 @@ def test_the_readme_quotes_the_committed_results():
     import json
 
     from snake_trl.studies.frontier import frontier_cot, load_near_frontier
-    from snake_trl.studies.matched import fmt
     from snake_trl.studies.records import baseline_episodes, rescored_front
+    from snake_trl.studies.stats import fmt_ci
 
     text = README.read_text()
     results = text[text.index("## Results") : text.index("## Use it")]
@@ -54,20 +54,20 @@ def test_the_readme_quotes_the_committed_results():
     seeds = json.loads((README.parent / "artifacts/report/held_out.json").read_text())
     quoted = [
         f"{hand['time_to_target_s']:.2f} s",
-        fmt(seeds["PPO"]["time_to_target_s"], 2),
-        fmt(seeds["PPO"]["mean_abs_power_w"], 1),
-        *(fmt(seeds["PPO"][k], 3) for k in ("time_ratio", "power_ratio")),
-        *(fmt(seeds[a]["cot_ratio_serpenoid"], 2) for a in ("PPO", "TRPO")),
-        *(fmt(held_out[k], 2) for k in ("time_to_target_s", "mean_abs_power_w")),
-        *(fmt(held_out[k], 3) for k in ("time_ratio", "power_ratio", "cot_ratio_serpenoid")),
+        fmt_ci(seeds["PPO"]["time_to_target_s"], 2),
+        fmt_ci(seeds["PPO"]["mean_abs_power_w"], 1),
+        *(fmt_ci(seeds["PPO"][k], 3) for k in ("time_ratio", "power_ratio")),
+        *(fmt_ci(seeds[a]["cot_ratio_serpenoid"], 2) for a in ("PPO", "TRPO")),
+        *(fmt_ci(held_out[k], 2) for k in ("time_to_target_s", "mean_abs_power_w")),
+        *(fmt_ci(held_out[k], 3) for k in ("time_ratio", "power_ratio", "cot_ratio_serpenoid")),
         *(f"{frontier_cot(v, front):.3f}" for v in (0.30, 0.35, 0.50)),
         f"keep {len(front)} of its {len(searched)} gaits",
     ]
     deep = json.loads((README.parent / "artifacts/deep_rl/residual/summary.json").read_text())
     for name in ("pink", "es_plus_net_kept"):
         held = deep["configurations"][f"{name}/ppo_snake__wave_residual_v035"]["held_out"]
-        quoted.append(fmt(held["cot_ratio_wave"], 3))
-    quoted.append(fmt(held["over_start"], 3))
+        quoted.append(fmt_ci(held["cot_ratio_wave"], 3))
+    quoted.append(fmt_ci(held["over_start"], 3))
     flowed = " ".join(results.split())  # a number may wrap at the line's end
     for number in quoted:
         assert number in flowed, number

@@ -42,7 +42,7 @@ from snake_trl.studies.scores import (
     metric_array,
     policy_starts,
 )
-from snake_trl.studies.stats import mean_ci
+from snake_trl.studies.stats import fmt_ci, mean_ci
 from snake_trl.studies.wave import load_wave_frontier
 from snake_trl.train.evolution import EIGHT_GAINS
 
@@ -218,12 +218,6 @@ def _interval(values: np.ndarray, per_seed: np.ndarray | None = None) -> dict:
     return {"mean": float(values[0]), "low": float(low), "high": float(high)}
 
 
-def fmt(ci: dict, digits: int = 3) -> str:
-    if not math.isfinite(ci["mean"]):
-        return "–"
-    return f"{ci['mean']:.{digits}f} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]"
-
-
 TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
 
 
@@ -329,13 +323,17 @@ def table(summary: dict) -> str:
     ]
     for name, both in summary["configurations"].items():
         s = both["held_out"]
-        cells = [fmt(s["speed_mps"]), fmt(s["cost_of_transport"])]
+        cells = [fmt_ci(s["speed_mps"], 3), fmt_ci(s["cost_of_transport"], 3)]
         for front in ("serpenoid", "wave"):
             ratio = s[f"cot_ratio_{front}"]
             notes = [f"{ratio['outside']} outside its speeds"] * bool(ratio["outside"])
             notes += [f"{ratio['at_end']} at its end point, within 3%"] * bool(ratio["at_end"])
             note = f" ({'; '.join(notes)})" if notes else ""
-            cells.append(fmt(ratio) + note)
-        cells += [fmt(s["time_ratio"]), fmt(s["power_ratio"]), "yes" if meets(s) else "no"]
+            cells.append(fmt_ci(ratio, 3) + note)
+        cells += [
+            fmt_ci(s["time_ratio"], 3),
+            fmt_ci(s["power_ratio"], 3),
+            "yes" if meets(s) else "no",
+        ]
         lines.append(f"| {name} | {s['seeds']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

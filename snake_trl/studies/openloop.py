@@ -25,8 +25,9 @@ from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.gym_env import GYM_ID
 from snake_trl.sim.metrics import play_policy, rollouts
 from snake_trl.sim.starts import RESET_NOISE
-from snake_trl.studies.matched import _interval, fmt
+from snake_trl.studies.matched import _interval
 from snake_trl.studies.scores import cached_episodes, metric_array, sha256
+from snake_trl.studies.stats import fmt_ci
 from snake_trl.train.checkpoints import load_checkpoint, load_policy
 
 HARMONICS = 3
@@ -157,6 +158,6 @@ def gain_table(summary: dict) -> str:
     for name, both in summary["configurations"].items():
         s = both["held_out"]
         if "paired_cot_ratio" in s:
-            ratio = fmt(s["open_loop"]["cot_ratio_wave"])
-            lines.append(f"| {name} | {ratio} | {fmt(s['paired_cot_ratio'])} |")
+            ratio = fmt_ci(s["open_loop"]["cot_ratio_wave"], 3)
+            lines.append(f"| {name} | {ratio} | {fmt_ci(s['paired_cot_ratio'], 3)} |")
     return "\n".join(lines) + "\n"

@@ -51,13 +51,14 @@ def fmt_ci(ci: dict, digits: int = 2, positive: bool = False, unit: str = "") ->
 
     With ``positive`` (a quantity that cannot be negative: a time, a power, a cost of transport),
     an interval reaching below 0 says only that n is too small, and is shown as such."""
-    if ci["n"] == 0 or math.isnan(ci["mean"]):
+    n = ci.get("n", "?")  # a bootstrap interval (`snake_trl.studies.matched`) keeps no n
+    if n == 0 or not math.isfinite(ci["mean"]):
         return "–"
     mean = f"{ci['mean']:.{digits}f}"
     if math.isnan(ci["low"]):
-        return f"{mean}{unit} (n={ci['n']})"
+        return f"{mean}{unit} (n={n})"
     if positive and ci["low"] < 0:
-        return f"{mean}{unit} (n={ci['n']}, too few for an interval)"
+        return f"{mean}{unit} (n={n}, too few for an interval)"
     return f"{mean} [{ci['low']:.{digits}f}, {ci['high']:.{digits}f}]{unit}"
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.studies.frontier import frontier_cot, frontier_data
-from snake_trl.studies.matched import fmt, front_ratio
+from snake_trl.studies.matched import front_ratio
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import Study, frontier_ratios, values
 from snake_trl.studies.stats import fmt_ci, mean_ci, summary_ratio_ci
@@ -104,14 +104,18 @@ def held_out_table(study: Study) -> list[str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     for label, s in study.held_out.items():
-        cells = [fmt(s["time_to_target_s"], 2), fmt(s["mean_abs_power_w"], 1)]
-        cells += [fmt(s["speed_mps"]), fmt(s["time_ratio"]), fmt(s["power_ratio"])]
+        cells = [fmt_ci(s["time_to_target_s"], 2), fmt_ci(s["mean_abs_power_w"], 1)]
+        cells += [
+            fmt_ci(s["speed_mps"], 3),
+            fmt_ci(s["time_ratio"], 3),
+            fmt_ci(s["power_ratio"], 3),
+        ]
         ratio = s.get("cot_ratio_serpenoid")
         if ratio is None or not math.isfinite(ratio["mean"]):
             cells.append("outside the frontier's speeds")
         else:
             outside = f" ({ratio['outside']} outside its speeds)" if ratio["outside"] else ""
-            cells.append(f"{fmt(ratio, 2)}x{outside}")
+            cells.append(f"{fmt_ci(ratio, 2)}x{outside}")
         lines.append(f"| {label} | {s['seeds']} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
