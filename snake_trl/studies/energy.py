@@ -32,11 +32,6 @@ from snake_trl.studies.records import baseline_episodes, reference_front
 from snake_trl.studies.scores import gait_starts, run_scores
 from snake_trl.studies.stats import fmt_ci, mean_ci
 
-TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
-"""The required bounds, the paper's headline: at most 0.855x the hand-tuned gait's time to
-target and 0.615x its absolute power, on the same starts."""
-
-
 TARGET_SPEEDS = (0.30, 0.35, 0.50)
 
 
@@ -57,8 +52,8 @@ def seed_row(config: str, run: Path, summary: dict, hand: dict, front: list) -> 
     row["power_ratio"] = summary["mean_abs_power_w"] / hand["mean_abs_power_w"]
     row["meets_bounds"] = bool(
         summary["reach_rate"] == 1.0
-        and row["time_ratio"] <= TIME_BOUND
-        and row["power_ratio"] <= POWER_BOUND
+        and row["time_ratio"] <= HEADLINE_TIME
+        and row["power_ratio"] <= HEADLINE_POWER
     )
     return row
 
@@ -103,9 +98,10 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
         f"Hand-tuned serpenoid ({gait}) over the same {starts} starts: "
         f"{hand['time_to_target_s']:.2f} s, {hand['speed_mps']:.3f} m/s, "
         f"{hand['mean_abs_power_w']:.2f} W absolute, CoT {hand['cost_of_transport']:.3f}. "
-        f"Required per seed: reach every start, time <= {TIME_BOUND:.3f}x "
-        f"({TIME_BOUND * hand['time_to_target_s']:.2f} s), absolute power <= {POWER_BOUND:.3f}x "
-        f"({POWER_BOUND * hand['mean_abs_power_w']:.2f} W).",
+        f"Required per seed: reach every start, time <= {HEADLINE_TIME:.3f}x "
+        f"({HEADLINE_TIME * hand['time_to_target_s']:.2f} s), absolute power <= "
+        f"{HEADLINE_POWER:.3f}x "
+        f"({HEADLINE_POWER * hand['mean_abs_power_w']:.2f} W).",
         "",
         "| configuration | seeds | meet bounds | time (s) | speed (m/s) | abs power (W) "
         "| CoT | CoT / frontier |",
@@ -240,7 +236,7 @@ def run_study(
             "reset_noise": RESET_NOISE,
             "hand_tuned": hand,
             "frontier": "re-scored" if gaits.get(("frontier", 17)) else "searched",
-            "bounds": {"time_ratio": TIME_BOUND, "power_ratio": POWER_BOUND},
+            "bounds": {"time_ratio": HEADLINE_TIME, "power_ratio": HEADLINE_POWER},
             "seeds": rows,
             "configurations": summaries,
         },

@@ -218,9 +218,6 @@ def _interval(values: np.ndarray, per_seed: np.ndarray | None = None) -> dict:
     return {"mean": float(values[0]), "low": float(low), "high": float(high)}
 
 
-TIME_BOUND, POWER_BOUND = HEADLINE_TIME, HEADLINE_POWER
-
-
 START_SETS = (SELECTION_STARTS, HELD_OUT_STARTS)
 
 
@@ -305,8 +302,8 @@ def meets(s: dict) -> bool:
     """The paper's headline on intervals: every start reached and both upper ends in bounds."""
     return (
         s["reached"]["low"] == 1.0
-        and s["time_ratio"]["high"] <= TIME_BOUND
-        and s["power_ratio"]["high"] <= POWER_BOUND
+        and s["time_ratio"]["high"] <= HEADLINE_TIME
+        and s["power_ratio"]["high"] <= HEADLINE_POWER
     )
 
 
@@ -314,8 +311,9 @@ def table(summary: dict) -> str:
     lines = [
         "Held-out starts 1000-1019 (no choice saw them); mean [95% interval: a paired bootstrap "
         "over seeds and starts, widened to the Student-t interval over the seeds where that is "
-        f"wider]. Bounds: time <= {TIME_BOUND:.3f}x and absolute power <= "
-        f"{POWER_BOUND:.3f}x the hand-tuned gait's, met when the interval's upper end is within.",
+        f"wider]. Bounds: time <= {HEADLINE_TIME:.3f}x and absolute power <= "
+        f"{HEADLINE_POWER:.3f}x the hand-tuned gait's, met when the interval's upper end is "
+        "within.",
         "",
         "| configuration | seeds | speed (m/s) | CoT | CoT / serpenoid frontier "
         "| CoT / wave frontier | time / hand-tuned | abs power / hand-tuned | meets bounds |",

@@ -17,7 +17,9 @@ HEADLINE_TIME = (
 )
 HEADLINE_POWER = PAPER_RESULTS["PPO"]["mean_power_w"] / PAPER_RESULTS["serpenoid"]["mean_power_w"]
 """The paper's headline as bounds on a learned gait against the hand-tuned one on the same
-starts: at most 0.855x its time to target (28.2 / 33 s) and 0.615x its power (0.152 / 0.247 W)."""
+starts, the one home of the bounds every study tests: at most 0.855x its time to target
+(28.2 / 33 s) and 0.615x its power (0.152 / 0.247 W, the paper's signed power; the studies apply
+it to absolute power and say so)."""
 
 
 ALGOS = ("PPO", "TRPO")
