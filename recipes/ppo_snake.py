@@ -10,8 +10,7 @@ resolved config, the torchrl logger's CSV files, ``last.pt`` / ``best.pt`` and `
 Budget. The paper's Table II lists "total timesteps 2e4" and "batch size 5e4", which contradict
 each other and the 145k steps of its Fig. 6. Its conclusion says training converges after 100k
 steps, so we train for 100k frames, in 50 batches of 2000 (2 workers x 10 snakes x 100
-steps): on 2 idle cores the loop runs at 330-450 frames/s with the machine's speed
-(benchmarks/RESULTS.md), 4-5 minutes in all.
+steps); benchmarks/RESULTS.md has the loop's speed.
 `collector.total_frames=150000` runs the Fig. 6 budget.
 """
 

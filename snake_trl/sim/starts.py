@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 RESET_NOISE = 0.05
-"""The perturbation of every scored start (rad), as the issues and the report use."""
+"""The perturbation of every scored start (rad): each joint uniform in +-0.05 rad."""
 
 
 def start_angles(generator, num_joints: int, reset_noise: float) -> np.ndarray:

@@ -192,7 +192,7 @@ def wave_frontier_section(study: Study) -> list[str]:
 
 def learned_below_wave(summary: dict | None) -> list[str]:
     """The chosen learned gait against both frontiers on the held-out starts, from
-    ``recipes/matched_speed.py``'s summary, with the verdicts of issue 30's bars."""
+    ``recipes/matched_speed.py``'s summary, with the verdicts of the bars it is held to."""
     link = "[`wave_learning/table.md`](wave_learning/table.md)"
     try:
         name = summary["chosen"]["configuration"]
