@@ -109,13 +109,14 @@ def run_recipe(main, argv: list[str]) -> int:
     cannot be read or written (a full disk, a path that is a file) with 1, each with a
     one-line message. Ctrl-C (or SIGINT) that the
     recipe did not handle itself stops its worker processes and exits with 130 at once, with
-    no traceback.
+    no traceback; so does SIGTERM.
 
     Every command computes on one thread a process (``OMP_NUM_THREADS``, unless set): its work
     is parallel over processes (collector workers, scoring pools), and a small network's layer
     on threads that wait for a busy core takes milliseconds."""
     from snake_trl.errors import ConfigError, RunFinished, TrainingError
 
+    _sigterm_as_interrupt()
     threads = os.environ.setdefault("OMP_NUM_THREADS", "1")  # torch reads it as it loads
     if "torch" in sys.modules and threads.isdigit() and int(threads) > 0:
         sys.modules["torch"].set_num_threads(int(threads))
@@ -148,6 +149,23 @@ def run_recipe(main, argv: list[str]) -> int:
             child.terminate()  # their tasks while the interpreter's exit waits on them
         print("interrupted", file=sys.stderr)
         raise SystemExit(130) from None  # exit hooks run: a run's lock is released
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _sigterm_as_interrupt() -> None:
+    """SIGTERM stops a command as Ctrl-C does (its pool workers terminated, exit 130), where
+    nothing else handles it: by default Python dies at once and leaves its workers running.
+    A training recipe installs its own handler (it checkpoints first)."""
+    import signal
+
+    try:
+        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, _interrupt)
+    except ValueError:  # not the main thread: signals are the main thread's
+        pass
 
 
 def parse_args(parser, argv: list[str] | None = None):

@@ -70,6 +70,10 @@ PPO, TRPO = recipe("ppo_snake"), recipe("trpo_snake")
         (TRPO, "loss.damping=nan", "loss.damping=nan"),
         (TRPO, "loss.cg_iters=0", "loss.cg_iters=0"),
         (TRPO, "optim.lr=nan", "optim.lr=nan"),
+        (PPO, "logger.run_dir=", "logger.run_dir='' is not accepted; accepted: a value, or null"),
+        (PPO, "resume=", "resume='' is not accepted"),
+        (PPO, "model.zero_init=5", "model.zero_init='5' is not accepted; accepted: true or false"),
+        (TRPO, "logger.progress_bar=2", "logger.progress_bar='2' is not accepted; accepted: true"),
     ],
 )
 def test_every_numeric_field_has_its_range(schema, arg, message):
@@ -277,3 +281,12 @@ def test_tensorboard_logs_without_tensorboard_name_the_install(tmp_path, monkeyp
     monkeypatch.setitem(sys.modules, module, None)
     with pytest.raises(FileNotFoundError, match='pip install "snake-trl\\[tensorboard\\]"'):
         read_scalar(run, "train/episode_return")
+
+
+def test_command_line_text_is_literal_under_an_env_override_too(monkeypatch):
+    from snake_trl.train.config import parse_config
+
+    monkeypatch.setenv("SNAKE_PROBE", "resolved")
+    cfg = parse_config(PPO, ["env.overrides.action_mode=${oc.env:SNAKE_PROBE}"])
+    assert cfg.env.overrides == {"action_mode": "${oc.env:SNAKE_PROBE}"}
+    assert parse_config(PPO, ["model.zero_init=True", "resume=null"]).model.zero_init is True

@@ -87,15 +87,19 @@ def work(_):
 
 def main(argv):
     with process_pool(2) as pool:
-        print("started", flush=True)
-        list(pool.map(work, range(2)))
+        tasks = [pool.submit(work, k) for k in range(2)]
+        while len(pool._processes) < 2:
+            time.sleep(0.05)
+        print("started", *pool._processes, flush=True)
+        [t.result() for t in tasks]
 
 if __name__ == "__main__":
     sys.exit(run_recipe(main, []))
 """
 
 
-def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path, sig):
     script = tmp_path / "slow.py"
     script.write_text(SLOW_POOL)
     proc = subprocess.Popen(
@@ -108,9 +112,10 @@ def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path):
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
-        assert proc.stdout.readline().strip() == b"started"
+        started, *workers = proc.stdout.readline().split()
+        assert started == b"started" and len(workers) == 2
         time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)  # to the main process only, as `kill -INT` does
+        proc.send_signal(sig)  # to the main process only, as `kill -INT` or `kill` does
         sent = time.monotonic()
         _, err = proc.communicate(timeout=30)
         assert time.monotonic() - sent < 10
@@ -118,6 +123,20 @@ def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130 and b"Traceback" not in err and b"interrupted" in err
+    deadline = time.monotonic() + 10
+    alive = [int(w) for w in workers]
+    while alive and time.monotonic() < deadline:
+        alive = [w for w in alive if _running(w)]
+        time.sleep(0.1)
+    assert not alive, f"pool workers {alive} outlived the command"
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return False
 
 
 # -- the second probe: each case at its cause ----------------------------------------------

@@ -320,24 +320,36 @@ def _culprit(schema: type, names: list[str], trees: list, error: type) -> str:
 def _override(schema: type, arg: str):
     """One ``key=value`` argument as a config tree. A value for a text field (a path, a name)
     is taken literally: ``logger.run_dir=runs/a #1`` is that whole path, never YAML with a
-    comment, and ``${x}`` is those characters, not an interpolation; ``null`` or nothing is None
-    where the field admits it. Other values are parsed as YAML."""
+    comment, and ``${x}`` is those characters, not an interpolation (in every field, an env
+    override's too); ``null`` is None where the field admits it, and an empty value is refused.
+    A switch takes ``true`` or ``false`` only. Other values are parsed as YAML."""
     key, value = arg.split("=", 1)
+    if value == "":
+        raise ConfigError(f"{key}='' is not accepted; accepted: a value, or null for the default")
     cls, hint = schema, None
     for part in key.split("."):
         fields = (
             {f.name: f for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else {}
         )
         if part not in fields:
+            if "${" in value and fields == {} and hint is not None:  # under a mapping field
+                return _tree(key, _escape(value))
             return OmegaConf.from_dotlist([arg])  # not a field: OmegaConf names the key
         hint = typing.get_type_hints(cls)[part]
         cls = hint
+    if hint is bool and value.lower() not in ("true", "false"):
+        raise ConfigError(f"{key}={value!r} is not accepted; accepted: true or false")
     if hint not in (str, str | None):
         return OmegaConf.from_dotlist([arg])
-    literal = None if value in ("null", "") and hint is not str else value
+    literal = None if value == "null" and hint is not str else value
     if literal is not None:  # taken literally, never as an OmegaConf interpolation
         literal = _escape(literal)
-    tree = literal
+    return _tree(key, literal)
+
+
+def _tree(key: str, value):
+    """``a.b=value`` as the config tree ``{a: {b: value}}``."""
+    tree = value
     for part in reversed(key.split(".")):
         tree = {part: tree}
     return OmegaConf.create(tree)
