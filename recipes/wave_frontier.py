@@ -160,6 +160,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--speeds={args.speeds!r}; accepted: comma-separated speeds in (0, 2] m/s")
     if not all(0 < v <= 2 for v in speeds):
         parser.error(f"--speeds={args.speeds!r}; accepted: comma-separated speeds in (0, 2] m/s")
+    if len(set(speeds)) < len(speeds):  # two searches would append to one journal at once
+        parser.error(f"--speeds={args.speeds!r} repeats a speed; accepted: each speed once")
+    if args.data.is_dir():
+        parser.error(f"--data {str(args.data)!r} is a directory; accepted: a file to write")
     if args.jobs < 1 or args.seed < 0:
         parser.error(f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed >= 0")
     if args.out.exists() and not args.out.is_dir():

@@ -206,3 +206,17 @@ def test_every_command_computes_on_one_thread_unless_told(monkeypatch):
         assert torch.get_num_threads() == 2, "a thread count the user set is kept"
     finally:
         torch.set_num_threads(1)
+
+
+@pytest.mark.parametrize(
+    ("args", "said"),
+    [
+        (["--speeds", "0.35,0.35"], "--speeds='0.35,0.35' repeats a speed; accepted: each"),
+        (["--data", "."], "--data '.' is a directory; accepted: a file to write"),
+    ],
+)
+def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):
+    from conftest import run_in_process
+
+    proc = run_in_process("wave_frontier.py", *args)
+    assert proc.returncode == 2 and said in proc.stderr.strip().splitlines()[-1]

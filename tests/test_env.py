@@ -208,6 +208,9 @@ def test_wrong_action_shape_and_dtype_raise(make_env):
     td["action"] = torch.zeros(5, dtype=torch.int64)
     with pytest.raises(TypeError, match="int64"):
         env.step(td)
+    del td["action"]
+    with pytest.raises(ValueError, match=r"no 'action' in the TensorDict \(\[.*'observation'"):
+        env.step(td)
 
 
 @pytest.mark.parametrize("num_joints", [0, 1, -3, 10000, 2.5, "ten", None, True])

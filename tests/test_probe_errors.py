@@ -74,6 +74,18 @@ def test_malformed_csv_rows_are_left_out_with_a_warning(tmp_path):
     (tmp_path / "logs/scalars/eval/reach_rate.csv").write_text("step,val\n1,\n")
     with pytest.warns(UserWarning), pytest.raises(FileNotFoundError, match="holds no"):
         read_scalar(tmp_path, "eval/reach_rate")  # the plot command says it in one line
+    (tmp_path / "logs/scalars/eval/reach_rate.csv").write_bytes(b"3,0.25\n\xff\xfe\x00,1\n")
+    with pytest.warns(UserWarning, match="1 row"):
+        assert read_scalar(tmp_path, "eval/reach_rate").tolist() == [[3.0, 0.25]], "not text"
+
+
+def test_a_lock_that_is_a_directory_is_named_at_once(tmp_path):
+    from snake_trl.errors import LockHeld
+    from snake_trl.infra.lock import LOCK, RunLock
+
+    (tmp_path / LOCK).mkdir()
+    with pytest.raises(LockHeld, match="is a directory, not a lock"):
+        RunLock(tmp_path).acquire()
 
 
 SLOW_POOL = """

@@ -168,3 +168,16 @@ def test_a_run_copy_is_whole_the_old_one_or_the_new_one(tmp_path):
     assert (out / "last.pt").read_text() == "s1", "...leaves the old copy as it was"
     assert json.loads((out / "scores.json").read_text()) == {"run": "s1"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["best", "s0", "s1"], "no temp dirs"
+
+
+def test_a_journal_appended_after_a_torn_line_keeps_the_new_record_whole(tmp_path):
+    from snake_trl.infra.files import append_journal, read_journal
+
+    path = tmp_path / "search.jsonl"
+    append_journal(path, {"generation": 0, "index": 0, "value": 1.0})
+    whole = path.read_text()
+    path.write_text(whole + whole[: len(whole) // 2])  # a kill mid-write
+    append_journal(path, {"generation": 0, "index": 1, "value": 2.0})
+    assert set(read_journal(path)) == {(0, 0), (0, 1)}, "the torn line alone is dropped"
+    append_journal(path, {"generation": 1, "index": 0, "value": 3.0})
+    assert len(path.read_text().splitlines()) == 4 and len(read_journal(path)) == 3

@@ -83,9 +83,15 @@ def read_journal(path: Path) -> dict[tuple[int, int], dict]:
 
 
 def append_journal(path: Path, record: dict) -> None:
-    """Append `record` to the JSONL journal `path` as one line, synced to disk."""
-    with path.open("a") as f:
-        f.write(json.dumps(record) + "\n")
+    """Append `record` to the JSONL journal `path` as one line, synced to disk; after a torn
+    last line (a kill mid-write) it starts a line of its own, so the torn one stays apart and
+    `read_journal` drops it alone."""
+    with path.open("a+b") as f:
+        torn = False
+        if f.seek(0, os.SEEK_END) > 0:
+            f.seek(-1, os.SEEK_END)
+            torn = f.read(1) != b"\n"
+        f.write(b"\n" * torn + (json.dumps(record) + "\n").encode())
         f.flush()
         os.fsync(f.fileno())
 

@@ -53,6 +53,10 @@ class RunLock:
             text = self.path.read_text()
         except FileNotFoundError:
             return None, {}
+        except IsADirectoryError:  # nothing can hold it, nor can it be broken like a file
+            raise LockHeld(
+                f"{self.path} is a directory, not a lock; accepted: remove it, or run elsewhere"
+            ) from None
         except OSError:
             return "", {}
         try:

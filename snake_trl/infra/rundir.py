@@ -104,7 +104,7 @@ def read_scalar(directory, metric: str):
     path = logs / "scalars" / f"{metric}.csv"
     if path.is_file():
         rows, bad = [], 0
-        with path.open() as f:
+        with path.open(errors="replace") as f:  # bytes that are not text: a row left out
             for row in csv.reader(f):
                 try:
                     step, value = row

@@ -352,7 +352,10 @@ class SnakeEnv(EnvBase):
         return self._to_tensordict(self.batch.reset(index, self._initial_joint_angles(index)))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
+        action = tensordict.get("action", None)
+        if action is None:
+            have = sorted(map(str, tensordict.keys()))
+            raise ValueError(f"no 'action' in the TensorDict ({have}); accepted: one with it")
         if not action.dtype.is_floating_point:
             raise TypeError(f"action dtype {action.dtype} is not accepted; accepted: a float dtype")
         if action.shape != self.action_spec.shape:
