@@ -30,9 +30,9 @@ from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.metrics import rollout_metrics, rollouts, summarize
 from snake_trl.studies.paper import PAPER_RESULTS
 from snake_trl.studies.plots import trajectories
+from snake_trl.train.config import MAX_EPISODES
 
 VIDEO_FORMATS = ("gif", "mp4", "none")
-MAX_EPISODES = 10_000
 
 
 def write_video(path: Path, frames: list, seconds_per_frame: float) -> None:

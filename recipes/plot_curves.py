@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--bins", type=int, default=30)
     parser.add_argument("--title")
     args = parse_args(parser, argv)
-    if args.bins < 1:
-        parser.error(f"--bins {args.bins} is out of range; accepted: an integer >= 1")
+    if not 1 <= args.bins <= 10_000:
+        parser.error(f"--bins {args.bins} is out of range; accepted: an integer in [1, 10000]")
     if args.metric is None:
         args.metric = DEFAULT_METRIC
         if not all(logged(run, DEFAULT_METRIC) for run in args.runs):

@@ -225,7 +225,7 @@ def test_bad_num_joints(num_joints):
         ({"motor_force": 0.0}, r"motor_force=0.0 .*\(0.0, inf\)"),
         ({"motor_force": -1}, r"motor_force=-1 "),
         ({"action_mode": "torque"}, r"action_mode='torque' .*omega, serpenoid, joints"),
-        ({"reset_noise": -0.1}, r"reset_noise=-0.1 .*\[0.0, inf\)"),
+        ({"reset_noise": -0.1}, r"reset_noise=-0.1 .*\[0.0, 1.0\]"),
         ({"omega_range": (2.0, 1.0)}, r"omega_range=\(2.0, 1.0\).*low < high"),
         ({"amplitude": 3.0}, r"amplitude=3.0 .*\[0.0, 1.0\]"),
         ({"goal_radius": 0}, r"goal_radius=0 "),
@@ -243,6 +243,7 @@ def test_bad_num_joints(num_joints):
         ({"seed": "abc"}, r"seed='abc' is out of range"),
         ({"seed": -1}, r"seed=-1 "),
         ({"solver_iterations": 0}, r"solver_iterations=0 .*\[1, 1000\]"),
+        ({"reset_noise": 10}, r"reset_noise=10 is out of range; accepted: .*\[0.0, 1.0\]"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, pattern):

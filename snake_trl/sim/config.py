@@ -136,8 +136,9 @@ class SnakeConfig:
             "lateral_friction",
         ):
             check(name, getattr(self, name), 0.0, low_open=True)
-        for name in ("link_gap", "energy_weight", "reset_noise"):
+        for name in ("link_gap", "energy_weight"):
             check(name, getattr(self, name), 0.0)
+        check("reset_noise", self.reset_noise, 0.0, self.joint_limit)  # a start within the limits
         check("residual_limit", self.residual_limit, 0.0, self.joint_limit, low_open=True)
         check("parameter_smoothing_s", self.parameter_smoothing_s, 0.0, 1e4, low_open=True)
         check("physics_hz", self.physics_hz, 1, 100_000, integer=True)

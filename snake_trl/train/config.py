@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from snake_trl.errors import ConfigError
-from snake_trl.sim.checks import check, counts, positive
+from snake_trl.sim.checks import check, positive
 from snake_trl.train.help import config_help
 
 MAX_SEED = 2**32 - 1
@@ -49,6 +49,8 @@ class EnvConfig:
 
 MAX_FRAMES = 10**12
 """The largest budget or batch a config accepts."""
+MAX_EPISODES = 10_000
+"""The most evaluation episodes a config accepts (``evaluate --episodes`` has the same)."""
 MAX_PASSES = 1000
 """The most passes over a batch (epochs) or iterations an update's loop accepts: any larger
 count would hold a run in one update for hours (a signal still stops it between minibatches)."""
@@ -191,12 +193,9 @@ class EvalConfig:
     """Episodes of the final evaluation written to eval.json."""
 
     def __post_init__(self):
-        counts(
-            "eval",
-            interval_frames=self.interval_frames,
-            episodes=self.episodes,
-            final_episodes=self.final_episodes,
-        )
+        check("eval.interval_frames", self.interval_frames, 1, MAX_FRAMES, integer=True)
+        for name in ("episodes", "final_episodes"):  # each a whole episode, up to a minute
+            check(f"eval.{name}", getattr(self, name), 1, MAX_EPISODES, integer=True)
 
 
 @dataclass
