@@ -383,6 +383,22 @@ def fake_finished_run(directory):
     return {p.name: p.read_bytes() for p in directory.iterdir()}
 
 
+def test_a_run_stopped_before_its_first_checkpoint_starts_anew_in_its_directory(tmp_path, capsys):
+    from snake_trl.train.run import Run
+
+    stopped = tmp_path / "stopped"  # what a run Ctrl-C'd in its first batch leaves
+    (stopped / "logs/scalars").mkdir(parents=True)
+    (stopped / "config.json").write_text("{}")
+    (stopped / "logs/scalars/stale.csv").write_text("1,2\n")
+    run = Run("ppo_snake", ppo_config("seed=1", f"logger.run_dir={stopped}"))
+    try:
+        assert "saved no checkpoint: it starts anew" in capsys.readouterr().out
+        assert not (stopped / "logs/scalars/stale.csv").exists(), "the old run's rows cleared"
+        assert json.loads((stopped / "config.json").read_text())["seed"] == 1
+    finally:
+        run.close()
+
+
 def test_a_new_run_refuses_a_directory_that_holds_a_run(tmp_path):
     from snake_trl.errors import ConfigError
     from snake_trl.train.run import Run

@@ -7,6 +7,7 @@ import atexit
 import dataclasses
 import importlib.util
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -18,6 +19,9 @@ from snake_trl.infra.lock import RunLock
 from snake_trl.infra.rundir import UNSET, config_differences, config_leaves, read_eval, run_files
 from snake_trl.train.checkpoints import FORMAT, load_checkpoint, save_atomic
 from snake_trl.train.config import parse_config, to_dict
+
+NEVER_SAVED = {"config.json", "logs"}
+"""What a run directory holds before its first checkpoint."""
 
 
 class Run:
@@ -53,6 +57,12 @@ class Run:
 
     def _open(self, cfg, frames: int, logger_state: dict | None):
         held = run_files(self.dir)
+        if held and not self.in_place and set(held) <= NEVER_SAVED:
+            # stopped before its first checkpoint ("nothing is saved: start the run again"): a
+            # run that holds nothing to resume from is started anew, its logs cleared
+            print(f"{self.dir} holds a run that saved no checkpoint: it starts anew")
+            shutil.rmtree(self.dir / "logs", ignore_errors=True)
+            held = []
         if held and not self.in_place:
             raise ConfigError(
                 f"logger.run_dir={str(self.dir)!r} already holds a run ({', '.join(held)}); "
