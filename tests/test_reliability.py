@@ -698,7 +698,7 @@ def test_a_signal_stops_a_long_update_between_minibatches(tmp_path):
     try:
         while not proc.stdout.readline().startswith("horizon:"):  # its signal handler is set
             assert proc.poll() is None, proc.stderr.read()[-2000:]
-        time.sleep(2)  # in its first batch's collection or update
+        time.sleep(8)  # past its first batch's collection (128 frames), in its update
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=90)
     finally:
@@ -707,6 +707,30 @@ def test_a_signal_stops_a_long_update_between_minibatches(tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert "stopped by signal SIGTERM during the update after frame 0" in out
     assert "nothing is saved" in out and not (run_dir / "last.pt").exists()
+
+
+@pytest.mark.slow
+def test_a_signal_stops_a_long_collection_at_once(tmp_path):
+    """A batch of 40000 frames holds a minute or more of collection; a signal while it is
+    collected drops the batch and exits 130 within seconds, saying how to go on."""
+    run_dir = tmp_path / "run"
+    big = ["env.num_workers=1", "collector.frames_per_batch=40000", "loss.mini_batch_size=64"]
+    proc = start_ppo(run_dir, *big, "collector.total_frames=40000")
+    try:
+        while not proc.stdout.readline().startswith("horizon:"):  # its signal handler is set
+            assert proc.poll() is None, proc.stderr.read()[-2000:]
+        time.sleep(2)
+        proc.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        out, err = proc.communicate(timeout=60)
+        waited = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert waited < 15, f"the collection went on for {waited:.0f} s after SIGINT"
+    assert "stopped by signal SIGINT while a batch was collected" in out
+    assert "start the run again" in out and not (run_dir / "last.pt").exists()
 
 
 @pytest.mark.slow

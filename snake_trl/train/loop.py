@@ -8,7 +8,6 @@ directories)."""
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from snake_trl.train.collection import (
     episode_records,
 )
 from snake_trl.train.run import Run
+from snake_trl.train.signals import Stopped, StopRequest, signal_stops_collection
 
 
 @dataclass(frozen=True)
@@ -43,29 +43,6 @@ class Recipe:
 
     name: str
     label: str
-
-
-class _Stopped(Exception):
-    """A signal arrived during the final evaluation, or during an update (`Trainer.check_stop`);
-    the message is the signal's name."""
-
-
-class _StopRequest:
-    """SIGINT and SIGTERM ask the loop to stop at the end of the current batch, so the
-    checkpoint it writes never holds a half-applied update."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
-        self.requested = None
-        self._previous = {sig: signal.signal(sig, self._request) for sig in self.SIGNALS}
-
-    def _request(self, signum, frame):
-        self.requested = signal.Signals(signum).name
-
-    def restore(self):
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 class Trainer:
@@ -179,7 +156,7 @@ class Trainer:
         that arrived during the update stops it there, its batch dropped, so a long update
         never keeps a stop waiting; ``last.pt`` keeps the run as it was before the batch."""
         if self._stop is not None and self._stop.requested:
-            raise _Stopped(self._stop.requested)
+            raise Stopped(self._stop.requested)
 
     def horizon(self) -> dict | None:
         """The effective horizon of the recipe's discount (``loss.gamma``), ``1 / (1 - gamma)``
@@ -214,7 +191,7 @@ class Trainer:
             # Building the collector and its workers draws from the RNG; a resumed run restores
             # the state here, where the uninterrupted run would draw its next batch.
             torch.set_rng_state(self._rng_state)
-        stop = self._stop = _StopRequest()
+        stop = self._stop = StopRequest()
         horizon = self.horizon()
         if horizon:
             print(
@@ -230,7 +207,7 @@ class Trainer:
         try:
             policy = self.actor if policy is None else policy
             self._batches = batches = Batches(collector, policy, lag, self._lagged)
-            for data in batches:
+            for data in signal_stops_collection(batches, stop, run.dir / "last.pt"):
                 collected = time.perf_counter()
                 before, self.frames = self.frames, self.frames + data.numel()
                 episodes = episode_records(data, self.snake)
@@ -243,7 +220,7 @@ class Trainer:
                 _check_faults(episodes, before, self.frames, self.snake)
                 try:
                     metrics = update(data)
-                except _Stopped as err:  # between two minibatches: the update is dropped
+                except Stopped as err:  # between two minibatches: the update is dropped
                     last = run.dir / "last.pt"
                     then = (
                         f"last.pt holds the run at {before} frames (the batch is collected "
@@ -303,7 +280,7 @@ class Trainer:
                 },
                 run.dir / "eval.json",
             )
-        except _Stopped as err:
+        except Stopped as err:
             print(
                 f"stopped by signal {err} during the final evaluation at {self.frames} frames; "
                 f"resume with resume={run.dir / 'last.pt'} (it runs that evaluation alone)"
@@ -375,11 +352,11 @@ def evaluate_policy(
     actor, config: SnakeConfig, episodes: int, seed: int, stop=None
 ) -> tuple[dict, list[dict]]:
     """Deterministic episodes of `actor` on a fresh env: (summary, per-episode metrics). With
-    `stop` (a `_StopRequest`), a signal raises `_Stopped` at the next step."""
+    `stop` (a `StopRequest`), a signal raises `Stopped` at the next step."""
 
     def check(_env, _td):
         if stop is not None and stop.requested:
-            raise _Stopped(stop.requested)
+            raise Stopped(stop.requested)
 
     env = SnakeEnv.from_config(config, seed=seed)
     try:
