@@ -213,3 +213,15 @@ def test_action_smoothing_refuses_a_negative_noise_by_name(tmp_path):
         check=False,
     )
     assert proc.returncode == 2 and "--noise -0.1" in proc.stderr and "noise >= 0" in proc.stderr
+
+
+def test_clocked_joints_observes_a_clock_and_plays_the_action_as_the_targets():
+    cfg = SnakeConfig(num_joints=5, action_mode="clocked_joints", **GAIT)
+    actions = np.full((2, 5), 0.2)
+    clocked = step_batch("clocked_joints", actions, steps=3)
+    phase = GAIT["omega"] * cfg.control_dt * np.arange(1, 4)
+    np.testing.assert_allclose(
+        clocked["observation"][:, 0, 9:], np.stack([np.sin(phase), np.cos(phase)], 1)
+    )
+    plain = step_batch("joints", actions, steps=3)
+    np.testing.assert_array_equal(clocked["observation"][..., :9], plain["observation"])

@@ -183,6 +183,23 @@ class Joints(ActionMode):
         return actions
 
 
+@register
+class ClockedJoints(Joints):
+    """The joints mode with a clock: the action is one target angle per joint (rad), and the
+    phase of a clock advancing at the config's omega is observed as (sin psi, cos psi). The env
+    plays no gait: the clock sets only the period a policy can lock its gait to."""
+
+    name = "clocked_joints"
+    observed = ("sin_clock_phase", "cos_clock_phase")
+
+    def observe(self, index):
+        return np.stack([np.sin(self.phase[index]), np.cos(self.phase[index])], axis=1)
+
+    def targets(self, actions):
+        self.phase = self.phase + self.config.omega * self.config.control_dt
+        return actions
+
+
 class _Filtered(ActionMode):
     """A mode whose parameters follow its action through a first-order low-pass filter of time
     constant ``parameter_smoothing_s``, ``p <- p + (1 - exp(-dt / tau)) (a - p)``, starting each

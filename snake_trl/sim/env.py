@@ -47,34 +47,8 @@ class SnakeEnv(EnvBase):
     the body (``amplitude_shape``, ``phase_shape``) every mode plays the travelling wave
     ``theta_i = A e_i sin(psi - phi L_i)`` instead (`snake_trl.sim.actions.wave_shape`).
 
-    | Mode                   | Shape | Meaning                          | Range (defaults)         |
-    |------------------------|-------|----------------------------------|--------------------------|
-    | ``omega``              | (1,)  | omega (rad/s); A, phi fixed      | ``omega_range`` [0, 2]   |
-    | ``serpenoid``          | (3,)  | A (rad), omega (rad/s), phi      | ``amplitude_range``      |
-    |                        |       | (rad)                            | [0, 1], ``omega_range``  |
-    |                        |       |                                  | [0, 2],                  |
-    |                        |       |                                  | ``phase_offset_range``   |
-    |                        |       |                                  | [0, 1.5]                 |
-    | ``smooth_serpenoid``   | (3,)  | the (A, omega, phi) the gait's   | as ``serpenoid``         |
-    |                        |       | parameters follow, low-pass      |                          |
-    |                        |       | filtered with time constant      |                          |
-    |                        |       | ``parameter_smoothing_s`` (1 s)  |                          |
-    | ``residual``           | (N,)  | a correction (rad) per joint,    | ``residual_limit``       |
-    |                        |       | added to the config's serpenoid  | [-0.1, 0.1]              |
-    | ``joints``             | (N,)  | target angle per joint (rad)     | ``joint_limit`` [-1, 1]  |
-    | ``smooth_residual``    | (N,)  | the correction the joints follow | as ``residual``          |
-    |                        |       | through the low-pass filter      |                          |
-    | ``wave``               | (5,)  | A, omega, phi and the linear     | as ``serpenoid``, and    |
-    |                        |       | envelope and lag terms a_1, p_1  | ``wave_slope_range``     |
-    |                        |       |                                  | [-0.95, 0.95]            |
-    | ``smooth_wave``        | (5,)  | the (A, omega, phi, a_1, p_1)    | as ``wave``              |
-    |                        |       | the wave follows, low-pass       |                          |
-    |                        |       | filtered                         |                          |
-
-    `snake_trl.sim.actions` defines the modes, one class each; a new one is registered there.
-    ``smooth_serpenoid`` appends its current (A, omega, phi) to the observation,
-    ``smooth_wave`` its current (A, omega, phi, a_1, p_1), ``residual`` and ``smooth_residual``
-    the sine and cosine of the wave phase psi.
+    The modes, their action sizes and what each observes are listed under "Action modes"
+    below; `snake_trl.sim.actions` defines them, one class each.
 
     An out-of-range action is clipped to the spec before it is used, as Gymnasium's MuJoCo envs
     leave to the simulator; a non-finite action raises ``ValueError`` and a non-float one
@@ -93,7 +67,7 @@ class SnakeEnv(EnvBase):
     | 7     | cos of the centroid yaw                           |      |
     | 8     | centroid velocity toward the target               | m/s  |
     | 9..   | joint angles, then joint velocities, if ``include_joint_state`` | rad, rad/s |
-    | then  | what the action mode observes (see above)         |      |
+    | then  | what the action mode observes (see below)         |      |
 
     Yaw 0 is the starting pose, body axis along -y. The centroid velocity is the mean over the
     control step, ``(c_t - c_{t-1}) / dt``.
