@@ -1,9 +1,11 @@
-"""The speed-cost-of-transport frontier of serpenoid gaits, over perturbed starts.
+"""The speed-cost-of-transport frontiers of the equation gaits, over perturbed starts.
 
-    python recipes/frontier.py --joints 10,17 --trials 600 --jobs 2
+    python recipes/frontier.py --joints 10,17 --trials 600 --jobs 2     # serpenoid gaits
+    python recipes/frontier.py --family wave --joints 17 --speeds 0.35,0.30,0.40,0.50,0.60
 
-For each joint count, a multi-objective search (optuna's TPE, multivariate, with the
-constraint that the gait reaches the target from every start) over A, omega and phi
+Serpenoid gaits (``--family serpenoid``, the default). For each joint count, a multi-objective
+search (optuna's TPE, multivariate, with the constraint that the gait reaches the target from
+every start) over A, omega and phi
 (`snake_trl.studies.frontier.FRONTIER_SPACE`: omega up to 3 rad/s) on the paper's body:
 maximize the mean speed and minimize the mean cost of transport (absolute work per weight and
 distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
@@ -24,110 +26,40 @@ killed search resumes where it stopped (its remaining trials are drawn afresh). 
 (`snake_trl.studies.frontier.near_front`) and the search's rounds into
 ``envs/serpenoid_frontier.json``
 (`snake_trl.studies.frontier.load_frontier`).
+
+Travelling waves (``--family wave``). For each joint count and target speed, IPOP-CMA-ES over
+the wave family (`snake_trl.studies.wave`: A, phi and the linear terms of the amplitude envelope
+and of the lag profile, with ``--shape quadratic`` their quadratic terms too; omega follows
+from the speed), started from the serpenoid frontier's gait nearest that speed with a flat
+shape, minimises the mean cost of transport over the search starts 0-4 with a mean speed within
+3% of the target and every start reached, until the convergence rule of `snake_trl.studies.wave`
+holds. The best gait is then re-scored over the report's starts 0-19 and over the held-out
+starts 1000-1019, which no search saw. Each search is journaled in
+``--out/search_nXX_vY.jsonl`` and resumes from it; its result goes to ``result_nXX_vY.json``.
+All results are gathered into ``envs/wave_frontier.json``
+(`snake_trl.studies.wave.load_wave_frontier`) and ``--out/frontier.png``. A failed search costs
+only its own speed.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
+import functools
 import json
 import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, run_recipe
-from snake_trl.sim.presets import hand_tuned_gait
-from snake_trl.studies.frontier import FRONTIER_SPACE, ROUND, SPACE, earlier_trials
+from snake_trl.studies.frontier import SEARCH_STARTS, search_frontier
 from snake_trl.studies.tables import frontier_readme
 
 OUT = Path("artifacts/serpenoid/frontier")
 DATA = Path("envs/serpenoid_frontier.json")
-EARLIER = Path("artifacts/serpenoid/optimized")
-NAMED = [  # beside the hand-tuned gait, the efficient gaits the earlier search found
-    {"amplitude": 0.12, "omega": 0.7, "phase_offset": 0.6},
-    {"amplitude": 0.12, "omega": 0.8, "phase_offset": 0.55},
-    {"amplitude": 0.15, "omega": 0.7, "phase_offset": 0.7},
-]
-STARTS = range(5)
-
-
-def first_trials(num_joints: int) -> list[dict]:
-    """The earlier search's grid for this joint count, then the named gaits."""
-    path = EARLIER / f"trials_n{num_joints:02d}.csv"
-    grid = []
-    if path.is_file():
-        with path.open() as f:
-            grid = [
-                {k: float(r[k]) for k in SPACE} for r in csv.DictReader(f) if r["phase"] == "grid"
-            ]
-    return [*grid, hand_tuned_gait(), *NAMED]
-
-
-def search(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
-    """Run (or resume) the search of one joint count in rounds of `ROUND` trials until the
-    stopping rule holds or `max_trials` trials (failed ones included) have run."""
-    import optuna
-    from optuna.storages import JournalStorage
-    from optuna.storages.journal import JournalFileBackend
-
-    from snake_trl.sim.config import SnakeConfig
-    from snake_trl.studies.frontier import WINDOW, round_moves, search_converged
-    from snake_trl.studies.scores import score_serpenoid
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
-    storage = JournalStorage(JournalFileBackend(str(out / f"study_n{num_joints:02d}.log")))
-    sampler = optuna.samplers.TPESampler(
-        seed=seed,
-        multivariate=True,
-        n_startup_trials=len(first_trials(num_joints)),
-    )
-    name = f"frontier_n{num_joints:02d}_wide"
-    if name in {s.study_name for s in storage.get_all_studies()}:  # adds nothing to the journal
-        study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
-    else:
-        study = optuna.create_study(
-            study_name=name, storage=storage, directions=["maximize", "minimize"], sampler=sampler
-        )
-    # The study starts from the first search's trials, or else from the earlier grid and the
-    # named gaits; the stopping rule counts only the rounds after them. Each is one journal
-    # entry, so a kill while they are written is finished on the next start.
-    earlier = earlier_trials(storage, f"frontier_n{num_joints:02d}")
-    start = earlier or first_trials(num_joints)
-    if "first" not in study.user_attrs:
-        complete = sum(t.state.name == "COMPLETE" for t in earlier) if earlier else len(start)
-        study.set_user_attr("first", complete)
-    for trial in start[len(study.trials) :]:
-        if earlier:
-            study.add_trial(trial)
-        else:
-            study.enqueue_trial(trial)
-
-    def objective(trial):
-        params = {k: trial.suggest_float(k, *FRONTIER_SPACE[k]) for k in FRONTIER_SPACE}
-        score = score_serpenoid(config, **params, seeds=STARTS)
-        for key, value in score.items():
-            trial.set_user_attr(key, value)
-        trial.set_constraint("missed_starts", 1.0 - score["reach_rate"])  # feasible: <= 0
-        return score["speed_mps"], score["cost_of_transport"]
-
-    def finished() -> list[dict]:
-        return [
-            {"num_joints": num_joints, "trial": t.number, **t.params, **t.user_attrs}
-            for t in study.trials
-            if t.state == optuna.trial.TrialState.COMPLETE
-        ]
-
-    first = study.user_attrs["first"]
-    while True:
-        rows = finished()
-        moves = round_moves(rows, first, ROUND, WINDOW)
-        ran = sum(t.state.is_finished() for t in study.trials)  # failed ones too
-        if search_converged(moves) or ran >= max_trials:
-            break
-        left = ROUND - (len(rows) - first) % ROUND  # to the end of this round
-        study.optimize(objective, n_trials=min(left, max_trials - ran))
-        print(f"n={num_joints}: {len(finished())} trials", flush=True)
-    return {"rows": rows, "moves": moves, "converged": search_converged(moves)}
+WAVE_OUT = {"linear": Path("artifacts/wave/frontier"), "quadratic": Path("artifacts/wave/quad")}
+WAVE_DATA = {
+    k: DATA.with_name(f"wave_frontier{s}.json") for k, s in (("linear", ""), ("quadratic", "_quad"))
+}
+LOG = functools.partial(print, flush=True)
 
 
 def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path):
@@ -138,9 +70,7 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
 
     data = json.loads(path.read_text()) if path.is_file() else {}
     data["_made_by"] = command
-    for old in ("_space", "_near", "_stopping_rule"):  # now each joint count's own
-        data.pop(old, None)
-    data["_scored_over"] = f"{len(STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
+    data["_scored_over"] = f"{len(SEARCH_STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
     for n, result in sorted(searches.items()):
         rows = result["rows"]
         lines = [",".join(rows[0])] + [",".join(str(r[k]) for k in rows[0]) for r in rows]
@@ -151,30 +81,100 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
     write_text_atomic(frontier_readme(data, command), out / "README.md")
 
 
+def search_waves(args, parser) -> int:
+    """``--family wave``: one IPOP-CMA-ES search per joint count and speed, at most --jobs at
+    once; a failed search costs only its own point."""
+    from snake_trl.infra.grid import parse_ints
+    from snake_trl.infra.pool import process_pool
+    from snake_trl.studies.frontier import load_frontier
+    from snake_trl.studies.matched import HELD_OUT_STARTS, SELECTION_STARTS
+    from snake_trl.studies.plots import wave_frontier_figure
+    from snake_trl.studies.wave import gather_frontier, search_point, task_name
+
+    try:
+        joints = parse_ints(args.joints or "17", 5, 64)
+    except ValueError as err:
+        parser.error(f"--joints: {err}")
+    accepted = "accepted: comma-separated speeds in (0, 2] m/s"
+    try:
+        speeds = [float(v) for v in args.speeds.split(",")]
+    except ValueError:
+        parser.error(f"--speeds={args.speeds!r}; {accepted}")
+    if not all(0 < v <= 2 for v in speeds):
+        parser.error(f"--speeds={args.speeds!r}; {accepted}")
+    if len(set(speeds)) < len(speeds):  # two searches would append to one journal at once
+        parser.error(f"--speeds={args.speeds!r} repeats a speed; accepted: each speed once")
+    out = args.out or WAVE_OUT[args.shape]
+    data_path = args.data or WAVE_DATA[args.shape]
+    if data_path.is_dir():
+        parser.error(f"--data {str(data_path)!r} is a directory; accepted: a file to write")
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {str(out)!r} is a file; accepted: a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    rescore = {"report": SELECTION_STARTS, "held_out": HELD_OUT_STARTS}
+    tasks = [(n, v) for n in joints for v in speeds]
+    failed = []
+    with process_pool(args.jobs) as pool:
+        futures = {
+            t: pool.submit(search_point, *t, args.seed, out, args.shape, rescore, LOG)
+            for t in tasks
+        }
+        for (n, v), future in futures.items():
+            name = task_name(n, v, args.shape)
+            try:
+                r = future.result()
+                held_out = r["held_out"]["cost_of_transport"] if r["gait"] else "none feasible"
+                print(f"{name}: {r['stopped']}; held-out CoT {held_out}")
+            except Exception as err:  # one search failing costs only that search
+                failed.append((n, v))
+                print(f"{name}: failed: {err!r}", file=sys.stderr)
+    command = f"python recipes/frontier.py --family wave --shape {args.shape} --seed {args.seed}"
+    if args.out:
+        command += f" --out {out}"
+    if args.data:
+        command += f" --data {data_path}"
+    data = gather_frontier(command, out, data_path, rescore)
+    counts = [int(k) for k in data if k.isdigit()]
+    wave_frontier_figure(data, {n: load_frontier(n) for n in counts}, out / "frontier.png")
+    return 1 if failed else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--joints", default="10,17", help="e.g. 10,17")
+    parser.add_argument("--family", choices=("serpenoid", "wave"), default="serpenoid")
+    parser.add_argument("--joints", help="e.g. 10,17 (default: 10,17 serpenoid, 17 wave)")
     parser.add_argument(
-        "--trials", type=int, default=600, help="at most this many trials per count"
+        "--trials", type=int, default=600, help="serpenoid: at most this many trials per count"
     )
-    parser.add_argument("--seed", type=int, default=0, help="TPE's seed")
-    parser.add_argument("--jobs", type=int, default=2, help="joint counts at once")
-    parser.add_argument("--out", type=Path, default=OUT, help="journals, trials, figure")
-    parser.add_argument("--data", type=Path, default=DATA, help="the frontier file to write")
+    parser.add_argument(
+        "--speeds", default="0.35,0.30,0.40,0.50,0.60", help="wave: target speeds (m/s)"
+    )
+    parser.add_argument(
+        "--shape", choices=("linear", "quadratic"), default="linear", help="wave: its terms"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="TPE's or CMA-ES's seed")
+    parser.add_argument("--jobs", type=int, default=2, help="searches at once")
+    parser.add_argument("--out", type=Path, help="journals, trials, figure (default by family)")
+    parser.add_argument("--data", type=Path, help="the frontier file to write (default by family)")
     args = parse_args(parser, argv)
+    if args.jobs < 1 or args.seed < 0:
+        parser.error(f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed >= 0")
+    if args.family == "wave":
+        return search_waves(args, parser)
+    out, data_path = args.out or OUT, args.data or DATA
     try:
-        joints = parse_ints(args.joints, 2, 64)
+        joints = parse_ints(args.joints or "10,17", 2, 64)
     except ValueError as err:
         parser.error(f"--joints: {err}")
-    if args.trials < 1 or args.jobs < 1:
-        parser.error(f"--trials={args.trials} --jobs={args.jobs}; accepted: both >= 1")
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.trials < 1:
+        parser.error(f"--trials={args.trials}; accepted: >= 1")
+    out.mkdir(parents=True, exist_ok=True)
     searches, failed = {}, []
     with process_pool(args.jobs) as pool:
-        futures = {n: pool.submit(search, n, args.trials, args.seed, args.out) for n in joints}
+        futures = {n: pool.submit(search_frontier, n, args.trials, args.seed, out) for n in joints}
         for n, future in futures.items():
             try:
                 searches[n] = future.result()
@@ -182,9 +182,11 @@ def main(argv: list[str] | None = None) -> int:
                 failed.append(n)
                 print(f"n={n}: failed: {err!r}", file=sys.stderr)
     if searches:
-        command = f"python recipes/frontier.py --joints {args.joints} --trials {args.trials}"
-        write_outputs(searches, command + f" --seed {args.seed}", args.out, args.data)
-        data = json.loads(args.data.read_text())
+        command = (
+            f"python recipes/frontier.py --joints {args.joints or '10,17'} --trials {args.trials}"
+        )
+        write_outputs(searches, command + f" --seed {args.seed}", out, data_path)
+        data = json.loads(data_path.read_text())
         for n in sorted(searches):
             e = data[str(n)]
             rule = "the stopping rule holds" if e["converged"] else "the stopping rule has not held"

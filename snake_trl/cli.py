@@ -28,7 +28,6 @@ COMMANDS = {
     "sweep": "sweep",
     "baselines": "baselines",
     "frontier": "frontier",
-    "wave-frontier": "wave_frontier",
     "matched-speed": "matched_speed",
     "energy-saving": "energy_saving",
     "report": "report",

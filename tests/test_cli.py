@@ -218,5 +218,5 @@ def test_every_command_computes_on_one_thread_unless_told(monkeypatch):
 def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):
     from conftest import run_in_process
 
-    proc = run_in_process("wave_frontier.py", *args)
+    proc = run_in_process("frontier.py", "--family", "wave", *args)
     assert proc.returncode == 2 and said in proc.stderr.strip().splitlines()[-1]

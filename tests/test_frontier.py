@@ -9,6 +9,7 @@ import torch
 from snake_trl import SnakeEnv, evaluate, serpenoid_policy
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.starts import perturbed_start
+from snake_trl.studies import frontier as library
 from snake_trl.studies.frontier import frontier_cot, pareto_front
 from snake_trl.studies.scores import play_serpenoid
 
@@ -269,13 +270,11 @@ STDS = {"speed_mps_std": 0.01, "cost_of_transport_std": 0.01, "starts": 5}
 def _flat_scores(monkeypatch):
     from snake_trl.recipes import frontier
 
-    from snake_trl.studies import frontier as library
-
     def score(config, amplitude, omega, phase_offset, seeds):  # a front that cannot move
         return {"reach_rate": 1.0, "speed_mps": 0.3, "cost_of_transport": 0.1} | STDS
 
     monkeypatch.setattr("snake_trl.studies.scores.score_serpenoid", score)
-    monkeypatch.setattr(frontier, "ROUND", 2)
+    monkeypatch.setattr(library, "ROUND", 2)
     monkeypatch.setattr(library, "WINDOW", 4)
     return frontier
 
@@ -286,7 +285,7 @@ def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp
     frontier = _flat_scores(monkeypatch)
     log = tmp_path / "study_n05.log"
     _earlier_study(log)
-    result = frontier.search(5, 50, seed=0, out=tmp_path)
+    result = library.search_frontier(5, 50, seed=0, out=tmp_path)
     # every copied trial keeps its number (the failed and the killed one too); after the 3 that
     # finished, the rule waits for a full window of 4 trials (the first round's move is
     # infinite), and the second round's window, which moved nothing, meets it
@@ -295,10 +294,12 @@ def test_the_widened_search_goes_on_from_the_first_one_and_stops_by_its_rule(tmp
     assert [r["omega"] for r in rows[:3]] == pytest.approx([0.5, 0.7, 0.8])
     assert result["converged"] and result["moves"] == [math.inf, 0.0]
     size = log.stat().st_size
-    again = frontier.search(5, 50, seed=0, out=tmp_path)
+    again = library.search_frontier(5, 50, seed=0, out=tmp_path)
     assert len(again["rows"]) == 7 and log.stat().st_size == size, "a finished search adds nothing"
     (tmp_path / "fresh").mkdir()
-    capped = frontier.search(5, 3, seed=0, out=tmp_path / "fresh")  # no earlier study: the grid
+    capped = library.search_frontier(
+        5, 3, seed=0, out=tmp_path / "fresh"
+    )  # no earlier study: the grid
     assert len(capped["rows"]) == 3 and not capped["converged"] and capped["moves"] == []
     frontier.write_outputs({5: result}, "cmd", tmp_path, tmp_path / "front.json")
     data = json.loads((tmp_path / "front.json").read_text())
@@ -311,13 +312,13 @@ def test_a_search_killed_while_copying_the_first_one_finishes_the_copy(tmp_path,
 
     from snake_trl.studies.frontier import earlier_trials
 
-    frontier = _flat_scores(monkeypatch)
+    _flat_scores(monkeypatch)
     storage = _earlier_study(tmp_path / "study_n05.log")
     wide = optuna.create_study(
         study_name="frontier_n05_wide", storage=storage, directions=["maximize", "minimize"]
     )
     wide.add_trials(earlier_trials(storage, "frontier_n05")[:2])  # killed after two of five
-    result = frontier.search(5, 50, seed=0, out=tmp_path)
+    result = library.search_frontier(5, 50, seed=0, out=tmp_path)
     assert [r["trial"] for r in result["rows"]] == [0, 2, 3, 5, 6, 7, 8]
     assert result["moves"] == [math.inf, 0.0], "the rounds count from the copy's 3 finished trials"
 

@@ -62,21 +62,32 @@ def fake_scorer(calls):
     def score(config, gait, seeds, reset_noise=0.05):
         calls.append(len(seeds))
         a, phi = gait["amplitude"], gait["phase_offset"]
-        cot = 0.05 + (a - 0.3) ** 2 + (phi - 0.6) ** 2 + 0.1 * gait["amplitude_shape"][0] ** 2
+        shape = gait["amplitude_shape"] + gait["phase_shape"]
+        cot = 0.05 + (a - 0.3) ** 2 + (phi - 0.6) ** 2 + 0.1 * sum(v**2 for v in shape)
         return {"speed_mps": 0.5 * gait["omega"], "reach_rate": 1.0, "cost_of_transport": cot}
 
     return score
 
 
-def test_the_search_finds_the_optimum_and_a_resume_replays_its_journal(tmp_path, monkeypatch):
+@pytest.mark.parametrize("family", ["linear", "quadratic"])
+def test_the_search_converges_on_the_optimum_and_a_resume_replays_its_journal(
+    tmp_path, monkeypatch, family
+):
     calls = []
     monkeypatch.setattr(wave_mod, "score_wave", fake_scorer(calls))
-    monkeypatch.setattr(wave_mod, "MAX_GENERATIONS", 12)
+    monkeypatch.setattr(wave_mod, "BUDGET", 100)
     journal = tmp_path / "search.jsonl"
-    args = (SnakeConfig(num_joints=5), 0.35, [0.2, 0.5, 0.0, 0.0], 1.0, journal)
+    x0 = [0.2, 0.5] + [0.0] * (len(wave_mod.FAMILIES[family]) - 2)
+    args = (SnakeConfig(num_joints=5), 0.35, x0, 1.0, journal)
     first = wave_mod.search_speed(*args, log=lambda line: None)
+    assert first["family"] == family and first["converged"]
+    assert len(first["runs"]) >= wave_mod.MIN_RUNS and first["evaluations"] >= 100
+    assert [r["population"] for r in first["runs"]][:2] == [8, 16]  # IPOP: twice the population
+    assert all(any(k in r["stopped"] for k in ("tolx", "tolfun")) for r in first["runs"])
     assert first["gait"]["omega"] == pytest.approx(0.7)  # speed 0.35 = 0.5 omega
-    assert first["search"]["cost_of_transport"] < 0.06
+    assert first["search"]["cost_of_transport"] < 0.051
+    assert 0 <= first["spread"] < 0.01  # the runs agree on the optimum
+    assert len(first["gait"]["amplitude_shape"]) == (1 if family == "linear" else 2)
     assert len(calls) == 3 * first["evaluations"]  # two probes and a score per candidate
 
     lines = journal.read_text().splitlines()
@@ -85,6 +96,24 @@ def test_the_search_finds_the_optimum_and_a_resume_replays_its_journal(tmp_path,
     again = wave_mod.search_speed(*args, log=lambda line: None)
     assert len(calls) == 3 * 3  # only the lost evaluations ran again
     assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)
+
+
+def test_the_search_never_ends_above_its_starting_gait(tmp_path, monkeypatch):
+    """The serpenoid gait it starts from is scored first: with every other candidate worse, the
+    frontier point is that gait."""
+
+    def score(config, gait, seeds, reset_noise=0.05):
+        flat = gait["amplitude_shape"] == [0.0] and gait["phase_shape"] == [0.0]
+        cot = 0.05 if flat else 0.08
+        return {"speed_mps": 0.5 * gait["omega"], "reach_rate": 1.0, "cost_of_transport": cot}
+
+    monkeypatch.setattr(wave_mod, "score_wave", score)
+    monkeypatch.setattr(wave_mod, "BUDGET", 10)
+    args = (SnakeConfig(num_joints=5), 0.35, [0.2, 0.5, 0.0, 0.0], 1.0, tmp_path / "j.jsonl")
+    result = wave_mod.search_speed(*args, log=lambda line: None)
+    assert (
+        result["gait"]["amplitude_shape"] == [0.0] and result["search"]["cost_of_transport"] == 0.05
+    )
 
 
 def test_a_zero_init_actor_starts_at_zero_correction_from_any_observation():
@@ -104,22 +133,24 @@ def test_a_zero_init_actor_starts_at_zero_correction_from_any_observation():
         assert (action.abs().max().item() == 0.0) is expect_zero
 
 
-def test_the_recipe_gathers_every_result_and_skips_one_that_does_not_parse(tmp_path, capsys):
-    from snake_trl.recipes import wave_frontier
-
+def test_the_frontier_gathers_every_result_and_skips_one_that_does_not_parse(tmp_path, capsys):
     score = {"speed_mps": 0.35, "cost_of_transport": 0.06, "reach_rate": 1.0}
     gait = wave_mod.wave_gait([0.15, 0.5, 0.2, -0.1], 0.5)
     for speed in (0.40, 0.35):
         result = {"num_joints": 17, "target_speed": speed, "gait": gait, "search": score}
         result.update(report=score, held_out=score)
-        name = f"result_{wave_frontier.task_name(17, speed)}.json"
+        name = f"result_{wave_mod.task_name(17, speed)}.json"
         (tmp_path / name).write_text(json.dumps(result))
     (tmp_path / "result_n17_v0.50.json").write_text("{")
     data = tmp_path / "wave_frontier.json"
-    wave_frontier.gather("--seed 0", tmp_path, data)
+    starts = {"report": range(20), "held_out": range(1000, 1020)}
+    wave_mod.gather_frontier("python recipes/frontier.py --family wave", tmp_path, data, starts)
     assert "result_n17_v0.50.json does not parse; skipped" in capsys.readouterr().err
-    made_by = json.loads(data.read_text())["_made_by"]
-    assert made_by == "python recipes/wave_frontier.py --joints 17 --speeds 0.35,0.40 --seed 0"
+    gathered = json.loads(data.read_text())
+    assert gathered["_made_by"] == (
+        "python recipes/frontier.py --family wave --joints 17 --speeds 0.35,0.40"
+    )
+    assert gathered["_held_out"] == "starts 1000-1019"
     front = wave_mod.load_wave_frontier(17, data)
     assert [p["target_speed"] for p in front] == [0.35, 0.40]
     assert front[0]["gait"]["amplitude_shape"] == [0.2]

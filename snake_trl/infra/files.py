@@ -68,15 +68,19 @@ def save_figure(fig, path, dpi: int = 110) -> None:
     plt.close(fig)
 
 
-def read_journal(path: Path) -> dict[tuple[int, int], dict]:
-    """The evaluations of a search journal by (generation, index); a torn last line (a kill
-    mid-write) is dropped."""
+def _generation_and_index(rec: dict) -> tuple:
+    return rec["generation"], rec["index"]
+
+
+def read_journal(path: Path, key=_generation_and_index) -> dict[tuple, dict]:
+    """The evaluations of a search journal by ``key(record)`` (its generation and index); a torn
+    last line (a kill mid-write) is dropped."""
     records = {}
     if path.is_file():
         for line in path.read_text().splitlines():
             try:
                 rec = json.loads(line)
-                records[rec["generation"], rec["index"]] = rec
+                records[key(rec)] = rec
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue
     return records

@@ -27,15 +27,18 @@ trials, and the front then still fell by 3.3% in a band (the 200-trial window he
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_PARAMETERS
 from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.presets import hand_tuned_gait
 from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.scores import gait_starts
 
@@ -274,3 +277,91 @@ def earlier_trials(storage, name: str) -> list:
         )
         for t in optuna.load_study(study_name=name, storage=storage).trials
     ]
+
+
+EARLIER = Path("artifacts/serpenoid/optimized")
+NAMED = [  # beside the hand-tuned gait, the efficient gaits the earlier search found
+    {"amplitude": 0.12, "omega": 0.7, "phase_offset": 0.6},
+    {"amplitude": 0.12, "omega": 0.8, "phase_offset": 0.55},
+    {"amplitude": 0.15, "omega": 0.7, "phase_offset": 0.7},
+]
+SEARCH_STARTS = range(5)
+"""The starts every trial of the search is scored over."""
+
+
+def first_trials(num_joints: int) -> list[dict]:
+    """The earlier search's grid for this joint count, then the named gaits."""
+    path = EARLIER / f"trials_n{num_joints:02d}.csv"
+    grid = []
+    if path.is_file():
+        with path.open() as f:
+            grid = [
+                {k: float(r[k]) for k in SPACE} for r in csv.DictReader(f) if r["phase"] == "grid"
+            ]
+    return [*grid, hand_tuned_gait(), *NAMED]
+
+
+def search_frontier(num_joints: int, max_trials: int, seed: int, out: Path) -> dict:
+    """Run (or resume) the search of one joint count in rounds of `ROUND` trials until the
+    stopping rule holds or `max_trials` trials (failed ones included) have run."""
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    from snake_trl.studies.scores import score_serpenoid
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
+    storage = JournalStorage(JournalFileBackend(str(out / f"study_n{num_joints:02d}.log")))
+    sampler = optuna.samplers.TPESampler(
+        seed=seed,
+        multivariate=True,
+        n_startup_trials=len(first_trials(num_joints)),
+    )
+    name = f"frontier_n{num_joints:02d}_wide"
+    if name in {s.study_name for s in storage.get_all_studies()}:  # adds nothing to the journal
+        study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+    else:
+        study = optuna.create_study(
+            study_name=name, storage=storage, directions=["maximize", "minimize"], sampler=sampler
+        )
+    # The study starts from the first search's trials, or else from the earlier grid and the
+    # named gaits; the stopping rule counts only the rounds after them. Each is one journal
+    # entry, so a kill while they are written is finished on the next start.
+    earlier = earlier_trials(storage, f"frontier_n{num_joints:02d}")
+    start = earlier or first_trials(num_joints)
+    if "first" not in study.user_attrs:
+        complete = sum(t.state.name == "COMPLETE" for t in earlier) if earlier else len(start)
+        study.set_user_attr("first", complete)
+    for trial in start[len(study.trials) :]:
+        if earlier:
+            study.add_trial(trial)
+        else:
+            study.enqueue_trial(trial)
+
+    def objective(trial):
+        params = {k: trial.suggest_float(k, *FRONTIER_SPACE[k]) for k in FRONTIER_SPACE}
+        score = score_serpenoid(config, **params, seeds=SEARCH_STARTS)
+        for key, value in score.items():
+            trial.set_user_attr(key, value)
+        trial.set_constraint("missed_starts", 1.0 - score["reach_rate"])  # feasible: <= 0
+        return score["speed_mps"], score["cost_of_transport"]
+
+    def finished() -> list[dict]:
+        return [
+            {"num_joints": num_joints, "trial": t.number, **t.params, **t.user_attrs}
+            for t in study.trials
+            if t.state == optuna.trial.TrialState.COMPLETE
+        ]
+
+    first = study.user_attrs["first"]
+    while True:
+        rows = finished()
+        moves = round_moves(rows, first, ROUND, WINDOW)
+        ran = sum(t.state.is_finished() for t in study.trials)  # failed ones too
+        if search_converged(moves) or ran >= max_trials:
+            break
+        left = ROUND - (len(rows) - first) % ROUND  # to the end of this round
+        study.optimize(objective, n_trials=min(left, max_trials - ran))
+        print(f"n={num_joints}: {len(finished())} trials", flush=True)
+    return {"rows": rows, "moves": moves, "converged": search_converged(moves)}

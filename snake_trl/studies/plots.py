@@ -322,3 +322,34 @@ def serpenoid_frontier_figure(data: dict, trials: Path, path: Path):
         ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
+
+
+def wave_frontier_figure(data: dict, fronts: dict[int, list[dict]], path: Path):
+    """Per joint count of `data` (``envs/wave_frontier.json``), the serpenoid frontier of
+    `fronts` and the wave frontier's points on each start set they were re-scored on."""
+    counts = sorted(int(k) for k in data if k.isdigit())
+    fig, axes = plt.subplots(1, len(counts), figsize=(5 * len(counts), 4), squeeze=False)
+    for ax, n in zip(axes[0], counts, strict=True):
+        front = fronts[n]
+        ax.plot(
+            [p["speed_mps"] for p in front],
+            [p["cost_of_transport"] for p in front],
+            "o-",
+            ms=3,
+            label="serpenoid frontier (5 search starts)",
+        )
+        points = sorted(
+            (p for p in data[str(n)].values() if p.get("gait")), key=lambda p: p["target_speed"]
+        )
+        for key, style in (("report", "s-"), ("held_out", "^--")):
+            ax.plot(
+                [p[key]["speed_mps"] for p in points if key in p],
+                [p[key]["cost_of_transport"] for p in points if key in p],
+                style,
+                ms=4,
+                label=f"wave frontier, {data.get('_' + key, key)}",
+            )
+        ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title=f"{n} joints")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)

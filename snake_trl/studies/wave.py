@@ -2,8 +2,9 @@
 
 A wave gait is the serpenoid ``(A, omega, phi)`` with a shape along the body: an amplitude
 envelope and a lag profile (`snake_trl.sim.actions.wave_shape`, the config's ``amplitude_shape``
-and ``phase_shape``). The searched family has the linear terms of both: five numbers in all,
-the four of `SPACE` and omega; with both terms zero it is the serpenoid.
+and ``phase_shape``). The searched family has the linear terms of both (`SPACE`: five numbers
+in all with omega), or the linear and quadratic ones (`QUADRATIC_SPACE`, seven); with every
+term zero it is the serpenoid.
 
 The frontier is found one target speed at a time: CMA-ES (the ``cma`` package) minimises the
 mean cost of transport over the search starts, subject to a mean speed within `SPEED_TOLERANCE`
@@ -14,9 +15,13 @@ scaled once more, which lands most candidates within the tolerance. Every evalua
 appended to a JSONL journal; a resumed search replays it through the same seeded CMA-ES, so
 it asks for the same candidates and evaluates only those the journal lacks (`search_speed`).
 
-Stopping rule: a search stops once its best feasible cost has improved by less than
-`IMPROVEMENT` (relative) over the last `PATIENCE` generations, after at least `MIN_GENERATIONS`,
-or at `MAX_GENERATIONS`, or when CMA-ES itself stops (its step size collapsed).
+Convergence rule (IPOP-CMA-ES): the starting gait (the serpenoid frontier's at that speed) is
+scored first, so no wave point is above it; then CMA-ES runs until its own termination, its
+step size below `TOLX` or its values' spread below `TOLFUN`, and restarts with twice the
+population and a wider step (`RESTART_SIGMA`) from the same start. The search ends once
+`MIN_RUNS` runs have ended so and it has spent at least `BUDGET` evaluations (the evolution
+strategy's budget), or at `MAX_EVALUATIONS`. The spread of the runs' best costs is the
+reference's optimisation error.
 """
 
 from __future__ import annotations
@@ -44,25 +49,42 @@ SPACE = {
 """The searched parameters and their ranges: the serpenoid's A and phi, and the linear Legendre
 terms of the amplitude envelope and of the lag profile (a slope of 0.5 makes the tail's
 amplitude, or lag, 3x the head's). Omega is set by the speed (`tuned_omega`)."""
+QUADRATIC_SPACE = {**SPACE, "amplitude_curve": (-0.5, 0.5), "phase_curve": (-0.5, 0.5)}
+"""`SPACE` and the quadratic Legendre terms of the envelope and of the lag."""
+FAMILIES = {"linear": SPACE, "quadratic": QUADRATIC_SPACE}
 OMEGA_RANGE = (0.05, 4.0)
 TARGET_SPEEDS = (0.30, 0.35, 0.40, 0.50, 0.60)
 SEARCH_STARTS = range(5)
 POPSIZE = 8
-SIGMA0 = 0.1
-"""CMA-ES's initial step size, in the ranges' unit cube."""
-MIN_GENERATIONS, MAX_GENERATIONS, PATIENCE, IMPROVEMENT = 6, 20, 4, 0.01
+SIGMA0, RESTART_SIGMA = 0.1, 0.25
+"""CMA-ES's initial step size, in the ranges' unit cube: the first run's, and a restart's."""
+TOLX, TOLFUN = 5e-3, 3e-4
+"""A run's own termination: its step size in the unit cube (0.5% of each range), or the spread
+of its values over its last generations (about 0.5% of a CoT of 0.065)."""
+MIN_RUNS, BUDGET, MAX_EVALUATIONS = 2, 485, 2000
+"""At least 2 runs ended by their own termination and 485 evaluations: the evolution strategy
+of ``recipes/es_snake.py`` has 97 per seed over 5 seeds."""
+
+
+def _space(x) -> dict:
+    by_size = {len(space): space for space in FAMILIES.values()}
+    if len(x) not in by_size:
+        raise ValueError(f"a wave search vector has {sorted(by_size)} entries, not {len(x)}")
+    return by_size[len(x)]
 
 
 def wave_gait(x, omega: float) -> dict:
-    """The gait of search vector `x` (the values of `SPACE`, in order) at `omega`: the
-    `SnakeEnv` keyword arguments that play it."""
-    a, phi, a1, p1 = (float(v) for v in x)
+    """The gait of search vector `x` (the values of `SPACE` or `QUADRATIC_SPACE`, in order) at
+    `omega`: the `SnakeEnv` keyword arguments that play it."""
+    _space(x)
+    a, phi, a1, p1, *curves = (float(v) for v in x)
+    a2, p2 = curves or (None, None)
     return {
         "amplitude": a,
         "omega": float(omega),
         "phase_offset": phi,
-        "amplitude_shape": [a1],
-        "phase_shape": [p1],
+        "amplitude_shape": [a1] if a2 is None else [a1, a2],
+        "phase_shape": [p1] if p2 is None else [p1, p2],
     }
 
 
@@ -108,13 +130,17 @@ def tuned_omega(
 
 
 def to_unit(x) -> np.ndarray:
-    lows, highs = np.array(list(SPACE.values())).T
+    lows, highs = np.array(list(_space(x).values())).T
     return (np.asarray(x, dtype=float) - lows) / (highs - lows)
 
 
 def from_unit(u) -> np.ndarray:
-    lows, highs = np.array(list(SPACE.values())).T
+    lows, highs = np.array(list(_space(u).values())).T
     return lows + np.clip(u, 0.0, 1.0) * (highs - lows)
+
+
+def _journal_key(rec: dict) -> tuple:
+    return rec.get("run", 0), rec["generation"], rec["index"]
 
 
 def search_speed(
@@ -126,63 +152,151 @@ def search_speed(
     seed: int = 0,
     log=print,
 ) -> dict:
-    """CMA-ES for the least cost of transport at `target_speed` from the shape `x0` (a search
-    vector) and omega `omega0`, journaled to `journal` (resumed from it). Returns the best
-    feasible gait with its search score (None if none was feasible), the generations and
-    evaluations, and why it stopped."""
+    """IPOP-CMA-ES for the least cost of transport at `target_speed` from the shape `x0` (a
+    search vector of `SPACE` or `QUADRATIC_SPACE`) and omega `omega0`, journaled to `journal`
+    (resumed from it). Returns the best feasible gait with its search score (None if none was
+    feasible), each run's population, evaluations, best cost and why it stopped, the runs'
+    spread, and whether the convergence rule held."""
     import cma
 
     journal = Path(journal)
     journal.parent.mkdir(parents=True, exist_ok=True)
-    done = read_journal(journal)
-    options = {"bounds": [0, 1], "popsize": POPSIZE, "seed": seed + 1, "verbose": -9}
-    es = cma.CMAEvolutionStrategy(np.clip(to_unit(x0), 0.01, 0.99), SIGMA0, options)
-    best, history, evaluations, stopped = None, [], 0, f"{MAX_GENERATIONS} generations"
-    for generation in range(MAX_GENERATIONS):
-        candidates, values = es.ask(), []
-        for index, u in enumerate(candidates):
-            rec = done.get((generation, index))
-            if rec is None or not np.allclose(rec["u"], u, rtol=0, atol=1e-9):
-                x = from_unit(u)
-                gait = wave_gait(x, tuned_omega(config, x, omega0, target_speed))
-                score = score_wave(config, gait, SEARCH_STARTS)
-                value, feasible = penalized(score, target_speed)
-                rec = {
-                    "generation": generation,
-                    "index": index,
-                    "u": [float(v) for v in u],
-                    "gait": gait,
-                    "value": value,
-                    "feasible": feasible,
-                    "score": score,
-                }
-                append_journal(journal, rec)
-            evaluations += 1
-            values.append(rec["value"])
-            if rec["feasible"] and (best is None or rec["value"] < best["value"]):
-                best = rec
-        es.tell(candidates, values)
-        history.append(math.inf if best is None else best["value"])
-        log(
-            f"v*={target_speed:.2f} gen {generation}: best feasible CoT "
-            f"{history[-1]:.4f}, this generation's least {min(values):.4f}"
-        )
-        if generation + 1 >= MIN_GENERATIONS and len(history) > PATIENCE:
-            before = history[-1 - PATIENCE]
-            if math.isfinite(before) and history[-1] > before * (1 - IMPROVEMENT):
-                stopped = f"improved < {IMPROVEMENT:.0%} over {PATIENCE} generations"
-                break
-        if es.stop():
-            stopped = f"CMA-ES stopped: {', '.join(es.stop())}"
+    done = read_journal(journal, key=_journal_key)
+    u0 = np.clip(to_unit(x0), 0.01, 0.99)
+    best, evaluations, generations, runs = None, 0, 0, []
+
+    def evaluate(key, u):
+        nonlocal best, evaluations
+        rec = done.get(key)
+        if rec is None or not np.allclose(rec["u"], u, rtol=0, atol=1e-9):
+            x = from_unit(u)
+            gait = wave_gait(x, tuned_omega(config, x, omega0, target_speed))
+            score = score_wave(config, gait, SEARCH_STARTS)
+            value, feasible = penalized(score, target_speed)
+            run, generation, index = key
+            rec = {"run": run, "generation": generation, "index": index, "u": [float(v) for v in u]}
+            rec.update(gait=gait, value=value, feasible=feasible, score=score)
+            append_journal(journal, rec)
+        evaluations += 1
+        if rec["feasible"] and (best is None or rec["value"] < best["value"]):
+            best = rec
+        return rec
+
+    start = evaluate((-1, 0, 0), u0)  # the starting gait itself, so no point is above it
+    log(f"v*={target_speed:.2f} start: CoT {start['value']:.4f} (feasible: {start['feasible']})")
+    ended = 0
+    for run in range(64):
+        if (ended >= MIN_RUNS and evaluations >= BUDGET) or evaluations >= MAX_EVALUATIONS:
             break
+        popsize = POPSIZE * 2**run
+        sigma0 = SIGMA0 if run == 0 else RESTART_SIGMA
+        options = {"bounds": [0, 1], "popsize": popsize, "seed": seed + 1 + 1000 * run}
+        options.update(verbose=-9, tolx=TOLX, tolfun=TOLFUN)
+        options["maxfevals"] = MAX_EVALUATIONS - evaluations
+        es = cma.CMAEvolutionStrategy(u0, sigma0, options)
+        run_best, generation = math.inf, 0
+        while not es.stop():
+            candidates = es.ask()
+            recs = [evaluate((run, generation, i), u) for i, u in enumerate(candidates)]
+            values = [rec["value"] for rec in recs]
+            es.tell(candidates, values)
+            feasible = [rec["value"] for rec in recs if rec["feasible"]]
+            run_best = min(run_best, *feasible) if feasible else run_best
+            log(
+                f"v*={target_speed:.2f} run {run} (population {popsize}) gen {generation}: "
+                f"best feasible CoT {math.inf if best is None else best['value']:.4f}, this "
+                f"generation's least {min(values):.4f}, step {es.sigma:.3g}"
+            )
+            generation += 1
+        stops = sorted(es.stop())
+        own = bool({"tolx", "tolfun", "tolfunhist", "tolstagnation", "tolflatfitness"} & set(stops))
+        ended += own
+        generations += generation
+        runs.append(
+            {
+                "population": popsize,
+                "sigma0": sigma0,
+                "generations": generation,
+                "evaluations": generation * popsize,
+                "best": run_best if math.isfinite(run_best) else None,
+                "stopped": ", ".join(stops),
+            }
+        )
+    bests = [r["best"] for r in runs if r["best"] is not None]
     return {
         "target_speed": target_speed,
+        "family": next(k for k, v in FAMILIES.items() if len(v) == len(u0)),
         "gait": None if best is None else best["gait"],
         "search": None if best is None else best["score"],
-        "generations": len(history),
+        "generations": generations,
         "evaluations": evaluations,
-        "stopped": stopped,
+        "runs": runs,
+        "spread": (max(bests) - min(bests)) if len(bests) > 1 else None,
+        "converged": ended >= MIN_RUNS,
+        "stopped": f"{ended} of {len(runs)} runs ended by CMA-ES's own termination, "
+        f"{evaluations} evaluations",
     }
+
+
+def task_name(num_joints: int, speed: float, family: str = "linear") -> str:
+    """The name of one frontier point's journal and result files."""
+    return f"n{num_joints:02d}_v{speed:.2f}" + ("" if family == "linear" else f"_{family}")
+
+
+def search_point(
+    num_joints: int, speed: float, seed: int, out: Path, family: str, rescore: dict, log=print
+) -> dict:
+    """Search one point of the frontier (or resume its search) from the serpenoid frontier's
+    gait nearest `speed`, with a flat shape; then score its best gait over each start set of
+    `rescore` (name: starts). Journal and result go to `out` (`task_name`)."""
+    from snake_trl.infra.files import read_json_object, write_json_atomic
+    from snake_trl.studies.frontier import load_frontier
+
+    config = SnakeConfig.from_preset("paper", num_joints=num_joints)
+    start = min(load_frontier(num_joints), key=lambda p: abs(p["speed_mps"] - speed))
+    x0 = [start["amplitude"], start["phase_offset"]] + [0.0] * (len(FAMILIES[family]) - 2)
+    name = task_name(num_joints, speed, family)
+    journal = Path(out) / f"search_{name}.jsonl"
+    result = search_speed(
+        config, speed, x0, start["omega"], journal, seed, lambda line: log(f"[{name}] {line}")
+    )
+    result["num_joints"] = num_joints
+    result["x0"] = {"shape": x0, "omega": start["omega"]}
+    path = Path(out) / f"result_{name}.json"
+    old = read_json_object(path) or {}
+    if result["gait"] is not None:
+        for key, starts in rescore.items():
+            same = old.get("gait") == result["gait"] and key in old  # re-scored already
+            result[key] = old[key] if same else score_wave(config, result["gait"], starts)
+    write_json_atomic(result, path)
+    return result
+
+
+def gather_frontier(command: str, out: Path, path: Path, starts: dict[str, range]) -> dict:
+    """Every result file in `out` into `path` (``envs/wave_frontier.json``), with the command
+    that remakes them all: `command` and the joint counts and speeds found. `starts` names the
+    start sets the points were re-scored on."""
+    import sys
+
+    from snake_trl.infra.files import read_json_object, write_json_atomic
+
+    data = {
+        "_searched_over": f"starts {SEARCH_STARTS.start}-{SEARCH_STARTS.stop - 1}, reset noise "
+        f"{RESET_NOISE} rad, mean speed within {SPEED_TOLERANCE:.0%} of the target",
+        **{f"_{key}": f"starts {r.start}-{r.stop - 1}" for key, r in starts.items()},
+    }
+    for result_path in sorted(Path(out).glob("result_n*_v*.json")):
+        result = read_json_object(result_path) or {}
+        if not result:
+            print(f"warning: {result_path} does not parse; skipped", file=sys.stderr)
+            continue
+        count = data.setdefault(str(result["num_joints"]), {})
+        count[f"{result['target_speed']:.2f}"] = result
+    counts = sorted(k for k in data if k.isdigit())
+    speeds = sorted({v for k in counts for v in data[k]})
+    data["_made_by"] = f"{command} --joints {','.join(counts)} --speeds {','.join(speeds)}"
+    write_json_atomic(data, path)
+    return data
 
 
 def _wave_data(path=None) -> dict:
@@ -205,7 +319,7 @@ def load_wave_frontier(num_joints: int, path=None) -> list[dict]:
     if num_joints not in counts:
         raise ValueError(
             f"num_joints={num_joints!r} has no wave frontier; accepted: {counts} "
-            "(python recipes/wave_frontier.py --joints N adds one)"
+            "(python recipes/frontier.py --family wave --joints N adds one)"
         )
     points = [p for p in data[str(num_joints)].values() if p.get("gait")]
     return sorted(points, key=lambda p: p["target_speed"])
