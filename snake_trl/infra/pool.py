@@ -3,6 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import signal
+
+
+def _worker_signals() -> None:
+    """A worker leaves its stop to the command: it ignores the terminal's Ctrl-C (sent to the
+    whole process group) and dies at once on the SIGTERM of the command's `terminate`, not by
+    the command's own SIGTERM handler, which it would inherit and report as a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 @contextlib.contextmanager
@@ -15,7 +24,7 @@ def process_pool(jobs: int):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(jobs)
+    pool = ProcessPoolExecutor(jobs, initializer=_worker_signals)
     try:
         yield pool
     except BaseException:
