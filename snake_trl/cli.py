@@ -32,7 +32,6 @@ COMMANDS = {
     "energy-saving": "energy_saving",
     "report": "report",
     "replay-check": "replay_check",
-    "serpenoid": "serpenoid",
 }
 """Subcommand -> recipe module."""
 PACKAGE = "snake_trl.recipes"

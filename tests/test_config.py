@@ -204,7 +204,7 @@ def test_help_lists_every_group_with_defaults_and_docs():
 def test_the_omega_sweep_refuses_low_above_high():
     from conftest import run_script
 
-    proc = run_script("serpenoid.py", "--omega-sweep", "2.0", "1.0", "0.1", check=False)
+    proc = run_script("experiments/serpenoid.py", "--omega-sweep", "2.0", "1.0", "0.1", check=False)
     assert proc.returncode == 2 and "accepted: finite LOW <= HIGH and STEP > 0" in proc.stderr
 
 

@@ -14,8 +14,12 @@ from conftest import ROOT, run_in_process
 @pytest.mark.parametrize(
     ("script", "args", "message"),
     [
-        ("serpenoid.py", ["--seed", "-1"], "seed=-1 is out of range; accepted:"),
-        ("serpenoid.py", ["--omega-sweep", "0", "1000", "1e-6"], "accepted: at most 10000"),
+        ("experiments/serpenoid.py", ["--seed", "-1"], "seed=-1 is out of range; accepted:"),
+        (
+            "experiments/serpenoid.py",
+            ["--omega-sweep", "0", "1000", "1e-6"],
+            "accepted: at most 10000",
+        ),
         ("baselines.py", ["--pick-omegas", "0.1:1000:1e-9"], "accepted: at most 10000"),
         ("baselines.py", ["--joints", "5-1"], "--joints: '5-1' is out of range; accepted:"),
         ("plot_curves.py", ["runs/x", "--bins", "-5"], "--bins -5 is out of range; accepted:"),
@@ -33,7 +37,7 @@ def test_bad_input_is_one_line_with_exit_2(script, args, message):
 
 def test_an_out_that_is_a_file_is_one_line_with_exit_1(tmp_path):
     (tmp_path / "afile").write_text("")
-    proc = run_in_process("serpenoid.py", "--out", str(tmp_path / "afile"))
+    proc = run_in_process("experiments/serpenoid.py", "--out", str(tmp_path / "afile"))
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines()[-1].startswith("error: ")
 

@@ -1,13 +1,15 @@
-"""Roll out the hand-tuned serpenoid equation controller and print its metrics.
+"""Roll out the hand-tuned serpenoid equation controller once and print its metrics.
 
-    python recipes/serpenoid.py                          # the paper's 17-joint setting
-    python recipes/serpenoid.py --preset paper --joints 10  # any envs/ preset and body
-    python recipes/serpenoid.py --table 5 10 17          # the README's baseline table
-    python recipes/serpenoid.py --omega-sweep 0.3 2.0 0.1  # constant omega on the paper body
+    python experiments/serpenoid.py                          # the paper's 17-joint setting
+    python experiments/serpenoid.py --preset paper --joints 10  # any envs/ preset and body
+    python experiments/serpenoid.py --table 5 10 17          # the README's baseline table
+    python experiments/serpenoid.py --omega-sweep 0.3 2.0 0.1  # constant omega on the paper body
 
 With ``--table`` it runs the ``paper`` preset on each joint count and writes
 ``artifacts/serpenoid/baseline.json`` and ``baseline.md``. With ``--omega-sweep LOW HIGH STEP``
-it plays the preset's A and phi at each constant omega and writes ``omega_sweep.csv``.
+it plays the preset's A and phi at each constant omega and writes ``omega_sweep.csv``. Each is
+one episode from a straight start: ``recipes/baselines.py`` scores the gaits over perturbed
+starts.
 """
 
 from __future__ import annotations
