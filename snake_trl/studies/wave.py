@@ -20,7 +20,7 @@ scored first, so no wave point is above it; then CMA-ES runs until its own termi
 step size below `TOLX` or its values' spread below `TOLFUN`, and restarts with twice the
 population and a wider step (`RESTART_SIGMA`) from the same start. The search ends once
 `MIN_RUNS` runs have ended so and it has spent at least `BUDGET` evaluations (the evolution
-strategy's budget), or at `MAX_EVALUATIONS`. The spread of the runs' best costs is the
+strategy's budget in frames), or at `MAX_EVALUATIONS`. The spread of the runs' best costs is the
 reference's optimisation error.
 """
 
@@ -61,9 +61,11 @@ SIGMA0, RESTART_SIGMA = 0.1, 0.25
 TOLX, TOLFUN = 5e-3, 3e-4
 """A run's own termination: its step size in the unit cube (0.5% of each range), or the spread
 of its values over its last generations (about 0.5% of a CoT of 0.065)."""
-MIN_RUNS, BUDGET, MAX_EVALUATIONS = 2, 485, 2000
-"""At least 2 runs ended by their own termination and 485 evaluations: the evolution strategy
-of ``recipes/es_snake.py`` has 97 per seed over 5 seeds."""
+MIN_RUNS, BUDGET, MAX_EVALUATIONS = 2, 300, 1200
+"""At least 2 runs ended by their own termination and 300 evaluations: an evaluation plays 7
+episodes (2 probes and the 5 search starts), about 6,100 control steps at 0.35 m/s, so 300 are
+about the 1.80M frames the evolution strategy of ``recipes/es_snake.py`` had over its 5 seeds
+(the PPO residuals had 0.5-0.75M)."""
 
 
 def _space(x) -> dict:
