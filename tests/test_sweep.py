@@ -347,6 +347,25 @@ def test_ctrl_c_stops_a_local_sweep_without_starting_the_queued_runs(tmp_path):
     assert not (sweep / "fake__paper__s3" / "log.txt").exists(), "the queued run never started"
 
 
+def test_sigint_to_the_sweep_alone_is_passed_on_to_its_runs(tmp_path):
+    """`kill -INT <sweep>` reaches the sweep's process only (not a terminal's Ctrl-C to the
+    group): it passes the signal on, so its runs stop too and it does not wait for them."""
+    proc = _start_sweep(
+        tmp_path,
+        SLEEPER,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    sent = time.monotonic()
+    proc.communicate(timeout=50)
+    assert proc.returncode != 0 and time.monotonic() - sent < 20, "the sleeping run was stopped"
+    run = tmp_path / "sweep" / "fake__paper__s0"
+    assert read_status(run)["status"] == "stopped"
+    assert not (tmp_path / "sweep" / "fake__paper__s3" / "log.txt").exists(), "never started"
+
+
 STOPPABLE = textwrap.dedent(
     """
     import signal, sys, time

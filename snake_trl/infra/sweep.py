@@ -257,6 +257,8 @@ def _run_local(calls, jobs, cpus_per_run):
         for future in as_completed(futures):
             yield futures[future], future.result()
     except BaseException:  # Ctrl-C, or the caller closing the generator on its own Ctrl-C
+        if not _STOPPING.is_set() and not _in_foreground():  # a `kill -INT` to this process
+            _signal_runs(signal.SIGINT)  # alone: the runs did not get it
         _STOPPING.set()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
@@ -269,10 +271,23 @@ def _run_local(calls, jobs, cpus_per_run):
 def _stop(signum, frame):
     """SIGTERM: pass it on to every run in progress, then stop as on Ctrl-C."""
     _STOPPING.set()
+    _signal_runs(signal.SIGTERM)
+    raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+
+
+def _signal_runs(sig) -> None:
     with _CHILDREN_LOCK:
         for proc in _CHILDREN:
-            proc.send_signal(signal.SIGTERM)
-    raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+            proc.send_signal(sig)
+
+
+def _in_foreground() -> bool:
+    """Whether this process is in its terminal's foreground process group, where a Ctrl-C
+    reaches its runs as well (they share the group)."""
+    try:
+        return os.tcgetpgrp(sys.stdin.fileno()) == os.getpgrp()
+    except (OSError, ValueError, AttributeError):  # no terminal, or stdin closed
+        return False
 
 
 def _run_ray(calls, jobs, cpus_per_run):
