@@ -205,6 +205,43 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
         load_checkpoint(tmp_path / "x.pt")
 
 
+@pytest.mark.parametrize(
+    ("edit", "said"),
+    [
+        ("nan", "has weights that are not finite: actor."),
+        ("frames", "wrong type or unknown: frames"),
+        ("joints", "its env_kwargs are not a body this version builds (num_joints=1"),
+    ],
+)
+def test_a_checkpoint_whose_values_cannot_be_is_one_line_naming_it(tmp_path, edit, said):
+    import torch
+
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.checkpoints import load_checkpoint, load_policy
+
+    ckpt = load_checkpoint(ROOT / "artifacts/deep_rl/residual/best/last.pt")
+    if edit == "nan":
+        key = next(k for k, v in ckpt["actor"].items() if v.is_floating_point())
+        ckpt["actor"][key] = torch.full_like(ckpt["actor"][key], float("nan"))
+    elif edit == "frames":
+        ckpt["frames"] = 10**13
+    else:
+        ckpt["env_kwargs"]["num_joints"] = 1
+    torch.save(ckpt, tmp_path / "x.pt")
+    with pytest.raises(ConfigError, match="x.pt") as caught:
+        load_policy(tmp_path / "x.pt")
+    assert said in str(caught.value)
+
+
+def test_resuming_an_evolution_strategy_s_checkpoint_says_what_it_is(tmp_path):
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    es = ROOT / "artifacts/energy_saving/best/last.pt"
+    with pytest.raises(ConfigError, match="is es_snake's, which has no training state to resume"):
+        load_checkpoint(es, for_resume=True)
+
+
 def test_a_run_directory_with_fields_of_the_wrong_type_is_not_finished(tmp_path):
     from snake_trl.infra.rundir import finished_run, read_eval
     from snake_trl.infra.status import attempts_of

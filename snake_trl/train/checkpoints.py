@@ -15,6 +15,7 @@ from snake_trl.errors import ConfigError
 from snake_trl.infra.files import write_bytes_atomic
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
+from snake_trl.train.config import MAX_FRAMES
 from snake_trl.train.models import (
     JointFeedback,
     feedback_shape,
@@ -57,6 +58,12 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     if for_resume:
         needed |= {"recipe", "config", "critic", "frames", "best_score", "rng"}
     missing = sorted(needed - set(ckpt)) if isinstance(ckpt, dict) else sorted(needed)
+    if missing and isinstance(ckpt, dict) and isinstance(ckpt.get("recipe"), str):
+        raise ConfigError(
+            f"checkpoint {str(path)!r} is {ckpt['recipe']}'s, which has no training state "
+            f"to resume (missing: {', '.join(missing)}); accepted: a checkpoint of a PPO or "
+            "TRPO run (an evolution strategy's policy starts one with model.feedback_init=)"
+        )
     if missing:
         raise ConfigError(
             f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
@@ -76,11 +83,31 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
             f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
             f"(fields of the wrong type or unknown: {', '.join(bad)})"
         )
+    nonfinite = [
+        f"{net}.{key}"
+        for net in ("actor", "critic")
+        for key, value in ckpt.get(net, {}).items()
+        if isinstance(value, torch.Tensor)
+        and value.is_floating_point()
+        and not torch.isfinite(value).all()
+    ]
+    if nonfinite:
+        raise ConfigError(
+            f"checkpoint {str(path)!r} has weights that are not finite: "
+            f"{', '.join(nonfinite[:3])}{' ...' if len(nonfinite) > 3 else ''}; accepted: finite"
+        )
+    try:
+        SnakeConfig(**ckpt["env_kwargs"])
+    except (ValueError, TypeError) as err:
+        raise ConfigError(
+            f"checkpoint {str(path)!r}: its env_kwargs are not a body this version builds "
+            f"({str(err).splitlines()[0]})"
+        ) from None
     return ckpt
 
 
 def _count(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_FRAMES
 
 
 _FIELDS = {
