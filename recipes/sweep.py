@@ -28,7 +28,13 @@ from snake_trl.cli import parse_args, path_arg, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.grid import check_sweep_args, expand_grid, parse_ints
 from snake_trl.infra.rundir import config_differences, recorded_config
-from snake_trl.infra.sweep import SWEEP_MAY_CHANGE, run_sweep, speaks_grpc, summarize_sweep
+from snake_trl.infra.sweep import (
+    SWEEP_MAY_CHANGE,
+    ray_host_port,
+    run_sweep,
+    speaks_grpc,
+    summarize_sweep,
+)
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
 from snake_trl.train.config import parse_config, to_dict
 
@@ -92,11 +98,7 @@ def connect_ray(parser, address: str):
     ``~/.ray/auth_token``."""
     import socket
 
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    if address != "auto" and not (host and port.isdigit()):
-        parser.error(
-            f"--ray-address {address!r} is not accepted; accepted: auto, host:port or ray://host:port"
-        )
+    host, port = ray_host_port(address)
     if host and port.isdigit():  # host:port: fail fast where no Ray answers (Ray retries long)
         try:
             connection = socket.create_connection((host, int(port)), timeout=10)
@@ -160,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         workers, configs = check_runs(specs, args.out.resolve())
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
+    ray_host_port(args.ray_address)  # a bad address is refused before a dry run too
     if args.dry_run:
         print("\n".join(s.name for s in specs))
         return 0

@@ -25,6 +25,8 @@ from conftest import ROOT, run_in_process
         ("plot_curves.py", ["runs/x", "--bins", "-5"], "--bins -5 is out of range; accepted:"),
         ("plot_curves.py", ["runs/x", "--bins", "1000000000"], "accepted: an integer in [1, 1"),
         ("sweep.py", ["--out", "o", "--ray-address", "notaport"], "accepted: auto, host:port"),
+        ("sweep.py", ["--out", "o", "--ray-address", "x", "--dry-run"], "accepted: auto, host"),
+        ("sweep.py", ["--out", "o", "--seeds", "0-2,1", "--dry-run"], "repeats the run ppo_snake"),
     ],
 )
 def test_bad_input_is_one_line_with_exit_2(script, args, message):
@@ -339,3 +341,20 @@ def test_plot_of_a_run_with_no_finished_training_episode_plots_its_evaluations(t
     assert (run / "eval_episode_return.png").stat().st_size > 1000
     proc = run_in_process("plot_curves.py", str(run), "--metric", "train/episode_return")
     assert proc.returncode == 2 and "has logged no 'train/episode_return'" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("text", "said"),
+    [
+        ('base = "nope"\n', ": base = 'nope': preset 'nope' is not known"),
+        ('base = "paper"\nnum_joints = 1\n', ": num_joints=1 is out of range"),
+    ],
+)
+def test_a_preset_file_that_cannot_be_built_is_named(tmp_path, text, said):
+    from snake_trl import SnakeConfig
+
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match="accepted") as caught:
+        SnakeConfig.from_preset(str(path))
+    assert str(caught.value).startswith(f"preset {str(path)!r}") and said in str(caught.value)

@@ -80,7 +80,7 @@ def test_grid_expands_every_combination_in_order():
         ({"recipes": []}, "recipes=[] is empty"),
         ({"seeds": []}, "seeds=[] is empty"),
         ({"joints": [1, 5]}, "joints=[1] are out of range"),
-        ({"seeds": [0, 0]}, "repeats a run"),
+        ({"seeds": [0, 0]}, "repeats the run ppo_snake__paper__s0"),
     ],
 )
 def test_bad_grids_are_refused(kwargs, message):

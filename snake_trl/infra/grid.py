@@ -79,8 +79,12 @@ def expand_grid(
         for recipe, preset, n, seed in itertools.product(recipes, presets, joints or [None], seeds)
     ]
     names = [s.name for s in specs]
-    if len(set(names)) != len(names):
-        raise ValueError("the grid repeats a run (a recipe, preset, joint count or seed twice)")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(
+            f"the grid repeats the run {', '.join(repeated)} (a recipe, preset, joint count or "
+            "seed given twice); accepted: each once"
+        )
     return specs
 
 

@@ -323,6 +323,19 @@ def summarize_sweep(results: dict[str, dict]) -> str:
 HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
 
 
+def ray_host_port(address: str | None) -> tuple[str, str]:
+    """The host and port of a Ray address (``("", "")`` for ``auto`` or none); a `ValueError`
+    where it is neither auto nor host:port."""
+    if address in (None, "auto"):
+        return "", ""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not (host and port.isdigit()):
+        raise ValueError(
+            f"--ray-address {address!r} is not accepted; accepted: auto, host:port or ray://host:port"
+        )
+    return host, port
+
+
 def speaks_grpc(connection, seconds: float = 5.0) -> bool:
     """Whether the peer of `connection` answers an HTTP/2 client preface as a gRPC server (a
     Ray GCS) must: with a SETTINGS frame first (RFC 9113, 3.4). An HTTP/1 server, a dashboard

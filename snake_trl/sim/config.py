@@ -193,8 +193,14 @@ class SnakeConfig:
 
     @classmethod
     def from_preset(cls, name: str, **overrides) -> SnakeConfig:
-        """The config of preset `name` (a file in ``envs/`` or a path), with `overrides`."""
-        return cls(**{**load_preset(name), **overrides})
+        """The config of preset `name` (a file in ``envs/`` or a path), with `overrides`; a value
+        the preset (not an override) gives that is out of range names the preset."""
+        data = load_preset(name)
+        try:
+            cls(**data)
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"preset {str(name)!r}: {err}") from None
+        return cls(**{**data, **overrides})
 
     @property
     def control_dt(self) -> float:
@@ -297,4 +303,11 @@ def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
             f"preset {name!r} has unknown keys {sorted(unknown)}; accepted: "
             f"{', '.join(sorted(SnakeConfig.__dataclass_fields__))}"
         )
-    return {**load_preset(base, (*_chain, name)), **data} if base else data
+    if not base:
+        return data
+    try:
+        return {**load_preset(base, (*_chain, name)), **data}
+    except ValueError as err:
+        if str(err).startswith(f"preset {name!r}"):  # a loop, named from here already
+            raise
+        raise ValueError(f"preset {name!r}: base = {base!r}: {err}") from None
