@@ -103,6 +103,11 @@ def main(argv):
     }
     if args.out is not None:
         write_json_atomic(summary, args.out)
+    if not results:  # nothing measured is no evidence of replaying
+        print(
+            "error: no cached run was replayed (each checkpoint gone or changed)", file=sys.stderr
+        )
+        return 1
     print(f"largest change of a mean over {args.starts} starts: {worst:.2%}")
     return 1 if worst > args.tolerance else 0
 

@@ -499,3 +499,14 @@ def test_a_device_that_holds_no_values_a_closed_env_s_seed_and_a_bad_snake_seed_
     with pytest.raises(ValueError, match=r"snake_seed index=1.5 is out of range"):
         SnakeEnv.snake_seed(0, 1.5)
     assert SnakeEnv.snake_seed(0, 1) == SnakeEnv.snake_seed(0, 1) != SnakeEnv.snake_seed(0, 2)
+
+
+@pytest.mark.parametrize("steps", [0, -3, 2.5, True])
+def test_a_rollout_of_no_steps_is_one_line(steps):
+    env = SnakeEnv(5, seed=0)
+    try:
+        with pytest.raises(ValueError, match=r"max_steps=.* is out of range; accepted: an integer"):
+            env.rollout(steps)
+        assert env.rollout(2)["next", "reward"].shape[0] == 2
+    finally:
+        env.close()

@@ -227,6 +227,7 @@ def test_report_is_rendered_from_run_directories(tmp_path):
     assert "old" not in results and "| PPO | 3 | 14.00 [11.52, 16.48] |" in results
     assert "| TRPO | 3 |" in results and "| PPO, serpenoid mode | 2 |" in results
     assert "| hand-tuned serpenoid (omega 0.48) | 4 | 33.00 [" in results
+    assert "The starts are 0-3, the first of the baselines' starts 0-19 on which" in results
     text = report.read_text()
     assert "Seed study: PPO 3, TRPO 3 finished runs." in text
     # each seed from its straight training start: 12, 13 and 14 s
@@ -578,3 +579,22 @@ def test_a_score_cache_records_the_machines_that_played_it(tmp_path, monkeypatch
     check = {"machine": elsewhere, "command": "python recipes/replay_check.py x", "starts": 20}
     replay.write_text(json.dumps({**check, "largest_mean_change": 0.0307}))
     assert "moved by up to 3.1%" in " ".join(scores.provenance_section(cache, replay))
+
+
+def test_a_replay_check_that_replays_nothing_fails(tmp_path):
+    import json
+
+    from conftest import run_in_process
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "last.pt").write_bytes(b"another checkpoint")
+    cache = tmp_path / "scores"
+    cache.mkdir()
+    record = {"sha256": "0" * 64, "run": str(run), "reset_noise": 0.05, "episodes": [{}] * 3}
+    (cache / "run.json").write_text(json.dumps(record))
+    proc = run_in_process("replay_check.py", str(cache), "--starts", "3")
+    assert proc.returncode == 1 and "its checkpoint is gone or changed; skipped" in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "error: no cached run was replayed (each checkpoint gone or changed)"
+    )

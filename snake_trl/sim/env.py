@@ -361,6 +361,12 @@ class SnakeEnv(EnvBase):
             )
         return self.batch.render(snake)
 
+    def rollout(self, max_steps: int, *args, **kwargs):
+        """TorchRL's `EnvBase.rollout`, with a one-line error for fewer than one step."""
+        if isinstance(max_steps, bool) or not isinstance(max_steps, Integral) or max_steps < 1:
+            raise ValueError(f"max_steps={max_steps!r} is out of range; accepted: an integer >= 1")
+        return super().rollout(max_steps, *args, **kwargs)
+
     def close(self, *, raise_if_closed: bool = True):
         batch = self.__dict__.get("batch")
         if batch is not None:

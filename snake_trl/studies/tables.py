@@ -79,8 +79,11 @@ def results_table(study: Study) -> str:
     lines += [
         "",
         "Mean [95% interval]: a learned gait's over its n seeds (each seed its mean over the "
-        "starts), an equation gait's over its n starts. The starts are 0-19, on which the "
-        "hand-tuned omega was picked and the frontier's gaits found again; the report's "
+        "starts), an equation gait's over its n starts. The starts are "
+        f"0-{study.starts - 1}, "
+        + ("" if study.starts == 20 else "the first of the baselines' starts 0-19 ")
+        + "on which the hand-tuned omega was picked and the frontier's gaits found again; the "
+        "report's "
         "held-out check plays the seed study on starts 1000-1019, which no choice saw.",
     ]
     return "\n".join(lines) + "\n"
