@@ -2,7 +2,7 @@ import json
 import math
 
 import pytest
-from conftest import run_script
+from conftest import run_in_process, run_script
 
 from snake_trl.studies import energy as energy_saving
 from snake_trl.studies.frontier import frontier_cot, load_frontier
@@ -75,6 +75,7 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
             "env.preset=energy_residual",
             "env.overrides.num_joints=5",
             "env.overrides.max_episode_steps=20",
+            "env.num_workers=1",
             "env.num_envs=4",
             "collector.frames_per_batch=64",
             "collector.total_frames=64",
@@ -86,12 +87,12 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
         )
     out, baselines = tmp_path / "out", tmp_path / "baselines"
     args = (str(sweep), "--out", str(out), "--starts", "2", "--baselines", str(baselines))
-    proc = run_script("energy_saving.py", *args, check=False)
+    proc = run_in_process("energy_saving.py", *args)
     assert proc.returncode == 2 and "no 17-joint hand-tuned gait played from 2 starts" in (
         proc.stderr
     )
     _hand_gait(baselines / "gaits", starts=2)
-    run_script("energy_saving.py", *args)
+    assert run_in_process("energy_saving.py", *args).returncode == 0
     data = json.loads((out / "summary.json").read_text())
     assert data["hand_tuned"]["omega"] == 0.48 and data["frontier"] == "searched"
     assert data["hand_tuned"]["time_to_target_s"] == pytest.approx(33.0)
@@ -106,7 +107,7 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
         assert (out / name).stat().st_size > 0, name
     cached = sorted((out / "scores").iterdir())
     stamps = [p.stat().st_mtime_ns for p in cached]
-    run_script("energy_saving.py", *args)
+    assert run_in_process("energy_saving.py", *args).returncode == 0
     assert [p.stat().st_mtime_ns for p in cached] == stamps, "unchanged runs are not re-played"
 
 

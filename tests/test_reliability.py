@@ -38,6 +38,9 @@ ALIGNED = [
     "eval.interval_frames=100000",
     "logger.progress_bar=false",
 ]
+ONE_WORKER = [*ALIGNED, "env.num_workers=1", "env.num_envs=8"]
+"""`ALIGNED` collected in the recipe's own process (8 snakes of 16 steps a batch), for the tests
+whose subject is not the worker processes."""
 
 
 def test_save_atomic_survives_a_kill_mid_write(tmp_path, monkeypatch):
@@ -78,8 +81,10 @@ def test_a_full_disk_during_a_save_is_an_os_error_naming_the_file(tmp_path, monk
 @pytest.mark.slow
 def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     straight, split = tmp_path / "straight", tmp_path / "split"
-    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=512", f"logger.run_dir={straight}")
-    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=256", f"logger.run_dir={split}")
+    run_script(
+        "ppo_snake.py", *ONE_WORKER, "collector.total_frames=512", f"logger.run_dir={straight}"
+    )
+    run_script("ppo_snake.py", *ONE_WORKER, "collector.total_frames=256", f"logger.run_dir={split}")
     run_script("ppo_snake.py", f"resume={split / 'last.pt'}", "collector.total_frames=512")
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
     assert a["frames"] == b["frames"] == 512
@@ -175,7 +180,9 @@ def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
     run_dir = tmp_path / "run"
-    proc, out, err, _ = signal_at_first_checkpoint(run_dir, sig, "collector.total_frames=1000000")
+    proc, out, err, _ = signal_at_first_checkpoint(
+        run_dir, sig, *ONE_WORKER[-2:], "collector.total_frames=1000000"
+    )
     assert proc.returncode == 130, err[-2000:]
     assert "resume with resume=" in out
     ckpt = load_checkpoint(run_dir / "last.pt")
@@ -214,15 +221,16 @@ def test_a_signal_during_the_final_evaluation_stops_it_within_seconds(tmp_path):
     proc, out, err, waited = signal_at_first_checkpoint(
         run_dir,
         signal.SIGTERM,
-        "collector.total_frames=256",  # one batch: its last.pt starts the final evaluation
-        "eval.final_episodes=40",  # about a minute of evaluation
+        *ONE_WORKER[-2:],
+        "collector.total_frames=128",  # one batch: its last.pt starts the final evaluation
+        "eval.final_episodes=1000",  # 16000 steps: a minute or so of evaluation
         delay=2.0,
     )
     assert proc.returncode == 130, err[-2000:]
     assert waited < 10, f"the evaluation went on for {waited:.0f} s after SIGTERM"
     assert "during the final evaluation" in out and "resume with resume=" in out
     assert not (run_dir / "eval.json").exists()
-    assert load_checkpoint(run_dir / "last.pt")["frames"] == 256
+    assert load_checkpoint(run_dir / "last.pt")["frames"] == 128
 
 
 @pytest.mark.slow
@@ -736,7 +744,7 @@ def test_a_signal_stops_a_long_collection_at_once(tmp_path):
 @pytest.mark.slow
 def test_a_branch_of_another_batch_size_saves_the_budget_it_trains_to(tmp_path):
     base = tmp_path / "base"
-    run_script("ppo_snake.py", *ALIGNED, "collector.total_frames=128", f"logger.run_dir={base}")
+    run_script("ppo_snake.py", *ONE_WORKER, "collector.total_frames=128", f"logger.run_dir={base}")
     branch = tmp_path / "branch"
     settings = ["collector.frames_per_batch=96", "loss.mini_batch_size=48"]
     settings.append("collector.total_frames=300")
