@@ -41,20 +41,23 @@ def test_a_seed_meets_the_bounds_only_within_both_on_every_start(
     assert row["cot_ratio"] == pytest.approx(0.08 / frontier_cot(0.4, FRONT))
 
 
-def test_the_table_puts_a_configuration_at_a_speed_only_within_5_percent(tmp_path):
-    rows = [
-        energy_saving.seed_row("c", tmp_path, summary(25, 6, speed=v, cot=0.07), HAND, FRONT)
-        for v in (0.36, 0.37)
-    ]
+def test_the_table_puts_a_configuration_at_a_speed_only_within_the_speed_tolerance(tmp_path):
+    def config(speeds, cot):
+        rows = [
+            energy_saving.seed_row("c", tmp_path, summary(25, 6, speed=v, cot=cot), HAND, FRONT)
+            for v in speeds
+        ]
+        return energy_saving.config_summary(rows)
+
     text = energy_saving.table(
         {**HAND, "speed_mps": 0.3, "cost_of_transport": 0.19, **GAIT},
-        {"c": energy_saving.config_summary(rows)},
+        {"c": config((0.35, 0.36), 0.07), "d": config((0.364, 0.364), 0.06)},  # d: 4% fast
         FRONT,
         10,
     )
     assert text.startswith("Hand-tuned serpenoid (A 0.2, omega 0.48, phi 0.4) over the same 10")
     at = {line.split("|")[1].strip(): line for line in text.splitlines() if line.startswith("| 0.")}
-    assert "| c |" in at["0.35"] and "none within 5%" in at["0.30"] and "none" in at["0.50"]
+    assert "| c |" in at["0.35"] and "none within 3%" in at["0.30"] and "none" in at["0.50"]
 
 
 def _hand_gait(folder, starts):

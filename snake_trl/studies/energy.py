@@ -22,7 +22,7 @@ from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
-from snake_trl.sim.metrics import summarize_starts
+from snake_trl.sim.metrics import SPEED_TOLERANCE, summarize_starts
 from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.frontier import frontier_cot
 from snake_trl.studies.matched import configurations
@@ -33,10 +33,6 @@ from snake_trl.studies.scores import gait_starts, run_scores
 from snake_trl.studies.stats import fmt_ci, mean_ci
 
 TARGET_SPEEDS = (0.30, 0.35, 0.50)
-
-
-SPEED_MATCH = 0.05
-"""A configuration is at a target speed when its mean speed lies within 5% of it."""
 
 
 KEYS = tuple(GAIT_METRICS)
@@ -140,7 +136,8 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
     ]
     lines += [
         "",
-        f"At the target speeds (a configuration counts within {SPEED_MATCH:.0%} of the speed):",
+        f"At the target speeds (a configuration counts within {SPEED_TOLERANCE:.0%} of the speed, "
+        "the tolerance every frontier point was searched with):",
         "",
         "| target speed (m/s) | frontier CoT | best learned configuration | its CoT "
         "| CoT / frontier | abs power (W) |",
@@ -148,10 +145,12 @@ def table(hand: dict, summaries: dict, front: list, starts: int) -> str:
     ]
     for v in TARGET_SPEEDS:
         near = {
-            k: s for k, s in summaries.items() if abs(s["speed_mps"]["mean"] - v) <= SPEED_MATCH * v
+            k: s
+            for k, s in summaries.items()
+            if abs(s["speed_mps"]["mean"] - v) <= SPEED_TOLERANCE * v
         }
         best = min(near, key=lambda k: near[k]["cost_of_transport"]["mean"], default=None)
-        cells = ["none within 5%", "–", "–", "–"]
+        cells = [f"none within {SPEED_TOLERANCE:.0%}", "–", "–", "–"]
         if best is not None:
             s = near[best]
             cells = [
