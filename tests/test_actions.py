@@ -101,7 +101,7 @@ def test_modes_reset_their_state_with_the_snake(make_env):
         td = env.step(td)["next"]
     td["_reset"] = torch.tensor([[True], [False]])
     td = env.reset(td)
-    start = torch.tensor([0.2, 0.55, 0.4])
+    start = torch.tensor([0.2, SnakeConfig().omega, 0.4])
     torch.testing.assert_close(td["observation"][0, 9:], start)
     assert not torch.allclose(td["observation"][1, 9:], start)
 

@@ -277,7 +277,8 @@ def test_the_open_loop_equivalent_of_an_open_loop_correction_is_itself():
 
     from snake_trl.studies.openloop import PhaseCorrection, fit_open_loop, paired_cot_ratio
 
-    config = SnakeConfig(**{**BODY.to_dict(), "max_episode_steps": 90})
+    # 90 steps at omega 0.55 span 1.65 rad of the wave phase, enough to tell 3 harmonics apart
+    config = SnakeConfig(**{**BODY.to_dict(), "max_episode_steps": 90, "omega": 0.55})
     torch.manual_seed(1)
     coefficients = 0.02 * torch.randn(5, 7, dtype=torch.float64)
     policy = TensorDictModule(

@@ -43,8 +43,9 @@ class SnakeConfig:
     amplitude: float = 0.2
     """Serpenoid amplitude A in rad: fixed in "omega" mode, the base gait's in "residual" mode,
     the start in "smooth_serpenoid" mode."""
-    omega: float = 0.55
-    """Angular frequency in rad/s of the hand-tuned equation controller (`serpenoid_policy`);
+    omega: float = 0.48
+    """Angular frequency in rad/s of the hand-tuned equation controller (`serpenoid_policy`: the
+    report's, picked over 20 perturbed starts by ``recipes/baselines.py``);
     the base gait's in "residual" mode, the start in "smooth_serpenoid" mode."""
     phase_offset: float = 0.4
     """Serpenoid phase offset phi between neighbouring joints in rad; used as `amplitude` is."""
