@@ -187,8 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     except KeyboardInterrupt as err:
         print(
-            f"sweep stopped ({err or 'Ctrl-C'}): the runs in progress checkpointed and recorded "
-            "their attempt; the same command resumes them",
+            f"sweep stopped ({str(err) or 'Ctrl-C'}): the runs in progress checkpointed and "
+            "recorded their attempt; the same command resumes them",
             file=sys.stderr,
         )
         return 130

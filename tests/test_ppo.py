@@ -628,6 +628,6 @@ def test_a_resume_from_a_checkpoint_whose_state_does_not_fit_is_one_line(tiny_ru
     )
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert (
-        f"state.{name} does not fit" if name != "rng" else "wrong type or unknown: rng"
+        f"state.{name} does not fit" if name != "rng" else "out of range or unknown: rng"
     ) in proc.stderr
     assert not branch.exists(), "nothing is written before the checkpoint is known to fit"

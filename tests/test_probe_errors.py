@@ -203,7 +203,7 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
         special = {"zeros": torch.zeros(3), "short": torch.zeros(10, dtype=torch.uint8)}
         ckpt[field] = special.get(value, value) if isinstance(value, str) else value
     torch.save(ckpt, tmp_path / "x.pt")
-    with pytest.raises(ConfigError, match=rf"wrong type or unknown: {named}"):
+    with pytest.raises(ConfigError, match=rf"out of range or unknown: {named}"):
         load_checkpoint(tmp_path / "x.pt")
 
 
@@ -211,7 +211,7 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
     ("edit", "said"),
     [
         ("nan", "has weights that are not finite: actor."),
-        ("frames", "wrong type or unknown: frames"),
+        ("frames", "out of range or unknown: frames"),
         ("joints", "its env_kwargs are not a body this version builds (num_joints=1"),
     ],
 )
@@ -233,6 +233,36 @@ def test_a_checkpoint_whose_values_cannot_be_is_one_line_naming_it(tmp_path, edi
     with pytest.raises(ConfigError, match="x.pt") as caught:
         load_policy(tmp_path / "x.pt")
     assert said in str(caught.value)
+
+
+def test_a_checkpoint_without_env_kwargs_is_not_taken_for_another_kind(tmp_path):
+    import torch
+
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    ckpt = load_checkpoint(ROOT / "artifacts/deep_rl/residual/best/last.pt")
+    del ckpt["env_kwargs"]
+    torch.save(ckpt, tmp_path / "x.pt")
+    with pytest.raises(ConfigError, match="not a snake_trl recipe checkpoint .missing: env_kwargs"):
+        load_checkpoint(tmp_path / "x.pt")
+
+
+def test_a_nan_best_score_and_a_bad_energy_step_are_refused(tmp_path):
+    import torch
+
+    from snake_trl import EpisodeEnergy
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    ckpt = load_checkpoint(ROOT / "artifacts/deep_rl/residual/best/last.pt")
+    ckpt["best_score"] = float("nan")
+    torch.save(ckpt, tmp_path / "x.pt")
+    with pytest.raises(ConfigError, match="out of range or unknown: best_score"):
+        load_checkpoint(tmp_path / "x.pt")
+    for dt in (-1.0, float("nan"), 0):
+        with pytest.raises(ValueError, match="dt=.* is out of range; accepted: None or a number"):
+            EpisodeEnergy(dt=dt)
 
 
 def test_resuming_an_evolution_strategy_s_checkpoint_says_what_it_is(tmp_path):

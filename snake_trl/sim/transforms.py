@@ -30,6 +30,8 @@ class EpisodeEnergy(Transform):
         super().__init__(
             in_keys=["joint_power", "joint_abs_power", "progress_m"], out_keys=list(self.OUT_KEYS)
         )
+        if dt is not None and not (isinstance(dt, (int, float)) and 0 < dt < float("inf")):
+            raise ValueError(f"dt={dt!r} is out of range; accepted: None or a number > 0 (s)")
         self._dt = dt
 
     @property

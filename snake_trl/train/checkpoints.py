@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import math
 from pathlib import Path
 
 import torch
@@ -58,7 +59,8 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     if for_resume:
         needed |= {"recipe", "config", "critic", "frames", "best_score", "rng"}
     missing = sorted(needed - set(ckpt)) if isinstance(ckpt, dict) else sorted(needed)
-    if missing and isinstance(ckpt, dict) and isinstance(ckpt.get("recipe"), str):
+    resumable = {"actor", "env_kwargs", "recipe"} <= set(ckpt) if isinstance(ckpt, dict) else False
+    if missing and resumable and isinstance(ckpt["recipe"], str):  # a whole one, of another kind
         raise ConfigError(
             f"checkpoint {str(path)!r} is {ckpt['recipe']}'s, which has no training state "
             f"to resume (missing: {', '.join(missing)}); accepted: a checkpoint of a PPO or "
@@ -81,7 +83,7 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     if bad:
         raise ConfigError(
             f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
-            f"(fields of the wrong type or unknown: {', '.join(bad)})"
+            f"(fields of the wrong type, out of range or unknown: {', '.join(bad)})"
         )
     nonfinite = [
         f"{net}.{key}"
@@ -117,7 +119,9 @@ _FIELDS = {
     "config": lambda v: isinstance(v, dict),
     "state": lambda v: isinstance(v, dict),
     "frames": _count,
-    "best_score": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    "best_score": lambda v: (
+        isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
+    ),
     "logger": lambda v: isinstance(v, dict) and isinstance(v.get("local", {}), dict),
     "rng": lambda v: (
         isinstance(v, torch.Tensor)
