@@ -141,8 +141,15 @@ def run_recipe(main, argv: list[str]) -> int:
         print(f"error: {err.strerror or err}{where}", file=sys.stderr)
         raise SystemExit(1) from None
     except KeyboardInterrupt:
+        import contextlib
         import multiprocessing
+        import signal
 
+        # a second signal (`timeout` sends one to the group too) would break the exit below
+        # with a traceback; off the main thread signals are the main thread's (ValueError)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):
+                signal.signal(sig, signal.SIG_IGN)
         for child in multiprocessing.active_children():  # workers that would otherwise finish
             child.terminate()  # their tasks while the interpreter's exit waits on them
         print("interrupted", file=sys.stderr)

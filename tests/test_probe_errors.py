@@ -26,7 +26,12 @@ from conftest import ROOT, run_in_process
         ("plot_curves.py", ["runs/x", "--bins", "1000000000"], "accepted: an integer in [1, 1"),
         ("sweep.py", ["--out", "o", "--ray-address", "notaport"], "accepted: auto, host:port"),
         ("sweep.py", ["--out", "o", "--ray-address", "x", "--dry-run"], "accepted: auto, host"),
-        ("sweep.py", ["--out", "o", "--seeds", "0-2,1", "--dry-run"], "repeats the run ppo_snake"),
+        (
+            "sweep.py",
+            ["--out", "o", "--seeds", "0-2,1", "--dry-run"],
+            "'0-2,1' repeats 1; accepted",
+        ),
+        ("frontier.py", ["--joints", "5,5", "--out", "o"], "--joints: '5,5' repeats 5; accepted"),
     ],
 )
 def test_bad_input_is_one_line_with_exit_2(script, args, message):

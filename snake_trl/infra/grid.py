@@ -111,6 +111,14 @@ def parse_ints(text: str, low: int = 0, high: int = 2**32 - 1) -> list[int]:
         if "accepted" in str(err):
             raise
         raise ValueError(f"{text!r} is not accepted; accepted: e.g. 0-9 or 5,10,17") from None
+    if len(set(out)) < len(out):
+        seen, repeated = set(), set()
+        for v in out:
+            (repeated if v in seen else seen).add(v)
+        raise ValueError(
+            f"{text!r} repeats {', '.join(map(str, sorted(repeated)))}; accepted: each value once"
+        )
+    return out
     return out
 
 
