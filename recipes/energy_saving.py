@@ -18,14 +18,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.studies.energy import run_study
 
 
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=dir_arg, required=True)
     parser.add_argument("--starts", type=int, default=20, help="perturbed starts per gait")
     parser.add_argument(
         "--baselines",
@@ -44,6 +44,11 @@ def main(argv):
     for sweep in args.sweeps:
         if not sweep.is_dir():
             parser.error(f"sweep {str(sweep)!r} is not a directory")
+    if not args.baselines.is_dir():
+        parser.error(
+            f"--baselines {str(args.baselines)!r} is not a directory; accepted: the output of "
+            "recipes/baselines.py (the default is relative to the checkout: run from there)"
+        )
 
     command = "python recipes/energy_saving.py " + " ".join(argv)
     print(run_study(args.sweeps, args.out, args.starts, args.baselines, args.best_out, command))

@@ -24,11 +24,12 @@ and held-out starts. A failed seed costs only that seed.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.train import evolution
 
 OUT = Path("artifacts/wave_learning/es_feedback")
@@ -135,10 +136,10 @@ def run_seed(config: dict, run_dir: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
-    from snake_trl.sim.config import load_preset
+    from snake_trl.sim.config import SnakeConfig
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=OUT, help="the runs' parent directory")
+    parser.add_argument("--out", type=dir_arg, default=OUT, help="the runs' parent directory")
     parser.add_argument("--preset", default="wave_residual_v035", help="a residual env preset")
     parser.add_argument("--seeds", default="0-4", help="CMA-ES seeds, e.g. 0-4 or 0,3")
     parser.add_argument("--jobs", type=int, default=2, help="seeds at once")
@@ -156,19 +157,17 @@ def main(argv: list[str] | None = None) -> int:
         seeds = parse_ints(args.seeds, 0, 2**31 - 1)
     except ValueError as err:
         parser.error(f"--seeds: {err}")
-    if args.terms not in (1, 2, 3):
-        parser.error(f"--terms={args.terms}; accepted: 1, 2 or 3")
     for name, low in (("jobs", 1), ("generations", 1), ("popsize", 2)):
         if getattr(args, name) < low:
             parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")
     try:
-        load_preset(args.preset)
+        preset = SnakeConfig.from_preset(args.preset)
     except Exception as err:
         parser.error(f"--preset: {err}")
+    models = importlib.import_module("snake_trl.train.models")  # torch, once the flags are good
+    models.JointFeedback(preset, args.terms, args.quadrature)  # its env and terms, up front
     if args.init is not None and not args.init.is_dir():
         parser.error(f"--init {str(args.init)!r} is not a directory of es_snake runs")
-    if args.out.exists() and not args.out.is_dir():
-        parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
     stem = Path(args.preset).stem
     runs = {s: args.out / f"es_feedback__{stem}__s{s}" for s in seeds}
     failed = []

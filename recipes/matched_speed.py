@@ -25,12 +25,13 @@ import json
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import copy_run
 from snake_trl.sim.config import SnakeConfig, load_preset
 from snake_trl.studies.matched import (
+    BASELINES,
     MIN_SEEDS,
     START_SETS,
     compare,
@@ -47,8 +48,8 @@ from snake_trl.studies.wave import load_wave_frontier
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweeps", type=Path, nargs="+", help="sweep directories")
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--best-out", type=Path, help="copy the chosen seed here")
+    parser.add_argument("--out", type=dir_arg, required=True)
+    parser.add_argument("--best-out", type=dir_arg, help="copy the chosen seed here")
     parser.add_argument("--jobs", type=int, default=2, help="runs or gaits scored at once")
     parser.add_argument(
         "--against",
@@ -60,7 +61,17 @@ def main(argv):
         action="store_true",
         help="each residual seed beside its open-loop equivalent (snake_trl.studies.openloop)",
     )
+    parser.add_argument(
+        "--baselines", type=Path, default=BASELINES, help="recipes/baselines.py's output"
+    )
     args = parse_args(parser, argv)
+    if not (args.baselines / "gaits").is_dir():
+        parser.error(
+            f"--baselines {str(args.baselines)!r} holds no gaits/ folder; accepted: the output of "
+            "recipes/baselines.py (the default is relative to the checkout: run from there)"
+        )
+    if args.against is not None and not (args.against / "last.pt").is_file():
+        parser.error(f"--against {str(args.against)!r} is not a run directory (no last.pt)")
     if args.jobs < 1:
         parser.error(f"--jobs={args.jobs}; accepted: an integer >= 1")
     for sweep in args.sweeps:
@@ -84,7 +95,7 @@ def main(argv):
         for name, runs in configs.items()
     }
     speeds = [e["speed_mps"] for c in learned.values() for s in c["selection"] for e in s]
-    refs = references(config, speeds, cache, args.jobs)
+    refs = references(config, speeds, cache, args.jobs, args.baselines)
     summary = {"command": "python recipes/matched_speed.py " + " ".join(argv), "configurations": {}}
     for name, sets in learned.items():
         summary["configurations"][name] = {

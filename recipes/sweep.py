@@ -24,7 +24,7 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, path_arg, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.grid import check_sweep_args, expand_grid, parse_ints
 from snake_trl.infra.rundir import config_differences, recorded_config
@@ -127,7 +127,7 @@ def connect_ray(parser, address: str):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", required=True, type=path_arg, help="the sweep's directory")
+    parser.add_argument("--out", required=True, type=dir_arg, help="the sweep's directory")
     parser.add_argument("--recipes", nargs="+", default=["ppo_snake"], help="recipes/ scripts")
     parser.add_argument("--presets", nargs="+", default=["paper"], help="envs/ presets")
     parser.add_argument(

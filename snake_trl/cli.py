@@ -223,6 +223,16 @@ def parse_args(parser, argv: list[str] | None = None):
     return parser.parse_intermixed_args([*positionals, *flags, *rest])
 
 
+def dir_arg(text: str):
+    """An argparse type for an output directory: `path_arg`'s, refusing an existing file."""
+    import argparse
+
+    path = path_arg(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file; accepted: a directory")
+    return path
+
+
 def path_arg(text: str):
     """An argparse type: a `Path`, refusing the empty text (which `Path` reads as ``.``)."""
     import argparse

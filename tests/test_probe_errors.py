@@ -32,6 +32,10 @@ from conftest import ROOT, run_in_process
             "'0-2,1' repeats 1; accepted",
         ),
         ("frontier.py", ["--joints", "5,5", "--out", "o"], "--joints: '5,5' repeats 5; accepted"),
+        ("es_snake.py", ["--preset", "paper", "--out", "o"], "JointFeedback needs a residual env"),
+        ("sweep.py", ["--out", "README.md", "--dry-run"], "'README.md' is a file; accepted: a"),
+        ("matched_speed.py", ["o", "--out", "o", "--baselines", "nowhere"], "holds no gaits/"),
+        ("energy_saving.py", ["o", "--out", "o", "--baselines", "nowhere"], "is not a directory"),
     ],
 )
 def test_bad_input_is_one_line_with_exit_2(script, args, message):

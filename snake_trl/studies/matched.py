@@ -242,13 +242,17 @@ def play_gaits(config, tasks: list[tuple[dict, Sequence[int]]], cache, jobs: int
     return [gait_starts(config, gait, starts, cache) for gait, starts in tasks]
 
 
-def references(config, speeds, cache, jobs: int = 1):
+BASELINES = Path("artifacts/baselines")
+"""``recipes/baselines.py``'s output, relative to the checkout."""
+
+
+def references(config, speeds, cache, jobs: int = 1, baselines: Path = BASELINES):
     """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets,
     those not yet cached played `jobs` at a time. On the selection starts,
     ``recipes/baselines.py``'s episodes serve where it played a gait; where it re-scored the
     serpenoid frontier and the trials near it, the front is found again on those starts
     (`rescored_front`), so that no 5-start luck chooses a reference."""
-    played = baseline_episodes(Path("artifacts/baselines/gaits"), len(SELECTION_STARTS))
+    played = baseline_episodes(Path(baselines) / "gaits", len(SELECTION_STARTS))
     hand = played[("hand", config.num_joints)][0]
     known = {
         tuple(g[k] for k in GAIT_PARAMETERS): g["episodes"]
