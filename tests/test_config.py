@@ -70,7 +70,11 @@ PPO, TRPO = recipe("ppo_snake"), recipe("trpo_snake")
         (TRPO, "loss.damping=nan", "loss.damping=nan"),
         (TRPO, "loss.cg_iters=0", "loss.cg_iters=0"),
         (TRPO, "optim.lr=nan", "optim.lr=nan"),
-        (PPO, "logger.run_dir=", "logger.run_dir='' is not accepted; accepted: a value, or null"),
+        (
+            PPO,
+            "logger.run_dir=",
+            "logger.run_dir='' is not accepted; accepted: a value (null where",
+        ),
         (PPO, "resume=", "resume='' is not accepted"),
         (PPO, "eval.final_episodes=1000000000", "eval.final_episodes=1000000000 is out of range"),
         (PPO, "model.zero_init=5", "model.zero_init='5' is not accepted; accepted: true or false"),

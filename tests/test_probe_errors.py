@@ -397,3 +397,24 @@ def test_a_preset_file_that_cannot_be_built_is_named(tmp_path, text, said):
     with pytest.raises(ValueError, match="accepted") as caught:
         SnakeConfig.from_preset(str(path))
     assert str(caught.value).startswith(f"preset {str(path)!r}") and said in str(caught.value)
+
+
+@pytest.mark.parametrize(
+    ("arg", "said"),
+    [
+        ("env=3", "(from env=3)"),
+        ("loss.epochs=null", "(from loss.epochs=null)"),
+        ("env.overrides.bogus=3", "env.overrides.bogus is not a SnakeConfig field; accepted: "),
+    ],
+)
+def test_a_training_setting_that_cannot_merge_names_the_argument(arg, said):
+    import importlib
+
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.collection import env_config
+    from snake_trl.train.config import parse_config
+
+    config = importlib.import_module("snake_trl.recipes.ppo_snake").Config
+    with pytest.raises(ConfigError) as caught:
+        env_config(parse_config(config, [arg]).env)
+    assert said in str(caught.value)

@@ -29,8 +29,15 @@ from snake_trl.train.models import HIDDEN
 def env_config(env_cfg) -> SnakeConfig:
     """The `SnakeConfig` of an ``env`` config group: its preset, then its overrides, every
     value checked now with `SnakeEnv`'s own messages."""
+    overrides = dict(env_cfg.overrides)
+    unknown = sorted(set(overrides) - set(SnakeConfig.__dataclass_fields__))
+    if unknown:
+        raise ConfigError(
+            f"env.overrides.{unknown[0]} is not a SnakeConfig field; accepted: "
+            + ", ".join(sorted(SnakeConfig.__dataclass_fields__))
+        )
     try:
-        return SnakeConfig.from_preset(env_cfg.preset, **dict(env_cfg.overrides))
+        return SnakeConfig.from_preset(env_cfg.preset, **overrides)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
 

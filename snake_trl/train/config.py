@@ -294,7 +294,12 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         culprit = _culprit(schema, named[1:], [*files, *args], OmegaConfBaseException)
-        where = f" in {culprit}" if culprit.startswith("config=") else ""
+        if culprit.startswith("config="):
+            where = f" in {culprit}"
+        elif culprit == "the saved config":  # the checkpoint's, a resume's base
+            where = " (in the config the checkpoint was trained with)"
+        else:
+            where = f" (from {culprit})"
         raise ConfigError(str(err).splitlines()[0] + _where(err) + where) from None
     except TypeError:  # OmegaConf's merge of a list into a mapping (or back)
         culprit = _culprit(schema, named[1:], [*files, *args], TypeError)
@@ -324,7 +329,7 @@ def _override(schema: type, arg: str):
     A switch takes ``true`` or ``false`` only. Other values are parsed as YAML."""
     key, value = arg.split("=", 1)
     if value == "":
-        raise ConfigError(f"{key}='' is not accepted; accepted: a value, or null for the default")
+        raise ConfigError(f"{key}='' is not accepted; accepted: a value (null where None is)")
     cls, hint = schema, None
     for part in key.split("."):
         fields = (
