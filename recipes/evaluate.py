@@ -145,8 +145,11 @@ def main(argv):
             "of an episode"
         )
     # the env's own equation gait: a travelling wave where its config gives the wave a shape
-    shaped = any(env.config.amplitude_shape) or any(env.config.phase_shape)
-    gaits["wave" if shaped else "serpenoid"] = serpenoid_policy(env)
+    equation = "wave" if any(env.config.amplitude_shape) or any(env.config.phase_shape) else ""
+    equation = equation or "serpenoid"
+    if label.lower() in (equation, "checkpoint", "reset_noise"):  # comparison.json's own keys
+        gaits = {f"{label} (learned)": policy}
+    gaits[equation] = serpenoid_policy(env)
     args.out.mkdir(parents=True, exist_ok=True)
 
     result, runs = {"checkpoint": str(args.checkpoint), "reset_noise": args.reset_noise}, {}

@@ -671,6 +671,9 @@ def test_a_label_that_becomes_a_file_name_stays_in_its_folder(label, tmp_path):
     assert "/" not in name and "\\" not in name and not name.startswith(".") and name
     assert (tmp_path / name).resolve().parent == tmp_path.resolve()
     assert file_name("PPO") == "PPO" and file_name("es feedback") == "es_feedback"
+    assert file_name("x" * 400) == "x" * 100, (
+        "a long label is cut to a name every file system takes"
+    )
 
 
 def test_a_torn_cache_is_made_again_not_a_traceback(tmp_path, monkeypatch):

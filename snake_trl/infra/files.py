@@ -31,8 +31,8 @@ def write_atomic(path, write) -> None:
 def file_name(name: str) -> str:
     """`name` (a checkpoint's label, say) as one file name that stays in its folder: every
     character but letters, digits, ``.``, ``_`` and ``-`` becomes ``_``, and leading dots
-    go ("../../x" is "_.._x"; an empty result is "_")."""
-    return re.sub(r"[^\w.-]", "_", str(name), flags=re.ASCII).lstrip(".") or "_"
+    go ("../../x" is "_.._x"; an empty result is "_"); at most 100 characters are kept."""
+    return re.sub(r"[^\w.-]", "_", str(name), flags=re.ASCII).lstrip(".")[:100] or "_"
 
 
 def write_bytes_atomic(data: bytes, path) -> None:
