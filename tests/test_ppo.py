@@ -302,6 +302,18 @@ def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
     second = play_gait(SnakeConfig(**{**env, "reset_noise": 0.05}), seed=1)
     assert noisy[1] == pytest.approx(second["episode_return"])
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
+    # a learned gait labelled like the equation gait keeps its own entry
+    import torch
+
+    ckpt = load_checkpoint(tiny_run / "last.pt")
+    torch.save({**ckpt, "label": "serpenoid"}, tmp_path / "named.pt")
+    from conftest import run_in_process
+
+    out = tmp_path / "named"
+    args = (str(tmp_path / "named.pt"), "--out", str(out), "--episodes", "1", "--video", "none")
+    assert run_in_process("evaluate.py", *args).returncode == 0
+    result = json.loads((out / "comparison.json").read_text())
+    assert {"serpenoid (learned)", "serpenoid"} <= set(result)
 
 
 @pytest.mark.slow
