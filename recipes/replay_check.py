@@ -82,6 +82,9 @@ def main(argv):
     results, worst = [], 0.0
     for path, data in files[::step][: args.runs]:
         checkpoint = Path(data["run"]) / "last.pt"
+        if not checkpoint.is_absolute() and not checkpoint.is_file():  # cached from a checkout
+            found = [b / checkpoint for b in args.cache.resolve().parents]
+            checkpoint = next((c for c in found if c.is_file()), checkpoint)
         if not checkpoint.is_file() or sha256(checkpoint) != data["sha256"]:
             print(f"{path.name}: its checkpoint is gone or changed; skipped", file=sys.stderr)
             continue
@@ -102,6 +105,7 @@ def main(argv):
         "runs": results,
     }
     if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic(summary, args.out)
     if not results:  # nothing measured is no evidence of replaying
         print(
