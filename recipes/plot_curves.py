@@ -43,6 +43,9 @@ def main(argv: list[str] | None = None):
     args = parse_args(parser, argv)
     if not 1 <= args.bins <= 10_000:
         parser.error(f"--bins {args.bins} is out of range; accepted: an integer in [1, 10000]")
+    for run in args.runs:  # before any note on what is plotted
+        if not (run / "config.json").is_file():
+            parser.exit(2, f"error: {run} is not a run directory (it has no config.json)\n")
     if args.metric is None:
         args.metric = DEFAULT_METRIC
         if not all(logged(run, DEFAULT_METRIC) for run in args.runs):

@@ -332,7 +332,11 @@ def test_the_report_pools_only_runs_of_one_body(monkeypatch, tmp_path):
 @pytest.mark.parametrize(
     ("script", "args", "message"),
     [
-        ("plot_curves.py", ["runs/x", "--out", "p.unknownext"], "has no image suffix"),
+        (
+            "plot_curves.py",
+            ["artifacts/deep_rl/residual/best", "--out", "p.unknownext"],
+            "has no image suffix",
+        ),
         ("evaluate.py", ["x.pt", "--episodes", "99999999999"], "accepted: 1-10000"),
         ("evaluate.py", ["", "--video", "none"], "'' is not accepted; accepted: a path"),
         ("sweep.py", ["--out", "", "--dry-run"], "'' is not accepted; accepted: a path"),
