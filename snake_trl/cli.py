@@ -195,7 +195,10 @@ def parse_args(parser, argv: list[str] | None = None):
     from omegaconf import OmegaConf
 
     try:
-        given = OmegaConf.to_container(read_config_file(files[0].split("=", 1)[1]), resolve=True)
+        path = files[0].split("=", 1)[1]
+        given = OmegaConf.to_container(
+            read_config_file(path, "its flags, as out: artifacts/x"), resolve=True
+        )
     except ConfigError as err:
         parser.error(str(err))
     actions = {a.dest: a for a in parser._actions if a.dest != "help"}

@@ -359,7 +359,7 @@ def _tree(key: str, value):
     return OmegaConf.create(tree)
 
 
-def read_config_file(path: str):
+def read_config_file(path: str, shape: str = "group: {field: value}"):
     """A ``config=path`` file as an OmegaConf tree, with a one-line error if it is missing or
     is not a YAML or JSON mapping. Its text is literal, as on the command line: ``${...}`` is
     those characters, never an OmegaConf interpolation (so a file cannot place a run by
@@ -374,7 +374,7 @@ def read_config_file(path: str):
         reason = str(err).splitlines()[0]
         raise ConfigError(f"config={path!r} is not readable as YAML or JSON ({reason})") from None
     if not OmegaConf.is_dict(tree):
-        raise ConfigError(f"config={path!r} is not a mapping; accepted: group: {{field: value}}")
+        raise ConfigError(f"config={path!r} is not a mapping; accepted: {shape}")
     return OmegaConf.create(_literal(OmegaConf.to_container(tree, resolve=False)))
 
 
