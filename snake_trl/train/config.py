@@ -294,12 +294,7 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         culprit = _culprit(schema, named[1:], [*files, *args], OmegaConfBaseException)
-        if culprit.startswith("config="):
-            where = f" in {culprit}"
-        elif culprit == "the saved config":  # the checkpoint's, a resume's base
-            where = " (in the config the checkpoint was trained with)"
-        else:
-            where = f" (from {culprit})"
+        where = f" in {culprit}" if culprit.startswith("config=") else f" (from {culprit})"
         raise ConfigError(str(err).splitlines()[0] + _where(err) + where) from None
     except TypeError:  # OmegaConf's merge of a list into a mapping (or back)
         culprit = _culprit(schema, named[1:], [*files, *args], TypeError)
@@ -318,7 +313,7 @@ def _culprit(schema: type, names: list[str], trees: list, error: type) -> str:
             return name
         except (TypeError, OmegaConfBaseException):
             pass
-    return "the saved config"
+    return "the config the checkpoint was trained with"
 
 
 def _override(schema: type, arg: str):
