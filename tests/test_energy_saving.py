@@ -90,6 +90,8 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
         )
     out, baselines = tmp_path / "out", tmp_path / "baselines"
     args = (str(sweep), "--out", str(out), "--starts", "2", "--baselines", str(baselines))
+    assert "is not a directory" in run_in_process("energy_saving.py", *args).stderr
+    baselines.mkdir()
     proc = run_in_process("energy_saving.py", *args)
     assert proc.returncode == 2 and "no 17-joint hand-tuned gait played from 2 starts" in (
         proc.stderr

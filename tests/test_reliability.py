@@ -705,19 +705,23 @@ def test_a_signal_stops_a_long_update_between_minibatches(tmp_path):
     """An update of 1000 epochs would hold a stop for minutes; the recipes check for a signal
     between minibatches, drop the update and exit 130 (last.pt, if any, is the run before it)."""
     run_dir = tmp_path / "run"
-    proc = start_ppo(run_dir, "loss.epochs=1000", "env.num_workers=1", "env.num_envs=8")
+    long = ["loss.epochs=1000", "loss.mini_batch_size=16"]  # an update of 8000 steps
+    proc = start_ppo(run_dir, *long, "env.num_workers=1", "env.num_envs=8")
     try:
         while not proc.stdout.readline().startswith("horizon:"):  # its signal handler is set
             assert proc.poll() is None, proc.stderr.read()[-2000:]
-        time.sleep(8)  # past its first batch's collection (128 frames), in its update
+        time.sleep(8)  # past its first batch's collection (128 frames), in an update
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=90)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, err[-2000:]
-    assert "stopped by signal SIGTERM during the update after frame 0" in out
-    assert "nothing is saved" in out and not (run_dir / "last.pt").exists()
+    (frame,) = re.findall(r"stopped by signal SIGTERM during the update after frame (\d+)", out)
+    if int(frame) == 0:  # in the first update: nothing had finished
+        assert "nothing is saved" in out and not (run_dir / "last.pt").exists()
+    else:  # a later one (an idle machine ends the first 1000 epochs in seconds)
+        assert load_checkpoint(run_dir / "last.pt")["frames"] == int(frame)
 
 
 @pytest.mark.slow
