@@ -146,10 +146,12 @@ def run_recipe(main, argv: list[str]) -> int:
         import signal
 
         # a second signal (`timeout` sends one to the group too) would break the exit below
-        # with a traceback; off the main thread signals are the main thread's (ValueError)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(ValueError):
-                signal.signal(sig, signal.SIG_IGN)
+        # with a traceback; off the main thread signals are the main thread's (ValueError). A
+        # script ends here; an interactive session (no __main__ file) keeps its Ctrl-C.
+        if hasattr(sys.modules["__main__"], "__file__"):
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(ValueError):
+                    signal.signal(sig, signal.SIG_IGN)
         for child in multiprocessing.active_children():  # workers that would otherwise finish
             child.terminate()  # their tasks while the interpreter's exit waits on them
         print("interrupted", file=sys.stderr)
