@@ -145,8 +145,8 @@ def main(argv):
             "of an episode"
         )
     # the env's own equation gait: a travelling wave where its config gives the wave a shape
-    equation = "wave" if any(env.config.amplitude_shape) or any(env.config.phase_shape) else ""
-    equation = equation or "serpenoid"
+    shaped = any(env.config.amplitude_shape) or any(env.config.phase_shape)
+    equation = "wave" if shaped else "serpenoid"
     if label.lower() in (equation, "checkpoint", "reset_noise"):  # comparison.json's own keys
         gaits = {f"{label} (learned)": policy}
     gaits[equation] = serpenoid_policy(env)
