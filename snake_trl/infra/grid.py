@@ -78,8 +78,7 @@ def expand_grid(
         RunSpec(recipe, preset, int(seed), n, tuple(args))
         for recipe, preset, n, seed in itertools.product(recipes, presets, joints or [None], seeds)
     ]
-    names = [s.name for s in specs]
-    repeated = sorted({n for n in names if names.count(n) > 1})
+    repeated = _repeated([s.name for s in specs])
     if repeated:
         raise ValueError(
             f"the grid repeats the run {', '.join(repeated)} (a recipe, preset, joint count or "
@@ -111,15 +110,20 @@ def parse_ints(text: str, low: int = 0, high: int = 2**32 - 1) -> list[int]:
         if "accepted" in str(err):
             raise
         raise ValueError(f"{text!r} is not accepted; accepted: e.g. 0-9 or 5,10,17") from None
-    if len(set(out)) < len(out):
-        seen, repeated = set(), set()
-        for v in out:
-            (repeated if v in seen else seen).add(v)
+    repeated = _repeated(out)
+    if repeated:
         raise ValueError(
-            f"{text!r} repeats {', '.join(map(str, sorted(repeated)))}; accepted: each value once"
+            f"{text!r} repeats {', '.join(map(str, repeated))}; accepted: each value once"
         )
     return out
-    return out
+
+
+def _repeated(values: list) -> list:
+    """The values that occur more than once in `values`, sorted."""
+    seen, repeated = set(), set()
+    for v in values:
+        (repeated if v in seen else seen).add(v)
+    return sorted(repeated)
 
 
 def parse_grid(low: float, high: float, step: float, name: str) -> list[float]:

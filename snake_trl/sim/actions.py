@@ -105,6 +105,10 @@ class ActionMode:
     def targets(self, actions: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def phase_observation(self, index: np.ndarray) -> np.ndarray:
+        """(sin psi, cos psi) of the snakes `index`' phase, (len(index), 2)."""
+        return np.stack([np.sin(self.phase[index]), np.cos(self.phase[index])], axis=1)
+
     @staticmethod
     def gait_action(
         num_joints: int, amplitude, omega, phase_offset, shape=((), ())
@@ -193,7 +197,7 @@ class ClockedJoints(Joints):
     observed = ("sin_clock_phase", "cos_clock_phase")
 
     def observe(self, index):
-        return np.stack([np.sin(self.phase[index]), np.cos(self.phase[index])], axis=1)
+        return self.phase_observation(index)
 
     def targets(self, actions):
         self.phase = self.phase + self.config.omega * self.config.control_dt
@@ -259,7 +263,7 @@ class Residual(ActionMode):
         return [(-config.residual_limit, config.residual_limit)] * config.num_joints
 
     def observe(self, index):
-        return np.stack([np.sin(self.phase[index]), np.cos(self.phase[index])], axis=1)
+        return self.phase_observation(index)
 
     def targets(self, actions):
         cfg = self.config

@@ -79,14 +79,13 @@ def wave_gait(x, omega: float) -> dict:
     """The gait of search vector `x` (the values of `SPACE` or `QUADRATIC_SPACE`, in order) at
     `omega`: the `SnakeEnv` keyword arguments that play it."""
     _space(x)
-    a, phi, a1, p1, *curves = (float(v) for v in x)
-    a2, p2 = curves or (None, None)
+    a, phi, a1, p1, *curves = (float(v) for v in x)  # curves: (a2, p2) or none
     return {
         "amplitude": a,
         "omega": float(omega),
         "phase_offset": phi,
-        "amplitude_shape": [a1] if a2 is None else [a1, a2],
-        "phase_shape": [p1] if p2 is None else [p1, p2],
+        "amplitude_shape": [a1, *curves[:1]],
+        "phase_shape": [p1, *curves[1:]],
     }
 
 
@@ -227,7 +226,7 @@ def search_speed(
     bests = [r["best"] for r in runs if r["best"] is not None]
     return {
         "target_speed": target_speed,
-        "family": next(k for k, v in FAMILIES.items() if len(v) == len(u0)),
+        "family": next(k for k, v in FAMILIES.items() if v is _space(u0)),
         "gait": None if best is None else best["gait"],
         "search": None if best is None else best["score"],
         "generations": generations,
