@@ -10,8 +10,9 @@ the paper's numbers), ``trajectories.png`` (joint angles over time, learned vs e
 the paper's Figs. 4-5, plus the action) and one video of each gait's first episode: a GIF by
 default, an mp4 with ``--video mp4`` (through imageio's ffmpeg plugin, the ``[video]`` extra:
 ``pip install "snake-trl[video]"``), none with ``--video none``. ``--log-video`` also logs
-each video to the logger of the run the checkpoint belongs to, at the checkpoint's frame count
-(the same W&B run, the run's TensorBoard log, or torchrl's CSV video file under ``logs/videos``).
+each video to the logger of the run the checkpoint belongs to, at the checkpoint's frame count:
+the same W&B run, and a TensorBoard log or torchrl's CSV video file in the run's ``logs/``
+(under --out for a checkpoint copied without its run's logs).
 """
 
 from __future__ import annotations
@@ -113,11 +114,17 @@ def main(argv):
     parser.add_argument(
         "--log-video",
         action="store_true",
-        help="also log each video to the logger of the checkpoint's training run",
+        help="also log each video to the logger of the checkpoint's training run (beside its "
+        "logs, or under --out for a checkpoint copied alone)",
     )
     args = parse_args(parser, argv)
     if not 1 <= args.episodes <= MAX_EPISODES:
         parser.error(f"--episodes {args.episodes} is out of range; accepted: 1-{MAX_EPISODES}")
+    if not 0 <= args.seed <= 2**64 - args.episodes:  # the starts --seed .. --seed+episodes-1
+        parser.error(
+            f"--seed {args.seed} is out of range for --episodes {args.episodes}; accepted: "
+            f"0 to 2**64 - {args.episodes} (the starts are --seed to --seed + episodes - 1)"
+        )
     if args.frame_every < 1:
         parser.error(f"--frame-every {args.frame_every} is out of range; accepted: >= 1")
     video = "none" if args.no_gif else args.video
@@ -135,7 +142,7 @@ def main(argv):
     policy = load_policy(args.checkpoint)
     ckpt = load_checkpoint(args.checkpoint)
     label = run_label(ckpt)
-    logger = run_logger(args.checkpoint) if args.log_video else None
+    logger = run_logger(args.checkpoint, args.out) if args.log_video else None
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
     steps = -(-env.max_episode_steps // env.config.action_repeat)  # an episode's env steps

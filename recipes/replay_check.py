@@ -7,8 +7,9 @@ A learned policy's episode is a chaotic contact rollout: a float32 rounding that
 two CPUs (another SIMD kernel in the policy's matrix products) moves one episode's time by up
 to a second, so a committed score is bit-reproducible on the machine that made it, not on every
 machine. This measures the difference instead of assuming none: it replays the first
-``--starts`` starts of ``--runs`` cached runs (the cache files of `snake_trl.studies.scores`,
-taken evenly from the sorted list, each checked against its checkpoint's SHA-256) and reports,
+``--starts`` starts of ``--runs`` cached runs (either cache of `snake_trl.studies.scores`:
+`run_scores`' or `policy_starts`', taken evenly from the sorted list, each checked against its
+checkpoint's SHA-256) and reports,
 per metric, the share of episodes that replay bit for bit, the largest change of one episode
 and the change of the mean over the starts, which is what every claim rests on. ``--out``
 records it with this machine's CPU, torch and thread count; the exit code is 1 if a mean moved
@@ -52,6 +53,27 @@ def compare_run(cached: dict, replayed: list[dict]) -> dict:
     return out
 
 
+def run_cache(path: Path) -> dict | None:
+    """A run's cached scores as ``{"run", "sha256", "reset_noise", "starts", "episodes"}``,
+    from either cache of `snake_trl.studies.scores`: `run_scores`' (``run`` and ``sha256`` at
+    the top, starts 0, 1, ...) or `policy_starts`' (a ``key`` of the SHA-256 and the starts;
+    the run from the name ``<sweep>__<run>__<first>-<last>.json``). None for anything else (a
+    gait's episodes, a torn file)."""
+    data = read_json_object(path) or {}
+    episodes = data.get("episodes")
+    if not isinstance(episodes, list):
+        return None
+    if "sha256" in data and "run" in data:
+        starts = list(range(len(episodes)))
+        return {**data, "starts": starts}
+    key = data.get("key")
+    parts = path.stem.split("__")
+    if not isinstance(key, dict) or "sha256" not in key or len(parts) < 3:
+        return None
+    run = Path(parts[0]) / "__".join(parts[1:-1])
+    return {"run": str(run), "episodes": episodes, **key}
+
+
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("cache", type=Path, help="a scores cache directory")
@@ -69,8 +91,8 @@ def main(argv):
         parser.error(f"cache {str(args.cache)!r} is not a directory")
     files = []
     for path in sorted(args.cache.glob("*.json")):
-        data = read_json_object(path) or {}  # a torn cache is not a run's scores
-        if "sha256" in data and len(data.get("episodes", [])) >= args.starts:
+        data = run_cache(path)
+        if data is not None and len(data["episodes"]) >= args.starts:
             files.append((path, data))
     if not files:
         parser.error(f"{args.cache} holds no run's scores over {args.starts} starts")
@@ -84,11 +106,13 @@ def main(argv):
         checkpoint = Path(data["run"]) / "last.pt"
         if not checkpoint.is_absolute() and not checkpoint.is_file():  # cached from a checkout
             found = [b / checkpoint for b in args.cache.resolve().parents]
+            found += sorted(Path.cwd().glob(f"**/{checkpoint}"))  # a sweep outside the cache's
             checkpoint = next((c for c in found if c.is_file()), checkpoint)
         if not checkpoint.is_file() or sha256(checkpoint) != data["sha256"]:
             print(f"{path.name}: its checkpoint is gone or changed; skipped", file=sys.stderr)
             continue
-        replayed = policy_episodes(checkpoint, range(args.starts), data["reset_noise"])
+        starts = data["starts"][: args.starts]
+        replayed = policy_episodes(checkpoint, starts, data["reset_noise"])
         change = compare_run(data, replayed)
         results.append({"cache": path.name, **change})
         worst = max([worst, *(abs(c["mean_change"]) for c in change.values())])

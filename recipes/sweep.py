@@ -72,8 +72,11 @@ def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
     for spec in specs:
         if spec.recipe not in schemas:
             schemas[spec.recipe] = recipe_config(spec.recipe)
-        cfg = parse_config(schemas[spec.recipe], spec.recipe_args(out / spec.name))
-        env_config(cfg.env)
+        try:
+            cfg = parse_config(schemas[spec.recipe], spec.recipe_args(out / spec.name))
+            env_config(cfg.env)
+        except ConfigError as err:  # an override one recipe of several refuses: say which
+            raise ConfigError(f"{spec.recipe} (run {spec.name}): {err}") from None
         workers[spec.name], configs[spec.name] = cfg.env.num_workers, to_dict(cfg)
         saved = recorded_config(out / spec.name)
         if saved and same_settings(schemas[spec.recipe], saved, configs[spec.name]):

@@ -141,8 +141,12 @@ def test_a_config_file_sets_fields_under_the_command_line(tmp_path):
     assert parse_config(PPO, [f"config={saved}"]).loss.clip_epsilon == 0.1
 
     (tmp_path / "bad.yaml").write_text("loss:\n  gamma: 2.0\n")
-    with pytest.raises(ConfigError, match="loss.gamma=2.0 is out of range"):
+    with pytest.raises(ConfigError, match=r"loss.gamma=2.0 is out of range.*\(from config="):
         parse_config(PPO, [f"config={tmp_path / 'bad.yaml'}"])
+    with pytest.raises(ConfigError, match=r"out of range.*\(from the checkpoint's saved config\)$"):
+        parse_config(PPO, [], base={"loss": {"gamma": 5.0}})  # a resumed run's edited value
+    with pytest.raises(ConfigError, match=r"out of range; accepted: [^;]*1\]$"):  # typed: no source
+        parse_config(PPO, ["loss.gamma=3"], base={"loss": {"gamma": 5.0}})
     (tmp_path / "typo.yaml").write_text("loss:\n  gama: 0.9\n")
     with pytest.raises(ConfigError, match="gama"):
         parse_config(PPO, [f"config={tmp_path / 'typo.yaml'}"])

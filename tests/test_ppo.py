@@ -1,4 +1,5 @@
 import json
+import shutil
 import sys
 from types import SimpleNamespace
 
@@ -339,6 +340,12 @@ def test_evaluate_logs_each_video_to_the_runs_own_logger(tiny_run, tmp_path):
     for gait in ("ppo", "serpenoid"):  # torchrl's CSV logger: a uint8 (N, T, C, H, W) tensor
         video = torch.load(tiny_run / "logs" / "videos" / "eval" / f"{gait}_256.pt")
         assert video.dtype == torch.uint8 and video.shape[:3] == (1, 5, 3), video.shape
+    alone = tmp_path / "alone"  # a checkpoint copied without its run: its folder stays as it is
+    alone.mkdir()
+    shutil.copy(tiny_run / "last.pt", alone)
+    evaluate.main([str(alone / "last.pt"), "--out", str(tmp_path / "alone_out"), "--log-video"])
+    assert [p.name for p in alone.iterdir()] == ["last.pt"]
+    assert (tmp_path / "alone_out" / "logs" / "videos" / "eval" / "ppo_256.pt").is_file()
     tb = tmp_path / "tb"
     run_recipe(
         *TINY, "collector.total_frames=128", "logger.backend=tensorboard", f"logger.run_dir={tb}"

@@ -36,6 +36,11 @@ from conftest import ROOT, run_in_process
         ("sweep.py", ["--out", "README.md", "--dry-run"], "'README.md' is a file; accepted: a"),
         ("matched_speed.py", ["o", "--out", "o", "--baselines", "nowhere"], "holds no gaits/"),
         ("energy_saving.py", ["o", "--out", "o", "--baselines", "nowhere"], "is not a directory"),
+        (
+            "evaluate.py",
+            ["x.pt", "--episodes", "2", "--seed", str(2**64 - 1)],
+            f"--seed {2**64 - 1} is out of range for --episodes 2; accepted: 0 to 2**64 - 2",
+        ),
     ],
 )
 def test_bad_input_is_one_line_with_exit_2(script, args, message):

@@ -595,7 +595,10 @@ def test_a_checkpoint_of_another_format_or_network_is_one_line_error(tmp_path):
     save_atomic(
         {"format": FORMAT + 1, "actor": actor.state_dict(), "env_kwargs": cfg.to_dict()}, path
     )
-    with pytest.raises(ConfigError, match=f"is format {FORMAT + 1}; this snake_trl reads format"):
+    with pytest.raises(ConfigError, match=f"format={FORMAT + 1} .int.; this snake_trl reads"):
+        load_policy(path)
+    save_atomic({"format": str(FORMAT), "actor": actor.state_dict(), "env_kwargs": {}}, path)
+    with pytest.raises(ConfigError, match=f"format='{FORMAT}' .str.; .* reads format {FORMAT} .an"):
         load_policy(path)
     state = actor.state_dict()
     key = next(k for k in state if k.endswith("weight"))

@@ -598,3 +598,33 @@ def test_a_replay_check_that_replays_nothing_fails(tmp_path):
     assert proc.stderr.strip().splitlines()[-1] == (
         "error: no cached run was replayed (each checkpoint gone or changed)"
     )
+
+
+def test_a_replay_check_reads_the_matched_speed_cache_too(tmp_path, monkeypatch, capsys):
+    """`policy_starts`' cache (the matched-speed study's) names its run by the file name and
+    its starts in its key: the check finds the checkpoint (here in a sweep outside the cache's
+    folder, as a study of another folder's sweeps keeps it) and replays those starts."""
+    from snake_trl.recipes import replay_check
+
+    from snake_trl.studies import scores
+
+    run = tmp_path / "a" / "sweep" / "ppo_snake__paper__s0"
+    run.mkdir(parents=True)
+    (run / "last.pt").write_bytes(b"a checkpoint")
+    cache = tmp_path / "b" / "scores"
+    episode = {"reached": True, "time_to_target_s": 30.0, "mean_abs_power_w": 5.0}
+    episode |= {k: 1.0 for k in scores.EPISODE_KEYS if k not in episode}
+    played = []
+
+    def fake(checkpoint, seeds, reset_noise=scores.RESET_NOISE):
+        played.append((Path(checkpoint), list(seeds)))
+        return [dict(episode) for _ in seeds]
+
+    monkeypatch.setattr(scores, "policy_episodes", fake)
+    scores.policy_starts(run, range(1000, 1003), cache)
+    (name,) = [p.name for p in cache.iterdir()]
+    assert name == "sweep__ppo_snake__paper__s0__1000-1002.json"
+    monkeypatch.chdir(tmp_path)
+    assert replay_check.main([str(cache), "--starts", "2"]) == 0
+    assert played[-1] == (run / "last.pt", [1000, 1001])
+    assert "100% identical" in capsys.readouterr().out

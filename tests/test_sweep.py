@@ -184,6 +184,10 @@ def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
         (["env.num_workers=abc"], "env.num_workers"),
         (["env.overrides.num_joints=70"], "num_joints=70 is out of range"),
         (["--presets", "paper", "loss.epochs=2"], "--recipes/--presets took ['loss.epochs=2']"),
+        (  # a field of PPO's alone: the recipe that refuses it is named
+            ["loss.clip_epsilon=0.1", "--recipes", "ppo_snake", "trpo_snake"],
+            "trpo_snake (run trpo_snake__paper__s0): Key 'clip_epsilon' not in",
+        ),
     ],
 )
 def test_sweep_cli_bad_input_is_a_one_line_error(tmp_path, args, message):

@@ -71,10 +71,11 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
             f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
             f"(missing: {', '.join(missing)})"
         )
-    if ckpt.get("format", 1) != FORMAT:
+    version = ckpt.get("format", 1)
+    if type(version) is not int or version != FORMAT:  # "1" and True are not the format 1
         raise ConfigError(
-            f"checkpoint {str(path)!r} is format {ckpt['format']!r}; this snake_trl reads "
-            f"format {FORMAT}"
+            f"checkpoint {str(path)!r} has format={version!r} ({type(version).__name__}); "
+            f"this snake_trl reads format {FORMAT} (an int)"
         )
     bad = [key for key, fits in _FIELDS.items() if key in ckpt and not fits(ckpt[key])]
     if isinstance(ckpt["env_kwargs"], dict):

@@ -273,7 +273,7 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
     files = [read_config_file(path) for path in config_files]
     argv = [a for a in argv if not a.startswith("config=")]
     args = []
-    named = ["the saved config", *(f"config={f}" for f in config_files), *argv]
+    named = ["the checkpoint's saved config", *(f"config={f}" for f in config_files), *argv]
     try:
         for arg in argv:
             try:
@@ -291,7 +291,10 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
                     "accepted: a value (--help lists them)"
                 )
         merged = OmegaConf.merge(OmegaConf.structured(schema), saved, *files, *args)
-        return OmegaConf.to_object(merged)
+        try:
+            return OmegaConf.to_object(merged)
+        except ConfigError as err:  # a range check: say where the value came from
+            raise ConfigError(str(err) + _source(str(err), named, [saved, *files, *args])) from None
     except OmegaConfBaseException as err:
         culprit = _culprit(schema, named[1:], [*files, *args], OmegaConfBaseException)
         where = f" in {culprit}" if culprit.startswith("config=") else f" (from {culprit})"
@@ -302,6 +305,16 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
             f"{culprit}: a value of the wrong shape (a list where a mapping belongs, or "
             "back); accepted: the shape --help shows"
         ) from None
+
+
+def _source(message: str, names: list[str], trees: list) -> str:
+    """`` (from <name>)`` for the last of `trees` that sets the key a range check's `message`
+    names (``group.key=value ...``), where that is not the command line; else ``""``."""
+    key = message.split("=", 1)[0]
+    for name, tree in reversed(list(zip(names, trees, strict=True))):
+        if " " not in key and OmegaConf.select(tree, key, default=None) is not None:
+            return "" if name.startswith(f"{key}=") else f" (from {name})"
+    return ""
 
 
 def _culprit(schema: type, names: list[str], trees: list, error: type) -> str:

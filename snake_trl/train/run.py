@@ -188,14 +188,18 @@ def make_logger(config: dict, directory: Path, state: dict | None = None, *, hpa
     return logger
 
 
-def run_logger(checkpoint):
-    """The logger of the training run `checkpoint` belongs to, reopened in the checkpoint's
-    directory to log more (an evaluation's videos): the same W&B run, the same TensorBoard and
-    CSV log directory. A one-line `ConfigError` before any work if the checkpoint carries no
-    logger (an evolution strategy's run logs no curves) or a package it needs is missing."""
+def run_logger(checkpoint, log_dir=None):
+    """The logger of the training run `checkpoint` belongs to, reopened to log more (an
+    evaluation's videos): the same W&B run, its local files (TensorBoard, CSV) beside the run's
+    own under ``logs/`` where the checkpoint's directory has them, else under `log_dir` (a
+    checkpoint copied alone: its directory is not made a run's). A one-line `ConfigError` before
+    any work if the checkpoint carries no logger (an evolution strategy's run logs no curves) or
+    a package it needs is missing."""
     from snake_trl.train.config import LoggerConfig
 
     checkpoint = Path(checkpoint)
+    own = (checkpoint.parent / "logs").is_dir()
+    log_dir = checkpoint.parent if own or log_dir is None else Path(log_dir)
     ckpt = load_checkpoint(checkpoint)
     settings = ckpt.get("config", {}).get("logger")
     if not isinstance(settings, dict):
@@ -214,9 +218,9 @@ def run_logger(checkpoint):
             'pip install "snake-trl[video]"'
         )
     if backend == "csv":  # torchrl's csv video file: a uint8 tensor (its mp4 needs torchcodec)
-        return CSVLogger(exp_name="logs", log_dir=str(checkpoint.parent), video_format="pt")
+        return CSVLogger(exp_name="logs", log_dir=str(log_dir), video_format="pt")
     config = {**ckpt["config"], "logger": dataclasses.asdict(settings)}
-    return make_logger(config, checkpoint.parent, ckpt.get("logger"), hparams=False)
+    return make_logger(config, log_dir, ckpt.get("logger"), hparams=False)
 
 
 def _importable(module: str) -> bool:
