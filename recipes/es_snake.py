@@ -1,8 +1,5 @@
 """An evolution strategy (CMA-ES) learns a feedback gait on the wave gait.
 
-The search is over a policy's eight gains, each candidate scored by the cost of transport its
-deterministic rollouts pay.
-
     python recipes/es_snake.py --out artifacts/wave_learning/es_feedback --seeds 0-4 --jobs 2
 
 The policy is `snake_trl.train.models.JointFeedback` on the residual env of ``--preset`` (the
@@ -29,7 +26,7 @@ import json
 import sys
 from pathlib import Path
 
-from snake_trl.cli import dir_arg, parse_args, run_recipe
+from snake_trl.cli import dir_arg, ints_arg, parse_args, run_recipe
 from snake_trl.train import evolution
 
 OUT = Path("artifacts/wave_learning/es_feedback")
@@ -55,11 +52,18 @@ def settings(args: argparse.Namespace, seed: int) -> dict:
 def init_from(args: argparse.Namespace, seed: int) -> dict:
     """The same seed's run under ``--init``: its checkpoint, hash and best parameters, which
     start the search (embedded in this policy's larger shape)."""
+    from snake_trl.errors import ConfigError
+    from snake_trl.sim.config import SnakeConfig
     from snake_trl.studies.scores import sha256
     from snake_trl.train.checkpoints import load_checkpoint
 
     path = args.init / f"es_feedback__{Path(args.preset).stem}__s{seed}" / "last.pt"
     ckpt = load_checkpoint(path)
+    if SnakeConfig(**ckpt["env_kwargs"]) != SnakeConfig.from_preset(args.preset):
+        raise ConfigError(
+            f"--init run {str(path.parent)!r} searched another env than --preset "
+            f"{args.preset!r}; accepted: runs of the same preset (body, task and gait)"
+        )
     shape = ckpt.get("feedback", evolution.EIGHT_GAINS)
     into = (args.terms, args.quadrature)
     start = evolution.embed(
@@ -134,29 +138,23 @@ def run_seed(config: dict, run_dir: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
     from snake_trl.sim.config import SnakeConfig
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=dir_arg, default=OUT, help="the runs' parent directory")
     parser.add_argument("--preset", default="wave_residual_v035", help="a residual env preset")
-    parser.add_argument("--seeds", default="0-4", help="CMA-ES seeds, e.g. 0-4 or 0,3")
+    parser.add_argument("--seeds", type=ints_arg(0, 2**31 - 1), default="0-4", help="CMA-ES seeds")
     parser.add_argument("--jobs", type=int, default=2, help="seeds at once")
     parser.add_argument("--generations", type=int, default=evolution.GENERATIONS)
     parser.add_argument("--popsize", type=int, default=evolution.POPSIZE)
     parser.add_argument(
-        "--terms", type=int, default=2, help="each gain's polynomial terms along the body: 1-3"
+        "--terms", type=int, default=2, help="each gain's terms along the body: 1-3"
     )
     parser.add_argument("--quadrature", action="store_true", help="feed back its quadrature too")
-    parser.add_argument(
-        "--init", type=Path, help="a directory of es_snake runs: each seed starts from its own"
-    )
+    parser.add_argument("--init", type=Path, help="es_snake runs: each seed starts from its own")
     args = parse_args(parser, argv)
-    try:
-        seeds = parse_ints(args.seeds, 0, 2**31 - 1)
-    except ValueError as err:
-        parser.error(f"--seeds: {err}")
+    seeds = args.seeds
     for name, low in (("jobs", 1), ("generations", 1), ("popsize", 2)):
         if getattr(args, name) < low:
             parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")

@@ -24,9 +24,9 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.cli import dir_arg, parse_args, run_recipe
+from snake_trl.cli import dir_arg, ints_arg, parse_args, run_recipe
 from snake_trl.errors import ConfigError
-from snake_trl.infra.grid import check_sweep_args, expand_grid, parse_ints
+from snake_trl.infra.grid import check_sweep_args, expand_grid
 from snake_trl.infra.rundir import config_differences, recorded_config
 from snake_trl.infra.sweep import (
     SWEEP_MAY_CHANGE,
@@ -36,21 +36,9 @@ from snake_trl.infra.sweep import (
     summarize_sweep,
 )
 from snake_trl.sim.config import MAX_JOINTS, MIN_JOINTS
-from snake_trl.train.config import parse_config, to_dict
+from snake_trl.train.parsing import parse_config, to_dict
 
 RECIPES = Path(__file__).resolve().parent
-
-
-def ints(low: int, high: int):
-    """An argparse type: `parse_ints` within [low, high], its own message on bad input."""
-
-    def parse(text: str) -> list[int]:
-        try:
-            return parse_ints(text, low, high)
-        except ValueError as err:
-            raise argparse.ArgumentTypeError(str(err)) from None
-
-    return parse
 
 
 def recipe_config(recipe: str) -> type:
@@ -135,11 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--presets", nargs="+", default=["paper"], help="envs/ presets")
     parser.add_argument(
         "--joints",
-        type=ints(MIN_JOINTS, MAX_JOINTS),
+        type=ints_arg(MIN_JOINTS, MAX_JOINTS),
         default=[],
         help=f"e.g. 5-18, within {MIN_JOINTS}-{MAX_JOINTS} (default: the preset's)",
     )
-    parser.add_argument("--seeds", type=ints(0, 2**32 - 1), default=[0], help="e.g. 0-9")
+    parser.add_argument("--seeds", type=ints_arg(0, 2**32 - 1), default=[0], help="e.g. 0-9")
     parser.add_argument("--jobs", type=int, default=None, help="local runs at once (every core)")
     parser.add_argument("--ray-address", default=os.environ.get("RAY_ADDRESS"), help="run on Ray")
     parser.add_argument("--dry-run", action="store_true", help="list the runs and stop")

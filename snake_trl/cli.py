@@ -186,7 +186,7 @@ def parse_args(parser, argv: list[str] | None = None):
     interpolation). This is every command's rule: ``config=`` holds the command's own flags
     (a sweep's runs get theirs in its ``overrides``)."""
     from snake_trl.errors import ConfigError
-    from snake_trl.train.config import read_config_file
+    from snake_trl.train.parsing import read_config_file
 
     argv = sys.argv[1:] if argv is None else list(argv)
     files = [a for a in argv if a.startswith("config=")]
@@ -236,6 +236,22 @@ def dir_arg(text: str):
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a file; accepted: a directory")
     return path
+
+
+def ints_arg(low: int, high: int):
+    """An argparse type: a list of integers (``0-4``, ``0,3``) within [low, high], with
+    `snake_trl.infra.grid.parse_ints`' message for bad input."""
+    import argparse
+
+    from snake_trl.infra.grid import parse_ints
+
+    def parse(text: str) -> list[int]:
+        try:
+            return parse_ints(text, low, high)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+
+    return parse
 
 
 def path_arg(text: str):

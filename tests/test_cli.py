@@ -148,7 +148,7 @@ def test_config_files_follow_one_rule_for_every_command(tmp_path):
     from snake_trl.recipes.ppo_snake import Config
 
     from snake_trl.cli import parse_args
-    from snake_trl.train.config import parse_config
+    from snake_trl.train.parsing import parse_config
 
     parser = argparse.ArgumentParser(prog="x")
     parser.add_argument("checkpoint")

@@ -10,7 +10,8 @@ from conftest import ROOT
 
 from snake_trl.errors import ConfigError
 from snake_trl.train.collection import env_config
-from snake_trl.train.config import config_help, parse_config, to_dict
+from snake_trl.train.help import config_help
+from snake_trl.train.parsing import parse_config, to_dict
 
 
 def recipe(name):
@@ -293,7 +294,7 @@ def test_tensorboard_logs_without_tensorboard_name_the_install(tmp_path, monkeyp
 
 
 def test_command_line_text_is_literal_under_an_env_override_too(monkeypatch):
-    from snake_trl.train.config import parse_config
+    from snake_trl.train.parsing import parse_config
 
     monkeypatch.setenv("SNAKE_PROBE", "resolved")
     cfg = parse_config(PPO, ["env.overrides.action_mode=${oc.env:SNAKE_PROBE}"])

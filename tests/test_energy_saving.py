@@ -96,6 +96,7 @@ def test_the_recipe_scores_every_seed_and_reuses_unchanged_scores(tmp_path):
     assert proc.returncode == 2 and "no 17-joint hand-tuned gait played from 2 starts" in (
         proc.stderr
     )
+    assert not out.exists(), "a refused study leaves no empty --out behind"
     _hand_gait(baselines / "gaits", starts=2)
     assert run_in_process("energy_saving.py", *args).returncode == 0
     data = json.loads((out / "summary.json").read_text())

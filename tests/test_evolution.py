@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import ROOT
 from tensordict import TensorDict
 
 from snake_trl import SnakeConfig
@@ -155,6 +156,25 @@ def test_a_rerun_with_other_settings_is_refused_but_may_change_the_generations(
     with pytest.raises(Searched):
         es_snake.run_seed(more, run)
     assert json.loads((run / "config.json").read_text())["generations"] == 9
+
+
+def test_a_start_from_a_run_of_another_env_is_refused(tmp_path):
+    """``--init`` takes a seed's run of the same preset: gains searched on 17 joints are not
+    this 10-joint body's start (its name alone would match)."""
+    import argparse
+    import shutil
+
+    from snake_trl.recipes import es_snake
+
+    committed = ROOT / "artifacts/wave_learning/es_feedback/es_feedback__wave_residual_v035__s0"
+    preset = tmp_path / "w10.toml"
+    preset.write_text('base = "wave_residual_v035"\nnum_joints = 10\n')
+    shutil.copytree(committed, tmp_path / "init" / "es_feedback__w10__s0")
+    args = argparse.Namespace(init=tmp_path / "init", preset=str(preset), terms=2, quadrature=True)
+    with pytest.raises(ConfigError, match="searched another env than --preset"):
+        es_snake.init_from(args, 0)
+    args.init, args.preset = committed.parent, "wave_residual_v035"
+    assert es_snake.init_from(args, 0)["checkpoint"] == str(committed / "last.pt")
 
 
 def test_a_richer_feedback_adds_a_phase_shift_and_a_curvature_along_the_body():

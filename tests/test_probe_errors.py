@@ -62,7 +62,7 @@ def test_a_config_value_of_the_wrong_shape_names_its_source(tmp_path):
     from snake_trl.recipes.ppo_snake import Config
 
     from snake_trl.errors import ConfigError
-    from snake_trl.train.config import parse_config
+    from snake_trl.train.parsing import parse_config
 
     with pytest.raises(ConfigError, match=r"^env.overrides=\[1,2\]: a value of the wrong shape"):
         parse_config(Config, ["seed=1", "env.overrides=[1,2]"])
@@ -178,7 +178,7 @@ def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
     from snake_trl.recipes.ppo_snake import Config
 
     from snake_trl.errors import ConfigError
-    from snake_trl.train.config import parse_config
+    from snake_trl.train.parsing import parse_config
 
     with pytest.raises(ConfigError, match=r"='\?\?\?' is not accepted"):
         parse_config(Config, [arg])  # it used to train with the default
@@ -421,7 +421,7 @@ def test_a_training_setting_that_cannot_merge_names_the_argument(arg, said):
 
     from snake_trl.errors import ConfigError
     from snake_trl.train.collection import env_config
-    from snake_trl.train.config import parse_config
+    from snake_trl.train.parsing import parse_config
 
     config = importlib.import_module("snake_trl.recipes.ppo_snake").Config
     with pytest.raises(ConfigError) as caught:

@@ -318,7 +318,7 @@ def test_physics_fault_is_not_a_reached_target(make_env):
 def ppo_config(*args):
     from test_config import PPO
 
-    from snake_trl.train.config import parse_config
+    from snake_trl.train.parsing import parse_config
 
     return parse_config(PPO, list(args))
 
@@ -547,7 +547,7 @@ def test_records_without_a_label_take_their_recipe_s():
 )
 def test_a_resume_in_place_with_other_settings_is_refused_with_the_differences(args, shown):
     from snake_trl.errors import ConfigError
-    from snake_trl.train.config import to_dict
+    from snake_trl.train.parsing import to_dict
     from snake_trl.train.run import check_same_run
 
     saved = to_dict(ppo_config())
@@ -772,14 +772,18 @@ def test_a_branch_of_another_batch_size_saves_the_budget_it_trains_to(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path):
+@pytest.mark.parametrize("how", ["deleted", "moved"])
+def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path, how):
     import shutil
 
     run_dir = tmp_path / "run"
     proc = start_ppo(run_dir, "collector.total_frames=100000")
     try:
         wait_for_checkpoint(proc, run_dir)
-        shutil.rmtree(run_dir)
+        if how == "deleted":
+            shutil.rmtree(run_dir)
+        else:  # the run writes nothing more at its old path, not even its logs
+            run_dir.rename(tmp_path / "elsewhere")
         out, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -788,4 +792,4 @@ def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path):
     # at its next checkpoint it finds its files gone; deleted during a save, that save fails
     said = ("lost its run.lock and config.json while the run trained", "No such file or directory")
     assert any(s in err for s in said) and len(err.strip().splitlines()) <= 2, err[-2000:]
-    assert not (run_dir / "last.pt").exists()
+    assert not run_dir.exists()

@@ -181,3 +181,16 @@ def test_a_journal_appended_after_a_torn_line_keeps_the_new_record_whole(tmp_pat
     assert set(read_journal(path)) == {(0, 0), (0, 1)}, "the torn line alone is dropped"
     append_journal(path, {"generation": 1, "index": 0, "value": 3.0})
     assert len(path.read_text().splitlines()) == 4 and len(read_journal(path)) == 3
+
+
+def test_json_files_keep_a_miss_and_a_backwards_gait_as_they_were(tmp_path):
+    """A time never reached is NaN and a backwards gait's cost of transport Infinity, written as
+    Python's json writes them and read back the same: null would read back as a missing value,
+    and a mean over the starts would then flatter the gait that went backwards."""
+    import math
+
+    path = tmp_path / "eval.json"
+    write_json_atomic({"time_to_target_s": math.nan, "cost_of_transport": math.inf}, path)
+    assert "NaN" in path.read_text() and "Infinity" in path.read_text()
+    back = json.loads(path.read_text())
+    assert math.isnan(back["time_to_target_s"]) and back["cost_of_transport"] == math.inf

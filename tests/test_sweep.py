@@ -398,6 +398,7 @@ def test_sigterm_stops_a_background_sweep_and_each_stopped_run_records_its_attem
     proc.terminate()  # to the sweep's process only: it passes the stop on to its runs
     _, err = proc.communicate(timeout=50)
     assert proc.returncode != 0 and "KeyboardInterrupt: stopped by SIGTERM" in err
+    assert "SIGINT is ignored here (a background job" in err and f"kill {proc.pid}" in err
     status = read_status(run)
     assert status["status"] == "stopped" and (run / "last.pt").read_text() == "checkpoint"
     (attempt,) = status["attempts"]

@@ -252,6 +252,12 @@ def _run_local(calls, jobs, cpus_per_run):
     _STOPPING.clear()
     main = threading.current_thread() is threading.main_thread()  # where signals are handled
     previous = signal.signal(signal.SIGTERM, _stop) if main else None
+    if main and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # `cmd &` in a script, nohup
+        print(
+            "SIGINT is ignored here (a background job: the shell set it so, as POSIX shells "
+            f"do); stop this sweep with kill {os.getpid()} (SIGTERM)",
+            file=sys.stderr,
+        )
     try:
         futures = {pool.submit(run_one, *call): _name(call) for call in calls}
         for future in as_completed(futures):

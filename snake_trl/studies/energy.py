@@ -193,7 +193,6 @@ def run_study(
     and start), ``summary.json`` (per seed and per configuration, with the bounds' check),
     ``table.md``, ``frontier_comparison.png`` and ``learning_curves.png``; copy the best seed
     within the bounds to `best_out` (`pick_best`). Returns the table."""
-    out.mkdir(parents=True, exist_ok=True)
     gaits = baseline_episodes(baselines / "gaits", starts)
     if ("hand", 17) not in gaits:
         raise ConfigError(
@@ -201,6 +200,7 @@ def run_study(
             f"starts; accepted: the output of python recipes/baselines.py --starts {starts} "
             f"--out {baselines}"
         )
+    out.mkdir(parents=True, exist_ok=True)  # once the inputs are known to be good
     hand_gait = gaits[("hand", 17)][0]
     hand = {k: hand_gait[k] for k in GAIT_PARAMETERS} | summarize_starts(hand_gait["episodes"])
     front, _ = reference_front(gaits, 17)

@@ -80,7 +80,7 @@ def _settings(run: Path) -> dict:
     if recipe in TRAINING_RECIPES:  # read by today's schema: a field added since is its default
         import importlib
 
-        from snake_trl.train.config import parse_config, to_dict
+        from snake_trl.train.parsing import parse_config, to_dict
 
         schema = importlib.import_module(f"snake_trl.recipes.{recipe}").Config
         base = {k: v for k, v in config.items() if k != "logger"}  # dropped below anyway

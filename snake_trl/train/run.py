@@ -18,7 +18,7 @@ from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.lock import RunLock
 from snake_trl.infra.rundir import UNSET, config_differences, config_leaves, read_eval, run_files
 from snake_trl.train.checkpoints import FORMAT, load_checkpoint, save_atomic
-from snake_trl.train.config import parse_config, to_dict
+from snake_trl.train.parsing import parse_config, to_dict
 
 NEVER_SAVED = {"config.json", "logs"}
 """What a run directory holds before its first checkpoint."""
@@ -123,11 +123,15 @@ class Run:
                 write_text_atomic("".join(f"{line}\n" for line in kept), path)
 
     def log(self, metrics: dict, step: int):
-        """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped."""
+        """Log scalars; NaN (a time to target never reached) is logged as NaN, not dropped.
+        Not into a directory the run no longer holds (the logger would make it again)."""
+        self._check_held()
         for name, value in metrics.items():
             self.logger.log_scalar(name, float(value), step=step)
 
-    def save(self, name: str, state: dict):
+    def _check_held(self):
+        """A `TrainingError` if the run's directory lost its lock or config (moved, deleted or
+        emptied under the run, or taken by another process): nothing more is written there."""
         held = [self.dir / "config.json"] * (self._extends is None)
         lost = [f.name for f in held if not f.is_file()]
         if not self.lock.held():  # deleted, or taken by another process since
@@ -141,9 +145,13 @@ class Run:
         if lost:  # the directory was deleted or emptied under the run
             raise TrainingError(
                 f"the run directory {self.dir} lost its {' and '.join(lost)} while the run "
-                "trained (deleted by hand?); the run stops without writing into it, since another "
-                "process may hold it now: start a new run, or resume from a checkpoint elsewhere"
+                "trained (moved or deleted by hand?); the run stops without writing into it, since "
+                "another process may hold it now: start a new run, or resume from a checkpoint "
+                "elsewhere"
             )
+
+    def save(self, name: str, state: dict):
+        self._check_held()
         if self._extends is not None:  # the extension's first checkpoint: it now holds the run
             frames, self._extends = self._extends["frames"], None
             os.replace(self.dir / "eval.json", self.dir / f"eval_{frames}.json")
