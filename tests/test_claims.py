@@ -250,16 +250,34 @@ def test_count_trend(slope, verdict):
 @pytest.mark.parametrize(
     "trpo, verdict",
     [
-        ([500.0, 510.0, 490.0], YES),
-        ([900.0, 910.0, 890.0], NO),
-        ([400.0, 1000.0, 700.0], NOT_SHOWN),
+        ([50e3, 51e3, 49e3], YES),
+        ([90e3, 91e3, 89e3], NO),
+        ([40e3, 100e3, 70e3], NOT_SHOWN),
     ],
 )
-def test_trains_sooner(trpo, verdict):
-    ppo = [700.0, 710.0, 690.0]
-    v = claims.trains_sooner(trpo, ppo, (100_000, 100_000))
-    assert v.verdict == verdict and "100k and 100k frames" in v.ours
-    assert claims.trains_sooner([500.0], ppo, (1, 1)).verdict == FEW
+def test_trains_sooner_counts_timesteps(trpo, verdict):
+    ppo = [70e3, 71e3, 69e3]
+    v = claims.trains_sooner(trpo, ppo, -0.25)
+    assert v.verdict == verdict and "frames to a training return of -0.25: TRPO" in v.ours
+    assert claims.trains_sooner([50e3], ppo, -0.25).verdict == FEW
+
+
+def test_frames_to_a_return_are_read_from_the_binned_curve(tmp_path):
+    from snake_trl.studies.records import frames_to_return, return_threshold
+
+    def run(name, returns):  # one logged training return per 1000 frames
+        path = tmp_path / name / "logs" / "scalars" / "train"
+        path.mkdir(parents=True)
+        rows = "".join(f"{1000 * (k + 1)},{r}\n" for k, r in enumerate(returns))
+        (path / "episode_return.csv").write_text(rows)
+        return tmp_path / name
+
+    fast = run("fast", [0.0] * 2 + [1.0] * 18)
+    slow = run("slow", [0.0] * 15 + [1.0] * 5)
+    threshold = return_threshold([fast, slow])
+    assert 0.0 < threshold < 1.0
+    assert frames_to_return(fast, threshold) < frames_to_return(slow, threshold)
+    assert frames_to_return(slow, 2.0) == 20000.0, "never reached: the run's budget"
 
 
 @pytest.mark.parametrize(

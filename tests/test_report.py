@@ -470,15 +470,20 @@ def test_the_learned_gait_against_the_wave_frontier_has_verdicts_that_can_go_eit
     summary = {"chosen": {"configuration": "es"}, "configurations": {"es": {"held_out": held}}}
     (text,) = learned_below_wave(summary)
     assert "0.960 [0.930, 0.997]x the wave frontier's" in text and "(5 seeds)" in text
-    assert "(upper end below 0.90x): **yes**" in text and "(upper end below 0.95x): **no**" in text
-    assert "the power): **yes**" in text
-    held["cot_ratio_wave"] = ratio(0.88, 0.85, 0.92)
-    held["cot_ratio_serpenoid"] = ratio(0.80, 0.75, 0.91)
+    assert "upper end below 1.0x: **yes**" in text
+    assert "at most 0.90x the wave frontier: **no**" in text
+    assert "0.85x the serpenoid frontier: **yes**" in text and "absolute power): **yes**" in text
+    held["cot_ratio_wave"] = ratio(0.975, 0.95, 0.99)  # upper end below 1, mean above 0.97
     (text,) = learned_below_wave(summary)
+    assert "upper end below 1.0x: **no**" in text
+    held["cot_ratio_wave"] = ratio(0.85, 0.82, 0.89)
+    held["cot_ratio_serpenoid"] = ratio(0.80, 0.75, 0.86)  # mean below, upper end above 0.85
     held["time_ratio"] = ratio(0.85, 0.83, 0.87)
     (text,) = learned_below_wave(summary)
-    assert "(upper end below 0.90x): **no**" in text and "(upper end below 0.95x): **yes**" in text
-    assert "the power): **no**" in text, "0.87 is above the 0.855 time bound"
+    assert "upper end below 1.0x: **yes**" in text
+    assert "at most 0.90x the wave frontier: **yes**" in text
+    assert "0.85x the serpenoid frontier: **no**" in text
+    assert "absolute power): **no**" in text, "0.87 is above the 0.855 time bound"
     assert learned_below_wave(None) == [
         "Learned gaits against both frontiers on the held-out starts: "
         "[`wave_learning/table.md`](wave_learning/table.md)."

@@ -254,20 +254,24 @@ def sinusoid(r2: Sequence[float], label: str, bar: float, hand_r2: float | None)
     )
 
 
-def trains_sooner(trpo: Sequence[float], ppo: Sequence[float], frames: tuple[int, int]) -> Verdict:
-    """TRPO takes less time to train than PPO: each run's wall-clock seconds (TRPO's, PPO's),
-    at the budgets `frames` (TRPO's, PPO's); "yes" if TRPO's are significantly fewer."""
+def trains_sooner(trpo: Sequence[float], ppo: Sequence[float], threshold: float) -> Verdict:
+    """TRPO trains faster than PPO in the paper's sense, fewer timesteps: each run's frames
+    until its binned training return first reaches `threshold` (TRPO's, PPO's; a run that never
+    does counts at its budget, which favours neither); "yes" if TRPO's are significantly
+    fewer."""
     d = welch_diff(trpo, ppo)
     verdict = FEW if math.isnan(d["low"]) else _signed(direction(d["low"], d["high"]), -1)
-    minutes = {k: d[k] / 60 for k in ("diff", "low", "high")}
+    k = {key: d[key] / 1000 for key in ("diff", "low", "high")}
     return Verdict(
-        "TRPO takes less time to train than PPO",
+        "TRPO takes fewer timesteps to train than PPO",
         '"the TRPO agent takes less time" (Sec. IV; 100k against PPO\'s 145k timesteps)',
-        f"TRPO minus PPO: {minutes['diff']:+.1f} [{minutes['low']:+.1f}, {minutes['high']:+.1f}] "
-        f"min per run, at {frames[0] // 1000}k and {frames[1] // 1000}k frames",
+        f"thousands of frames to a training return of {threshold:.2f}: TRPO "
+        f"{fmt_ci(mean_ci([v / 1000 for v in trpo]), 1)}, PPO "
+        f"{fmt_ci(mean_ci([v / 1000 for v in ppo]), 1)}; TRPO minus PPO {k['diff']:+.1f} "
+        f"[{k['low']:+.1f}, {k['high']:+.1f}]",
         verdict,
-        "each run's wall-clock over its attempts (`status.json`), Welch 95% interval; the "
-        "paper's sentence may mean time to target, which the sooner-but-more-power row tests",
+        "the threshold is 90% of the way up the two algorithms' mean binned return curve; "
+        "Welch 95% interval; wall-clock per run is left out (runs shared a loaded machine)",
         {"diff": d},
     )
 

@@ -127,6 +127,23 @@ def return_drops(run: Path, bins: int = 20) -> float:
     return float(np.maximum(0.0, -np.diff(curve)).mean()) if len(curve) > 1 else math.nan
 
 
+def frames_to_return(run: Path, threshold: float, bins: int = 20) -> float:
+    """The frames at the end of the first frame bin whose mean training return reaches
+    `threshold`; the run's last frame if none does."""
+    rows = read_scalar(run, RETURN)
+    edges = np.linspace(0, rows[:, 0].max(), bins + 1)
+    reached = np.flatnonzero(binned(rows, edges) >= threshold)
+    return float(edges[reached[0] + 1] if len(reached) else edges[-1])
+
+
+def return_threshold(runs: list[Path], share: float = 0.9, bins: int = 20) -> float:
+    """`share` of the way from the first bin of the runs' mean binned training return to its
+    highest bin: the return every run is timed to by `frames_to_return`."""
+    curves = np.stack([binned_return(run, bins) for run in runs])
+    mean = np.nanmean(curves[:, np.isfinite(curves).any(axis=0)], axis=0)
+    return float(mean[0] + share * (mean.max() - mean[0]))
+
+
 def return_range(runs: list[Path], bins: int = 20) -> float:
     """The span of the mean binned training return over runs: the scale a convergence margin
     is a fraction of."""

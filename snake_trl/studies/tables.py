@@ -211,20 +211,30 @@ def learned_below_wave(summary: dict | None) -> list[str]:
     def ci(r: dict) -> str:
         return f"{r['mean']:.3f} [{r['low']:.3f}, {r['high']:.3f}]x"
 
-    required = wave["mean"] <= 1.0 and serpenoid["high"] < 0.90
-    headline = time["high"] <= HEADLINE_TIME and power["high"] <= HEADLINE_POWER
+    verdicts = [
+        (
+            "Required (the learning issue's bar): at most 0.97x the wave frontier, the "
+            "interval's upper end below 1.0x",
+            wave["mean"] <= 0.97 and wave["high"] < 1.0,
+        ),
+        ("Goal: upper end at most 0.90x the wave frontier", wave["high"] <= 0.90),
+        ("Upper end at most 0.85x the serpenoid frontier", serpenoid["high"] <= 0.85),
+        (
+            f"The paper's headline, on upper ends: within {HEADLINE_TIME:.3f}x the time and "
+            f"{HEADLINE_POWER:.3f}x the power (the paper's ratio of signed power, applied here "
+            "to absolute power)",
+            time["high"] <= HEADLINE_TIME and power["high"] <= HEADLINE_POWER,
+        ),
+    ]
     return [
         f"**Learning below the wave frontier** ({link}, `python recipes/matched_speed.py`): "
         f"the configuration chosen on the selection starts 0-19, `{name}` "
         f"({len(wave['per_seed'])} seeds), has {ci(wave)} the wave frontier's cost of transport "
         f"at its own speed on the held-out starts 1000-1019, {ci(serpenoid)} the serpenoid "
         f"frontier's, {ci(time)} the hand-tuned gait's time and {ci(power)} its absolute "
-        "power. Not above the wave frontier (mean at most 1.0x) and at most 0.85x the "
-        f"serpenoid frontier (upper end below 0.90x): **{'yes' if required else 'no'}**. "
-        f"The paper's headline (upper ends within {HEADLINE_TIME:.3f}x the time and "
-        f"{HEADLINE_POWER:.3f}x the power): **{'yes' if headline else 'no'}**. "
-        "At least 10% below the wave frontier (upper end below 0.95x): "
-        f"**{'yes' if wave['high'] < 0.95 else 'no'}**."
+        "power. Each bar is tested on the 95% interval: "
+        + "; ".join(f"{text}: **{'yes' if met else 'no'}**" for text, met in verdicts)
+        + "."
     ]
 
 

@@ -3,8 +3,6 @@ verdicts. The claims are pure functions of numbers; this module picks the number
 
 from __future__ import annotations
 
-import math
-
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.studies import claims, joint_claims
 from snake_trl.studies.matched import front_ratio
@@ -12,12 +10,14 @@ from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
 from snake_trl.studies.records import (
     Study,
     action_change,
+    frames_to_return,
     frontier_ratios,
     late_mean,
     late_rise,
     per_joint,
     return_drops,
     return_range,
+    return_threshold,
     values,
 )
 
@@ -63,9 +63,9 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
         paper = (PAPER_RESULTS["PPO"]["mean_power_w"], PAPER_RESULTS["TRPO"]["mean_power_w"])
         for key, quantity in (("mean_power_w", "signed"), ("mean_abs_power_w", "absolute")):
             out.append(claims.more_efficient(values(ppo, key), values(trpo, key), paper, quantity))
-        frames = (max(r["frames"] for r in trpo), max(r["frames"] for r in ppo))
-        timed = [[v for v in values(r, "compute_s") if math.isfinite(v)] for r in (trpo, ppo)]
-        out.append(claims.trains_sooner(*timed, frames))
+        threshold = return_threshold([*study.runs["TRPO"], *study.runs["PPO"]])
+        frames = [[frames_to_return(d, threshold) for d in study.runs[a]] for a in ("TRPO", "PPO")]
+        out.append(claims.trains_sooner(*frames, threshold))
         drops = [[return_drops(d) for d in study.runs[a]] for a in ("PPO", "TRPO")]
         out.append(claims.consistency(*drops, "mean fall of the binned training return"))
     for label in study.runs:
