@@ -99,8 +99,9 @@ def readme(summary: dict, command: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     from snake_trl.infra.files import write_json_atomic, write_text_atomic
+    from snake_trl.studies.curves import late_mean
     from snake_trl.studies.plots import reward_curves
-    from snake_trl.studies.records import finished_runs, late_mean, run_record
+    from snake_trl.studies.records import finished_runs, run_record
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=path_arg, default=Path("artifacts/studies/policy_lag"))

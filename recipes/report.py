@@ -36,7 +36,7 @@ from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.sim.metrics import summarize_starts
 from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies import plots
-from snake_trl.studies.matched import held_out_check
+from snake_trl.studies.matched import held_out_check, held_out_omega
 from snake_trl.studies.plots import trajectory_figure
 from snake_trl.studies.records import joint_rows, load_study, seed_intervals
 from snake_trl.studies.report import render
@@ -117,6 +117,7 @@ def main(argv):
         paper = SnakeConfig.from_preset("paper")  # the seed study's body
         runs, hand, front = study.runs, study.hand, study.front
         study.held_out = held_out_check(runs, hand, front, paper, cache, args.jobs)
+        study.omega_held_out = held_out_omega(study, paper, cache)
 
     args.out.mkdir(parents=True, exist_ok=True)
     records = [r for recs in study.records.values() for r in recs]

@@ -263,7 +263,7 @@ def test_trains_sooner_counts_timesteps(trpo, verdict):
 
 
 def test_frames_to_a_return_are_read_from_the_binned_curve(tmp_path):
-    from snake_trl.studies.records import frames_to_return, return_threshold
+    from snake_trl.studies.curves import frames_to_return, return_threshold
 
     def run(name, returns):  # one logged training return per 1000 frames
         path = tmp_path / name / "logs" / "scalars" / "train"

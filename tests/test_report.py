@@ -633,3 +633,76 @@ def test_a_replay_check_reads_the_matched_speed_cache_too(tmp_path, monkeypatch,
     assert replay_check.main([str(cache), "--starts", "2"]) == 0
     assert played[-1] == (run / "last.pt", [1000, 1001])
     assert "100% identical" in capsys.readouterr().out
+
+
+def test_the_constant_omega_is_chosen_on_the_report_starts_and_tested_on_held_out_ones(
+    monkeypatch,
+):
+    """Of the omegas that beat PPO on the report's starts the cheapest is played from the
+    held-out starts, where the verdict can go either way."""
+    from types import SimpleNamespace
+
+    from snake_trl import SnakeConfig
+    from snake_trl.sim.keys import GAIT_METRICS
+    from snake_trl.studies import matched
+
+    def episodes(time, power, cot, n=5, jitter=0.01):
+        base = dict.fromkeys(GAIT_METRICS, 1.0) | {"reached": True}
+        return [
+            base
+            | {
+                "time_to_target_s": time * (1 + jitter * k),
+                "mean_abs_power_w": power * (1 + jitter * k),
+                "cost_of_transport": cot * (1 + jitter * k),
+            }
+            for k in range(n)
+        ]
+
+    def gait(omega, *metrics):
+        return {
+            "omega": omega,
+            "amplitude": 0.2,
+            "phase_offset": 0.4,
+            "episodes": episodes(*metrics),
+        }
+
+    ppo = [
+        dict.fromkeys(GAIT_METRICS, 1.0)
+        | {"reach_rate": 1.0, "time_to_target_s": 15 + d, "mean_abs_power_w": 48 + d}
+        | {"cost_of_transport": 0.4 + d / 100}
+        for d in (-0.1, 0.0, 0.1)
+    ]
+    held = {
+        k: {"mean": v, "low": 0.98 * v, "high": 1.02 * v}
+        for k, v in (
+            ("time_to_target_s", 15.0),
+            ("mean_abs_power_w", 48.0),
+            ("cost_of_transport", 0.4),
+        )
+    }
+    study = SimpleNamespace(
+        baselines={
+            ("omega", 17): [
+                gait(0.5, 30, 9, 0.16),
+                gait(1.4, 14, 31, 0.25),
+                gait(1.6, 13, 36, 0.27),
+            ]
+        },
+        records={"PPO": ppo},
+        held_out={"PPO": held},
+    )
+    played = []
+
+    def play(config, tasks, cache, jobs=1):
+        played.append(tasks)
+        return [episodes(14.0, 31.0, 0.25)]
+
+    monkeypatch.setattr(matched, "play_gaits", play)
+    check = matched.held_out_omega(study, SnakeConfig(), "cache")
+    assert check["omega"] == 1.4 and check["beating"] == [1.4, 1.6] and check["beats"]
+    ((gait_played, starts),) = played[0]
+    assert gait_played["omega"] == 1.4 and list(starts) == list(matched.HELD_OUT_STARTS)
+    monkeypatch.setattr(matched, "play_gaits", lambda *a, **k: [episodes(16.0, 31.0, 0.25)])
+    assert not matched.held_out_omega(study, SnakeConfig(), "cache")["beats"], "slower there"
+    study.baselines = {("omega", 17): [gait(0.5, 30, 9, 0.16)]}
+    assert matched.held_out_omega(study, SnakeConfig(), "cache") is None

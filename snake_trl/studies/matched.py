@@ -35,7 +35,13 @@ from snake_trl.sim.metrics import (
     SPEED_TOLERANCE,  # a seed this near a frontier's end takes that end
 )
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
-from snake_trl.studies.records import baseline_episodes, reference_front
+from snake_trl.studies.records import (
+    baseline_episodes,
+    beats,
+    gait_stats,
+    reference_front,
+    seed_intervals,
+)
 from snake_trl.studies.scores import (
     GAIT_KEYS,
     gait_starts,
@@ -300,6 +306,29 @@ def held_out_check(
     reference, *bracketed = play_gaits(config, tasks, cache, jobs)
     fronts = {"serpenoid": bracketed} if front else {}
     return {k: compare(v, reference, fronts) for k, v in learned.items()}
+
+
+def held_out_omega(study, config, cache) -> dict | None:
+    """The paper's action space held constant, chosen on the report's starts and tested on the
+    held-out ones: of the constant omegas whose intervals beat PPO's on the report's starts
+    (`records.beats`), the one of least cost of transport, played from `HELD_OUT_STARTS` and
+    set against PPO's seeds there (``study.held_out["PPO"]``). None when none beat PPO."""
+    gaits = study.baselines.get(("omega", config.num_joints), [])
+    learned = seed_intervals(study.records.get("PPO", []))
+    won = [g for g in gaits if beats(gait_stats(g["episodes"]), learned)]
+    if not won or "PPO" not in study.held_out:
+        return None
+    best = min(won, key=lambda g: gait_stats(g["episodes"])["cost_of_transport"]["mean"])
+    gait = {k: best[k] for k in GAIT_PARAMETERS}
+    (episodes,) = play_gaits(config, [(gait, HELD_OUT_STARTS)], cache)
+    stats = gait_stats(episodes)
+    return {
+        "omega": best["omega"],
+        "candidates": len(gaits),
+        "beating": [g["omega"] for g in won],
+        "held_out": stats,
+        "beats": beats(stats, study.held_out["PPO"]),
+    }
 
 
 def meets(s: dict) -> bool:

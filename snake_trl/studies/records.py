@@ -15,8 +15,6 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from snake_trl.infra.rundir import finished_seeds, read_eval, read_scalar, run_seed
 from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.config import SnakeConfig
@@ -27,12 +25,8 @@ from snake_trl.studies.frontier import frontier_cot, load_frontier, load_near_fr
 from snake_trl.studies.gaitfit import constant_returns, gait_fit, run_fit
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
-from snake_trl.studies.stats import binned, mean_ci, proportion_ci
+from snake_trl.studies.stats import mean_ci, proportion_ci
 from snake_trl.studies.wave import load_wave_frontier, wave_frontier_counts
-
-RETURN = "train/episode_return"
-LATE = 0.2
-"""The last fifth of training is "late": the convergence and approach claims read it."""
 
 
 def finished_runs(sweep: Path) -> list[Path]:
@@ -93,63 +87,6 @@ def seed_intervals(records: list[dict], keys=tuple(GAIT_METRICS)) -> dict:
     out = {"reach_rate": proportion_ci(everywhere, len(records)), "seeds": len(records)}
     out.update({k: mean_ci([r[k] for r in records]) for k in keys})
     return out
-
-
-def late_mean(run: Path, metric: str = RETURN, late: float = LATE) -> float:
-    """The run's mean logged `metric` over the last `late` of its frames."""
-    rows = read_scalar(run, metric)
-    end = rows[:, 0].max()
-    return float(rows[rows[:, 0] > (1 - late) * end, 1].mean())
-
-
-def late_rise(run: Path, late: float = LATE) -> float:
-    """The rise of the training return at the end: its mean over the last `late` of the
-    frames minus its mean over the `late` before."""
-    rows = read_scalar(run, RETURN)
-    end = rows[:, 0].max()
-    last = rows[rows[:, 0] > (1 - late) * end, 1]
-    before = rows[(rows[:, 0] > (1 - 2 * late) * end) & (rows[:, 0] <= (1 - late) * end), 1]
-    return float(last.mean() - before.mean()) if len(last) and len(before) else math.nan
-
-
-def binned_return(run: Path, bins: int) -> np.ndarray:
-    """The run's training return averaged in `bins` equal frame bins (NaN where one is empty)."""
-    rows = read_scalar(run, RETURN)
-    return binned(rows, np.linspace(0, rows[:, 0].max(), bins + 1))
-
-
-def return_drops(run: Path, bins: int = 20) -> float:
-    """How much the training return falls back during training: the mean over consecutive
-    frame bins of ``max(0, previous - next)`` of the binned return ("TRPO can get results worse
-    than the previous episode"); 0 for a curve that never falls."""
-    curve = binned_return(run, bins)
-    curve = curve[np.isfinite(curve)]
-    return float(np.maximum(0.0, -np.diff(curve)).mean()) if len(curve) > 1 else math.nan
-
-
-def frames_to_return(run: Path, threshold: float, bins: int = 20) -> float:
-    """The frames at the end of the first frame bin whose mean training return reaches
-    `threshold`; the run's last frame if none does."""
-    rows = read_scalar(run, RETURN)
-    edges = np.linspace(0, rows[:, 0].max(), bins + 1)
-    reached = np.flatnonzero(binned(rows, edges) >= threshold)
-    return float(edges[reached[0] + 1] if len(reached) else edges[-1])
-
-
-def return_threshold(runs: list[Path], share: float = 0.9, bins: int = 20) -> float:
-    """`share` of the way from the first bin of the runs' mean binned training return to its
-    highest bin: the return every run is timed to by `frames_to_return`."""
-    curves = np.stack([binned_return(run, bins) for run in runs])
-    mean = np.nanmean(curves[:, np.isfinite(curves).any(axis=0)], axis=0)
-    return float(mean[0] + share * (mean.max() - mean[0]))
-
-
-def return_range(runs: list[Path], bins: int = 20) -> float:
-    """The span of the mean binned training return over runs: the scale a convergence margin
-    is a fraction of."""
-    curves = np.stack([binned_return(run, bins) for run in runs])
-    mean = np.nanmean(curves[:, np.isfinite(curves).any(axis=0)], axis=0)  # bins some run fills
-    return float(mean.max() - mean.min())
 
 
 PICKED = {"hand": "hand-tuned", "efficient": "optimized efficient", "fastest": "optimized fastest"}
@@ -229,6 +166,9 @@ class Study:
     frontiers on the held-out starts."""
     held_out: dict = field(default_factory=dict)
     """Per label, the seed study on the held-out starts (`matched.held_out_check`)."""
+    omega_held_out: dict | None = None
+    """The constant omega chosen on the report's starts, tested on the held-out ones
+    (`matched.held_out_omega`)."""
     starts: int = 20
     commands: list[str] = field(default_factory=list)
     trajectories: bool = True
@@ -380,6 +320,16 @@ def gait_stats(episodes: list[dict]) -> dict:
     out = {"reach_rate": proportion_ci(reached, len(episodes)), "seeds": len(episodes)}
     out.update({k: mean_ci(values(episodes, k)) for k in GAIT_METRICS})
     return out
+
+
+BEATS_KEYS = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
+"""What a gait must do better than a learned one to beat it: each interval below the learned
+gait's."""
+
+
+def beats(gait: dict, learned: dict) -> bool:
+    """Whether each of `BEATS_KEYS`' intervals of `gait` lies below the `learned` gait's."""
+    return all(gait[k]["high"] < learned[k]["low"] for k in BEATS_KEYS)
 
 
 def frontier_ratios(records: list[dict], front: list[dict]) -> list[float]:

@@ -25,6 +25,7 @@ from snake_trl.studies.paper import (
 from snake_trl.studies.records import (
     Study,
     all_records,
+    beats,
     gait_stats,
     per_joint,
     seed_intervals,
@@ -174,17 +175,16 @@ def omega_section(study: Study) -> list[str]:
         "|---|---|" + "---|" * len(GAIT_METRICS) + "---|",
     ]
     learned = seed_intervals(ppo) if ppo else None
-    keys = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
     beating = []
     for gait in gaits:
         s = gait_stats(gait["episodes"])
-        beats = learned is not None and all(s[k]["high"] < learned[k]["low"] for k in keys)
-        if beats:
+        won = learned is not None and beats(s, learned)
+        if won:
             beating.append(gait["omega"])
         cells = " | ".join(cell(s[k], k) for k in GAIT_METRICS)
         lines.append(
             f"| {gait['omega']:.2f} | {rate(s['reach_rate'])} | {cells} | "
-            f"{'yes' if beats else 'no' if learned else '–'} |"
+            f"{'yes' if won else 'no' if learned else '–'} |"
         )
     lines.append("")
     if learned is not None:
@@ -193,6 +193,21 @@ def omega_section(study: Study) -> list[str]:
             + (", ".join(f"{w:.2f}" for w in beating) if beating else "none")
             + f" rad/s (PPO: {cell(learned['time_to_target_s'], 'time_to_target_s')} s, "
             f"{cell(learned['mean_abs_power_w'], 'mean_abs_power_w')} W).",
+            "",
+        ]
+    check = study.omega_held_out
+    if check:  # chosen among the omegas on these starts: a claim rests on the held-out ones
+        s, ppo_held = check["held_out"], study.held_out["PPO"]
+        lines += [
+            f"Chosen among {check['candidates']} omegas on these starts (the least cost of "
+            f"transport of those that beat PPO), omega {check['omega']:.2f} rad/s on the "
+            f"held-out starts 1000-1019: {cell(s['time_to_target_s'], 'time_to_target_s')} s, "
+            f"{cell(s['mean_abs_power_w'], 'mean_abs_power_w')} W, CoT "
+            f"{cell(s['cost_of_transport'], 'cost_of_transport')}, against PPO's "
+            f"{cell(ppo_held['time_to_target_s'], 'time_to_target_s')} s, "
+            f"{cell(ppo_held['mean_abs_power_w'], 'mean_abs_power_w')} W, CoT "
+            f"{cell(ppo_held['cost_of_transport'], 'cost_of_transport')} there: beats PPO "
+            f"on all three, held out: **{'yes' if check['beats'] else 'no'}**.",
             "",
         ]
     return lines

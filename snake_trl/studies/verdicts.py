@@ -5,19 +5,21 @@ from __future__ import annotations
 
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.studies import claims, joint_claims
+from snake_trl.studies.curves import (
+    frames_to_return,
+    late_mean,
+    late_rise,
+    return_drops,
+    return_range,
+    return_threshold,
+)
 from snake_trl.studies.matched import front_ratio
 from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
 from snake_trl.studies.records import (
     Study,
     action_change,
-    frames_to_return,
     frontier_ratios,
-    late_mean,
-    late_rise,
     per_joint,
-    return_drops,
-    return_range,
-    return_threshold,
     values,
 )
 
