@@ -8,7 +8,7 @@ Each sweep directory is one horizon, read from its runs' ``eval.json`` (``loss.g
 env's ``action_repeat`` as decisions and seconds). Every seed's final deterministic policy is
 played from the selection starts 0-19 only, as an ablation chooses a setting and so must not
 look at the held-out starts, and set against the wave frontier at its own speed
-(`snake_trl.studies.matched.compare`: mean over seeds, paired-bootstrap 95% interval). Beside it,
+(`snake_trl.studies.compare.compare`: mean over seeds, paired-bootstrap 95% interval). Beside it,
 the training episodes' cost of transport over each run's last 20% of frames: what the policy
 paid with its exploration noise. Writes ``--out/table.md`` and ``--out/summary.json``; episodes
 are cached in ``--out/scores/``.
@@ -26,7 +26,8 @@ from snake_trl.cli import parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import read_eval, read_scalar
 from snake_trl.sim.config import SnakeConfig, load_preset
-from snake_trl.studies.matched import SELECTION_STARTS, compare, configurations, references
+from snake_trl.studies.compare import compare
+from snake_trl.studies.matched import SELECTION_STARTS, configurations, references
 from snake_trl.studies.scores import policy_starts
 from snake_trl.studies.stats import fmt_ci, mean_ci
 

@@ -4,18 +4,19 @@
         --out artifacts/wave_learning --best-out artifacts/energy_saving/best
 
 Every finished run in the sweep directories is a seed of its configuration. Each seed's final
-deterministic policy, the hand-tuned gait (``recipes/baselines.py``'s pick, chosen on starts
-0-19), the serpenoid frontier's gaits near the learned speeds (``envs/serpenoid_frontier.json``)
-and the wave frontier's (``envs/wave_frontier.json``) are played from the selection starts
-0-19 and the held-out starts 1000-1019 (`snake_trl.studies.matched`). The best configuration and its
-best seed are chosen on the selection starts (lowest CoT ratio to the wave frontier, among the
-configurations of at least `MIN_SEEDS` seeds); every
-number claimed is from the held-out starts, with paired-bootstrap 95% intervals (widened to
-the Student-t interval over the seeds where that is wider).
+deterministic policy, the equation gait a residual configuration corrects (zero correction:
+where its learning started), the hand-tuned gait (``recipes/baselines.py``'s pick, chosen on
+starts 0-19), the serpenoid frontier's gaits near the learned speeds
+(``envs/serpenoid_frontier.json``) and the wave frontier's (``envs/wave_frontier.json``) are
+played from the selection starts 0-19 and the held-out starts 1000-1019
+(`snake_trl.studies.matched.run_study`). The best configuration and its best seed are chosen on
+the selection starts (lowest CoT ratio to the wave frontier, among the configurations of at
+least `MIN_SEEDS` seeds); every number claimed is from the held-out starts, with
+paired-bootstrap 95% intervals (`snake_trl.studies.compare`).
 
-Writes to --out: ``summary.json`` (both start sets, every configuration), ``table.md`` and
-``matched_speed.png``; episodes are cached in ``--out/scores/``. --best-out gets the chosen
-seed's files and its held-out scores.
+Writes to --out: ``summary.json`` (both start sets, every configuration), ``table.md``,
+``matched_speed.png`` and ``learning_curves.png``; episodes are cached in ``--out/scores/``.
+--best-out gets the chosen seed's files and its held-out scores.
 """
 
 from __future__ import annotations
@@ -29,20 +30,18 @@ from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import copy_run
-from snake_trl.sim.config import SnakeConfig, load_preset
+from snake_trl.studies.compare import compare
 from snake_trl.studies.matched import (
     BASELINES,
-    MIN_SEEDS,
+    SETS,
     START_SETS,
-    compare,
     configurations,
-    references,
+    run_study,
     table,
 )
-from snake_trl.studies.plots import matched_speed_figure
+from snake_trl.studies.plots import learning_curves, matched_speed_figure
 from snake_trl.studies.scores import policy_starts
 from snake_trl.studies.stats import fmt_ci
-from snake_trl.studies.wave import load_wave_frontier
 
 
 def main(argv):
@@ -79,64 +78,26 @@ def main(argv):
             parser.error(f"sweep {str(sweep)!r} is not a directory")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
-    cache = args.out / "scores"
-    configs = configurations(args.sweeps)
-    if not configs:
+    if not configurations(args.sweeps):
         parser.error(f"no finished runs in {', '.join(map(str, args.sweeps))}")
-    config = SnakeConfig(**load_preset("paper"))
-    tasks = [(run, starts) for runs in configs.values() for run in runs for starts in START_SETS]
-    with process_pool(args.jobs) as pool:  # fill the score cache, one run at a time each
-        list(pool.map(policy_starts, *zip(*tasks, strict=True), [cache] * len(tasks)))
-    learned = {
-        name: {
-            which: [policy_starts(run, starts, cache) for run in runs]
-            for which, starts in zip(("selection", "held_out"), START_SETS, strict=True)
-        }
-        for name, runs in configs.items()
-    }
-    speeds = [e["speed_mps"] for c in learned.values() for s in c["selection"] for e in s]
-    refs = references(config, speeds, cache, args.jobs, args.baselines)
-    summary = {"command": "python recipes/matched_speed.py " + " ".join(argv), "configurations": {}}
-    for name, sets in learned.items():
-        summary["configurations"][name] = {
-            which: compare(
-                sets[which],
-                refs[which]["hand"][0],
-                {k: refs[which][k] for k in ("serpenoid", "wave")},
-            )
-            for which in sets
-        }
+    cache = args.out / "scores"
+    summary, configs, learned, refs = run_study(args.sweeps, args.out, args.jobs, args.baselines)
+    summary = {"command": "python recipes/matched_speed.py " + " ".join(argv), **summary}
+    for name in configs:
         print(name, json.dumps(summary["configurations"][name]["held_out"]["cot_ratio_wave"]))
     if args.open_loop:
         open_loop(configs, learned, refs, summary, cache, args.jobs)
     if args.against is not None:
         from snake_trl.studies.openloop import paired_cot_ratio
 
-        for which, starts in zip(("selection", "held_out"), START_SETS, strict=True):
+        for which, starts in SETS.items():
             reference = policy_starts(args.against, starts, cache)
             for name, sets in learned.items():
                 ratio = paired_cot_ratio(sets[which], [reference] * len(sets[which]))
                 summary["configurations"][name][which]["over_start"] = ratio
         summary["against"] = str(args.against)
-    for k, point in enumerate(load_wave_frontier(config.num_joints)):  # the references alone
-        summary["configurations"][f"wave gait at {point['target_speed']:.2f} m/s, no learning"] = {
-            which: compare(
-                [refs[which]["wave"][k]],
-                refs[which]["hand"][0],
-                {f: refs[which][f] for f in ("serpenoid", "wave")},
-            )
-            for which in ("selection", "held_out")
-        }
-    # a configuration of fewer seeds than a claim needs is shown, never chosen: its mean over
-    # a lucky few would win the choice by having fewer seeds
-    eligible = [k for k in configs if len(configs[k]) >= MIN_SEEDS] or list(configs)
-    chosen = min(
-        eligible,
-        key=lambda k: summary["configurations"][k]["selection"]["cot_ratio_wave"]["mean"],
-    )
+    chosen, best_run = summary["chosen"]["configuration"], Path(summary["chosen"]["run"])
     per_seed = summary["configurations"][chosen]["selection"]["cot_ratio_wave"]["per_seed"]
-    best_run = configs[chosen][min(range(len(per_seed)), key=per_seed.__getitem__)]
-    summary["chosen"] = {"configuration": chosen, "run": str(best_run)}
     write_json_atomic(summary, args.out / "summary.json")
     text = table(summary)
     if args.against is not None:
@@ -156,6 +117,7 @@ def main(argv):
         text += gain_table(summary)
     write_text_atomic(text, args.out / "table.md")
     matched_speed_figure(summary, refs["held_out"], args.out / "matched_speed.png")
+    learning_curves(configs, args.out / "learning_curves.png")
     if args.best_out is not None:
         index = configs[chosen].index(best_run)
         scores = {
@@ -185,7 +147,7 @@ def open_loop(configs, learned, refs, summary, cache, jobs):
     with process_pool(jobs) as pool:
         list(pool.map(open_loop_starts, *zip(*tasks, strict=True), [cache] * len(tasks)))
     for name, runs in residual.items():
-        for which, starts in zip(("selection", "held_out"), START_SETS, strict=True):
+        for which, starts in SETS.items():
             equivalent = [open_loop_starts(run, starts, cache) for run in runs]
             fronts = {k: refs[which][k] for k in ("serpenoid", "wave")}
             entry = summary["configurations"][name][which]

@@ -29,7 +29,6 @@ COMMANDS = {
     "baselines": "baselines",
     "frontier": "frontier",
     "matched-speed": "matched_speed",
-    "energy-saving": "energy_saving",
     "report": "report",
     "replay-check": "replay_check",
 }

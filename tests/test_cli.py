@@ -89,7 +89,7 @@ def test_recipes_that_do_not_train_refuse_bad_input_without_loading_torch():
     light = sorted(
         str(p) for p in root.glob("*.py") if p.stem not in TRAINING and p.stem != "__init__"
     )
-    assert len(light) > 10
+    assert set(cli.COMMANDS.values()) - set(TRAINING) <= {Path(p).stem for p in light}
     out = subprocess.run([sys.executable, "-c", PROBE, *light], capture_output=True, text=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr[-2000:]
 

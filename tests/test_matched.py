@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from snake_trl.studies.matched import compare, front_ratio
+from snake_trl.studies.compare import compare, front_ratio
 from snake_trl.studies.scores import cached_episodes
 
 
@@ -272,3 +272,71 @@ def test_gaits_played_in_parallel_come_back_in_order_and_cached(tmp_path, monkey
     monkeypatch.setattr(scores, "serpenoid_starts", lambda *a: pytest.fail("played again"))
     again = matched.play_gaits(config, tasks, tmp_path / "a")
     assert json.dumps(again) == json.dumps(parallel), "read back"
+
+
+@pytest.mark.slow
+def test_the_study_plays_every_seed_and_residual_base_once_and_chooses_on_selection_starts(
+    tmp_path, monkeypatch
+):
+    """`recipes/matched_speed.py` end to end on two tiny residual seeds: both start sets, the
+    equation gait the residual corrects beside them, the wave gaits alone, the choice on the
+    selection starts, and a re-run that plays nothing again. The equation gaits are faked (a
+    17-joint episode is seconds); the policies are played."""
+    from conftest import run_script
+    from snake_trl.recipes import matched_speed
+
+    from snake_trl import SnakeConfig
+    from snake_trl.studies import matched
+
+    sweep = tmp_path / "sweep"
+    for seed in (0, 1):
+        run_script(
+            "ppo_snake.py",
+            "env.preset=energy_residual",
+            "env.overrides.num_joints=5",
+            "env.overrides.max_episode_steps=20",
+            "env.num_workers=1",
+            "env.num_envs=4",
+            "collector.frames_per_batch=64",
+            "collector.total_frames=64",
+            "loss.epochs=1",
+            "loss.mini_batch_size=64",
+            "logger.progress_bar=false",
+            f"seed={seed}",
+            f"logger.run_dir={sweep / f'ppo_snake__energy_residual__s{seed}'}",
+        )
+    gaits = tmp_path / "baselines" / "gaits"
+    gaits.mkdir(parents=True)
+    hand = {"kind": "hand", "num_joints": 17, "amplitude": 0.2, "omega": 0.48}
+    hand |= {"phase_offset": 0.4, "starts": 20, "reset_noise": 0.05}
+    (gaits / "hand__n17.json").write_text(
+        json.dumps(hand | {"episodes": episodes(0.3, 0.16, starts=20)})
+    )
+    played = []
+
+    def play(config, tasks, cache, jobs=1):
+        played.extend((t[0]["omega"], t[1][0]) for t in tasks)
+        return [episodes(0.02 * (1 + g["omega"]), 2.0, starts=len(s)) for g, s in tasks]
+
+    monkeypatch.setattr(matched, "play_gaits", play)
+    out = tmp_path / "out"
+    args = [str(sweep), "--out", str(out), "--jobs", "1", "--baselines", str(gaits.parent)]
+    matched_speed.main(args)
+    summary = json.loads((out / "summary.json").read_text())
+    rows = summary["configurations"]
+    name = "sweep/ppo_snake__energy_residual"
+    assert rows[name]["held_out"]["seeds"] == 2 and rows[name]["selection"]["starts"] == 20
+    base = rows[f"{name}: its equation gait, zero correction"]
+    assert base["held_out"]["seeds"] == 1
+    omega = SnakeConfig.from_preset("energy_residual").omega  # its gait, on both start sets
+    assert {(omega, 0), (omega, 1000)} <= set(played)
+    assert sum(k.startswith("wave gait at ") for k in rows) == len(matched.load_wave_frontier(17))
+    assert summary["chosen"]["configuration"] == name
+    assert summary["chosen"]["run"].endswith(("__s0", "__s1"))
+    for figure in ("table.md", "matched_speed.png", "learning_curves.png"):
+        assert (out / figure).stat().st_size > 0, figure
+    cached = sorted((out / "scores").iterdir())
+    assert len(cached) == 2 * 2, "two seeds over two start sets"
+    stamps = [p.stat().st_mtime_ns for p in cached]
+    matched_speed.main(args)
+    assert [p.stat().st_mtime_ns for p in cached] == stamps, "unchanged runs are not re-played"

@@ -35,7 +35,6 @@ from conftest import ROOT, run_in_process
         ("es_snake.py", ["--preset", "paper", "--out", "o"], "JointFeedback needs a residual env"),
         ("sweep.py", ["--out", "README.md", "--dry-run"], "'README.md' is a file; accepted: a"),
         ("matched_speed.py", ["o", "--out", "o", "--baselines", "nowhere"], "holds no gaits/"),
-        ("energy_saving.py", ["o", "--out", "o", "--baselines", "nowhere"], "is not a directory"),
         (
             "evaluate.py",
             ["x.pt", "--episodes", "2", "--seed", str(2**64 - 1)],

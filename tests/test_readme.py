@@ -44,11 +44,9 @@ def test_the_readme_quotes_the_committed_results():
 
     text = README.read_text()
     results = text[text.index("## Results") : text.index("## Use it")]
-    summary = json.loads((README.parent / "artifacts/energy_saving/summary.json").read_text())
-    hand = summary["hand_tuned"]
     matched = json.loads((README.parent / "artifacts/wave_learning/summary.json").read_text())
-    held_out = matched["configurations"]["residual_v035/ppo_snake__energy_residual_v035"]
-    held_out = held_out["held_out"]
+    residual = matched["configurations"]["residual_v035/ppo_snake__energy_residual_v035"]
+    hand, held_out = residual["selection"]["hand"], residual["held_out"]
     searched = load_near_frontier(17)
     front = rescored_front(baseline_episodes(README.parent / "artifacts/baselines/gaits", 20))
     seeds = json.loads((README.parent / "artifacts/report/held_out.json").read_text())

@@ -139,7 +139,7 @@ def power_saving(
 def matched_speed(ratios: Sequence[float], label: str, boot: dict | None = None) -> Verdict:
     """A learned gait's cost of transport over the frontier's at its own speed, one ratio per
     seed: is the learned gait cheaper than the best equation gait as fast as it? With `boot`
-    (`snake_trl.studies.matched.front_ratio`) the interval is that paired bootstrap's, which
+    (`snake_trl.studies.compare.front_ratio`) the interval is that paired bootstrap's, which
     carries the frontier's own sampling error; else the interval over the seeds."""
     if boot is None:
         ci = mean_ci(ratios)

@@ -25,7 +25,7 @@ from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.gym_env import GYM_ID
 from snake_trl.sim.metrics import play_policy, rollouts
 from snake_trl.sim.starts import RESET_NOISE
-from snake_trl.studies.matched import _interval
+from snake_trl.studies.compare import interval
 from snake_trl.studies.scores import cached_episodes, metric_array, sha256
 from snake_trl.studies.stats import fmt_ci
 from snake_trl.train.checkpoints import load_checkpoint, load_policy
@@ -106,7 +106,7 @@ def paired_cot_ratio(
     of transport over a reference's (its open-loop equivalent, or the policy it started from),
     start by start: the mean over seeds and starts, with a paired-bootstrap 95% interval over
     both, widened to the Student-t interval over the seeds' own means where that is wider
-    (`snake_trl.studies.matched`'s rule). Below 1: the learned policy is cheaper per metre."""
+    (`snake_trl.studies.compare`'s rule). Below 1: the learned policy is cheaper per metre."""
     policy = np.array([metric_array(e, "cost_of_transport") for e in learned])
     reference = np.array([metric_array(e, "cost_of_transport") for e in open_loop])
     if policy.shape != reference.shape:
@@ -118,7 +118,7 @@ def paired_cot_ratio(
     start_draws = np.vstack([np.arange(starts), rng.integers(0, starts, (replicates, starts))])
     drawn = np.array([ratio[s][:, k].mean() for s, k in zip(seed_draws, start_draws, strict=True)])
     per_seed = ratio.mean(1)
-    return {**_interval(drawn, per_seed if seeds > 1 else None), "per_seed": per_seed.tolist()}
+    return {**interval(drawn, per_seed if seeds > 1 else None), "per_seed": per_seed.tolist()}
 
 
 FIT_STARTS = range(5)

@@ -8,7 +8,6 @@ and the band their standard deviation, like the paper's Figs. 6-7.
 from __future__ import annotations
 
 import csv
-import math
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -182,38 +181,6 @@ def trajectory_figure(run: Path, hand: dict, path: Path):
         trajectories(out, path, label, ACTION_MODES[env.action_mode].label)
     finally:
         env.close()
-
-
-def energy_frontier_figure(hand: dict, summaries: dict, front: list, path: Path):
-    """`snake_trl.studies.energy`'s configurations, each with its equation gait alone, against
-    the frontier and the hand-tuned gait, in speed and cost of transport."""
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    frontier_line(ax, front, "serpenoid frontier (17 joints)", "k.-")
-    ax.plot(hand["speed_mps"], hand["cost_of_transport"], "k*", ms=12, label="hand-tuned")
-    for name, s in summaries.items():
-        x, y = s["speed_mps"], s["cost_of_transport"]
-        xerr = None if math.isnan(x["low"]) else [[x["mean"] - x["low"]], [x["high"] - x["mean"]]]
-        yerr = None if math.isnan(y["low"]) else [[y["mean"] - y["low"]], [y["high"] - y["mean"]]]
-        line = ax.errorbar(
-            x["mean"], y["mean"], xerr=xerr, yerr=yerr, fmt="o", capsize=3, label=name
-        )
-        if s.get("base_gait"):
-            base = s["base_gait"]
-            ax.plot(
-                base["speed_mps"],
-                base["cost_of_transport"],
-                "x",
-                ms=9,
-                color=line[0].get_color(),
-                label=f"{name}: its equation gait alone",
-            )
-    ax.set_xlabel("speed (m/s)")
-    ax.set_ylabel("cost of transport (absolute work / m g d)")
-    ax.set_title("Learned gaits vs the equation-gait frontier (mean, 95% CI over seeds)")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure(fig, path)
 
 
 CURVES = {

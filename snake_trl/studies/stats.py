@@ -51,7 +51,7 @@ def fmt_ci(ci: dict, digits: int = 2, positive: bool = False, unit: str = "") ->
 
     With ``positive`` (a quantity that cannot be negative: a time, a power, a cost of transport),
     an interval reaching below 0 says only that n is too small, and is shown as such."""
-    n = ci.get("n", "?")  # a bootstrap interval (`snake_trl.studies.matched`) keeps no n
+    n = ci.get("n", "?")  # a bootstrap interval (`snake_trl.studies.compare`) keeps no n
     if n == 0 or not math.isfinite(ci["mean"]):
         return "–"
     mean = f"{ci['mean']:.{digits}f}"

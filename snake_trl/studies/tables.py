@@ -8,8 +8,8 @@ import math
 import numpy as np
 
 from snake_trl.sim.keys import GAIT_METRICS
+from snake_trl.studies.compare import front_ratio
 from snake_trl.studies.frontier import frontier_cot, frontier_data
-from snake_trl.studies.matched import front_ratio
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import Study, frontier_ratios, values
 from snake_trl.studies.stats import fmt_ci, mean_ci, summary_ratio_ci
@@ -26,7 +26,7 @@ def cell(ci: dict, key: str) -> str:
 
 def ratio_cell(records: list[dict], front: list[dict]) -> str:
     """The cost of transport over the frontier's at the same speed: with the paired bootstrap
-    of `snake_trl.studies.matched.front_ratio` (it carries the frontier's sampling error) where
+    of `snake_trl.studies.compare.front_ratio` (it carries the frontier's sampling error) where
     the frontier's points have their episodes, else over the seeds (or starts) alone; saying
     how many lie inside the frontier's speeds when not all."""
     boot = front_ratio(records, front)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.studies import claims, joint_claims
+from snake_trl.studies.compare import front_ratio
 from snake_trl.studies.curves import (
     frames_to_return,
     late_mean,
@@ -13,7 +14,6 @@ from snake_trl.studies.curves import (
     return_range,
     return_threshold,
 )
-from snake_trl.studies.matched import front_ratio
 from snake_trl.studies.paper import PAPER_RESULTS, PAPER_SPEEDUP
 from snake_trl.studies.records import (
     Study,
