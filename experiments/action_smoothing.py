@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import file_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic
 from snake_trl.sim.batch import SnakeBatch
 from snake_trl.sim.config import SnakeConfig, load_preset
@@ -67,7 +66,7 @@ def random_actions(config: SnakeConfig, snakes: int, steps: int, noise: float | 
 
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=file_arg, required=True)
     parser.add_argument("--mode", choices=sorted(MODES), default="serpenoid")
     parser.add_argument(
         "--noise", type=float, default=0.03, help="residual mode: the correction's std (rad)"

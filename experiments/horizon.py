@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.rundir import read_eval, read_scalar
 from snake_trl.sim.config import SnakeConfig, load_preset
@@ -42,7 +42,7 @@ def training_cot(run: Path, share: float = 0.2) -> float:
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweeps", type=Path, nargs="+", help="one sweep directory per horizon")
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=dir_arg, required=True)
     parser.add_argument("--jobs", type=int, default=1, help="reference gaits played at once")
     args = parse_args(parser, argv)
     for sweep in args.sweeps:

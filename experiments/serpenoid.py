@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from snake_trl import SnakeConfig, preset_names
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_text_atomic
 from snake_trl.infra.grid import parse_grid
 from snake_trl.infra.pool import process_pool
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--joints", type=int, help="joint count (default: the preset's)")
     parser.add_argument("--table", type=int, nargs="+", metavar="JOINTS")
     parser.add_argument("--omega-sweep", type=float, nargs=3, metavar=("LOW", "HIGH", "STEP"))
-    parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid"))
+    parser.add_argument("--out", type=dir_arg, default=Path("artifacts/serpenoid"))
     args = parse_args(parser, argv)
     args.out.mkdir(parents=True, exist_ok=True)
     bad = [n for n in [args.joints, *(args.table or [])] if n is not None]

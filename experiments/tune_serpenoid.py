@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import file_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic
 from snake_trl.infra.pool import process_pool
 
@@ -51,7 +51,7 @@ def run(params):
 
 def main(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("artifacts/serpenoid/tuning.csv"))
+    parser.add_argument("--out", type=file_arg, default=Path("artifacts/serpenoid/tuning.csv"))
     args = parse_args(parser, argv)
     grid = list(itertools.product([0.2, 0.3, 0.4], [0.4, 0.45, 0.5, 0.55, 0.6], [0.4, 0.5, 0.6]))
     with process_pool(os.cpu_count()) as pool:

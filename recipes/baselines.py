@@ -30,7 +30,7 @@ import sys
 from pathlib import Path
 
 from snake_trl import SnakeConfig
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.files import read_json_object, write_csv_atomic, write_json_atomic
 from snake_trl.infra.grid import parse_grid, parse_ints
@@ -93,7 +93,7 @@ def main(argv):
     parser.add_argument("--omega-sweep", default="0.3:2.0:0.1", help="LOW:HIGH:STEP")
     parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
     parser.add_argument("--jobs", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=Path("artifacts/baselines"))
+    parser.add_argument("--out", type=dir_arg, default=Path("artifacts/baselines"))
     args = parse_args(parser, argv)
     try:
         joints = parse_ints(args.joints, 2, 64)

@@ -24,7 +24,7 @@ from pathlib import Path
 import imageio.v2 as imageio
 import numpy as np
 
-from snake_trl.cli import parse_args, path_arg, run_recipe
+from snake_trl.cli import dir_arg, parse_args, path_arg, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.files import file_name, write_atomic, write_bytes_atomic, write_json_atomic
 from snake_trl.sim.actions import ACTION_MODES
@@ -92,7 +92,7 @@ def log_video(logger, name: str, frames: list, step: int, fps: float) -> None:
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", type=path_arg)
-    parser.add_argument("--out", type=Path, help="default: the checkpoint's directory")
+    parser.add_argument("--out", type=dir_arg, help="default: the checkpoint's directory")
     parser.add_argument(
         "--episodes",
         type=int,
@@ -108,7 +108,7 @@ def main(argv):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--frame-every", type=int, default=6, help="steps between video frames")
     parser.add_argument(
-        "--video", choices=VIDEO_FORMATS, default="gif", help="each gait's first episode as"
+        "--video", choices=VIDEO_FORMATS, help="each gait's first episode as (default: gif)"
     )
     parser.add_argument("--no-gif", action="store_true", help="the same as --video none")
     parser.add_argument(
@@ -127,7 +127,9 @@ def main(argv):
         )
     if args.frame_every < 1:
         parser.error(f"--frame-every {args.frame_every} is out of range; accepted: >= 1")
-    video = "none" if args.no_gif else args.video
+    if args.no_gif and args.video not in (None, "none"):
+        parser.error(f"--no-gif and --video {args.video} disagree; accepted: one of them")
+    video = "none" if args.no_gif else args.video or "gif"
     if video == "mp4":
         check_mp4_writer()
     if args.log_video and video == "none":

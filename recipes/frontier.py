@@ -49,7 +49,7 @@ import json
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, file_arg, parse_args, run_recipe
 from snake_trl.studies.frontier import SEARCH_STARTS, search_frontier
 from snake_trl.studies.tables import frontier_readme
 
@@ -106,8 +106,6 @@ def search_waves(args, parser) -> int:
         parser.error(f"--speeds={args.speeds!r} repeats a speed; accepted: each speed once")
     out = args.out or WAVE_OUT[args.shape]
     data_path = args.data or WAVE_DATA[args.shape]
-    if data_path.is_dir():
-        parser.error(f"--data {str(data_path)!r} is a directory; accepted: a file to write")
     if out.exists() and not out.is_dir():
         parser.error(f"--out {str(out)!r} is a file; accepted: a directory")
     out.mkdir(parents=True, exist_ok=True)
@@ -157,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=0, help="TPE's or CMA-ES's seed")
     parser.add_argument("--jobs", type=int, default=2, help="searches at once")
-    parser.add_argument("--out", type=Path, help="journals, trials, figure (default by family)")
-    parser.add_argument("--data", type=Path, help="the frontier file to write (default by family)")
+    parser.add_argument("--out", type=dir_arg, help="journals, trials, figure (default by family)")
+    parser.add_argument(
+        "--data", type=file_arg, help="the frontier file to write (default by family)"
+    )
     args = parse_args(parser, argv)
     if args.jobs < 1 or args.seed < 0:
         parser.error(f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed >= 0")

@@ -32,7 +32,7 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, file_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_csv_atomic, write_text_atomic
 from snake_trl.studies.frontier import SPACE, choose_optimized
 
@@ -118,8 +118,8 @@ def main(argv: list[str] | None = None):
     parser.add_argument("--top", type=int, default=4, help="candidates per pick, re-scored")
     parser.add_argument("--seed", type=int, default=0, help="TPE's seed")
     parser.add_argument("--jobs", type=int, default=os.cpu_count(), help="joint counts at once")
-    parser.add_argument("--out", type=Path, default=ROOT / "artifacts/serpenoid/optimized")
-    parser.add_argument("--data", type=Path, default=ROOT / "envs/optimized_serpenoid.json")
+    parser.add_argument("--out", type=dir_arg, default=ROOT / "artifacts/serpenoid/optimized")
+    parser.add_argument("--data", type=file_arg, default=ROOT / "envs/optimized_serpenoid.json")
     args = parse_args(parser, argv)
     if args.trials < 0 or args.jobs < 1 or not 1 <= args.top <= 100:
         parser.error(

@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import file_arg, parse_args, run_recipe
 from snake_trl.infra.rundir import read_scalar
 from snake_trl.studies.plots import plot_curves
 
@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None):
         help=f"default: {DEFAULT_METRIC}, or {FALLBACK_METRIC} for runs too short to end a "
         "training episode",
     )
-    parser.add_argument("--out", type=Path, help="default: <first run>/<metric>.png")
+    parser.add_argument("--out", type=file_arg, help="default: <first run>/<metric>.png")
     parser.add_argument("--bins", type=int, default=30)
     parser.add_argument("--title")
     args = parse_args(parser, argv)

@@ -24,7 +24,7 @@ import math
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import file_arg, parse_args, run_recipe
 from snake_trl.infra.files import read_json_object
 
 METRICS = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
@@ -80,7 +80,7 @@ def main(argv):
     parser.add_argument("--runs", type=int, default=4, help="cached runs to replay")
     parser.add_argument("--starts", type=int, default=20, help="starts of each run")
     parser.add_argument("--tolerance", type=float, default=0.01, help="allowed mean change")
-    parser.add_argument("--out", type=Path, help="write the measurement here (JSON)")
+    parser.add_argument("--out", type=file_arg, help="write the measurement here (JSON)")
     args = parse_args(parser, argv)
     for name, low in (("runs", 1), ("starts", 1)):
         if getattr(args, name) < low:

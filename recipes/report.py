@@ -24,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-from snake_trl.cli import parse_args, run_recipe
+from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.infra.files import (
     read_json_object,
     write_csv_atomic,
@@ -66,7 +66,7 @@ def main(argv):
     parser.add_argument("--modes-sweep", type=Path, default=STUDIES / "action_modes")
     parser.add_argument("--baselines", type=Path, default=Path("artifacts/baselines"))
     parser.add_argument("--starts", type=int, default=20, help="perturbed starts per gait")
-    parser.add_argument("--out", type=Path, default=Path("artifacts/report"))
+    parser.add_argument("--out", type=dir_arg, default=Path("artifacts/report"))
     parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
     parser.add_argument("--readme", type=Path, default=Path("README.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip Figs. 4-5")

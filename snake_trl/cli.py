@@ -237,6 +237,16 @@ def dir_arg(text: str):
     return path
 
 
+def file_arg(text: str):
+    """An argparse type for an output file: `path_arg`'s, refusing an existing directory."""
+    import argparse
+
+    path = path_arg(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory; accepted: a file")
+    return path
+
+
 def ints_arg(low: int, high: int):
     """An argparse type: a list of integers (``0-4``, ``0,3``) within [low, high], with
     `snake_trl.infra.grid.parse_ints`' message for bad input."""

@@ -212,11 +212,13 @@ def test_every_command_computes_on_one_thread_unless_told(monkeypatch):
     ("args", "said"),
     [
         (["--speeds", "0.35,0.35"], "--speeds='0.35,0.35' repeats a speed; accepted: each"),
-        (["--data", "."], "--data '.' is a directory; accepted: a file to write"),
+        (["--data", "."], "argument --data: '.' is a directory; accepted: a file"),
+        (["--family", "serpenoid", "--data", "."], "argument --data: '.' is a directory"),
     ],
 )
 def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):
     from conftest import run_in_process
 
-    proc = run_in_process("frontier.py", "--family", "wave", *args)
+    args = args if "--family" in args else ["--family", "wave", *args]
+    proc = run_in_process("frontier.py", *args)
     assert proc.returncode == 2 and said in proc.stderr.strip().splitlines()[-1]

@@ -300,3 +300,16 @@ def test_command_line_text_is_literal_under_an_env_override_too(monkeypatch):
     cfg = parse_config(PPO, ["env.overrides.action_mode=${oc.env:SNAKE_PROBE}"])
     assert cfg.env.overrides == {"action_mode": "${oc.env:SNAKE_PROBE}"}
     assert parse_config(PPO, ["model.zero_init=True", "resume=null"]).model.zero_init is True
+
+
+def test_an_interpolation_is_refused_where_it_is_written_and_blames_that_source(tmp_path):
+    """The command line and config= files are literal: ``${...}`` in a number field is refused
+    (it used to resolve on the command line, ``${oc.env:LR}`` setting optim.lr), and a file's
+    is named as the file's, not a checkpoint's that is not there."""
+    with pytest.raises(ConfigError, match=r"optim.lr='\$\{oc.env:HOME\}' is not accepted: the"):
+        parse_config(PPO, ["optim.lr=${oc.env:HOME}"])
+    with pytest.raises(ConfigError, match="seed='.*' is not accepted: the command line is literal"):
+        parse_config(PPO, ["seed=${loss.epochs}"])
+    (tmp_path / "c.yaml").write_text("optim:\n  lr: ${loss.gamma}\n")
+    with pytest.raises(ConfigError, match=r"\(key: optim.lr\) in config=.*c.yaml$"):
+        parse_config(PPO, [f"config={tmp_path / 'c.yaml'}"])

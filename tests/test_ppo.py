@@ -650,3 +650,49 @@ def test_a_resume_from_a_checkpoint_whose_state_does_not_fit_is_one_line(tiny_ru
         f"state.{name} does not fit" if name != "rng" else "out of range or unknown: rng"
     ) in proc.stderr
     assert not branch.exists(), "nothing is written before the checkpoint is known to fit"
+
+
+@pytest.mark.parametrize(
+    "edit",
+    ["sample_list_text", "sample_list_outside", "sample_list_floats", "lr_text", "moment_shape"],
+)
+def test_a_training_state_that_loads_but_cannot_train_is_refused(edit):
+    """load_state_dict takes an optimizer's or a sampler's contents as they are; `check_state`
+    refuses what would fail mid-update (then one line naming the state, before any write)."""
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+
+    from snake_trl.train.checkpoints import check_state
+
+    net = torch.nn.Linear(3, 3)
+    adam = torch.optim.Adam(net.parameters(), lr=1e-3)
+    net(torch.ones(1, 3)).sum().backward()
+    adam.step()
+    sampler = SamplerWithoutReplacement()
+    sampler.load_state_dict(
+        {
+            "len_storage": 128,
+            "_sample_list": torch.randperm(128),
+            "drop_last": False,
+            "_ran_out": False,
+        }
+    )
+    check_state(adam), check_state(sampler)  # as saved: both fit
+    state = sampler.state_dict()
+    if edit.startswith("sample_list"):
+        state["_sample_list"] = {
+            "sample_list_text": "abc",
+            "sample_list_outside": torch.arange(128) + 1000,
+            "sample_list_floats": torch.rand(128),
+        }[edit]
+        sampler.load_state_dict(state)
+        obj = sampler
+    else:
+        saved = adam.state_dict()
+        if edit == "lr_text":
+            saved["param_groups"][0]["lr"] = "x"
+        else:
+            saved["state"][0]["exp_avg"] = torch.zeros(3, 4)
+        adam.load_state_dict(saved)
+        obj = adam
+    with pytest.raises(ValueError, match="accepted|not a"):
+        check_state(obj)

@@ -35,6 +35,9 @@ from conftest import ROOT, run_in_process
         ("es_snake.py", ["--preset", "paper", "--out", "o"], "JointFeedback needs a residual env"),
         ("sweep.py", ["--out", "README.md", "--dry-run"], "'README.md' is a file; accepted: a"),
         ("matched_speed.py", ["o", "--out", "o", "--baselines", "nowhere"], "holds no gaits/"),
+        ("evaluate.py", ["x.pt", "--out", ""], "argument --out: '' is not accepted; accepted: a"),
+        ("evaluate.py", ["x.pt", "--no-gif", "--video", "mp4"], "--video mp4 disagree; accepted"),
+        ("replay_check.py", ["x", "--out", "."], "argument --out: '.' is a directory; accepted"),
         (
             "evaluate.py",
             ["x.pt", "--episodes", "2", "--seed", str(2**64 - 1)],
@@ -50,11 +53,11 @@ def test_bad_input_is_one_line_with_exit_2(script, args, message):
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_an_out_that_is_a_file_is_one_line_with_exit_1(tmp_path):
+def test_an_out_that_is_a_file_is_refused_before_any_work(tmp_path):
     (tmp_path / "afile").write_text("")
     proc = run_in_process("experiments/serpenoid.py", "--out", str(tmp_path / "afile"))
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines()[-1].startswith("error: ")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].endswith("is a file; accepted: a directory")
 
 
 def test_a_config_value_of_the_wrong_shape_names_its_source(tmp_path):
@@ -426,3 +429,35 @@ def test_a_training_setting_that_cannot_merge_names_the_argument(arg, said):
     with pytest.raises(ConfigError) as caught:
         env_config(parse_config(config, [arg]).env)
     assert said in str(caught.value)
+
+
+def test_a_curve_of_one_evaluation_shows_its_point(tmp_path):
+    """A metric logged once is drawn as a marker: a line through one point draws nothing."""
+    import matplotlib.pyplot as plt
+
+    from snake_trl.studies.plots import curve_band
+
+    run = tmp_path / "run"
+    (run / "logs" / "scalars" / "eval").mkdir(parents=True)
+    (run / "logs" / "scalars" / "eval" / "episode_return.csv").write_text("2000,-3.0\n")
+    fig, ax = plt.subplots()
+    curve_band(ax, [run], "eval/episode_return", bins=30)
+    (line,) = ax.get_lines()
+    assert line.get_marker() == "o" and list(line.get_ydata()) == [-3.0]
+    plt.close(fig)
+
+
+def test_a_checkpoint_label_that_is_not_text_and_a_policy_for_no_env_are_one_line(tmp_path):
+    import torch
+
+    from snake_trl import serpenoid_policy
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    ckpt = load_checkpoint(ROOT / "artifacts/energy_saving/best/last.pt")
+    for label in (123, "", "x" * 101):
+        torch.save({**ckpt, "label": label}, tmp_path / "label.pt")
+        with pytest.raises(ConfigError, match="out of range or unknown: label"):
+            load_checkpoint(tmp_path / "label.pt")
+    with pytest.raises(TypeError, match="env='notanenv' is not accepted; accepted: a SnakeEnv"):
+        serpenoid_policy("notanenv")

@@ -465,6 +465,9 @@ def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
     with pytest.raises(ConfigError, match=r"logger.run_dir=.* cannot be used: ") as err:
         Run("ppo_snake", ppo_config(f"logger.run_dir={run_dir}"))
     assert "\n" not in str(err.value)
+    if where == "a file":  # a run_root that is a file: the setting given is the one named
+        with pytest.raises(ConfigError, match=r"logger.run_root='.*file' cannot be used: "):
+            Run("ppo_snake", ppo_config(f"logger.run_root={run_dir}"))
 
 
 @pytest.mark.parametrize(
@@ -629,10 +632,15 @@ def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys
     afile = tmp_path / "afile"
     afile.write_text("")
     ckpt = Path(__file__).parents[1] / "artifacts/energy_saving/best/last.pt"
-    with pytest.raises(SystemExit) as exit_:
+    with pytest.raises(SystemExit) as exit_:  # refused by its type, before any work
         run_recipe(evaluate.main, [str(ckpt), "--out", str(afile), "--video", "none"])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err.strip().endswith("is a file; accepted: a directory")
+    with pytest.raises(SystemExit) as exit_:  # under a file: found when it is made
+        run_recipe(evaluate.main, [str(ckpt), "--out", str(afile / "sub"), "--video", "none"])
     assert exit_.value.code == 1
-    assert capsys.readouterr().err.strip().splitlines()[-1] == f"error: File exists: {afile}"
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last == f"error: Not a directory: {afile / 'sub'}"
 
 
 def test_every_env_argument_check_is_a_config_error_so_recipes_print_one_line():

@@ -9,6 +9,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from snake_trl.sim.actions import ACTION_MODES, wave_shape
+from snake_trl.sim.config import SnakeConfig
 
 
 def serpenoid_angles(
@@ -84,7 +85,11 @@ def serpenoid_policy(
     Parameters left as None come from the env's config, which a preset fills with the
     hand-tuned values (`envs/paper.toml`).
     """
-    cfg = env.config
+    cfg = getattr(env, "config", None)
+    if not isinstance(cfg, SnakeConfig):
+        raise TypeError(
+            f"env={env!r} is not accepted; accepted: a SnakeEnv (or a TransformedEnv over one)"
+        )
     given = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
     fixed = {k: given[k] for k in ACTION_MODES[cfg.action_mode].config_gait}
     if any(v is not None and v != getattr(cfg, k) for k, v in fixed.items()):

@@ -33,7 +33,9 @@ def curve_band(ax, run_dirs: Sequence[Path], metric: str, bins: int, goal: float
     centers = (edges[:-1] + edges[1:]) / 2
     finite = np.isfinite(curves).any(axis=0)  # sparse metrics leave bins empty
     mean = np.nanmean(curves[:, finite], axis=0)
-    ax.plot(centers[finite], mean, color="tab:red", label=f"mean of {len(series)} run(s)")
+    marker = "o" if finite.sum() == 1 else None  # one point is drawn, not an empty line
+    label = f"mean of {len(series)} run(s)"
+    ax.plot(centers[finite], mean, color="tab:red", marker=marker, label=label)
     if len(series) > 1:
         std = np.nanstd(curves[:, finite], axis=0)
         x = centers[finite]

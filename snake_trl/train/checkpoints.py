@@ -6,10 +6,12 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
+from numbers import Real
 from pathlib import Path
 
 import torch
 from tensordict.nn import InteractionType
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.modules import ProbabilisticActor
 
 from snake_trl.errors import ConfigError
@@ -119,6 +121,8 @@ _FIELDS = {
     "critic": lambda v: isinstance(v, dict),
     "config": lambda v: isinstance(v, dict),
     "state": lambda v: isinstance(v, dict),
+    "recipe": lambda v: isinstance(v, str),
+    "label": lambda v: isinstance(v, str) and 0 < len(v) <= 100,
     "frames": _count,
     "best_score": lambda v: (
         isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
@@ -248,3 +252,40 @@ def _check_same_shapes(saved: dict, now: dict, path: str):
                 f"resume={path!r} was trained with {name}={getattr(a, name)!r}; "
                 f"the env now has {name}={getattr(b, name)!r}"
             )
+
+
+def check_state(obj) -> None:
+    """A `ValueError` for a loaded optimizer or minibatch sampler whose contents cannot train:
+    load_state_dict takes them as given, and they would fail mid-update (an Adam moment of
+    another shape, a learning rate that is text, a permutation of other indices)."""
+
+    def number(value, what):
+        if isinstance(value, torch.Tensor) and value.numel() == 1:
+            value = value.item()
+        if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+            raise ValueError(f"{what}={value!r}; accepted: a finite number")
+
+    if isinstance(obj, torch.optim.Optimizer):
+        for group in obj.param_groups:
+            for key in ("lr", "eps", "weight_decay"):
+                if key in group:
+                    number(group[key], key)
+            for param in group["params"]:
+                for key, value in obj.state.get(param, {}).items():
+                    if key == "step":
+                        number(value, "step")
+                    elif not (isinstance(value, torch.Tensor) and value.shape == param.shape):
+                        shape = getattr(value, "shape", type(value).__name__)
+                        raise ValueError(f"{key} of shape {shape}; accepted: {tuple(param.shape)}")
+    elif isinstance(obj, SamplerWithoutReplacement):
+        order, size = obj._sample_list, obj.len_storage
+        if size < 0:
+            raise ValueError(f"len_storage={size}; accepted: >= 0")
+        if order is None:
+            return
+        if not (isinstance(order, torch.Tensor) and order.dtype == torch.long and order.ndim == 1):
+            raise ValueError("_sample_list is not a 1-D tensor of indices")
+        if len(order) and (
+            order.min() < 0 or order.max() >= size or len(order.unique()) < len(order)
+        ):
+            raise ValueError(f"_sample_list is not a draw of distinct indices in [0, {size})")

@@ -25,6 +25,7 @@ from snake_trl.sim.metrics import evaluate, summarize
 from snake_trl.train.checkpoints import (
     _check_same_shapes,
     check_same_actor,
+    check_state,
     load_weights,
 )
 from snake_trl.train.collection import (
@@ -102,6 +103,7 @@ class Trainer:
             for name, obj in state.items():
                 try:
                     obj.load_state_dict(checkpoint["state"][name])
+                    check_state(obj)
                 except (AttributeError, KeyError, RuntimeError, TypeError, ValueError) as err:
                     reason = f"{type(err).__name__}: {err}".splitlines()[0]
                     raise ConfigError(

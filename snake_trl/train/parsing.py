@@ -89,13 +89,14 @@ def _source(message: str, names: list[str], trees: list) -> str:
 
 
 def _culprit(schema: type, names: list[str], trees: list, error: type) -> str:
-    """The name of the first of `trees` that alone fails to merge into `schema` with `error`."""
+    """The name of the first of `trees` that alone fails to merge into `schema` (or to build
+    it) with `error`; else the saved config's, the one tree not among them."""
     for name, tree in zip(names, trees, strict=False):
         try:
-            OmegaConf.merge(OmegaConf.structured(schema), tree)
+            OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), tree))
         except error:
             return name
-        except (TypeError, OmegaConfBaseException):
+        except (TypeError, OmegaConfBaseException, ConfigError):
             pass
     return "the config the checkpoint was trained with"
 
@@ -123,6 +124,11 @@ def _override(schema: type, arg: str):
     if hint is bool and value.lower() not in ("true", "false"):
         raise ConfigError(f"{key}={value!r} is not accepted; accepted: true or false")
     if hint not in (str, str | None):
+        if "${" in value:  # literal, as in a config= file: no value is looked up elsewhere
+            raise ConfigError(
+                f"{key}={value!r} is not accepted: the command line is literal (no OmegaConf "
+                "interpolation); accepted: the value itself"
+            )
         return OmegaConf.from_dotlist([arg])
     literal = None if value == "null" and hint is not str else value
     if literal is not None:  # taken literally, never as an OmegaConf interpolation

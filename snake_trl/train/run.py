@@ -45,8 +45,10 @@ class Run:
         except LockHeld as err:
             raise ConfigError(f"logger.run_dir: {err}") from None
         except OSError as err:
+            given = "run_dir" if cfg.logger.run_dir or self.in_place else "run_root"
+            value = self.dir if given == "run_dir" else cfg.logger.run_root
             raise ConfigError(
-                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
+                f"logger.{given}={str(value)!r} cannot be used: {_why(err)}"
             ) from None
         atexit.register(self.lock.release)
         try:
