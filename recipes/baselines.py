@@ -12,7 +12,9 @@ perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad; start ``k`` is the f
   33 s, not the one lucky episode that is;
 - ``hand``: that gait at every joint count of ``--joints``;
 - ``efficient`` and ``fastest``: the optimized serpenoid of each joint count
-  (``envs/optimized_serpenoid.json``);
+  (``envs/optimized_serpenoid.json``; ``--optimize`` first searches it for the counts of
+  ``--joints`` not yet searched, `snake_trl.studies.optimized`:
+  ``python recipes/baselines.py --optimize --joints 5-18 --top 4``);
 - ``omega``: the omega sweep (A 0.2, phi 0.4, constant omega) on the paper's body;
 - ``frontier``: every gait of the 17-joint speed-CoT frontier and every feasible trial near it
   (``envs/serpenoid_frontier.json``'s ``near``), so that the report's front is found again on
@@ -30,7 +32,7 @@ import sys
 from pathlib import Path
 
 from snake_trl import SnakeConfig
-from snake_trl.cli import dir_arg, parse_args, run_recipe
+from snake_trl.cli import dir_arg, file_arg, parse_args, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.files import read_json_object, write_csv_atomic, write_json_atomic
 from snake_trl.infra.grid import parse_grid, parse_ints
@@ -41,6 +43,7 @@ from snake_trl.sim.metrics import summarize_starts
 from snake_trl.sim.presets import optimized_gait
 from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.frontier import load_near_frontier
+from snake_trl.studies.optimized import optimize
 from snake_trl.studies.paper import PAPER_RESULTS
 from snake_trl.studies.scores import serpenoid_starts
 
@@ -94,6 +97,15 @@ def main(argv):
     parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=dir_arg, default=Path("artifacts/baselines"))
+    parser.add_argument("--optimize", action="store_true", help="search the optimized gaits first")
+    parser.add_argument(
+        "--trials", type=int, default=32, help="--optimize: TPE trials after the grid"
+    )
+    parser.add_argument("--top", type=int, default=4, help="--optimize: candidates per pick")
+    parser.add_argument("--seed", type=int, default=0, help="--optimize: TPE's seed")
+    searched, chosen = Path("artifacts/serpenoid/optimized"), Path("envs/optimized_serpenoid.json")
+    parser.add_argument("--searched", type=dir_arg, default=searched, help="--optimize: trials")
+    parser.add_argument("--optimized", type=file_arg, default=chosen, help="--optimize: writes")
     args = parse_args(parser, argv)
     try:
         joints = parse_ints(args.joints, 2, 64)
@@ -119,6 +131,23 @@ def main(argv):
                 else (f"{flag} {getattr(args, name)!r} is not accepted; accepted: LOW:HIGH:STEP")
             )
             parser.error(reason)
+    if args.trials < 0 or args.seed < 0 or not 1 <= args.top <= 100:
+        parser.error(
+            f"--trials={args.trials} --seed={args.seed} --top={args.top}; accepted: trials >= 0, "
+            "seed >= 0, top 1 to 100"
+        )
+    if args.optimize:  # the efficient and fastest kinds then play what it chose
+        made_by = f"python recipes/baselines.py --optimize --trials {args.trials} --top {args.top}"
+        optimize(
+            joints,
+            args.trials,
+            args.top,
+            args.seed,
+            args.jobs,
+            args.searched,
+            args.optimized,
+            f"{made_by} --seed {args.seed}",
+        )
     folder = args.out / "gaits"
     folder.mkdir(parents=True, exist_ok=True)
     paper = load_preset("paper")

@@ -332,3 +332,49 @@ def test_rounds_without_a_feasible_gait_or_with_a_move_that_is_no_number_have_mo
     # a front whose speeds are no whole number of reading steps apart still moves 0
     rows = [_trial(0.3, 0.1), _trial(1.7013, 0.3), _trial(0.3, 0.2)]
     assert round_moves(rows, first=2, size=1, window=1) == [0.0]
+
+
+TRIAL = {"num_joints": 5, "trial": 0, "phase": "grid", "amplitude": 0.3, "omega": 0.7}
+TRIAL |= {"phase_offset": 0.7, "reached": True, "time_to_target_s": 30.0, "speed_mps": 0.3}
+TRIAL |= {"mean_power_w": 1.0, "mean_abs_power_w": 4.0, "cost_of_transport": 0.1}
+TRIAL |= {"energy_per_m_j": 2.0, "distance_m": 10.0}
+
+
+def fake_search_count(n, trials, seed, folder):  # module level: the pool's workers import it
+    from snake_trl.infra.files import write_csv_atomic
+
+    if n == 7:
+        raise RuntimeError("a count that fails")
+    write_csv_atomic([TRIAL | {"num_joints": n}], folder / f"trials_n{n:02d}.csv")
+    return folder / f"trials_n{n:02d}.csv"
+
+
+def fake_choice(n, rows, top, cache):
+    return {"n": n, "trials": len(rows)}
+
+
+@pytest.mark.slow  # two process pools
+def test_the_optimized_gaits_are_searched_once_per_count_and_chosen_into_the_data(
+    tmp_path, monkeypatch
+):
+    """``baselines --optimize``: a count whose trials are on disk is not searched again, a
+    count that fails costs only itself, and every searched count's choice is written with the
+    command that made it. The search and the choice are faked (each plays 17-joint episodes)."""
+    import json
+
+    from snake_trl.infra.files import write_csv_atomic
+    from snake_trl.studies import optimized
+
+    out, data = tmp_path / "searched", tmp_path / "optimized.json"
+    out.mkdir()
+    write_csv_atomic([TRIAL], out / "trials_n05.csv")  # searched before
+    monkeypatch.setattr(optimized, "search_count", fake_search_count)
+    monkeypatch.setattr(optimized, "choose_optimized", fake_choice)
+    result = optimized.optimize([5, 6, 7], 1, 2, 0, 1, out, data, "the command")
+    assert sorted(p.name for p in out.glob("trials_n*.csv")) == ["trials_n05.csv", "trials_n06.csv"]
+    assert json.loads(data.read_text()) == result
+    assert result == {
+        "_made_by": "the command",
+        "5": fake_choice(5, [1], 0, 0),
+        "6": fake_choice(6, [1], 0, 0),
+    }

@@ -25,8 +25,8 @@ def optimized_gait(num_joints: int, kind: str = "efficient") -> dict:
     ``kind="efficient"``: the least cost of transport, ``"fastest"``: the shortest time to
     target, each among the gaits that reached from the most perturbed starts of its choice.
     Returns the gait's ``amplitude``, ``omega`` and ``phase_offset`` (keyword arguments for
-    `SnakeEnv`) and its means over those starts. ``recipes/optimize_serpenoid.py`` writes the
-    file.
+    `SnakeEnv`) and its means over those starts. ``recipes/baselines.py --optimize``
+    writes the file.
     """
     if kind not in GAIT_KINDS:
         raise ValueError(f"kind={kind!r} is not known; accepted: {', '.join(GAIT_KINDS)}")
@@ -35,7 +35,7 @@ def optimized_gait(num_joints: int, kind: str = "efficient") -> dict:
     if num_joints not in counts:
         raise ValueError(
             f"num_joints={num_joints!r} has no optimized gait; accepted: {counts} "
-            "(python recipes/optimize_serpenoid.py --joints N adds one)"
+            "(python recipes/baselines.py --optimize --joints N adds one)"
         )
     return dict(data[str(num_joints)][kind])
 

@@ -10,7 +10,7 @@ faster, or cheaper per metre, than any other. `frontier_cot` interpolates its co
 at a given speed, the matched-speed baseline for a learned gait. ``recipes/frontier.py`` finds
 it and writes ``envs/serpenoid_frontier.json``.
 
-The optimized serpenoid of each joint count (``recipes/optimize_serpenoid.py``) is chosen here
+The optimized serpenoid of each joint count (`snake_trl.studies.optimized`) is chosen here
 too, by its mean over perturbed starts no other choice uses (`choose_optimized`).
 
 Stopping rule (`front_move`, `round_moves`, `search_converged`): the search runs in rounds of
@@ -43,7 +43,7 @@ from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.scores import gait_starts
 
 SPACE = {"amplitude": (0.05, 1.0), "omega": (0.1, 2.0), "phase_offset": (0.05, 1.5)}
-"""The serpenoid gaits the baseline search ranges over (``recipes/optimize_serpenoid.py``): A,
+"""The serpenoid gaits the baseline search ranges over (`snake_trl.studies.optimized`): A,
 omega and phi in rad, rad/s and rad; omega within the agent's own [0, 2] rad/s."""
 FRONTIER_SPACE = {**SPACE, "omega": (0.1, 3.0)}
 """The frontier's search space: `SPACE` with omega widened to 3 rad/s. The frontier is the
@@ -84,7 +84,7 @@ CHOSEN_OVER = (
 
 
 def choose_optimized(num_joints: int, rows: list[dict], top: int, cache) -> dict:
-    """``recipes/optimize_serpenoid.py``'s two gaits of a joint count, from its trials `rows`
+    """`snake_trl.studies.optimized`'s two gaits of a joint count, from its trials `rows`
     (one straight-start episode each, with ``reached``, ``energy_per_m_j`` and the time), chosen
     by their mean over the perturbed starts `CHOICE_STARTS`, not by that one episode: of the
     `top` trials that reached with the least energy per metre, the one that reached from the

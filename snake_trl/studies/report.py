@@ -246,7 +246,7 @@ def joint_section(study: Study) -> list[str]:
         "",
         f"Every gait over the same {study.starts} starts. The optimized gait is each count's "
         "efficient pick in `envs/optimized_serpenoid.json` (`python "
-        f"recipes/optimize_serpenoid.py`), chosen by {optimized_choice()}; its reach rate over "
+        f"recipes/baselines.py --optimize`), chosen by {optimized_choice()}; its reach rate over "
         "the starts says how robust that pick is. The hand-tuned gait is the 17-joint pick at "
         "every count.",
         "",
