@@ -7,7 +7,8 @@ The equation gait is the env's config gait: the hand-tuned serpenoid of the pape
 
 Writes to --out: ``comparison.json`` (per-episode metrics and summaries of both gaits, beside
 the paper's numbers), ``trajectories.png`` (joint angles over time, learned vs equation, as in
-the paper's Figs. 4-5, plus the action) and one video of each gait's first episode: a GIF by
+the paper's Figs. 4-5, plus the action), ``shape.png`` (each gait's amplitude and lag along the
+body) and one video of each gait's first episode: a GIF by
 default, an mp4 with ``--video mp4`` (through imageio's ffmpeg plugin, the ``[video]`` extra:
 ``pip install "snake-trl[video]"``), none with ``--video none``. ``--log-video`` also logs
 each video to the logger of the run the checkpoint belongs to, at the checkpoint's frame count:
@@ -30,7 +31,7 @@ from snake_trl.infra.files import file_name, write_atomic, write_bytes_atomic, w
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.metrics import rollout_metrics, rollouts, summarize
 from snake_trl.studies.paper import PAPER_RESULTS
-from snake_trl.studies.plots import trajectories
+from snake_trl.studies.plots import gait_shape_figure, trajectories
 from snake_trl.train.config import MAX_EPISODES
 
 VIDEO_FORMATS = ("gif", "mp4", "none")
@@ -182,6 +183,7 @@ def main(argv):
     write_json_atomic(result, args.out / "comparison.json")
     action_label = ACTION_MODES[env.action_mode].label
     trajectories(runs, args.out / "trajectories.png", label, action_label)
+    gait_shape_figure(runs, args.out / "shape.png", f"{label} vs the {equation} gait")
     for name in gaits:
         s = result[name]["summary"]
         print(

@@ -187,6 +187,11 @@ def test_the_serpenoid_fit_finds_a_wave_and_explains_none_of_noise():
     assert (
         abs(fit["omega"] - 0.55) < 1e-9 and fit["r2"] > 0.999 and abs(fit["amplitude"] - 0.2) < 1e-6
     )
+    growing = np.linspace(0.1, 0.3, 17)  # a wave whose amplitude grows and lag shrinks
+    lag = np.cumsum(np.linspace(0.6, 0.2, 17)) - 0.6
+    shaped = serpenoid_fit(t, growing * np.sin(0.55 * t[:, None] - lag[None, :]))
+    assert np.allclose(shaped["amplitudes"], growing, atol=1e-6)
+    assert np.allclose(shaped["lags"], lag, atol=1e-6), "the lag behind joint 1, unwrapped"
     noise = np.random.default_rng(0).normal(size=wave.shape)
     assert serpenoid_fit(t, noise)["r2"] < 0.05
     assert 0.5 < serpenoid_fit(t, wave + 0.1 * noise)["r2"] < 0.9

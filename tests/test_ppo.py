@@ -303,6 +303,7 @@ def test_evaluate_recipe_compares_with_the_serpenoid(tiny_run, tmp_path):
     second = play_gait(SnakeConfig(**{**env, "reset_noise": 0.05}), seed=1)
     assert noisy[1] == pytest.approx(second["episode_return"])
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
+    assert (tmp_path / "shape.png").stat().st_size > 1000, "amplitude and lag along the body"
     # a learned gait labelled like the equation gait keeps its own entry
     import torch
 

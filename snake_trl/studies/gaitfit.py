@@ -24,7 +24,9 @@ OMEGAS = np.arange(0.05, 4.0, 0.01)
 
 def serpenoid_fit(time_s: np.ndarray, angles: np.ndarray) -> dict:
     """The best single-omega sinusoid per joint of `angles` (steps, joints) at `time_s`:
-    ``{"omega", "r2", "amplitude"}`` (amplitude: the joints' mean fitted amplitude, rad)."""
+    ``{"omega", "r2", "amplitude"}`` (amplitude: the joints' mean fitted amplitude, rad), and
+    the gait's shape along the body: ``amplitudes`` (rad) and ``lags`` (rad: each joint's phase
+    behind the first's, unwrapped along the body) per joint."""
     time_s, angles = np.asarray(time_s, float), np.asarray(angles, float)
     centred = angles - angles.mean(axis=0)
     total = float((centred**2).sum())
@@ -36,8 +38,16 @@ def serpenoid_fit(time_s: np.ndarray, angles: np.ndarray) -> dict:
         coef, *_ = np.linalg.lstsq(basis, angles, rcond=None)
         r2 = 1.0 - float(((angles - basis @ coef) ** 2).sum()) / total
         if not r2 <= best["r2"]:  # the first, or better
-            amplitude = float(np.hypot(coef[0], coef[1]).mean())
-            best = {"omega": float(omega), "r2": r2, "amplitude": amplitude}
+            amplitudes = np.hypot(coef[0], coef[1])
+            # a sin(wt) + b cos(wt) = r sin(wt + p): joint i lags the first by p_0 - p_i
+            lags = np.unwrap(np.arctan2(coef[1, 0], coef[0, 0]) - np.arctan2(coef[1], coef[0]))
+            best = {
+                "omega": float(omega),
+                "r2": r2,
+                "amplitude": float(amplitudes.mean()),
+                "amplitudes": amplitudes.tolist(),
+                "lags": lags.tolist(),
+            }
     return best
 
 

@@ -163,6 +163,31 @@ def trajectories(runs: Mapping[str, object], path: Path, label: str, action_labe
     save_figure(fig, path, dpi=120)
 
 
+def gait_shape_figure(runs: Mapping[str, object], path: Path, title: str):
+    """Each rollout's (TensorDicts) gait along the body, fitted by one travelling sinusoid
+    (`snake_trl.studies.gaitfit.serpenoid_fit`): its joint amplitudes and its lag behind the
+    first joint, with the fitted omega and its r2."""
+    from snake_trl.studies.gaitfit import serpenoid_fit
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, td in runs.items():
+        t = td["next", "sim_time_s"].squeeze(-1).numpy()
+        fit = serpenoid_fit(t, td["next", "joint_angle"].numpy())
+        joints = np.arange(1, len(fit["amplitudes"]) + 1)
+        label = f"{name} (omega {fit['omega']:.2f} rad/s, r2 {fit['r2']:.2f})"
+        axes[0].plot(joints, fit["amplitudes"], "o-", ms=3, label=label)
+        axes[1].plot(joints, fit["lags"], "o-", ms=3, label=label)
+    axes[0].set_ylabel("fitted amplitude (rad)")
+    axes[1].set_ylabel("lag behind joint 1 (rad)")
+    for ax in axes:
+        ax.set_xlabel("joint")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+
+
 def trajectory_figure(run: Path, hand: dict, path: Path):
     """Figs. 4-5: a run's deterministic episode from start 0 against the hand-tuned gait's."""
     from snake_trl.sim.actions import ACTION_MODES
