@@ -277,10 +277,11 @@ def run_study(sweeps, out: Path, jobs: int = 1, baselines: Path = BASELINES) -> 
 
     rows = {name: {w: against(w, sets[w]) for w in SETS} for name, sets in learned.items()}
     wave = load_wave_frontier(config.num_joints)
-    waves = [_gait_key(p["gait"]) for p in wave]  # their own rows follow
-    for name, runs in configs.items():  # where each residual's learning started
+    seen = [_gait_key(p["gait"]) for p in wave]  # their own rows follow
+    for name, runs in configs.items():  # where each residual's learning started, once a gait
         gait = base_gait(runs[0])
-        if gait is not None and _gait_key(gait) not in waves:
+        if gait is not None and _gait_key(gait) not in seen:
+            seen.append(_gait_key(gait))
             both = play_gaits(config, [(gait, s) for s in START_SETS], cache, jobs)
             rows[f"{name}: its equation gait, zero correction"] = {
                 w: against(w, [e]) for w, e in zip(SETS, both, strict=True)
