@@ -36,7 +36,7 @@ KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_po
 
 def play_trial(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
     """One deterministic episode of the serpenoid on the paper's body with `num_joints`."""
-    from snake_trl import SnakeConfig
+    from snake_trl.sim.config import SnakeConfig
     from snake_trl.sim.serpenoid import play_gait
 
     gait = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
