@@ -164,8 +164,9 @@ def test_serpenoid_policy_rejects_fixed_parameters_in_omega_mode(make_env):
 
 
 @pytest.mark.slow
-def test_stable_baselines3_trains_on_the_gym_id():
+def test_stable_baselines3_trains_on_the_gym_id(tmp_path, monkeypatch):
     sb3 = pytest.importorskip("stable_baselines3")
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # its logger's folder, else /tmp/SB3-<time>
     env = gym.make(snake_trl.GYM_ID, num_joints=5, max_episode_steps=64)
     try:
         model = sb3.PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0)
