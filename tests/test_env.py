@@ -251,6 +251,22 @@ def test_bad_constructor_arguments(kwargs, pattern):
         SnakeEnv(5, **kwargs)
 
 
+def test_an_unknown_keyword_names_itself_and_the_fields(tmp_path):
+    """Wherever a body's settings enter (SnakeEnv, the Gymnasium id, a config), a keyword that
+    is no field is a `ValueError` naming it and what is accepted, not Python's bare TypeError."""
+    import gymnasium as gym
+
+    import snake_trl
+
+    for make in (
+        lambda: SnakeEnv(5, flux=3),
+        lambda: gym.make(snake_trl.GYM_ID, zap=0),
+        lambda: snake_trl.SnakeConfig(warp=1),
+    ):
+        with pytest.raises(ValueError, match=r"^\w+=\d is not a SnakeConfig field; accepted: act"):
+            make()
+
+
 def test_a_call_before_reset_or_after_close_says_what_to_do(make_env):
     env = make_env(5, seed=0)
     with pytest.raises(RuntimeError, match=r"step\(\) before reset\(\); call reset\(\) first"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import tomllib
 from dataclasses import asdict, dataclass, field
@@ -252,6 +253,26 @@ class SnakeConfig:
             if out[name] == default:
                 del out[name]
         return out
+
+
+def _refuse_unknown(init):
+    """`init` (the dataclass's) refusing a keyword that is no field with a `ConfigError` naming
+    it and the fields, where Python's own `TypeError` names neither value nor choices."""
+
+    @functools.wraps(init)
+    def checked(self, *args, **kwargs):
+        unknown = sorted(set(kwargs) - set(SnakeConfig.__dataclass_fields__))
+        if unknown:
+            raise ConfigError(
+                f"{unknown[0]}={kwargs[unknown[0]]!r} is not a SnakeConfig field; accepted: "
+                + ", ".join(sorted(SnakeConfig.__dataclass_fields__))
+            )
+        init(self, *args, **kwargs)
+
+    return checked
+
+
+SnakeConfig.__init__ = _refuse_unknown(SnakeConfig.__init__)
 
 
 def preset_folder():
