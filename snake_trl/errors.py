@@ -6,6 +6,12 @@ class ConfigError(ValueError):
     """A bad config value; the message names the key, the value and what is accepted."""
 
 
+class UnknownField(ConfigError, TypeError):
+    """A keyword that is no field of a config: a `ConfigError` naming it and the fields, and a
+    `TypeError` as Python's own for an unexpected keyword is, so that a wrapper that retries
+    without an optional keyword (TorchRL's `GymEnv` with ``frameskip``) still can."""
+
+
 class TrainingError(RuntimeError):
     """Training cannot go on (a diverged update, an env that only faults); the message says
     why, and the last good ``last.pt`` is kept."""

@@ -263,7 +263,9 @@ def test_an_unknown_keyword_names_itself_and_the_fields(tmp_path):
         lambda: gym.make(snake_trl.GYM_ID, zap=0),
         lambda: snake_trl.SnakeConfig(warp=1),
     ):
-        with pytest.raises(ValueError, match=r"^\w+=\d is not a SnakeConfig field; accepted: act"):
+        with pytest.raises(ValueError, match=r": \w+=\d is not a SnakeConfig field; accepted: act"):
+            make()
+        with pytest.raises(TypeError):  # as Python's own: wrappers retry without a keyword
             make()
 
 

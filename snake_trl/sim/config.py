@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_trl.errors import ConfigError
+from snake_trl.errors import ConfigError, UnknownField
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import check, check_numbers, check_range, check_shape
 from snake_trl.sim.rewards import TERMS
@@ -256,14 +256,15 @@ class SnakeConfig:
 
 
 def _refuse_unknown(init):
-    """`init` (the dataclass's) refusing a keyword that is no field with a `ConfigError` naming
-    it and the fields, where Python's own `TypeError` names neither value nor choices."""
+    """`init` (the dataclass's) refusing a keyword that is no field with an `UnknownField`
+    naming it and the fields, where Python's own `TypeError` names neither value nor choices."""
 
     @functools.wraps(init)
     def checked(self, *args, **kwargs):
         unknown = sorted(set(kwargs) - set(SnakeConfig.__dataclass_fields__))
         if unknown:
-            raise ConfigError(
+            raise UnknownField(  # Python's own words first: wrappers match them
+                f"SnakeConfig.__init__() got an unexpected keyword argument {unknown[0]!r}: "
                 f"{unknown[0]}={kwargs[unknown[0]]!r} is not a SnakeConfig field; accepted: "
                 + ", ".join(sorted(SnakeConfig.__dataclass_fields__))
             )
