@@ -17,15 +17,17 @@ perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad; start ``k`` is the f
   ``python recipes/baselines.py --optimize --joints 5-18 --top 4``);
 - ``omega``: the omega sweep (A 0.2, phi 0.4, constant omega) on the paper's body;
 - ``frontier``: every gait of the 17-joint speed-CoT frontier and every feasible trial near it
-  (``envs/serpenoid_frontier.json``'s ``near``), so that the report's front is found again on
-  these starts (`snake_trl.studies.records.rescored_front`).
+  (``envs/serpenoid_frontier.json``'s ``near``): the report's front found again on these starts.
 
-Writes ``--out/starts.csv`` (one row per gait and start) and ``--out/gaits.csv`` (per gait: the
-mean, std and count over starts of each metric, and the reach rate). Each gait's episodes are kept
-in ``--out/gaits/`` as it finishes, so a killed run resumes where it stopped.
+Writes ``--out/starts.csv`` (a row per gait and start) and ``--out/gaits.csv`` (per gait: mean,
+std and count of each metric, reach rate); ``--out/gaits/`` keeps each finished gait's episodes.
 """
 
 from __future__ import annotations
+
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
 
 import argparse
 import sys

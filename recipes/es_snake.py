@@ -7,18 +7,21 @@ The policy is `snake_trl.train.models.JointFeedback` on the residual env of ``--
 target, its own angle and velocity, and the path's lateral offset and heading, with gains that
 vary along the body. The search (`snake_trl.train.evolution.evolve`) starts from zero, the wave gait
 itself, and keeps the best candidate whose speed over the training starts 0-3 is at least the
-wave gait's and every start reached. No exploration noise is paid: each candidate is played
-deterministically, so its score is the energy it costs.
+wave gait's and every start reached. Each candidate is played deterministically (no noise).
 
 Each seed is a run directory ``{out}/es_feedback__{preset}__s{seed}/`` like a training recipe's:
 ``config.json``, the journal ``search.jsonl`` (a re-run resumes it, with more or fewer
-``--generations`` if asked; a re-run with any other setting is refused), ``last.pt``
-(``snake_trl.load_policy`` replays it) and ``eval.json`` (the chosen policy's training-start
-episodes). `recipes/matched_speed.py` scores the runs on the selection
-and held-out starts. A failed seed costs only that seed.
+``--generations``; with any other setting it is refused), ``last.pt``
+(``snake_trl.load_policy`` replays it) and ``eval.json`` (the chosen policy's episodes on the
+training starts; `recipes/matched_speed.py` scores the selection and held-out starts). A failed
+seed costs only that seed.
 """
 
 from __future__ import annotations
+
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
 
 import argparse
 import importlib

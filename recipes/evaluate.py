@@ -8,15 +8,18 @@ The equation gait is the env's config gait: the hand-tuned serpenoid of the pape
 Writes to --out: ``comparison.json`` (per-episode metrics and summaries of both gaits, beside
 the paper's numbers), ``trajectories.png`` (joint angles over time, learned vs equation, as in
 the paper's Figs. 4-5, plus the action), ``shape.png`` (each gait's amplitude and lag along the
-body) and one video of each gait's first episode: a GIF by
-default, an mp4 with ``--video mp4`` (through imageio's ffmpeg plugin, the ``[video]`` extra:
-``pip install "snake-trl[video]"``), none with ``--video none``. ``--log-video`` also logs
-each video to the logger of the run the checkpoint belongs to, at the checkpoint's frame count:
+body) and one video of each gait's first episode: a GIF by default, an mp4 with ``--video mp4``
+(imageio's ffmpeg plugin, ``pip install "snake-trl[video]"``), none with ``--video none``.
+``--log-video`` also logs each video to the logger of the checkpoint's run, at its frame count:
 the same W&B run, and a TensorBoard log or torchrl's CSV video file in the run's ``logs/``
 (under --out for a checkpoint copied without its run's logs).
 """
 
 from __future__ import annotations
+
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
 
 import argparse
 import sys

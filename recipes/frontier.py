@@ -24,8 +24,7 @@ killed search resumes where it stopped (its remaining trials are drawn afresh). 
 ``artifacts/serpenoid/frontier/trials_nXX.csv`` (every trial), ``frontier.png``, ``README.md``
 (each count's search and front) and, per joint count, the front, the trials near it
 (`snake_trl.studies.frontier.near_front`) and the search's rounds into
-``envs/serpenoid_frontier.json``
-(`snake_trl.studies.frontier.load_frontier`).
+``envs/serpenoid_frontier.json`` (`snake_trl.studies.frontier.load_frontier`).
 
 Travelling waves (``--family wave``). For each joint count and target speed, IPOP-CMA-ES over
 the wave family (`snake_trl.studies.wave`: A, phi and the linear terms of the amplitude envelope
@@ -36,12 +35,15 @@ shape, minimises the mean cost of transport over the search starts 0-4 with a me
 holds. The best gait is then re-scored over the report's starts 0-19 and over the held-out
 starts 1000-1019, which no search saw. Each search is journaled in
 ``--out/search_nXX_vY.jsonl`` and resumes from it; its result goes to ``result_nXX_vY.json``.
-All results are gathered into ``envs/wave_frontier.json``
-(`snake_trl.studies.wave.load_wave_frontier`) and ``--out/frontier.png``. A failed search costs
-only its own speed.
+All results are gathered into ``envs/wave_frontier.json`` (`studies.wave.load_wave_frontier`)
+and ``--out/frontier.png``. A failed search costs only its own speed.
 """
 
 from __future__ import annotations
+
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
 
 import argparse
 import functools

@@ -21,6 +21,10 @@ Writes to --out: ``summary.json`` (both start sets, every configuration), ``tabl
 
 from __future__ import annotations
 
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
+
 import argparse
 import json
 import sys

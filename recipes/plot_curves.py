@@ -10,6 +10,10 @@ averaged in frame bins; with several runs the line is their mean and the band th
 
 from __future__ import annotations
 
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
+
 import argparse
 import sys
 from pathlib import Path

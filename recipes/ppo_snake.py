@@ -16,6 +16,10 @@ steps); benchmarks/RESULTS.md has the loop's speed.
 
 from __future__ import annotations
 
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
+
 import sys
 from dataclasses import dataclass, field
 
@@ -27,7 +31,6 @@ from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.checkpoints import actor_feedback
 from snake_trl.train.collection import (
-    env_config,
     make_collector,
     make_minibatch_buffer,
     ppo_minibatch_keys,
@@ -82,7 +85,7 @@ class Config(RecipeConfig):
 
 def main(argv: list[str]) -> None:
     cfg, checkpoint = load_recipe_config(Config, RECIPE.name, argv)
-    snake = env_config(cfg.env)  # the SnakeConfig: body and task
+    snake = cfg.env.snake()  # the SnakeConfig: body and task
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 

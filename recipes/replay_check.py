@@ -19,6 +19,10 @@ there: the drift is real, and the report states it).
 
 from __future__ import annotations
 
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
+
 import argparse
 import math
 import sys

@@ -18,6 +18,10 @@ tests and text are `snake_trl.studies.report`'s; nothing in the report is typed 
 
 from __future__ import annotations
 
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
+
 import argparse
 import contextlib
 import json

@@ -18,6 +18,10 @@ Ray, every node must see the same checkout and ``--out`` (a shared filesystem). 
 
 from __future__ import annotations
 
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
+
 import argparse
 import importlib.util
 import os
@@ -54,15 +58,12 @@ def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
     """Parse every run's config, env included, before any run starts: a typo or a bad value is
     one error now, not a failure in every run. Returns each run's collector worker count and
     its resolved config (a finished run with other settings is not done)."""
-    from snake_trl.train.collection import env_config
-
     schemas, workers, configs = {}, {}, {}
     for spec in specs:
         if spec.recipe not in schemas:
             schemas[spec.recipe] = recipe_config(spec.recipe)
         try:
             cfg = parse_config(schemas[spec.recipe], spec.recipe_args(out / spec.name))
-            env_config(cfg.env)
         except ConfigError as err:  # an override one recipe of several refuses: say which
             raise ConfigError(f"{spec.recipe} (run {spec.name}): {err}") from None
         workers[spec.name], configs[spec.name] = cfg.env.num_workers, to_dict(cfg)

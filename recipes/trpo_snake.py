@@ -13,6 +13,10 @@ Budget. Table III gives 2,000 steps per batch and Fig. 7 trains for 100k steps: 
 
 from __future__ import annotations
 
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
+
 import sys
 from dataclasses import dataclass, field
 
@@ -22,7 +26,7 @@ from torchrl.objectives.value import GAE
 from snake_trl.cli import run_recipe
 from snake_trl.sim.checks import check, counts
 from snake_trl.train.checkpoints import actor_feedback
-from snake_trl.train.collection import env_config, make_collector, make_minibatch_buffer
+from snake_trl.train.collection import make_collector, make_minibatch_buffer
 from snake_trl.train.config import MAX_PASSES, OptimConfig, RecipeConfig, check_mini_batch
 from snake_trl.train.exploration import exploring_policy
 from snake_trl.train.loop import Recipe, Trainer
@@ -80,7 +84,7 @@ class Config(RecipeConfig):
 
 def main(argv: list[str]) -> None:
     cfg, checkpoint = load_recipe_config(Config, RECIPE.name, argv)
-    snake = env_config(cfg.env)  # the SnakeConfig: body and task
+    snake = cfg.env.snake()  # the SnakeConfig: body and task
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
 

@@ -113,12 +113,16 @@ def run_recipe(main, argv: list[str]) -> int:
     on threads that wait for a busy core takes milliseconds."""
     from snake_trl.errors import ConfigError, RunFinished, TrainingError
 
-    _sigterm_as_interrupt()
+    replaced = _signals_interrupt()
     threads = os.environ.setdefault("OMP_NUM_THREADS", "1")  # torch reads it as it loads
     if "torch" in sys.modules and threads.isdigit() and int(threads) > 0:
         sys.modules["torch"].set_num_threads(int(threads))
+    interrupted = False
     try:
         return main(argv) or 0
+    except KeyboardInterrupt:
+        interrupted = True
+        _exit_interrupted()
     except RunFinished as done:
         print(done)
         return 0
@@ -139,39 +143,81 @@ def run_recipe(main, argv: list[str]) -> int:
         where = f": {err.filename}" if err.filename else ""
         print(f"error: {err.strerror or err}{where}", file=sys.stderr)
         raise SystemExit(1) from None
-    except KeyboardInterrupt:
-        import contextlib
-        import multiprocessing
-        import signal
+    finally:
+        if not interrupted:  # the caller's handlers again (a test, an interactive session)
+            import signal
 
-        # a second signal (`timeout` sends one to the group too) would break the exit below
-        # with a traceback; off the main thread signals are the main thread's (ValueError). A
-        # script ends here; an interactive session (no __main__ file) keeps its Ctrl-C.
-        if hasattr(sys.modules["__main__"], "__file__"):
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(ValueError):
-                    signal.signal(sig, signal.SIG_IGN)
-        for child in multiprocessing.active_children():  # workers that would otherwise finish
-            child.terminate()  # their tasks while the interpreter's exit waits on them
-        print("interrupted", file=sys.stderr)
-        raise SystemExit(130) from None  # exit hooks run: a run's lock is released
+            for sig, handler in replaced.items():
+                signal.signal(sig, handler)
+
+
+def _exit_interrupted():
+    import contextlib
+    import multiprocessing
+    import signal
+
+    # a second signal (`timeout` sends one to the group too) would break the exit below
+    # with a traceback; off the main thread signals are the main thread's (ValueError). A
+    # script ends here; an interactive session (no __main__ file) keeps its Ctrl-C.
+    if hasattr(sys.modules["__main__"], "__file__"):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):
+                signal.signal(sig, signal.SIG_IGN)
+    for child in multiprocessing.active_children():  # workers that would otherwise finish
+        child.terminate()  # their tasks while the interpreter's exit waits on them
+    print("interrupted", file=sys.stderr)
+    raise SystemExit(130) from None  # exit hooks run: a run's lock is released
+
+
+def quiet_start(name: str) -> None:
+    """Called by a recipe before its imports, with its ``__name__``: run as a script, a SIGINT
+    or SIGTERM while torch and TorchRL load (seconds, before anything is written) prints
+    ``interrupted`` and exits with 130 at once, not a traceback. `run_recipe` takes over when
+    the recipe's ``main`` starts. A signal the caller ignores (``nohup``, a shell's ``&``)
+    stays ignored; an imported recipe changes nothing."""
+    import signal
+
+    if name != "__main__":
+        return
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) in (signal.SIG_DFL, signal.default_int_handler):
+            signal.signal(sig, _exit_at_start)
+
+
+def _exit_at_start(signum, frame):
+    sys.stdout.flush()
+    print("interrupted", file=sys.stderr, flush=True)
+    os._exit(130)
 
 
 def _interrupt(signum, frame):
+    """SIGINT and SIGTERM as KeyboardInterrupt, except inside a destructor, where Python would
+    print the exception and drop it (the run would go on): there it comes 10 ms later."""
+    import signal
+
+    from snake_trl.train.signals import in_destructor
+
+    if in_destructor(frame):
+        signal.setitimer(signal.ITIMER_REAL, 0.01)  # SIGALRM: `_interrupt` again
+        return
     raise KeyboardInterrupt
 
 
-def _sigterm_as_interrupt() -> None:
-    """SIGTERM stops a command as Ctrl-C does (its pool workers terminated, exit 130), where
-    nothing else handles it: by default Python dies at once and leaves its workers running.
-    A training recipe installs its own handler (it checkpoints first)."""
+def _signals_interrupt() -> dict:
+    """SIGINT and SIGTERM stop a command as Ctrl-C does (`_interrupt`; its pool workers
+    terminated, exit 130), where nothing else handles them: by default Python dies at SIGTERM
+    at once and leaves its workers running. A training recipe installs its own handler (it
+    checkpoints first). Returns the handlers replaced."""
     import signal
 
-    try:
-        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
-            signal.signal(signal.SIGTERM, _interrupt)
-    except ValueError:  # not the main thread: signals are the main thread's
-        pass
+    replaced, ours = {}, (signal.SIG_DFL, signal.default_int_handler, _exit_at_start)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM):
+        try:
+            if signal.getsignal(sig) in ours:
+                replaced[sig] = signal.signal(sig, _interrupt)
+        except ValueError:  # not the main thread: signals are the main thread's
+            pass
+    return replaced
 
 
 def parse_args(parser, argv: list[str] | None = None):

@@ -1,4 +1,6 @@
+import ast
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -222,3 +224,79 @@ def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):
     args = args if "--family" in args else ["--family", "wave", *args]
     proc = run_in_process("frontier.py", *args)
     assert proc.returncode == 2 and said in proc.stderr.strip().splitlines()[-1]
+
+
+LOADING = """
+from snake_trl.cli import quiet_start
+
+quiet_start(__name__)
+import time
+
+print("loading", flush=True)
+time.sleep(60)  # torch's imports, for as long as a test needs
+"""
+
+
+def test_ctrl_c_while_a_recipe_loads_is_one_line_and_exit_130(tmp_path):
+    script = tmp_path / "recipe.py"
+    script.write_text(LOADING)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a shell starts it
+    )
+    try:
+        assert proc.stdout.readline().strip() == "loading"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and err.strip() == "interrupted", err
+
+
+def test_every_recipe_calls_quiet_start_before_its_other_imports():
+    for path in sorted((ROOT / "recipes").glob("[!_]*.py")):
+        body = ast.parse(path.read_text()).body[1:]  # after the docstring
+        body = [s for s in body if not (isinstance(s, ast.ImportFrom) and s.module == "__future__")]
+        first, call = ast.unparse(body[0]), ast.unparse(body[1])
+        expected = ("from snake_trl.cli import quiet_start", "quiet_start(__name__)")
+        assert (first, call) == expected, path.name
+
+
+DESTRUCTOR = """
+import os, signal, time
+from snake_trl import cli
+
+cli._signals_interrupt()
+
+
+class Client:
+    def __del__(self):  # as PyBullet's BulletClient disconnects
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(100_000):  # the handler runs here, inside the destructor
+            pass
+
+
+try:
+    Client()
+    time.sleep(30)
+    print("the stop was lost")
+except KeyboardInterrupt:
+    print("stopped after the destructor")
+"""
+
+
+def test_a_stop_that_lands_in_a_destructor_comes_after_it_and_is_not_lost():
+    out = subprocess.run(
+        [sys.executable, "-c", DESTRUCTOR],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        # as a shell starts it: an earlier test may have left this process ignoring SIGINT
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    assert out.stdout.strip() == "stopped after the destructor", out.stdout + out.stderr
+    assert "Exception ignored" not in out.stderr, out.stderr

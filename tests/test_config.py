@@ -9,7 +9,6 @@ import pytest
 from conftest import ROOT
 
 from snake_trl.errors import ConfigError
-from snake_trl.train.collection import env_config
 from snake_trl.train.help import config_help
 from snake_trl.train.parsing import parse_config, to_dict
 
@@ -106,9 +105,28 @@ def test_every_numeric_field_has_its_range(schema, arg, message):
     ],
 )
 def test_env_overrides_are_checked_with_the_env_messages(override, message):
-    cfg = parse_config(PPO, [f"env.overrides.{override}"])
     with pytest.raises(ConfigError, match=re.escape(message)):
-        env_config(cfg.env)
+        parse_config(PPO, [f"env.overrides.{override}"])
+
+
+@pytest.mark.parametrize(
+    "overrides, said",
+    [
+        ("reset_noise: -1", "env.overrides.reset_noise=-1 is out of range"),
+        ("bogus: 2", "env.overrides.bogus=2 is not a SnakeConfig field"),
+    ],
+)
+def test_a_bad_env_override_in_a_config_file_names_the_file(tmp_path, overrides, said):
+    path = tmp_path / "run.yaml"
+    path.write_text(f"env:\n  overrides:\n    {overrides}\n")
+    with pytest.raises(ConfigError) as caught:
+        parse_config(PPO, [f"config={path}"])
+    assert said in str(caught.value) and f"(from config={path})" in str(caught.value)
+
+
+def test_an_unknown_env_preset_is_named_as_env_preset():
+    with pytest.raises(ConfigError, match="env.preset=nope: preset 'nope' is not known"):
+        parse_config(PPO, ["env.preset=nope"])
 
 
 def test_a_missing_logger_package_names_the_install(monkeypatch):
@@ -178,7 +196,8 @@ def test_a_path_from_the_command_line_is_taken_literally(path):
     exactly the directory named, and its saved config reads back as the same."""
     cfg = parse_config(PPO, [f"logger.run_dir={path}", f"resume={path}/last.pt"])
     assert cfg.logger.run_dir == path and cfg.resume == f"{path}/last.pt"
-    assert parse_config(PPO, [f"env.preset={path}"]).env.preset == path
+    with pytest.raises(ConfigError, match=re.escape(f"preset {path!r} is not known")):
+        parse_config(PPO, [f"env.preset={path}"])  # read as it was given
     saved = to_dict(cfg)
     assert saved["logger"]["run_dir"] == path
     assert parse_config(PPO, [], base=saved).logger.run_dir == path
@@ -297,8 +316,9 @@ def test_command_line_text_is_literal_under_an_env_override_too(monkeypatch):
     from snake_trl.train.parsing import parse_config
 
     monkeypatch.setenv("SNAKE_PROBE", "resolved")
-    cfg = parse_config(PPO, ["env.overrides.action_mode=${oc.env:SNAKE_PROBE}"])
-    assert cfg.env.overrides == {"action_mode": "${oc.env:SNAKE_PROBE}"}
+    literal = "env.overrides.action_mode='${oc.env:SNAKE_PROBE}' is not known"  # not resolved
+    with pytest.raises(ConfigError, match=re.escape(literal)):
+        parse_config(PPO, ["env.overrides.action_mode=${oc.env:SNAKE_PROBE}"])
     assert parse_config(PPO, ["model.zero_init=True", "resume=null"]).model.zero_init is True
 
 

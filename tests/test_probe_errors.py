@@ -166,6 +166,27 @@ def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path, si
     assert not alive, f"pool workers {alive} outlived the command"
 
 
+def _sigint_blocked(queue):
+    queue.put(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+
+
+def test_a_process_started_in_ctrl_c_deferred_begins_with_sigint_blocked():
+    import multiprocessing
+
+    from snake_trl.infra.pool import ctrl_c_deferred
+
+    context = multiprocessing.get_context("spawn")  # TorchRL's collector workers: exec'd anew
+    queue = context.Queue()
+    with ctrl_c_deferred():
+        child = context.Process(target=_sigint_blocked, args=(queue,))
+        child.start()
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, []), "ours is restored"
+    try:
+        assert queue.get(timeout=120) is True, "a Ctrl-C cannot land in the child's imports"
+    finally:
+        child.join(30)
+
+
 def _running(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -415,19 +436,18 @@ def test_a_preset_file_that_cannot_be_built_is_named(tmp_path, text, said):
     [
         ("env=3", "(from env=3)"),
         ("loss.epochs=null", "(from loss.epochs=null)"),
-        ("env.overrides.bogus=3", "env.overrides.bogus is not a SnakeConfig field; accepted: "),
+        ("env.overrides.bogus=3", "env.overrides.bogus=3 is not a SnakeConfig field; accepted: "),
     ],
 )
 def test_a_training_setting_that_cannot_merge_names_the_argument(arg, said):
     import importlib
 
     from snake_trl.errors import ConfigError
-    from snake_trl.train.collection import env_config
     from snake_trl.train.parsing import parse_config
 
     config = importlib.import_module("snake_trl.recipes.ppo_snake").Config
     with pytest.raises(ConfigError) as caught:
-        env_config(parse_config(config, [arg]).env)
+        parse_config(config, [arg]).env.snake()
     assert said in str(caught.value)
 
 

@@ -325,7 +325,6 @@ def ppo_config(*args):
 
 def tiny_trainer(tmp_path, **kwargs_overrides):
     """A Trainer on a 5-joint env, and an in-process collector of 2 batches of 128 frames."""
-    from snake_trl.train.collection import env_config
     from snake_trl.train.loop import Recipe, Trainer
 
     cfg = ppo_config(
@@ -334,7 +333,7 @@ def tiny_trainer(tmp_path, **kwargs_overrides):
         "env.num_workers=1",
         f"logger.run_dir={tmp_path / 'run'}",
     )
-    config = dataclasses.replace(env_config(cfg.env), **kwargs_overrides)
+    config = dataclasses.replace(cfg.env.snake(), **kwargs_overrides)
     actor, critic = make_models(config)
     models = {"actor": actor, "critic": critic}
     trainer = Trainer(Recipe("ppo_snake", "PPO"), cfg, config, models, {}, None)

@@ -1,4 +1,4 @@
-"""A process pool that a Ctrl-C leaves at once."""
+"""A process pool that a Ctrl-C leaves at once, and child processes that leave Ctrl-C to it."""
 
 from __future__ import annotations
 
@@ -12,6 +12,24 @@ def _worker_signals() -> None:
     the command's own SIGTERM handler, which it would inherit and report as a traceback."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+@contextlib.contextmanager
+def ctrl_c_deferred():
+    """Processes started inside it (TorchRL's collector workers) begin with SIGINT blocked, as a
+    blocked mask passes through fork and exec: a terminal's Ctrl-C, sent to the whole group,
+    no longer lands in their imports as a traceback; their parent stops them. This process
+    gets a Ctrl-C that came meanwhile when it leaves the block."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 @contextlib.contextmanager

@@ -255,18 +255,28 @@ class SnakeConfig:
         return out
 
 
+def unknown_fields(data) -> list[str]:
+    """The keys of `data` (a preset, a checkpoint's ``env_kwargs``, keyword arguments) that are
+    no `SnakeConfig` field, sorted."""
+    return sorted(set(data) - set(SnakeConfig.__dataclass_fields__))
+
+
+FIELD_NAMES = ", ".join(sorted(SnakeConfig.__dataclass_fields__))
+"""The `SnakeConfig` fields, as an error message lists what is accepted."""
+
+
 def _refuse_unknown(init):
     """`init` (the dataclass's) refusing a keyword that is no field with an `UnknownField`
     naming it and the fields, where Python's own `TypeError` names neither value nor choices."""
 
     @functools.wraps(init)
     def checked(self, *args, **kwargs):
-        unknown = sorted(set(kwargs) - set(SnakeConfig.__dataclass_fields__))
+        unknown = unknown_fields(kwargs)
         if unknown:
             raise UnknownField(  # Python's own words first: wrappers match them
                 f"SnakeConfig.__init__() got an unexpected keyword argument {unknown[0]!r}: "
                 f"{unknown[0]}={kwargs[unknown[0]]!r} is not a SnakeConfig field; accepted: "
-                + ", ".join(sorted(SnakeConfig.__dataclass_fields__))
+                + FIELD_NAMES
             )
         init(self, *args, **kwargs)
 
@@ -320,12 +330,9 @@ def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
         raise ValueError(f"preset {name!r} is not valid TOML ({err})") from None
     base = data.pop("base", None)
     data.pop("description", None)
-    unknown = set(data) - set(SnakeConfig.__dataclass_fields__)
+    unknown = unknown_fields(data)
     if unknown:
-        raise ValueError(
-            f"preset {name!r} has unknown keys {sorted(unknown)}; accepted: "
-            f"{', '.join(sorted(SnakeConfig.__dataclass_fields__))}"
-        )
+        raise ValueError(f"preset {name!r} has unknown keys {unknown}; accepted: {FIELD_NAMES}")
     if not base:
         return data
     try:

@@ -3,7 +3,6 @@ and env a checkpoint holds."""
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import math
 from numbers import Real
@@ -16,7 +15,7 @@ from torchrl.modules import ProbabilisticActor
 
 from snake_trl.errors import ConfigError
 from snake_trl.infra.files import write_bytes_atomic
-from snake_trl.sim.config import SnakeConfig
+from snake_trl.sim.config import SnakeConfig, unknown_fields
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.train.config import MAX_FRAMES
 from snake_trl.train.models import (
@@ -81,8 +80,7 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
         )
     bad = [key for key, fits in _FIELDS.items() if key in ckpt and not fits(ckpt[key])]
     if isinstance(ckpt["env_kwargs"], dict):
-        known = {f.name for f in dataclasses.fields(SnakeConfig)}
-        bad += [f"env_kwargs.{k}" for k in sorted(set(ckpt["env_kwargs"]) - known)]
+        bad += [f"env_kwargs.{k}" for k in unknown_fields(ckpt["env_kwargs"])]
     if bad:
         raise ConfigError(
             f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "

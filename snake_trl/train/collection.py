@@ -17,29 +17,13 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from snake_trl.errors import ConfigError
+from snake_trl.infra.pool import ctrl_c_deferred
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.metrics import control_steps, episode_metrics, reached_target
 from snake_trl.sim.transforms import EpisodeEnergy
 from snake_trl.train.exploration import noise_transform
 from snake_trl.train.models import HIDDEN
-
-
-def env_config(env_cfg) -> SnakeConfig:
-    """The `SnakeConfig` of an ``env`` config group: its preset, then its overrides, every
-    value checked now with `SnakeEnv`'s own messages."""
-    overrides = dict(env_cfg.overrides)
-    unknown = sorted(set(overrides) - set(SnakeConfig.__dataclass_fields__))
-    if unknown:
-        raise ConfigError(
-            f"env.overrides.{unknown[0]} is not a SnakeConfig field; accepted: "
-            + ", ".join(sorted(SnakeConfig.__dataclass_fields__))
-        )
-    try:
-        return SnakeConfig.from_preset(env_cfg.preset, **overrides)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"env: {err}") from None
 
 
 def make_env(
@@ -134,23 +118,24 @@ def make_collector(
             total_frames=total_frames,
             auto_register_policy_transforms=False,
         )
-    collector = Collector(
-        [partial(_worker_env, config, num_envs, os.getpid(), exploration, start_step)]
-        * num_workers,
-        actor,
-        num_collectors=num_workers,
-        sync=True,
-        frames_per_batch=frames_per_batch,
-        total_frames=total_frames,
-        cat_results="stack",
-        pre_collect_hook=_BatchSeed(seed, start_frames // frames_per_batch),
-        auto_register_policy_transforms=False,
-        # Without a lag the workers wait while the policy updates, so reading its weights in
-        # place is safe (TorchRL 0.15's behaviour, said without its FutureWarning); with one
-        # they collect during the update, from a private copy.
-        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=policy_lag > 0)},
-    )
-    collector.set_seed(seed)
+    with ctrl_c_deferred():
+        collector = Collector(
+            [partial(_worker_env, config, num_envs, os.getpid(), exploration, start_step)]
+            * num_workers,
+            actor,
+            num_collectors=num_workers,
+            sync=True,
+            frames_per_batch=frames_per_batch,
+            total_frames=total_frames,
+            cat_results="stack",
+            pre_collect_hook=_BatchSeed(seed, start_frames // frames_per_batch),
+            auto_register_policy_transforms=False,
+            # Without a lag the workers wait while the policy updates, so reading its weights in
+            # place is safe (TorchRL 0.15's behaviour, said without its FutureWarning); with one
+            # they collect during the update, from a private copy.
+            weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=policy_lag > 0)},
+        )
+        collector.set_seed(seed)
     return collector
 
 

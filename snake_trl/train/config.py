@@ -13,8 +13,9 @@ import importlib.util
 from dataclasses import dataclass, field
 from typing import Any
 
-from snake_trl.errors import ConfigError
+from snake_trl.errors import ConfigError, UnknownField
 from snake_trl.sim.checks import check, positive
+from snake_trl.sim.config import SnakeConfig
 
 MAX_SEED = 2**32 - 1
 """Seeds are 32-bit, like the seeds TorchRL's collectors derive for their workers."""
@@ -35,6 +36,20 @@ class EnvConfig:
     def __post_init__(self):
         check("env.num_workers", self.num_workers, 1, 64, integer=True)
         check("env.num_envs", self.num_envs, 1, 4096, integer=True)
+        self.snake()  # the preset and every override checked where the config is read
+
+    def snake(self) -> SnakeConfig:
+        """The `SnakeConfig` of this group: its preset, then its overrides, every value checked
+        with `SnakeEnv`'s own messages, named as ``env.preset`` and ``env.overrides.<field>``."""
+        overrides = dict(self.overrides)
+        try:
+            return SnakeConfig.from_preset(self.preset, **overrides)
+        except UnknownField as err:  # after Python's words: "<field>=<value> is not a ..."
+            raise ConfigError(f"env.overrides.{str(err).split(': ', 1)[1]}") from None
+        except (TypeError, ValueError) as err:
+            named = next((k for k in overrides if str(err).startswith(f"{k}=")), None)
+            prefix = "env.overrides." if named else f"env.preset={self.preset}: "
+            raise ConfigError(f"{prefix}{err}") from None
 
 
 MAX_FRAMES = 10**12

@@ -7,6 +7,17 @@ import signal
 from pathlib import Path
 
 
+def in_destructor(frame) -> bool:
+    """Whether a signal handler's `frame` runs inside a ``__del__``: an exception raised there
+    is printed and dropped by Python (PyBullet's ``BulletClient.__del__`` disconnects), so a
+    stop raised there would be lost."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
 class Stopped(Exception):
     """A signal arrived during the final evaluation, or during an update (`Trainer.check_stop`);
     the message is the signal's name."""
@@ -26,7 +37,7 @@ class StopRequest:
 
     def _request(self, signum, frame):
         self.requested = signal.Signals(signum).name
-        if self.collecting:
+        if self.collecting and not in_destructor(frame):  # else: at the batch's end
             raise Stopped(self.requested)
 
     def restore(self):
