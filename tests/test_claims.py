@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from snake_trl.studies import claims, joint_claims
@@ -280,11 +281,41 @@ def test_frames_to_a_return_are_read_from_the_binned_curve(tmp_path):
     assert frames_to_return(slow, 2.0) == 20000.0, "never reached: the run's budget"
 
 
+HAND_SHAPE = {
+    "r2": 0.97,
+    "lag_rms": 0.15,
+    "starts": [{"r2": 0.96, "lag_rms": 0.18}, {"r2": 0.98, "lag_rms": 0.12}],
+}
+
+
 @pytest.mark.parametrize(
-    "r2, verdict",
-    [([0.95, 0.96, 0.97], YES), ([0.6, 0.61, 0.59], NO), ([0.5, 0.99, 0.9], NOT_SHOWN)],
+    "r2, lag, verdict",
+    [
+        ([0.97, 0.98, 0.975], [0.1, 0.12, 0.11], YES),
+        ([0.97, 0.98, 0.975], [0.6, 0.7, 0.65], NO),  # a sinusoid, but not a travelling one
+        ([0.6, 0.61, 0.59], [0.1, 0.12, 0.11], NO),
+        ([0.5, 0.99, 0.97], [0.1, 0.12, 0.11], NOT_SHOWN),
+    ],
 )
-def test_sinusoid(r2, verdict):
-    v = claims.sinusoid(r2, "PPO", 0.9, 0.95)
-    assert v.verdict == verdict and "the hand-tuned gait's is 0.95" in v.ours
-    assert claims.sinusoid([0.9], "PPO", 0.9, None).verdict == FEW
+def test_the_serpenoid_verdict_tests_the_shape_against_the_hand_tuned_gait(r2, lag, verdict):
+    fits = [{"r2": a, "lag_rms": b, "phi": 0.4} for a, b in zip(r2, lag, strict=True)]
+    v = claims.serpenoid_shape(fits, "PPO", HAND_SHAPE)
+    assert v.verdict == verdict and "at its worst start 0.96 and 0.18 rad" in v.ours
+    assert claims.serpenoid_shape(fits[:1], "PPO", HAND_SHAPE).verdict == FEW
+    assert claims.serpenoid_shape(fits, "PPO", None).verdict == FEW
+
+
+def test_the_shape_fit_tracks_a_changing_frequency_and_tells_a_standing_wave():
+    from snake_trl.studies.gaitfit import serpenoid_fit, shape_fit
+
+    t = np.arange(0, 40, 1 / 30)
+    joints = np.arange(8)
+    phase = 1.0 * t + 0.02 * t**2  # omega from 1.0 to 2.6 rad/s over the episode
+    travelling = 0.3 * np.sin(phase[:, None] - 0.4 * joints)
+    fit = shape_fit(t, travelling)
+    assert fit["r2"] > 0.95 and fit["lag_rms"] < 0.05 and fit["phi"] == pytest.approx(0.4, 0.05)
+    assert serpenoid_fit(t, travelling)["r2"] < 0.5, "one omega for the episode cannot fit it"
+    assert fit["omegas"][0] < fit["omegas"][-1]
+    standing = 0.3 * np.sin(phase)[:, None] * np.cos(1.2 * joints)  # nodes, no travel
+    fit = shape_fit(t, standing)
+    assert fit["r2"] > 0.95 and fit["lag_rms"] > 0.5

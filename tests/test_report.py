@@ -132,6 +132,7 @@ def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, prese
 
     from snake_trl import GYM_ID, SnakeConfig
     from snake_trl.sim.starts import RESET_NOISE
+    from snake_trl.studies.gaitfit import SHAPE_STARTS, WINDOW_PERIODS
     from snake_trl.studies.scores import sha256
 
     joints = "" if num_joints is None else f"__n{num_joints:02d}"
@@ -160,9 +161,16 @@ def _fake_run(root, cache, recipe, seed, time_s, power_w, num_joints=None, prese
     # from the straight start it trained on: one episode, a second sooner
     straight = {**scores, "reset_noise": 0.0, "episodes": _episodes(time_s - 1, power_w, **kw)[:1]}
     (cache / f"{root.name}__{run.name}_noise0.json").write_text(json.dumps(straight))
-    fit = {"omega": 1.0, "r2": 0.6 + seed / 100, "amplitude": 0.2}  # its gait's serpenoid fit
-    key = {"sha256": scores["sha256"], "reset_noise": RESET_NOISE}
-    (cache / f"{root.name}__{run.name}__fit.json").write_text(json.dumps({"key": key, "fit": fit}))
+    start = {"r2": 0.7 + seed / 100, "lag_rms": 0.6, "phi": 0.4, "omegas": [1.0]}  # its shape
+    shape = {"r2": start["r2"], "lag_rms": 0.6, "phi": 0.4, "starts": [start] * len(SHAPE_STARTS)}
+    key = {
+        "sha256": scores["sha256"],
+        "reset_noise": RESET_NOISE,
+        "starts": list(SHAPE_STARTS),
+        "window_periods": WINDOW_PERIODS,
+    }
+    shaped = {"key": key, "shape": shape}
+    (cache / f"{root.name}__{run.name}__shape.json").write_text(json.dumps(shaped))
 
 
 def _gait(folder, kind, n, omega, time_s, power_w, reached=True):
@@ -379,7 +387,7 @@ def test_a_label_the_paper_does_not_name_appears_in_the_report(tmp_path, monkeyp
         (tmp_path / "seeds" / name).mkdir(parents=True)
     monkeypatch.setattr(records, "finished_runs", lambda sweep: sorted(Path(sweep).iterdir()))
     monkeypatch.setattr(records, "run_record", record)
-    monkeypatch.setattr(records, "run_fit", lambda run, cache: {"r2": 0.5})
+    monkeypatch.setattr(records, "run_shape", lambda run, cache: {"r2": 0.5, "lag_rms": 0.5})
     monkeypatch.setattr(records, "training_env", lambda run: {"action_mode": "joints"})
     monkeypatch.setattr(records, "baseline_episodes", lambda folder, starts: {})
     monkeypatch.setattr(records, "load_frontier", lambda n: [])

@@ -231,26 +231,41 @@ def more_efficient(
     )
 
 
-def sinusoid(r2: Sequence[float], label: str, bar: float, hand_r2: float | None) -> Verdict:
-    """`label`'s gait is a lateral undulation, a serpenoid (Fig. 4): the share of its joint
-    angles' variance one travelling sinusoid explains (`snake_trl.studies.gaitfit`), one per
-    seed; "yes" if its interval lies at or above `bar`, "no" if below."""
-    ci = mean_ci(r2)
-    if math.isnan(ci["low"]):
-        verdict = FEW
+def serpenoid_shape(fits: Sequence[dict], label: str, hand: dict | None) -> Verdict:
+    """`label`'s gait is a lateral undulation, a serpenoid (Fig. 4), tested on its shape
+    (`snake_trl.studies.gaitfit.shape_fit`: window by window, so a frequency that changes over
+    the episode is tracked), one fit per seed: the share of the joint angles' variance one
+    travelling sinusoid explains, and how far the joints' phase lags are from a straight line
+    along the body. The bars are the hand-tuned serpenoid's own, fitted the same way from the
+    same starts, at its worst start: "yes" if both intervals lie on the serpenoid's side of
+    them, "no" if either lies wholly beyond its bar."""
+    r2, lag = mean_ci([f["r2"] for f in fits]), mean_ci([f["lag_rms"] for f in fits])
+    phi = sum(f["phi"] for f in fits) / len(fits) if fits else math.nan
+    if hand is None or math.isnan(r2["low"]) or math.isnan(lag["low"]):
+        verdict, bars, reference = FEW, {}, ""
     else:
-        verdict = YES if ci["low"] >= bar else NO if ci["high"] < bar else NOT_SHOWN
-    reference = "" if hand_r2 is None else f"; the hand-tuned gait's is {hand_r2:.2f}"
+        bars = {
+            "r2": min(s["r2"] for s in hand["starts"]),
+            "lag_rms": max(s["lag_rms"] for s in hand["starts"]),
+        }
+        inside = r2["low"] >= bars["r2"] and lag["high"] <= bars["lag_rms"]
+        beyond = r2["high"] < bars["r2"] or lag["low"] > bars["lag_rms"]
+        verdict = YES if inside else NO if beyond else NOT_SHOWN
+        reference = (
+            f"; the hand-tuned serpenoid's {hand['r2']:.2f} and {hand['lag_rms']:.2f} rad, at "
+            f"its worst start {bars['r2']:.2f} and {bars['lag_rms']:.2f} rad"
+        )
     return Verdict(
         f"{label}'s gait is a serpenoid (a travelling sinusoid)",
         'Fig. 4 ("the agent can follow the moving pattern")',
-        f"a sinusoid explains {fmt_ci(ci, 2)} of the joint angles' variance (per seed: "
-        f"{', '.join(f'{v:.2f}' for v in r2)}){reference}",
+        f"window by window, a sinusoid explains {fmt_ci(r2, 2)} of the joint angles' variance "
+        f"and the joints' lags are {fmt_ci(lag, 2)} rad off a straight line along the body "
+        f"(its slope {phi:.2f} rad per joint){reference}",
         verdict,
-        "one omega for every joint (each its own amplitude and phase, so a standing wave fits "
-        "too: a bar a serpenoid passes, not a test of its constant lag), fitted to each seed's "
-        f"episode from start 0; a serpenoid: at least {bar:.0%} explained",
-        {"r2": ci, "bar": bar},
+        "each seed's deterministic episodes from starts 0-4, fitted over windows of two periods "
+        "(the frequency tracked over the episode); a serpenoid: both at least as good as the "
+        "hand-tuned serpenoid's worst start",
+        {"r2": r2, "lag_rms": lag, "bars": bars},
     )
 
 

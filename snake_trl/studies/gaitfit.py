@@ -3,8 +3,12 @@ travelling sinusoid, ``theta_i(t) ~ a_i sin(omega t) + b_i cos(omega t) + c_i`` 
 for every joint (the paper's Fig. 4 reads the learned gait as a lateral undulation).
 
 `serpenoid_fit` grids omega and solves the rest by least squares; its ``r2`` is the share of the
-joint angles' variance the fit explains, over all joints. `run_fit` plays a run's deterministic
-policy from start 0 (reset noise 0.05 rad) and caches the fit beside the checkpoint's hash.
+joint angles' variance the fit explains, over all joints. `shape_fit` tests the shape window by
+window, so that a frequency that changes over the episode is tracked: in each window of two
+periods, the share one sinusoid explains and how far the joints' phase lags are from a straight
+line along the body (a serpenoid's lag grows by phi per joint). `run_shape` plays a run's
+deterministic policy from the starts `SHAPE_STARTS` (reset noise 0.05 rad) and caches the fits
+beside the checkpoint's hash; `gait_shape` does the same for an equation gait, the reference.
 """
 
 from __future__ import annotations
@@ -51,7 +55,47 @@ def serpenoid_fit(time_s: np.ndarray, angles: np.ndarray) -> dict:
     return best
 
 
-def _episode_fit(env, policy) -> dict:
+SHAPE_STARTS = tuple(range(5))
+"""The perturbed starts a gait's shape is fitted from."""
+WINDOW_PERIODS = 2
+"""A window of `shape_fit` spans two periods of the episode's own best omega; windows overlap
+by half."""
+
+
+def shape_fit(time_s: np.ndarray, angles: np.ndarray) -> dict:
+    """The gait's shape window by window (`WINDOW_PERIODS` periods of the whole episode's best
+    omega, half overlapping): ``r2``, the mean over windows of the share one sinusoid explains;
+    ``lag_rms``, the mean over windows of the joints' phase lags' RMS distance (rad) from their
+    least-squares line along the body; ``phi``, the mean slope of that line (rad per joint); and
+    ``omegas``, each window's frequency (rad/s)."""
+    time_s, angles = np.asarray(time_s, float), np.asarray(angles, float)
+    omega = serpenoid_fit(time_s, angles)["omega"]
+    nan = {"r2": float("nan"), "lag_rms": float("nan"), "phi": float("nan"), "omegas": []}
+    if not omega > 0:
+        return nan
+    width = WINDOW_PERIODS * 2 * np.pi / omega
+    windows, start = [], time_s[0]
+    while start + width <= time_s[-1] + 1e-9:
+        inside = (time_s >= start) & (time_s < start + width)
+        fit = serpenoid_fit(time_s[inside], angles[inside])
+        if "lags" in fit:  # a window with motion
+            joint = np.arange(len(fit["lags"]))
+            slope, offset = np.polyfit(joint, fit["lags"], 1)
+            off_line = np.asarray(fit["lags"]) - (slope * joint + offset)
+            windows.append((fit["r2"], float(np.sqrt(np.mean(off_line**2))), slope, fit["omega"]))
+        start += width / 2
+    if not windows:
+        return nan
+    r2, lag_rms, phi, omegas = (list(column) for column in zip(*windows, strict=True))
+    return {
+        "r2": float(np.mean(r2)),
+        "lag_rms": float(np.mean(lag_rms)),
+        "phi": float(np.mean(phi)),
+        "omegas": [float(w) for w in omegas],
+    }
+
+
+def _episode_shape(env, policy) -> dict:
     from snake_trl.sim.metrics import rollouts
 
     try:
@@ -59,43 +103,66 @@ def _episode_fit(env, policy) -> dict:
     finally:
         env.close()
     step = td["next"]
-    return serpenoid_fit(step["sim_time_s"].double().numpy().ravel(), step["joint_angle"].numpy())
+    return shape_fit(step["sim_time_s"].double().numpy().ravel(), step["joint_angle"].numpy())
 
 
-def gait_fit(config, gait: dict, cache: Path) -> dict:
-    """`serpenoid_fit` of the equation gait `gait` (A, omega, phi) on the body of `config` (a
-    `SnakeConfig`) from start 0, cached by the gait and the body."""
+def _over_starts(fits: list[dict]) -> dict:
+    """The mean of each start's `shape_fit`, with the starts' own fits kept."""
+    out = {key: float(np.mean([f[key] for f in fits])) for key in ("r2", "lag_rms", "phi")}
+    return out | {"starts": fits}
+
+
+def gait_shape(config, gait: dict, cache: Path) -> dict:
+    """`shape_fit` of the equation gait `gait` (A, omega, phi) on the body of `config` (a
+    `SnakeConfig`) from each of `SHAPE_STARTS`, averaged over them; cached by the gait, the
+    body and the starts."""
     import dataclasses
 
     from snake_trl.sim.env import SnakeEnv
     from snake_trl.sim.serpenoid import serpenoid_policy
 
     played = dataclasses.replace(config, reset_noise=RESET_NOISE, **gait)
-    key = {"gait": gait, "config": json.loads(json.dumps(played.to_dict()))}
+    key = {
+        "gait": gait,
+        "config": json.loads(json.dumps(played.to_dict())),
+        "starts": list(SHAPE_STARTS),
+        "window_periods": WINDOW_PERIODS,
+    }
     name = "_".join(f"{gait[k]:.4f}" for k in sorted(gait))
 
     def compute():
-        env = SnakeEnv.from_config(played, seed=0)
-        return _episode_fit(env, serpenoid_policy(env))
+        envs = [SnakeEnv.from_config(played, seed=k) for k in SHAPE_STARTS]
+        return _over_starts([_episode_shape(env, serpenoid_policy(env)) for env in envs])
 
-    path = Path(cache) / f"gait_n{config.num_joints:02d}_{name}__fit.json"
-    return cached_json(path, key, compute, "fit")
+    path = Path(cache) / f"gait_n{config.num_joints:02d}_{name}__shape.json"
+    return cached_json(path, key, compute, "shape")
 
 
-def run_fit(run: Path, cache: Path) -> dict:
-    """`serpenoid_fit` of the run's deterministic episode from start 0, cached in
-    ``cache/<sweep>__<run>__fit.json`` while the checkpoint's SHA-256 matches."""
+def run_shape(run: Path, cache: Path) -> dict:
+    """`shape_fit` of the run's deterministic episodes from each of `SHAPE_STARTS`, averaged
+    over them; cached in ``cache/<sweep>__<run>__shape.json`` while the checkpoint's SHA-256
+    matches."""
     run = Path(run)
-    key = {"sha256": sha256(run / "last.pt"), "reset_noise": RESET_NOISE}
+    key = {
+        "sha256": sha256(run / "last.pt"),
+        "reset_noise": RESET_NOISE,
+        "starts": list(SHAPE_STARTS),
+        "window_periods": WINDOW_PERIODS,
+    }
 
     def compute():
         from snake_trl.train.checkpoints import load_env, load_policy
 
-        env = load_env(run / "last.pt", reset_noise=RESET_NOISE, seed=0)
-        return _episode_fit(env, load_policy(run / "last.pt"))
+        policy = load_policy(run / "last.pt")
+        return _over_starts(
+            [
+                _episode_shape(load_env(run / "last.pt", reset_noise=RESET_NOISE, seed=k), policy)
+                for k in SHAPE_STARTS
+            ]
+        )
 
     return cached_json(
-        Path(cache) / f"{run.parent.name}__{run.name}__fit.json", key, compute, "fit"
+        Path(cache) / f"{run.parent.name}__{run.name}__shape.json", key, compute, "shape"
     )
 
 

@@ -22,7 +22,7 @@ from snake_trl.sim.keys import GAIT_METRICS, GAIT_PARAMETERS
 from snake_trl.sim.metrics import summarize_starts
 from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies.frontier import frontier_cot, load_frontier, load_near_frontier, pareto_front
-from snake_trl.studies.gaitfit import constant_returns, gait_fit, run_fit
+from snake_trl.studies.gaitfit import constant_returns, gait_shape, run_shape
 from snake_trl.studies.paper import ALGOS, PAPER_JOINTS
 from snake_trl.studies.scores import run_scores
 from snake_trl.studies.stats import mean_ci, proportion_ci
@@ -146,9 +146,9 @@ class Study:
     rescored: bool = False
     """Whether `front` is the re-scored one (`rescored_front`), not the searched one."""
     fits: dict[str, list[dict]] = field(default_factory=dict)
-    """Per label, each seed's `snake_trl.studies.gaitfit.run_fit`."""
+    """Per label, each seed's `snake_trl.studies.gaitfit.run_shape`."""
     hand_fit: dict | None = None
-    """The hand-tuned gait's `gait_fit` on the paper's body."""
+    """The hand-tuned gait's `gait_shape` on the paper's body."""
     straight: dict[str, list[dict]] = field(default_factory=dict)
     """Per label whose runs trained from the straight start (no reset noise), each run's
     record from that start alone: the start it trained on, beside the perturbed ones."""
@@ -205,7 +205,7 @@ def load_study(
         records[label] = [r for run, r in zip(group, records[label], strict=True) if run in kept]
         runs[label] = kept
     study = Study(runs, records, starts=starts)
-    study.fits = {label: [run_fit(r, cache) for r in group] for label, group in runs.items()}
+    study.fits = {label: [run_shape(r, cache) for r in group] for label, group in runs.items()}
     for label, group in runs.items():
         envs = [training_env(r) for r in group]
         if envs and all(env.get("reset_noise", 0.0) == 0.0 for env in envs):
@@ -217,7 +217,7 @@ def load_study(
     study.front, study.rescored = reference_front(study.baselines)
     if ("hand", PAPER_JOINTS) in study.baselines:
         hand = {k: study.hand[k] for k in GAIT_PARAMETERS}
-        study.hand_fit = gait_fit(SnakeConfig.from_preset("paper"), hand, cache)
+        study.hand_fit = gait_shape(SnakeConfig.from_preset("paper"), hand, cache)
     with contextlib.suppress(ValueError):  # a body with no wave frontier shows none
         study.wave_front = load_wave_frontier(PAPER_JOINTS)
     for n in set(wave_frontier_counts()) - {PAPER_JOINTS}:

@@ -27,9 +27,6 @@ CONVERGENCE_MARGIN = 0.05
 """A converged run's late rise lies within 5% of the range its mean training curve spans."""
 
 
-SINUSOID_R2 = 0.9
-"""A gait is a serpenoid when one travelling sinusoid explains at least 90% of its joint angles'
-variance."""
 FLAT_MARGIN = 0.10
 """A flat curve changes by less than 10% of its mean over the joint counts."""
 
@@ -83,8 +80,7 @@ def claim_verdicts(study: Study) -> list[claims.Verdict]:
                 out.append(claims.approaches(late, constant, margin, label, goal))
     for label, fits in study.fits.items():
         if fits:
-            hand_r2 = study.hand_fit["r2"] if study.hand_fit else None
-            out.append(claims.sinusoid([f["r2"] for f in fits], label, SINUSOID_R2, hand_r2))
+            out.append(claims.serpenoid_shape(fits, label, study.hand_fit))
     for label in study.runs:
         changes = action_change(study.records[label])
         if changes:
