@@ -1,6 +1,7 @@
 """`snake_trl.train.exploration`: colored and gSDE noise, their log-probabilities and losses,
 and a resumed stream; `action_repeat` and the horizon it sets."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -107,11 +108,12 @@ def test_a_resumed_stream_continues_the_noise_bit_for_bit(noise):
 
 def test_deterministic_evaluation_ignores_the_noise():
     torch.manual_seed(0)
-    actor, _ = make_models(BODY, init_scale=0.05, noise="colored")
-    env = make_env(BODY, 3, exploration=ExplorationConfig(noise="colored"))
-    env_plain = SnakeEnv.from_config(BODY, seed=3)
+    body = dataclasses.replace(BODY, max_episode_steps=300)  # 10 s: the noise acts from step 1
+    actor, _ = make_models(body, init_scale=0.05, noise="colored")
+    env = make_env(body, 3, exploration=ExplorationConfig(noise="colored"))
+    env_plain = SnakeEnv.from_config(body, seed=3)
     try:
-        policy = exploring_policy(actor, "colored", BODY)
+        policy = exploring_policy(actor, "colored", body)
         a = evaluate(env, policy)[0]
         b = evaluate(env_plain, actor)[0]
     finally:

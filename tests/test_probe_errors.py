@@ -166,25 +166,15 @@ def test_ctrl_c_stops_a_command_and_its_pool_workers_within_seconds(tmp_path, si
     assert not alive, f"pool workers {alive} outlived the command"
 
 
-def _sigint_blocked(queue):
-    queue.put(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))
-
-
 def test_a_process_started_in_ctrl_c_deferred_begins_with_sigint_blocked():
-    import multiprocessing
-
     from snake_trl.infra.pool import ctrl_c_deferred
 
-    context = multiprocessing.get_context("spawn")  # TorchRL's collector workers: exec'd anew
-    queue = context.Queue()
-    with ctrl_c_deferred():
-        child = context.Process(target=_sigint_blocked, args=(queue,))
-        child.start()
+    probe = "import signal; print(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))"
+    with ctrl_c_deferred():  # a process exec'd anew, as TorchRL's spawned collector workers are
+        child = subprocess.Popen([sys.executable, "-c", probe], stdout=subprocess.PIPE, text=True)
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, []), "ours is restored"
-    try:
-        assert queue.get(timeout=120) is True, "a Ctrl-C cannot land in the child's imports"
-    finally:
-        child.join(30)
+    out, _ = child.communicate(timeout=60)
+    assert out.strip() == "True", "a Ctrl-C cannot land in the child's imports"
 
 
 def _running(pid: int) -> bool:
