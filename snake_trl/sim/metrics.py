@@ -150,16 +150,24 @@ SPEED_TOLERANCE = 0.03
 """A gait is at a target speed when its mean speed is within 3% of it."""
 
 
-def play_policy(policy, env_kwargs: dict, seeds, reset_noise: float = RESET_NOISE) -> list[dict]:
+def play_policy(
+    policy,
+    env_kwargs: dict,
+    seeds,
+    reset_noise: float = RESET_NOISE,
+    keys: Sequence[str] | None = SCORE_KEYS,
+    callback=None,
+) -> list[dict]:
     """The deterministic `policy` from each perturbed start in `seeds` on
-    ``SnakeEnv(**env_kwargs)``: one record of `SCORE_KEYS` per start."""
+    ``SnakeEnv(**env_kwargs)``: one record per start of `keys` (None: every metric of
+    `evaluate`, and the mean early and late action). `callback(env, td)` is `env.rollout`'s."""
     from snake_trl.sim.env import SnakeEnv
 
     out = []
     for k in seeds:
         env = SnakeEnv(**{**env_kwargs, "reset_noise": reset_noise, "seed": k})
         try:
-            (td,) = rollouts(env, policy, 1)
+            (td,) = rollouts(env, policy, 1, callback)
             metrics = rollout_metrics(env, td)
         finally:
             env.close()
@@ -167,5 +175,5 @@ def play_policy(policy, env_kwargs: dict, seeds, reset_noise: float = RESET_NOIS
         third = max(1, len(action) // 3)
         metrics["action_early"] = action[:third].mean(0).tolist()
         metrics["action_late"] = action[-third:].mean(0).tolist()
-        out.append({key: metrics[key] for key in SCORE_KEYS})
+        out.append(metrics if keys is None else {key: metrics[key] for key in keys})
     return out

@@ -193,9 +193,11 @@ class EvalConfig:
     interval_frames: int = 20_000
     """Run a deterministic evaluation every this many frames, and at the end."""
     episodes: int = 1
-    """Evaluation episodes each time (the paper's env resets to one fixed pose)."""
+    """Evaluation episodes each time, from the starts seed, seed + 1, ... of the env (the
+    first reset of ``SnakeEnv(seed=k)``, as `snake_trl.sim.metrics.play_policy` scores; the
+    paper's env resets to one fixed pose)."""
     final_episodes: int = 1
-    """Episodes of the final evaluation written to eval.json."""
+    """Episodes of the final evaluation written to eval.json, from the same starts."""
 
     def __post_init__(self):
         check("eval.interval_frames", self.interval_frames, 1, MAX_FRAMES, integer=True)

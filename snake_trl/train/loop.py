@@ -19,9 +19,8 @@ from snake_trl.errors import ConfigError, RunFinished, TrainingError
 from snake_trl.infra.files import write_json_atomic
 from snake_trl.infra.rundir import finished_run, recorded_config
 from snake_trl.sim.config import SnakeConfig
-from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.keys import EPISODE_KEYS
-from snake_trl.sim.metrics import evaluate, summarize
+from snake_trl.sim.metrics import play_policy, summarize
 from snake_trl.train.checkpoints import (
     _check_same_shapes,
     check_same_actor,
@@ -353,16 +352,14 @@ def _check_finite(metrics: dict, models: dict, before: int):
 def evaluate_policy(
     actor, config: SnakeConfig, episodes: int, seed: int, stop=None
 ) -> tuple[dict, list[dict]]:
-    """Deterministic episodes of `actor` on a fresh env: (summary, per-episode metrics). With
+    """Deterministic episodes of `actor` from the starts ``seed .. seed + episodes - 1`` of
+    `config`'s env (`play_policy`, every metric kept): (summary, per-episode metrics). With
     `stop` (a `StopRequest`), a signal raises `Stopped` at the next step."""
 
     def check(_env, _td):
         if stop is not None and stop.requested:
             raise Stopped(stop.requested)
 
-    env = SnakeEnv.from_config(config, seed=seed)
-    try:
-        results = evaluate(env, actor, episodes=episodes, callback=check)
-    finally:
-        env.close()
+    starts = range(seed, seed + episodes)
+    results = play_policy(actor, config.to_dict(), starts, config.reset_noise, None, check)
     return summarize(results), results
