@@ -155,7 +155,10 @@ def open_loop(configs, learned, refs, summary, cache, jobs):
             equivalent = [open_loop_starts(run, starts, cache) for run in runs]
             fronts = {k: refs[which][k] for k in ("serpenoid", "wave")}
             entry = summary["configurations"][name][which]
-            entry["open_loop"] = compare(equivalent, refs[which]["hand"][0], fronts)
+            error = {"wave": summary["wave_search_error"]}
+            entry["open_loop"] = compare(
+                equivalent, refs[which]["hand"][0], fronts, search_error=error
+            )
             entry["paired_cot_ratio"] = paired_cot_ratio(learned[name][which], equivalent)
 
 

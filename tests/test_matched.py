@@ -55,6 +55,21 @@ def test_the_interval_carries_the_references_own_spread():
     )
 
 
+def test_a_frontier_s_optimisation_error_widens_the_upper_end_of_its_ratio():
+    from snake_trl.studies.wave import search_error
+
+    learned = [episodes(0.35, 0.080, seed=s) for s in range(5)]
+    plain = compare(learned, HAND, {"f": FRONT}, 200)["cot_ratio_f"]
+    runs = [{"best": 0.050}, {"best": 0.052}]  # two restarts 4% apart
+    error = search_error([{"spread": 0.002, "runs": runs}, {"spread": 0.001, "runs": runs}])
+    assert error == pytest.approx(0.04)
+    wide = compare(learned, HAND, {"f": FRONT}, 200, search_error={"f": error})["cot_ratio_f"]
+    assert wide["high"] == pytest.approx(plain["high"] / 0.96) and wide["low"] == plain["low"]
+    assert wide["mean"] == plain["mean"] and wide["search_error"] == error
+    assert search_error([{"gait": {}}]) is None, "a point searched before restarts were kept"
+    assert plain["search_error"] is None
+
+
 def test_seeds_outside_the_frontier_are_counted_not_dropped_silently():
     learned = [episodes(0.35, 0.08, seed=0), episodes(0.50, 0.1, seed=1)]
     ratio = compare(learned, HAND, {"f": FRONT}, 100)["cot_ratio_f"]

@@ -60,6 +60,7 @@ def compare(
     replicates: int = BOOTSTRAP,
     seed: int = 0,
     tolerance: float = SPEED_TOLERANCE,
+    search_error: dict[str, float | None] | None = None,
 ) -> dict:
     """A configuration's seeds (`learned`: per seed, its episodes over the starts) against the
     hand-tuned gait's episodes over the same starts and each frontier of `fronts` (per gait, its
@@ -68,7 +69,9 @@ def compare(
     with its paired-bootstrap 95% interval (``mean``, ``low``, ``high``), ``outside``, the
     seeds whose speed lies outside that frontier's (beyond `tolerance`), and ``at_end``, those
     set against an end point within `tolerance` of their speed. Without `hand` there are no
-    ratios to it."""
+    ratios to it. `search_error` gives a frontier's relative optimisation error (its search's
+    restarts' spread): its true optimum may be that much lower, so the ratio's upper end is
+    divided by ``1 - error`` (kept as ``search_error``; None: not measured, no widening)."""
     starts = len(learned[0])
     if any(len(e) != starts for e in [*learned, *([hand] if hand else [])]) or any(
         len(e) != starts for f in fronts.values() for e in f
@@ -107,8 +110,13 @@ def compare(
         reference, ends = _interp(means["speed_mps"], front_speed, front_cot, tolerance)
         ratio = means["cost_of_transport"] / reference
         drawn = ratio[rows, seed_draws]
+        error = (search_error or {}).get(name)
+        bounds = interval(_mean(drawn), ratio[0])
+        if error is not None:
+            bounds["high"] /= 1.0 - error
         out[f"cot_ratio_{name}"] = {
-            **interval(_mean(drawn), ratio[0]),
+            **bounds,
+            "search_error": error,
             "outside": int(np.isnan(ratio[0]).sum()),
             "at_end": int(ends[0].sum()),
             "per_seed": [float(v) for v in ratio[0]],

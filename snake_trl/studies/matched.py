@@ -35,7 +35,7 @@ from snake_trl.studies.scores import (
     policy_starts,
 )
 from snake_trl.studies.stats import fmt_ci
-from snake_trl.studies.wave import load_wave_frontier
+from snake_trl.studies.wave import load_wave_frontier, search_error
 from snake_trl.train.evolution import EIGHT_GAINS
 
 SELECTION_STARTS = range(20)
@@ -197,13 +197,25 @@ def meets(s: dict) -> bool:
     )
 
 
+def _search_error_note(error: float | None) -> str:
+    if error is None:
+        return (
+            "The wave frontier's optimisation error is not measured (its points were searched "
+            "before restarts were kept), so its ratios carry none."
+        )
+    return (
+        f"The ratios to the wave frontier carry its optimisation error, the spread of its "
+        f"search's restarts ({error:.1%}), in their upper ends."
+    )
+
+
 def table(summary: dict) -> str:
     lines = [
         "Held-out starts 1000-1019 (no choice saw them); mean [95% interval: a paired bootstrap "
         "over seeds and starts, widened to the Student-t interval over the seeds where that is "
         f"wider]. Bounds: time <= {HEADLINE_TIME:.3f}x and absolute power <= "
         f"{HEADLINE_POWER:.3f}x the hand-tuned gait's, met when the interval's upper end is "
-        "within.",
+        f"within. {_search_error_note(summary.get('wave_search_error'))}",
         "",
         "| configuration | seeds | speed (m/s) | CoT | CoT / serpenoid frontier "
         "| CoT / wave frontier | time / hand-tuned | abs power / hand-tuned | meets bounds |",
@@ -271,12 +283,14 @@ def run_study(sweeps, out: Path, jobs: int = 1, baselines: Path = BASELINES) -> 
     speeds = [e["speed_mps"] for c in learned.values() for s in c["selection"] for e in s]
     refs = references(config, speeds, cache, jobs, baselines)
 
+    wave = load_wave_frontier(config.num_joints)
+    error = {"wave": search_error(wave)}  # the serpenoid frontier's: its rounds stopped moving
+
     def against(which: str, episodes: list[list[dict]]) -> dict:
         fronts = {k: refs[which][k] for k in ("serpenoid", "wave")}
-        return compare(episodes, refs[which]["hand"][0], fronts)
+        return compare(episodes, refs[which]["hand"][0], fronts, search_error=error)
 
     rows = {name: {w: against(w, sets[w]) for w in SETS} for name, sets in learned.items()}
-    wave = load_wave_frontier(config.num_joints)
     seen = [_gait_key(p["gait"]) for p in wave]  # their own rows follow
     for name, runs in configs.items():  # where each residual's learning started, once a gait
         gait = base_gait(runs[0])
@@ -297,4 +311,5 @@ def run_study(sweeps, out: Path, jobs: int = 1, baselines: Path = BASELINES) -> 
     per_seed = rows[chosen]["selection"]["cot_ratio_wave"]["per_seed"]
     best_run = configs[chosen][min(range(len(per_seed)), key=per_seed.__getitem__)]
     summary = {"configurations": rows, "chosen": {"configuration": chosen, "run": str(best_run)}}
+    summary["wave_search_error"] = error["wave"]
     return summary, configs, learned, refs

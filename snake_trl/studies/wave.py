@@ -312,6 +312,19 @@ def wave_frontier_counts(path=None) -> list[int]:
     return sorted(int(k) for k in _wave_data(path) if k.isdigit())
 
 
+def search_error(points: list[dict]) -> float | None:
+    """The wave frontier's optimisation error: the largest relative spread of a point's
+    restarts' best costs (``spread`` over the least, `search`'s record). None when a point was
+    searched before the restarts kept it: its error is not measured."""
+    errors = []
+    for point in points:
+        bests = [r["best"] for r in point.get("runs", []) if r.get("best") is not None]
+        if point.get("spread") is None or not bests:
+            return None
+        errors.append(point["spread"] / min(bests))
+    return max(errors) if errors else None
+
+
 def load_wave_frontier(num_joints: int, path=None) -> list[dict]:
     """The wave frontier of `num_joints` from ``envs/wave_frontier.json``: one point per target
     speed with its gait and scores, sorted by speed."""
