@@ -492,6 +492,19 @@ def test_the_learned_gait_against_the_wave_frontier_has_verdicts_that_can_go_eit
     assert "at most 0.90x the wave frontier: **yes**" in text
     assert "0.85x the serpenoid frontier: **no**" in text
     assert "absolute power): **no**" in text, "0.87 is above the 0.855 time bound"
+    assert "open-loop equivalent is not measured" in text
+    held["open_loop"] = {"cot_ratio_wave": ratio(0.89, 0.86, 0.92)}
+    held["paired_cot_ratio"] = ratio(0.97, 0.95, 1.01)  # learning's own gain not shown
+    text, *gains = learned_below_wave(summary)
+    assert "open-loop equivalent (the same gait with no feedback) has 0.890 [0.860, 0.920]x" in text
+    assert "the policy over it, start by start: 0.970 [0.950, 1.010]x" in text
+    assert "Learning's own gain" in text and "upper end below 1.0x: **no**" in text
+    assert "| es | 0.890 [0.860, 0.920] | 0.970 [0.950, 1.010] |" in gains
+    held["paired_cot_ratio"] = ratio(0.95, 0.93, 0.98)
+    assert (
+        "open-loop equivalent, start by start, the interval's upper end below 1.0x: **yes**"
+        in (learned_below_wave(summary)[0])
+    )
     assert learned_below_wave(None) == [
         "Learned gaits against both frontiers on the held-out starts: "
         "[`wave_learning/table.md`](wave_learning/table.md)."

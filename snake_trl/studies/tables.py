@@ -10,6 +10,7 @@ import numpy as np
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.studies.compare import front_ratio
 from snake_trl.studies.frontier import frontier_cot, frontier_data
+from snake_trl.studies.openloop import gain_table
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import Study, frontier_ratios, values
 from snake_trl.studies.stats import fmt_ci, mean_ci, summary_ratio_ci
@@ -211,6 +212,7 @@ def learned_below_wave(summary: dict | None) -> list[str]:
     def ci(r: dict) -> str:
         return f"{r['mean']:.3f} [{r['low']:.3f}, {r['high']:.3f}]x"
 
+    measured = "paired_cot_ratio" in held
     verdicts = [
         (
             "Required (the learning issue's bar): at most 0.97x the wave frontier, the "
@@ -218,6 +220,17 @@ def learned_below_wave(summary: dict | None) -> list[str]:
             wave["mean"] <= 0.97 and wave["high"] < 1.0,
         ),
         ("Goal: upper end at most 0.90x the wave frontier", wave["high"] <= 0.90),
+        *(
+            [
+                (
+                    "Learning's own gain: the policy below its open-loop equivalent, start by "
+                    "start, the interval's upper end below 1.0x",
+                    held["paired_cot_ratio"]["high"] < 1.0,
+                )
+            ]
+            if measured
+            else []
+        ),
         ("Upper end at most 0.85x the serpenoid frontier", serpenoid["high"] <= 0.85),
         (
             f"The paper's headline, on upper ends: within {HEADLINE_TIME:.3f}x the time and "
@@ -226,15 +239,23 @@ def learned_below_wave(summary: dict | None) -> list[str]:
             time["high"] <= HEADLINE_TIME and power["high"] <= HEADLINE_POWER,
         ),
     ]
+    equivalent = (
+        f" Its open-loop equivalent (the same gait with no feedback) has "
+        f"{ci(held['open_loop']['cot_ratio_wave'])} the wave frontier's; the policy over it, start "
+        f"by start: {ci(held['paired_cot_ratio'])}."
+        if measured
+        else " Its open-loop equivalent is not measured (`matched_speed.py --open-loop`)."
+    )
     return [
         f"**Learning below the wave frontier** ({link}, `python recipes/matched_speed.py`): "
         f"the configuration chosen on the selection starts 0-19, `{name}` "
         f"({len(wave['per_seed'])} seeds), has {ci(wave)} the wave frontier's cost of transport "
         f"at its own speed on the held-out starts 1000-1019, {ci(serpenoid)} the serpenoid "
         f"frontier's, {ci(time)} the hand-tuned gait's time and {ci(power)} its absolute "
-        "power. Each bar is tested on the 95% interval: "
+        f"power.{equivalent} Each bar is tested on the 95% interval: "
         + "; ".join(f"{text}: **{'yes' if met else 'no'}**" for text, met in verdicts)
-        + "."
+        + ".",
+        *(gain_table(summary).splitlines() if measured else []),
     ]
 
 
