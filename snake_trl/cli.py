@@ -61,6 +61,10 @@ def usage(prefix: str = "") -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``snake-trl`` command; `argv` None reads ``sys.argv``, as the installed command does,
+    which then exits quietly on a signal while its recipe loads (`quiet_start`)."""
+    if argv is None:
+        quiet_start("__main__")
     try:
         return _main(sys.argv[1:] if argv is None else list(argv))
     except BrokenPipeError:  # `snake-trl --help | head`: the reader left; so do we, quietly
@@ -123,6 +127,11 @@ def run_recipe(main, argv: list[str]) -> int:
     except KeyboardInterrupt:
         interrupted = True
         _exit_interrupted()
+    except SystemExit as err:
+        if err.code == 130:  # the recipe stopped on a signal: a second one is ignored too
+            interrupted = True
+            _ignore_signals()
+        raise
     except RunFinished as done:
         print(done)
         return 0
@@ -151,18 +160,24 @@ def run_recipe(main, argv: list[str]) -> int:
                 signal.signal(sig, handler)
 
 
-def _exit_interrupted():
+def _ignore_signals():
+    """A second signal (`timeout` sends one to the group too; a second Ctrl-C) while a stopped
+    command exits would break its exit with a traceback, or kill it once Python's finalization
+    has dropped its handlers; off the main thread signals are the main thread's (ValueError).
+    A script ends here; an interactive session (no __main__ file) keeps its Ctrl-C."""
     import contextlib
-    import multiprocessing
     import signal
 
-    # a second signal (`timeout` sends one to the group too) would break the exit below
-    # with a traceback; off the main thread signals are the main thread's (ValueError). A
-    # script ends here; an interactive session (no __main__ file) keeps its Ctrl-C.
     if hasattr(sys.modules["__main__"], "__file__"):
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(ValueError):
                 signal.signal(sig, signal.SIG_IGN)
+
+
+def _exit_interrupted():
+    import multiprocessing
+
+    _ignore_signals()
     for child in multiprocessing.active_children():  # workers that would otherwise finish
         child.terminate()  # their tasks while the interpreter's exit waits on them
     print("interrupted", file=sys.stderr)
@@ -235,6 +250,7 @@ def parse_args(parser, argv: list[str] | None = None):
 
     argv = sys.argv[1:] if argv is None else list(argv)
     files = [a for a in argv if a.startswith("config=")]
+    parser.error = getattr(parser, "_own_error", parser.error)  # one file's attribution at most
     if not files:
         return parser.parse_args(argv)
     if len(files) > 1:
@@ -249,7 +265,7 @@ def parse_args(parser, argv: list[str] | None = None):
     except ConfigError as err:
         parser.error(str(err))
     actions = {a.dest: a for a in parser._actions if a.dest != "help"}
-    flags, positionals = [], []
+    flags, positionals, named = [], [], []
     for key, value in given.items():
         action = actions.get(str(key).replace("-", "_"))
         if action is None:
@@ -268,9 +284,29 @@ def parse_args(parser, argv: list[str] | None = None):
             flags += [action.option_strings[-1]] if value else []
         else:
             flags += [action.option_strings[-1], *values]
+        named += action.option_strings
     rest = [a for a in argv if a not in files]
+    _attribute_errors(parser, named, rest, files[0])
     # the command line's positionals follow the file's, whatever flags stand between them
     return parser.parse_intermixed_args([*positionals, *flags, *rest])
+
+
+def _attribute_errors(parser, flags: list[str], argv: list[str], source: str) -> None:
+    """From now on, an error of `parser` (argparse's own, or the recipe's checks after it)
+    that names one of `flags`, set by the file `source` and not on the command line `argv`,
+    says ``(from <source>)``: the user never typed that flag."""
+    import re
+
+    typed = {a.split("=", 1)[0] for a in argv if a.startswith("-")}
+    flags = [f for f in flags if f not in typed]
+    error = parser._own_error = parser.error
+
+    def attributed(message: str):
+        if any(re.search(rf"(?<![\w-]){re.escape(f)}(?![\w-])", message) for f in flags):
+            message += f" (from {source})"
+        error(message)
+
+    parser.error = attributed
 
 
 def dir_arg(text: str):

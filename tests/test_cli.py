@@ -133,6 +133,28 @@ def test_a_config_file_gives_an_argparse_command_its_flags(tmp_path, capsys):
     assert "'outt' is not a setting; accepted: best_out, jobs, no_gif, out, runs" in err
 
 
+def test_a_bad_flag_value_from_a_config_file_names_the_file(tmp_path, capsys):
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="x")
+    parser.add_argument("--episodes", type=int, default=1)
+    config = tmp_path / "run.yaml"
+    config.write_text("episodes: ${oc.env:HOME}\n")  # argparse's own check
+    with pytest.raises(SystemExit):
+        cli.parse_args(parser, [f"config={config}"])
+    said = capsys.readouterr().err
+    assert f"invalid int value: '${{oc.env:HOME}}' (from config={config})" in said
+    config.write_text("episodes: -1\n")
+    args = cli.parse_args(parser, [f"config={config}"])
+    with pytest.raises(SystemExit):  # the recipe's own check, after parsing
+        parser.error(f"--episodes {args.episodes} is out of range; accepted: 1-10000")
+    assert f"accepted: 1-10000 (from config={config})" in capsys.readouterr().err
+    args = cli.parse_args(parser, [f"config={config}", "--episodes", "-2"])
+    with pytest.raises(SystemExit):  # typed on the command line: no file to name
+        parser.error(f"--episodes {args.episodes} is out of range; accepted: 1-10000")
+    assert "(from" not in capsys.readouterr().err
+
+
 def test_a_recipe_reads_its_flags_from_a_config_file(tmp_path):
     from conftest import run_in_process
 
@@ -300,3 +322,47 @@ def test_a_stop_that_lands_in_a_destructor_comes_after_it_and_is_not_lost():
     )
     assert out.stdout.strip() == "stopped after the destructor", out.stdout + out.stderr
     assert "Exception ignored" not in out.stderr, out.stderr
+
+
+def test_the_installed_command_exits_quietly_on_a_signal_while_its_recipe_loads(monkeypatch):
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setattr(sys, "argv", ["snake-trl", "--version"])
+    try:
+        assert cli.main() == 0  # argv None: the installed command, before it imports a recipe
+        assert signal.getsignal(signal.SIGTERM) is cli._exit_at_start
+        assert signal.getsignal(signal.SIGINT) is cli._exit_at_start
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+    cli.main(["--version"])  # called with its arguments (a test, a library): nothing changes
+    assert signal.getsignal(signal.SIGTERM) is before[signal.SIGTERM]
+
+
+SECOND_SIGNAL = """
+import os, signal, time
+from snake_trl.cli import run_recipe
+
+
+def main(argv):
+    raise SystemExit(130)  # as a training recipe stops on a signal
+
+
+try:
+    run_recipe(main, [])
+finally:
+    os.kill(os.getpid(), signal.SIGINT)  # a second Ctrl-C while it exits
+    time.sleep(0.5)
+"""
+
+
+def test_a_second_signal_while_a_stopped_command_exits_is_ignored(tmp_path):
+    script = tmp_path / "recipe.py"  # a script: an interactive session keeps its Ctrl-C
+    script.write_text(SECOND_SIGNAL)
+    out = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a shell starts it
+    )
+    assert out.returncode == 130 and "Traceback" not in out.stderr, out.stderr

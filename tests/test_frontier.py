@@ -383,3 +383,12 @@ def test_the_optimized_gaits_are_searched_once_per_count_and_chosen_into_the_dat
         "5": fake_choice(5, [1], 0, 0),
         "6": fake_choice(6, [1], 0, 0),
     }
+
+
+def test_a_frontier_figure_of_a_search_with_no_front_yet_is_drawn(tmp_path):
+    from snake_trl.studies.plots import serpenoid_frontier_figure
+
+    fields = "amplitude,omega,phase_offset,reach_rate,speed_mps,cost_of_transport\n"
+    (tmp_path / "trials_n05.csv").write_text(fields + "0.2,0.5,0.4,0.5,0.1,0.3\n")  # one miss
+    serpenoid_frontier_figure({"5": {"front": []}}, tmp_path, tmp_path / "frontier.png")
+    assert (tmp_path / "frontier.png").stat().st_size > 0

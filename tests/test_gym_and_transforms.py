@@ -221,3 +221,23 @@ def test_make_s_max_episode_steps_is_the_limit_above_the_default_too():
     ends = [direct.step(np.zeros(direct.action_space.shape))[3] for _ in range(4)]
     direct.close()
     assert ends == [False, False, False, True]
+
+
+def test_a_bad_action_to_the_gym_env_or_no_policy_to_evaluate_is_one_line():
+    from snake_trl import GYM_ID, SnakeEnv
+
+    env = gym.make(GYM_ID, num_joints=5)
+    env.reset(seed=0)
+    bad = (("a", "is not numbers"), ([0.1, 0.2], "does not fit"), ([np.nan], "not finite"))
+    try:
+        for action, said in bad:
+            with pytest.raises(ValueError, match=f"{said}.*accepted"):
+                env.step(action)
+    finally:
+        env.close()
+    snake = SnakeEnv(num_joints=5)
+    try:
+        with pytest.raises(TypeError, match="policy=None is not a policy; accepted"):
+            evaluate(snake, None)
+    finally:
+        snake.close()

@@ -655,7 +655,16 @@ def test_a_resume_from_a_checkpoint_whose_state_does_not_fit_is_one_line(tiny_ru
 
 @pytest.mark.parametrize(
     "edit",
-    ["sample_list_text", "sample_list_outside", "sample_list_floats", "lr_text", "moment_shape"],
+    [
+        "sample_list_text",
+        "sample_list_outside",
+        "sample_list_floats",
+        "lr_text",
+        "moment_shape",
+        "step_negative",
+        "moment_nan",
+        "square_negative",
+    ],
 )
 def test_a_training_state_that_loads_but_cannot_train_is_refused(edit):
     """load_state_dict takes an optimizer's or a sampler's contents as they are; `check_state`
@@ -691,9 +700,36 @@ def test_a_training_state_that_loads_but_cannot_train_is_refused(edit):
         saved = adam.state_dict()
         if edit == "lr_text":
             saved["param_groups"][0]["lr"] = "x"
+        elif edit == "step_negative":  # torch's update would take a complex root
+            saved["state"][0]["step"] = torch.tensor(-5.0)
+        elif edit == "moment_nan":
+            saved["state"][0]["exp_avg"] = torch.full((3, 3), float("nan"))
+        elif edit == "square_negative":
+            saved["state"][0]["exp_avg_sq"] = -torch.ones(3, 3)
         else:
             saved["state"][0]["exp_avg"] = torch.zeros(3, 4)
         adam.load_state_dict(saved)
         obj = adam
-    with pytest.raises(ValueError, match="accepted|not a"):
+    with pytest.raises(ValueError, match="accepted|not a|not finite"):
         check_state(obj)
+
+
+def test_a_resumed_optimizer_keeps_this_run_s_settings_and_the_checkpoint_s_moments():
+    """A branch may change ``optim.lr``: the optimizer a run builds keeps its own learning rate
+    and hyperparameters (a checkpoint's hand-edited betas or eps do not reach it either), and
+    takes the checkpoint's moments and step counts."""
+    from snake_trl.train.checkpoints import load_state
+
+    net = torch.nn.Linear(3, 3)
+    parent = torch.optim.Adam(net.parameters(), lr=2e-4)
+    net(torch.ones(1, 3)).sum().backward()
+    parent.step()
+    saved = parent.state_dict()
+    saved["param_groups"][0].update(lr=0.9, betas=(1.5, 0.999), eps=-1.0)
+    branch = torch.optim.Adam(net.parameters(), lr=1e-3)
+    load_state(branch, saved)
+    group = branch.param_groups[0]
+    assert group["lr"] == 1e-3 and group["betas"] == (0.9, 0.999) and group["eps"] == 1e-8
+    moments = branch.state[group["params"][0]]
+    assert torch.equal(moments["exp_avg"], saved["state"][0]["exp_avg"])
+    assert moments["step"] == 1

@@ -471,3 +471,26 @@ def test_a_checkpoint_label_that_is_not_text_and_a_policy_for_no_env_are_one_lin
             load_checkpoint(tmp_path / "label.pt")
     with pytest.raises(TypeError, match="env='notanenv' is not accepted; accepted: a SnakeEnv"):
         serpenoid_policy("notanenv")
+
+
+def test_a_checkpoint_with_a_flipped_bit_or_given_as_no_path_is_one_line(tmp_path):
+    import struct
+    import zipfile
+
+    import torch
+
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    path = tmp_path / "last.pt"
+    torch.save({"actor": {"w": torch.arange(4096.0)}, "env_kwargs": {}}, path)
+    raw = bytearray(path.read_bytes())
+    entry = max(zipfile.ZipFile(path).infolist(), key=lambda i: i.file_size)  # the weights
+    name, extra = struct.unpack("<HH", raw[entry.header_offset + 26 : entry.header_offset + 30])
+    raw[entry.header_offset + 30 + name + extra + entry.file_size // 2] ^= 0x01
+    path.write_bytes(bytes(raw))
+    with pytest.raises(ConfigError, match=r"is corrupt: .* fails its CRC check"):
+        load_checkpoint(path)  # torch itself reads the flipped weight without a word
+    for bad in (None, 3):
+        with pytest.raises(TypeError, match=rf"checkpoint={bad!r} .* accepted: a str or os.Path"):
+            load_checkpoint(bad)

@@ -61,7 +61,13 @@ class SnakeGymEnv(gym.Env):
         return out["observation"].astype(np.float32), self._info(out)
 
     def step(self, action):
-        action = np.asarray(action, dtype=np.float64)
+        try:
+            action = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"action {action!r} is not numbers; accepted: an array of shape "
+                f"{self.action_space.shape} in {self.action_space}"
+            ) from None
         if action.size != int(np.prod(self.action_space.shape)):
             raise ValueError(
                 f"action of shape {action.shape} does not fit the action space; accepted: "

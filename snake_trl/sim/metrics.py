@@ -112,6 +112,11 @@ def rollouts(env, policy, episodes: int = 1, callback=None):
     """Yield `episodes` deterministic episodes of `policy` on `env`, each a TensorDict."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} is out of range; accepted: an integer >= 1")
+    if not callable(policy):  # env.rollout would play random actions for None
+        raise TypeError(
+            f"policy={policy!r} is not a policy; accepted: a TensorDict policy, such as "
+            "snake_trl.load_policy(<checkpoint>) or snake_trl.serpenoid_policy(env)"
+        )
     max_steps = _base_env(env).max_episode_steps
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type

@@ -7,6 +7,9 @@ import numpy as np
 
 RESET_NOISE = 0.05
 """The perturbation of every scored start (rad): each joint uniform in +-0.05 rad."""
+FIT_STARTS = range(5)
+"""The starts a learned policy's open-loop equivalent is fitted on
+(`snake_trl.studies.openloop`): the first five of the selection starts."""
 
 
 def start_angles(generator, num_joints: int, reset_noise: float) -> np.ndarray:

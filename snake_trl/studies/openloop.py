@@ -24,10 +24,9 @@ from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.sim.gym_env import GYM_ID
 from snake_trl.sim.metrics import play_policy, rollouts
-from snake_trl.sim.starts import RESET_NOISE
+from snake_trl.sim.starts import FIT_STARTS, RESET_NOISE
 from snake_trl.studies.compare import interval
 from snake_trl.studies.scores import cached_episodes, metric_array, sha256
-from snake_trl.studies.stats import fmt_ci
 from snake_trl.train.checkpoints import load_checkpoint, load_policy
 
 HARMONICS = 3
@@ -121,10 +120,6 @@ def paired_cot_ratio(
     return {**interval(drawn, per_seed if seeds > 1 else None), "per_seed": per_seed.tolist()}
 
 
-FIT_STARTS = range(5)
-"""The starts whose episodes fit a policy's open-loop equivalent: selection starts."""
-
-
 def open_loop_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]:
     """The open-loop equivalent of the run's final policy (fitted on `FIT_STARTS`) from each
     start in `seeds`, cached as `policy_starts` caches the policy (and by the fit)."""
@@ -139,25 +134,3 @@ def open_loop_starts(run: Path, seeds: Sequence[int], cache: Path) -> list[dict]
         return open_loop_episodes(load_policy(checkpoint), env_kwargs, FIT_STARTS, seeds)
 
     return cached_episodes(Path(cache) / name, key, play)
-
-
-def gain_table(summary: dict) -> str:
-    """Each configuration's closed-loop gain (`paired_cot_ratio`) on the held-out starts, as
-    Markdown rows under the matched-speed table."""
-    lines = [
-        "",
-        "Each residual seed beside its open-loop equivalent (`snake_trl.studies.openloop`: its "
-        f"mean correction over the wave phase, fitted on starts {FIT_STARTS.start}-"
-        f"{FIT_STARTS.stop - 1}, played with no feedback), held-out starts; the gain is the "
-        "policy's CoT over the equivalent's, start by start (below 1: the closed loop saves).",
-        "",
-        "| configuration | open-loop equivalent's CoT / wave frontier | policy / its open-loop "
-        "equivalent |",
-        "|---|---|---|",
-    ]
-    for name, both in summary["configurations"].items():
-        s = both["held_out"]
-        if "paired_cot_ratio" in s:
-            ratio = fmt_ci(s["open_loop"]["cot_ratio_wave"], 3)
-            lines.append(f"| {name} | {ratio} | {fmt_ci(s['paired_cot_ratio'], 3)} |")
-    return "\n".join(lines) + "\n"

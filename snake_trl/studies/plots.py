@@ -312,7 +312,16 @@ def serpenoid_frontier_figure(data: dict, trials: Path, path: Path):
         if hand:
             ax.plot(hand["speed_mps"], hand["cost_of_transport"], "r*", ms=10, label="hand-tuned")
         ax.set(xlabel="speed (m/s)", ylabel="cost of transport", title=f"{n} joints")
-        ax.set_ylim(0, max(p["cost_of_transport"] for p in front) * 1.5)
+        if front:  # a search of a few trials may have no gait that always reached
+            ax.set_ylim(0, max(p["cost_of_transport"] for p in front) * 1.5)
+        else:
+            ax.text(
+                0.5,
+                0.5,
+                "no gait reached from every start yet",
+                ha="center",
+                transform=ax.transAxes,
+            )
         ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import io
 import math
+import os
+import zipfile
 from numbers import Real
 from pathlib import Path
 
@@ -41,7 +43,13 @@ def save_atomic(obj, path: Path):
 
 def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     """A recipe checkpoint, with a one-line error if it is missing, unreadable or not one of
-    ours; `for_resume` also asks for the training state a resume needs."""
+    ours (a zip whose entries fail their CRC check included: torch reads them unchecked);
+    `for_resume` also asks for the training state a resume needs."""
+    if not isinstance(path, str | os.PathLike):
+        raise TypeError(
+            f"checkpoint={path!r} ({type(path).__name__}) is not a path; accepted: a str or "
+            "os.PathLike naming a .pt file"
+        )
     if not str(path):
         raise ConfigError("checkpoint '' is empty; accepted: the path of a .pt file")
     path = Path(path)
@@ -49,6 +57,17 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
         raise ConfigError(f"checkpoint {str(path)!r} does not exist or is not a file")
     if path.stat().st_size == 0:
         raise ConfigError(f"checkpoint {str(path)!r} is empty (0 bytes)")
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as archive:
+            try:
+                torn = archive.testzip()
+            except (zipfile.BadZipFile, OSError, EOFError) as err:
+                torn = f"the archive ({err})"
+        if torn is not None:
+            raise ConfigError(
+                f"checkpoint {str(path)!r} is corrupt: {torn} fails its CRC check; accepted: a "
+                "checkpoint as it was saved"
+            )
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a corrupt file
@@ -252,6 +271,24 @@ def _check_same_shapes(saved: dict, now: dict, path: str):
             )
 
 
+def load_state(obj, saved: dict) -> None:
+    """`obj.load_state_dict(saved)` for a training state (an optimizer, a sampler, a
+    multiplier), checked by `check_state`. An optimizer keeps the settings this run built it
+    with (its learning rate and every other hyperparameter of its groups): the checkpoint's
+    are the parent run's, and a branch may change them (``optim.lr=``); its moments and step
+    counts are the checkpoint's."""
+    settings = None
+    if isinstance(obj, torch.optim.Optimizer):
+        settings = [{k: v for k, v in g.items() if k != "params"} for g in obj.param_groups]
+    obj.load_state_dict(saved)
+    if settings is not None:
+        if len(settings) != len(obj.param_groups):
+            raise ValueError(f"{len(obj.param_groups)} parameter groups; accepted: {len(settings)}")
+        for group, own in zip(obj.param_groups, settings, strict=True):
+            group.update(own)
+    check_state(obj)
+
+
 def check_state(obj) -> None:
     """A `ValueError` for a loaded optimizer or minibatch sampler whose contents cannot train:
     load_state_dict takes them as given, and they would fail mid-update (an Adam moment of
@@ -262,6 +299,8 @@ def check_state(obj) -> None:
             value = value.item()
         if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
             raise ValueError(f"{what}={value!r}; accepted: a finite number")
+        if value < 0:
+            raise ValueError(f"{what}={value!r}; accepted: a finite number >= 0")
 
     if isinstance(obj, torch.optim.Optimizer):
         for group in obj.param_groups:
@@ -275,6 +314,10 @@ def check_state(obj) -> None:
                     elif not (isinstance(value, torch.Tensor) and value.shape == param.shape):
                         shape = getattr(value, "shape", type(value).__name__)
                         raise ValueError(f"{key} of shape {shape}; accepted: {tuple(param.shape)}")
+                    elif not torch.isfinite(value).all():
+                        raise ValueError(f"{key} holds values that are not finite")
+                    elif key.endswith("exp_avg_sq") and (value < 0).any():  # a mean of squares
+                        raise ValueError(f"{key} holds negative values; accepted: >= 0")
     elif isinstance(obj, SamplerWithoutReplacement):
         order, size = obj._sample_list, obj.len_storage
         if size < 0:

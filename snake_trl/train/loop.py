@@ -24,7 +24,7 @@ from snake_trl.sim.metrics import play_policy, summarize
 from snake_trl.train.checkpoints import (
     _check_same_shapes,
     check_same_actor,
-    check_state,
+    load_state,
     load_weights,
 )
 from snake_trl.train.collection import (
@@ -101,8 +101,7 @@ class Trainer:
                 )
             for name, obj in state.items():
                 try:
-                    obj.load_state_dict(checkpoint["state"][name])
-                    check_state(obj)
+                    load_state(obj, checkpoint["state"][name])
                 except (AttributeError, KeyError, RuntimeError, TypeError, ValueError) as err:
                     reason = f"{type(err).__name__}: {err}".splitlines()[0]
                     raise ConfigError(
