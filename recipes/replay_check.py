@@ -2,14 +2,15 @@
 
     python recipes/replay_check.py artifacts/report/scores --runs 4 --starts 20 \\
         --out artifacts/report/replay_check.json
+    python recipes/replay_check.py artifacts/*/scores artifacts/*/*/scores --runs 2
 
 A learned policy's episode is a chaotic contact rollout: a float32 rounding that differs between
 two CPUs (another SIMD kernel in the policy's matrix products) moves one episode's time by up
 to a second, so a committed score is bit-reproducible on the machine that made it, not on every
 machine. This measures the difference instead of assuming none: it replays the first
-``--starts`` starts of ``--runs`` cached runs (either cache of `snake_trl.studies.scores`:
-`run_scores`' or `policy_starts`', taken evenly from the sorted list, each checked against its
-checkpoint's SHA-256) and reports,
+``--starts`` starts of ``--runs`` cached runs of each cache directory given (either cache of
+`snake_trl.studies.scores`: `run_scores`' or `policy_starts`', taken evenly from the sorted
+list, each checked against its checkpoint's SHA-256) and reports,
 per metric, the share of episodes that replay bit for bit, the largest change of one episode
 and the change of the mean over the starts, which is what every claim rests on. ``--out``
 records it with this machine's CPU, torch and thread count; the exit code is 1 if a mean moved
@@ -80,7 +81,7 @@ def run_cache(path: Path) -> dict | None:
 
 def main(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("cache", type=Path, help="a scores cache directory")
+    parser.add_argument("caches", type=Path, nargs="+", help="scores cache directories")
     parser.add_argument("--runs", type=int, default=4, help="cached runs to replay")
     parser.add_argument("--starts", type=int, default=20, help="starts of each run")
     parser.add_argument("--tolerance", type=float, default=0.01, help="allowed mean change")
@@ -91,25 +92,27 @@ def main(argv):
             parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")
     if not 0 < args.tolerance < 1:
         parser.error(f"--tolerance={args.tolerance}; accepted: a number in (0, 1)")
-    if not args.cache.is_dir():
-        parser.error(f"cache {str(args.cache)!r} is not a directory")
-    files = []
-    for path in sorted(args.cache.glob("*.json")):
-        data = run_cache(path)
-        if data is not None and len(data["episodes"]) >= args.starts:
-            files.append((path, data))
-    if not files:
-        parser.error(f"{args.cache} holds no run's scores over {args.starts} starts")
+    chosen = []
+    for cache in args.caches:
+        if not cache.is_dir():
+            parser.error(f"cache {str(cache)!r} is not a directory")
+        files = []
+        for path in sorted(cache.glob("*.json")):
+            data = run_cache(path)
+            if data is not None and len(data["episodes"]) >= args.starts:
+                files.append((path, data))
+        if not files:
+            parser.error(f"{cache} holds no run's scores over {args.starts} starts")
+        chosen += files[:: max(1, len(files) // args.runs)][: args.runs]  # evenly over the list
 
     from snake_trl.infra.files import machine, write_json_atomic
     from snake_trl.studies.scores import policy_episodes, sha256
 
-    step = max(1, len(files) // args.runs)
     results, worst = [], 0.0
-    for path, data in files[::step][: args.runs]:
+    for path, data in chosen:
         checkpoint = Path(data["run"]) / "last.pt"
         if not checkpoint.is_absolute() and not checkpoint.is_file():  # cached from a checkout
-            found = [b / checkpoint for b in args.cache.resolve().parents]
+            found = [b / checkpoint for b in path.parent.resolve().parents]
             found += sorted(Path.cwd().glob(f"**/{checkpoint}"))  # a sweep outside the cache's
             checkpoint = next((c for c in found if c.is_file()), checkpoint)
         if not checkpoint.is_file() or sha256(checkpoint) != data["sha256"]:
@@ -118,7 +121,7 @@ def main(argv):
         starts = data["starts"][: args.starts]
         replayed = policy_episodes(checkpoint, starts, data["reset_noise"])
         change = compare_run(data, replayed)
-        results.append({"cache": path.name, **change})
+        results.append({"cache": str(path), **change})
         worst = max([worst, *(abs(c["mean_change"]) for c in change.values())])
         cells = ", ".join(
             f"{k}: {c['identical']:.0%} identical, mean {c['mean_change']:+.2%}"

@@ -654,6 +654,11 @@ def test_a_replay_check_reads_the_matched_speed_cache_too(tmp_path, monkeypatch,
     assert replay_check.main([str(cache), "--starts", "2"]) == 0
     assert played[-1] == (run / "last.pt", [1000, 1001])
     assert "100% identical" in capsys.readouterr().out
+    other = tmp_path / "c" / "scores"  # another study's cache: each directory is sampled
+    scores.policy_starts(run, range(1003), other)
+    played.clear()
+    assert replay_check.main([str(cache), str(other), "--starts", "2", "--runs", "1"]) == 0
+    assert played == [(run / "last.pt", [1000, 1001]), (run / "last.pt", [0, 1])]
 
 
 def test_the_constant_omega_is_chosen_on_the_report_starts_and_tested_on_held_out_ones(
