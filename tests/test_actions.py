@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import play, random_actions, run_script
+from conftest import play, random_actions, run_in_process, run_script
 from torchrl.envs.utils import check_env_specs
 
 from snake_trl import SnakeConfig, SnakeEnv, serpenoid_policy
@@ -160,9 +160,10 @@ def test_the_actor_starts_at_the_configured_scale():
 @pytest.mark.slow
 def test_a_residual_policy_replays_from_its_checkpoint(tmp_path):
     run = tmp_path / "run"
-    run_script(
+    proc = run_in_process(  # one worker, in this process: neither is the subject
         "ppo_snake.py",
         "env.preset=energy_residual",
+        "env.num_workers=1",
         "env.overrides.num_joints=5",
         "env.overrides.max_episode_steps=30",
         "env.num_envs=4",
@@ -175,6 +176,7 @@ def test_a_residual_policy_replays_from_its_checkpoint(tmp_path):
         "logger.progress_bar=false",
         f"logger.run_dir={run}",
     )
+    assert proc.returncode == 0, proc.stderr[-3000:]
     from snake_trl import load_env, load_policy
     from snake_trl.sim.starts import perturbed_start
 

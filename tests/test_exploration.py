@@ -244,7 +244,7 @@ def test_a_feedback_actor_starts_at_the_evolution_strategy_s_policy_and_reloads(
 def test_a_run_resumed_on_an_episode_boundary_is_bit_identical_with_correlated_noise(
     noise, tmp_path
 ):
-    from conftest import run_script
+    from conftest import run_in_process
 
     from snake_trl.infra.rundir import read_scalar
     from snake_trl.train.checkpoints import load_checkpoint
@@ -264,9 +264,12 @@ def test_a_run_resumed_on_an_episode_boundary_is_bit_identical_with_correlated_n
         "exploration.gsde_interval=5",
     ]
     straight, split = tmp_path / "straight", tmp_path / "split"
-    run_script("ppo_snake.py", *aligned, "collector.total_frames=384", f"logger.run_dir={straight}")
-    run_script("ppo_snake.py", *aligned, "collector.total_frames=128", f"logger.run_dir={split}")
-    run_script("ppo_snake.py", f"resume={split / 'last.pt'}", "collector.total_frames=384")
+    for args in (  # in this process: the process is not the subject
+        [*aligned, "collector.total_frames=384", f"logger.run_dir={straight}"],
+        [*aligned, "collector.total_frames=128", f"logger.run_dir={split}"],
+        [f"resume={split / 'last.pt'}", "collector.total_frames=384"],
+    ):
+        assert run_in_process("ppo_snake.py", *args).returncode == 0
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
     for key, value in a["actor"].items():
         assert torch.equal(value, b["actor"][key]), key

@@ -36,7 +36,12 @@ TINY = [  # one worker: the collector in the test process, where workers are not
 
 
 def run_recipe(*args, check=True):
-    return run_script("ppo_snake.py", *args, check=check)
+    """`ppo_snake.py` in this process, as the command runs it (the process is not the subject
+    here: a subprocess would only add torch's start)."""
+    proc = run_in_process("ppo_snake.py", *args)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"ppo_snake.py failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return proc
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, run_script
+from conftest import ROOT, run_in_process, run_script
 
 from snake_trl import SnakeConfig, SnakeEnv
 from snake_trl.infra.rundir import read_scalar
@@ -78,14 +78,19 @@ def test_a_full_disk_during_a_save_is_an_os_error_naming_the_file(tmp_path, monk
     assert caught.value.filename == str(path) and not path.exists()
 
 
+def _ppo(*args):
+    """`ppo_snake.py` in this process (the process is not the subject): it must succeed."""
+    proc = run_in_process("ppo_snake.py", *args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
 @pytest.mark.slow
 def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     straight, split = tmp_path / "straight", tmp_path / "split"
-    run_script(
-        "ppo_snake.py", *ONE_WORKER, "collector.total_frames=512", f"logger.run_dir={straight}"
-    )
-    run_script("ppo_snake.py", *ONE_WORKER, "collector.total_frames=256", f"logger.run_dir={split}")
-    run_script("ppo_snake.py", f"resume={split / 'last.pt'}", "collector.total_frames=512")
+    _ppo(*ONE_WORKER, "collector.total_frames=512", f"logger.run_dir={straight}")
+    _ppo(*ONE_WORKER, "collector.total_frames=256", f"logger.run_dir={split}")
+    _ppo(f"resume={split / 'last.pt'}", "collector.total_frames=512")
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
     assert a["frames"] == b["frames"] == 512
     for key, value in a["actor"].items():
@@ -96,20 +101,20 @@ def test_resume_is_bit_identical_on_episode_boundaries(tmp_path):
     # only evaluates, to the same result
     finished = (straight / "eval.json").read_text()
     (straight / "eval.json").unlink()
-    run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
+    _ppo(f"resume={straight / 'last.pt'}")
     assert (straight / "eval.json").read_text() == finished
     assert load_checkpoint(straight / "last.pt")["frames"] == 512
     # a resume of the finished run at its own budget has nothing to do: it says so and leaves
     # every file as it was (it used to repeat the final evaluation and append its log rows)
     files = {p: p.read_bytes() for p in straight.rglob("*") if p.is_file()}
-    proc = run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
+    proc = _ppo(f"resume={straight / 'last.pt'}")
     assert "is finished at its budget, 512 frames; nothing to do" in proc.stdout
     assert {p: p.read_bytes() for p in straight.rglob("*") if p.is_file()} == files
     # ... and one that lost its config.json gets it back from its checkpoint, so a sweep
     # that reads it sees the run finished (it used to fail that run on every re-run)
     saved = json.loads((straight / "config.json").read_text())
     (straight / "config.json").unlink()
-    run_script("ppo_snake.py", f"resume={straight / 'last.pt'}")
+    _ppo(f"resume={straight / 'last.pt'}")
     restored = json.loads((straight / "config.json").read_text())
     from snake_trl.infra.rundir import config_differences
 
@@ -761,20 +766,18 @@ def test_a_signal_stops_a_long_collection_at_once(tmp_path):
 @pytest.mark.slow
 def test_a_branch_of_another_batch_size_saves_the_budget_it_trains_to(tmp_path):
     base = tmp_path / "base"
-    run_script("ppo_snake.py", *ONE_WORKER, "collector.total_frames=128", f"logger.run_dir={base}")
+    _ppo(*ONE_WORKER, "collector.total_frames=128", f"logger.run_dir={base}")
     branch = tmp_path / "branch"
     settings = ["collector.frames_per_batch=96", "loss.mini_batch_size=48"]
     settings.append("collector.total_frames=300")
-    proc = run_script(
-        "ppo_snake.py", f"resume={base / 'last.pt'}", f"logger.run_dir={branch}", *settings
-    )
+    proc = _ppo(f"resume={base / 'last.pt'}", f"logger.run_dir={branch}", *settings)
     assert (
         "rounded up to 320, 2 whole batches of 96 from the checkpoint's 128 frames" in proc.stderr
     )
     assert json.loads((branch / "config.json").read_text())["collector"]["total_frames"] == 320
     assert load_checkpoint(branch / "last.pt")["frames"] == 320
     # ... so the branch resumes with its own settings: finished, nothing to do
-    again = run_script("ppo_snake.py", f"resume={branch / 'last.pt'}")
+    again = _ppo(f"resume={branch / 'last.pt'}")
     assert "is finished at its budget, 320 frames" in again.stdout
 
 
