@@ -116,7 +116,7 @@ def main(argv):
             "| configuration | CoT / --against's |\n|---|---|\n" + "\n".join(rows) + "\n"
         )
     if args.open_loop:
-        from snake_trl.studies.tables import gain_table
+        from snake_trl.studies.matched import gain_table
 
         text += gain_table(summary)
     write_text_atomic(text, args.out / "table.md")

@@ -20,6 +20,7 @@ from snake_trl.infra.grid import TRAINING_RECIPES
 from snake_trl.infra.pool import process_pool
 from snake_trl.infra.rundir import finished_seeds
 from snake_trl.sim.keys import GAIT_PARAMETERS, SHAPE_PARAMETERS
+from snake_trl.sim.starts import FIT_STARTS
 from snake_trl.studies.compare import compare
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import (
@@ -240,6 +241,28 @@ def table(summary: dict) -> str:
 
 
 SETS = dict(zip(("selection", "held_out"), START_SETS, strict=True))
+
+
+def gain_table(summary: dict) -> str:
+    """Each configuration's closed-loop gain (`paired_cot_ratio`) on the held-out starts, as
+    Markdown rows under the matched-speed table."""
+    lines = [
+        "",
+        "Each residual seed beside its open-loop equivalent (`snake_trl.studies.openloop`: its "
+        f"mean correction over the wave phase, fitted on starts {FIT_STARTS.start}-"
+        f"{FIT_STARTS.stop - 1}, played with no feedback), held-out starts; the gain is the "
+        "policy's CoT over the equivalent's, start by start (below 1: the closed loop saves).",
+        "",
+        "| configuration | open-loop equivalent's CoT / wave frontier | policy / its open-loop "
+        "equivalent |",
+        "|---|---|---|",
+    ]
+    for name, both in summary["configurations"].items():
+        s = both["held_out"]
+        if "paired_cot_ratio" in s:
+            ratio = fmt_ci(s["open_loop"]["cot_ratio_wave"], 3)
+            lines.append(f"| {name} | {ratio} | {fmt_ci(s['paired_cot_ratio'], 3)} |")
+    return "\n".join(lines) + "\n"
 
 
 def base_gait(run: Path) -> dict | None:

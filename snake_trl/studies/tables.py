@@ -8,9 +8,9 @@ import math
 import numpy as np
 
 from snake_trl.sim.keys import GAIT_METRICS
-from snake_trl.sim.starts import FIT_STARTS
 from snake_trl.studies.compare import front_ratio
 from snake_trl.studies.frontier import frontier_cot, frontier_data
+from snake_trl.studies.matched import gain_table
 from snake_trl.studies.paper import HEADLINE_POWER, HEADLINE_TIME
 from snake_trl.studies.records import Study, frontier_ratios, values
 from snake_trl.studies.stats import fmt_ci, mean_ci, summary_ratio_ci
@@ -337,26 +337,4 @@ def frontier_readme(data: dict, command: str) -> str:
             f"| {n} | {e['trials']} | {e['feasible']} | {met} | {moves} | {len(e['front'])} "
             f"| {len(e.get('near', []))} | {cots} |"
         )
-    return "\n".join(lines) + "\n"
-
-
-def gain_table(summary: dict) -> str:
-    """Each configuration's closed-loop gain (`paired_cot_ratio`) on the held-out starts, as
-    Markdown rows under the matched-speed table."""
-    lines = [
-        "",
-        "Each residual seed beside its open-loop equivalent (`snake_trl.studies.openloop`: its "
-        f"mean correction over the wave phase, fitted on starts {FIT_STARTS.start}-"
-        f"{FIT_STARTS.stop - 1}, played with no feedback), held-out starts; the gain is the "
-        "policy's CoT over the equivalent's, start by start (below 1: the closed loop saves).",
-        "",
-        "| configuration | open-loop equivalent's CoT / wave frontier | policy / its open-loop "
-        "equivalent |",
-        "|---|---|---|",
-    ]
-    for name, both in summary["configurations"].items():
-        s = both["held_out"]
-        if "paired_cot_ratio" in s:
-            ratio = fmt_ci(s["open_loop"]["cot_ratio_wave"], 3)
-            lines.append(f"| {name} | {ratio} | {fmt_ci(s['paired_cot_ratio'], 3)} |")
     return "\n".join(lines) + "\n"
