@@ -333,3 +333,12 @@ def test_an_interpolation_is_refused_where_it_is_written_and_blames_that_source(
     (tmp_path / "c.yaml").write_text("optim:\n  lr: ${loss.gamma}\n")
     with pytest.raises(ConfigError, match=r"\(key: optim.lr\) in config=.*c.yaml$"):
         parse_config(PPO, [f"config={tmp_path / 'c.yaml'}"])
+
+
+def test_an_empty_config_file_is_refused_and_an_empty_mapping_is_no_settings(tmp_path):
+    empty, none = tmp_path / "empty.yaml", tmp_path / "none.yaml"
+    empty.write_text("# the settings were never written\n")
+    none.write_text("{}\n")
+    with pytest.raises(ConfigError, match=r"empty.yaml' is empty \(no settings"):
+        parse_config(PPO, [f"config={empty}"])
+    assert parse_config(PPO, [f"config={none}"]) == parse_config(PPO, [])

@@ -208,6 +208,10 @@ def test_wrong_action_shape_and_dtype_raise(make_env):
     td["action"] = torch.zeros(5, dtype=torch.int64)
     with pytest.raises(TypeError, match="int64"):
         env.step(td)
+    for value in ("go", None):  # kept by tensordict as NonTensorData
+        td["action"] = value
+        with pytest.raises(TypeError, match=rf"action {value!r} is not a tensor; accepted"):
+            env.step(td)
     del td["action"]
     with pytest.raises(ValueError, match=r"no 'action' in the TensorDict \(\[.*'observation'"):
         env.step(td)

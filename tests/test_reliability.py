@@ -457,7 +457,8 @@ def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
 
 @pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
 def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
-    from snake_trl.errors import ConfigError
+    """A path the run cannot write is an `OSError` naming the setting (the command's ``error:
+    <reason>: <path>``, exit 1, as for any ``--out``)."""
     from snake_trl.train.run import Run
 
     (tmp_path / "file").write_text("x")
@@ -466,11 +467,11 @@ def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
         "under a file": tmp_path / "file" / "run",
         "a long name": tmp_path / ("r" * 300),
     }[where]
-    with pytest.raises(ConfigError, match=r"logger.run_dir=.* cannot be used: ") as err:
+    with pytest.raises(OSError, match=r"logger.run_dir=.* cannot be used: ") as err:
         Run("ppo_snake", ppo_config(f"logger.run_dir={run_dir}"))
-    assert "\n" not in str(err.value)
+    assert "\n" not in str(err.value) and err.value.filename
     if where == "a file":  # a run_root that is a file: the setting given is the one named
-        with pytest.raises(ConfigError, match=r"logger.run_root='.*file' cannot be used: "):
+        with pytest.raises(OSError, match=r"logger.run_root='.*file' cannot be used: "):
             Run("ppo_snake", ppo_config(f"logger.run_root={run_dir}"))
 
 

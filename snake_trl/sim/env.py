@@ -330,6 +330,12 @@ class SnakeEnv(EnvBase):
         if action is None:
             have = sorted(map(str, tensordict.keys()))
             raise ValueError(f"no 'action' in the TensorDict ({have}); accepted: one with it")
+        if not isinstance(action, torch.Tensor):  # text or None: tensordict's NonTensorData
+            value = getattr(action, "data", action)
+            raise TypeError(
+                f"action {value!r} is not a tensor; accepted: a float tensor of shape "
+                f"{tuple(self.action_spec.shape)}"
+            )
         if not action.dtype.is_floating_point:
             raise TypeError(f"action dtype {action.dtype} is not accepted; accepted: a float dtype")
         if action.shape != self.action_spec.shape:

@@ -25,7 +25,8 @@ class SnakeGymEnv(gym.Env):
     it): the power and positions under the names the TorchRL env uses, each reward term as
     ``reward_<term>`` and ``physics_fault``. The time limit is Gymnasium's ``TimeLimit``, as
     for Gymnasium's own envs: the registered id's 1800 steps, or ``gymnasium.make(...,
-    max_episode_steps=N)``'s N; the env itself truncates only where it is given a
+    max_episode_steps=N)``'s N (``-1``, Gymnasium's own "no ``TimeLimit``": an episode then
+    ends only at the target or a fault); the env itself truncates only where it is given a
     ``max_episode_steps`` of its own (``SnakeGymEnv(max_episode_steps=N)``).
     Reset noise, if any, comes from Gymnasium's ``np_random``.
     """

@@ -160,6 +160,10 @@ def read_config_file(path: str, shape: str = "group: {field: value}"):
         raise ConfigError(f"config={path!r} is not readable as YAML or JSON ({reason})") from None
     if not OmegaConf.is_dict(tree):
         raise ConfigError(f"config={path!r} is not a mapping; accepted: {shape}")
+    if not len(tree) and yaml.safe_load(Path(path).read_text()) is None:  # not even {}
+        raise ConfigError(
+            f"config={path!r} is empty (no settings; a torn write?); accepted: {shape}, or {{}}"
+        )
     return OmegaConf.create(_literal(OmegaConf.to_container(tree, resolve=False)))
 
 

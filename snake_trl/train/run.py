@@ -47,9 +47,7 @@ class Run:
         except OSError as err:
             given = "run_dir" if cfg.logger.run_dir or self.in_place else "run_root"
             value = self.dir if given == "run_dir" else cfg.logger.run_root
-            raise ConfigError(
-                f"logger.{given}={str(value)!r} cannot be used: {_why(err)}"
-            ) from None
+            raise _unusable(f"logger.{given}", value, err) from None
         atexit.register(self.lock.release)
         try:
             self._open(cfg, frames, logger_state)
@@ -91,9 +89,7 @@ class Run:
         try:
             write_json_atomic(to_dict(self.cfg), self.dir / "config.json")
         except OSError as err:
-            raise ConfigError(
-                f"logger.run_dir={str(self.dir)!r} cannot be used: {_why(err)}"
-            ) from None
+            raise _unusable("logger.run_dir", self.dir, err) from None
 
     @staticmethod
     def _directory(recipe: str, cfg) -> tuple[Path, bool]:
@@ -269,8 +265,11 @@ def _step(line: str) -> int | None:
         return None
 
 
-def _why(err: OSError) -> str:
-    return err.strerror or str(err) if not err.filename else f"{err.strerror}: {err.filename}"
+def _unusable(setting: str, value, err: OSError) -> OSError:
+    """An `OSError` naming the setting whose path cannot be written: a path a command cannot
+    write is ``error: <reason>: <path>`` and exit 1, for a run directory as for an ``--out``."""
+    reason = f"{setting}={str(value)!r} cannot be used: {err.strerror or err}"
+    return OSError(err.errno, reason, err.filename)
 
 
 def load_recipe_config(schema: type, recipe: str, argv: list[str]):
