@@ -129,12 +129,12 @@ def test_a_run_that_collects_during_its_update_stops_on_ctrl_c_and_resumes_bit_i
     (the checkpoint's ``lagged_actor``)."""
     straight, split = tmp_path / "straight", tmp_path / "split"
     lag = ["collector.policy_lag=1", "collector.total_frames=768"]
-    run_script("ppo_snake.py", *ALIGNED, *lag, f"logger.run_dir={straight}")
+    _ppo(*ALIGNED, *lag, f"logger.run_dir={straight}")  # the signal is the subprocess's
     proc, out, err, _ = signal_at_first_checkpoint(split, signal.SIGINT, *lag)
     assert proc.returncode == 130, err[-2000:]
     stopped = load_checkpoint(split / "last.pt")
     assert "lagged_actor" in stopped and 0 < stopped["frames"] < 768
-    run_script("ppo_snake.py", f"resume={split / 'last.pt'}")
+    _ppo(f"resume={split / 'last.pt'}")
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(split / "last.pt")
     assert a["frames"] == b["frames"] == 768
     for key, value in a["actor"].items():
