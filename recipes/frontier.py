@@ -15,9 +15,8 @@ found; TPE goes on from them. The search runs in rounds of 25 trials until the s
 of `snake_trl.studies.frontier` holds (the front stopped moving) or ``--trials`` have finished;
 ``--trials`` at or below the finished count writes the outputs of what is there.
 
-The first search (study ``frontier_nXX``, 300 trials) ranged omega up to 2 rad/s, where its
-fastest gaits sat; the widened study (``frontier_nXX_wide``) starts from its trials, copied into
-the wider space and not replayed.
+The first search (study ``frontier_nXX``, 300 trials) ranged omega up to 2 rad/s; the widened
+study (``frontier_nXX_wide``) starts from its trials, copied into the wider space, not replayed.
 
 Every trial is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a
 killed search resumes where it stopped (its remaining trials are drawn afresh). Writes
@@ -149,9 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--trials", type=int, default=600, help="serpenoid: at most this many trials per count"
     )
-    parser.add_argument(
-        "--speeds", default="0.35,0.30,0.40,0.50,0.60", help="wave: target speeds (m/s)"
-    )
+    parser.add_argument("--speeds", help="wave: target speeds (m/s; 0.35,0.30,0.40,0.50,0.60)")
     parser.add_argument(
         "--shape", choices=("linear", "quadratic"), default="linear", help="wave: its terms"
     )
@@ -165,7 +162,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 1 or args.seed < 0:
         parser.error(f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed >= 0")
     if args.family == "wave":
+        args.speeds = "0.35,0.30,0.40,0.50,0.60" if args.speeds is None else args.speeds
         return search_waves(args, parser)
+    if args.speeds is not None:  # a serpenoid search has no target speed: it would be ignored
+        parser.error(f"--speeds={args.speeds!r} is for --family wave; accepted: no --speeds")
     out, data_path = args.out or OUT, args.data or DATA
     try:
         joints = parse_ints(args.joints or "10,17", 2, 64)

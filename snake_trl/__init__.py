@@ -24,6 +24,9 @@ if GYM_ID not in gymnasium.registry:
         GYM_ID,
         entry_point="snake_trl.sim.gym_env:SnakeGymEnv",
         max_episode_steps=SnakeConfig().max_episode_steps,
+        # the env passes gymnasium's full checker (tests/test_gym_and_transforms.py); the
+        # passive one breaks the env for good after a first reset it refused (a bad seed)
+        disable_env_checker=True,
     )
 
 _LAZY = {

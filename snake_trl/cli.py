@@ -346,10 +346,20 @@ def ints_arg(low: int, high: int):
 
 
 def path_arg(text: str):
-    """An argparse type: a `Path`, refusing the empty text (which `Path` reads as ``.``)."""
+    """An argparse type: a `Path`, refusing the empty text (which `Path` reads as ``.``) and a
+    path under a file (no folder can be made there)."""
     import argparse
     from pathlib import Path
 
     if not text:
         raise argparse.ArgumentTypeError("'' is not accepted; accepted: a path")
-    return Path(text)
+    from snake_trl.infra.files import file_in_the_way
+
+    path = Path(text)
+    under = file_in_the_way(path)
+    if under is not None:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} lies under the file {str(under)!r}; accepted: a path whose folders are "
+            "folders (Not a directory)"
+        )
+    return path

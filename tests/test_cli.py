@@ -238,6 +238,8 @@ def test_every_command_computes_on_one_thread_unless_told(monkeypatch):
         (["--speeds", "0.35,0.35"], "--speeds='0.35,0.35' repeats a speed; accepted: each"),
         (["--data", "."], "argument --data: '.' is a directory; accepted: a file"),
         (["--family", "serpenoid", "--data", "."], "argument --data: '.' is a directory"),
+        (["--speeds", ""], "--speeds=''; accepted: comma-separated speeds"),
+        (["--family", "serpenoid", "--speeds", "nan"], "is for --family wave; accepted: no"),
     ],
 )
 def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):

@@ -227,8 +227,13 @@ def test_a_bad_action_to_the_gym_env_or_no_policy_to_evaluate_is_one_line():
     from snake_trl import GYM_ID, SnakeEnv
 
     env = gym.make(GYM_ID, num_joints=5)
+    with pytest.raises(gym.error.Error, match="Seed must be greater or equal to zero"):
+        env.reset(seed=-1)  # gymnasium's own check; the env stays usable after it
     env.reset(seed=0)
-    bad = (("a", "is not numbers"), ([0.1, 0.2], "does not fit"), ([np.nan], "not finite"))
+    env.step(np.array([1.0], dtype=np.float32))
+    bad = [("a", "not real numbers"), ([0.1, 0.2], "does not fit"), ([np.nan], "not finite")]
+    bad += [(np.array([1 + 1j]), "not real"), (np.array([True]), "not real")]  # SnakeEnv's too
+    bad += [(np.zeros((1, 1)), "shape \\(1, 1\\) does not fit")]
     try:
         for action, said in bad:
             with pytest.raises(ValueError, match=f"{said}.*accepted"):
@@ -239,5 +244,7 @@ def test_a_bad_action_to_the_gym_env_or_no_policy_to_evaluate_is_one_line():
     try:
         with pytest.raises(TypeError, match="policy=None is not a policy; accepted"):
             evaluate(snake, None)
+        with pytest.raises(TypeError, match="env=None is not an env; accepted: a SnakeEnv"):
+            evaluate(None, serpenoid_policy(snake))
     finally:
         snake.close()

@@ -230,7 +230,7 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
         special = {"zeros": torch.zeros(3), "short": torch.zeros(10, dtype=torch.uint8)}
         ckpt[field] = special.get(value, value) if isinstance(value, str) else value
     torch.save(ckpt, tmp_path / "x.pt")
-    with pytest.raises(ConfigError, match=rf"out of range or unknown: {named}"):
+    with pytest.raises(ConfigError, match=rf"out of range or unknown: {named}.*accepted: "):
         load_checkpoint(tmp_path / "x.pt")
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, run_in_process, run_script
+from conftest import ROOT, run_in_process
 
 from snake_trl import SnakeConfig, SnakeEnv
 from snake_trl.infra.rundir import read_scalar
@@ -457,8 +457,10 @@ def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
 
 @pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
 def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
-    """A path the run cannot write is an `OSError` naming the setting (the command's ``error:
-    <reason>: <path>``, exit 1, as for any ``--out``)."""
+    """A run directory a file stands in the way of is refused as the config is read (exit 2,
+    as a command's ``--out`` under a file is); one that fails when it is made is an `OSError`
+    naming the setting (``error: <reason>: <path>``, exit 1, as any write that fails)."""
+    from snake_trl.errors import ConfigError
     from snake_trl.train.run import Run
 
     (tmp_path / "file").write_text("x")
@@ -467,12 +469,15 @@ def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
         "under a file": tmp_path / "file" / "run",
         "a long name": tmp_path / ("r" * 300),
     }[where]
-    with pytest.raises(OSError, match=r"logger.run_dir=.* cannot be used: ") as err:
-        Run("ppo_snake", ppo_config(f"logger.run_dir={run_dir}"))
-    assert "\n" not in str(err.value) and err.value.filename
-    if where == "a file":  # a run_root that is a file: the setting given is the one named
-        with pytest.raises(OSError, match=r"logger.run_root='.*file' cannot be used: "):
-            Run("ppo_snake", ppo_config(f"logger.run_root={run_dir}"))
+    if where == "a long name":
+        with pytest.raises(OSError, match=r"logger.run_dir=.* cannot be used: ") as err:
+            Run("ppo_snake", ppo_config(f"logger.run_dir={run_dir}"))
+        assert "\n" not in str(err.value) and err.value.filename
+        return
+    with pytest.raises(ConfigError, match=r"logger.run_dir=.* cannot be a folder: .*file' is a"):
+        ppo_config(f"logger.run_dir={run_dir}")
+    with pytest.raises(ConfigError, match=r"logger.run_root=.* cannot be a folder: "):
+        ppo_config(f"logger.run_root={run_dir}")  # the setting given is the one named
 
 
 @pytest.mark.parametrize(
@@ -641,11 +646,11 @@ def test_a_full_disk_or_a_path_that_is_a_file_is_one_line_error(tmp_path, capsys
         run_recipe(evaluate.main, [str(ckpt), "--out", str(afile), "--video", "none"])
     assert exit_.value.code == 2
     assert capsys.readouterr().err.strip().endswith("is a file; accepted: a directory")
-    with pytest.raises(SystemExit) as exit_:  # under a file: found when it is made
+    with pytest.raises(SystemExit) as exit_:  # under a file: refused by its type too
         run_recipe(evaluate.main, [str(ckpt), "--out", str(afile / "sub"), "--video", "none"])
-    assert exit_.value.code == 1
+    assert exit_.value.code == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
-    assert last == f"error: Not a directory: {afile / 'sub'}"
+    assert f"lies under the file {str(afile)!r}; accepted: a path whose folders are" in last
 
 
 def test_every_env_argument_check_is_a_config_error_so_recipes_print_one_line():

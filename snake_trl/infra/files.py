@@ -28,6 +28,12 @@ def write_atomic(path, write) -> None:
             tmp.unlink()
 
 
+def file_in_the_way(path) -> Path | None:
+    """The file, if any, that stands where `path` needs a folder: one of its parents that
+    exists and is not a directory (no folder can be made below it)."""
+    return next((p for p in Path(path).parents if p.exists() and not p.is_dir()), None)
+
+
 def file_name(name: str) -> str:
     """`name` (a checkpoint's label, say) as one file name that stays in its folder: every
     character but letters, digits, ``.``, ``_`` and ``-`` becomes ``_``, and leading dots

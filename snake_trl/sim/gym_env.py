@@ -62,19 +62,23 @@ class SnakeGymEnv(gym.Env):
         return out["observation"].astype(np.float32), self._info(out)
 
     def step(self, action):
-        try:
-            action = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
+        """Gymnasium's step. `action` is real numbers (ints, or floats of any width) of the action
+        space's shape, or one number where the space holds one; out-of-range values are
+        clipped to it. Text, booleans and complex numbers are refused, as `SnakeEnv` refuses
+        them."""
+        shape = self.action_space.shape
+        raw = np.asarray(action) if not isinstance(action, str) else None
+        if raw is None or raw.dtype.kind not in "iuf":
             raise ValueError(
-                f"action {action!r} is not numbers; accepted: an array of shape "
-                f"{self.action_space.shape} in {self.action_space}"
-            ) from None
-        if action.size != int(np.prod(self.action_space.shape)):
-            raise ValueError(
-                f"action of shape {action.shape} does not fit the action space; accepted: "
-                f"shape {self.action_space.shape}"
+                f"action {action!r} is not real numbers; accepted: an array of shape {shape} "
+                f"in {self.action_space}"
             )
-        action = action.reshape(self.action_space.shape)
+        if raw.shape != shape and not (raw.shape == () and shape == (1,)):
+            raise ValueError(
+                f"action of shape {raw.shape} does not fit the action space; accepted: "
+                f"shape {shape}"
+            )
+        action = raw.astype(np.float64).reshape(shape)
         if not np.isfinite(action).all():
             raise ValueError(
                 f"action {action.tolist()} is not finite; accepted: finite values "

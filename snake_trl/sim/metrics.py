@@ -112,6 +112,10 @@ def rollouts(env, policy, episodes: int = 1, callback=None):
     """Yield `episodes` deterministic episodes of `policy` on `env`, each a TensorDict."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} is out of range; accepted: an integer >= 1")
+    if not hasattr(env, "rollout") or not hasattr(env, "batch_size"):
+        raise TypeError(
+            f"env={env!r} is not an env; accepted: a SnakeEnv or a TransformedEnv over one"
+        )
     if not callable(policy):  # env.rollout would play random actions for None
         raise TypeError(
             f"policy={policy!r} is not a policy; accepted: a TensorDict policy, such as "

@@ -17,7 +17,7 @@ from torchrl.modules import ProbabilisticActor
 
 from snake_trl.errors import ConfigError
 from snake_trl.infra.files import write_bytes_atomic
-from snake_trl.sim.config import SnakeConfig, unknown_fields
+from snake_trl.sim.config import FIELD_NAMES, SnakeConfig, unknown_fields
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.train.config import MAX_FRAMES
 from snake_trl.train.models import (
@@ -97,13 +97,19 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
             f"checkpoint {str(path)!r} has format={version!r} ({type(version).__name__}); "
             f"this snake_trl reads format {FORMAT} (an int)"
         )
-    bad = [key for key, fits in _FIELDS.items() if key in ckpt and not fits(ckpt[key])]
+    bad = [
+        f"{key}={_shown(ckpt[key])} (accepted: {accepted})"
+        for key, (fits, accepted) in _FIELDS.items()
+        if key in ckpt and not fits(ckpt[key])
+    ]
     if isinstance(ckpt["env_kwargs"], dict):
-        bad += [f"env_kwargs.{k}" for k in unknown_fields(ckpt["env_kwargs"])]
+        bad += [
+            f"env_kwargs.{k} (accepted: {FIELD_NAMES})" for k in unknown_fields(ckpt["env_kwargs"])
+        ]
     if bad:
         raise ConfigError(
             f"checkpoint {str(path)!r} is not a snake_trl recipe checkpoint "
-            f"(fields of the wrong type, out of range or unknown: {', '.join(bad)})"
+            f"(fields of the wrong type, out of range or unknown: {'; '.join(bad)})"
         )
     nonfinite = [
         f"{net}.{key}"
@@ -128,32 +134,48 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     return ckpt
 
 
+def _shown(value) -> str:
+    """A checkpoint field's value as an error names it: its repr, cut to 40 characters."""
+    text = repr(value) if not isinstance(value, torch.Tensor) else f"a {value.dtype} tensor"
+    return text if len(text) <= 40 else f"{text[:37]}..."
+
+
 def _count(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_FRAMES
 
 
 _FIELDS = {
-    "env_kwargs": lambda v: isinstance(v, dict),
-    "actor": lambda v: isinstance(v, dict),
-    "critic": lambda v: isinstance(v, dict),
-    "config": lambda v: isinstance(v, dict),
-    "state": lambda v: isinstance(v, dict),
-    "recipe": lambda v: isinstance(v, str),
-    "label": lambda v: isinstance(v, str) and 0 < len(v) <= 100,
-    "frames": _count,
-    "best_score": lambda v: (
-        isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
+    "env_kwargs": (lambda v: isinstance(v, dict), "a mapping of SnakeConfig fields"),
+    "actor": (lambda v: isinstance(v, dict), "a mapping of tensors"),
+    "critic": (lambda v: isinstance(v, dict), "a mapping of tensors"),
+    "config": (lambda v: isinstance(v, dict), "a mapping of config groups"),
+    "state": (lambda v: isinstance(v, dict), "a mapping of training states"),
+    "recipe": (lambda v: isinstance(v, str), "text"),
+    "label": (lambda v: isinstance(v, str) and 0 < len(v) <= 100, "text of 1 to 100 characters"),
+    "frames": (_count, f"an integer in [0, {MAX_FRAMES}]"),
+    "best_score": (
+        lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v),
+        "a number, not NaN",
     ),
-    "logger": lambda v: isinstance(v, dict) and isinstance(v.get("local", {}), dict),
-    "rng": lambda v: (
-        isinstance(v, torch.Tensor)
-        and v.dtype == torch.uint8
-        and v.shape == torch.get_rng_state().shape
+    "logger": (
+        lambda v: isinstance(v, dict) and isinstance(v.get("local", {}), dict),
+        "a mapping whose 'local' is a mapping",
     ),
-    "feedback": lambda v: (
-        isinstance(v, dict)
-        and set(v) <= {"terms", "quadrature"}
-        and all(isinstance(x, (int, bool)) for x in v.values())
+    "rng": (
+        lambda v: (
+            isinstance(v, torch.Tensor)
+            and v.dtype == torch.uint8
+            and v.shape == torch.get_rng_state().shape
+        ),
+        f"torch's RNG state, {tuple(torch.get_rng_state().shape)} bytes",
+    ),
+    "feedback": (
+        lambda v: (
+            isinstance(v, dict)
+            and set(v) <= {"terms", "quadrature"}
+            and all(isinstance(x, (int, bool)) for x in v.values())
+        ),
+        "a mapping of 'terms' and 'quadrature' to integers",
     ),
 }
 """What each checkpoint field must be, where it is present (`load_checkpoint` checks them:

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import importlib.util
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from snake_trl.errors import ConfigError, UnknownField
+from snake_trl.infra.files import file_in_the_way
 from snake_trl.sim.checks import check, positive
 from snake_trl.sim.config import SnakeConfig
 
@@ -175,6 +177,17 @@ class LoggerConfig:
     """The W&B project a wandb run is logged to (the run is named after its directory)."""
 
     def __post_init__(self):
+        for name in ("run_root", "run_dir"):  # refused as it is read, as a command's --out is
+            path = getattr(self, name)
+            try:  # a name the system refuses (too long) is said when the run makes it
+                under = path and (Path(path) if Path(path).is_file() else file_in_the_way(path))
+            except OSError:
+                under = None
+            if under:
+                raise ConfigError(
+                    f"logger.{name}={path!r} cannot be a folder: {str(under)!r} is a file; "
+                    "accepted: a path whose folders are folders"
+                )
         if self.backend not in LOGGER_PACKAGES:
             raise ConfigError(
                 f"logger.backend={self.backend!r} is not known; "
