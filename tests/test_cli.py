@@ -330,6 +330,8 @@ def test_the_installed_command_exits_quietly_on_a_signal_while_its_recipe_loads(
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     monkeypatch.setattr(sys, "argv", ["snake-trl", "--version"])
     try:
+        for sig in before:  # as a shell starts it: an earlier test may have left SIGINT ignored
+            signal.signal(sig, signal.SIG_DFL)
         assert cli.main() == 0  # argv None: the installed command, before it imports a recipe
         assert signal.getsignal(signal.SIGTERM) is cli._exit_at_start
         assert signal.getsignal(signal.SIGINT) is cli._exit_at_start
@@ -338,6 +340,7 @@ def test_the_installed_command_exits_quietly_on_a_signal_while_its_recipe_loads(
             signal.signal(sig, handler)
     cli.main(["--version"])  # called with its arguments (a test, a library): nothing changes
     assert signal.getsignal(signal.SIGTERM) is before[signal.SIGTERM]
+    assert signal.getsignal(signal.SIGINT) is before[signal.SIGINT]
 
 
 SECOND_SIGNAL = """
