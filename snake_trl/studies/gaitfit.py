@@ -106,6 +106,10 @@ def _episode_shape(env, policy) -> dict:
     return shape_fit(step["sim_time_s"].double().numpy().ravel(), step["joint_angle"].numpy())
 
 
+_SHAPE_KEY = {"starts": list(SHAPE_STARTS), "window_periods": WINDOW_PERIODS}
+"""What every shape cache is keyed by besides its gait or checkpoint."""
+
+
 def _over_starts(fits: list[dict]) -> dict:
     """The mean of each start's `shape_fit`, with the starts' own fits kept."""
     out = {key: float(np.mean([f[key] for f in fits])) for key in ("r2", "lag_rms", "phi")}
@@ -122,12 +126,7 @@ def gait_shape(config, gait: dict, cache: Path) -> dict:
     from snake_trl.sim.serpenoid import serpenoid_policy
 
     played = dataclasses.replace(config, reset_noise=RESET_NOISE, **gait)
-    key = {
-        "gait": gait,
-        "config": json.loads(json.dumps(played.to_dict())),
-        "starts": list(SHAPE_STARTS),
-        "window_periods": WINDOW_PERIODS,
-    }
+    key = {"gait": gait, "config": json.loads(json.dumps(played.to_dict())), **_SHAPE_KEY}
     name = "_".join(f"{gait[k]:.4f}" for k in sorted(gait))
 
     def compute():
@@ -143,12 +142,7 @@ def run_shape(run: Path, cache: Path) -> dict:
     over them; cached in ``cache/<sweep>__<run>__shape.json`` while the checkpoint's SHA-256
     matches."""
     run = Path(run)
-    key = {
-        "sha256": sha256(run / "last.pt"),
-        "reset_noise": RESET_NOISE,
-        "starts": list(SHAPE_STARTS),
-        "window_periods": WINDOW_PERIODS,
-    }
+    key = {"sha256": sha256(run / "last.pt"), "reset_noise": RESET_NOISE, **_SHAPE_KEY}
 
     def compute():
         from snake_trl.train.checkpoints import load_env, load_policy
