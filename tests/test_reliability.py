@@ -805,7 +805,8 @@ def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path, h
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 1, err[-2000:]
-    # at its next checkpoint it finds its files gone; deleted during a save, that save fails
-    said = ("lost its run.lock and config.json while the run trained", "No such file or directory")
+    # at its next checkpoint it finds its files gone (the lock, the config or both, as the move or
+    # deletion lands between its two checks); deleted during a save, that save fails
+    said = ("while the run trained (moved or deleted by hand?)", "No such file or directory")
     assert any(s in err for s in said) and len(err.strip().splitlines()) <= 2, err[-2000:]
     assert not run_dir.exists()
