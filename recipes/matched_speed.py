@@ -7,7 +7,7 @@ Every finished run in the sweep directories is a seed of its configuration. Each
 deterministic policy, the equation gait a residual configuration corrects (zero correction:
 where its learning started), the hand-tuned gait (``recipes/baselines.py``'s pick, chosen on
 starts 0-19), the serpenoid frontier's gaits near the learned speeds
-(``envs/serpenoid_frontier.json``) and the wave frontier's (``envs/wave_frontier.json``) are
+(``envs/serpenoid_frontier.json``) and the wave frontier's (``--wave-frontier``) are
 played from the selection starts 0-19 and the held-out starts 1000-1019
 (`snake_trl.studies.matched.run_study`). The best configuration and its best seed are chosen on
 the selection starts (lowest CoT ratio to the wave frontier, among the configurations of at
@@ -67,7 +67,12 @@ def main(argv):
     parser.add_argument(
         "--baselines", type=Path, default=BASELINES, help="recipes/baselines.py's output"
     )
+    parser.add_argument(
+        "--wave-frontier", type=Path, help="the wave frontier's file (envs/wave_frontier.json)"
+    )
     args = parse_args(parser, argv)
+    if args.wave_frontier is not None and not args.wave_frontier.is_file():
+        parser.error(f"--wave-frontier {str(args.wave_frontier)!r} is not a file")
     if not (args.baselines / "gaits").is_dir():
         parser.error(
             f"--baselines {str(args.baselines)!r} holds no gaits/ folder; accepted: the output of "
@@ -85,7 +90,9 @@ def main(argv):
     if not configurations(args.sweeps):
         parser.error(f"no finished runs in {', '.join(map(str, args.sweeps))}")
     cache = args.out / "scores"
-    summary, configs, learned, refs = run_study(args.sweeps, args.out, args.jobs, args.baselines)
+    summary, configs, learned, refs = run_study(
+        args.sweeps, args.out, args.jobs, args.baselines, args.wave_frontier
+    )
     summary = {"command": "python recipes/matched_speed.py " + " ".join(argv), **summary}
     for name in configs:
         print(name, json.dumps(summary["configurations"][name]["held_out"]["cot_ratio_wave"]))

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from snake_trl.sim.config import preset_folder
 from snake_trl.studies.compare import compare, front_ratio
 from snake_trl.studies.scores import cached_episodes
 
@@ -199,7 +200,7 @@ def test_the_serpenoid_references_come_from_the_front_re_scored_on_the_selection
     monkeypatch.setattr(records, "load_near_frontier", lambda n: near)
     monkeypatch.setattr(matched, "baseline_episodes", lambda *a: played)
     monkeypatch.setattr(records, "load_frontier", lambda n: searched)
-    monkeypatch.setattr(matched, "load_wave_frontier", lambda n: [])
+    monkeypatch.setattr(matched, "load_wave_frontier", lambda n, path=None: [])
     monkeypatch.setattr(
         matched,
         "gait_starts",
@@ -355,3 +356,13 @@ def test_the_study_plays_every_seed_and_residual_base_once_and_chooses_on_select
     stamps = [p.stat().st_mtime_ns for p in cached]
     matched_speed.main(args)
     assert [p.stat().st_mtime_ns for p in cached] == stamps, "unchanged runs are not re-played"
+    # another wave frontier file (an interim one): its points are the references, and said so
+    data = json.loads(preset_folder().joinpath("wave_frontier.json").read_text())
+    data["17"] = {"0.35": data["17"]["0.35"]}
+    (tmp_path / "front.json").write_text(json.dumps(data))
+    matched_speed.main([*args, "--wave-frontier", str(tmp_path / "front.json")])
+    rows = json.loads((out / "summary.json").read_text())["configurations"]
+    assert [k for k in rows if k.startswith("wave gait at ")] == [
+        "wave gait at 0.35 m/s, no learning"
+    ]
+    assert f"The wave frontier is {tmp_path / 'front.json'}'s." in (out / "table.md").read_text()

@@ -158,6 +158,41 @@ def test_the_frontier_gathers_every_result_and_skips_one_that_does_not_parse(tmp
         wave_mod.load_wave_frontier(10, data)
 
 
+def test_an_interim_frontier_takes_a_running_search_s_best_feasible_gait_where_it_is_lower(
+    tmp_path,
+):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("interim", "experiments/interim_frontier.py")
+    interim = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(interim)
+    gait = wave_mod.wave_gait([0.15, 0.5, 0.2, -0.1], 0.5)
+    rows = [  # (run, CoT, feasible): the least is infeasible, so the feasible 0.055 wins
+        (-1, 0.070, True),
+        (0, 0.050, False),
+        (0, 0.055, True),
+        (1, 0.060, True),
+    ]
+    journal = tmp_path / "search_n17_v0.35.jsonl"
+    with journal.open("w") as f:
+        for k, (run, cot, feasible) in enumerate(rows):
+            record = {"run": run, "generation": k, "index": 0, "u": [0.5] * 4, "feasible": feasible}
+            record.update(gait={**gait, "amplitude": cot}, value=cot)
+            record["score"] = {"cost_of_transport": cot, "speed_mps": 0.35, "reach_rate": 1.0}
+            f.write(json.dumps(record) + "\n")
+        f.write('{"run": 1, "gener')  # a torn last line is left out
+    point = wave_mod.journal_point(journal, 0.35)
+    assert point["gait"]["amplitude"] == 0.055 and point["evaluations"] == 4
+    assert point["converged"] is False and "generation 2, candidate 0" in point["stopped"]
+    assert wave_mod.search_error([point]) is None, "no finished restarts: not measured"
+    committed = {"search": {"cost_of_transport": 0.0652}, "gait": gait}
+    data = {"17": {"0.35": committed, "0.40": committed}}
+    assert interim.interim(data, tmp_path) == ["17 joints, 0.35 m/s: search CoT 0.0652 -> 0.0550"]
+    assert data["17"]["0.35"]["gait"]["amplitude"] == 0.055 and data["17"]["0.40"] is committed
+    data["17"]["0.35"] = {"search": {"cost_of_transport": 0.05}, "gait": gait}
+    assert interim.interim(data, tmp_path) == [], "a journal no better than the point is not used"
+
+
 def test_the_equation_policy_plays_the_same_wave_in_every_mode():
     from snake_trl import SnakeEnv, serpenoid_policy
 

@@ -106,13 +106,16 @@ def play_gaits(config, tasks: list[tuple[dict, Sequence[int]]], cache, jobs: int
     return [gait_starts(config, gait, starts, cache) for gait, starts in tasks]
 
 
+DEFAULT_WAVE = "envs/wave_frontier.json"
+"""The committed wave frontier (the package's preset folder), a study's reference by default."""
 BASELINES = Path("artifacts/baselines")
 """``recipes/baselines.py``'s output, relative to the checkout."""
 
 
-def references(config, speeds, cache, jobs: int = 1, baselines: Path = BASELINES):
-    """The hand-tuned gait and the frontiers' gaits that span `speeds`, over both start sets,
-    those not yet cached played `jobs` at a time. On the selection starts,
+def references(config, speeds, cache, jobs=1, baselines: Path = BASELINES, wave_data=None):
+    """The hand-tuned gait and the frontiers' gaits that span `speeds` (the wave frontier's from
+    the file `wave_data`, `DEFAULT_WAVE` by default), over both start sets, those not yet cached
+    played `jobs` at a time. On the selection starts,
     ``recipes/baselines.py``'s episodes serve where it played a gait; where it re-scored the
     serpenoid frontier and the trials near it, the front is found again on those starts
     (`rescored_front`), so that no 5-start luck chooses a reference."""
@@ -123,7 +126,7 @@ def references(config, speeds, cache, jobs: int = 1, baselines: Path = BASELINES
         for g in [hand, *played.get(("frontier", config.num_joints), [])]
     }
     serpenoid = bracket(reference_front(played, config.num_joints)[0], speeds)
-    wave = [p["gait"] for p in load_wave_frontier(config.num_joints)]
+    wave = [p["gait"] for p in load_wave_frontier(config.num_joints, wave_data)]
     gaits = {"hand": [{k: hand[k] for k in GAIT_PARAMETERS}], "serpenoid": serpenoid, "wave": wave}
 
     sets = {"selection": SELECTION_STARTS, "held_out": HELD_OUT_STARTS}
@@ -198,11 +201,16 @@ def meets(s: dict) -> bool:
     )
 
 
-def _search_error_note(error: float | None) -> str:
+def _search_error_note(error: float | None, source: str) -> str:
     if error is None:
+        why = (
+            "its points were searched before restarts were kept"
+            if source == DEFAULT_WAVE
+            else "a point of it has no spread of finished restarts yet"
+        )
         return (
-            "The wave frontier's optimisation error is not measured (its points were searched "
-            "before restarts were kept), so its ratios carry none."
+            f"The wave frontier's optimisation error is not measured ({why}), so its ratios "
+            "carry none."
         )
     return (
         f"The ratios to the wave frontier carry its optimisation error, the spread of its "
@@ -211,12 +219,15 @@ def _search_error_note(error: float | None) -> str:
 
 
 def table(summary: dict) -> str:
+    source = summary.get("wave_frontier", DEFAULT_WAVE)
+    note = _search_error_note(summary.get("wave_search_error"), source)
+    note += "" if source == DEFAULT_WAVE else f" The wave frontier is {source}'s."
     lines = [
         "Held-out starts 1000-1019 (no choice saw them); mean [95% interval: a paired bootstrap "
         "over seeds and starts, widened to the Student-t interval over the seeds where that is "
         f"wider]. Bounds: time <= {HEADLINE_TIME:.3f}x and absolute power <= "
         f"{HEADLINE_POWER:.3f}x the hand-tuned gait's, met when the interval's upper end is "
-        f"within. {_search_error_note(summary.get('wave_search_error'))}",
+        f"within. {note}",
         "",
         "| configuration | seeds | speed (m/s) | CoT | CoT / serpenoid frontier "
         "| CoT / wave frontier | time / hand-tuned | abs power / hand-tuned | meets bounds |",
@@ -284,13 +295,16 @@ def _gait_key(gait: dict) -> tuple:
     return tuple(tuple(gait.get(k) or ()) if k in SHAPE_PARAMETERS else gait[k] for k in GAIT_KEYS)
 
 
-def run_study(sweeps, out: Path, jobs: int = 1, baselines: Path = BASELINES) -> tuple:
+def run_study(
+    sweeps, out: Path, jobs: int = 1, baselines: Path = BASELINES, wave_data=None
+) -> tuple:
     """Every finished run of `sweeps` (`configurations`), the references (`references`), the
     zero-correction gait of each residual configuration and the wave frontier's gaits alone,
     each over both start sets and set against the hand-tuned gait and both frontiers
-    (`compare`); episodes cached in ``out/scores``. The configuration and seed are chosen on
-    the selection starts: the lowest CoT ratio to the wave frontier among configurations of at
-    least `MIN_SEEDS` seeds. Returns (summary, configurations, learned episodes, references)."""
+    (`compare`; the wave frontier from the file `wave_data`, `DEFAULT_WAVE` by default);
+    episodes cached in ``out/scores``. The configuration and seed are chosen on the selection
+    starts: the lowest CoT ratio to the wave frontier among configurations of at least
+    `MIN_SEEDS` seeds. Returns (summary, configurations, learned episodes, references)."""
     from snake_trl.sim.config import SnakeConfig, load_preset
 
     cache = Path(out) / "scores"
@@ -304,9 +318,9 @@ def run_study(sweeps, out: Path, jobs: int = 1, baselines: Path = BASELINES) -> 
         for name, runs in configs.items()
     }
     speeds = [e["speed_mps"] for c in learned.values() for s in c["selection"] for e in s]
-    refs = references(config, speeds, cache, jobs, baselines)
+    refs = references(config, speeds, cache, jobs, baselines, wave_data)
 
-    wave = load_wave_frontier(config.num_joints)
+    wave = load_wave_frontier(config.num_joints, wave_data)
     error = {"wave": search_error(wave)}  # the serpenoid frontier's: its rounds stopped moving
 
     def against(which: str, episodes: list[list[dict]]) -> dict:
@@ -335,4 +349,5 @@ def run_study(sweeps, out: Path, jobs: int = 1, baselines: Path = BASELINES) -> 
     best_run = configs[chosen][min(range(len(per_seed)), key=per_seed.__getitem__)]
     summary = {"configurations": rows, "chosen": {"configuration": chosen, "run": str(best_run)}}
     summary["wave_search_error"] = error["wave"]
+    summary["wave_frontier"] = str(wave_data or DEFAULT_WAVE)
     return summary, configs, learned, refs

@@ -239,6 +239,27 @@ def search_speed(
     }
 
 
+def journal_point(journal: Path, target_speed: float) -> dict | None:
+    """The best feasible gait a search's journal holds so far, as a frontier point (the fields
+    of `search_speed`'s result a study reads), marked not converged: a reference for studies
+    while the search runs. None if no evaluation was feasible."""
+    records = list(read_journal(Path(journal), key=_journal_key).values())
+    feasible = [r for r in records if r["feasible"]]
+    if not feasible:
+        return None
+    best = min(feasible, key=lambda r: r["value"])
+    return {
+        "target_speed": target_speed,
+        "gait": best["gait"],
+        "search": best["score"],
+        "evaluations": len(records),
+        "spread": None,
+        "converged": False,
+        "stopped": f"not ended: the best of {len(records)} evaluations journaled (run "
+        f"{best.get('run', 0)}, generation {best['generation']}, candidate {best['index']})",
+    }
+
+
 def task_name(num_joints: int, speed: float, family: str = "linear") -> str:
     """The name of one frontier point's journal and result files."""
     return f"n{num_joints:02d}_v{speed:.2f}" + ("" if family == "linear" else f"_{family}")
