@@ -158,9 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--init", type=Path, help="es_snake runs: each seed starts from its own")
     args = parse_args(parser, argv)
     seeds = args.seeds
-    for name, low in (("jobs", 1), ("generations", 1), ("popsize", 2)):
-        if getattr(args, name) < low:
-            parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")
+    for name, low, high in (("jobs", 1, 64), ("generations", 1, 10_000), ("popsize", 2, 1024)):
+        if not low <= getattr(args, name) <= high:
+            parser.error(f"--{name}={getattr(args, name)}; accepted: an integer in [{low}, {high}]")
     try:
         preset = SnakeConfig.from_preset(args.preset)
     except Exception as err:

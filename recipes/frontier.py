@@ -13,13 +13,9 @@ distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
 grid (``artifacts/serpenoid/optimized/``), the hand-tuned gait and the efficient gaits that search
 found; TPE goes on from them. The search runs in rounds of 25 trials until the stopping rule
 of `snake_trl.studies.frontier` holds (the front stopped moving) or ``--trials`` have finished;
-``--trials`` at or below the finished count writes the outputs of what is there.
-
-The first search (study ``frontier_nXX``, 300 trials) ranged omega up to 2 rad/s; the widened
-study (``frontier_nXX_wide``) starts from its trials, copied into the wider space, not replayed.
-
-Every trial is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a
-killed search resumes where it stopped (its remaining trials are drawn afresh). Writes
+``--trials`` at or below the finished count writes the outputs of what is there. Every trial
+is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a killed search
+resumes where it stopped (its remaining trials are drawn afresh). Writes
 ``artifacts/serpenoid/frontier/trials_nXX.csv`` (every trial), ``frontier.png``, ``README.md``
 (each count's search and front) and, per joint count, the front, the trials near it
 (`snake_trl.studies.frontier.near_front`) and the search's rounds into
@@ -93,7 +89,7 @@ def search_waves(args, parser) -> int:
     from snake_trl.studies.wave import gather_frontier, search_point, task_name
 
     try:
-        joints = parse_ints(args.joints or "17", 5, 64)
+        joints = parse_ints("17" if args.joints is None else args.joints, 5, 64)
     except ValueError as err:
         parser.error(f"--joints: {err}")
     accepted = "accepted: comma-separated speeds in (0, 2] m/s"
@@ -149,9 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         "--trials", type=int, default=600, help="serpenoid: at most this many trials per count"
     )
     parser.add_argument("--speeds", help="wave: target speeds (m/s; 0.35,0.30,0.40,0.50,0.60)")
-    parser.add_argument(
-        "--shape", choices=("linear", "quadratic"), default="linear", help="wave: its terms"
-    )
+    parser.add_argument("--shape", choices=("linear", "quadratic"), help="wave: its terms (linear)")
     parser.add_argument("--seed", type=int, default=0, help="TPE's or CMA-ES's seed")
     parser.add_argument("--jobs", type=int, default=2, help="searches at once")
     parser.add_argument("--out", type=dir_arg, help="journals, trials, figure (default by family)")
@@ -159,16 +153,22 @@ def main(argv: list[str] | None = None) -> int:
         "--data", type=file_arg, help="the frontier file to write (default by family)"
     )
     args = parse_args(parser, argv)
-    if args.jobs < 1 or args.seed < 0:
-        parser.error(f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed >= 0")
+    if args.jobs < 1 or not 0 <= args.seed < 2**31:  # CMA-ES's seeds: --seed + 1 + 1000 * run
+        parser.error(
+            f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed in [0, 2**31)"
+        )
     if args.family == "wave":
         args.speeds = "0.35,0.30,0.40,0.50,0.60" if args.speeds is None else args.speeds
+        args.shape = args.shape or "linear"
         return search_waves(args, parser)
-    if args.speeds is not None:  # a serpenoid search has no target speed: it would be ignored
-        parser.error(f"--speeds={args.speeds!r} is for --family wave; accepted: no --speeds")
+    for flag in ("speeds", "shape"):  # a serpenoid search has neither: it would be ignored
+        if getattr(args, flag) is not None:
+            parser.error(
+                f"--{flag}={getattr(args, flag)!r} is for --family wave; accepted: no --{flag}"
+            )
     out, data_path = args.out or OUT, args.data or DATA
     try:
-        joints = parse_ints(args.joints or "10,17", 2, 64)
+        joints = parse_ints("10,17" if args.joints is None else args.joints, 2, 64)
     except ValueError as err:
         parser.error(f"--joints: {err}")
     if args.trials < 1:

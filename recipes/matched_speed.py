@@ -71,8 +71,15 @@ def main(argv):
         "--wave-frontier", type=Path, help="the wave frontier's file (envs/wave_frontier.json)"
     )
     args = parse_args(parser, argv)
-    if args.wave_frontier is not None and not args.wave_frontier.is_file():
-        parser.error(f"--wave-frontier {str(args.wave_frontier)!r} is not a file")
+    if args.wave_frontier is not None:
+        if not args.wave_frontier.is_file():
+            parser.error(f"--wave-frontier {str(args.wave_frontier)!r} is not a file")
+        from snake_trl.studies.wave import load_wave_frontier
+
+        try:
+            load_wave_frontier(17, args.wave_frontier)
+        except ValueError as err:
+            parser.error(f"--wave-frontier: {err}")
     if not (args.baselines / "gaits").is_dir():
         parser.error(
             f"--baselines {str(args.baselines)!r} holds no gaits/ folder; accepted: the output of "

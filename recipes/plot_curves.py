@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None):
     args = parse_args(parser, argv)
     if not 1 <= args.bins <= 10_000:
         parser.error(f"--bins {args.bins} is out of range; accepted: an integer in [1, 10000]")
+    twice = sorted({str(r) for r in args.runs if args.runs.count(r) > 1})
+    if twice:  # its episodes would count as another seed's
+        parser.error(f"run {twice[0]!r} is given twice; accepted: each run once")
     for run in args.runs:  # before any note on what is plotted
         if not (run / "config.json").is_file():
             parser.exit(2, f"error: {run} is not a run directory (it has no config.json)\n")
@@ -67,7 +70,7 @@ def main(argv: list[str] | None = None):
         )
     try:
         plot_curves(args.runs, args.metric, args.out, args.bins, args.title)
-    except FileNotFoundError as err:
+    except (FileNotFoundError, ValueError) as err:
         parser.exit(2, f"error: {err}\n")
     print(f"wrote {args.out}")
 

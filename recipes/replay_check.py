@@ -49,11 +49,17 @@ def compare_run(cached: dict, replayed: list[dict]) -> dict:
         same = (old == new) | (np.isnan(old) & np.isnan(new))
         both = np.isfinite(old) & np.isfinite(new)
         largest = float(np.max(np.abs(new[both] / old[both] - 1))) if both.any() else math.nan
-        mean_old, mean_new = np.nanmean(old), np.nanmean(new)
+        mean_old, mean_new = (
+            np.nanmean(x) if np.isfinite(x).any() else math.nan for x in (old, new)
+        )
+        if math.isnan(mean_old) or math.isnan(mean_new):  # a mean on one side only: a change
+            change = 0.0 if math.isnan(mean_old) and math.isnan(mean_new) else math.inf
+        else:
+            change = float(mean_new / mean_old - 1)
         out[key] = {
             "identical": float(same.mean()),
             "largest_episode_change": largest,
-            "mean_change": float(mean_new / mean_old - 1),
+            "mean_change": change,
         }
     return out
 
@@ -63,20 +69,42 @@ def run_cache(path: Path) -> dict | None:
     from either cache of `snake_trl.studies.scores`: `run_scores`' (``run`` and ``sha256`` at
     the top, starts 0, 1, ...) or `policy_starts`' (a ``key`` of the SHA-256 and the starts;
     the run from the name ``<sweep>__<run>__<first>-<last>.json``). None for anything else (a
-    gait's episodes, a torn file)."""
+    gait's episodes, a torn or edited file: `_well_formed`)."""
     data = read_json_object(path) or {}
     episodes = data.get("episodes")
     if not isinstance(episodes, list):
         return None
     if "sha256" in data and "run" in data:
-        starts = list(range(len(episodes)))
-        return {**data, "starts": starts}
-    key = data.get("key")
-    parts = path.stem.split("__")
-    if not isinstance(key, dict) or "sha256" not in key or len(parts) < 3:
-        return None
-    run = Path(parts[0]) / "__".join(parts[1:-1])
-    return {"run": str(run), "episodes": episodes, **key}
+        found = {**data, "starts": list(range(len(episodes)))}
+    else:
+        key = data.get("key")
+        parts = path.stem.split("__")
+        if not isinstance(key, dict) or "sha256" not in key or len(parts) < 3:
+            return None
+        run = Path(parts[0]) / "__".join(parts[1:-1])
+        found = {"run": str(run), "episodes": episodes, **key}
+    return found if _well_formed(found) else None
+
+
+def _well_formed(data: dict) -> bool:
+    """What a replay reads of a cache: its run and hash as text, its reset noise a number, its
+    starts integers, each episode a mapping of `METRICS` to numbers (None: a miss)."""
+
+    def number(v, none=False):
+        return (v is None and none) or (isinstance(v, (int, float)) and not isinstance(v, bool))
+
+    starts = data.get("starts")
+    return (
+        isinstance(data.get("run"), str)
+        and isinstance(data.get("sha256"), str)
+        and number(data.get("reset_noise"))
+        and isinstance(starts, list)
+        and all(isinstance(k, int) and not isinstance(k, bool) for k in starts)
+        and all(
+            isinstance(e, dict) and all(number(e.get(k, "absent"), none=True) for k in METRICS)
+            for e in data["episodes"]
+        )
+    )
 
 
 def main(argv):

@@ -276,6 +276,9 @@ def parse_args(parser, argv: list[str] | None = None):
             continue
         if isinstance(value, list) and action.nargs in (None, "?"):
             parser.error(f"{files[0]}: {key}={value!r} is a list; accepted: one value")
+        items = value if isinstance(value, list) else [value]
+        if any(isinstance(v, (dict, list)) for v in items):  # its text would be taken for a value
+            parser.error(f"{files[0]}: {key}={value!r} is not a value; accepted: a value or a list")
         if not action.option_strings:
             positionals += values
         elif action.nargs == 0:  # a switch

@@ -164,7 +164,7 @@ def test_a_recipe_reads_its_flags_from_a_config_file(tmp_path):
     assert proc.returncode == 2 and "--trials=0" in proc.stderr.strip().splitlines()[-1]
 
 
-def test_config_files_follow_one_rule_for_every_command(tmp_path):
+def test_config_files_follow_one_rule_for_every_command(tmp_path, capsys):
     """``config=`` holds the command's own flags (a sweep's too: its runs get theirs in its
     ``overrides``), a list for a flag of one value is named, and the text is literal."""
     import argparse
@@ -181,6 +181,12 @@ def test_config_files_follow_one_rule_for_every_command(tmp_path):
     bad.write_text("episodes: [1, 2]\n")
     with pytest.raises(SystemExit):
         parse_args(parser, ["ckpt.pt", f"config={bad}"])
+    parser.add_argument("--out")
+    capsys.readouterr()
+    bad.write_text("out: {a: 1}\n")  # its text, "{'a': 1}", was taken for a path
+    with pytest.raises(SystemExit):
+        parse_args(parser, ["ckpt.pt", f"config={bad}"])
+    assert "out={'a': 1} is not a value; accepted: a value or a list" in capsys.readouterr().err
     sweep = tmp_path / "sweep.yaml"
     sweep.write_text(
         f"out: {tmp_path / 'sw'}\nseeds: 0-1\nrecipes: [ppo_snake]\npresets: [paper]\n"

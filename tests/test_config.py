@@ -2,6 +2,7 @@
 the budget rounding, and --help."""
 
 import importlib.util
+import math
 import re
 import sys
 
@@ -276,15 +277,16 @@ def test_the_loggers_carry_the_run_name_project_and_config(monkeypatch, tmp_path
     assert hparams["env.preset"] == "paper" and hparams["seed"] == 0
 
 
-def tensorboard_run(path):
-    """A run directory whose torchrl TensorBoard logger wrote two returns."""
+def tensorboard_run(path, metric="train/episode_return", value=None):
+    """A run directory whose torchrl TensorBoard logger wrote two values of `metric` (returns
+    of -5 and -3, or `value` twice)."""
     from torchrl.record.loggers import get_logger
 
     path.mkdir()
     (path / "config.json").write_text("{}")
     logger = get_logger("tensorboard", logger_name=str(path), experiment_name="logs")
-    for step, value in ((100, -5.0), (200, -3.0)):
-        logger.log_scalar("train/episode_return", value, step=step)
+    for step, logged in ((100, -5.0), (200, -3.0)):
+        logger.log_scalar(metric, logged if value is None else value, step=step)
     logger.experiment.close()
     return path
 
@@ -300,6 +302,9 @@ def test_tensorboard_logs_are_read_and_plotted_like_csv(tmp_path):
         read_scalar(run, "train/speed")
     plot_curves([run], "train/episode_return", tmp_path / "reward.png", bins=2)
     assert (tmp_path / "reward.png").stat().st_size > 1000
+    never = tensorboard_run(tmp_path / "never", "eval/time_to_target_s", math.nan)
+    with pytest.raises(ValueError, match="has no finite value in 1 run.*nothing to plot"):
+        plot_curves([never], "eval/time_to_target_s", tmp_path / "t.png", bins=2)
 
 
 def test_tensorboard_logs_without_tensorboard_name_the_install(tmp_path, monkeypatch):

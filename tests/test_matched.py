@@ -366,3 +366,32 @@ def test_the_study_plays_every_seed_and_residual_base_once_and_chooses_on_select
         "wave gait at 0.35 m/s, no learning"
     ]
     assert f"The wave frontier is {tmp_path / 'front.json'}'s." in (out / "table.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "{",
+        "[1, 2, 3]",
+        '{"17": [1, 2]}',
+        '{"17": {"0.35": {"target_speed": 0.35, "gait": {"amplitude": 0.1}}}}',
+    ],
+)
+def test_a_wave_frontier_file_that_is_no_frontier_is_refused_before_any_work(tmp_path, text):
+    from conftest import run_in_process
+
+    (tmp_path / "front.json").write_text(text)
+    (tmp_path / "sweep").mkdir()
+    proc = run_in_process(
+        "matched_speed.py",
+        str(tmp_path / "sweep"),
+        "--out",
+        str(tmp_path / "o"),
+        "--wave-frontier",
+        str(tmp_path / "front.json"),
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    said = proc.stderr.strip().splitlines()[-1]
+    assert "--wave-frontier: wave frontier" in said
+    assert "is not readable JSON" in said or "accepted: a" in said, said
+    assert not (tmp_path / "o").exists()

@@ -411,8 +411,10 @@ def test_mp4_without_the_video_extra_names_the_install(monkeypatch, tmp_path):
 @pytest.mark.slow
 def test_plot_curves(tiny_run, tmp_path):
     out = tmp_path / "reward.png"
-    run_script("plot_curves.py", str(tiny_run), str(tiny_run), "--out", str(out))
-    assert out.stat().st_size > 1000
+    run_script("plot_curves.py", str(tiny_run), "--out", str(out), "--title", "$\\frac{$")
+    assert out.stat().st_size > 1000  # a title with a "$" is text, not TeX that fails to parse
+    proc = run_script("plot_curves.py", str(tiny_run), str(tiny_run), check=False)
+    assert proc.returncode == 2 and "is given twice; accepted: each run once" in proc.stderr
     proc = run_script("plot_curves.py", str(tmp_path), "--out", str(out), check=False)
     assert proc.returncode == 2 and "is not a run directory (it has no config.json)" in proc.stderr
     proc = run_script("plot_curves.py", str(tiny_run), "--metric", "train/nothing", check=False)

@@ -32,7 +32,13 @@ from conftest import ROOT, run_in_process
             "'0-2,1' repeats 1; accepted",
         ),
         ("frontier.py", ["--joints", "5,5", "--out", "o"], "--joints: '5,5' repeats 5; accepted"),
+        ("frontier.py", ["--seed", str(10**20), "--out", "o"], "seed in [0, 2**31)"),
+        ("frontier.py", ["--shape", "quadratic", "--out", "o"], "is for --family wave; accepted"),
+        ("frontier.py", ["--joints", "", "--out", "o"], "--joints: "),
         ("es_snake.py", ["--preset", "paper", "--out", "o"], "JointFeedback needs a residual env"),
+        ("es_snake.py", ["--popsize", "1000000000", "--out", "o"], "accepted: an integer in [2,"),
+        ("es_snake.py", ["--generations", "10**9", "--out", "o"], "invalid int value"),
+        ("es_snake.py", ["--generations", "1000000000", "--out", "o"], "in [1, 10000]"),
         ("sweep.py", ["--out", "README.md", "--dry-run"], "'README.md' is a file; accepted: a"),
         ("matched_speed.py", ["o", "--out", "o", "--baselines", "nowhere"], "holds no gaits/"),
         ("matched_speed.py", ["o", "--out", "o", "--wave-frontier", "no.json"], "is not a file"),
@@ -214,6 +220,10 @@ def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
         ("frames", float("nan"), "frames"),
         ("rng", "zeros", "rng"),
         ("rng", "short", "rng"),
+        ("rng", "badbytes", "rng"),  # the right size, bytes the generator refuses
+        ("actor", "sparse", "actor"),
+        ("actor", "intkey", "actor"),
+        ("config", "textgroup", "config"),
         ("feedback", "notamap", "feedback"),
         ("bogus", None, "env_kwargs.bogus"),
     ],
@@ -229,6 +239,11 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
         ckpt["env_kwargs"]["bogus"] = 1
     else:
         special = {"zeros": torch.zeros(3), "short": torch.zeros(10, dtype=torch.uint8)}
+        special["badbytes"] = torch.zeros_like(torch.get_rng_state())
+        name = next(iter(ckpt["actor"]))
+        special["sparse"] = {**ckpt["actor"], name: ckpt["actor"][name].to_sparse()}
+        special["intkey"] = {**ckpt["actor"], 5: torch.zeros(1)}
+        special["textgroup"] = {"seed": 0, "logger": "x"}
         ckpt[field] = special.get(value, value) if isinstance(value, str) else value
     torch.save(ckpt, tmp_path / "x.pt")
     with pytest.raises(ConfigError, match=rf"out of range or unknown: {named}.*accepted: "):
@@ -495,3 +510,35 @@ def test_a_checkpoint_with_a_flipped_bit_or_given_as_no_path_is_one_line(tmp_pat
     for bad in (None, 3):
         with pytest.raises(TypeError, match=rf"checkpoint={bad!r} .* accepted: a str or os.Path"):
             load_checkpoint(bad)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "said"),
+    [
+        ({"omega_range": "02"}, "omega_range='02' is not a (low, high) pair of numbers"),
+        ({"omega_range": (False, True)}, "is not a (low, high) pair of numbers"),
+        ({"omega_range": {0: 1, 2: 3}}, "is not a (low, high) pair of numbers"),
+        ({"amplitude_shape": {1: 2}}, "amplitude_shape={1: 2} is not accepted; accepted: a list"),
+        ({"omega_range": (-1e300, 1e300)}, "accepted: finite low < high (float32: |x| <= 3.4e+38)"),
+        ({"goal_reward": 1e308}, "goal_reward=1e+308 is out of range; accepted: a finite number"),
+        ({"action_mode": ["omega"]}, "action_mode=['omega'] is not known; accepted: omega"),
+    ],
+)
+def test_a_value_that_only_iterates_or_overflows_float32_is_refused_by_name(kwargs, said):
+    """Text, booleans and mappings iterate like a pair, and 1e300 is finite only as a float64:
+    each used to be taken (a run trained on "02" as (0, 2), a spec of +-inf sampled NaN)."""
+    from snake_trl import SnakeConfig
+    from snake_trl.errors import ConfigError
+
+    with pytest.raises(ConfigError) as caught:
+        SnakeConfig(**kwargs)
+    assert said in str(caught.value)
+
+
+def test_a_nested_override_s_error_names_the_override_not_the_preset():
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.config import EnvConfig
+
+    with pytest.raises(ConfigError) as caught:
+        EnvConfig(overrides={"reward_weights": {"progress": "abc"}})
+    assert str(caught.value).startswith("env.overrides.reward_weights.progress='abc'")

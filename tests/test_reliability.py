@@ -455,6 +455,20 @@ def test_a_directory_in_use_is_refused_with_its_owner(tmp_path):
     held.release()
 
 
+def test_a_run_directory_inside_another_run_is_refused(tmp_path):
+    """A branch into a run's own ``logs/`` would have its CSV rows cut by that run's next resume
+    (which trims every CSV under it to its checkpoint)."""
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.run import Run
+
+    outer = tmp_path / "run"
+    (outer / "logs").mkdir(parents=True)
+    (outer / "config.json").write_text("{}")
+    with pytest.raises(ConfigError, match="lies inside the run directory .*run'; accepted: a "):
+        Run("ppo_snake", ppo_config(f"logger.run_dir={outer / 'logs' / 'branch'}"))
+    assert not (outer / "logs" / "branch").exists()
+
+
 @pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
 def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
     """A run directory a file stands in the way of is refused as the config is read (exit 2,

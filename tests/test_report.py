@@ -607,6 +607,31 @@ def test_a_score_cache_records_the_machines_that_played_it(tmp_path, monkeypatch
     assert "moved by up to 3.1%" in " ".join(scores.provenance_section(cache, replay))
 
 
+def test_a_replay_check_leaves_out_a_cache_it_cannot_read_and_counts_a_lost_mean_as_a_change(
+    tmp_path,
+):
+    from snake_trl.recipes.replay_check import compare_run, run_cache
+
+    episode = {"time_to_target_s": 30.0, "mean_abs_power_w": 4.0, "cost_of_transport": 0.06}
+    good = {"sha256": "0" * 64, "run": "r", "reset_noise": 0.05, "episodes": [episode] * 2}
+    edits = {
+        "a time as text": {"episodes": [{**episode, "time_to_target_s": "abc"}] * 2},
+        "no reset noise": {"reset_noise": None},
+        "an episode as text": {"episodes": [episode, "x"]},
+        "a metric gone": {"episodes": [{"time_to_target_s": 1.0}] * 2},
+        "the run a number": {"run": 12},
+    }
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps(good))
+    assert run_cache(path)["starts"] == [0, 1]
+    for what, edit in edits.items():
+        path.write_text(json.dumps({**good, **edit}))
+        assert run_cache(path) is None, what
+    nulls = {"episodes": [dict.fromkeys(episode)] * 2}  # every metric null: no mean to compare
+    change = compare_run(nulls, [episode] * 2)
+    assert all(c["mean_change"] == math.inf and c["identical"] == 0.0 for c in change.values())
+
+
 def test_a_replay_check_that_replays_nothing_fails(tmp_path):
     import json
 
@@ -617,7 +642,8 @@ def test_a_replay_check_that_replays_nothing_fails(tmp_path):
     (run / "last.pt").write_bytes(b"another checkpoint")
     cache = tmp_path / "scores"
     cache.mkdir()
-    record = {"sha256": "0" * 64, "run": str(run), "reset_noise": 0.05, "episodes": [{}] * 3}
+    episode = {"time_to_target_s": 30.0, "mean_abs_power_w": 4.0, "cost_of_transport": 0.06}
+    record = {"sha256": "0" * 64, "run": str(run), "reset_noise": 0.05, "episodes": [episode] * 3}
     (cache / "run.json").write_text(json.dumps(record))
     proc = run_in_process("replay_check.py", str(cache), "--starts", "3")
     assert proc.returncode == 1 and "its checkpoint is gone or changed; skipped" in proc.stderr

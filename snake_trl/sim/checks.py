@@ -4,16 +4,32 @@ accepted (``motor_force=-1 is out of range; accepted: a finite number in (0, inf
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from numbers import Integral, Real
 
 from snake_trl.errors import ConfigError
 
+FLOAT32_MAX = 3.4028234663852886e38
+"""The largest float32: the env's tensors are float32, so a config number beyond it is not
+finite where it is used."""
+
+
+def _finite(value) -> bool:
+    """A finite number within float32's range (a bool is no number here)."""
+    return (
+        isinstance(value, Real)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and abs(value) <= FLOAT32_MAX
+    )
+
 
 def check(key: str, value, low=None, high=None, *, low_open=False, high_open=False, integer=False):
-    """Raise `ConfigError` unless `value` is a finite number (an integer if `integer`) between
-    `low` and `high` (None: unbounded; the ends are closed unless `low_open` / `high_open`)."""
-    kind = Integral if integer else Real
-    ok = isinstance(value, kind) and not isinstance(value, bool) and math.isfinite(value)
+    """Raise `ConfigError` unless `value` is a finite number (an integer if `integer`; a float
+    within float32's range) between `low` and `high` (None: unbounded; the ends are closed
+    unless `low_open` / `high_open`)."""
+    ok = _finite(value) if not integer else isinstance(value, Integral)
+    ok = ok and not isinstance(value, bool)
     if ok and low is not None:
         ok = value > low if low_open else value >= low
     if ok and high is not None:
@@ -23,8 +39,11 @@ def check(key: str, value, low=None, high=None, *, low_open=False, high_open=Fal
         right = ")" if high_open or high is None else "]"
         lo, hi = "-inf" if low is None else low, "inf" if high is None else high
         kind = "an integer" if integer else "a finite number"
+        beyond = not integer and isinstance(value, Real) and abs(value) > FLOAT32_MAX
+        float32 = f" (float32: |x| <= {FLOAT32_MAX:.3g})" if beyond and math.isfinite(value) else ""
         raise ConfigError(
             f"{key}={value!r} is out of range; accepted: {kind} in {left}{lo}, {hi}{right}"
+            + float32
         )
 
 
@@ -40,13 +59,24 @@ def counts(group: str, **values):
         check(f"{group}.{name}", value, 1, integer=True)
 
 
+def _numbers(value) -> tuple[float, ...] | None:
+    """`value` as a tuple of floats if it is a list of finite numbers (a tuple, a list, an
+    array; not text, a mapping or a set, whose iteration would be taken for one), else None."""
+    if isinstance(value, (str, bytes, Mapping, set, frozenset)) or not hasattr(value, "__len__"):
+        return None
+    try:
+        items = list(value)
+    except TypeError:
+        return None
+    if not all(_finite(v) for v in items):
+        return None
+    return tuple(float(v) for v in items)
+
+
 def check_numbers(key: str, value, length: int) -> tuple[float, ...]:
     """`value` as a tuple of `length` finite floats, or a `ConfigError` naming it."""
-    try:
-        numbers = tuple(float(v) for v in value if not isinstance(v, (bool, str)))
-        ok = len(numbers) == len(value) == length and all(map(math.isfinite, numbers))
-    except (TypeError, ValueError):
-        ok = False
+    numbers = _numbers(value)
+    ok = numbers is not None and len(numbers) == length
     if not ok:
         raise ConfigError(f"{key}={value!r} is not accepted; accepted: {length} finite numbers")
     return numbers
@@ -57,12 +87,9 @@ MAX_SHAPE_TERMS = 8
 
 def check_shape(key: str, value) -> tuple[float, ...]:
     """`value` as a tuple of at most `MAX_SHAPE_TERMS` finite floats in [-10, 10]."""
-    try:
-        numbers = tuple(float(v) for v in value if not isinstance(v, (bool, str)))
-        ok = len(numbers) == len(value) <= MAX_SHAPE_TERMS
-        ok = ok and all(math.isfinite(v) and abs(v) <= 10 for v in numbers)
-    except (TypeError, ValueError):
-        ok = False
+    numbers = _numbers(value)
+    ok = numbers is not None and len(numbers) <= MAX_SHAPE_TERMS
+    ok = ok and all(abs(v) <= 10 for v in numbers)
     if not ok:
         raise ConfigError(
             f"{key}={value!r} is not accepted; accepted: a list of at most {MAX_SHAPE_TERMS} "
@@ -72,11 +99,16 @@ def check_shape(key: str, value) -> tuple[float, ...]:
 
 
 def check_range(key: str, value) -> tuple[float, float]:
-    """`value` as a finite ``(low, high)`` pair with low < high."""
-    try:
-        low, high = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{key}={value!r} is not a (low, high) pair of numbers") from None
-    if not (math.isfinite(low) and math.isfinite(high) and low < high):
-        raise ConfigError(f"{key}={value!r} is out of range; accepted: finite low < high")
-    return low, high
+    """`value` as a finite ``(low, high)`` pair with low < high (a list, tuple or array of two
+    numbers within float32's range)."""
+    pair = None
+    if not isinstance(value, (str, bytes, Mapping, set, frozenset)) and hasattr(value, "__len__"):
+        pair = list(value) if len(value) == 2 else None
+    if pair is None or not all(isinstance(v, Real) and not isinstance(v, bool) for v in pair):
+        raise ConfigError(f"{key}={value!r} is not a (low, high) pair of numbers")
+    if not (all(map(_finite, pair)) and pair[0] < pair[1]):
+        raise ConfigError(
+            f"{key}={value!r} is out of range; accepted: finite low < high "
+            f"(float32: |x| <= {FLOAT32_MAX:.3g})"
+        )
+    return float(pair[0]), float(pair[1])

@@ -124,7 +124,7 @@ class SnakeConfig:
 
     def __post_init__(self):
         check("num_joints", self.num_joints, MIN_JOINTS, MAX_JOINTS, integer=True)
-        if self.action_mode not in ACTION_MODES:
+        if not isinstance(self.action_mode, str) or self.action_mode not in ACTION_MODES:
             accepted = ", ".join(ACTION_MODES)
             raise ConfigError(
                 f"action_mode={self.action_mode!r} is not known; accepted: {accepted}"

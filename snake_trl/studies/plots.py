@@ -32,6 +32,11 @@ def curve_band(ax, run_dirs: Sequence[Path], metric: str, bins: int, goal: float
     curves = np.stack([binned(s, edges) for s in series])
     centers = (edges[:-1] + edges[1:]) / 2
     finite = np.isfinite(curves).any(axis=0)  # sparse metrics leave bins empty
+    if not finite.any():
+        raise ValueError(
+            f"{metric} has no finite value in {len(series)} run(s) (a time never reached is NaN): "
+            "nothing to plot"
+        )
     mean = np.nanmean(curves[:, finite], axis=0)
     marker = "o" if finite.sum() == 1 else None  # one point is drawn, not an empty line
     label = f"mean of {len(series)} run(s)"
@@ -49,8 +54,8 @@ def plot_curves(run_dirs: Sequence[Path], metric: str, out: Path, bins: int = 30
     """One figure of `metric` over `run_dirs` (``recipes/plot_curves.py``)."""
     fig, ax = plt.subplots(figsize=(7, 4))
     curve_band(ax, run_dirs, metric, bins)
-    ax.set_ylabel(metric)
-    ax.set_title(title or metric)
+    ax.set_ylabel(metric, parse_math=False)  # a "$" in a title is text, not TeX
+    ax.set_title(title or metric, parse_math=False)
     ax.legend()
     fig.tight_layout()
     save_figure(fig, out, dpi=120)

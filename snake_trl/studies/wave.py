@@ -325,7 +325,16 @@ def _wave_data(path=None) -> dict:
     from snake_trl.sim.config import preset_folder
 
     source = Path(path) if path else preset_folder().joinpath("wave_frontier.json")
-    return json.loads(source.read_text())
+    try:
+        data = json.loads(source.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"wave frontier {str(source)!r} is not readable JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(
+            f"wave frontier {str(source)!r} is not a frontier; accepted: a mapping of joint "
+            "counts to points (recipes/frontier.py --family wave writes one)"
+        )
+    return data
 
 
 def wave_frontier_counts(path=None) -> list[int]:
@@ -356,5 +365,27 @@ def load_wave_frontier(num_joints: int, path=None) -> list[dict]:
             f"num_joints={num_joints!r} has no wave frontier; accepted: {counts} "
             "(python recipes/frontier.py --family wave --joints N adds one)"
         )
-    points = [p for p in data[str(num_joints)].values() if p.get("gait")]
+    points = data[str(num_joints)]
+    points = list(points.values()) if isinstance(points, dict) else None
+    if points is None or not all(map(_is_point, points)):
+        raise ValueError(
+            f"wave frontier {str(path or 'envs/wave_frontier.json')!r}: its {num_joints}-joint "
+            "points are not accepted; accepted: a mapping of speeds to points, each with a "
+            "target_speed and a gait of amplitude, omega and phase_offset (or no gait)"
+        )
+    points = [p for p in points if p.get("gait")]
     return sorted(points, key=lambda p: p["target_speed"])
+
+
+def _is_point(point) -> bool:
+    """A frontier point a study can play: its target speed, and its gait's numbers (a point
+    with no feasible gait has none)."""
+    if not isinstance(point, dict) or not isinstance(point.get("target_speed"), (int, float)):
+        return False
+    gait = point.get("gait")
+    return not gait or (
+        isinstance(gait, dict)
+        and all(
+            isinstance(gait.get(k), (int, float)) for k in ("amplitude", "omega", "phase_offset")
+        )
+    )

@@ -144,11 +144,41 @@ def _count(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_FRAMES
 
 
+def _weights(value) -> bool:
+    """A module's state: names to dense tensors (a sparse one fails every check on it)."""
+    return isinstance(value, dict) and all(
+        isinstance(k, str) and isinstance(t, torch.Tensor) and t.layout == torch.strided
+        for k, t in value.items()
+    )
+
+
+def _groups(value) -> bool:
+    """A run's config: each group a mapping (its scalars, seed and resume, as they are)."""
+    return isinstance(value, dict) and all(
+        isinstance(v, dict) for k, v in value.items() if k not in ("seed", "resume")
+    )
+
+
+def _rng_state(value) -> bool:
+    """torch's RNG state: the right size, and bytes its generator accepts."""
+    if not (
+        isinstance(value, torch.Tensor)
+        and value.dtype == torch.uint8
+        and value.shape == torch.get_rng_state().shape
+    ):
+        return False
+    try:
+        torch.Generator().set_state(value)
+    except RuntimeError:  # "Invalid mt19937 state"
+        return False
+    return True
+
+
 _FIELDS = {
     "env_kwargs": (lambda v: isinstance(v, dict), "a mapping of SnakeConfig fields"),
-    "actor": (lambda v: isinstance(v, dict), "a mapping of tensors"),
-    "critic": (lambda v: isinstance(v, dict), "a mapping of tensors"),
-    "config": (lambda v: isinstance(v, dict), "a mapping of config groups"),
+    "actor": (_weights, "a mapping of names to dense tensors"),
+    "critic": (_weights, "a mapping of names to dense tensors"),
+    "config": (_groups, "a mapping of config groups, each a mapping"),
     "state": (lambda v: isinstance(v, dict), "a mapping of training states"),
     "recipe": (lambda v: isinstance(v, str), "text"),
     "label": (lambda v: isinstance(v, str) and 0 < len(v) <= 100, "text of 1 to 100 characters"),
@@ -161,14 +191,7 @@ _FIELDS = {
         lambda v: isinstance(v, dict) and isinstance(v.get("local", {}), dict),
         "a mapping whose 'local' is a mapping",
     ),
-    "rng": (
-        lambda v: (
-            isinstance(v, torch.Tensor)
-            and v.dtype == torch.uint8
-            and v.shape == torch.get_rng_state().shape
-        ),
-        f"torch's RNG state, {tuple(torch.get_rng_state().shape)} bytes",
-    ),
+    "rng": (_rng_state, f"torch's RNG state, {tuple(torch.get_rng_state().shape)} valid bytes"),
     "feedback": (
         lambda v: (
             isinstance(v, dict)

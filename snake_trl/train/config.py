@@ -49,7 +49,8 @@ class EnvConfig:
         except UnknownField as err:  # after Python's words: "<field>=<value> is not a ..."
             raise ConfigError(f"env.overrides.{str(err).split(': ', 1)[1]}") from None
         except (TypeError, ValueError) as err:
-            named = next((k for k in overrides if str(err).startswith(f"{k}=")), None)
+            said = str(err)  # a nested field's message names it as "<field>.<key>="
+            named = next((k for k in overrides if said.startswith((f"{k}=", f"{k}."))), None)
             prefix = "env.overrides." if named else f"env.preset={self.preset}: "
             raise ConfigError(f"{prefix}{err}") from None
 

@@ -38,6 +38,12 @@ class Run:
     def __init__(self, recipe: str, cfg, frames: int = 0, logger_state: dict | None = None):
         self.recipe, self.cfg = recipe, cfg
         self.dir, self.in_place = self._directory(recipe, cfg)
+        outer = next((d for d in self.dir.resolve().parents if _holds_run(d)), None)
+        if outer is not None:  # its logs and checkpoints would be the outer run's files
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} lies inside the run directory {str(outer)!r}; "
+                "accepted: a directory outside any run's"
+            )
         self.lock = RunLock(self.dir)
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
@@ -299,6 +305,12 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
 MAY_CHANGE_IN_PLACE = ("resume", "collector.total_frames", "logger.run_dir", "logger.progress_bar")
 """What a resume in place may change: the budget (it may only grow), where it
 was resumed from, and how it shows progress."""
+
+
+def _holds_run(directory: Path) -> bool:
+    """A training run's directory: its config and a checkpoint, evaluation or logs."""
+    held = run_files(directory)
+    return "config.json" in held and len(held) > 1
 
 
 def check_same_run(saved: dict, now: dict, resume: str) -> None:
