@@ -9,18 +9,16 @@ perturbed starts ``k = 0..starts-1`` (reset noise 0.05 rad; start ``k`` is the f
 
 - ``pick``: the paper's A 0.2 and phi 0.4 at each omega of ``--pick-omegas`` on the paper's
   body; the hand-tuned gait is the one whose *mean* time to target is closest to the paper's
-  33 s, not the one lucky episode that is;
-- ``hand``: that gait at every joint count of ``--joints``;
+  33 s (not one lucky episode); ``hand``: that gait at every joint count of ``--joints``;
 - ``efficient`` and ``fastest``: the optimized serpenoid of each joint count
-  (``envs/optimized_serpenoid.json``; ``--optimize`` first searches it for the counts of
-  ``--joints`` not yet searched, `snake_trl.studies.optimized`:
-  ``python recipes/baselines.py --optimize --joints 5-18 --top 4``);
+  (``envs/optimized_serpenoid.json``; ``--optimize --joints 5-18 --top 4`` first searches it
+  for the counts not yet searched, `snake_trl.studies.optimized`);
 - ``omega``: the omega sweep (A 0.2, phi 0.4, constant omega) on the paper's body;
 - ``frontier``: every gait of the 17-joint speed-CoT frontier and every feasible trial near it
   (``envs/serpenoid_frontier.json``'s ``near``): the report's front found again on these starts.
 
-Writes ``--out/starts.csv`` (a row per gait and start) and ``--out/gaits.csv`` (per gait: mean,
-std and count of each metric, reach rate); ``--out/gaits/`` keeps each finished gait's episodes.
+Writes ``--out/starts.csv`` (a row per gait and start), ``--out/gaits.csv`` (per gait: each
+metric's mean, std and count, reach rate) and ``--out/gaits/`` (each gait's episodes).
 """
 
 from __future__ import annotations
@@ -109,6 +107,8 @@ def main(argv):
     parser.add_argument("--searched", type=dir_arg, default=searched, help="--optimize: trials")
     parser.add_argument("--optimized", type=file_arg, default=chosen, help="--optimize: writes")
     args = parse_args(parser, argv)
+    if len(set(args.kinds)) < len(args.kinds):
+        parser.error(f"--kinds {' '.join(args.kinds)} repeats a kind; accepted: each kind once")
     try:
         joints = parse_ints(args.joints, 2, 64)
     except ValueError as err:

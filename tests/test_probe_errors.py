@@ -2,10 +2,12 @@
 a traceback; Ctrl-C stops a command and its workers at once."""
 
 import json
+import re
 import signal
 import subprocess
 import sys
 import time
+import zipfile
 
 import pytest
 from conftest import ROOT, run_in_process
@@ -22,10 +24,13 @@ from conftest import ROOT, run_in_process
         ),
         ("baselines.py", ["--pick-omegas", "0.1:1000:1e-9"], "accepted: at most 10000"),
         ("baselines.py", ["--joints", "5-1"], "--joints: '5-1' is out of range; accepted:"),
+        ("baselines.py", ["--kinds", "hand", "hand"], "repeats a kind; accepted: each kind once"),
         ("plot_curves.py", ["runs/x", "--bins", "-5"], "--bins -5 is out of range; accepted:"),
         ("plot_curves.py", ["runs/x", "--bins", "1000000000"], "accepted: an integer in [1, 1"),
         ("sweep.py", ["--out", "o", "--ray-address", "notaport"], "accepted: auto, host:port"),
         ("sweep.py", ["--out", "o", "--ray-address", "x", "--dry-run"], "accepted: auto, host"),
+        ("sweep.py", ["--out", "o", "--ray-address", "h:99999", "--dry-run"], "in [1, 65535]"),
+        ("sweep.py", ["--out", "o", "--ray-address", "http://h:1", "--dry-run"], "accepted: auto"),
         (
             "sweep.py",
             ["--out", "o", "--seeds", "0-2,1", "--dry-run"],
@@ -321,7 +326,7 @@ def test_a_run_directory_with_fields_of_the_wrong_type_is_not_finished(tmp_path)
     from snake_trl.infra.rundir import finished_run, read_eval
     from snake_trl.infra.status import attempts_of
 
-    (tmp_path / "last.pt").write_bytes(b"x")
+    zipfile.ZipFile((tmp_path / "last.pt"), "w").close()  # an intact archive
     (tmp_path / "eval.json").write_text(json.dumps({"frames": "128", "summary": {}}))
     assert read_eval(tmp_path) is None, "frames as text is no evaluation"
     (tmp_path / "eval.json").write_text(json.dumps({"frames": 128, "summary": {}}))
@@ -341,7 +346,7 @@ def test_a_folder_that_names_no_seed_is_left_out_with_a_warning(tmp_path):
     assert run_seed(tmp_path / "ppo__paper__sX") is None and run_seed("__s3") is None
     for name in ("ppo__paper__s1", "ppo__paper__sX"):
         (tmp_path / name).mkdir()
-        (tmp_path / name / "last.pt").write_bytes(b"x")
+        zipfile.ZipFile((tmp_path / name / "last.pt"), "w").close()  # an intact archive
         (tmp_path / name / "eval.json").write_text(json.dumps({"frames": 1, "summary": {}}))
     with pytest.warns(UserWarning, match="sX is not a run of a seed"):
         assert [d.name for d in finished_seeds(tmp_path)] == ["ppo__paper__s1"]
@@ -542,3 +547,70 @@ def test_a_nested_override_s_error_names_the_override_not_the_preset():
     with pytest.raises(ConfigError) as caught:
         EnvConfig(overrides={"reward_weights": {"progress": "abc"}})
     assert str(caught.value).startswith("env.overrides.reward_weights.progress='abc'")
+
+
+def test_the_library_helpers_name_a_bad_argument_and_take_numpy_numbers():
+    import copy
+    import pickle
+
+    import gymnasium
+    import numpy as np
+    import torch
+
+    from snake_trl import SnakeConfig, SnakeEnv, serpenoid_policy
+    from snake_trl.errors import ConfigError
+    from snake_trl.sim.metrics import episode_metrics, evaluate, summarize
+    from snake_trl.sim.serpenoid import serpenoid_angles
+    from snake_trl.sim.single import SnakeCore
+    from snake_trl.sim.transforms import EpisodeEnergy
+
+    env = SnakeEnv(num_joints=5, seed=0, max_episode_steps=3, action_mode="joints")
+    try:
+        with pytest.raises(ConfigError, match="amplitude='x' is out of range; accepted"):
+            serpenoid_policy(env, amplitude="x")
+        with pytest.raises(ConfigError, match="omega=nan is out of range"):
+            serpenoid_policy(env, omega=float("nan"))
+        for args, said in (
+            ((torch.zeros(1), 0, 0.1, 1.0, 0.4), "num_joints=0 is out of range"),
+            (([0.0], 5, 0.1, 1.0, 0.4), "time_s=[0.0] is not accepted; accepted: a float tensor"),
+            ((torch.zeros(1), 5, "a", 1.0, 0.4), "amplitude='a' is out of range"),
+        ):
+            with pytest.raises((ConfigError, TypeError), match=re.escape(said)):
+                serpenoid_angles(*args)
+        for bad in ([], [{}]):
+            with pytest.raises(ValueError, match="is not accepted; accepted: one or more"):
+                summarize(bad)
+        with pytest.raises(ConfigError, match="steps=0 is out of range"):
+            episode_metrics(
+                reached=True,
+                steps=0,
+                dt=0.03,
+                progress_m=1.0,
+                joint_energy_j=[0.0],
+                abs_energy_j=0.0,
+                total_mass_kg=1.0,
+                episode_return=0.0,
+            )
+        with pytest.raises(TypeError, match="accepted: a SnakeConfig"):
+            SnakeCore({"num_joints": 5})
+        with pytest.raises(TypeError, match="accepted: a SnakeConfig"):
+            SnakeEnv.from_config({"num_joints": 5})
+        with pytest.raises(ConfigError, match="gamma=2 is out of range"):
+            SnakeConfig().horizon(2)
+        assert len(evaluate(env, serpenoid_policy(env), episodes=np.int64(1))) == 1
+        assert env.render(snake=np.int64(0)).ndim == 3
+        assert EpisodeEnergy(dt=np.float32(0.03)).dt == pytest.approx(0.03)
+        with pytest.raises(ValueError, match="dt=True is out of range"):
+            EpisodeEnergy(dt=True)
+        td = env.reset()
+        td["action"] = torch.zeros(env.action_spec.shape, device="meta")
+        with pytest.raises(ValueError, match="action on device 'meta' is not accepted"):
+            env.step(td)
+        with pytest.raises(TypeError, match="a SnakeEnv is not copied"):
+            copy.deepcopy(env)
+        with pytest.raises(TypeError, match="a SnakeEnv is not pickled"):
+            pickle.dumps(env)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="preset '' is not known; accepted"):
+        gymnasium.make("snake_trl/Snake-v1", preset="")

@@ -6,6 +6,7 @@ import socket
 import subprocess
 import sys
 import time
+import zipfile
 
 import pytest
 
@@ -126,7 +127,7 @@ def test_a_child_inherits_the_lock_through_its_environment(tmp_path, monkeypatch
 
 def test_a_finished_run_is_told_by_its_files(tmp_path):
     assert run_files(tmp_path) == [] and not finished_run(tmp_path)
-    (tmp_path / "last.pt").write_bytes(b"x")
+    zipfile.ZipFile((tmp_path / "last.pt"), "w").close()  # an intact archive
     assert run_files(tmp_path) == ["last.pt"] and not finished_run(tmp_path)
     (tmp_path / "eval.json").write_text("{")
     assert read_eval(tmp_path) is None and not finished_run(tmp_path), "corrupt eval.json"
@@ -134,6 +135,12 @@ def test_a_finished_run_is_told_by_its_files(tmp_path):
     assert finished_run(tmp_path)
     (tmp_path / "last.pt").write_bytes(b"")
     assert not finished_run(tmp_path), "an empty checkpoint is not a finished run"
+    with zipfile.ZipFile(tmp_path / "last.pt", "w") as archive:
+        archive.writestr("data.pkl", b"x" * 1000)
+    assert finished_run(tmp_path)
+    with (tmp_path / "last.pt").open("r+b") as f:
+        f.truncate(500)
+    assert not finished_run(tmp_path), "a truncated checkpoint is not a finished run"
 
 
 def test_the_sweep_and_the_stats_import_without_torchrl():

@@ -21,6 +21,7 @@ FAKE_RECIPE = textwrap.dedent(
     """
     import json, sys
     from pathlib import Path
+    from zipfile import ZipFile
     args = dict(a.split("=", 1) for a in sys.argv[1:])
     run = Path(args["logger.run_dir"])
     with (run.parent / "calls.txt").open("a") as f:
@@ -28,9 +29,9 @@ FAKE_RECIPE = textwrap.dedent(
     if args["seed"] == "1":
         sys.exit("error: injected failure")
     if args["seed"] == "2" and "resume" not in args:
-        (run / "last.pt").write_text("checkpoint")
+        ZipFile(run / "last.pt", "w").close()  # an intact archive, as a checkpoint is
         sys.exit(-9)
-    (run / "last.pt").write_text("checkpoint")
+    ZipFile(run / "last.pt", "w").close()  # an intact archive, as a checkpoint is
     (run / "eval.json").write_text(json.dumps({"frames": 1, "summary": {"reach_rate": 1.0}}))
     """
 )
@@ -374,10 +375,11 @@ STOPPABLE = textwrap.dedent(
     """
     import signal, sys, time
     from pathlib import Path
+    from zipfile import ZipFile
     args = dict(a.split("=", 1) for a in sys.argv[1:])
     run = Path(args["logger.run_dir"])
     def stop(signum, frame):  # as the recipes do: checkpoint, then exit
-        (run / "last.pt").write_text("checkpoint")
+        ZipFile(run / "last.pt", "w").close()  # an intact archive, as a checkpoint is
         sys.exit(1)
     signal.signal(signal.SIGTERM, stop)
     (run / "started").write_text("")
@@ -400,7 +402,7 @@ def test_sigterm_stops_a_background_sweep_and_each_stopped_run_records_its_attem
     assert proc.returncode != 0 and "KeyboardInterrupt: stopped by SIGTERM" in err
     assert "SIGINT is ignored here (a background job" in err and f"kill {proc.pid}" in err
     status = read_status(run)
-    assert status["status"] == "stopped" and (run / "last.pt").read_text() == "checkpoint"
+    assert status["status"] == "stopped" and (run / "last.pt").is_file()
     (attempt,) = status["attempts"]
     assert attempt["status"] == "stopped" and attempt["seconds"] >= 0.3
     assert not (tmp_path / "sweep" / "fake__paper__s3" / "log.txt").exists(), "never started"
@@ -528,13 +530,14 @@ BUDGET_RECIPE = textwrap.dedent(
     """
     import json, sys
     from pathlib import Path
+    from zipfile import ZipFile
     args = dict(a.split("=", 1) for a in sys.argv[1:])
     run, frames = Path(args["logger.run_dir"]), int(args["collector.total_frames"])
     with (run.parent / "calls.txt").open("a") as f:
         f.write(f"{run.name} {frames}" + (" resume" if "resume" in args else "") + "\\n")
     config = {"seed": int(args["seed"]), "collector": {"total_frames": frames}}
     (run / "config.json").write_text(json.dumps(config))
-    (run / "last.pt").write_text("checkpoint")
+    ZipFile(run / "last.pt", "w").close()  # an intact archive, as a checkpoint is
     (run / "eval.json").write_text(json.dumps({"frames": frames, "summary": {}}))
     """
 )
@@ -589,3 +592,14 @@ def test_a_ray_address_where_another_service_listens_is_a_one_line_error_within_
         server.shutdown()
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "does not answer as a Ray cluster's GCS" in err
+
+
+def test_an_ipv6_ray_address_is_read_without_its_brackets():
+    from snake_trl.infra.sweep import ray_host_port
+
+    assert ray_host_port("[::1]:6379") == ("::1", "6379")
+    assert ray_host_port("ray://[fe80::1]:10001") == ("fe80::1", "10001")
+    assert ray_host_port("10.0.0.2:6379") == ("10.0.0.2", "6379") and ray_host_port("auto") == (
+        "",
+        "",
+    )

@@ -9,6 +9,7 @@ import io
 import json
 import os
 import re
+import zipfile
 from pathlib import Path
 
 
@@ -158,3 +159,15 @@ def cached_json(path, key: dict, compute, field: str):
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic({"key": key, "made_on": [machine()], field: value}, path)
     return value
+
+
+def torn_archive(path) -> str | None:
+    """What fails in the zip archive `path` (torch's checkpoint format): the member whose CRC
+    check fails, or that it is no whole archive (a truncated file); None if it is intact."""
+    if not zipfile.is_zipfile(path):
+        return "the file is no whole zip archive (truncated?)"
+    with zipfile.ZipFile(path) as archive:
+        try:
+            return archive.testzip()
+        except (zipfile.BadZipFile, OSError, EOFError) as err:
+            return f"the archive ({err})"

@@ -16,6 +16,8 @@ import warnings
 from collections.abc import Iterable
 from pathlib import Path
 
+from snake_trl.infra.files import torn_archive
+
 RUN_FILES = ("config.json", "last.pt", "best.pt", "eval.json", "logs")
 """The files a training run writes; a directory holding any of them holds a run."""
 
@@ -149,12 +151,13 @@ def _tensorboard_scalars(logs: Path) -> dict[str, list[tuple[int, float]]]:
 
 
 def finished_run(directory) -> bool:
-    """Whether the files say the run is done: a valid ``eval.json`` and a non-empty
-    ``last.pt``, the evaluation at the budget ``config.json`` records (where it records one):
-    a run extended past its budget is not done until its new evaluation is written."""
+    """Whether the files say the run is done: a valid ``eval.json`` and an intact ``last.pt``
+    (a whole zip archive, its CRCs checked), the evaluation at the budget ``config.json``
+    records (where it records one): a run extended past its budget is not done until its new
+    evaluation is written."""
     last = Path(directory) / "last.pt"
     evaluation = read_eval(directory)
-    if evaluation is None or not last.is_file() or last.stat().st_size == 0:
+    if evaluation is None or not last.is_file() or torn_archive(last) is not None:
         return False
     collector = recorded_config(directory).get("collector")
     budget = collector.get("total_frames") if isinstance(collector, dict) else None

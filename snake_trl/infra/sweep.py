@@ -335,9 +335,12 @@ def ray_host_port(address: str | None) -> tuple[str, str]:
     if address in (None, "auto"):
         return "", ""
     host, _, port = address.removeprefix("ray://").rpartition(":")
-    if not (host and port.isdigit()):
+    if host.startswith("[") and host.endswith("]"):  # an IPv6 address, [::1]:6379
+        host = host[1:-1]
+    if not (host and "/" not in host and port.isdigit() and 0 < int(port) < 65536):
         raise ValueError(
-            f"--ray-address {address!r} is not accepted; accepted: auto, host:port or ray://host:port"
+            f"--ray-address {address!r} is not accepted; accepted: auto, host:port or "
+            "ray://host:port (an IPv6 host in brackets, a port in [1, 65535])"
         )
     return host, port
 

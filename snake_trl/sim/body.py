@@ -68,6 +68,11 @@ class Body:
     its links. Every snake has its own client, so no snake's rounding depends on another's."""
 
     def __init__(self, config: SnakeConfig):
+        if not isinstance(config, SnakeConfig):
+            raise TypeError(
+                f"config={config!r:.60} is not accepted; accepted: a SnakeConfig "
+                "(SnakeConfig(**fields) from a mapping)"
+            )
         self.config = config
         sys.stdout.flush()
         with _silenced(1):

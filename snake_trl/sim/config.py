@@ -216,7 +216,9 @@ class SnakeConfig:
 
     def horizon(self, gamma: float) -> tuple[float, float]:
         """The effective horizon of discount `gamma` on this env, ``1 / (1 - gamma)``: in
-        decisions, and in seconds of simulated time (decisions times `step_dt`)."""
+        decisions, and in seconds of simulated time (decisions times `step_dt`); gamma in
+        [0, 1], where 1 is an infinite horizon."""
+        check("gamma", gamma, 0, 1)
         decisions = 1.0 / (1.0 - gamma) if gamma < 1 else float("inf")
         return decisions, decisions * self.step_dt
 

@@ -180,6 +180,11 @@ class SnakeEnv(EnvBase):
     @classmethod
     def from_config(cls, config: SnakeConfig, **env_options) -> SnakeEnv:
         """The env of `config`; `env_options` are the env's own (seed, num_envs, device)."""
+        if not isinstance(config, SnakeConfig):
+            raise TypeError(
+                f"config={config!r:.60} is not accepted; accepted: a SnakeConfig (a mapping of "
+                "its fields goes to SnakeEnv(**fields))"
+            )
         return cls(**config.to_dict(), **env_options)
 
     @classmethod
@@ -343,6 +348,10 @@ class SnakeEnv(EnvBase):
                 f"action shape {tuple(action.shape)} is not accepted; accepted: "
                 f"{tuple(self.action_spec.shape)} in {self.action_mode!r} mode"
             )
+        if action.device.type == "meta":  # shapes only: no values to play
+            raise ValueError(
+                "action on device 'meta' is not accepted; accepted: a tensor with values"
+            )
         actions = action.detach().cpu().double().numpy().reshape(self.batch.num_snakes, -1)
         if not np.isfinite(actions).all():
             raise ValueError(
@@ -361,7 +370,7 @@ class SnakeEnv(EnvBase):
             if not self.batch_size:
                 return self.batch.render(0)
             return np.stack([self.batch.render(k) for k in range(count)])
-        if isinstance(snake, bool) or not isinstance(snake, int) or not 0 <= snake < count:
+        if isinstance(snake, bool) or not isinstance(snake, Integral) or not 0 <= snake < count:
             raise ValueError(
                 f"snake={snake!r} is out of range; accepted: None or an integer in 0 to {count - 1}"
             )
@@ -372,6 +381,12 @@ class SnakeEnv(EnvBase):
         if isinstance(max_steps, bool) or not isinstance(max_steps, Integral) or max_steps < 1:
             raise ValueError(f"max_steps={max_steps!r} is out of range; accepted: an integer >= 1")
         return super().rollout(max_steps, *args, **kwargs)
+
+    def __deepcopy__(self, memo):  # a copy would step the same physics clients
+        raise TypeError("a SnakeEnv is not copied; accepted: SnakeEnv.from_config(env.config)")
+
+    def __reduce_ex__(self, protocol):  # its physics clients live in this process
+        raise TypeError("a SnakeEnv is not pickled; accepted: pickle its config (env.config)")
 
     def close(self, *, raise_if_closed: bool = True):
         batch = self.__dict__.get("batch")

@@ -42,7 +42,10 @@ class SnakeGymEnv(gym.Env):
         # action_repeat > 1 TimeLimit counts decisions, so the env keeps its control-step limit
         if kwargs.get("action_repeat", 1) == 1:
             kwargs.setdefault("max_episode_steps", NO_LIMIT)
-        self.config = SnakeConfig.from_preset(preset, **kwargs) if preset else SnakeConfig(**kwargs)
+        if preset is None:
+            self.config = SnakeConfig(**kwargs)
+        else:  # "" too: SnakeConfig.from_preset names what it accepts
+            self.config = SnakeConfig.from_preset(preset, **kwargs)
         self.snake = SnakeCore(self.config)
         self.render_mode = render_mode
         low, high = self.config.action_low, self.config.action_high

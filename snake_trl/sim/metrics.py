@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from numbers import Integral
 
 import numpy as np
 
+from snake_trl.sim.checks import check, positive
 from snake_trl.sim.config import GRAVITY
 from snake_trl.sim.keys import GAIT_METRICS, SCORE_KEYS
 from snake_trl.sim.starts import RESET_NOISE
@@ -36,6 +38,8 @@ def episode_metrics(
     `joint_energy_j` is the signed work of each joint, ``\\int tau_k phidot_k dt``;
     `abs_energy_j` is ``sum_k \\int |tau_k phidot_k| dt``.
     """
+    check("steps", steps, 1, integer=True)
+    positive("episode_metrics", dt=dt, total_mass_kg=total_mass_kg)
     duration = steps * dt
     joint_mean_power = np.asarray(joint_energy_j, dtype=np.float64) / duration
     distance = float(progress_m)
@@ -110,7 +114,7 @@ def evaluate(env, policy, episodes: int = 1, callback=None) -> list[dict]:
 
 def rollouts(env, policy, episodes: int = 1, callback=None):
     """Yield `episodes` deterministic episodes of `policy` on `env`, each a TensorDict."""
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+    if isinstance(episodes, bool) or not isinstance(episodes, Integral) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} is out of range; accepted: an integer >= 1")
     if not hasattr(env, "rollout") or not hasattr(env, "batch_size"):
         raise TypeError(
@@ -131,7 +135,13 @@ def rollouts(env, policy, episodes: int = 1, callback=None):
 
 
 def summarize(results: list[dict]) -> dict:
-    """Mean of each scalar metric over episodes, plus the reach rate."""
+    """Mean of each scalar metric over episodes (`episode_metrics`' dicts), plus the reach
+    rate."""
+    if not results or not all(isinstance(r, dict) and "reached" in r for r in results):
+        raise ValueError(
+            f"results={results!r:.80} is not accepted; accepted: one or more episodes' metrics "
+            "(episode_metrics' dicts, as evaluate returns them)"
+        )
     keys = [k for k, v in results[0].items() if not isinstance(v, list)]
     out = {k: float(np.mean([r[k] for r in results])) for k in keys}
     out["reach_rate"] = out.pop("reached")

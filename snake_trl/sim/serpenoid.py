@@ -9,6 +9,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from snake_trl.sim.actions import ACTION_MODES, wave_shape
+from snake_trl.sim.checks import check
 from snake_trl.sim.config import SnakeConfig
 
 
@@ -23,6 +24,11 @@ def serpenoid_angles(
 ) -> torch.Tensor:
     """Joint angles (..., num_joints) at times `time_s` (..., 1); joint 0 is next to the head.
     With a shape along the body, the travelling wave of `snake_trl.sim.actions.wave_shape`."""
+    if not isinstance(time_s, torch.Tensor) or not time_s.is_floating_point():
+        raise TypeError(f"time_s={time_s!r} is not accepted; accepted: a float tensor (..., 1)")
+    check("num_joints", num_joints, 1, integer=True)
+    for key, value in (("amplitude", amplitude), ("omega", omega), ("phase_offset", phase_offset)):
+        check(key, value)
     envelope, lag = wave_shape(num_joints, amplitude_shape, phase_shape)
     joint = torch.as_tensor(lag, dtype=time_s.dtype, device=time_s.device)
     angles = amplitude * torch.sin(omega * time_s - phase_offset * joint)
@@ -98,12 +104,14 @@ def serpenoid_policy(
             f"({', '.join(str(getattr(cfg, k)) for k in fixed)}); got {fixed}: set them on the "
             "env instead"
         )
+    given = {k: v for k, v in given.items() if v is not None}
+    cfg = dataclasses.replace(cfg, **given)  # each given value checked as the config's own
     gait = SerpenoidGait(
         cfg.action_mode,
         cfg.num_joints,
-        cfg.amplitude if amplitude is None else amplitude,
-        cfg.omega if omega is None else omega,
-        cfg.phase_offset if phase_offset is None else phase_offset,
+        cfg.amplitude,
+        cfg.omega,
+        cfg.phase_offset,
         cfg.amplitude_shape,
         cfg.phase_shape,
     )

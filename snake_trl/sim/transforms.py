@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from numbers import Real
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
@@ -30,7 +32,8 @@ class EpisodeEnergy(Transform):
         super().__init__(
             in_keys=["joint_power", "joint_abs_power", "progress_m"], out_keys=list(self.OUT_KEYS)
         )
-        if dt is not None and not (isinstance(dt, (int, float)) and 0 < dt < float("inf")):
+        real = isinstance(dt, Real) and not isinstance(dt, bool)  # numpy's too; True is no dt
+        if dt is not None and not (real and 0 < dt < float("inf")):
             raise ValueError(f"dt={dt!r} is out of range; accepted: None or a number > 0 (s)")
         self._dt = dt
 

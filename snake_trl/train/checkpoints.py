@@ -16,7 +16,7 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.modules import ProbabilisticActor
 
 from snake_trl.errors import ConfigError
-from snake_trl.infra.files import write_bytes_atomic
+from snake_trl.infra.files import torn_archive, write_bytes_atomic
 from snake_trl.sim.config import FIELD_NAMES, SnakeConfig, unknown_fields
 from snake_trl.sim.env import SnakeEnv
 from snake_trl.train.config import MAX_FRAMES
@@ -58,11 +58,7 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
     if path.stat().st_size == 0:
         raise ConfigError(f"checkpoint {str(path)!r} is empty (0 bytes)")
     if zipfile.is_zipfile(path):
-        with zipfile.ZipFile(path) as archive:
-            try:
-                torn = archive.testzip()
-            except (zipfile.BadZipFile, OSError, EOFError) as err:
-                torn = f"the archive ({err})"
+        torn = torn_archive(path)
         if torn is not None:
             raise ConfigError(
                 f"checkpoint {str(path)!r} is corrupt: {torn} fails its CRC check; accepted: a "
