@@ -59,16 +59,21 @@ def counts(group: str, **values):
         check(f"{group}.{name}", value, 1, integer=True)
 
 
-def _numbers(value) -> tuple[float, ...] | None:
-    """`value` as a tuple of floats if it is a list of finite numbers (a tuple, a list, an
-    array; not text, a mapping or a set, whose iteration would be taken for one), else None."""
+def _items(value) -> list | None:
+    """`value`'s items if it is a sequence (a tuple, a list, an array; not text, a mapping or
+    a set, whose iteration would be taken for one), else None."""
     if isinstance(value, (str, bytes, Mapping, set, frozenset)) or not hasattr(value, "__len__"):
         return None
     try:
-        items = list(value)
+        return list(value)
     except TypeError:
         return None
-    if not all(_finite(v) for v in items):
+
+
+def _numbers(value) -> tuple[float, ...] | None:
+    """`value` as a tuple of floats if it is a sequence of finite numbers, else None."""
+    items = _items(value)
+    if items is None or not all(_finite(v) for v in items):
         return None
     return tuple(float(v) for v in items)
 
@@ -101,10 +106,11 @@ def check_shape(key: str, value) -> tuple[float, ...]:
 def check_range(key: str, value) -> tuple[float, float]:
     """`value` as a finite ``(low, high)`` pair with low < high (a list, tuple or array of two
     numbers within float32's range)."""
-    pair = None
-    if not isinstance(value, (str, bytes, Mapping, set, frozenset)) and hasattr(value, "__len__"):
-        pair = list(value) if len(value) == 2 else None
-    if pair is None or not all(isinstance(v, Real) and not isinstance(v, bool) for v in pair):
+    pair = _items(value)
+    numbers = pair is not None and all(
+        isinstance(v, Real) and not isinstance(v, bool) for v in pair
+    )
+    if not numbers or len(pair) != 2:
         raise ConfigError(f"{key}={value!r} is not a (low, high) pair of numbers")
     if not (all(map(_finite, pair)) and pair[0] < pair[1]):
         raise ConfigError(
