@@ -388,9 +388,13 @@ def test_a_run_whose_episodes_mostly_fault_stops_with_a_clear_error(tmp_path, mo
 
 
 def fake_finished_run(directory):
+    import zipfile
+
     directory.mkdir(parents=True)
-    for name, text in [("config.json", "{}"), ("last.pt", "weights"), ("best.pt", "weights")]:
-        (directory / name).write_text(text)
+    (directory / "config.json").write_text("{}")
+    for name in ("last.pt", "best.pt"):  # intact archives, as checkpoints are
+        with zipfile.ZipFile(directory / name, "w") as archive:
+            archive.writestr("weights", "weights")
     (directory / "eval.json").write_text('{"frames": 256, "summary": {}}')
     return {p.name: p.read_bytes() for p in directory.iterdir()}
 
