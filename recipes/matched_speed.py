@@ -33,7 +33,7 @@ from pathlib import Path
 from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.pool import process_pool
-from snake_trl.infra.rundir import copy_run
+from snake_trl.infra.rundir import copy_run, not_a_copy
 from snake_trl.studies.compare import compare
 from snake_trl.studies.matched import (
     BASELINES,
@@ -94,6 +94,11 @@ def main(argv):
             parser.error(f"sweep {str(sweep)!r} is not a directory")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
+    if args.best_out is not None and not_a_copy(args.best_out) is not None:
+        parser.error(
+            f"--best-out {not_a_copy(args.best_out)}; accepted: a new directory, or an "
+            "earlier run copy"
+        )
     if not configurations(args.sweeps):
         parser.error(f"no finished runs in {', '.join(map(str, args.sweeps))}")
     cache = args.out / "scores"

@@ -47,6 +47,7 @@ from conftest import ROOT, run_in_process
         ("sweep.py", ["--out", "README.md", "--dry-run"], "'README.md' is a file; accepted: a"),
         ("matched_speed.py", ["o", "--out", "o", "--baselines", "nowhere"], "holds no gaits/"),
         ("matched_speed.py", ["o", "--out", "o", "--wave-frontier", "no.json"], "is not a file"),
+        ("matched_speed.py", ["tests", "--out", "o", "--best-out", "tests"], "no earlier run copy"),
         ("evaluate.py", ["x.pt", "--out", ""], "argument --out: '' is not accepted; accepted: a"),
         ("evaluate.py", ["x.pt", "--no-gif", "--video", "mp4"], "--video mp4 disagree; accepted"),
         ("replay_check.py", ["x", "--out", "."], "argument --out: '.' is a directory; accepted"),

@@ -153,6 +153,25 @@ def test_the_sweep_and_the_stats_import_without_torchrl():
     assert proc.stdout.strip() == "[]", proc.stdout[:300]
 
 
+def test_a_run_copy_never_replaces_a_directory_that_is_no_copy(tmp_path):
+    """``matched_speed --best-out <the sweep>`` deleted every seed's run directory."""
+    from snake_trl.infra.rundir import copy_run, not_a_copy
+
+    run, sweep = tmp_path / "run", tmp_path / "sweep"
+    run.mkdir()
+    (run / "last.pt").write_text("weights")
+    (sweep / "seed0").mkdir(parents=True)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "summary.json").write_text("{}")
+    for target in (sweep, tmp_path / "out"):
+        assert "which no earlier run copy does" in not_a_copy(target)
+        with pytest.raises(ValueError, match="accepted: a new directory, or an earlier run copy"):
+            copy_run(run, target, {"run": "s0"})
+    assert (sweep / "seed0").is_dir() and (tmp_path / "out" / "summary.json").is_file()
+    copy_run(run, tmp_path / "best", {"run": "s0"})
+    assert not_a_copy(tmp_path / "best") is None and not_a_copy(tmp_path / "new") is None
+
+
 def test_a_run_copy_is_whole_the_old_one_or_the_new_one(tmp_path):
     from snake_trl.infra.rundir import copy_run
 

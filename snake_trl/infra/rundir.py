@@ -26,6 +26,23 @@ RUN_COPY = ("config.json", "last.pt", "eval.json", "status.json", "log.txt")
 """The files of a run that a copy of it (a chosen seed's ``--best-out``) carries."""
 
 
+def not_a_copy(out) -> str | None:
+    """Why the directory `out` may not be replaced by a run copy (`copy_run`): it holds
+    something no copy holds (a folder, or files without a copy's ``scores.json``: a sweep,
+    a study's output, a run); None when it is absent, empty or an earlier copy."""
+    out = Path(out)
+    if not out.exists():
+        return None
+    if not out.is_dir():
+        return f"{str(out)!r} is a file"
+    held = sorted(p.name for p in out.iterdir())
+    folders = [name for name in held if (out / name).is_dir()]
+    if folders or (held and "scores.json" not in held):
+        shown = ", ".join((folders or held)[:3])
+        return f"{str(out)!r} holds {shown}, which no earlier run copy does"
+    return None
+
+
 def copy_run(run, out, scores: dict) -> None:
     """The `RUN_COPY` files `run` has, and `scores` as ``scores.json``, as the directory `out`,
     whole: they are written to a fresh directory beside it, which then takes its place. A kill
@@ -33,6 +50,9 @@ def copy_run(run, out, scores: dict) -> None:
     runs' files. When `out` already holds the same checkpoint (``last.pt`` byte for byte), the
     other files made from it there (an evaluation's GIFs and plots) are kept."""
     out, run = Path(out), Path(run)
+    problem = not_a_copy(out)
+    if problem is not None:  # replacing it would delete what it holds
+        raise ValueError(f"{problem}; accepted: a new directory, or an earlier run copy")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp, old = (out.with_name(f".{out.name}.{os.getpid()}.{end}") for end in ("tmp", "old"))
     shutil.rmtree(tmp, ignore_errors=True)
