@@ -94,11 +94,9 @@ def main(argv):
             parser.error(f"sweep {str(sweep)!r} is not a directory")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
-    if args.best_out is not None and not_a_copy(args.best_out) is not None:
-        parser.error(
-            f"--best-out {not_a_copy(args.best_out)}; accepted: a new directory, or an "
-            "earlier run copy"
-        )
+    problem = None if args.best_out is None else not_a_copy(args.best_out)
+    if problem is not None:  # copy_run would refuse it only after the whole study
+        parser.error(f"--best-out {problem}; accepted: a new directory, or an earlier run copy")
     if not configurations(args.sweeps):
         parser.error(f"no finished runs in {', '.join(map(str, args.sweeps))}")
     cache = args.out / "scores"
