@@ -25,7 +25,6 @@ quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no
 
 import argparse
 import importlib
-import json
 import sys
 from pathlib import Path
 
@@ -67,18 +66,19 @@ def init_from(args: argparse.Namespace, seed: int) -> dict:
             f"--init run {str(path.parent)!r} searched another env than --preset "
             f"{args.preset!r}; accepted: runs of the same preset (body, task and gait)"
         )
+    search = ckpt.get("search")
+    if not (isinstance(search, dict) and isinstance(search.get("parameters"), list)):
+        raise ConfigError(f"--init checkpoint {str(path)!r} holds no es_snake search's parameters")
     shape = ckpt.get("feedback", evolution.EIGHT_GAINS)
     into = (args.terms, args.quadrature)
-    start = evolution.embed(
-        ckpt["search"]["parameters"], (shape["terms"], shape["quadrature"]), into
-    )
+    start = evolution.embed(search["parameters"], (shape["terms"], shape["quadrature"]), into)
     return {"checkpoint": str(path), "sha256": sha256(path), "parameters": start.tolist()}
 
 
 def run_seed(config: dict, run_dir: Path) -> dict:
     """Search one seed (or resume it), then write its ``last.pt`` and ``eval.json``."""
     from snake_trl.errors import ConfigError
-    from snake_trl.infra.files import write_json_atomic
+    from snake_trl.infra.files import read_json_object, write_json_atomic
     from snake_trl.infra.rundir import config_differences
     from snake_trl.sim.config import SnakeConfig
     from snake_trl.sim.metrics import play_policy
@@ -90,7 +90,9 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     saved = run_dir / "config.json"
     if saved.is_file():
         # the generations are the budget: the journal replays, so they may change
-        before = json.loads(saved.read_text())
+        before = read_json_object(saved)
+        if before is None:  # written atomically, so edited or torn by hand: its settings unknown
+            raise ConfigError(f"{saved} is not a JSON object; accepted: the run's own, or none")
         before.setdefault("feedback", evolution.EIGHT_GAINS)  # runs made before it
         changed = config_differences(before, config, ("generations",))
         if changed:
@@ -127,16 +129,8 @@ def run_seed(config: dict, run_dir: Path) -> dict:
     }
     save_atomic(checkpoint, run_dir / "last.pt")
     summary = {k: v for k, v in result["score"].items() if not k.endswith("_std")}
-    write_json_atomic(
-        {
-            "recipe": RECIPE,
-            "label": LABEL,
-            "frames": frames,
-            "summary": summary,
-            "episodes": episodes,
-        },
-        run_dir / "eval.json",
-    )
+    record = {"recipe": RECIPE, "label": LABEL, "frames": frames, "summary": summary}
+    write_json_atomic(record | {"episodes": episodes}, run_dir / "eval.json")
     return result
 
 

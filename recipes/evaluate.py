@@ -78,6 +78,8 @@ def run_gait(env, policy, episodes: int, seed: int, video: Path | None, frame_ev
         env.set_seed(seed + k)
         callback = grab if video is not None and k == 0 else None
         (td,) = rollouts(env, policy, 1, callback=callback)
+        if callback is not None:  # the end pose: the rollout's callback skips the last step
+            frames.append(env.render())
         results.append(rollout_metrics(env, td))
         first = td if first is None else first
     if video is not None:
@@ -110,7 +112,7 @@ def main(argv):
         help="initial joint-angle noise in rad (0: the paper's fixed pose)",
     )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--frame-every", type=int, default=6, help="steps between video frames")
+    parser.add_argument("--frame-every", type=int, help="steps between frames (default 6 or fewer)")
     parser.add_argument(
         "--video", choices=VIDEO_FORMATS, help="each gait's first episode as (default: gif)"
     )
@@ -129,7 +131,7 @@ def main(argv):
             f"--seed {args.seed} is out of range for --episodes {args.episodes}; accepted: "
             f"0 to 2**64 - {args.episodes} (the starts are --seed to --seed + episodes - 1)"
         )
-    if args.frame_every < 1:
+    if args.frame_every is not None and args.frame_every < 1:
         parser.error(f"--frame-every {args.frame_every} is out of range; accepted: >= 1")
     if args.no_gif and args.video not in (None, "none"):
         parser.error(f"--no-gif and --video {args.video} disagree; accepted: one of them")
@@ -152,6 +154,7 @@ def main(argv):
     gaits = {label: policy}
     env = load_env(args.checkpoint, reset_noise=args.reset_noise, seed=args.seed)
     steps = -(-env.max_episode_steps // env.config.action_repeat)  # an episode's env steps
+    args.frame_every = min(6, steps) if args.frame_every is None else args.frame_every
     if args.frame_every > steps:
         parser.error(
             f"--frame-every {args.frame_every} is out of range; accepted: 1-{steps}, the steps "
@@ -174,11 +177,8 @@ def main(argv):
         if logger is not None:
             fps = 1 / (args.frame_every * env.config.step_dt)
             log_video(logger, name.lower(), frames, ckpt.get("frames", 0), fps)
-        result[name] = {
-            "summary": summarize(episodes),
-            "episodes": episodes,
-            "paper": PAPER_RESULTS.get(name, {}),
-        }
+        paper = PAPER_RESULTS.get(name, {})
+        result[name] = {"summary": summarize(episodes), "episodes": episodes, "paper": paper}
     env.close()
     if logger is not None:
         logger.close()

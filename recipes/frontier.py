@@ -3,35 +3,28 @@
     python recipes/frontier.py --joints 10,17 --trials 600 --jobs 2     # serpenoid gaits
     python recipes/frontier.py --family wave --joints 17 --speeds 0.35,0.30,0.40,0.50,0.60
 
-Serpenoid gaits (``--family serpenoid``, the default). For each joint count, a multi-objective
-search (optuna's TPE, multivariate, with the constraint that the gait reaches the target from
-every start) over A, omega and phi
-(`snake_trl.studies.frontier.FRONTIER_SPACE`: omega up to 3 rad/s) on the paper's body:
-maximize the mean speed and minimize the mean cost of transport (absolute work per weight and
-distance), each gait scored over 5 perturbed starts (reset noise 0.05 rad,
-`snake_trl.studies.scores.score_serpenoid`). The first trials are the earlier search's 48-point
-grid (``artifacts/serpenoid/optimized/``), the hand-tuned gait and the efficient gaits that search
-found; TPE goes on from them. The search runs in rounds of 25 trials until the stopping rule
-of `snake_trl.studies.frontier` holds (the front stopped moving) or ``--trials`` have finished;
-``--trials`` at or below the finished count writes the outputs of what is there. Every trial
-is kept in an optuna journal, ``artifacts/serpenoid/frontier/study_nXX.log``, so a killed search
-resumes where it stopped (its remaining trials are drawn afresh). Writes
-``artifacts/serpenoid/frontier/trials_nXX.csv`` (every trial), ``frontier.png``, ``README.md``
-(each count's search and front) and, per joint count, the front, the trials near it
-(`snake_trl.studies.frontier.near_front`) and the search's rounds into
-``envs/serpenoid_frontier.json`` (`snake_trl.studies.frontier.load_frontier`).
+Serpenoid gaits (``--family serpenoid``, the default). For each joint count, optuna's
+multivariate TPE over A, omega and phi (`snake_trl.studies.frontier.FRONTIER_SPACE`) maximizes
+the mean speed and minimizes the mean cost of transport over 5 perturbed starts (reset noise
+0.05 rad, `snake_trl.studies.scores.score_serpenoid`), every start reaching the target. It
+starts from the earlier 48-point grid (``artifacts/serpenoid/optimized/``) and the hand-tuned
+gait, and runs in rounds of 25 trials until the front stops moving (the stopping rule of
+`snake_trl.studies.frontier`) or ``--trials`` have finished. The optuna journal
+``artifacts/serpenoid/frontier/study_nXX.log`` lets a killed search resume. Writes
+``trials_nXX.csv``, ``frontier.png`` and ``README.md`` there, and each count's front, near-front
+trials and rounds into ``envs/serpenoid_frontier.json`` (`studies.frontier.load_frontier`).
 
 Travelling waves (``--family wave``). For each joint count and target speed, IPOP-CMA-ES over
 the wave family (`snake_trl.studies.wave`: A, phi and the linear terms of the amplitude envelope
 and of the lag profile, with ``--shape quadratic`` their quadratic terms too; omega follows
-from the speed), started from the serpenoid frontier's gait nearest that speed with a flat
-shape, minimises the mean cost of transport over the search starts 0-4 with a mean speed within
-3% of the target and every start reached, until the convergence rule of `snake_trl.studies.wave`
-holds. The best gait is then re-scored over the report's starts 0-19 and over the held-out
-starts 1000-1019, which no search saw. Each search is journaled in
-``--out/search_nXX_vY.jsonl`` and resumes from it; its result goes to ``result_nXX_vY.json``.
-All results are gathered into ``envs/wave_frontier.json`` (`studies.wave.load_wave_frontier`)
-and ``--out/frontier.png``. A failed search costs only its own speed.
+from the speed), started from the serpenoid frontier's gait nearest that speed, minimises the
+mean cost of transport over the search starts 0-4 with a mean speed within 3% of the target and
+every start reached, until the convergence rule of `snake_trl.studies.wave` holds. The best
+gait is re-scored over the report's starts 0-19 and the held-out starts 1000-1019. Each search
+is journaled in ``--out/search_nXX_vY.jsonl`` and resumes from it; its result goes to
+``result_nXX_vY.json``, and all results into ``envs/wave_frontier.json``
+(`studies.wave.load_wave_frontier`) and ``--out/frontier.png``. A failed search costs only its
+own point.
 """
 
 from __future__ import annotations
@@ -42,7 +35,6 @@ quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no
 
 import argparse
 import functools
-import json
 import sys
 from pathlib import Path
 
@@ -59,13 +51,13 @@ WAVE_DATA = {
 LOG = functools.partial(print, flush=True)
 
 
-def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path):
-    from snake_trl.infra.files import write_json_atomic, write_text_atomic
+def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path) -> dict:
+    from snake_trl.infra.files import read_json_object, write_json_atomic, write_text_atomic
     from snake_trl.sim.starts import RESET_NOISE
     from snake_trl.studies.frontier import frontier_entry
     from snake_trl.studies.plots import serpenoid_frontier_figure
 
-    data = json.loads(path.read_text()) if path.is_file() else {}
+    data = read_json_object(path) or {}  # checked before the searches: absent, or a frontier
     data["_made_by"] = command
     data["_scored_over"] = f"{len(SEARCH_STARTS)} perturbed starts, reset noise {RESET_NOISE} rad"
     for n, result in sorted(searches.items()):
@@ -76,6 +68,7 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
     write_json_atomic(data, path)
     serpenoid_frontier_figure(data, out, out / "frontier.png")
     write_text_atomic(frontier_readme(data, command), out / "README.md")
+    return data
 
 
 def search_waves(args, parser) -> int:
@@ -90,6 +83,8 @@ def search_waves(args, parser) -> int:
 
     try:
         joints = parse_ints("17" if args.joints is None else args.joints, 5, 64)
+        for n in joints:  # each search starts from that count's serpenoid frontier
+            load_frontier(n)
     except ValueError as err:
         parser.error(f"--joints: {err}")
     accepted = "accepted: comma-separated speeds in (0, 2] m/s"
@@ -130,11 +125,13 @@ def search_waves(args, parser) -> int:
         command += f" --data {data_path}"
     data = gather_frontier(command, out, data_path, rescore)
     counts = [int(k) for k in data if k.isdigit()]
-    wave_frontier_figure(data, {n: load_frontier(n) for n in counts}, out / "frontier.png")
+    if counts:  # none where every search failed before its first result
+        wave_frontier_figure(data, {n: load_frontier(n) for n in counts}, out / "frontier.png")
     return 1 if failed else 0
 
 
 def main(argv: list[str] | None = None) -> int:
+    from snake_trl.infra.files import read_json_object
     from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
 
@@ -173,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--joints: {err}")
     if args.trials < 1:
         parser.error(f"--trials={args.trials}; accepted: >= 1")
+    if data_path.exists() and read_json_object(data_path) is None:  # its counts are kept
+        parser.error(f"--data {str(data_path)!r} is torn or no JSON object; accepted: a frontier")
     out.mkdir(parents=True, exist_ok=True)
     searches, failed = {}, []
     with process_pool(args.jobs) as pool:
@@ -187,8 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         command = (
             f"python recipes/frontier.py --joints {args.joints or '10,17'} --trials {args.trials}"
         )
-        write_outputs(searches, command + f" --seed {args.seed}", out, data_path)
-        data = json.loads(data_path.read_text())
+        data = write_outputs(searches, command + f" --seed {args.seed}", out, data_path)
         for n in sorted(searches):
             e = data[str(n)]
             rule = "the stopping rule holds" if e["converged"] else "the stopping rule has not held"

@@ -23,12 +23,10 @@ from snake_trl.cli import quiet_start
 quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
 
 import argparse
-import contextlib
-import json
 import sys
 from pathlib import Path
 
-from snake_trl.cli import dir_arg, parse_args, run_recipe
+from snake_trl.cli import dir_arg, file_arg, parse_args, run_recipe
 from snake_trl.infra.files import (
     read_json_object,
     write_csv_atomic,
@@ -71,7 +69,7 @@ def main(argv):
     parser.add_argument("--baselines", type=Path, default=Path("artifacts/baselines"))
     parser.add_argument("--starts", type=int, default=20, help="perturbed starts per gait")
     parser.add_argument("--out", type=dir_arg, default=Path("artifacts/report"))
-    parser.add_argument("--report", type=Path, default=Path("artifacts/REPORT.md"))
+    parser.add_argument("--report", type=file_arg, default=Path("artifacts/REPORT.md"))
     parser.add_argument("--readme", type=Path, default=Path("README.md"))
     parser.add_argument("--no-trajectories", action="store_true", help="skip Figs. 4-5")
     parser.add_argument(
@@ -93,6 +91,9 @@ def main(argv):
         with_results(args.readme.read_text(), "")
     except (OSError, ValueError) as err:
         parser.error(f"--readme {args.readme}: {err}")
+    matched = read_json_object(args.matched) if args.matched.exists() else {}
+    if matched is None:  # absent: the report has no matched-speed paragraph
+        parser.error(f"--matched {args.matched} is torn or no JSON object; accepted: a summary")
     if not (args.baselines / "gaits").is_dir():
         parser.error(f"--baselines {args.baselines}: no gaits/ (python recipes/baselines.py)")
     found = baseline_start_counts(args.baselines / "gaits", "hand", 17)
@@ -114,8 +115,7 @@ def main(argv):
     if not any(study.records.values()):
         parser.error(f"no finished runs under {args.seeds_sweep}")
     study.commands, study.trajectories = commands(args), not args.no_trajectories
-    with contextlib.suppress(OSError, ValueError):  # no matched-speed study: no paragraph
-        study.matched = json.loads(args.matched.read_text())
+    study.matched = matched or None
     cache = args.out / "scores"
     if not args.no_held_out:
         paper = SnakeConfig.from_preset("paper")  # the seed study's body

@@ -217,6 +217,33 @@ def test_null_and_numbers_keep_their_meaning_beside_literal_text():
         parse_config(PPO, ["logger.run_dirr=x"])
 
 
+@pytest.mark.parametrize(
+    ("arg", "read"),
+    [
+        ("seed=010", "8"),  # octal
+        ("seed=1:00", "60"),  # base 60
+        ("seed=1_0", "10"),
+        ("env.overrides.reset_noise=0x10", "16"),
+        ("env.overrides.include_joint_state=yes", "True"),
+        ("env.overrides.include_joint_state=off", "False"),
+    ],
+)
+def test_a_yaml_1_1_spelling_of_a_number_or_a_switch_is_refused(tmp_path, arg, read):
+    """What the config's YAML 1.1 parser reads is not what the text says to a reader."""
+    key, value = arg.split("=")
+    message = f"'{value}' is not accepted: YAML 1.1 reads it as {read}; accepted: a decimal"
+    with pytest.raises(ConfigError, match=f"^{re.escape(key)}={message}"):
+        parse_config(PPO, [arg])
+    text = value
+    for part in reversed(key.split(".")):  # {env: {overrides: {reset_noise: 0x10}}}
+        text = f"{{{part}: {text}}}"
+    (tmp_path / "c.yaml").write_text(text + "\n")
+    with pytest.raises(ConfigError, match=f"^config='.*c.yaml': {message}"):
+        parse_config(PPO, [f"config={tmp_path / 'c.yaml'}"])
+    cfg = parse_config(PPO, ["seed=10", "loss.gamma=1e-3", "env.overrides.reset_noise=.05"])
+    assert (cfg.seed, cfg.loss.gamma, cfg.env.overrides["reset_noise"]) == (10, 1e-3, 0.05)
+
+
 def test_help_lists_every_group_with_defaults_and_docs():
     text = config_help(PPO, "PPO learns the gait.")
     assert text.startswith("PPO learns the gait.")

@@ -175,6 +175,21 @@ def test_a_start_from_a_run_of_another_env_is_refused(tmp_path):
         es_snake.init_from(args, 0)
     args.init, args.preset = committed.parent, "wave_residual_v035"
     assert es_snake.init_from(args, 0)["checkpoint"] == str(committed / "last.pt")
+    ckpt = torch.load(committed / "last.pt", weights_only=True)  # a run that saved no search
+    run = tmp_path / "bare" / "es_feedback__wave_residual_v035__s0"
+    run.mkdir(parents=True)
+    torch.save({k: v for k, v in ckpt.items() if k != "search"}, run / "last.pt")
+    args.init = run.parent
+    with pytest.raises(ConfigError, match="holds no es_snake search's parameters"):
+        es_snake.init_from(args, 0)
+
+
+def test_a_torn_run_config_is_refused_before_the_search(tmp_path):
+    from snake_trl.recipes import es_snake
+
+    (tmp_path / "config.json").write_text('{"seed": 0')
+    with pytest.raises(ConfigError, match="config.json is not a JSON object; accepted: the run's"):
+        es_snake.run_seed({"seed": 0}, tmp_path)
 
 
 def test_a_richer_feedback_adds_a_phase_shift_and_a_curvature_along_the_body():

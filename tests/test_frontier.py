@@ -195,6 +195,8 @@ def test_the_serpenoid_fit_finds_a_wave_and_explains_none_of_noise():
     noise = np.random.default_rng(0).normal(size=wave.shape)
     assert serpenoid_fit(t, noise)["r2"] < 0.05
     assert 0.5 < serpenoid_fit(t, wave + 0.1 * noise)["r2"] < 0.9
+    still = serpenoid_fit(t, np.zeros_like(wave))  # a body that never moved its joints
+    assert still["amplitudes"] == [0.0] * 17 and np.isnan(still["lags"]).all()
 
 
 def test_the_optimized_gaits_are_chosen_by_their_mean_over_perturbed_starts(monkeypatch):

@@ -56,6 +56,10 @@ def test_the_multiplier_rises_while_too_slow_and_falls_when_fast_never_below_zer
     objective.multiplier = 1.7
     restored.load_state_dict(objective.state_dict())
     assert restored.multiplier == 1.7
+    for bad in (float("nan"), -1.0, float("inf")):  # a checkpoint's, edited: one line on resume
+        with pytest.raises(ValueError, match="multiplier=.*; accepted: a finite number >= 0"):
+            restored.load_state_dict({"multiplier": torch.tensor(bad)})
+    assert restored.multiplier == 1.7
 
 
 @pytest.mark.parametrize(

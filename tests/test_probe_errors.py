@@ -40,6 +40,10 @@ from conftest import ROOT, run_in_process
         ("frontier.py", ["--seed", str(10**20), "--out", "o"], "seed in [0, 2**31)"),
         ("frontier.py", ["--shape", "quadratic", "--out", "o"], "is for --family wave; accepted"),
         ("frontier.py", ["--joints", "", "--out", "o"], "--joints: "),
+        ("frontier.py", ["--data", "README.md", "--out", "o"], "is torn or no JSON object"),
+        ("report.py", ["--report", "tests", "--out", "o"], "'tests' is a directory; accepted"),
+        ("report.py", ["--matched", "README.md", "--out", "o"], "is torn or no JSON object"),
+        ("frontier.py", ["--family", "wave", "--joints", "5", "--out", "o"], "5 has no frontier"),
         ("es_snake.py", ["--preset", "paper", "--out", "o"], "JointFeedback needs a residual env"),
         ("es_snake.py", ["--popsize", "1000000000", "--out", "o"], "accepted: an integer in [2,"),
         ("es_snake.py", ["--generations", "10**9", "--out", "o"], "invalid int value"),
@@ -232,6 +236,9 @@ def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
         ("config", "textgroup", "config"),
         ("feedback", "notamap", "feedback"),
         ("bogus", None, "env_kwargs.bogus"),
+        ("lagged_actor", "notamap", "lagged_actor"),
+        ("lagged_actor", "shrunk", "lagged_actor"),  # another network's weights
+        ("best_score", float("inf"), "best_score"),  # no evaluation would ever be best again
     ],
 )
 def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value, named):
@@ -249,6 +256,7 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
         name = next(iter(ckpt["actor"]))
         special["sparse"] = {**ckpt["actor"], name: ckpt["actor"][name].to_sparse()}
         special["intkey"] = {**ckpt["actor"], 5: torch.zeros(1)}
+        special["shrunk"] = {**ckpt["actor"], name: ckpt["actor"][name][:1]}
         special["textgroup"] = {"seed": 0, "logger": "x"}
         ckpt[field] = special.get(value, value) if isinstance(value, str) else value
     torch.save(ckpt, tmp_path / "x.pt")
@@ -282,6 +290,21 @@ def test_a_checkpoint_whose_values_cannot_be_is_one_line_naming_it(tmp_path, edi
     with pytest.raises(ConfigError, match="x.pt") as caught:
         load_policy(tmp_path / "x.pt")
     assert said in str(caught.value)
+
+
+def test_evaluate_plays_and_draws_an_episode_of_one_step(tmp_path):
+    """The default frame interval fits a short episode, and a gait whose joints had no time to
+    move is drawn with amplitude 0 (it used to fail on the fit's missing amplitudes)."""
+    import torch
+
+    from snake_trl.train.checkpoints import load_checkpoint
+
+    ckpt = load_checkpoint(ROOT / "artifacts/deep_rl/residual/best/last.pt")
+    ckpt["env_kwargs"]["max_episode_steps"] = 1
+    torch.save(ckpt, tmp_path / "x.pt")
+    proc = run_in_process("evaluate.py", str(tmp_path / "x.pt"), "--episodes", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "shape.png").is_file() and len(list(tmp_path.glob("*.gif"))) == 2
 
 
 def test_a_checkpoint_without_env_kwargs_is_not_taken_for_another_kind(tmp_path):

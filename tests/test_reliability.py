@@ -473,6 +473,18 @@ def test_a_run_directory_inside_another_run_is_refused(tmp_path):
     assert not (outer / "logs" / "branch").exists()
 
 
+def test_a_run_directory_that_holds_runs_is_refused(tmp_path):
+    """A sweep's folder as one run's directory would put that run's files beside its runs'."""
+    from snake_trl.errors import ConfigError
+    from snake_trl.train.run import Run
+
+    (tmp_path / "sweep" / "seed0" / "logs").mkdir(parents=True)
+    (tmp_path / "sweep" / "seed0" / "config.json").write_text("{}")
+    with pytest.raises(ConfigError, match="holds the run directory .*seed0'; accepted: a dir"):
+        Run("ppo_snake", ppo_config(f"logger.run_dir={tmp_path / 'sweep'}"))
+    assert not (tmp_path / "sweep" / "config.json").exists()
+
+
 @pytest.mark.parametrize("where", ["a file", "under a file", "a long name"])
 def test_an_unusable_run_dir_is_a_one_line_error(tmp_path, where):
     """A run directory a file stands in the way of is refused as the config is read (exit 2,

@@ -35,8 +35,9 @@ def serpenoid_fit(time_s: np.ndarray, angles: np.ndarray) -> dict:
     centred = angles - angles.mean(axis=0)
     total = float((centred**2).sum())
     best = {"omega": float("nan"), "r2": float("nan"), "amplitude": float("nan")}
-    if total == 0:
-        return best
+    if total == 0:  # no joint moved: no wave, of amplitude 0 and no lag
+        joints = angles.shape[1]
+        return best | {"amplitude": 0.0, "amplitudes": [0.0] * joints, "lags": [np.nan] * joints}
     for omega in OMEGAS:
         basis = np.stack([np.sin(omega * time_s), np.cos(omega * time_s), np.ones_like(time_s)], 1)
         coef, *_ = np.linalg.lstsq(basis, angles, rcond=None)

@@ -98,6 +98,9 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
         for key, (fits, accepted) in _FIELDS.items()
         if key in ckpt and not fits(ckpt[key])
     ]
+    lagged = ckpt.get("lagged_actor")
+    if _weights(lagged) and _weights(ckpt["actor"]) and _shapes(lagged) != _shapes(ckpt["actor"]):
+        bad.append("lagged_actor (accepted: the actor's tensors, names and shapes)")
     if isinstance(ckpt["env_kwargs"], dict):
         bad += [
             f"env_kwargs.{k} (accepted: {FIELD_NAMES})" for k in unknown_fields(ckpt["env_kwargs"])
@@ -109,7 +112,7 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
         )
     nonfinite = [
         f"{net}.{key}"
-        for net in ("actor", "critic")
+        for net in ("actor", "critic", "lagged_actor")
         for key, value in ckpt.get(net, {}).items()
         if isinstance(value, torch.Tensor)
         and value.is_floating_point()
@@ -148,6 +151,10 @@ def _weights(value) -> bool:
     )
 
 
+def _shapes(weights: dict) -> dict:
+    return {name: tuple(tensor.shape) for name, tensor in weights.items()}
+
+
 def _groups(value) -> bool:
     """A run's config: each group a mapping (its scalars, seed and resume, as they are)."""
     return isinstance(value, dict) and all(
@@ -174,14 +181,17 @@ _FIELDS = {
     "env_kwargs": (lambda v: isinstance(v, dict), "a mapping of SnakeConfig fields"),
     "actor": (_weights, "a mapping of names to dense tensors"),
     "critic": (_weights, "a mapping of names to dense tensors"),
+    "lagged_actor": (_weights, "a mapping of names to dense tensors"),
     "config": (_groups, "a mapping of config groups, each a mapping"),
     "state": (lambda v: isinstance(v, dict), "a mapping of training states"),
     "recipe": (lambda v: isinstance(v, str), "text"),
     "label": (lambda v: isinstance(v, str) and 0 < len(v) <= 100, "text of 1 to 100 characters"),
     "frames": (_count, f"an integer in [0, {MAX_FRAMES}]"),
     "best_score": (
-        lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v),
-        "a number, not NaN",
+        lambda v: (
+            isinstance(v, int | float) and not isinstance(v, bool) and -math.inf <= v < math.inf
+        ),
+        "a number below inf, not NaN (-inf: no evaluation yet)",
     ),
     "logger": (
         lambda v: isinstance(v, dict) and isinstance(v.get("local", {}), dict),

@@ -95,7 +95,10 @@ class SpeedConstrainedEnergy:
         return {"multiplier": torch.tensor(self.multiplier, dtype=torch.float64)}
 
     def load_state_dict(self, state: dict) -> None:
-        self.multiplier = float(state["multiplier"])
+        multiplier = float(state["multiplier"])  # text, or a tensor of several: a ValueError
+        if not (math.isfinite(multiplier) and multiplier >= 0):  # dual ascent keeps it >= 0
+            raise ValueError(f"multiplier={multiplier!r}; accepted: a finite number >= 0")
+        self.multiplier = multiplier
 
 
 def make_objective(cfg: ObjectiveConfig, snake: SnakeConfig):

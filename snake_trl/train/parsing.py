@@ -118,6 +118,7 @@ def _override(schema: type, arg: str):
         if part not in fields:
             if "${" in value and fields == {} and hint is not None:  # under a mapping field
                 return _tree(key, _escape(value))
+            _check_plain(value, f"{key}=")
             return OmegaConf.from_dotlist([arg])  # not a field: OmegaConf names the key
         hint = typing.get_type_hints(cls)[part]
         cls = hint
@@ -129,6 +130,7 @@ def _override(schema: type, arg: str):
                 f"{key}={value!r} is not accepted: the command line is literal (no OmegaConf "
                 "interpolation); accepted: the value itself"
             )
+        _check_plain(value, f"{key}=")
         return OmegaConf.from_dotlist([arg])
     literal = None if value == "null" and hint is not str else value
     if literal is not None:  # taken literally, never as an OmegaConf interpolation
@@ -160,11 +162,47 @@ def read_config_file(path: str, shape: str = "group: {field: value}"):
         raise ConfigError(f"config={path!r} is not readable as YAML or JSON ({reason})") from None
     if not OmegaConf.is_dict(tree):
         raise ConfigError(f"config={path!r} is not a mapping; accepted: {shape}")
+    _check_plain(Path(path).read_text(), f"config={path!r}: ")
     if not len(tree) and yaml.safe_load(Path(path).read_text()) is None:  # not even {}
         raise ConfigError(
             f"config={path!r} is empty (no settings; a torn write?); accepted: {shape}, or {{}}"
         )
     return OmegaConf.create(_literal(OmegaConf.to_container(tree, resolve=False)))
+
+
+_PLAIN = {
+    "tag:yaml.org,2002:int": r"[-+]?(0|[1-9][0-9]*)",
+    "tag:yaml.org,2002:float": r"[-+]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][-+]?[0-9]+)?"
+    r"|[-+]?\.(inf|Inf|INF)|\.(nan|NaN|NAN)",
+    "tag:yaml.org,2002:bool": r"true|True|TRUE|false|False|FALSE",
+}
+"""The spellings of a number and a switch that mean the same in YAML 1.1 (which the config's
+parser speaks) and in YAML 1.2, JSON and Python."""
+
+
+def _check_plain(text: str, where: str) -> None:
+    """A `ConfigError` for an unquoted value of YAML `text` that YAML 1.1 reads as a number or a
+    switch in another spelling than `_PLAIN`'s: ``010`` is octal 8, ``1:00`` is 60 (base 60),
+    ``1_0`` is 10 and ``yes``, ``on`` and ``off`` are switches, where a reader sees 10, a time
+    or a word."""
+    try:
+        nodes = [yaml.compose(text, Loader=yaml.SafeLoader)]
+    except yaml.YAMLError:  # not YAML at all: its parser says so where it is read
+        return
+    while nodes:
+        node = nodes.pop(0)
+        if isinstance(node, yaml.ScalarNode):
+            plain = _PLAIN.get(node.tag)
+            if node.style is None and plain and not re.fullmatch(plain, node.value):
+                read = yaml.safe_load(node.value)
+                raise ConfigError(
+                    f"{where}{node.value!r} is not accepted: YAML 1.1 reads it as {read!r}; "
+                    "accepted: a decimal number, true or false, or quoted text"
+                )
+        elif isinstance(node, yaml.SequenceNode):
+            nodes += node.value
+        elif isinstance(node, yaml.MappingNode):
+            nodes += [item for pair in node.value for item in pair]
 
 
 def _where(err) -> str:

@@ -44,6 +44,12 @@ class Run:
                 f"logger.run_dir={str(self.dir)!r} lies inside the run directory {str(outer)!r}; "
                 "accepted: a directory outside any run's"
             )
+        inner = None if self.in_place else _run_below(self.dir)
+        if inner is not None:  # a sweep's folder, a run root: the runs below would share files
+            raise ConfigError(
+                f"logger.run_dir={str(self.dir)!r} holds the run directory {str(inner)!r}; "
+                "accepted: a directory that holds no run"
+            )
         self.lock = RunLock(self.dir)
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
@@ -305,6 +311,14 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
 MAY_CHANGE_IN_PLACE = ("resume", "collector.total_frames", "logger.run_dir", "logger.progress_bar")
 """What a resume in place may change: the budget (it may only grow), where it
 was resumed from, and how it shows progress."""
+
+
+def _run_below(directory: Path) -> Path | None:
+    """A run directory directly under `directory` (a sweep's folder, a run root), if any."""
+    try:
+        return next((d for d in directory.iterdir() if d.is_dir() and _holds_run(d)), None)
+    except OSError:  # absent or unreadable: making it reports the reason
+        return None
 
 
 def _holds_run(directory: Path) -> bool:
