@@ -89,9 +89,11 @@ def main(argv):
         parser.error(f"--against {str(args.against)!r} is not a run directory (no last.pt)")
     if args.jobs < 1:
         parser.error(f"--jobs={args.jobs}; accepted: an integer >= 1")
-    for sweep in args.sweeps:
+    for k, sweep in enumerate(args.sweeps):
         if not sweep.is_dir():
             parser.error(f"sweep {str(sweep)!r} is not a directory")
+        if sweep.resolve() in [s.resolve() for s in args.sweeps[:k]]:  # its seeds counted twice
+            parser.error(f"sweep {str(sweep)!r} is named twice; accepted: each sweep once")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
     problem = None if args.best_out is None else not_a_copy(args.best_out)

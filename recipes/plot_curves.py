@@ -15,6 +15,7 @@ from snake_trl.cli import quiet_start
 quiet_start(__name__)  # a Ctrl-C while torch loads: "interrupted", exit 130, no traceback
 
 import argparse
+import shutil
 import sys
 from pathlib import Path
 
@@ -47,7 +48,8 @@ def main(argv: list[str] | None = None):
     args = parse_args(parser, argv)
     if not 1 <= args.bins <= 10_000:
         parser.error(f"--bins {args.bins} is out of range; accepted: an integer in [1, 10000]")
-    twice = sorted({str(r) for r in args.runs if args.runs.count(r) > 1})
+    resolved = [r.resolve() for r in args.runs]  # runs/a and ./runs/../runs/a are one run
+    twice = [str(r) for k, r in enumerate(args.runs) if resolved[k] in resolved[:k]]
     if twice:  # its episodes would count as another seed's
         parser.error(f"run {twice[0]!r} is given twice; accepted: each run once")
     for run in args.runs:  # before any note on what is plotted
@@ -60,6 +62,7 @@ def main(argv: list[str] | None = None):
             print(f"note: a run has no finished training episode; plotting {FALLBACK_METRIC}")
     if args.out is None:
         args.out = args.runs[0] / f"{args.metric.replace('/', '_')}.png"
+    import matplotlib
     from matplotlib.backend_bases import FigureCanvasBase
 
     formats = FigureCanvasBase.get_supported_filetypes()
@@ -68,9 +71,14 @@ def main(argv: list[str] | None = None):
             f"--out {str(args.out)!r} has no image suffix matplotlib writes; accepted: "
             f"{', '.join('.' + f for f in sorted(formats))}"
         )
+    tex = matplotlib.rcParams["pgf.texsystem"]  # a .pgf figure measures its text with it
+    if args.out.suffix.lower() == ".pgf" and shutil.which(tex) is None:
+        parser.error(f"--out {str(args.out)!r} needs {tex}, not found; accepted: another suffix")
     try:
         plot_curves(args.runs, args.metric, args.out, args.bins, args.title)
     except (FileNotFoundError, ValueError) as err:
+        if isinstance(err, OSError) and err.filename is not None:  # the write's: exit 1
+            raise
         parser.exit(2, f"error: {err}\n")
     print(f"wrote {args.out}")
 

@@ -31,7 +31,7 @@ from pathlib import Path
 from snake_trl.cli import dir_arg, ints_arg, parse_args, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.grid import check_sweep_args, expand_grid
-from snake_trl.infra.rundir import config_differences, recorded_config
+from snake_trl.infra.rundir import config_differences, recorded_config, run_above
 from snake_trl.infra.sweep import (
     SWEEP_MAY_CHANGE,
     ray_host_port,
@@ -59,6 +59,9 @@ def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
     one error now, not a failure in every run. Returns each run's collector worker count and
     its resolved config (a finished run with other settings is not done)."""
     schemas, workers, configs = {}, {}, {}
+    outer = run_above(out / "run")
+    if outer is not None:  # every run would refuse it as it started
+        raise ConfigError(f"--out {str(out)!r} lies inside the run directory {str(outer)!r}")
     for spec in specs:
         if spec.recipe not in schemas:
             schemas[spec.recipe] = recipe_config(spec.recipe)
@@ -66,6 +69,9 @@ def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
             cfg = parse_config(schemas[spec.recipe], spec.recipe_args(out / spec.name))
         except ConfigError as err:  # an override one recipe of several refuses: say which
             raise ConfigError(f"{spec.recipe} (run {spec.name}): {err}") from None
+        init = getattr(getattr(cfg, "model", None), "feedback_init", None)
+        if init is not None and not Path(init).is_file():
+            raise ConfigError(f"model.feedback_init={init!r} is not a file; accepted: a checkpoint")
         workers[spec.name], configs[spec.name] = cfg.env.num_workers, to_dict(cfg)
         saved = recorded_config(out / spec.name)
         if saved and same_settings(schemas[spec.recipe], saved, configs[spec.name]):

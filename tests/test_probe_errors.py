@@ -50,6 +50,7 @@ from conftest import ROOT, run_in_process
         ("es_snake.py", ["--generations", "1000000000", "--out", "o"], "in [1, 10000]"),
         ("sweep.py", ["--out", "README.md", "--dry-run"], "'README.md' is a file; accepted: a"),
         ("matched_speed.py", ["o", "--out", "o", "--baselines", "nowhere"], "holds no gaits/"),
+        ("matched_speed.py", ["tests", "./tests/", "--out", "o"], "'tests' is named twice"),
         ("matched_speed.py", ["o", "--out", "o", "--wave-frontier", "no.json"], "is not a file"),
         ("matched_speed.py", ["tests", "--out", "o", "--best-out", "tests"], "no earlier run copy"),
         ("evaluate.py", ["x.pt", "--out", ""], "argument --out: '' is not accepted; accepted: a"),
@@ -68,6 +69,30 @@ def test_bad_input_is_one_line_with_exit_2(script, args, message):
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith("error:") or ": error:" in last, last  # ours, or argparse's
     assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+RUN = "artifacts/deep_rl/scratch_clock/ppo_snake__scratch_clock__s0"
+
+
+def test_plot_names_a_run_given_twice_a_missing_tex_and_a_failed_write(tmp_path, monkeypatch):
+    import shutil
+
+    from snake_trl.studies import plots
+
+    again = f"{RUN}/../{RUN.rsplit('/', 1)[1]}"
+    proc = run_in_process("plot_curves.py", RUN, again, "--out", str(tmp_path / "x.png"))
+    assert proc.returncode == 2 and f"run {again!r} is given twice" in proc.stderr
+    if shutil.which("xelatex") is None:
+        proc = run_in_process("plot_curves.py", RUN, "--out", str(tmp_path / "x.pgf"))
+        assert proc.returncode == 2 and "needs xelatex, not found; accepted: " in proc.stderr
+
+    def unwritable(fig, path, dpi=110):
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+
+    monkeypatch.setattr(plots, "save_figure", unwritable)
+    proc = run_in_process("plot_curves.py", RUN, "--out", str(tmp_path / "x.png"))
+    assert proc.returncode == 1, proc.stderr  # a write that fails, as every command's
+    assert proc.stderr.strip() == f"error: No such file or directory: {tmp_path / 'x.png'}"
 
 
 def test_an_out_that_is_a_file_is_refused_before_any_work(tmp_path):

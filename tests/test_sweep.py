@@ -184,6 +184,7 @@ def test_a_two_run_sweep_on_a_local_ray_instance(tmp_path, fake_command):
         (["env.num_workers=0"], "env.num_workers=0 is out of range"),
         (["env.num_workers=abc"], "env.num_workers"),
         (["env.overrides.num_joints=70"], "num_joints=70 is out of range"),
+        (["model.feedback_init=no.pt", "--dry-run"], "feedback_init='no.pt' is not a file"),
         (["--presets", "paper", "loss.epochs=2"], "--recipes/--presets took ['loss.epochs=2']"),
         (  # a field of PPO's alone: the recipe that refuses it is named
             ["loss.clip_epsilon=0.1", "--recipes", "ppo_snake", "trpo_snake"],
@@ -195,6 +196,13 @@ def test_sweep_cli_bad_input_is_a_one_line_error(tmp_path, args, message):
     proc = run_in_process("sweep.py", "--out", str(tmp_path), *args)
     assert proc.returncode == 2
     assert message in proc.stderr.strip().splitlines()[-1]
+
+
+def test_a_sweep_inside_a_run_directory_is_refused_before_a_dry_run(tmp_path):
+    (tmp_path / "config.json").write_text("{}")  # tmp_path holds a run: its files and logs
+    (tmp_path / "logs").mkdir()
+    proc = run_in_process("sweep.py", "--out", str(tmp_path / "sweep"), "--dry-run")
+    assert proc.returncode == 2 and "lies inside the run directory" in proc.stderr, proc.stderr
 
 
 @pytest.mark.slow

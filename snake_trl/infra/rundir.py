@@ -81,6 +81,25 @@ def run_files(directory) -> list[str]:
     return [name for name in RUN_FILES if (directory / name).exists()]
 
 
+def holds_run(directory) -> bool:
+    """A training run's directory: its config and a checkpoint, evaluation or logs."""
+    held = run_files(directory)
+    return "config.json" in held and len(held) > 1
+
+
+def run_above(directory) -> Path | None:
+    """The run directory `directory` lies inside, if any (its files are that run's)."""
+    return next((d for d in Path(directory).resolve().parents if holds_run(d)), None)
+
+
+def run_below(directory) -> Path | None:
+    """A run directory directly under `directory` (a sweep's folder, a run root), if any."""
+    try:
+        return next((d for d in Path(directory).iterdir() if d.is_dir() and holds_run(d)), None)
+    except OSError:  # absent or unreadable: making it reports the reason
+        return None
+
+
 def run_seed(directory) -> int | None:
     """The seed a run directory's name ends with (``<configuration>__s<seed>``), else None."""
     head, sep, seed = Path(directory).name.rpartition("__s")

@@ -16,7 +16,15 @@ from torchrl.record.loggers import CSVLogger, get_logger
 from snake_trl.errors import ConfigError, LockHeld, TrainingError
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.lock import RunLock
-from snake_trl.infra.rundir import UNSET, config_differences, config_leaves, read_eval, run_files
+from snake_trl.infra.rundir import (
+    UNSET,
+    config_differences,
+    config_leaves,
+    read_eval,
+    run_above,
+    run_below,
+    run_files,
+)
 from snake_trl.train.checkpoints import FORMAT, load_checkpoint, save_atomic
 from snake_trl.train.parsing import parse_config, to_dict
 
@@ -38,13 +46,13 @@ class Run:
     def __init__(self, recipe: str, cfg, frames: int = 0, logger_state: dict | None = None):
         self.recipe, self.cfg = recipe, cfg
         self.dir, self.in_place = self._directory(recipe, cfg)
-        outer = next((d for d in self.dir.resolve().parents if _holds_run(d)), None)
+        outer = run_above(self.dir)
         if outer is not None:  # its logs and checkpoints would be the outer run's files
             raise ConfigError(
                 f"logger.run_dir={str(self.dir)!r} lies inside the run directory {str(outer)!r}; "
                 "accepted: a directory outside any run's"
             )
-        inner = None if self.in_place else _run_below(self.dir)
+        inner = None if self.in_place else run_below(self.dir)
         if inner is not None:  # a sweep's folder, a run root: the runs below would share files
             raise ConfigError(
                 f"logger.run_dir={str(self.dir)!r} holds the run directory {str(inner)!r}; "
@@ -311,20 +319,6 @@ def load_recipe_config(schema: type, recipe: str, argv: list[str]):
 MAY_CHANGE_IN_PLACE = ("resume", "collector.total_frames", "logger.run_dir", "logger.progress_bar")
 """What a resume in place may change: the budget (it may only grow), where it
 was resumed from, and how it shows progress."""
-
-
-def _run_below(directory: Path) -> Path | None:
-    """A run directory directly under `directory` (a sweep's folder, a run root), if any."""
-    try:
-        return next((d for d in directory.iterdir() if d.is_dir() and _holds_run(d)), None)
-    except OSError:  # absent or unreadable: making it reports the reason
-        return None
-
-
-def _holds_run(directory: Path) -> bool:
-    """A training run's directory: its config and a checkpoint, evaluation or logs."""
-    held = run_files(directory)
-    return "config.json" in held and len(held) > 1
 
 
 def check_same_run(saved: dict, now: dict, resume: str) -> None:
