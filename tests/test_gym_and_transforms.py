@@ -8,7 +8,14 @@ from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import snake_trl
-from snake_trl import EpisodeEnergy, episode_metrics, evaluate, serpenoid_policy
+from snake_trl import (
+    EpisodeEnergy,
+    SnakeConfig,
+    SnakeCore,
+    episode_metrics,
+    evaluate,
+    serpenoid_policy,
+)
 from snake_trl.sim.gym_env import SnakeGymEnv
 
 
@@ -44,7 +51,7 @@ def test_gym_preset_and_bad_render_mode():
     try:
         assert env.observation_space.shape == (9,) and env.unwrapped.config.num_joints == 5
         env.reset(seed=0)
-        with pytest.raises(ValueError, match=r"shape \(3,\) does not fit .*accepted: shape \(1,\)"):
+        with pytest.raises(ValueError, match=r"shape \(3,\) does not fit.*accepted: shape \(1,\)"):
             env.unwrapped.step(np.zeros(3))  # the omega mode takes one action
     finally:
         env.close()
@@ -215,6 +222,16 @@ def test_make_s_max_episode_steps_is_the_limit_above_the_default_too():
         steps += 1
     env.close()
     assert (steps, terminated, truncated) == (1803, False, True)
+    # with a decision every 2 control steps, the limit counts decisions (the env's own, 1800
+    # control steps, would end this at 900)
+    env = gym.make(snake_trl.GYM_ID, num_joints=5, action_repeat=2, max_episode_steps=905)
+    env.reset(seed=0)
+    steps, truncated = 0, False
+    while not truncated:
+        truncated = env.step(action)[3]
+        steps += 1
+    env.close()
+    assert steps == 905
     # built directly, the env keeps a limit it is given
     direct = SnakeGymEnv(num_joints=5, max_episode_steps=4)
     direct.reset(seed=0)
@@ -240,6 +257,16 @@ def test_a_bad_action_to_the_gym_env_or_no_policy_to_evaluate_is_one_line():
                 env.step(action)
     finally:
         env.close()
+    core = SnakeCore(SnakeConfig(num_joints=5, action_mode="joints"))  # the same, under both
+    try:
+        for angles, said in (([0.1, 0.2], "shape \\(2,\\) does not fit"), ([np.nan] * 5, "fin")):
+            with pytest.raises(ValueError, match=f"joint_angles .*{said}.*accepted"):
+                core.reset(angles)
+        core.reset()
+        with pytest.raises(ValueError, match="action .*not finite; accepted: finite values"):
+            core.step([np.nan] * 5)
+    finally:
+        core.close()
     snake = SnakeEnv(num_joints=5)
     try:
         with pytest.raises(TypeError, match="policy=None is not a policy; accepted"):

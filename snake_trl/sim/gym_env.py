@@ -27,7 +27,8 @@ class SnakeGymEnv(gym.Env):
     for Gymnasium's own envs: the registered id's 1800 steps, or ``gymnasium.make(...,
     max_episode_steps=N)``'s N (``-1``, Gymnasium's own "no ``TimeLimit``": an episode then
     ends only at the target or a fault); the env itself truncates only where it is given a
-    ``max_episode_steps`` of its own (``SnakeGymEnv(max_episode_steps=N)``).
+    ``max_episode_steps`` of its own (``SnakeGymEnv(max_episode_steps=N)``). A step is one
+    decision: with ``action_repeat`` k, ``TimeLimit``'s N is N decisions (N k control steps).
     Reset noise, if any, comes from Gymnasium's ``np_random``.
     """
 
@@ -38,10 +39,8 @@ class SnakeGymEnv(gym.Env):
             raise ValueError(
                 f"render_mode={render_mode!r} is not accepted; accepted: None, 'rgb_array'"
             )
-        # no limit of its own unless given one: TimeLimit's is the limit (see above). With
-        # action_repeat > 1 TimeLimit counts decisions, so the env keeps its control-step limit
-        if kwargs.get("action_repeat", 1) == 1:
-            kwargs.setdefault("max_episode_steps", NO_LIMIT)
+        # no limit of its own unless given one: TimeLimit's is the limit (see above)
+        kwargs.setdefault("max_episode_steps", NO_LIMIT)
         if preset is None:
             self.config = SnakeConfig(**kwargs)
         else:  # "" too: SnakeConfig.from_preset names what it accepts
@@ -65,28 +64,7 @@ class SnakeGymEnv(gym.Env):
         return out["observation"].astype(np.float32), self._info(out)
 
     def step(self, action):
-        """Gymnasium's step. `action` is real numbers (ints, or floats of any width) of the action
-        space's shape, or one number where the space holds one; out-of-range values are
-        clipped to it. Text, booleans and complex numbers are refused, as `SnakeEnv` refuses
-        them."""
-        shape = self.action_space.shape
-        raw = np.asarray(action) if not isinstance(action, str) else None
-        if raw is None or raw.dtype.kind not in "iuf":
-            raise ValueError(
-                f"action {action!r} is not real numbers; accepted: an array of shape {shape} "
-                f"in {self.action_space}"
-            )
-        if raw.shape != shape and not (raw.shape == () and shape == (1,)):
-            raise ValueError(
-                f"action of shape {raw.shape} does not fit the action space; accepted: "
-                f"shape {shape}"
-            )
-        action = raw.astype(np.float64).reshape(shape)
-        if not np.isfinite(action).all():
-            raise ValueError(
-                f"action {action.tolist()} is not finite; accepted: finite values "
-                "(out-of-range values are clipped to the action space)"
-            )
+        """Gymnasium's step; `action` is checked by `SnakeCore.step`."""
         out = self.snake.step(action)
         info = self._info(out)
         info.update({f"reward_{k}": v for k, v in out["reward_terms"].items()})

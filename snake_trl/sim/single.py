@@ -25,10 +25,18 @@ class SnakeCore:
     joint_velocity = property(lambda self: self.batch.joint_velocity[0])
 
     def reset(self, joint_angles: np.ndarray | None = None) -> dict:
+        """A new episode, from `joint_angles` (rad, one per joint) or the config's start."""
+        if joint_angles is not None:
+            joint_angles = _reals(joint_angles, (self.config.num_joints,), "joint_angles")
         return _single(self.batch.reset(None, [joint_angles]))
 
     def step(self, action: np.ndarray) -> dict:
-        return _single(self.batch.step(np.asarray(action, dtype=np.float64)[None]))
+        """One decision. `action` is real numbers (ints, or floats of any width) of the action's
+        shape, or one number where the action is one; out-of-range values are clipped to its
+        bounds. Text, booleans and complex numbers are refused, as `SnakeEnv` refuses them."""
+        low, high = self.config.action_low, self.config.action_high
+        action = _reals(action, low.shape, "action", f" in [{low.tolist()}, {high.tolist()}]")
+        return _single(self.batch.step(action[None]))
 
     def render(self) -> np.ndarray:
         return self.batch.render(0)
@@ -47,3 +55,22 @@ def _single(out: dict) -> dict:
             row = value[0]
             single[key] = row.item() if np.ndim(row) == 0 else row
     return single
+
+
+def _reals(value, shape: tuple, name: str, within: str = "") -> np.ndarray:
+    """`value` as a float64 array of `shape` (one number fills a shape of one), or a
+    `ValueError` naming it and what is accepted."""
+    raw = np.asarray(value) if not isinstance(value, str) else None
+    if raw is None or raw.dtype.kind not in "iuf":
+        raise ValueError(
+            f"{name} {value!r} is not real numbers; accepted: an array of shape {shape}{within}"
+        )
+    if raw.shape != shape and not (raw.shape == () and shape == (1,)):
+        raise ValueError(f"{name} of shape {raw.shape} does not fit; accepted: shape {shape}")
+    array = raw.astype(np.float64).reshape(shape)
+    if not np.isfinite(array).all():
+        raise ValueError(
+            f"{name} {array.tolist()} is not finite; accepted: finite values"
+            + (" (out-of-range values are clipped to the bounds)" if within else "")
+        )
+    return array
