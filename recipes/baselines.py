@@ -126,13 +126,12 @@ def main(argv):
             if not low > 0:
                 raise ValueError(f"{flag} LOW={low:g}; accepted: LOW > 0")
             grids[name] = parse_grid(low, high, step, flag)
+            for omega in grids[name]:  # one the env refuses would fail after the others played
+                SnakeConfig(omega=omega)
         except ValueError as err:
-            reason = (
-                str(err)
-                if "accepted" in str(err)
-                else (f"{flag} {getattr(args, name)!r} is not accepted; accepted: LOW:HIGH:STEP")
-            )
-            parser.error(reason)
+            shown = f"{flag} {getattr(args, name)!r} is not accepted; accepted: LOW:HIGH:STEP"
+            reason = str(err) if "accepted" in str(err) else shown
+            parser.error(reason if reason.startswith(flag) else f"{flag}: {reason}")
     if args.trials < 0 or args.seed < 0 or not 1 <= args.top <= 100:
         parser.error(
             f"--trials={args.trials} --seed={args.seed} --top={args.top}; accepted: trials >= 0, "
@@ -170,7 +169,8 @@ def main(argv):
 
     results = []
     with process_pool(args.jobs) as pool:
-        for kind in ("pick", *[k for k in args.kinds if k != "pick"]):
+        picks = ["pick"] if {"pick", "hand"} & set(args.kinds) else []  # hand is one of them
+        for kind in (*picks, *[k for k in args.kinds if k != "pick"]):
             if kind == "hand":
                 hand = hand_tuned_pick(results)
                 print(f"hand-tuned: {hand}", flush=True)

@@ -344,6 +344,22 @@ def test_a_preset_whose_base_leads_back_to_itself_is_named(tmp_path):
     a.write_text(f'base = "{a}"\n')
     with pytest.raises(ValueError, match="leads back to itself"):
         load_preset(str(a))
+    for base in ("0", "false", '""'):  # no base is "no base" only where none is written
+        a.write_text(f"base = {base}\nnum_joints = 6\n")
+        with pytest.raises(ValueError, match=r"a.toml': base = .* is not (a preset|known)"):
+            load_preset(str(a))
+
+
+def test_numpy_switches_are_switches_and_a_link_gap_is_bounded():
+    import numpy as np
+
+    from snake_trl import SnakeConfig
+
+    assert SnakeConfig(include_joint_state=np.True_).include_joint_state is True
+    with pytest.raises(
+        ValueError, match=r"link_gap=5.0 is out of range; accepted: .* \[0.0, 1.0\]"
+    ):
+        SnakeConfig(link_gap=5.0)
 
 
 def test_render_follows_the_body(make_env):

@@ -25,6 +25,7 @@ from conftest import ROOT, run_in_process
         ("baselines.py", ["--pick-omegas", "0.1:1000:1e-9"], "accepted: at most 10000"),
         ("baselines.py", ["--joints", "5-1"], "--joints: '5-1' is out of range; accepted:"),
         ("baselines.py", ["--kinds", "hand", "hand"], "repeats a kind; accepted: each kind once"),
+        ("baselines.py", ["--pick-omegas", "1:1e300:1e299"], "--pick-omegas: omega=1e+299 is out"),
         ("plot_curves.py", ["runs/x", "--bins", "-5"], "--bins -5 is out of range; accepted:"),
         ("plot_curves.py", ["runs/x", "--bins", "1000000000"], "accepted: an integer in [1, 1"),
         ("sweep.py", ["--out", "o", "--ray-address", "notaport"], "accepted: auto, host:port"),
@@ -93,6 +94,33 @@ def test_plot_names_a_run_given_twice_a_missing_tex_and_a_failed_write(tmp_path,
     proc = run_in_process("plot_curves.py", RUN, "--out", str(tmp_path / "x.png"))
     assert proc.returncode == 1, proc.stderr  # a write that fails, as every command's
     assert proc.stderr.strip() == f"error: No such file or directory: {tmp_path / 'x.png'}"
+
+
+def test_baselines_play_only_the_kinds_asked_for(tmp_path, monkeypatch):
+    """The pick grid is played for ``pick`` and for ``hand`` (chosen from it), not for others."""
+    import contextlib
+
+    episode = {"reached": True, "time_to_target_s": 30.0, "speed_mps": 0.3}
+    episode |= {"mean_power_w": 1.0, "mean_abs_power_w": 2.0, "cost_of_transport": 0.1}
+    played = []
+
+    class Pool:
+        def map(self, fn, jobs):
+            played.extend(kind for kind, *_ in jobs)
+            return [
+                {"kind": k, "num_joints": n, **g, "episodes": [episode] * 2} for k, n, g, *_ in jobs
+            ]
+
+    run_in_process("baselines.py", "--jobs", "0")  # loaded, as the command runs it
+    fake = lambda jobs: contextlib.nullcontext(Pool())  # noqa: E731
+    monkeypatch.setattr(sys.modules["_recipe_baselines"], "process_pool", fake)
+    args = ("--kinds", "omega", "--omega-sweep", "1:1.2:0.1", "--out", str(tmp_path))
+    assert run_in_process("baselines.py", *args).returncode == 0
+    assert played == ["omega"] * 3
+    played.clear()
+    args = ("--kinds", "hand", "--pick-omegas", "0.5:0.6:0.1", "--out", str(tmp_path))
+    assert run_in_process("baselines.py", *args).returncode == 0
+    assert played == ["pick", "pick", "hand"]
 
 
 def test_an_out_that_is_a_file_is_refused_before_any_work(tmp_path):

@@ -345,7 +345,8 @@ def tiny_trainer(tmp_path, **kwargs_overrides):
     return trainer, make_collector(config, 0, actor, 128, 256, 1, num_envs=cfg.env.num_envs)
 
 
-def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
+@pytest.mark.parametrize("diverges", [1, 2])
+def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, diverges):
     from snake_trl.errors import TrainingError
 
     trainer, collector = tiny_trainer(tmp_path)
@@ -353,19 +354,23 @@ def test_a_diverged_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_
 
     def update(data):
         updates.append(data.numel())
-        if len(updates) == 2:  # what optim.lr=inf did: every weight NaN
+        if len(updates) == diverges:  # what optim.lr=inf did: every weight NaN
             with torch.no_grad():
                 for p in trainer.actor.parameters():
                     p.fill_(float("nan"))
             return {"loss_objective": float("nan"), "kl_approx": 0.0}
         return {"loss_objective": 0.1}
 
+    kept = "last.pt still holds" if diverges == 2 else "nothing is saved yet"
     with pytest.raises(
         TrainingError,
-        match=r"the update after frame 128 diverged \(loss_objective="
-        r"nan; \d+ of \d+ actor tensors not finite\); last.pt still holds",
+        match=rf"the update after frame {128 * (diverges - 1)} diverged \(loss_objective="
+        rf"nan; \d+ of \d+ actor tensors not finite\); {kept}",
     ):
         trainer.train(collector, update)
+    if diverges == 1:
+        assert not (tmp_path / "run" / "last.pt").exists()
+        return
     ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
     assert ckpt["frames"] == 128
     assert all(torch.isfinite(t).all() for t in ckpt["actor"].values())

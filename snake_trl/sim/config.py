@@ -138,8 +138,8 @@ class SnakeConfig:
             "lateral_friction",
         ):
             check(name, getattr(self, name), 0.0, low_open=True)
-        for name in ("link_gap", "energy_weight"):
-            check(name, getattr(self, name), 0.0)
+        check("energy_weight", self.energy_weight, 0.0)
+        check("link_gap", self.link_gap, 0.0, 1.0)  # m: the spheres' joint spans the gap
         check("reset_noise", self.reset_noise, 0.0, self.joint_limit)  # a start within the limits
         check("residual_limit", self.residual_limit, 0.0, self.joint_limit, low_open=True)
         check("parameter_smoothing_s", self.parameter_smoothing_s, 0.0, 1e4, low_open=True)
@@ -173,6 +173,8 @@ class SnakeConfig:
         for term, weight in self.reward_weights.items():
             check(f"reward_weights.{term}", weight)
         self.reward_weights = {t: float(self.reward_weights.get(t, 1.0)) for t in weighted}
+        if isinstance(self.include_joint_state, np.bool_):  # numpy's switch is a switch
+            self.include_joint_state = bool(self.include_joint_state)
         if not isinstance(self.include_joint_state, bool):
             raise ConfigError(
                 f"include_joint_state={self.include_joint_state!r} is not accepted; "
@@ -335,7 +337,7 @@ def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
     unknown = unknown_fields(data)
     if unknown:
         raise ValueError(f"preset {name!r} has unknown keys {unknown}; accepted: {FIELD_NAMES}")
-    if not base:
+    if base is None:  # a base of 0, false or "" is named as a bad base below
         return data
     try:
         return {**load_preset(base, (*_chain, name)), **data}

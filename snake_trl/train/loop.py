@@ -230,7 +230,7 @@ class Trainer:
                     )
                     print(f"stopped by signal {err} during the update after frame {before}; {then}")
                     raise SystemExit(130) from None
-                _check_finite(metrics, self.models, before)
+                _check_finite(metrics, self.models, before, (run.dir / "last.pt").is_file())
                 run.log({f"losses/{k}": v for k, v in metrics.items()}, self.frames)
                 now = time.perf_counter()
                 run.log(
@@ -333,8 +333,9 @@ def _settings(snake: SnakeConfig) -> str:
     return ", ".join(f"{k}={v}" for k, v in snake.to_dict().items() if v != default[k])
 
 
-def _check_finite(metrics: dict, models: dict, before: int):
-    """Stop at the first update that left a loss or a weight non-finite, before it is saved."""
+def _check_finite(metrics: dict, models: dict, before: int, saved: bool):
+    """Stop at the first update that left a loss or a weight non-finite, before it is saved
+    (`saved`: whether ``last.pt`` holds the run before it)."""
     bad = [f"{k}={v}" for k, v in metrics.items() if k.startswith("loss") and not math.isfinite(v)]
     for name, model in models.items():
         tensors = list(model.state_dict().values())
@@ -342,9 +343,10 @@ def _check_finite(metrics: dict, models: dict, before: int):
         if broken:
             bad.append(f"{broken} of {len(tensors)} {name} tensors not finite")
     if bad:
+        kept = "last.pt still holds the run before it" if saved else "nothing is saved yet"
         raise TrainingError(
             f"the update after frame {before} diverged ({'; '.join(bad)}); "
-            "last.pt still holds the run before it: lower optim.lr or check the loss settings"
+            f"{kept}: lower optim.lr or check the loss settings"
         )
 
 
