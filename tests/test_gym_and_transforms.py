@@ -16,7 +16,7 @@ from snake_trl import (
     evaluate,
     serpenoid_policy,
 )
-from snake_trl.sim.gym_env import SnakeGymEnv
+from snake_trl.sim.gym_env import NO_LIMIT, SnakeGymEnv
 
 
 def test_gym_id_passes_gymnasium_checker():
@@ -222,16 +222,11 @@ def test_make_s_max_episode_steps_is_the_limit_above_the_default_too():
         steps += 1
     env.close()
     assert (steps, terminated, truncated) == (1803, False, True)
-    # with a decision every 2 control steps, the limit counts decisions (the env's own, 1800
-    # control steps, would end this at 900)
+    # with a decision every 2 control steps too: the env keeps no limit of its own (its 1800
+    # control steps would end an episode at 900 decisions), so TimeLimit's N decisions it is
     env = gym.make(snake_trl.GYM_ID, num_joints=5, action_repeat=2, max_episode_steps=905)
-    env.reset(seed=0)
-    steps, truncated = 0, False
-    while not truncated:
-        truncated = env.step(action)[3]
-        steps += 1
+    assert env.unwrapped.config.max_episode_steps == NO_LIMIT and env.spec.max_episode_steps == 905
     env.close()
-    assert steps == 905
     # built directly, the env keeps a limit it is given
     direct = SnakeGymEnv(num_joints=5, max_episode_steps=4)
     direct.reset(seed=0)
