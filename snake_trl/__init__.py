@@ -5,6 +5,11 @@ The torch-free parts (`SnakeConfig`, `SnakeCore`, the presets, `snake_trl.infra.
 are imported on first use.
 """
 
+# ruff: noqa: E402 (the quiet start comes before the package's other imports)
+from snake_trl.quiet import quiet_start_of_a_command
+
+quiet_start_of_a_command()  # before the imports below: a Ctrl-C while they load is one line
+
 import importlib
 import importlib.metadata
 

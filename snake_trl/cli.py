@@ -19,6 +19,8 @@ import importlib.util
 import os
 import sys
 
+from snake_trl.quiet import _exit_at_start, quiet_start
+
 COMMANDS = {
     "train ppo": "ppo_snake",
     "train trpo": "trpo_snake",
@@ -182,27 +184,6 @@ def _exit_interrupted():
         child.terminate()  # their tasks while the interpreter's exit waits on them
     print("interrupted", file=sys.stderr)
     raise SystemExit(130) from None  # exit hooks run: a run's lock is released
-
-
-def quiet_start(name: str) -> None:
-    """Called by a recipe before its imports, with its ``__name__``: run as a script, a SIGINT
-    or SIGTERM while torch and TorchRL load (seconds, before anything is written) prints
-    ``interrupted`` and exits with 130 at once, not a traceback. `run_recipe` takes over when
-    the recipe's ``main`` starts. A signal the caller ignores (``nohup``, a shell's ``&``)
-    stays ignored; an imported recipe changes nothing."""
-    import signal
-
-    if name != "__main__":
-        return
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(sig) in (signal.SIG_DFL, signal.default_int_handler):
-            signal.signal(sig, _exit_at_start)
-
-
-def _exit_at_start(signum, frame):
-    sys.stdout.flush()
-    print("interrupted", file=sys.stderr, flush=True)
-    os._exit(130)
 
 
 def _interrupt(signum, frame):

@@ -287,6 +287,23 @@ def test_ctrl_c_while_a_recipe_loads_is_one_line_and_exit_130(tmp_path):
     assert proc.returncode == 130 and err.strip() == "interrupted", err
 
 
+@pytest.mark.parametrize(("name", "quiet"), [("snake-trl", True), ("mine.py", False)])
+def test_the_command_is_quiet_from_the_package_s_first_import(tmp_path, name, quiet):
+    """``import snake_trl`` loads numpy and gymnasium before any recipe's own `quiet_start`:
+    the installed command (and a recipe run as a script) is quiet from there; a user's script
+    keeps Python's Ctrl-C."""
+    script = tmp_path / name
+    script.write_text("import signal\nimport snake_trl\nprint(signal.getsignal(signal.SIGINT))\n")
+    out = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a shell starts it
+    )
+    assert ("_exit_at_start" in out.stdout) is quiet, out.stdout + out.stderr
+
+
 def test_every_recipe_calls_quiet_start_before_its_other_imports():
     for path in sorted((ROOT / "recipes").glob("[!_]*.py")):
         body = ast.parse(path.read_text()).body[1:]  # after the docstring
