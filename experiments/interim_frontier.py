@@ -14,15 +14,13 @@ the linear family) holds a feasible gait of lower search CoT replaced by that ga
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from pathlib import Path
 
 from snake_trl.cli import parse_args, path_arg, run_recipe
 from snake_trl.infra.files import write_json_atomic
-from snake_trl.sim.config import preset_folder
-from snake_trl.studies.wave import journal_point
+from snake_trl.studies.wave import journal_point, wave_frontier_data
 
 JOURNAL = re.compile(r"search_n(\d+)_v(\d+\.\d+)\.jsonl")
 
@@ -53,7 +51,7 @@ def main(argv):
     args = parse_args(parser, argv)
     if not args.search.is_dir():
         parser.error(f"search {str(args.search)!r} is not a directory")
-    data = json.loads(preset_folder().joinpath("wave_frontier.json").read_text())
+    data = wave_frontier_data()
     replaced = interim(data, args.search)
     if not replaced:
         parser.error(f"no journal in {str(args.search)!r} improves on a committed point")

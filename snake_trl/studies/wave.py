@@ -321,7 +321,9 @@ def gather_frontier(command: str, out: Path, path: Path, starts: dict[str, range
     return data
 
 
-def _wave_data(path=None) -> dict:
+def wave_frontier_data(path=None) -> dict:
+    """The wave frontier file `path` (``envs/wave_frontier.json`` by default) as a mapping, or
+    a `ValueError` naming a file that is not one."""
     from snake_trl.sim.config import preset_folder
 
     source = Path(path) if path else preset_folder().joinpath("wave_frontier.json")
@@ -339,7 +341,7 @@ def _wave_data(path=None) -> dict:
 
 def wave_frontier_counts(path=None) -> list[int]:
     """The joint counts ``envs/wave_frontier.json`` has a wave frontier for."""
-    return sorted(int(k) for k in _wave_data(path) if k.isdigit())
+    return sorted(int(k) for k in wave_frontier_data(path) if k.isdigit())
 
 
 def search_error(points: list[dict]) -> float | None:
@@ -358,7 +360,7 @@ def search_error(points: list[dict]) -> float | None:
 def load_wave_frontier(num_joints: int, path=None) -> list[dict]:
     """The wave frontier of `num_joints` from ``envs/wave_frontier.json``: one point per target
     speed with its gait and scores, sorted by speed."""
-    data = _wave_data(path)
+    data = wave_frontier_data(path)
     counts = sorted(int(k) for k in data if k.isdigit())
     if num_joints not in counts:
         raise ValueError(
