@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import ROOT
+from conftest import ROOT, run_in_process
 
 from snake_trl import cli
 
@@ -156,8 +156,6 @@ def test_a_bad_flag_value_from_a_config_file_names_the_file(tmp_path, capsys):
 
 
 def test_a_recipe_reads_its_flags_from_a_config_file(tmp_path):
-    from conftest import run_in_process
-
     config = tmp_path / "frontier.yaml"
     config.write_text("joints: '17'\ntrials: 0\n")
     proc = run_in_process("frontier.py", f"config={config}")
@@ -192,12 +190,7 @@ def test_config_files_follow_one_rule_for_every_command(tmp_path, capsys):
         f"out: {tmp_path / 'sw'}\nseeds: 0-1\nrecipes: [ppo_snake]\npresets: [paper]\n"
         "overrides: [collector.total_frames=200]\n"
     )
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "sweep.py"), f"config={sweep}", "--dry-run"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    proc = run_in_process("sweep.py", f"config={sweep}", "--dry-run")
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["ppo_snake__paper__s0", "ppo_snake__paper__s1"]
     literal = tmp_path / "run.yaml"
@@ -249,8 +242,6 @@ def test_every_command_computes_on_one_thread_unless_told(monkeypatch):
     ],
 )
 def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):
-    from conftest import run_in_process
-
     args = args if "--family" in args else ["--family", "wave", *args]
     proc = run_in_process("frontier.py", *args)
     assert proc.returncode == 2 and said in proc.stderr.strip().splitlines()[-1]

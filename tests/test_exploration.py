@@ -50,8 +50,10 @@ def spectral_slope(series: np.ndarray) -> float:
 
 @pytest.mark.parametrize("beta", [0.0, 0.5, 1.0, 2.0])
 def test_colored_actions_have_the_power_spectrum_of_their_beta(beta):
-    config = SnakeConfig(**{**BODY.to_dict(), "max_episode_steps": 512})
-    td, actor, _ = collect("colored", 512, config, beta=beta)
+    config = SnakeConfig(**{**BODY.to_dict(), "max_episode_steps": 256})
+    td, actor, _ = collect(
+        "colored", 256, config, beta=beta, snakes=4
+    )  # snakes: cheaper than steps
     # the action is loc + scale * noise through the tanh: recover the noise from the action
     low, high = BODY.action_low[0], BODY.action_high[0]
     unit = (2 * td["action"].double() - (high + low)) / (high - low)

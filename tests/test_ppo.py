@@ -345,7 +345,8 @@ def test_evaluate_logs_each_video_to_the_runs_own_logger(tiny_run, tmp_path):
     evaluate.main([str(tiny_run / "last.pt"), "--out", str(tmp_path / "csv"), "--log-video"])
     for gait in ("ppo", "serpenoid"):  # torchrl's CSV logger: a uint8 (N, T, C, H, W) tensor
         video = torch.load(tiny_run / "logs" / "videos" / "eval" / f"{gait}_256.pt")
-        assert video.dtype == torch.uint8 and video.shape[:3] == (1, 5, 3), video.shape
+        # a frame every 6 steps of its 30-step episode, and its end pose
+        assert video.dtype == torch.uint8 and video.shape[:3] == (1, 6, 3), video.shape
     alone = tmp_path / "alone"  # a checkpoint copied without its run: its folder stays as it is
     alone.mkdir()
     shutil.copy(tiny_run / "last.pt", alone)
