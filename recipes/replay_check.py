@@ -69,7 +69,8 @@ def run_cache(path: Path) -> dict | None:
     from either cache of `snake_trl.studies.scores`: `run_scores`' (``run`` and ``sha256`` at
     the top, starts 0, 1, ...) or `policy_starts`' (a ``key`` of the SHA-256 and the starts;
     the run from the name ``<sweep>__<run>__<first>-<last>.json``). None for anything else (a
-    gait's episodes, a torn or edited file: `_well_formed`)."""
+    gait's episodes, an open-loop equivalent's, whose key holds its ``fit``, a torn or edited
+    file: `_well_formed`)."""
     data = read_json_object(path) or {}
     episodes = data.get("episodes")
     if not isinstance(episodes, list):
@@ -79,7 +80,7 @@ def run_cache(path: Path) -> dict | None:
     else:
         key = data.get("key")
         parts = path.stem.split("__")
-        if not isinstance(key, dict) or "sha256" not in key or len(parts) < 3:
+        if not isinstance(key, dict) or "sha256" not in key or "fit" in key or len(parts) < 3:
             return None
         run = Path(parts[0]) / "__".join(parts[1:-1])
         found = {"run": str(run), "episodes": episodes, **key}

@@ -627,6 +627,13 @@ def test_a_replay_check_leaves_out_a_cache_it_cannot_read_and_counts_a_lost_mean
     for what, edit in edits.items():
         path.write_text(json.dumps({**good, **edit}))
         assert run_cache(path) is None, what
+    key = {"sha256": "0" * 64, "reset_noise": 0.05, "starts": [0, 1]}
+    played = tmp_path / "sweep__run__0-1.json"  # policy_starts' cache, and an open-loop one's
+    played.write_text(json.dumps({"key": key, "episodes": [episode] * 2}))
+    assert run_cache(played)["run"] == "sweep/run"
+    opened = tmp_path / "sweep__run__open_loop__0-1.json"
+    opened.write_text(json.dumps({"key": {**key, "fit": {}}, "episodes": [episode] * 2}))
+    assert run_cache(opened) is None, "an open-loop equivalent is no policy's replay"
     nulls = {"episodes": [dict.fromkeys(episode)] * 2}  # every metric null: no mean to compare
     change = compare_run(nulls, [episode] * 2)
     assert all(c["mean_change"] == math.inf and c["identical"] == 0.0 for c in change.values())
