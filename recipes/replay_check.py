@@ -14,8 +14,8 @@ list, each checked against its checkpoint's SHA-256) and reports,
 per metric, the share of episodes that replay bit for bit, the largest change of one episode
 and the change of the mean over the starts, which is what every claim rests on. ``--out``
 records it with this machine's CPU, torch and thread count; the exit code is 1 if a mean moved
-by more than ``--tolerance`` (1%; the committed replay moved a mean by 3.1%, so it exits 1
-there: the drift is real, and the report states it).
+by more than ``--tolerance`` (1%; a cache made on another machine can move a mean by more, and
+the report states how far the committed replay moved one).
 """
 
 from __future__ import annotations

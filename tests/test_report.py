@@ -603,8 +603,13 @@ def test_a_score_cache_records_the_machines_that_played_it(tmp_path, monkeypatch
     assert "unreadable: 1" in " ".join(scores.provenance_section(cache, tmp_path / "none"))
     replay = tmp_path / "replay.json"
     check = {"machine": elsewhere, "command": "python recipes/replay_check.py x", "starts": 20}
-    replay.write_text(json.dumps({**check, "largest_mean_change": 0.0307}))
-    assert "moved by up to 3.1%" in " ".join(scores.provenance_section(cache, replay))
+    same = {m: {"identical": 1.0} for m in ("time_to_target_s", "cost_of_transport")}
+    moved = {**same, "cost_of_transport": {"identical": 0.05}}
+    runs = [{"cache": "a", **same}, {"cache": "b", **moved}]
+    replay.write_text(json.dumps({**check, "largest_mean_change": 0.0307, "runs": runs}))
+    text = " ".join(scores.provenance_section(cache, replay))
+    assert "1 of 2 cached runs gave every episode bit for bit, and a mean" in text
+    assert "moved by up to 3.1%" in text
 
 
 def test_a_replay_check_leaves_out_a_cache_it_cannot_read_and_counts_a_lost_mean_as_a_change(

@@ -107,8 +107,13 @@ def provenance_section(cache: Path, replay: Path) -> list[str]:
     ]
     if Path(replay).is_file():
         check = json.loads(Path(replay).read_text())
+        runs = check.get("runs", [])
+        same = sum(
+            all(m["identical"] == 1.0 for m in run.values() if isinstance(m, dict)) for run in runs
+        )
         lines[-1] += (
-            f" Replayed on {_machine_name(check['machine'])} (`{check['command']}`), a mean "
+            f" Replayed on {_machine_name(check['machine'])} (`{check['command']}`), "
+            f"{same} of {len(runs)} cached runs gave every episode bit for bit, and a mean "
             f"over {check['starts']} starts moved by up to {check['largest_mean_change']:.1%}: "
             "a cache played elsewhere is a new sample of that size, not the same result."
         )
