@@ -206,13 +206,8 @@ def test_action_smoothing_measures_filtered_noise_below_the_jerky_one(tmp_path):
 
 
 def test_action_smoothing_refuses_a_negative_noise_by_name(tmp_path):
-    proc = run_script(
-        "experiments/action_smoothing.py",
-        "--noise",
-        "-0.1",
-        "--out",
-        str(tmp_path / "x.csv"),
-        check=False,
+    proc = run_in_process(
+        "experiments/action_smoothing.py", "--noise", "-0.1", "--out", str(tmp_path / "x.csv")
     )
     assert proc.returncode == 2 and "--noise -0.1" in proc.stderr and "noise >= 0" in proc.stderr
 
