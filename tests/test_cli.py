@@ -247,6 +247,18 @@ def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):
     assert proc.returncode == 2 and said in proc.stderr.strip().splitlines()[-1]
 
 
+def as_a_shell_runs(args: list, timeout: float):
+    """`args` run to its end as a shell starts a command: SIGINT at its default (an earlier
+    test may have left this process ignoring it)."""
+    return subprocess.run(
+        args,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
 LOADING = """
 from snake_trl.cli import quiet_start
 
@@ -285,13 +297,7 @@ def test_the_command_is_quiet_from_the_package_s_first_import(tmp_path, name, qu
     keeps Python's Ctrl-C."""
     script = tmp_path / name
     script.write_text("import signal\nimport snake_trl\nprint(signal.getsignal(signal.SIGINT))\n")
-    out = subprocess.run(
-        [sys.executable, str(script)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a shell starts it
-    )
+    out = as_a_shell_runs([sys.executable, str(script)], timeout=120)
     assert ("_exit_at_start" in out.stdout) is quiet, out.stdout + out.stderr
 
 
@@ -328,14 +334,7 @@ except KeyboardInterrupt:
 
 
 def test_a_stop_that_lands_in_a_destructor_comes_after_it_and_is_not_lost():
-    out = subprocess.run(
-        [sys.executable, "-c", DESTRUCTOR],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        # as a shell starts it: an earlier test may have left this process ignoring SIGINT
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    out = as_a_shell_runs([sys.executable, "-c", DESTRUCTOR], timeout=60)
     assert out.stdout.strip() == "stopped after the destructor", out.stdout + out.stderr
     assert "Exception ignored" not in out.stderr, out.stderr
 
@@ -377,11 +376,5 @@ finally:
 def test_a_second_signal_while_a_stopped_command_exits_is_ignored(tmp_path):
     script = tmp_path / "recipe.py"  # a script: an interactive session keeps its Ctrl-C
     script.write_text(SECOND_SIGNAL)
-    out = subprocess.run(
-        [sys.executable, str(script)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a shell starts it
-    )
+    out = as_a_shell_runs([sys.executable, str(script)], timeout=60)
     assert out.returncode == 130 and "Traceback" not in out.stderr, out.stderr
