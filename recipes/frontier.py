@@ -98,6 +98,8 @@ def search_waves(args, parser) -> int:
         parser.error(f"--speeds={args.speeds!r} repeats a speed; accepted: each speed once")
     out = args.out or WAVE_OUT[args.shape]
     data_path = args.data or WAVE_DATA[args.shape]
+    if not data_path.parent.is_dir():  # written after the searches: "envs/" outside a checkout
+        parser.error(f"--data {str(data_path)!r}: no folder {str(data_path.parent)!r} to write to")
     if out.exists() and not out.is_dir():
         parser.error(f"--out {str(out)!r} is a file; accepted: a directory")
     out.mkdir(parents=True, exist_ok=True)
@@ -119,10 +121,7 @@ def search_waves(args, parser) -> int:
                 failed.append((n, v))
                 print(f"{name}: failed: {err!r}", file=sys.stderr)
     command = f"python recipes/frontier.py --family wave --shape {args.shape} --seed {args.seed}"
-    if args.out:
-        command += f" --out {out}"
-    if args.data:
-        command += f" --data {data_path}"
+    command += (f" --out {out}" if args.out else "") + (f" --data {data_path}" if args.data else "")
     data = gather_frontier(command, out, data_path, rescore)
     counts = [int(k) for k in data if k.isdigit()]
     if counts:  # none where every search failed before its first result
@@ -172,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--trials={args.trials}; accepted: >= 1")
     if data_path.exists() and read_json_object(data_path) is None:  # its counts are kept
         parser.error(f"--data {str(data_path)!r} is torn or no JSON object; accepted: a frontier")
+    if not data_path.parent.is_dir():  # written after the search: "envs/" outside a checkout
+        parser.error(f"--data {str(data_path)!r}: no folder {str(data_path.parent)!r} to write to")
     out.mkdir(parents=True, exist_ok=True)
     searches, failed = {}, []
     with process_pool(args.jobs) as pool:

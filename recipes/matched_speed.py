@@ -37,6 +37,7 @@ from snake_trl.infra.rundir import copy_run, not_a_copy
 from snake_trl.studies.compare import compare
 from snake_trl.studies.matched import (
     BASELINES,
+    SELECTION_STARTS,
     SETS,
     START_SETS,
     configurations,
@@ -44,6 +45,7 @@ from snake_trl.studies.matched import (
     table,
 )
 from snake_trl.studies.plots import learning_curves, matched_speed_figure
+from snake_trl.studies.records import baseline_start_counts
 from snake_trl.studies.scores import policy_starts
 from snake_trl.studies.stats import fmt_ci
 
@@ -84,6 +86,13 @@ def main(argv):
         parser.error(
             f"--baselines {str(args.baselines)!r} holds no gaits/ folder; accepted: the output of "
             "recipes/baselines.py (the default is relative to the checkout: run from there)"
+        )
+    counts = baseline_start_counts(args.baselines / "gaits", "hand", 17)
+    if len(SELECTION_STARTS) not in counts:  # every ratio's reference: before any run is scored
+        parser.error(
+            f"--baselines {str(args.baselines)!r} has no 17-joint hand-tuned gait played from "
+            f"{len(SELECTION_STARTS)} starts (it has: {counts or 'none'}); accepted: the output "
+            f"of recipes/baselines.py --starts {len(SELECTION_STARTS)}"
         )
     if args.against is not None and not (args.against / "last.pt").is_file():
         parser.error(f"--against {str(args.against)!r} is not a run directory (no last.pt)")

@@ -36,11 +36,10 @@ from snake_trl.infra.files import (
 from snake_trl.sim.config import SnakeConfig
 from snake_trl.sim.keys import GAIT_METRICS
 from snake_trl.sim.metrics import summarize_starts
-from snake_trl.sim.starts import RESET_NOISE
 from snake_trl.studies import plots
 from snake_trl.studies.matched import held_out_check, held_out_omega
 from snake_trl.studies.plots import trajectory_figure
-from snake_trl.studies.records import joint_rows, load_study, seed_intervals
+from snake_trl.studies.records import baseline_start_counts, joint_rows, load_study, seed_intervals
 from snake_trl.studies.report import render
 from snake_trl.studies.scores import provenance_section
 from snake_trl.studies.tables import results_table, with_results
@@ -162,18 +161,6 @@ def main(argv):
     write_text_atomic(render(study).rstrip("\n") + "\n\n" + "\n".join(where), args.report)
     write_text_atomic(with_results(args.readme.read_text(), results_table(study)), args.readme)
     print(f"wrote {args.report}, {args.out}/ and the results table of {args.readme}")
-
-
-def baseline_start_counts(folder: Path, kind: str, num_joints: int) -> list[int]:
-    """The start counts the baselines folder has a `kind` gait of `num_joints` joints for (at
-    the report's reset noise): what a request for another count is told."""
-    counts = set()
-    for path in Path(folder).glob("*.json"):
-        data = read_json_object(path) or {}
-        same = (data.get("kind"), data.get("num_joints"), data.get("reset_noise"))
-        if same == (kind, num_joints, RESET_NOISE) and isinstance(data.get("starts"), int):
-            counts.add(data["starts"])
-    return sorted(counts)
 
 
 if __name__ == "__main__":

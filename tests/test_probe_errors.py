@@ -42,6 +42,8 @@ from conftest import ROOT, run_in_process
         ("frontier.py", ["--shape", "quadratic", "--out", "o"], "is for --family wave; accepted"),
         ("frontier.py", ["--joints", "", "--out", "o"], "--joints: "),
         ("frontier.py", ["--data", "README.md", "--out", "o"], "is torn or no JSON object"),
+        ("frontier.py", ["--data", "nowhere/f.json", "--out", "o"], "no folder 'nowhere' to"),
+        ("frontier.py", ["--family", "wave", "--data", "nowhere/f.json"], "no folder 'nowhere'"),
         ("report.py", ["--report", "tests", "--out", "o"], "'tests' is a directory; accepted"),
         ("report.py", ["--matched", "README.md", "--out", "o"], "is torn or no JSON object"),
         ("frontier.py", ["--family", "wave", "--joints", "5", "--out", "o"], "5 has no frontier"),
@@ -121,6 +123,14 @@ def test_baselines_play_only_the_kinds_asked_for(tmp_path, monkeypatch):
     args = ("--kinds", "hand", "--pick-omegas", "0.5:0.6:0.1", "--out", str(tmp_path))
     assert run_in_process("baselines.py", *args).returncode == 0
     assert played == ["pick", "pick", "hand"]
+
+
+def test_matched_speed_without_the_hand_tuned_gait_is_refused_before_any_work(tmp_path):
+    (tmp_path / "baselines" / "gaits").mkdir(parents=True)  # baselines of 5 joints, say
+    args = ("tests", "--out", str(tmp_path / "o"), "--baselines", str(tmp_path / "baselines"))
+    proc = run_in_process("matched_speed.py", *args)
+    assert proc.returncode == 2 and not (tmp_path / "o").exists(), proc.stderr
+    assert "has no 17-joint hand-tuned gait played from 20 starts (it has: none)" in proc.stderr
 
 
 def test_an_out_that_is_a_file_is_refused_before_any_work(tmp_path):
@@ -286,6 +296,7 @@ def test_the_missing_value_marker_is_refused_for_every_field(arg, tmp_path):
         ("rng", "badbytes", "rng"),  # the right size, bytes the generator refuses
         ("actor", "sparse", "actor"),
         ("actor", "intkey", "actor"),
+        ("actor", "integers", "actor"),  # it loaded, cast, as other weights
         ("config", "textgroup", "config"),
         ("feedback", "notamap", "feedback"),
         ("bogus", None, "env_kwargs.bogus"),
@@ -310,6 +321,7 @@ def test_a_checkpoint_field_of_the_wrong_type_is_one_line(tmp_path, field, value
         special["sparse"] = {**ckpt["actor"], name: ckpt["actor"][name].to_sparse()}
         special["intkey"] = {**ckpt["actor"], 5: torch.zeros(1)}
         special["shrunk"] = {**ckpt["actor"], name: ckpt["actor"][name][:1]}
+        special["integers"] = {k: t.to(torch.int64) for k, t in ckpt["actor"].items()}
         special["textgroup"] = {"seed": 0, "logger": "x"}
         ckpt[field] = special.get(value, value) if isinstance(value, str) else value
     torch.save(ckpt, tmp_path / "x.pt")

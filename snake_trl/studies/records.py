@@ -15,6 +15,7 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from snake_trl.infra.files import read_json_object
 from snake_trl.infra.rundir import finished_seeds, read_eval, read_scalar, run_seed
 from snake_trl.infra.status import attempts_of, read_status
 from snake_trl.sim.config import SnakeConfig
@@ -362,3 +363,15 @@ def joint_rows(study: Study) -> list[dict]:
 def all_records(study: Study) -> list[dict]:
     groups = (study.records.values(), study.joints.values(), study.modes.values())
     return [r for group in groups for recs in group for r in recs]
+
+
+def baseline_start_counts(folder: Path, kind: str, num_joints: int) -> list[int]:
+    """The start counts the baselines folder has a `kind` gait of `num_joints` joints for (at
+    the report's reset noise): what a request for another count is told."""
+    counts = set()
+    for path in Path(folder).glob("*.json"):
+        data = read_json_object(path) or {}
+        same = (data.get("kind"), data.get("num_joints"), data.get("reset_noise"))
+        if same == (kind, num_joints, RESET_NOISE) and isinstance(data.get("starts"), int):
+            counts.add(data["starts"])
+    return sorted(counts)

@@ -136,6 +136,7 @@ def load_checkpoint(path, *, for_resume: bool = False) -> dict:
 def _shown(value) -> str:
     """A checkpoint field's value as an error names it: its repr, cut to 40 characters."""
     text = repr(value) if not isinstance(value, torch.Tensor) else f"a {value.dtype} tensor"
+    text = " ".join(text.split())  # one line: a tensor inside a mapping prints on several
     return text if len(text) <= 40 else f"{text[:37]}..."
 
 
@@ -144,9 +145,14 @@ def _count(value) -> bool:
 
 
 def _weights(value) -> bool:
-    """A module's state: names to dense tensors (a sparse one fails every check on it)."""
+    """A module's state: names to dense float32 tensors, as every network here saves them (a
+    sparse one fails every check on it; integers or bfloat16 would load, cast, as other
+    weights)."""
     return isinstance(value, dict) and all(
-        isinstance(k, str) and isinstance(t, torch.Tensor) and t.layout == torch.strided
+        isinstance(k, str)
+        and isinstance(t, torch.Tensor)
+        and t.layout == torch.strided
+        and t.dtype == torch.float32
         for k, t in value.items()
     )
 
@@ -179,9 +185,9 @@ def _rng_state(value) -> bool:
 
 _FIELDS = {
     "env_kwargs": (lambda v: isinstance(v, dict), "a mapping of SnakeConfig fields"),
-    "actor": (_weights, "a mapping of names to dense tensors"),
-    "critic": (_weights, "a mapping of names to dense tensors"),
-    "lagged_actor": (_weights, "a mapping of names to dense tensors"),
+    "actor": (_weights, "a mapping of names to dense float32 tensors"),
+    "critic": (_weights, "a mapping of names to dense float32 tensors"),
+    "lagged_actor": (_weights, "a mapping of names to dense float32 tensors"),
     "config": (_groups, "a mapping of config groups, each a mapping"),
     "state": (lambda v: isinstance(v, dict), "a mapping of training states"),
     "recipe": (lambda v: isinstance(v, str), "text"),
