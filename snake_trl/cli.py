@@ -335,8 +335,8 @@ def path_arg(text: str):
     import argparse
     from pathlib import Path
 
-    if not text:
-        raise argparse.ArgumentTypeError("'' is not accepted; accepted: a path")
+    if not text.strip():  # "" is read as ".", and " " is a folder named by a space
+        raise argparse.ArgumentTypeError(f"{text!r} is not accepted; accepted: a path")
     from snake_trl.infra.files import file_in_the_way
 
     path = Path(text)

@@ -133,6 +133,32 @@ def test_matched_speed_without_the_hand_tuned_gait_is_refused_before_any_work(tm
     assert "has no 17-joint hand-tuned gait played from 20 starts (it has: none)" in proc.stderr
 
 
+def test_a_sixth_probe_s_settings_are_refused_where_they_are_read(tmp_path):
+    """An output inside a run's directory, a path of spaces, a goal radius that holds the
+    target, and a log row of no step."""
+    from snake_trl.recipes.ppo_snake import Config
+
+    from snake_trl import SnakeConfig
+    from snake_trl.errors import ConfigError
+    from snake_trl.infra.rundir import read_scalar
+    from snake_trl.train.parsing import parse_config
+
+    run = tmp_path / "run"
+    (run / "logs" / "scalars" / "eval").mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    for script in ("es_snake.py", "matched_speed.py"):
+        args = ["--out", str(run / "inner")] + (["tests"] if script == "matched_speed.py" else [])
+        proc = run_in_process(script, *args)
+        assert proc.returncode == 2 and "lies inside" in proc.stderr, (script, proc.stderr)
+    with pytest.raises(ConfigError, match="logger.run_dir=' ' is not accepted; accepted: a path"):
+        parse_config(Config, ["logger.run_dir= "])
+    with pytest.raises(ConfigError, match=r"goal_radius=20.0 is out of range; .* \(0.0, 10.0\)"):
+        SnakeConfig(goal_radius=20.0)
+    (run / "logs" / "scalars" / "eval" / "r.csv").write_text("256,-29.25\n512,-20\nnan,5\n")
+    with pytest.warns(UserWarning, match="1 row"):
+        assert read_scalar(run, "eval/r").tolist() == [[256.0, -29.25], [512.0, -20.0]]
+
+
 def test_an_out_that_is_a_file_is_refused_before_any_work(tmp_path):
     (tmp_path / "afile").write_text("")
     proc = run_in_process("experiments/serpenoid.py", "--out", str(tmp_path / "afile"))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import filecmp
 import json
+import math
 import os
 import shutil
 import warnings
@@ -149,6 +150,8 @@ def read_scalar(directory, metric: str):
             for row in csv.reader(f):
                 try:
                     step, value = row
+                    if not math.isfinite(float(step)):  # no place on the x axis
+                        raise ValueError(step)
                     rows.append((float(step), float(value)))
                 except ValueError:  # a header, a row cut off mid-write, a stray line
                     bad += 1

@@ -149,7 +149,15 @@ class SnakeConfig:
         check("max_episode_steps", self.max_episode_steps, 1, 10**9, integer=True)
         check("action_repeat", self.action_repeat, 1, 1000, integer=True)
         if self.goal_radius is not None:
-            check("goal_radius", self.goal_radius, 0.0, low_open=True)
+            # at or beyond the target's distance, every episode would reach it at its start
+            check(
+                "goal_radius",
+                self.goal_radius,
+                0.0,
+                self.target_distance,
+                low_open=True,
+                high_open=True,
+            )
         for name in ("omega_range", "amplitude_range", "phase_offset_range", "wave_slope_range"):
             low, high = check_range(name, getattr(self, name))
             setattr(self, name, (low, high))

@@ -180,6 +180,8 @@ class LoggerConfig:
     def __post_init__(self):
         for name in ("run_root", "run_dir"):  # refused as it is read, as a command's --out is
             path = getattr(self, name)
+            if isinstance(path, str) and not path.strip():  # a folder named " " in the cwd
+                raise ConfigError(f"logger.{name}={path!r} is not accepted; accepted: a path")
             try:  # a name the system refuses (too long) is said when the run makes it
                 under = path and (Path(path) if Path(path).is_file() else file_in_the_way(path))
             except OSError:
