@@ -183,6 +183,9 @@ def _exit_interrupted():
     for child in multiprocessing.active_children():  # workers that would otherwise finish
         child.terminate()  # their tasks while the interpreter's exit waits on them
     print("interrupted", file=sys.stderr)
+    # a terminated worker's pipe can fail a pool thread as the interpreter shuts down: said
+    # once as "Exception ignored ...", it is noise after "interrupted"
+    sys.unraisablehook = lambda unraisable: None
     raise SystemExit(130) from None  # exit hooks run: a run's lock is released
 
 

@@ -831,8 +831,11 @@ def test_a_run_whose_directory_is_deleted_under_it_stops_and_says_so(tmp_path, h
     proc = start_ppo(run_dir, "collector.total_frames=100000")
     try:
         wait_for_checkpoint(proc, run_dir)
-        if how == "deleted":
-            shutil.rmtree(run_dir)
+        if how == "deleted":  # a file the run writes meanwhile fails one pass: delete it again
+            for _ in range(20):
+                shutil.rmtree(run_dir, ignore_errors=True)
+                if not run_dir.exists():
+                    break
         else:  # the run writes nothing more at its old path, not even its logs
             run_dir.rename(tmp_path / "elsewhere")
         out, err = proc.communicate(timeout=120)
