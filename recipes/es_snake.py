@@ -136,7 +136,7 @@ def run_seed(config: dict, run_dir: Path) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     from snake_trl.infra.pool import process_pool
-    from snake_trl.infra.rundir import run_above
+    from snake_trl.infra.rundir import run_holding
     from snake_trl.sim.config import SnakeConfig
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--preset: {err}")
     models = importlib.import_module("snake_trl.train.models")  # torch, once the flags are good
     models.JointFeedback(preset, args.terms, args.quadrature)  # its env and terms, up front
-    outer = run_above(args.out / "run")  # its runs' files would be another run's
+    outer = run_holding(args.out)  # its runs' files would be another run's
     if outer is not None:
         parser.error(f"--out {str(args.out)!r} lies inside the run {str(outer)!r}")
     if args.init is not None and not args.init.is_dir():

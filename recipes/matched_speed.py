@@ -33,7 +33,7 @@ from pathlib import Path
 from snake_trl.cli import dir_arg, parse_args, run_recipe
 from snake_trl.infra.files import write_json_atomic, write_text_atomic
 from snake_trl.infra.pool import process_pool
-from snake_trl.infra.rundir import copy_run, not_a_copy, run_above
+from snake_trl.infra.rundir import copy_run, not_a_copy, run_holding
 from snake_trl.studies.compare import compare
 from snake_trl.studies.matched import (
     BASELINES,
@@ -105,7 +105,7 @@ def main(argv):
             parser.error(f"sweep {str(sweep)!r} is named twice; accepted: each sweep once")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
-    if run_above(args.out / "scores") is not None:  # its scores/ would land in a run's files
+    if run_holding(args.out) is not None:  # its scores/ would land in a run's files
         parser.error(f"--out {str(args.out)!r} lies inside a run's directory; accepted: another")
     problem = None if args.best_out is None else not_a_copy(args.best_out)
     if problem is not None:  # copy_run would refuse it only after the whole study

@@ -31,7 +31,7 @@ from pathlib import Path
 from snake_trl.cli import dir_arg, ints_arg, parse_args, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.grid import check_sweep_args, expand_grid
-from snake_trl.infra.rundir import config_differences, recorded_config, run_above
+from snake_trl.infra.rundir import config_differences, recorded_config, run_holding
 from snake_trl.infra.sweep import (
     SWEEP_MAY_CHANGE,
     ray_host_port,
@@ -59,7 +59,7 @@ def check_runs(specs, out: Path) -> tuple[dict[str, int], dict[str, dict]]:
     one error now, not a failure in every run. Returns each run's collector worker count and
     its resolved config (a finished run with other settings is not done)."""
     schemas, workers, configs = {}, {}, {}
-    outer = run_above(out / "run")
+    outer = run_holding(out)
     if outer is not None:  # every run would refuse it as it started
         raise ConfigError(f"--out {str(out)!r} lies inside the run directory {str(outer)!r}")
     for spec in specs:

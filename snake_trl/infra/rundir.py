@@ -93,6 +93,13 @@ def run_above(directory) -> Path | None:
     return next((d for d in Path(directory).resolve().parents if holds_run(d)), None)
 
 
+def run_holding(directory) -> Path | None:
+    """The run directory `directory` is or lies inside, if any: where a command's ``--out``
+    would mix its files with that run's."""
+    directory = Path(directory).resolve()
+    return directory if holds_run(directory) else run_above(directory)
+
+
 def run_below(directory) -> Path | None:
     """A run directory directly under `directory` (a sweep's folder, a run root), if any."""
     try:

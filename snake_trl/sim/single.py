@@ -16,6 +16,7 @@ class SnakeCore:
     def __init__(self, config: SnakeConfig):
         self.config = config
         self.batch = SnakeBatch(config, 1)
+        self._bounds = (config.action_low, config.action_high)  # an action's, checked each step
 
     client = property(lambda self: self.batch.bodies[0].client)
     body = property(lambda self: self.batch.bodies[0].body)
@@ -34,8 +35,7 @@ class SnakeCore:
         """One decision. `action` is real numbers (ints, or floats of any width) of the action's
         shape, or one number where the action is one; out-of-range values are clipped to its
         bounds. Text, booleans and complex numbers are refused, as `SnakeEnv` refuses them."""
-        low, high = self.config.action_low, self.config.action_high
-        action = _reals(action, low.shape, "action", f" in [{low.tolist()}, {high.tolist()}]")
+        action = _reals(action, self._bounds[0].shape, "action", self._bounds)
         return _single(self.batch.step(action[None]))
 
     def render(self) -> np.ndarray:
@@ -57,11 +57,12 @@ def _single(out: dict) -> dict:
     return single
 
 
-def _reals(value, shape: tuple, name: str, within: str = "") -> np.ndarray:
+def _reals(value, shape: tuple, name: str, bounds=None) -> np.ndarray:
     """`value` as a float64 array of `shape` (one number fills a shape of one), or a
-    `ValueError` naming it and what is accepted."""
+    `ValueError` naming it and what is accepted (within `bounds`, (low, high), if given)."""
     raw = np.asarray(value) if not isinstance(value, str) else None
     if raw is None or raw.dtype.kind not in "iuf":
+        within = "" if bounds is None else f" in [{bounds[0].tolist()}, {bounds[1].tolist()}]"
         raise ValueError(
             f"{name} {value!r} is not real numbers; accepted: an array of shape {shape}{within}"
         )
@@ -71,6 +72,6 @@ def _reals(value, shape: tuple, name: str, within: str = "") -> np.ndarray:
     if not np.isfinite(array).all():
         raise ValueError(
             f"{name} {array.tolist()} is not finite; accepted: finite values"
-            + (" (out-of-range values are clipped to the bounds)" if within else "")
+            + (" (out-of-range values are clipped to the bounds)" if bounds is not None else "")
         )
     return array

@@ -162,8 +162,9 @@ def read_config_file(path: str, shape: str = "group: {field: value}"):
         raise ConfigError(f"config={path!r} is not readable as YAML or JSON ({reason})") from None
     if not OmegaConf.is_dict(tree):
         raise ConfigError(f"config={path!r} is not a mapping; accepted: {shape}")
-    _check_plain(Path(path).read_text(), f"config={path!r}: ")
-    if not len(tree) and yaml.safe_load(Path(path).read_text()) is None:  # not even {}
+    text = Path(path).read_text()  # it parsed, so it is text
+    _check_plain(text, f"config={path!r}: ")
+    if not len(tree) and yaml.safe_load(text) is None:  # not even {}
         raise ConfigError(
             f"config={path!r} is empty (no settings; a torn write?); accepted: {shape}, or {{}}"
         )
