@@ -32,9 +32,14 @@ import sys
 from pathlib import Path
 
 from snake_trl import SnakeConfig
-from snake_trl.cli import dir_arg, file_arg, parse_args, run_recipe
+from snake_trl.cli import dir_arg, file_arg, only_with, parse_args, run_recipe
 from snake_trl.errors import ConfigError
-from snake_trl.infra.files import read_json_object, write_csv_atomic, write_json_atomic
+from snake_trl.infra.files import (
+    cannot_write,
+    read_json_object,
+    write_csv_atomic,
+    write_json_atomic,
+)
 from snake_trl.infra.grid import parse_grid, parse_ints
 from snake_trl.infra.pool import process_pool
 from snake_trl.sim.config import load_preset
@@ -98,9 +103,7 @@ def main(argv):
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=dir_arg, default=Path("artifacts/baselines"))
     parser.add_argument("--optimize", action="store_true", help="search the optimized gaits first")
-    parser.add_argument(
-        "--trials", type=int, default=32, help="--optimize: TPE trials after the grid"
-    )
+    parser.add_argument("--trials", type=int, default=32, help="--optimize: TPE trials after grid")
     parser.add_argument("--top", type=int, default=4, help="--optimize: candidates per pick")
     parser.add_argument("--seed", type=int, default=0, help="--optimize: TPE's seed")
     searched, chosen = Path("artifacts/serpenoid/optimized"), Path("envs/optimized_serpenoid.json")
@@ -137,18 +140,14 @@ def main(argv):
             f"--trials={args.trials} --seed={args.seed} --top={args.top}; accepted: trials >= 0, "
             "seed >= 0, top 1 to 100"
         )
+    if not args.optimize:
+        only_with(parser, args, "--optimize", ("trials", "top", "seed", "searched", "optimized"))
+    elif reason := cannot_write(args.optimized):  # found before the search, not after it
+        parser.error(f"--optimized {str(args.optimized)!r}: {reason}")
     if args.optimize:  # the efficient and fastest kinds then play what it chose
-        made_by = f"python recipes/baselines.py --optimize --trials {args.trials} --top {args.top}"
-        optimize(
-            joints,
-            args.trials,
-            args.top,
-            args.seed,
-            args.jobs,
-            args.searched,
-            args.optimized,
-            f"{made_by} --seed {args.seed}",
-        )
+        search = (args.trials, args.top, args.seed, args.jobs, args.searched, args.optimized)
+        flags = f"--optimize --trials {args.trials} --top {args.top} --seed {args.seed}"
+        optimize(joints, *search, f"python recipes/baselines.py {flags}")
     folder = args.out / "gaits"
     folder.mkdir(parents=True, exist_ok=True)
     paper = load_preset("paper")

@@ -38,7 +38,7 @@ import functools
 import sys
 from pathlib import Path
 
-from snake_trl.cli import dir_arg, file_arg, parse_args, run_recipe
+from snake_trl.cli import dir_arg, file_arg, only_with, parse_args, run_recipe
 from snake_trl.studies.frontier import SEARCH_STARTS, search_frontier
 from snake_trl.studies.tables import frontier_readme
 
@@ -71,7 +71,7 @@ def write_outputs(searches: dict[int, dict], command: str, out: Path, path: Path
     return data
 
 
-def search_waves(args, parser) -> int:
+def search_waves(args, parser, data_path: Path) -> int:
     """``--family wave``: one IPOP-CMA-ES search per joint count and speed, at most --jobs at
     once; a failed search costs only its own point."""
     from snake_trl.infra.grid import parse_ints
@@ -97,9 +97,6 @@ def search_waves(args, parser) -> int:
     if len(set(speeds)) < len(speeds):  # two searches would append to one journal at once
         parser.error(f"--speeds={args.speeds!r} repeats a speed; accepted: each speed once")
     out = args.out or WAVE_OUT[args.shape]
-    data_path = args.data or WAVE_DATA[args.shape]
-    if not data_path.parent.is_dir():  # written after the searches: "envs/" outside a checkout
-        parser.error(f"--data {str(data_path)!r}: no folder {str(data_path.parent)!r} to write to")
     if out.exists() and not out.is_dir():
         parser.error(f"--out {str(out)!r} is a file; accepted: a directory")
     out.mkdir(parents=True, exist_ok=True)
@@ -130,7 +127,7 @@ def search_waves(args, parser) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from snake_trl.infra.files import read_json_object
+    from snake_trl.infra.files import cannot_write, read_json_object
     from snake_trl.infra.grid import parse_ints
     from snake_trl.infra.pool import process_pool
 
@@ -153,16 +150,19 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(
             f"--jobs={args.jobs} --seed={args.seed}; accepted: jobs >= 1, seed in [0, 2**31)"
         )
-    if args.family == "wave":
+    wave = args.family == "wave"
+    if wave:  # CMA-ES to its rule: no trial count
+        only_with(parser, args, "--family serpenoid", ("trials",))
         args.speeds = "0.35,0.30,0.40,0.50,0.60" if args.speeds is None else args.speeds
         args.shape = args.shape or "linear"
-        return search_waves(args, parser)
-    for flag in ("speeds", "shape"):  # a serpenoid search has neither: it would be ignored
-        if getattr(args, flag) is not None:
-            parser.error(
-                f"--{flag}={getattr(args, flag)!r} is for --family wave; accepted: no --{flag}"
-            )
-    out, data_path = args.out or OUT, args.data or DATA
+    else:
+        only_with(parser, args, "--family wave", ("speeds", "shape"))
+    data_path = args.data or (WAVE_DATA[args.shape] if wave else DATA)
+    if reason := cannot_write(data_path):  # written after the search: "envs/" outside a checkout
+        parser.error(f"--data {str(data_path)!r}: {reason}")
+    if wave:
+        return search_waves(args, parser, data_path)
+    out = args.out or OUT
     try:
         joints = parse_ints("10,17" if args.joints is None else args.joints, 2, 64)
     except ValueError as err:
@@ -171,8 +171,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--trials={args.trials}; accepted: >= 1")
     if data_path.exists() and read_json_object(data_path) is None:  # its counts are kept
         parser.error(f"--data {str(data_path)!r} is torn or no JSON object; accepted: a frontier")
-    if not data_path.parent.is_dir():  # written after the search: "envs/" outside a checkout
-        parser.error(f"--data {str(data_path)!r}: no folder {str(data_path.parent)!r} to write to")
     out.mkdir(parents=True, exist_ok=True)
     searches, failed = {}, []
     with process_pool(args.jobs) as pool:

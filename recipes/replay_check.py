@@ -141,8 +141,9 @@ def main(argv):
     for path, data in chosen:
         checkpoint = Path(data["run"]) / "last.pt"
         if not checkpoint.is_absolute() and not checkpoint.is_file():  # cached from a checkout
-            found = [b / checkpoint for b in path.parent.resolve().parents]
-            found += sorted(Path.cwd().glob(f"**/{checkpoint}"))  # a sweep outside the cache's
+            # relative to a folder above the cache (its checkout), or else to the cwd: looked up,
+            # never searched for through a tree
+            found = [b / checkpoint for b in (*path.parent.resolve().parents, Path.cwd())]
             checkpoint = next((c for c in found if c.is_file()), checkpoint)
         if not checkpoint.is_file() or sha256(checkpoint) != data["sha256"]:
             print(f"{path.name}: its checkpoint is gone or changed; skipped", file=sys.stderr)

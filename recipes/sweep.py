@@ -141,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("overrides", nargs="*", help="group.field=value for every run")
     args = parse_args(parser, argv)
 
-    # a sweep's runs collect in their own process; an env.num_workers= override, later, wins
-    overrides = ["env.num_workers=1", *args.overrides]
+    # a sweep's runs collect in their own process unless an env.num_workers= override says
+    workers = any(a.startswith("env.num_workers=") for a in args.overrides)
+    overrides = [*([] if workers else ["env.num_workers=1"]), *args.overrides]
     swallowed = [a for a in [*args.recipes, *args.presets] if "=" in a]
     if swallowed:
         parser.error(

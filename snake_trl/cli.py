@@ -19,7 +19,7 @@ import importlib.util
 import os
 import sys
 
-from snake_trl.quiet import _exit_at_start, quiet_start
+from snake_trl.quiet import STOP_SIGNALS, _exit_at_start, quiet_start
 
 COMMANDS = {
     "train ppo": "ppo_snake",
@@ -171,7 +171,7 @@ def _ignore_signals():
     import signal
 
     if hasattr(sys.modules["__main__"], "__file__"):
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             with contextlib.suppress(ValueError):
                 signal.signal(sig, signal.SIG_IGN)
 
@@ -190,7 +190,7 @@ def _exit_interrupted():
 
 
 def _interrupt(signum, frame):
-    """SIGINT and SIGTERM as KeyboardInterrupt, except inside a destructor, where Python would
+    """A stop signal as KeyboardInterrupt, except inside a destructor, where Python would
     print the exception and drop it (the run would go on): there it comes 10 ms later."""
     import signal
 
@@ -203,14 +203,14 @@ def _interrupt(signum, frame):
 
 
 def _signals_interrupt() -> dict:
-    """SIGINT and SIGTERM stop a command as Ctrl-C does (`_interrupt`; its pool workers
+    """SIGINT, SIGTERM and SIGHUP stop a command as Ctrl-C does (`_interrupt`; its pool workers
     terminated, exit 130), where nothing else handles them: by default Python dies at SIGTERM
     at once and leaves its workers running. A training recipe installs its own handler (it
     checkpoints first). Returns the handlers replaced."""
     import signal
 
     replaced, ours = {}, (signal.SIG_DFL, signal.default_int_handler, _exit_at_start)
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM):
+    for sig in (*STOP_SIGNALS, signal.SIGALRM):
         try:
             if signal.getsignal(sig) in ours:
                 replaced[sig] = signal.signal(sig, _interrupt)
@@ -294,6 +294,17 @@ def _attribute_errors(parser, flags: list[str], argv: list[str], source: str) ->
         error(message)
 
     parser.error = attributed
+
+
+def only_with(parser, args, needs: str, dests: tuple[str, ...]) -> None:
+    """An argparse error for the first of the flags `dests` set away from its default, in a
+    command that lacks `needs` (what uses them, ``--optimize``): a flag that would be ignored
+    is refused, not dropped."""
+    for dest in dests:
+        value = getattr(args, dest)
+        if value != parser.get_default(dest):
+            flag = f"--{dest.replace('_', '-')}"
+            parser.error(f"{flag}={str(value)!r} is for {needs}; accepted: {needs}, or no {flag}")
 
 
 def dir_arg(text: str):

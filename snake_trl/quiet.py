@@ -1,6 +1,7 @@
-"""A quiet start: a SIGINT or SIGTERM while a command loads (numpy, gymnasium, torch and TorchRL:
-seconds, before anything is written) prints ``interrupted`` and exits with 130 at once, not a
-traceback. Imports nothing of the package, so that ``snake_trl/__init__.py`` can start with it.
+"""A quiet start: a SIGINT, SIGTERM or SIGHUP while a command loads (numpy, gymnasium, torch
+and TorchRL: seconds, before anything is written) prints ``interrupted`` and exits with 130 at
+once, not a traceback. Imports nothing of the package, so that ``snake_trl/__init__.py`` can
+start with it.
 """
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ from pathlib import Path
 _HERE = Path(__file__).resolve().parent
 RECIPE_FOLDERS = (_HERE.parent / "recipes", _HERE / "recipes")
 """Where the recipes live: the checkout's ``recipes/`` and the installed ``snake_trl.recipes``."""
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""The signals that stop a command as Ctrl-C does (SIGHUP: its terminal closed), each where the
+caller has not set it aside (``nohup`` ignores SIGHUP; it stays ignored)."""
 
 
 def quiet_start(name: str) -> None:
@@ -22,7 +26,7 @@ def quiet_start(name: str) -> None:
     ``&``) stays ignored; an imported recipe changes nothing."""
     if name != "__main__":
         return
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         if signal.getsignal(sig) in (signal.SIG_DFL, signal.default_int_handler):
             signal.signal(sig, _exit_at_start)
 

@@ -106,3 +106,12 @@ def run_in_process(script, *args):
     finally:
         os.chdir(here)
     return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+
+
+def merged(*args: str) -> list[str]:
+    """``key=value`` arguments with each key once, a later one replacing an earlier one in its
+    place (a recipe refuses a key given twice)."""
+    by_key = {}
+    for arg in args:
+        by_key[arg.split("=", 1)[0]] = arg
+    return list(by_key.values())

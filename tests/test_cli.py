@@ -238,7 +238,8 @@ def test_every_command_computes_on_one_thread_unless_told(monkeypatch):
         (["--data", "."], "argument --data: '.' is a directory; accepted: a file"),
         (["--family", "serpenoid", "--data", "."], "argument --data: '.' is a directory"),
         (["--speeds", ""], "--speeds=''; accepted: comma-separated speeds"),
-        (["--family", "serpenoid", "--speeds", "nan"], "is for --family wave; accepted: no"),
+        (["--family", "serpenoid", "--speeds", "nan"], "is for --family wave; accepted: --fam"),
+        (["--trials", "50"], "--trials='50' is for --family serpenoid; accepted"),
     ],
 )
 def test_the_wave_frontier_refuses_a_search_it_could_not_keep(args, said):
@@ -270,7 +271,8 @@ time.sleep(60)  # torch's imports, for as long as a test needs
 """
 
 
-def test_ctrl_c_while_a_recipe_loads_is_one_line_and_exit_130(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP])  # SIGHUP: the terminal closed
+def test_ctrl_c_while_a_recipe_loads_is_one_line_and_exit_130(tmp_path, sig):
     script = tmp_path / "recipe.py"
     script.write_text(LOADING)
     proc = subprocess.Popen(
@@ -278,11 +280,11 @@ def test_ctrl_c_while_a_recipe_loads_is_one_line_and_exit_130(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a shell starts it
+        preexec_fn=lambda: signal.signal(sig, signal.SIG_DFL),  # as a shell starts it
     )
     try:
         assert proc.stdout.readline().strip() == "loading"
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
@@ -378,3 +380,24 @@ def test_a_second_signal_while_a_stopped_command_exits_is_ignored(tmp_path):
     script.write_text(SECOND_SIGNAL)
     out = as_a_shell_runs([sys.executable, str(script)], timeout=60)
     assert out.returncode == 130 and "Traceback" not in out.stderr, out.stderr
+
+
+def test_a_stop_signal_the_caller_ignores_stays_ignored_as_nohup_wants():
+    from snake_trl.quiet import STOP_SIGNALS, quiet_start
+    from snake_trl.train.signals import StopRequest
+
+    before = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    try:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+        quiet_start("__main__")
+        stop = StopRequest()  # a training run's handler
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) == stop._request
+        stop.restore()
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)  # a terminal's: a hang-up stops the run
+        stop = StopRequest()
+        assert signal.getsignal(signal.SIGHUP) == stop._request
+        stop.restore()
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)

@@ -374,3 +374,24 @@ def test_an_empty_config_file_is_refused_and_an_empty_mapping_is_no_settings(tmp
     with pytest.raises(ConfigError, match=r"empty.yaml' is empty \(no settings"):
         parse_config(PPO, [f"config={empty}"])
     assert parse_config(PPO, [f"config={none}"]) == parse_config(PPO, [])
+
+
+@pytest.mark.parametrize(
+    ("args", "said"),
+    [
+        (["exploration.beta=0.5"], "exploration.beta=0.5 has no effect without exploration.noise"),
+        (["exploration.noise=colored", "exploration.gsde_interval=30"], "gsde_interval=30 has no"),
+        (["objective.target_speed=0.4"], "without objective.name=speed_constrained"),
+        (["objective.scale=5"], "objective.scale=5.0 has no effect"),
+        (["model.feedback_trainable=true"], "model.feedback_trainable=true has no effect"),
+        (["seed=1", "seed=2"], r"seed is given 2 times \(seed=1 seed=2\); accepted: once"),
+    ],
+)
+def test_a_setting_that_would_be_ignored_is_refused(args, said):
+    with pytest.raises(ConfigError, match=said):
+        parse_config(PPO, args)
+
+    # the same values where they act are accepted, and a default given anywhere changes nothing
+    parse_config(PPO, ["exploration.noise=colored", "exploration.beta=0.5"])
+    parse_config(PPO, ["objective.name=speed_constrained", "objective.target_speed=0.4"])
+    parse_config(TRPO, ["exploration.beta=1.0"])

@@ -350,6 +350,18 @@ def test_a_preset_whose_base_leads_back_to_itself_is_named(tmp_path):
             load_preset(str(a))
 
 
+def test_a_base_path_in_a_preset_file_is_read_from_that_file_s_folder(tmp_path, monkeypatch):
+    folder = tmp_path / "presets"
+    folder.mkdir()
+    (folder / "a.toml").write_text('base = "b.toml"\nnum_joints = 6\n')
+    (folder / "b.toml").write_text('base = "paper"\nnum_joints = 7\nomega = 0.5\n')
+    monkeypatch.chdir(tmp_path)  # not the presets' folder: a cwd-relative base is not found
+    assert load_preset("presets/a.toml") == {**load_preset("paper"), "num_joints": 6, "omega": 0.5}
+    (folder / "b.toml").write_text('base = "c.toml"\n')
+    with pytest.raises(ValueError, match=r"preset file '.*presets/c.toml' does not exist"):
+        load_preset("presets/a.toml")
+
+
 def test_numpy_switches_are_switches_and_a_link_gap_is_bounded():
     import numpy as np
 
@@ -552,5 +564,18 @@ def test_a_rollout_of_no_steps_is_one_line(steps):
         with pytest.raises(ValueError, match=r"max_steps=.* is out of range; accepted: an integer"):
             env.rollout(steps)
         assert env.rollout(2)["next", "reward"].shape[0] == 2
+    finally:
+        env.close()
+
+
+def test_a_policy_made_for_another_observation_is_one_error_naming_the_env_s():
+    from snake_trl import SnakeConfig, SnakeEnv, evaluate
+    from snake_trl.train.models import make_models
+
+    actor, _ = make_models(SnakeConfig(num_joints=5, include_joint_state=True))
+    env = SnakeEnv(num_joints=5, max_episode_steps=5)
+    try:
+        with pytest.raises(ValueError, match=r"does not fit this env's observation of 9 values"):
+            evaluate(env, actor)
     finally:
         env.close()

@@ -22,9 +22,11 @@ from snake_trl.train.trpo import TRPOStep
 BODY = SnakeConfig(num_joints=5, action_mode="residual", include_joint_state=True)
 
 
-def collect(noise: str, steps: int, config=BODY, seed=3, start_step=0, snakes=2, **options):
-    """`steps` training steps of a fresh zero-mean actor on `snakes` snakes: (rollout, actor)."""
+def collect(noise: str, steps: int, config=BODY, seed=3, start_step=0, snakes=2, beta=1.0, every=1):
+    """`steps` training steps of a fresh zero-mean actor on `snakes` snakes: (rollout, actor).
+    `beta` is the colored noise's exponent, `every` gSDE's resample interval."""
     torch.manual_seed(0)
+    options = {"colored": {"beta": beta}, "gsde": {"gsde_interval": every}}.get(noise, {})
     exploration = ExplorationConfig(noise=noise, **options)
     actor, critic = make_models(config, init_scale=0.05, zero_init=True, noise=noise)
     env = make_env(config, seed, num_envs=snakes, exploration=exploration, start_step=start_step)
@@ -67,7 +69,7 @@ def test_colored_actions_have_the_power_spectrum_of_their_beta(beta):
 
 
 def test_white_and_gsde_noise_differ_in_correlation_as_they_should():
-    td, _, _ = collect("gsde", 240, gsde_interval=30)
+    td, _, _ = collect("gsde", 240, every=30)
     noise = td[NOISE_KEY]  # (snakes, time, actions, features): redrawn every 30 steps
     same = [torch.equal(noise[:, t], noise[:, t + 1]) for t in range(239)]
     assert [t for t, s in enumerate(same) if not s] == list(range(29, 239, 30))
@@ -78,7 +80,7 @@ def test_white_and_gsde_noise_differ_in_correlation_as_they_should():
 
 @pytest.mark.parametrize("noise", ["colored", "gsde"])
 def test_the_stored_log_prob_is_the_actor_s_own_and_the_losses_have_finite_gradients(noise):
-    td, actor, critic = collect(noise, 64, beta=1.0, gsde_interval=8)
+    td, actor, critic = collect(noise, 64, every=8)
     with torch.no_grad():
         own = actor.get_dist(td).log_prob(td["action"])
     torch.testing.assert_close(td["action_log_prob"], own, atol=1e-4, rtol=1e-5)
@@ -99,12 +101,12 @@ def test_the_stored_log_prob_is_the_actor_s_own_and_the_losses_have_finite_gradi
 def test_a_resumed_stream_continues_the_noise_bit_for_bit(noise):
     # episodes of 16 steps: the resumed env starts where the second episode began
     config = SnakeConfig(**{**BODY.to_dict(), "max_episode_steps": 16})
-    straight, _, _ = collect(noise, 32, config, gsde_interval=5)
-    resumed, _, _ = collect(noise, 16, config, start_step=16, gsde_interval=5)
+    straight, _, _ = collect(noise, 32, config, every=5)
+    resumed, _, _ = collect(noise, 16, config, start_step=16, every=5)
     assert torch.equal(straight[NOISE_KEY][:, 16:], resumed[NOISE_KEY])
     assert torch.equal(straight["action"][:, 16:], resumed["action"])
     # another env seed, another stream
-    other, _, _ = collect(noise, 16, config, seed=4, gsde_interval=5)
+    other, _, _ = collect(noise, 16, config, seed=4, every=5)
     assert not torch.equal(other[NOISE_KEY], straight[NOISE_KEY][:, :16])
 
 
@@ -263,7 +265,7 @@ def test_a_run_resumed_on_an_episode_boundary_is_bit_identical_with_correlated_n
         "eval.interval_frames=100000",
         "logger.progress_bar=false",
         f"exploration.noise={noise}",
-        "exploration.gsde_interval=5",
+        *(["exploration.gsde_interval=5"] if noise == "gsde" else []),
     ]
     straight, split = tmp_path / "straight", tmp_path / "split"
     for args in (  # in this process: the process is not the subject

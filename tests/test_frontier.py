@@ -394,3 +394,15 @@ def test_a_frontier_figure_of_a_search_with_no_front_yet_is_drawn(tmp_path):
     (tmp_path / "trials_n05.csv").write_text(fields + "0.2,0.5,0.4,0.5,0.1,0.3\n")  # one miss
     serpenoid_frontier_figure({"5": {"front": []}}, tmp_path, tmp_path / "frontier.png")
     assert (tmp_path / "frontier.png").stat().st_size > 0
+
+
+def test_an_open_loop_gait_is_played_as_given_beyond_the_agent_s_action_box():
+    # the paper's omega_range is [0, 2] rad/s, the agent's box; the frontier searches omega to 3
+    config = SnakeConfig.from_preset("paper", num_joints=5, max_episode_steps=120)
+    edge, beyond = (play_serpenoid(config, 0.3, w, 0.6) for w in (2.0, 2.5))
+    assert beyond["cost_of_transport"] != pytest.approx(edge["cost_of_transport"], rel=1e-3)
+    assert config.omega_range == (0.0, 2.0), "the config itself is left as it was"
+    # an env playing the config's gait as its action refuses what its box would clip
+    with pytest.raises(ValueError, match=r"omega=2.5 is outside omega_range=\(0, 2\)"):
+        SnakeConfig.from_preset("paper", omega=2.5)
+    SnakeConfig.from_preset("paper", omega=2.5, action_mode="residual")  # no omega action there

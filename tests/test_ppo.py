@@ -595,7 +595,7 @@ def test_optim_compile_compiles_the_minibatch_step_that_every_minibatch_runs(
 
     monkeypatch.setattr(torch, "compile", fake_compile)
     tiny = [a for a in TINY if not a.startswith("loss.epochs")]
-    args = [*tiny, epochs, "env.num_workers=1", "collector.total_frames=128"]
+    args = [*tiny, epochs, "collector.total_frames=128"]
     for compiles in ("false", "true"):
         run = f"logger.run_dir={tmp_path / compiles}"
         proc = run_in_process(script, *args, f"optim.compile={compiles}", run)

@@ -26,6 +26,8 @@ from conftest import ROOT, run_in_process
         ("baselines.py", ["--joints", "5-1"], "--joints: '5-1' is out of range; accepted:"),
         ("baselines.py", ["--kinds", "hand", "hand"], "repeats a kind; accepted: each kind once"),
         ("baselines.py", ["--pick-omegas", "1:1e300:1e299"], "--pick-omegas: omega=1e+299 is out"),
+        ("baselines.py", ["--seed", "3"], "--seed='3' is for --optimize; accepted: --optimize"),
+        ("baselines.py", ["--optimize", "--optimized", "nowhere/o.json"], "no folder 'nowhere'"),
         ("plot_curves.py", ["runs/x", "--bins", "-5"], "--bins -5 is out of range; accepted:"),
         ("plot_curves.py", ["runs/x", "--bins", "1000000000"], "accepted: an integer in [1, 1"),
         ("sweep.py", ["--out", "o", "--ray-address", "notaport"], "accepted: auto, host:port"),

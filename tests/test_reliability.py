@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, run_in_process
+from conftest import ROOT, merged, run_in_process
 
 from snake_trl import SnakeConfig, SnakeEnv
 from snake_trl.infra.rundir import read_scalar
@@ -38,7 +38,8 @@ ALIGNED = [
     "eval.interval_frames=100000",
     "logger.progress_bar=false",
 ]
-ONE_WORKER = [*ALIGNED, "env.num_workers=1", "env.num_envs=8"]
+ONE_PROCESS = ["env.num_workers=1", "env.num_envs=8"]
+ONE_WORKER = merged(*ALIGNED, *ONE_PROCESS)
 """`ALIGNED` collected in the recipe's own process (8 snakes of 16 steps a batch), for the tests
 whose subject is not the worker processes."""
 
@@ -147,8 +148,8 @@ def start_ppo(run_dir, *args) -> subprocess.Popen:
     """ppo_snake.py with the `ALIGNED` settings and `args` into `run_dir`, in the background
     (stdout unbuffered, so its lines can be waited for)."""
     return subprocess.Popen(
-        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py"), *ALIGNED, *args]
-        + [f"logger.run_dir={run_dir}"],
+        [sys.executable, str(ROOT / "recipes" / "ppo_snake.py")]
+        + merged(*ALIGNED, *args, f"logger.run_dir={run_dir}"),
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -182,11 +183,11 @@ def signal_at_first_checkpoint(run_dir, sig, *args, delay=0.0):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_signal_writes_a_checkpoint_and_exits_cleanly(tmp_path, sig):
     run_dir = tmp_path / "run"
     proc, out, err, _ = signal_at_first_checkpoint(
-        run_dir, sig, *ONE_WORKER[-2:], "collector.total_frames=1000000"
+        run_dir, sig, *ONE_PROCESS, "collector.total_frames=1000000"
     )
     assert proc.returncode == 130, err[-2000:]
     assert "resume with resume=" in out
@@ -226,7 +227,7 @@ def test_a_signal_during_the_final_evaluation_stops_it_within_seconds(tmp_path):
     proc, out, err, waited = signal_at_first_checkpoint(
         run_dir,
         signal.SIGTERM,
-        *ONE_WORKER[-2:],
+        *ONE_PROCESS,
         "collector.total_frames=128",  # one batch: its last.pt starts the final evaluation
         "eval.final_episodes=1000",  # 16000 steps: a minute or so of evaluation
         delay=2.0,
@@ -589,7 +590,7 @@ def test_records_without_a_label_take_their_recipe_s():
         (["env.overrides.motor_force=5.0"], "env.overrides.motor_force='(unset)' -> 5.0"),
         (["seed=7"], "seed=0 -> 7"),
         (["collector.frames_per_batch=4000"], "collector.frames_per_batch=2000 -> 4000"),
-        (["objective.multiplier_lr=1.0"], "objective.multiplier_lr="),
+        (["objective.name=speed_constrained"], "objective.name='paper' -> 'speed_constrained'"),
         (["collector.total_frames=50000"], "collector.total_frames=100000 -> 50000"),
     ],
 )

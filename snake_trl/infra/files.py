@@ -9,6 +9,7 @@ import io
 import json
 import os
 import re
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -33,6 +34,20 @@ def file_in_the_way(path) -> Path | None:
     """The file, if any, that stands where `path` needs a folder: one of its parents that
     exists and is not a directory (no folder can be made below it)."""
     return next((p for p in Path(path).parents if p.exists() and not p.is_dir()), None)
+
+
+def cannot_write(path) -> str | None:
+    """Why a file could not be written at `path` (no folder, or one this process cannot write
+    to, a read-only disk as much as its permissions), found by making and removing a temporary
+    file there; None if it can be. For a command that writes `path` only after a long job."""
+    folder = Path(path).parent
+    if not folder.is_dir():
+        return f"no folder {str(folder)!r} to write to"
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{Path(path).name}."):
+            return None
+    except OSError as err:
+        return f"the folder {str(folder)!r} cannot be written to ({err.strerror or err})"
 
 
 def file_name(name: str) -> str:

@@ -50,7 +50,7 @@ def check_sweep_args(folder: Path, recipes: Sequence[str], overrides: Sequence[s
             f"--recipes {missing} are not training recipes in {folder}; "
             f"accepted: {', '.join(training)}"
         )
-    fixed = ("seed=", "env.preset=", "logger.run_dir=", "resume=")
+    fixed = ("seed=", "env.preset=", "logger.run_dir=", "logger.progress_bar=", "resume=")
     fixed += ("env.overrides.num_joints=",) if joints else ()
     clash = [a for a in overrides if a.startswith(fixed)]
     if clash:

@@ -3,6 +3,7 @@ accepted (``motor_force=-1 is out of range; accepted: a finite number in (0, inf
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from numbers import Integral, Real
@@ -45,6 +46,21 @@ def check(key: str, value, low=None, high=None, *, low_open=False, high_open=Fal
             f"{key}={value!r} is out of range; accepted: {kind} in {left}{lo}, {hi}{right}"
             + float32
         )
+
+
+def unused(group, names: tuple[str, ...], needs: str) -> None:
+    """Raise `ConfigError` if one of the fields `names` of the dataclass `group` is away from
+    its default while `needs` (another setting, as ``key=value``) is not so: a setting that
+    would be ignored is refused, not dropped."""
+    prefix = type(group).__name__.removesuffix("Config").lower()
+    for f in dataclasses.fields(group):
+        value = getattr(group, f.name)
+        if f.name in names and value != f.default:
+            shown = [str(v).lower() if isinstance(v, bool) else repr(v) for v in (value, f.default)]
+            raise ConfigError(
+                f"{prefix}.{f.name}={shown[0]} has no effect without {needs}; accepted: "
+                f"{needs}, or {prefix}.{f.name} left at its default {shown[1]}"
+            )
 
 
 def positive(group: str, **values):

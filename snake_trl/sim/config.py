@@ -14,6 +14,7 @@ import numpy as np
 from snake_trl.errors import ConfigError, UnknownField
 from snake_trl.sim.actions import ACTION_MODES
 from snake_trl.sim.checks import check, check_numbers, check_range, check_shape
+from snake_trl.sim.keys import GAIT_PARAMETERS
 from snake_trl.sim.rewards import TERMS
 
 REWARD_TERMS = tuple(TERMS)
@@ -169,6 +170,7 @@ class SnakeConfig:
         check("amplitude", self.amplitude, 0.0, self.joint_limit)
         check("omega", self.omega)
         check("phase_offset", self.phase_offset)
+        self._check_gait_in_bounds()
         check("goal_reward", self.goal_reward)
         for name in ("amplitude_shape", "phase_shape"):
             setattr(self, name, check_shape(name, getattr(self, name)))
@@ -202,6 +204,23 @@ class SnakeConfig:
                 f"(width, height), integers in [1, {MAX_RENDER}]"
             )
         self.render_size = tuple(int(v) for v in size)
+
+    def _check_gait_in_bounds(self) -> None:
+        """Where the mode plays the config's gait as its action (the equation controller's, a
+        filter's start), each parameter the action carries must lie in its ``<name>_range``:
+        the env would clip it, and play another gait than the one asked for."""
+        mode = ACTION_MODES[self.action_mode]
+        gait = (self.amplitude, self.omega, self.phase_offset)
+        if mode.gait_action(self.num_joints, *gait) is None:  # joint targets: no such bounds
+            return
+        for name in (n for n in GAIT_PARAMETERS if n not in mode.config_gait):
+            value, (low, high) = getattr(self, name), getattr(self, f"{name}_range")
+            if not low <= value <= high:
+                raise ConfigError(
+                    f"{name}={value!r} is outside {name}_range=({low:g}, {high:g}), the bounds "
+                    f"of its action in {self.action_mode!r} mode, which would clip it; "
+                    f"accepted: {name} in [{low:g}, {high:g}], or a wider {name}_range"
+                )
 
     @classmethod
     def from_preset(cls, name: str, **overrides) -> SnakeConfig:
@@ -307,27 +326,35 @@ def preset_folder():
     return resources.files("snake_trl._presets")
 
 
+def _resolved(name: str) -> str:
+    return str(Path(name).resolve())
+
+
 def preset_names() -> list[str]:
     """The names of the presets shipped in ``envs/``."""
     return sorted(p.name[:-5] for p in preset_folder().iterdir() if p.name.endswith(".toml"))
 
 
-def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
-    """The `SnakeEnv` keyword arguments of preset `name`, or of the TOML file at path `name`."""
-    if name in _chain:
-        loop = " -> ".join([*_chain, name])
-        raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
+def load_preset(name: str, _chain: tuple[str, ...] = (), _folder: Path | None = None) -> dict:
+    """The `SnakeEnv` keyword arguments of preset `name`, or of the TOML file at path `name`.
+    A preset file's ``base`` is a preset name or a path relative to that file's folder."""
     if isinstance(name, os.PathLike):
         name = os.fspath(name)
     if not isinstance(name, str):
         where = f"preset {_chain[-1]!r}: base = " if _chain else "preset "
         raise ValueError(f"{where}{name!r} is not a preset name or path")
-    path = Path(name)
+    path = Path(name) if _folder is None else _folder / name
+    if name in _chain or str(path.resolve()) in map(_resolved, _chain):
+        loop = " -> ".join([*_chain, name])
+        raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
     if path.suffix == ".toml" and path.is_file():
         try:
             text = path.read_text()
         except UnicodeDecodeError as err:
             raise ValueError(f"preset {name!r} is not text ({err.reason})") from None
+    elif path.suffix == ".toml":
+        beside = " (a base path is read from its preset file's folder)" if _folder else ""
+        raise ValueError(f"preset file {str(path)!r} does not exist{beside}")
     else:
         names = preset_names()
         if name not in names:
@@ -347,9 +374,13 @@ def load_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
         raise ValueError(f"preset {name!r} has unknown keys {unknown}; accepted: {FIELD_NAMES}")
     if base is None:  # a base of 0, false or "" is named as a bad base below
         return data
-    try:
-        return {**load_preset(base, (*_chain, name)), **data}
+    folder = path.parent if path.suffix == ".toml" and path.is_file() else None
+    try:  # a path beside a preset file is read from its folder, not from the cwd
+        return {
+            **load_preset(base, (*_chain, name if _folder is None else str(path)), folder),
+            **data,
+        }
     except ValueError as err:
-        if str(err).startswith(f"preset {name!r}"):  # a loop, named from here already
+        if "has a base that leads back to itself" in str(err):  # named from the top already
             raise
         raise ValueError(f"preset {name!r}: base = {base!r}: {err}") from None

@@ -129,9 +129,21 @@ def rollouts(env, policy, episodes: int = 1, callback=None):
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(episodes):
-            yield env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
+    for _ in range(episodes):
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            try:
+                td = env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
+            except RuntimeError as err:  # torch's words for a network made for other inputs
+                if "shape" not in str(err):
+                    raise
+                spec = env.observation_spec.get("observation", None)
+                size = f" of {spec.shape[-1]} values" if spec is not None else ""
+                raise ValueError(
+                    f"policy={type(policy).__name__} does not fit this env's observation{size} "
+                    f"({str(err).splitlines()[0]}); accepted: a policy made for "
+                    "this env (snake_trl.load_env(<checkpoint>) builds a checkpoint's own)"
+                ) from None
+        yield td
 
 
 def summarize(results: list[dict]) -> dict:

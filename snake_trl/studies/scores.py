@@ -124,8 +124,15 @@ def play_serpenoid(
     config: SnakeConfig, amplitude: float, omega: float, phase_offset: float, start=None
 ) -> dict:
     """One episode of the serpenoid from joint angles `start` (None: straight): its metrics, as
-    `snake_trl.sim.metrics.episode_metrics` defines them."""
-    cfg = dataclasses.replace(config, action_mode="serpenoid")
+    `snake_trl.sim.metrics.episode_metrics` defines them. The gait is played as given: the
+    config's action box (its ``omega_range``, say, which an agent's actions are clipped to) is
+    widened to hold it, since an open-loop gait is no agent's action."""
+    gait = {"amplitude": amplitude, "omega": omega, "phase_offset": phase_offset}
+    box = {}
+    for name, value in gait.items():
+        low, high = getattr(config, f"{name}_range")
+        box[f"{name}_range"] = (min(low, value), max(high, value))
+    cfg = dataclasses.replace(config, action_mode="serpenoid", **box)
     core = SnakeCore(cfg)
     action = np.array([amplitude, omega, phase_offset], dtype=np.float64)
     try:

@@ -16,7 +16,7 @@ from typing import Any
 
 from snake_trl.errors import ConfigError, UnknownField
 from snake_trl.infra.files import file_in_the_way
-from snake_trl.sim.checks import check, positive
+from snake_trl.sim.checks import check, positive, unused
 from snake_trl.sim.config import SnakeConfig
 
 MAX_SEED = 2**32 - 1
@@ -135,6 +135,8 @@ class ModelConfig:
 
     def __post_init__(self):
         check("model.init_scale", self.init_scale, 0, 100, low_open=True)
+        if self.feedback_init is None:
+            unused(self, ("feedback_trainable",), "model.feedback_init=<checkpoint>")
 
 
 EXPLORATION_NOISES = ("white", "colored", "gsde")
@@ -159,6 +161,10 @@ class ExplorationConfig:
             )
         check("exploration.beta", self.beta, 0, 4)
         check("exploration.gsde_interval", self.gsde_interval, 1, 10**6, integer=True)
+        if self.noise != "colored":
+            unused(self, ("beta",), "exploration.noise=colored")
+        if self.noise != "gsde":
+            unused(self, ("gsde_interval",), "exploration.noise=gsde")
 
 
 LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb"}

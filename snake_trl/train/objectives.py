@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import torch
 
 from snake_trl.errors import ConfigError
-from snake_trl.sim.checks import check
+from snake_trl.sim.checks import check, unused
 from snake_trl.sim.config import GRAVITY, SnakeConfig
 
 OBJECTIVES: dict[str, type | None] = {"paper": None}
@@ -63,6 +63,9 @@ class ObjectiveConfig:
         check("objective.multiplier", self.multiplier, 0, 1e6)
         check("objective.multiplier_lr", self.multiplier_lr, 0, 1e3)
         check("objective.scale", self.scale, 0, 1e6, low_open=True)
+        if self.name == "paper":  # the env's own reward has none of the constrained terms
+            fields = ("target_speed", "multiplier", "multiplier_lr", "scale")
+            unused(self, fields, "objective.name=speed_constrained")
 
 
 @register("speed_constrained")

@@ -40,6 +40,11 @@ def parse_config(schema: type, argv: list[str] | None = None, base: dict | None 
             f"arguments {bad} are not accepted; accepted: group.key=value, "
             "e.g. collector.total_frames=20000 (--help lists them)"
         )
+    keys = [a.split("=", 1)[0] for a in argv if not a.startswith("config=")]
+    twice = next((k for k in keys if keys.count(k) > 1), None)
+    if twice:  # the last would win and the others be dropped unsaid (Hydra refuses it too)
+        given = " ".join(a for a in argv if a.startswith(f"{twice}="))
+        raise ConfigError(f"{twice} is given {keys.count(twice)} times ({given}); accepted: once")
     config_files = [a.split("=", 1)[1] for a in argv if a.startswith("config=")]
     files = [read_config_file(path) for path in config_files]
     argv = [a for a in argv if not a.startswith("config=")]

@@ -1,10 +1,12 @@
-"""Stopping a training run by SIGINT or SIGTERM: between batches, between an update's
+"""Stopping a training run by SIGINT, SIGTERM or SIGHUP: between batches, between an update's
 minibatches, at once while a batch is collected, or at the final evaluation's next step."""
 
 from __future__ import annotations
 
 import signal
 from pathlib import Path
+
+from snake_trl.quiet import STOP_SIGNALS
 
 
 def in_destructor(frame) -> bool:
@@ -24,16 +26,18 @@ class Stopped(Exception):
 
 
 class StopRequest:
-    """SIGINT and SIGTERM ask the loop to stop at the end of the current batch, so the
+    """SIGINT, SIGTERM and SIGHUP ask the loop to stop at the end of the current batch, so the
     checkpoint it writes never holds a half-applied update; while a batch is being collected
     (`collecting`) they stop it at once, the batch dropped, as a long batch would hold the run
     for minutes."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
     def __init__(self):
         self.requested, self.collecting = None, False
-        self._previous = {sig: signal.signal(sig, self._request) for sig in self.SIGNALS}
+        self._previous = {
+            sig: signal.signal(sig, self._request)
+            for sig in STOP_SIGNALS
+            if sig != signal.SIGHUP or signal.getsignal(sig) is not signal.SIG_IGN  # nohup's
+        }
 
     def _request(self, signum, frame):
         self.requested = signal.Signals(signum).name
