@@ -48,7 +48,8 @@ omega and phi in rad, rad/s and rad; omega within the agent's own [0, 2] rad/s."
 FRONTIER_SPACE = {**SPACE, "omega": (0.1, 3.0)}
 """The frontier's search space: `SPACE` with omega widened to 3 rad/s. The frontier is the
 best the equation can do, whatever the agent's action bounds; the first 300 trials, searched
-with omega up to 2 rad/s, put the fastest gaits at that edge."""
+with omega up to 2 rad/s, put the fastest gaits at that edge. (The committed search's trials
+above 2 rad/s were played at 2: ``_omega_played`` in ``envs/serpenoid_frontier.json``.)"""
 ROUND, WINDOW, TOLERANCE, BAND, READ_STEP = 25, 200, 0.02, 0.1, 0.01
 STOPPING_RULE = (
     f"rounds of {ROUND} trials; stop once the last {WINDOW} trials lowered the front's "
