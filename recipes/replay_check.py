@@ -141,9 +141,12 @@ def main(argv):
     for path, data in chosen:
         checkpoint = Path(data["run"]) / "last.pt"
         if not checkpoint.is_absolute() and not checkpoint.is_file():  # cached from a checkout
-            # relative to a folder above the cache (its checkout), or else to the cwd: looked up,
-            # never searched for through a tree
-            found = [b / checkpoint for b in (*path.parent.resolve().parents, Path.cwd())]
+            # relative to a folder above the cache (its checkout) or to the cwd, or one folder
+            # below one of them (a sweep beside the study): looked up, never searched for
+            # through a whole tree
+            found = []
+            for base in (*path.parent.resolve().parents, Path.cwd()):
+                found += [base / checkpoint, *sorted(base.glob(f"*/{checkpoint}"))]
             checkpoint = next((c for c in found if c.is_file()), checkpoint)
         if not checkpoint.is_file() or sha256(checkpoint) != data["sha256"]:
             print(f"{path.name}: its checkpoint is gone or changed; skipped", file=sys.stderr)

@@ -10,13 +10,14 @@ import pytest
 from conftest import ROOT
 
 PACKAGE = ROOT / "snake_trl"
-ERRORS = "errors"
-"""`snake_trl.errors`, the one home of the error classes: every layer may import it."""
+ERRORS, QUIET = "errors", "quiet"
+"""`snake_trl.errors`, the one home of the error classes, and `snake_trl.quiet`, of the stop
+signals (`STOP_SIGNALS`): each imports nothing of the package, and every layer may import it."""
 ALLOWED = {
-    "infra": {ERRORS, "infra"},
-    "sim": {ERRORS, "sim"},
-    "train": {ERRORS, "infra", "sim", "train"},
-    "studies": {ERRORS, "infra", "sim", "train", "studies"},
+    "infra": {ERRORS, QUIET, "infra"},
+    "sim": {ERRORS, QUIET, "sim"},
+    "train": {ERRORS, QUIET, "infra", "sim", "train"},
+    "studies": {ERRORS, QUIET, "infra", "sim", "train", "studies"},
 }
 MAX_MODULE_LINES, MAX_RECIPE_LINES = 400, 200
 
@@ -51,6 +52,7 @@ def test_each_layer_imports_only_the_layers_below_it(layer):
 
 def test_the_error_classes_have_one_home_that_imports_nothing():
     assert module_imports(PACKAGE)["snake_trl.errors"] == set()
+    assert module_imports(PACKAGE)["snake_trl.quiet"] == set()  # the package's first import
     defined = {
         f"{path.relative_to(ROOT)}: {node.name}"
         for path in PACKAGE.rglob("*.py")
