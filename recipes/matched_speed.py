@@ -41,8 +41,8 @@ from snake_trl.studies.matched import (
     SETS,
     START_SETS,
     configurations,
+    matched_speed_table,
     run_study,
-    table,
 )
 from snake_trl.studies.plots import learning_curves, matched_speed_figure
 from snake_trl.studies.records import baseline_start_counts
@@ -133,7 +133,7 @@ def main(argv):
     chosen, best_run = summary["chosen"]["configuration"], Path(summary["chosen"]["run"])
     per_seed = summary["configurations"][chosen]["selection"]["cot_ratio_wave"]["per_seed"]
     write_json_atomic(summary, args.out / "summary.json")
-    text = table(summary)
+    text = matched_speed_table(summary)
     if args.against is not None:
         rows = [
             f"| {name} | {fmt_ci(both['held_out']['over_start'], 3)} |"

@@ -144,7 +144,7 @@ def test_with_few_seeds_the_interval_is_at_least_the_t_interval_over_them():
 
 
 def test_seeds_warm_started_from_their_own_runs_are_one_configuration(tmp_path):
-    from snake_trl.studies.matched import _settings
+    from snake_trl.studies.matched import _configuration
 
     for seed in (0, 1):
         run = tmp_path / f"es__s{seed}"
@@ -155,7 +155,7 @@ def test_seeds_warm_started_from_their_own_runs_are_one_configuration(tmp_path):
             "parameters": [seed],
         }
         (run / "config.json").write_text(json.dumps({"seed": seed, "popsize": 6, "init": init}))
-    a, b = (_settings(tmp_path / f"es__s{s}") for s in (0, 1))
+    a, b = (_configuration(tmp_path / f"es__s{s}") for s in (0, 1))
     assert a == b == {"popsize": 6, "init": "earlier"}
 
 

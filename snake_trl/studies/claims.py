@@ -197,14 +197,14 @@ def sooner_but_more_power(
         else:
             verdict = NOT_SHOWN
 
-    def fmt(v, unit):
+    def paired(v, unit):
         return f"{v['diff']:+.2f} [{v['low']:+.2f}, {v['high']:+.2f}] {unit}"
 
     return Verdict(
         "TRPO arrives sooner but uses more power than PPO",
         "26 s at 0.201 W vs 28.2 s at 0.152 W",
-        f"TRPO minus PPO: time {fmt(d['time'], 's')}, signed q {fmt(d['signed'], 'W')}, "
-        f"absolute power {fmt(d['abs'], 'W')}",
+        f"TRPO minus PPO: time {paired(d['time'], 's')}, signed q {paired(d['signed'], 'W')}, "
+        f"absolute power {paired(d['abs'], 'W')}",
         verdict,
         "Welch 95% intervals of the differences over seeds",
         d,

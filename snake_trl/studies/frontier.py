@@ -221,7 +221,7 @@ def frontier_data() -> dict:
     return json.loads(preset_folder().joinpath("serpenoid_frontier.json").read_text())
 
 
-def _count(num_joints: int) -> dict:
+def _joint_count_entry(num_joints: int) -> dict:
     """The entry of `num_joints` in ``envs/serpenoid_frontier.json``."""
     data = frontier_data()
     counts = sorted(int(k) for k in data if k.isdigit())
@@ -235,14 +235,14 @@ def _count(num_joints: int) -> dict:
 
 def load_frontier(num_joints: int) -> list[dict]:
     """The frontier of `num_joints` from ``envs/serpenoid_frontier.json``, sorted by speed."""
-    return _count(num_joints)["front"]
+    return _joint_count_entry(num_joints)["front"]
 
 
 def load_near_frontier(num_joints: int) -> list[dict]:
     """The frontier's gaits and the feasible trials near it (`near_front`), from
     ``envs/serpenoid_frontier.json``: the gaits to re-score on more starts. The front alone
     where the file has no such list."""
-    entry = _count(num_joints)
+    entry = _joint_count_entry(num_joints)
     return entry.get("near", entry["front"])
 
 

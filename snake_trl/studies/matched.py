@@ -53,7 +53,7 @@ def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
         for run in finished_seeds(sweep):
             out.setdefault(f"{Path(sweep).name}/{run.name.rsplit('__s', 1)[0]}", []).append(run)
     for name, runs in out.items():
-        settings = {json.dumps(_settings(run), sort_keys=True) for run in runs}
+        settings = {json.dumps(_configuration(run), sort_keys=True) for run in runs}
         if len(settings) > 1:
             raise ConfigError(
                 f"the seeds of {name} were trained with different settings; "
@@ -62,7 +62,7 @@ def configurations(sweeps: Sequence[Path]) -> dict[str, list[Path]]:
     return out
 
 
-def _settings(run: Path) -> dict:
+def _configuration(run: Path) -> dict:
     """A run's config without what may differ between seeds of one configuration: its seed,
     and of a warm start (``init``) the seed's own run, of which the sweep it lies in stays."""
     config = json.loads((run / "config.json").read_text())
@@ -218,7 +218,7 @@ def _search_error_note(error: float | None, source: str) -> str:
     )
 
 
-def table(summary: dict) -> str:
+def matched_speed_table(summary: dict) -> str:
     source = summary.get("wave_frontier", DEFAULT_WAVE)
     note = _search_error_note(summary.get("wave_search_error"), source)
     note += "" if source == DEFAULT_WAVE else f" The wave frontier is {source}'s."

@@ -31,7 +31,7 @@ GRID = {
     "omega": [0.3, 0.7, 1.2, 2.0],
     "phase_offset": [0.3, 0.7, 1.2],
 }
-KEYS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_power_w")
+TRIAL_METRICS = ("reached", "time_to_target_s", "speed_mps", "mean_power_w", "mean_abs_power_w")
 
 
 def play_trial(num_joints: int, amplitude: float, omega: float, phase_offset: float) -> dict:
@@ -44,7 +44,7 @@ def play_trial(num_joints: int, amplitude: float, omega: float, phase_offset: fl
     m = play_gait(config)
     distance = m["speed_mps"] * m["episode_steps"] * config.control_dt
     return {
-        **{k: m[k] for k in KEYS},
+        **{k: m[k] for k in TRIAL_METRICS},
         "cost_of_transport": m["cost_of_transport"],
         "energy_per_m_j": m["energy_j"] / distance if distance > 0 else math.inf,
         "distance_m": distance,

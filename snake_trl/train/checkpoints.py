@@ -140,7 +140,7 @@ def _shown(value) -> str:
     return text if len(text) <= 40 else f"{text[:37]}..."
 
 
-def _count(value) -> bool:
+def _frame_count(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_FRAMES
 
 
@@ -192,7 +192,7 @@ _FIELDS = {
     "state": (lambda v: isinstance(v, dict), "a mapping of training states"),
     "recipe": (lambda v: isinstance(v, str), "text"),
     "label": (lambda v: isinstance(v, str) and 0 < len(v) <= 100, "text of 1 to 100 characters"),
-    "frames": (_count, f"an integer in [0, {MAX_FRAMES}]"),
+    "frames": (_frame_count, f"an integer in [0, {MAX_FRAMES}]"),
     "best_score": (
         lambda v: (
             isinstance(v, int | float) and not isinstance(v, bool) and -math.inf <= v < math.inf

@@ -323,11 +323,11 @@ def _check_faults(episodes: list[dict], before: int, after: int, snake: SnakeCon
             f"{faults} of the {len(episodes)} episodes that ended in frames {before}-{after} "
             "were physics faults (a non-finite state, a body off the plane or an acceleration "
             "no friction can give); the env settings are not physical: check env.overrides "
-            f"and the preset ({_settings(snake)})"
+            f"and the preset ({_preset_changes(snake)})"
         )
 
 
-def _settings(snake: SnakeConfig) -> str:
+def _preset_changes(snake: SnakeConfig) -> str:
     """The settings of `snake` that differ from the defaults, as ``name=value`` pairs."""
     default = SnakeConfig().to_dict()
     return ", ".join(f"{k}={v}" for k, v in snake.to_dict().items() if v != default[k])
