@@ -169,18 +169,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--init {str(args.init)!r} is not a directory of es_snake runs")
     stem = Path(args.preset).stem
     runs = {s: args.out / f"es_feedback__{stem}__s{s}" for s in seeds}
+    args.out.mkdir(parents=True, exist_ok=True)  # a folder that cannot be made fails here
+    asked = {s: settings(args, s) for s in seeds}  # every seed's --init run, before any search
     failed = []
     with process_pool(args.jobs) as pool:
-        futures = {}
-        for s in seeds:
-            try:
-                futures[s] = pool.submit(run_seed, settings(args, s), runs[s])
-            except Exception as err:  # a seed whose --init run is missing
-                futures[s] = err
+        futures = {s: pool.submit(run_seed, asked[s], runs[s]) for s in seeds}
         for s, future in futures.items():
             try:
-                if isinstance(future, Exception):
-                    raise future
                 r = future.result()
                 print(
                     f"{runs[s].name}: {r['evaluations']} evaluations; CoT "

@@ -160,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     data_path = args.data or (WAVE_DATA[args.shape] if wave else DATA)
     if reason := cannot_write(data_path):  # written after the search: "envs/" outside a checkout
         parser.error(f"--data {str(data_path)!r}: {reason}")
+    if args.out is not None and data_path.resolve() == args.out.resolve():  # made a folder
+        parser.error(f"--data {str(data_path)!r} is --out; accepted: a file path")
     if wave:
         return search_waves(args, parser, data_path)
     out = args.out or OUT

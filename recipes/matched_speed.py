@@ -107,6 +107,8 @@ def main(argv):
         parser.error(f"--out {str(args.out)!r} is a file; accepted: a directory")
     if run_holding(args.out) is not None:  # its scores/ would land in a run's files
         parser.error(f"--out {str(args.out)!r} lies inside a run's directory; accepted: another")
+    if args.best_out is not None and args.best_out.resolve() == args.out.resolve():
+        parser.error(f"--best-out {str(args.best_out)!r} is --out; accepted: another directory")
     problem = None if args.best_out is None else not_a_copy(args.best_out)
     if problem is not None:  # copy_run would refuse it only after the whole study
         parser.error(f"--best-out {problem}; accepted: a new directory, or an earlier run copy")

@@ -30,7 +30,7 @@ import sys
 from pathlib import Path
 
 from snake_trl.cli import file_arg, parse_args, run_recipe
-from snake_trl.infra.files import read_json_object
+from snake_trl.infra.files import cannot_write, read_json_object
 
 METRICS = ("time_to_target_s", "mean_abs_power_w", "cost_of_transport")
 
@@ -121,6 +121,12 @@ def main(argv):
             parser.error(f"--{name}={getattr(args, name)}; accepted: an integer >= {low}")
     if not 0 < args.tolerance < 1:
         parser.error(f"--tolerance={args.tolerance}; accepted: a number in (0, 1)")
+    if len({c.resolve() for c in args.caches}) < len(args.caches):  # its runs replayed twice
+        parser.error(f"caches {[str(c) for c in args.caches]} name one twice; accepted: once each")
+    if args.out is not None:  # written after the replays
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        if reason := cannot_write(args.out):
+            parser.error(f"--out {str(args.out)!r}: {reason}")
     chosen = []
     for cache in args.caches:
         if not cache.is_dir():
@@ -169,7 +175,6 @@ def main(argv):
         "runs": results,
     }
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic(summary, args.out)
     if not results:  # nothing measured is no evidence of replaying
         print(

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from snake_trl.cli import dir_arg, file_arg, parse_args, run_recipe
 from snake_trl.infra.files import (
+    cannot_write,
     read_json_object,
     write_csv_atomic,
     write_json_atomic,
@@ -93,6 +94,15 @@ def main(argv):
     matched = read_json_object(args.matched) if args.matched.exists() else {}
     if matched is None:  # absent: the report has no matched-speed paragraph
         parser.error(f"--matched {args.matched} is torn or no JSON object; accepted: a summary")
+    if not args.seeds_sweep.is_dir():  # its runs are read after the baselines are
+        parser.error(f"--seeds-sweep {str(args.seeds_sweep)!r} is not a directory")
+    for flag in ("joints_sweep", "modes_sweep"):  # their sections are left out if absent
+        given = getattr(args, flag)
+        if given != parser.get_default(flag) and not given.is_dir():
+            parser.error(f"--{flag.replace('_', '-')} {str(given)!r} is not a directory")
+    for flag in ("report", "readme"):  # written after the work
+        if reason := cannot_write(getattr(args, flag)):
+            parser.error(f"--{flag} {str(getattr(args, flag))!r}: {reason}")
     if not (args.baselines / "gaits").is_dir():
         parser.error(f"--baselines {args.baselines}: no gaits/ (python recipes/baselines.py)")
     found = baseline_start_counts(args.baselines / "gaits", "hand", 17)

@@ -28,7 +28,7 @@ import os
 import sys
 from pathlib import Path
 
-from snake_trl.cli import dir_arg, ints_arg, parse_args, run_recipe
+from snake_trl.cli import dir_arg, ints_arg, only_with, parse_args, run_recipe
 from snake_trl.errors import ConfigError
 from snake_trl.infra.grid import check_sweep_args, expand_grid
 from snake_trl.infra.rundir import config_differences, recorded_config, run_holding
@@ -141,7 +141,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("overrides", nargs="*", help="group.field=value for every run")
     args = parse_args(parser, argv)
 
-    # a sweep's runs collect in their own process unless an env.num_workers= override says
     workers = any(a.startswith("env.num_workers=") for a in args.overrides)
     overrides = [*([] if workers else ["env.num_workers=1"]), *args.overrides]
     swallowed = [a for a in [*args.recipes, *args.presets] if "=" in a]
@@ -156,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(err))
     if args.jobs is not None and args.jobs < 1:
         parser.error(f"--jobs={args.jobs} is out of range; accepted: >= 1")
+    if args.ray_address:  # Ray places each run by its CPUs
+        only_with(parser, args, "the local pool (no --ray-address or RAY_ADDRESS)", ("jobs",))
     try:
         specs = expand_grid(args.recipes, args.presets, args.seeds, args.joints, overrides)
         workers, configs = check_runs(specs, args.out.resolve())
@@ -169,17 +170,16 @@ def main(argv: list[str] | None = None) -> int:
     def command(spec, run_dir):
         return [sys.executable, str(RECIPES / f"{spec.recipe}.py"), *spec.recipe_args(run_dir)]
 
-    backend = "local"
+    args.out.mkdir(parents=True, exist_ok=True)  # a folder that cannot be made fails here
     if args.ray_address:
         connect_ray(parser, args.ray_address)
-        backend = "ray"
     try:
         results = run_sweep(
             specs,
             args.out.resolve(),
             command,
             jobs=args.jobs,
-            backend=backend,
+            backend="ray" if args.ray_address else "local",
             cpus_per_run=max(workers.values()),
             cwd=Path.cwd(),
             expected=configs,

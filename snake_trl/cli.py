@@ -14,6 +14,7 @@ and ``python recipes/ppo_snake.py ...`` are the same code, with the same argumen
 from __future__ import annotations
 
 import ast
+import contextlib
 import importlib
 import importlib.util
 import os
@@ -148,8 +149,11 @@ def run_recipe(main, argv: list[str]) -> int:
     except TrainingError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
-    except BrokenPipeError:  # the reader of our output left: the CLI exits quietly
-        raise
+    except BrokenPipeError:  # the reader of our output left (`| head`): one line, no traceback
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python's advice for a closed pipe)
+        with contextlib.suppress(OSError):
+            print("error: the command's output was closed (its reader left)", file=sys.stderr)
+        raise SystemExit(1) from None
     except OSError as err:
         where = f": {err.filename}" if err.filename else ""
         print(f"error: {err.strerror or err}{where}", file=sys.stderr)
@@ -235,6 +239,7 @@ def parse_args(parser, argv: list[str] | None = None):
     argv = sys.argv[1:] if argv is None else list(argv)
     files = [a for a in argv if a.startswith("config=")]
     parser.error = getattr(parser, "_own_error", parser.error)  # one file's attribution at most
+    _refuse_repeated(parser, argv)
     if not files:
         return parser.parse_args(argv)
     if len(files) > 1:
@@ -276,6 +281,30 @@ def parse_args(parser, argv: list[str] | None = None):
     _attribute_errors(parser, named, rest, files[0])
     # the command line's positionals follow the file's, whatever flags stand between them
     return parser.parse_intermixed_args([*positionals, *flags, *rest])
+
+
+def _refuse_repeated(parser, argv: list[str]) -> None:
+    """An argparse error for a flag of one value given twice on the command line (``--seed 1
+    --seed 2``): argparse keeps the last and drops the first unsaid. A flag that collects
+    (``append``, ``count``) may repeat; a ``config=`` file's flags give way to the command's."""
+    import argparse
+
+    given = {}
+    for token in argv:
+        if token == "--":
+            break
+        flag = token.split("=", 1)[0]
+        action = parser._option_string_actions.get(flag)
+        if action is None and flag.startswith("--"):  # an abbreviation, as argparse takes it
+            found = {a for s, a in parser._option_string_actions.items() if s.startswith(flag)}
+            action = found.pop() if len(found) == 1 else None
+        collects = (argparse._AppendAction, argparse._CountAction, argparse._ExtendAction)
+        if action is not None and not isinstance(action, collects):
+            given.setdefault(action.option_strings[-1], []).append(token)
+    for flag, tokens in given.items():
+        if len(tokens) > 1:
+            shown = f" ({' '.join(tokens)})" if any(t != flag for t in tokens) else ""
+            parser.error(f"{flag} is given {len(tokens)} times{shown}; accepted: once")
 
 
 def _attribute_errors(parser, flags: list[str], argv: list[str], source: str) -> None:

@@ -401,3 +401,10 @@ def test_a_stop_signal_the_caller_ignores_stays_ignored_as_nohup_wants():
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)
+
+
+def test_the_package_imports_and_the_command_runs_with_stdout_closed():
+    """``>&-``: PyBullet's banner has nowhere to go, and is not silenced; nothing fails."""
+    code = "import os; os.close(1); import snake_trl; os.write(2, b'imported')"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stderr.endswith("imported"), proc.stderr

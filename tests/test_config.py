@@ -385,6 +385,9 @@ def test_an_empty_config_file_is_refused_and_an_empty_mapping_is_no_settings(tmp
         (["objective.scale=5"], "objective.scale=5.0 has no effect"),
         (["model.feedback_trainable=true"], "model.feedback_trainable=true has no effect"),
         (["seed=1", "seed=2"], r"seed is given 2 times \(seed=1 seed=2\); accepted: once"),
+        (["logger.project=mine"], "logger.project='mine' has no effect without logger.backend"),
+        (["env.overrides.residual_limit=0.5"], "residual_limit=0.5 has no effect in 'omega' mode"),
+        (["env.overrides.wave_slope_range=[-0.1,0.1]"], "has no effect in 'omega' mode"),
     ],
 )
 def test_a_setting_that_would_be_ignored_is_refused(args, said):
@@ -395,3 +398,15 @@ def test_a_setting_that_would_be_ignored_is_refused(args, said):
     parse_config(PPO, ["exploration.noise=colored", "exploration.beta=0.5"])
     parse_config(PPO, ["objective.name=speed_constrained", "objective.target_speed=0.4"])
     parse_config(TRPO, ["exploration.beta=1.0"])
+    parse_config(PPO, ["env.preset=energy_residual", "env.overrides.residual_limit=0.05"])
+
+
+def test_an_empty_path_in_a_config_file_is_refused_as_on_the_command_line(tmp_path):
+    for tree, key in (
+        ("model: {feedback_init: ''}", "model.feedback_init"),
+        ("resume: ''", "resume"),
+    ):
+        path = tmp_path / "c.yaml"
+        path.write_text(tree + "\n")
+        with pytest.raises(ConfigError, match=rf"{key}='' is not accepted.*\(from config="):
+            parse_config(PPO, [f"config={path}"])

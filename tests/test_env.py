@@ -357,6 +357,9 @@ def test_a_base_path_in_a_preset_file_is_read_from_that_file_s_folder(tmp_path, 
     (folder / "b.toml").write_text('base = "paper"\nnum_joints = 7\nomega = 0.5\n')
     monkeypatch.chdir(tmp_path)  # not the presets' folder: a cwd-relative base is not found
     assert load_preset("presets/a.toml") == {**load_preset("paper"), "num_joints": 6, "omega": 0.5}
+    (folder / "b.toml").write_text('base = "paper"\ndescription = 5\n')
+    with pytest.raises(ValueError, match="description is not text; accepted: a TOML string"):
+        load_preset("presets/a.toml")
     (folder / "b.toml").write_text('base = "c.toml"\n')
     with pytest.raises(ValueError, match=r"preset file '.*presets/c.toml' does not exist"):
         load_preset("presets/a.toml")

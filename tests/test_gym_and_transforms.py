@@ -51,6 +51,8 @@ def test_gym_preset_and_bad_render_mode():
     try:
         assert env.observation_space.shape == (9,) and env.unwrapped.config.num_joints == 5
         env.reset(seed=0)
+        with pytest.raises(ValueError, match=r"options=\{'reset_noise': 0.5\} is not accepted"):
+            env.reset(seed=0, options={"reset_noise": 0.5})  # it would be dropped: no such option
         with pytest.raises(ValueError, match=r"shape \(3,\) does not fit.*accepted: shape \(1,\)"):
             env.unwrapped.step(np.zeros(3))  # the omega mode takes one action
     finally:

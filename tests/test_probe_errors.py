@@ -61,6 +61,16 @@ from conftest import ROOT, run_in_process
         ("evaluate.py", ["x.pt", "--out", ""], "argument --out: '' is not accepted; accepted: a"),
         ("evaluate.py", ["x.pt", "--no-gif", "--video", "mp4"], "--video mp4 disagree; accepted"),
         ("replay_check.py", ["x", "--out", "."], "argument --out: '.' is a directory; accepted"),
+        # the seventh probe: a flag twice, one for another mode, an output found late
+        ("sweep.py", ["--out", "o", "--seeds", "0", "--seeds", "1"], "--seeds is given 2 times;"),
+        ("evaluate.py", ["x.pt", "--episodes", "1", "--episodes=2"], "(--episodes --episodes=2)"),
+        ("sweep.py", ["--out", "o", "--jobs", "2", "--ray-address", "auto"], "for the local pool"),
+        ("frontier.py", ["--out", "o", "--data", "o", "--joints", "5"], "is --out; accepted: a"),
+        ("replay_check.py", ["o", "o"], "name one twice; accepted: once each"),
+        ("replay_check.py", ["tests", "--out", "/proc/x.json"], "'/proc' cannot be written to"),
+        ("report.py", ["--report", "/proc/R.md"], "--report '/proc/R.md': the folder '/proc'"),
+        ("report.py", ["--joints-sweep", "nowhere"], "--joints-sweep 'nowhere' is not a direc"),
+        ("matched_speed.py", ["tests", "--out", "o", "--best-out", "o"], "--best-out 'o' is --out"),
         (
             "evaluate.py",
             ["x.pt", "--episodes", "2", "--seed", str(2**64 - 1)],
@@ -603,7 +613,7 @@ def test_a_checkpoint_label_that_is_not_text_and_a_policy_for_no_env_are_one_lin
     from snake_trl.train.checkpoints import load_checkpoint
 
     ckpt = load_checkpoint(ROOT / "artifacts/energy_saving/best/last.pt")
-    for label in (123, "", "x" * 101):
+    for label in (123, "", "x" * 101, "a\nb", "a\x00b"):  # a newline would split its summary
         torch.save({**ckpt, "label": label}, tmp_path / "label.pt")
         with pytest.raises(ConfigError, match="out of range or unknown: label"):
             load_checkpoint(tmp_path / "label.pt")

@@ -24,6 +24,12 @@ from numpy.polynomial import legendre
 from snake_trl.sim.keys import GAIT_PARAMETERS
 
 ACTION_MODES: dict[str, type[ActionMode]] = {}
+MODE_SETTINGS = {
+    "residual_limit": ("residual", "smooth_residual"),
+    "parameter_smoothing_s": ("smooth_serpenoid", "smooth_residual", "smooth_wave"),
+    "wave_slope_range": ("wave", "smooth_wave"),
+}
+"""The config fields that only some action modes read, and those modes."""
 
 
 def body_coordinates(num_joints: int) -> tuple[np.ndarray, np.ndarray]:

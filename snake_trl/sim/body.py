@@ -5,7 +5,7 @@ from __future__ import annotations
 import operator
 import os
 import sys
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 
 import numpy as np
 
@@ -15,15 +15,19 @@ from snake_trl.sim.config import GRAVITY, SnakeConfig
 @contextmanager
 def _silenced(*fds: int):
     """Point file descriptors at /dev/null: PyBullet's C code prints a banner on import and
-    "argv[0]=" on every connect, which no option turns off."""
-    saved = [os.dup(fd) for fd in fds]
+    "argv[0]=" on every connect, which no option turns off. A descriptor that is closed (a
+    command run with ``>&-``) has nothing to silence, and is left closed."""
+    saved = {}
+    for fd in fds:
+        with suppress(OSError):
+            saved[fd] = os.dup(fd)
     null = os.open(os.devnull, os.O_WRONLY)
     try:
-        for fd in fds:
+        for fd in saved:
             os.dup2(null, fd)
         yield
     finally:
-        for fd, copy in zip(fds, saved, strict=True):
+        for fd, copy in saved.items():
             os.dup2(copy, fd)
             os.close(copy)
         os.close(null)

@@ -368,7 +368,8 @@ def load_preset(name: str, _chain: tuple[str, ...] = (), _folder: Path | None = 
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"preset {name!r} is not valid TOML ({err})") from None
     base = data.pop("base", None)
-    data.pop("description", None)
+    if not isinstance(data.pop("description", ""), str):
+        raise ValueError(f"preset {name!r}: description is not text; accepted: a TOML string")
     unknown = unknown_fields(data)
     if unknown:
         raise ValueError(f"preset {name!r} has unknown keys {unknown}; accepted: {FIELD_NAMES}")

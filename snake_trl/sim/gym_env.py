@@ -55,6 +55,13 @@ class SnakeGymEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Gymnasium's reset. The env takes no reset options (its start's noise is the config's
+        ``reset_noise``): any given are refused, not dropped."""
+        if options:
+            raise ValueError(
+                f"options={options!r} is not accepted: this env takes no reset options; "
+                "accepted: None or {} (a start's noise is set by make(..., reset_noise=x))"
+            )
         super().reset(seed=seed)
         noise = self.config.reset_noise
         angles = (

@@ -191,7 +191,10 @@ _FIELDS = {
     "config": (_groups, "a mapping of config groups, each a mapping"),
     "state": (lambda v: isinstance(v, dict), "a mapping of training states"),
     "recipe": (lambda v: isinstance(v, str), "text"),
-    "label": (lambda v: isinstance(v, str) and 0 < len(v) <= 100, "text of 1 to 100 characters"),
+    "label": (
+        lambda v: isinstance(v, str) and 0 < len(v) <= 100 and v.isprintable(),
+        "printable text of 1 to 100 characters (no newline or control character)",
+    ),
     "frames": (_frame_count, f"an integer in [0, {MAX_FRAMES}]"),
     "best_score": (
         lambda v: (

@@ -16,6 +16,7 @@ from typing import Any
 
 from snake_trl.errors import ConfigError, UnknownField
 from snake_trl.infra.files import file_in_the_way
+from snake_trl.sim.actions import MODE_SETTINGS
 from snake_trl.sim.checks import check, positive, unused
 from snake_trl.sim.config import SnakeConfig
 
@@ -45,7 +46,7 @@ class EnvConfig:
         with `SnakeEnv`'s own messages, named as ``env.preset`` and ``env.overrides.<field>``."""
         overrides = dict(self.overrides)
         try:
-            return SnakeConfig.from_preset(self.preset, **overrides)
+            config = SnakeConfig.from_preset(self.preset, **overrides)
         except UnknownField as err:  # after Python's words: "<field>=<value> is not a ..."
             raise ConfigError(f"env.overrides.{str(err).split(': ', 1)[1]}") from None
         except (TypeError, ValueError) as err:
@@ -53,6 +54,14 @@ class EnvConfig:
             named = next((k for k in overrides if said.startswith((f"{k}=", f"{k}."))), None)
             prefix = "env.overrides." if named else f"env.preset={self.preset}: "
             raise ConfigError(f"{prefix}{err}") from None
+        for key, value in overrides.items():  # what the preset's mode would never read
+            modes = MODE_SETTINGS.get(key, (config.action_mode,))
+            if config.action_mode not in modes:
+                raise ConfigError(
+                    f"env.overrides.{key}={value!r} has no effect in {config.action_mode!r} "
+                    f"mode; accepted: an action_mode of {', '.join(modes)}, or no such override"
+                )
+        return config
 
 
 MAX_FRAMES = 10**12
@@ -135,6 +144,7 @@ class ModelConfig:
 
     def __post_init__(self):
         check("model.init_scale", self.init_scale, 0, 100, low_open=True)
+        not_empty("model.feedback_init", self.feedback_init)
         if self.feedback_init is None:
             unused(self, ("feedback_trainable",), "model.feedback_init=<checkpoint>")
 
@@ -202,6 +212,8 @@ class LoggerConfig:
                 f"logger.backend={self.backend!r} is not known; "
                 f"accepted: {', '.join(LOGGER_PACKAGES)}"
             )
+        if self.backend != "wandb":
+            unused(self, ("project",), "logger.backend=wandb")
         package = LOGGER_PACKAGES[self.backend]
         if package and importlib.util.find_spec(package) is None:
             raise ConfigError(
@@ -246,6 +258,7 @@ class RecipeConfig:
 
     def __post_init__(self):
         check("seed", self.seed, 0, MAX_SEED, integer=True)
+        not_empty("resume", self.resume)
         batch, workers, envs = (
             self.collector.frames_per_batch,
             self.env.num_workers,
@@ -265,6 +278,13 @@ class RecipeConfig:
             )
         if not self.resume:  # a resumed run's budget is rounded from its checkpoint's frames
             self.collector.round_up()
+
+
+def not_empty(key: str, path: str | None) -> None:
+    """A path setting (None where it is optional) is refused as empty text, from a ``config=``
+    file as on the command line."""
+    if isinstance(path, str) and not path.strip():
+        raise ConfigError(f"{key}={path!r} is not accepted; accepted: a path, or null for none")
 
 
 def check_mini_batch(cfg) -> None:
