@@ -13,8 +13,8 @@ $(BIN)/.installed: pyproject.toml constraints.txt
 run: $(BIN)/.installed  ## the main job
 	$(BIN)/python recipes/ppo_snake.py
 
-test: $(BIN)/.installed  ## the test suite, slow tests included
-	$(BIN)/python -m pytest -q
+test: $(BIN)/.installed  ## the test suite, slow tests included, over 2 processes
+	$(BIN)/python -m pytest -q -n 2
 
 lint: $(BIN)/.installed
 	$(BIN)/ruff check .
