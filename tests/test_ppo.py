@@ -741,3 +741,11 @@ def test_a_resumed_optimizer_keeps_this_run_s_settings_and_the_checkpoint_s_mome
     moments = branch.state[group["params"][0]]
     assert torch.equal(moments["exp_avg"], saved["state"][0]["exp_avg"])
     assert moments["step"] == 1
+
+
+def test_evaluation_episodes_with_no_evaluation_before_the_final_one_are_said_unused(tmp_path):
+    from conftest import merged
+
+    args = merged(*TINY, "eval.interval_frames=100000", "eval.episodes=3")
+    out = run_recipe(*args, "collector.total_frames=128", f"logger.run_dir={tmp_path / 'r'}")
+    assert "note: eval.episodes=3 is not used: eval.interval_frames=100000" in out.stdout

@@ -31,6 +31,7 @@ from snake_trl.train.collection import (
     Batches,
     episode_records,
 )
+from snake_trl.train.config import EvalConfig
 from snake_trl.train.run import Run
 from snake_trl.train.signals import Stopped, StopRequest, signal_stops_collection
 
@@ -202,6 +203,11 @@ class Trainer:
             )
             if self.frames == 0:  # once per run: a resumed run has it in its logs
                 run.log({f"charts/horizon_{k}": horizon[k] for k in ("decisions", "seconds")}, 0)
+        if next_eval >= total and cfg.eval.episodes != EvalConfig.episodes:  # said, not dropped
+            print(
+                f"note: eval.episodes={cfg.eval.episodes} is not used: eval.interval_frames="
+                f"{interval} leaves no evaluation before the final one (eval.final_episodes)"
+            )
         start = time.perf_counter()
         lag, batches, failed = getattr(cfg.collector, "policy_lag", 0), None, False
         try:
