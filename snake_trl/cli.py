@@ -149,6 +149,11 @@ def run_recipe(main, argv: list[str]) -> int:
     except TrainingError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
+    except RuntimeError as err:  # pathlib's resolve() of a link that leads back to itself
+        if not str(err).startswith("Symlink loop"):
+            raise
+        print(f"error: {err}; accepted: a path whose links end", file=sys.stderr)
+        raise SystemExit(2) from None
     except BrokenPipeError:  # the reader of our output left (`| head`): one line, no traceback
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python's advice for a closed pipe)
         with contextlib.suppress(OSError):

@@ -582,3 +582,38 @@ def test_a_policy_made_for_another_observation_is_one_error_naming_the_env_s():
             evaluate(env, actor)
     finally:
         env.close()
+
+
+def test_envs_built_in_threads_leave_stdout_where_it_was():
+    """PyBullet's banner is silenced by pointing fd 1 at /dev/null around each connect: two
+    threads interleaved used to restore /dev/null for good."""
+    import os
+    import threading
+
+    from snake_trl import SnakeEnv
+
+    before = os.readlink("/proc/self/fd/1") if os.path.exists("/proc/self/fd/1") else None
+
+    def build(seed):
+        SnakeEnv(num_joints=5, seed=seed, max_episode_steps=5).close()
+
+    threads = [threading.Thread(target=build, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if before is not None:
+        assert os.readlink("/proc/self/fd/1") == before
+
+
+def test_a_repeat_longer_than_the_episode_and_a_callback_that_is_no_function_are_refused():
+    from snake_trl import SnakeConfig, SnakeEnv, evaluate, serpenoid_policy
+
+    with pytest.raises(ValueError, match="action_repeat=50 exceeds max_episode_steps=10"):
+        SnakeConfig(num_joints=5, action_repeat=50, max_episode_steps=10)
+    env = SnakeEnv(num_joints=5, max_episode_steps=5)
+    try:
+        with pytest.raises(TypeError, match="callback=3 is not callable; accepted: None or f"):
+            evaluate(env, serpenoid_policy(env), callback=3)
+    finally:
+        env.close()

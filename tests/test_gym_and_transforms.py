@@ -53,6 +53,8 @@ def test_gym_preset_and_bad_render_mode():
         env.reset(seed=0)
         with pytest.raises(ValueError, match=r"options=\{'reset_noise': 0.5\} is not accepted"):
             env.reset(seed=0, options={"reset_noise": 0.5})  # it would be dropped: no such option
+        with pytest.raises(ValueError, match=r"out of range; accepted: an integer in \[0, 2\*\*64"):
+            env.reset(seed=2**64)  # SnakeEnv's range (gymnasium refuses a negative one)
         with pytest.raises(ValueError, match=r"shape \(3,\) does not fit.*accepted: shape \(1,\)"):
             env.unwrapped.step(np.zeros(3))  # the omega mode takes one action
     finally:

@@ -749,3 +749,16 @@ def test_evaluation_episodes_with_no_evaluation_before_the_final_one_are_said_un
     args = merged(*TINY, "eval.interval_frames=100000", "eval.episodes=3")
     out = run_recipe(*args, "collector.total_frames=128", f"logger.run_dir={tmp_path / 'r'}")
     assert "note: eval.episodes=3 is not used: eval.interval_frames=100000" in out.stdout
+
+
+def test_a_branch_at_its_checkpoint_s_own_frames_is_refused(tmp_path):
+    run_recipe(*TINY, "collector.total_frames=128", f"logger.run_dir={tmp_path / 'run'}")
+    branch = tmp_path / "branch"
+    proc = run_recipe(
+        f"resume={tmp_path / 'run' / 'last.pt'}",
+        "collector.total_frames=128",
+        f"logger.run_dir={branch}",
+        check=False,
+    )
+    assert proc.returncode == 2 and "a branch would train nothing" in proc.stderr, proc.stderr
+    assert not branch.exists(), "a refused branch makes no directory"

@@ -741,3 +741,18 @@ def test_the_library_helpers_name_a_bad_argument_and_take_numpy_numbers():
         env.close()
     with pytest.raises(ValueError, match="preset '' is not known; accepted"):
         gymnasium.make("snake_trl/Snake-v1", preset="")
+
+
+def test_a_symlink_loop_as_a_run_or_an_output_is_one_line(tmp_path):
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)  # a link to itself
+    for script, args in (
+        ("plot_curves.py", [str(loop)]),
+        ("ppo_snake.py", [f"logger.run_dir={loop / 'run'}"]),
+        ("sweep.py", ["--out", str(loop), "--dry-run"]),
+    ):
+        proc = run_in_process(script, *args)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert (
+            "Symlink loop from" in proc.stderr and "accepted: a path whose links end" in proc.stderr
+        )

@@ -5,32 +5,37 @@ from __future__ import annotations
 import operator
 import os
 import sys
+import threading
 from contextlib import contextmanager, suppress
 
 import numpy as np
 
 from snake_trl.sim.config import GRAVITY, SnakeConfig
 
+_SILENCING = threading.Lock()
+
 
 @contextmanager
 def _silenced(*fds: int):
     """Point file descriptors at /dev/null: PyBullet's C code prints a banner on import and
     "argv[0]=" on every connect, which no option turns off. A descriptor that is closed (a
-    command run with ``>&-``) has nothing to silence, and is left closed."""
-    saved = {}
-    for fd in fds:
-        with suppress(OSError):
-            saved[fd] = os.dup(fd)
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        for fd in saved:
-            os.dup2(null, fd)
-        yield
-    finally:
-        for fd, copy in saved.items():
-            os.dup2(copy, fd)
-            os.close(copy)
-        os.close(null)
+    command run with ``>&-``) has nothing to silence, and is left closed. One thread at a time:
+    two interleaved would restore /dev/null for good."""
+    with _SILENCING:
+        saved = {}
+        for fd in fds:
+            with suppress(OSError):
+                saved[fd] = os.dup(fd)
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            for fd in saved:
+                os.dup2(null, fd)
+            yield
+        finally:
+            for fd, copy in saved.items():
+                os.dup2(copy, fd)
+                os.close(copy)
+            os.close(null)
 
 
 with _silenced(1, 2):

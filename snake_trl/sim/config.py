@@ -149,6 +149,11 @@ class SnakeConfig:
         check("solver_iterations", self.solver_iterations, 1, 1000, integer=True)
         check("max_episode_steps", self.max_episode_steps, 1, 10**9, integer=True)
         check("action_repeat", self.action_repeat, 1, 1000, integer=True)
+        if self.action_repeat > self.max_episode_steps:
+            raise ConfigError(  # the episode would end inside its first decision
+                f"action_repeat={self.action_repeat} exceeds max_episode_steps="
+                f"{self.max_episode_steps}; accepted: action_repeat <= max_episode_steps"
+            )
         if self.goal_radius is not None:
             # at or beyond the target's distance, every episode would reach it at its start
             check(

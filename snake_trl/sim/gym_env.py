@@ -62,6 +62,8 @@ class SnakeGymEnv(gym.Env):
                 f"options={options!r} is not accepted: this env takes no reset options; "
                 "accepted: None or {} (a start's noise is set by make(..., reset_noise=x))"
             )
+        if isinstance(seed, int) and seed >= 2**64:  # as SnakeEnv's (gymnasium checks the rest)
+            raise ValueError(f"seed={seed!r} is out of range; accepted: an integer in [0, 2**64)")
         super().reset(seed=seed)
         noise = self.config.reset_noise
         angles = (

@@ -120,6 +120,8 @@ def rollouts(env, policy, episodes: int = 1, callback=None):
         raise TypeError(
             f"env={env!r} is not an env; accepted: a SnakeEnv or a TransformedEnv over one"
         )
+    if callback is not None and not callable(callback):
+        raise TypeError(f"callback={callback!r} is not callable; accepted: None or f(env, td)")
     if not callable(policy):  # env.rollout would play random actions for None
         raise TypeError(
             f"policy={policy!r} is not a policy; accepted: a TensorDict policy, such as "

@@ -119,6 +119,11 @@ class Trainer:
             )
         if checkpoint is not None and self.frames == cfg.collector.total_frames:
             directory, in_place = Run._directory(recipe.name, cfg)
+            if not in_place:  # a branch at its checkpoint's frames would train nothing
+                raise ConfigError(
+                    f"collector.total_frames={self.frames} is the checkpoint's own frames: a "
+                    f"branch would train nothing; accepted: more than {self.frames}"
+                )
             if in_place and finished_run(directory):
                 if not recorded_config(directory):  # lost or torn: the checkpoint's holds
                     write_json_atomic(checkpoint["config"], directory / "config.json")
