@@ -339,8 +339,8 @@ def ray_host_port(address: str | None) -> tuple[str, str]:
         host = host[1:-1]
     if not (host and "/" not in host and port.isdigit() and 0 < int(port) < 65536):
         raise ValueError(
-            f"--ray-address {address!r} is not accepted; accepted: auto, host:port or "
-            "ray://host:port (an IPv6 host in brackets, a port in [1, 65535])"
+            f"--ray-address (or RAY_ADDRESS) {address!r} is not accepted; accepted: auto, "
+            "host:port or ray://host:port (an IPv6 host in brackets, a port in [1, 65535])"
         )
     return host, port
 
