@@ -146,7 +146,8 @@ def test_a_run_that_collects_during_its_update_stops_on_ctrl_c_and_resumes_bit_i
 
 def start_ppo(run_dir, *args) -> subprocess.Popen:
     """ppo_snake.py with the `ALIGNED` settings and `args` into `run_dir`, in the background
-    (stdout unbuffered, so its lines can be waited for)."""
+    (stdout unbuffered, so its lines can be waited for), with SIGHUP at its default as a
+    terminal starts a command (a suite run under ``nohup`` would pass its ignore on)."""
     return subprocess.Popen(
         [sys.executable, str(ROOT / "recipes" / "ppo_snake.py")]
         + merged(*ALIGNED, *args, f"logger.run_dir={run_dir}"),
@@ -155,6 +156,7 @@ def start_ppo(run_dir, *args) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL),
     )
 
 
