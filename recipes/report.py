@@ -100,6 +100,7 @@ def main(argv):
         given = getattr(args, flag)
         if given != parser.get_default(flag) and not given.is_dir():
             parser.error(f"--{flag.replace('_', '-')} {str(given)!r} is not a directory")
+    args.report.parent.mkdir(parents=True, exist_ok=True)  # as --out is made: inside it, say
     for flag in ("report", "readme"):  # written after the work
         if reason := cannot_write(getattr(args, flag)):
             parser.error(f"--{flag} {str(getattr(args, flag))!r}: {reason}")

@@ -8,9 +8,11 @@ import signal
 
 def _worker_signals() -> None:
     """A worker leaves its stop to the command: it ignores the terminal's Ctrl-C (sent to the
-    whole process group) and dies at once on the SIGTERM of the command's `terminate`, not by
-    the command's own SIGTERM handler, which it would inherit and report as a traceback."""
+    whole process group) and its hang-up (SIGHUP, the same), and dies at once on the SIGTERM
+    of the command's `terminate`, not by the command's own SIGTERM handler, which it would
+    inherit and report as a traceback."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 

@@ -136,7 +136,7 @@ def rollouts(env, policy, episodes: int = 1, callback=None):
             try:
                 td = env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
             except RuntimeError as err:  # torch's words for a network made for other inputs
-                if "shape" not in str(err):
+                if "mat1 and mat2 shapes cannot be multiplied" not in str(err):
                     raise
                 spec = env.observation_spec.get("observation", None)
                 size = f" of {spec.shape[-1]} values" if spec is not None else ""

@@ -132,7 +132,7 @@ def play_serpenoid(
     for name, value in gait.items():
         low, high = getattr(config, f"{name}_range")
         box[f"{name}_range"] = (min(low, value), max(high, value))
-    cfg = dataclasses.replace(config, action_mode="serpenoid", **box)
+    cfg = dataclasses.replace(config, action_mode="serpenoid", **gait, **box)  # its own gait
     core = SnakeCore(cfg)
     action = np.array([amplitude, omega, phase_offset], dtype=np.float64)
     try:

@@ -57,9 +57,10 @@ def _worker_env(
     every process of the group; a worker process ignores it so that the parent can finish its
     batch, checkpoint and shut it down. Built in the process `creator` (the pid that made the
     collector: a library user's own process, or torchrl probing its specs), it leaves that
-    process's Ctrl-C alone."""
+    process's Ctrl-C alone. A terminal's hang-up (SIGHUP, sent to the group too) is the same."""
     if creator is not None and os.getpid() != creator:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
     return make_env(config, 0, num_envs, exploration, start_step)
 
 
