@@ -331,10 +331,6 @@ def preset_folder():
     return resources.files("snake_trl._presets")
 
 
-def _resolved(name: str) -> str:
-    return str(Path(name).resolve())
-
-
 def preset_names() -> list[str]:
     """The names of the presets shipped in ``envs/``."""
     return sorted(p.name[:-5] for p in preset_folder().iterdir() if p.name.endswith(".toml"))
@@ -349,7 +345,7 @@ def load_preset(name: str, _chain: tuple[str, ...] = (), _folder: Path | None = 
         where = f"preset {_chain[-1]!r}: base = " if _chain else "preset "
         raise ValueError(f"{where}{name!r} is not a preset name or path")
     path = Path(name) if _folder is None else _folder / name
-    if name in _chain or str(path.resolve()) in map(_resolved, _chain):
+    if name in _chain or path.resolve() in {Path(c).resolve() for c in _chain}:
         loop = " -> ".join([*_chain, name])
         raise ValueError(f"preset {_chain[0]!r} has a base that leads back to itself ({loop})")
     if path.suffix == ".toml" and path.is_file():

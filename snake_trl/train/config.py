@@ -196,8 +196,7 @@ class LoggerConfig:
     def __post_init__(self):
         for name in ("run_root", "run_dir"):  # refused as it is read, as a command's --out is
             path = getattr(self, name)
-            if isinstance(path, str) and not path.strip():  # a folder named " " in the cwd
-                raise ConfigError(f"logger.{name}={path!r} is not accepted; accepted: a path")
+            not_empty(f"logger.{name}", path, optional=name == "run_dir")  # " ": a cwd folder
             try:  # a name the system refuses (too long) is said when the run makes it
                 under = path and (Path(path) if Path(path).is_file() else file_in_the_way(path))
             except OSError:
@@ -280,11 +279,12 @@ class RecipeConfig:
             self.collector.round_up()
 
 
-def not_empty(key: str, path: str | None) -> None:
-    """A path setting (None where it is optional) is refused as empty text, from a ``config=``
-    file as on the command line."""
+def not_empty(key: str, path: str | None, optional: bool = True) -> None:
+    """A path setting (None where it is `optional`) is refused as empty or blank text, from a
+    ``config=`` file as on the command line."""
     if isinstance(path, str) and not path.strip():
-        raise ConfigError(f"{key}={path!r} is not accepted; accepted: a path, or null for none")
+        none = ", or null for none" if optional else ""
+        raise ConfigError(f"{key}={path!r} is not accepted; accepted: a path{none}")
 
 
 def check_mini_batch(cfg) -> None:
